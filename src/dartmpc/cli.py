@@ -26,6 +26,11 @@ app = typer.Typer(
 err = Console(stderr=True)
 
 
+@app.callback()
+def _root() -> None:
+    """Delay-Aware Robust Tube MPC: delay-aware safe control for autonomous and race cars."""
+
+
 def _clean(obj: Any) -> Any:
     """Make ``obj`` JSON-safe: numpy scalars/arrays to Python, NaN/inf to null."""
     if isinstance(obj, dict):
@@ -47,6 +52,17 @@ def emit_json(obj: dict[str, Any]) -> None:
 
 # --- commands -------------------------------------------------------------------------------
 # Each command stays a few lines: options -> library call -> emit_json / rich output on stderr.
+# Library imports stay inside the command bodies: the CLI starts fast and one command's heavy
+# dependencies never slow down (or break) another.
+
+
+@app.command()
+def version() -> None:
+    """Print the dartmpc version."""
+    from dartmpc import __version__
+
+    typer.echo(__version__)
+
 
 
 def main() -> None:
