@@ -1,0 +1,386 @@
+"""Campaigns: closed-loop runs over tracks x delays x seeds x controllers x compensation modes.
+
+A campaign is described by a YAML file (strictly validated, see :class:`CampaignConfig`). Every
+combination becomes one :class:`RunSpec` with a stable id (a hash of its fields); a finished run
+is stored atomically as ``OUT/runs/<id>.json``, so a campaign that is killed half-way resumes
+without redoing finished runs. A run that raises is recorded with its error and never aborts the
+campaign. Executors: ``local`` (a process pool) or ``dask:ADDRESS`` (an existing Dask cluster;
+extra ``cluster``). Results: one tidy table (``results.csv``, plus ``results.parquet`` when
+pyarrow is installed), ``summary.json``/``summary.md`` and plots.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field, fields
+from itertools import product
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dartmpc.errors import ConfigError
+
+#: Columns of the tidy result table, in order (one row per run).
+TABLE_COLUMNS: tuple[str, ...] = (
+    "run_id", "scenario", "track", "controller", "compensation", "compute_delay",
+    "actuation_delay", "seed", "laps", "status", "error", "completed", "lap_time_s",
+    "boundary_violations", "max_violation_m", "collisions", "min_gap_m", "rms_e1_m",
+    "max_abs_e1_m", "mean_speed_mps", "mpc_ms_median", "mpc_ms_p99", "infeasible_cycles",
+    "fallback_cycles", "delay_bound_coverage", "sim_time_s", "wall_time_s",
+)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One closed-loop run of a campaign (all fields are plain, picklable values)."""
+
+    scenario: str
+    track: str
+    controller: str
+    compensation: str
+    compute_delay: str
+    actuation_delay: float
+    seed: int
+    laps: int = 1
+    t_max: float | None = None
+
+    @property
+    def run_id(self) -> str:
+        """Stable 12-hex-digit id derived from every field."""
+        blob = json.dumps(asdict(self), sort_keys=True).encode()
+        return hashlib.sha1(blob).hexdigest()[:12]
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """A campaign YAML file. Every list key is a dimension of the full-factorial grid.
+
+    Example::
+
+        name: delay-sweep
+        scenario: lap
+        tracks: [dart-gp, ../shared/data/racetrack-database/tracks/Monza.csv]
+        controllers: [plan-a]
+        compensations: [none, full]
+        compute_delays: [paper]
+        actuation_delays: [0.0, 0.05, 0.1]
+        seeds: [0, 1]
+        laps: 1
+    """
+
+    name: str = "campaign"
+    scenario: str = "lap"
+    tracks: tuple[str, ...] = ("dart-gp",)
+    controllers: tuple[str, ...] = ("plan-a",)
+    compensations: tuple[str, ...] = ("full",)
+    compute_delays: tuple[str, ...] = ("paper",)
+    actuation_delays: tuple[float, ...] = (0.03,)
+    seeds: tuple[int, ...] = (0,)
+    laps: int = 1
+    t_max: float | None = None
+    base_dir: Path = field(default=Path("."), compare=False)
+
+    @classmethod
+    def from_dict(cls, data: Any, base_dir: Path = Path(".")) -> "CampaignConfig":
+        """Validate a parsed YAML mapping; unknown keys and wrong types are ConfigErrors."""
+        if not isinstance(data, dict):
+            raise ConfigError("campaign config must be a mapping of keys to values")
+        known = {f.name for f in fields(cls)} - {"base_dir"}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"campaign config: unknown key '{unknown[0]}' (known: {sorted(known)})")
+        kw: dict[str, Any] = {}
+        for key, value in data.items():
+            if key in ("name", "scenario"):
+                kw[key] = _typed(key, value, str)
+            elif key == "laps":
+                kw[key] = _typed(key, value, int)
+                if kw[key] < 1:
+                    raise ConfigError("campaign config: 'laps' must be >= 1")
+            elif key == "t_max":
+                kw[key] = None if value is None else float(_typed(key, value, (int, float)))
+            else:
+                items = value if isinstance(value, list) else [value]
+                if not items:
+                    raise ConfigError(f"campaign config: '{key}' must not be empty")
+                if key == "actuation_delays":
+                    vals = tuple(float(_typed(key, v, (int, float))) for v in items)
+                    if any(v < 0 for v in vals):
+                        raise ConfigError("campaign config: 'actuation_delays' must be >= 0")
+                    kw[key] = vals
+                elif key == "seeds":
+                    kw[key] = tuple(_typed(key, v, int) for v in items)
+                else:
+                    kw[key] = tuple(str(_typed(key, v, (str, int, float))) for v in items)
+        return cls(base_dir=base_dir, **kw)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "CampaignConfig":
+        """Load and validate a campaign YAML file."""
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"campaign config {p}: no such file")
+        try:
+            data = yaml.safe_load(p.read_text())
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"campaign config {p}: invalid YAML ({exc.__class__.__name__})") from exc
+        return cls.from_dict(data, base_dir=p.parent)
+
+    def runs(self) -> list[RunSpec]:
+        """The full-factorial list of runs (track paths resolved relative to the config file)."""
+        tracks = [self._resolve_track(t) for t in self.tracks]
+        grid = product(tracks, self.controllers, self.compensations, self.compute_delays,
+                       self.actuation_delays, self.seeds)
+        return [RunSpec(self.scenario, tr, c, m, d, a, s, self.laps, self.t_max)
+                for tr, c, m, d, a, s in grid]
+
+    def _resolve_track(self, spec: str) -> str:
+        if any(spec.endswith(ext) for ext in (".csv", ".txt", ".yaml", ".yml")):
+            p = Path(spec)
+            return str(p if p.is_absolute() else (self.base_dir / p).resolve())
+        return spec
+
+
+def _typed(key: str, value: Any, types: type | tuple[type, ...]) -> Any:
+    if isinstance(value, bool) or not isinstance(value, types):
+        raise ConfigError(f"campaign config: '{key}' has invalid value {value!r}")
+    return value
+
+
+# --- running ----------------------------------------------------------------------------------
+
+
+def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
+    """Run one spec; never raises. Returns a table row (status 'ok' or 'error')."""
+    from dartmpc.sim import run_scenario
+
+    row: dict[str, Any] = {"run_id": spec.run_id, **asdict(spec)}
+    row.pop("t_max", None)
+    t0 = time.perf_counter()
+    try:
+        overrides: dict[str, Any] = {
+            "controller": spec.controller, "compensation": spec.compensation,
+            "compute_delay": spec.compute_delay, "actuation_delay": spec.actuation_delay,
+            "seed": spec.seed, "laps": spec.laps,
+        }
+        if spec.track:  # empty: the scenario's own track
+            overrides["track"] = spec.track
+        if spec.t_max is not None:
+            overrides["t_max"] = spec.t_max
+        run_dir = None if out_root is None else str(Path(out_root) / "runs" / spec.run_id)
+        result = run_scenario(spec.scenario, overrides, out_dir=run_dir, progress=False)
+        row.update(_flatten(result))
+        row["status"], row["error"] = "ok", ""
+    except Exception as exc:  # a failed run is recorded, never aborts the campaign
+        row["status"] = "error"
+        row["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+        row["traceback"] = traceback.format_exc(limit=8)
+    row.setdefault("wall_time_s", time.perf_counter() - t0)
+    return {k: row.get(k) for k in TABLE_COLUMNS} | (
+        {"traceback": row["traceback"]} if "traceback" in row else {})
+
+
+def _flatten(result: dict[str, Any]) -> dict[str, Any]:
+    flat = {k: v for k, v in result.items() if not isinstance(v, dict)}
+    mpc = result.get("mpc_ms") or {}
+    flat["mpc_ms_median"], flat["mpc_ms_p99"] = mpc.get("median"), mpc.get("p99")
+    flat["delay_bound_coverage"] = (result.get("delay_bound") or {}).get("coverage")
+    for key in ("scenario", "track", "controller", "compensation"):
+        flat.pop(key, None)  # keep the spec's own (exact) values
+    return flat
+
+
+def _store(out_root: Path, row: dict[str, Any]) -> None:
+    path = out_root / "runs" / f"{row['run_id']}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(row, sort_keys=True, default=_json_default))
+    os.replace(tmp, path)  # atomic: a killed campaign never leaves a half-written record
+
+
+def _json_default(obj: Any) -> Any:
+    return obj.tolist() if hasattr(obj, "tolist") else str(obj)
+
+
+def load_rows(out_root: str | Path) -> dict[str, dict[str, Any]]:
+    """Finished runs stored under ``OUT/runs`` keyed by run id."""
+    rows = {}
+    for path in sorted((Path(out_root) / "runs").glob("*.json")):
+        try:
+            row = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue  # an unreadable record is simply run again
+        rows[row["run_id"]] = row
+    return rows
+
+
+def _local_results(specs: list[RunSpec], out: str, workers: int) -> Iterator[dict[str, Any]]:
+    if workers <= 1:
+        for spec in specs:
+            yield execute_run(spec, out)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        pending = {pool.submit(execute_run, spec, out) for spec in specs}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield fut.result()
+
+
+def _dask_results(specs: list[RunSpec], out: str, address: str) -> Iterator[dict[str, Any]]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:  # pragma: no cover - depends on the installed extras
+        raise ConfigError("executor 'dask:...' needs the 'cluster' extra (dask, distributed)") from exc
+    try:
+        client = Client(address, timeout="10s")
+    except OSError as exc:
+        raise ConfigError(f"cannot reach the Dask scheduler at {address}: {exc}") from exc
+    try:
+        futures = client.map(execute_run, specs, out=out, pure=False)
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        client.close()
+
+
+def run_campaign(
+    config: CampaignConfig,
+    out: str | Path,
+    *,
+    executor: str = "local",
+    workers: int = 2,
+    on_row: Callable[[dict[str, Any], int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run (or resume) a campaign; returns every run's row in grid order.
+
+    ``executor`` is ``local`` or ``dask:ADDRESS``. ``on_row(row, done, total)`` is called as
+    each run finishes (progress reporting).
+    """
+    out_root = Path(out)
+    out_root.mkdir(parents=True, exist_ok=True)
+    specs = config.runs()
+    finished = load_rows(out_root)
+    todo = [s for s in specs if s.run_id not in finished]
+    if executor == "local":
+        results: Iterable[dict[str, Any]] = _local_results(todo, str(out_root), workers)
+    elif executor.startswith("dask:") and len(executor) > 5:
+        results = _dask_results(todo, str(out_root), executor[5:])
+    else:
+        raise ConfigError(f"unknown executor {executor!r} (use 'local' or 'dask:ADDRESS')")
+    done = len(specs) - len(todo)
+    for row in results:
+        _store(out_root, row)
+        finished[row["run_id"]] = row
+        done += 1
+        if on_row is not None:
+            on_row(row, done, len(specs))
+    rows = [finished[s.run_id] for s in specs]
+    write_outputs(rows, out_root)
+    return rows
+
+
+# --- reporting --------------------------------------------------------------------------------
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default)."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * ((p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One summary row per (controller, compensation, compute_delay, actuation_delay)."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for row in rows:
+        key = (row["controller"], row["compensation"], row["compute_delay"], row["actuation_delay"])
+        groups.setdefault(key, []).append(row)
+    summary = []
+    for (ctrl, comp, cdel, adel), members in sorted(groups.items(), key=lambda kv: str(kv[0])):
+        ok = [r for r in members if r["status"] == "ok"]
+        n = len(ok)
+        viol = sum(1 for r in ok if (r["boundary_violations"] or 0) > 0)
+        coll = sum(1 for r in ok if (r["collisions"] or 0) > 0)
+        laps = sorted(r["lap_time_s"] for r in ok if r.get("lap_time_s") is not None)
+        summary.append({
+            "controller": ctrl, "compensation": comp, "compute_delay": cdel,
+            "actuation_delay": adel, "runs": len(members), "errors": len(members) - n,
+            "completed": sum(1 for r in ok if r.get("completed")),
+            "violation_rate": viol / n if n else None,
+            "violation_rate_ci95": list(wilson_interval(viol, n)),
+            "collision_rate": coll / n if n else None,
+            "collision_rate_ci95": list(wilson_interval(coll, n)),
+            "lap_time_median_s": _quantile(laps, 0.5),
+            "lap_time_p10_s": _quantile(laps, 0.1),
+            "lap_time_p90_s": _quantile(laps, 0.9),
+        })
+    return summary
+
+
+def _quantile(values: list[float], q: float) -> float | None:
+    if not values:
+        return None
+    import numpy as np
+
+    return float(np.quantile(values, q))
+
+
+def write_outputs(rows: list[dict[str, Any]], out_root: Path) -> None:
+    """Write the tidy table, the summary (JSON + Markdown) and the plots."""
+    import csv
+
+    table = out_root / "results.csv"
+    with table.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(TABLE_COLUMNS), extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in TABLE_COLUMNS})
+    try:
+        import pandas as pd
+
+        pd.DataFrame([{k: r.get(k) for k in TABLE_COLUMNS} for r in rows]).to_parquet(
+            out_root / "results.parquet", index=False)
+    except ImportError:
+        pass
+    summary = summarize(rows)
+    (out_root / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out_root / "summary.md").write_text(summary_markdown(summary))
+    if rows:
+        from dartmpc.viz.campaign_plots import plot_campaign
+
+        plot_campaign(rows, summary, out_root)
+
+
+def summary_markdown(summary: list[dict[str, Any]]) -> str:
+    """The summary as a Markdown table."""
+    head = ("| controller | compensation | compute delay | t_a (s) | runs | errors | completed "
+            "| violation rate [95 % CI] | collision rate [95 % CI] | lap time median (s) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|\n")
+    lines = []
+    for s in summary:
+        vr, vci = s["violation_rate"], s["violation_rate_ci95"]
+        cr, cci = s["collision_rate"], s["collision_rate_ci95"]
+        lt = s["lap_time_median_s"]
+        lines.append(
+            f"| {s['controller']} | {s['compensation']} | {s['compute_delay']} "
+            f"| {s['actuation_delay']:g} | {s['runs']} | {s['errors']} | {s['completed']} "
+            f"| {_rate(vr, vci)} | {_rate(cr, cci)} | {'—' if lt is None else f'{lt:.2f}'} |")
+    return head + "\n".join(lines) + "\n"
+
+
+def _rate(rate: float | None, ci: list[float]) -> str:
+    if rate is None:
+        return "—"
+    return f"{rate:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
