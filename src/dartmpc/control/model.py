@@ -1,0 +1,368 @@
+"""The controller's error-state model (paper eq. "dynamic_eqn", derived from Rajamani ch. 2).
+
+State ``x = [e1, ė1, e2, ė2, v_x, s, δ_a]`` (see :class:`StateIdx`), input ``u = [δ, p]``:
+
+- ``e1`` lateral offset from the reference line (m, + left), ``ė1`` its rate (m/s);
+- ``e2 = ψ − ψ_ref(s)`` heading error (rad), ``ė2 = r − ψ̇_des`` (rad/s) with the road yaw rate
+  ``ψ̇_des = V κ``;
+- ``v_x`` longitudinal body speed (m/s), ``s`` arc length along the reference (m);
+- ``δ_a`` actual (lagged) front steering angle (rad); ``δ`` the steering command (rad),
+  ``p`` the pedal in [-1, 1].
+
+Implemented dynamics (``Cf``, ``Cr`` are **per-axle** linear cornering stiffnesses, N/rad, i.e.
+Rajamani's ``2 C_αf``, ``2 C_αr``; ``V = max(v_x, 1 m/s)`` is the speed used in the lateral
+dynamics; ``a = Cf + Cr``, ``b = Cf lf − Cr lr``, ``c = Cf lf² + Cr lr²``)::
+
+    d e1  = ė1
+    d ė1  = (−a ė1 / V + a e2 − b ė2 / V + Cf δ_a) / m − (b / m + V²) κ
+    d e2  = ė2
+    d ė2  = (−b ė1 / V + b e2 − c ė2 / V + Cf lf δ_a) / Iz − c κ / Iz
+    d v_x = K_p p − K_f v_x
+    d s   = (v_x − ė1 sin e2) / (cos e2 · max(1 − κ e1, 0.05))
+    d δ_a = K_δ (δ − δ_a)
+
+Differences from the printed matrix of the paper, each a typo there (checked against the
+derivation ``m(ë1 + V ψ̇_des) = F_yf + F_yr``, ``Iz (ë2 + ψ̈_des) = lf F_yf − lr F_yr``):
+
+- the ``δ_a`` term of the ë2 row (``Cf lf δ_a / Iz``) is missing in the paper: included;
+- the ë1 row's ``δ_a`` gain is printed as ``2·2C_f/m``; the derivation gives ``2C_αf/m``
+  (= ``Cf/m`` per axle): implemented;
+- the ë1 row's ``ė2`` coefficient is printed with the opposite sign; the derivation gives
+  ``−(2C_αf lf − 2C_αr lr)/(m V)``: implemented;
+- ``ṡ`` is printed as ``v_x − ė1 e2``; the exact Frenet kinematics with
+  ``v_y = (ė1 − v_x sin e2)/cos e2`` give ``ṡ = (v_x cos e2 − v_y sin e2)/(1 − κ e1)
+  = (v_x − ė1 sin e2)/(cos e2 (1 − κ e1))``, whose small-angle form is the paper's expression
+  divided by ``1 − κ e1``: the exact form is implemented (``1 − κ e1`` floored at 0.05).
+
+Neglected, as in the paper: ``ψ̈_des`` (curvature changes along s and speed changes), and the
+actuator's rate limit (the MPC enforces it as the linear input constraint
+``|K_δ (δ − δ_a)| ≤ δ̇_max``). The pedal is linear: the identified ``K_p`` (m/s² per unit pedal)
+and ``K_f`` (1/s) lump drive, brake, drag and rolling resistance.
+
+Discretisation (:func:`discretize`): zero-order hold of the affine linearisation at
+``(x̄, ū, κ)``, exact via the matrix exponential of the augmented matrix
+``[[A, B, r], [0, 0, 0]]`` with ``r = f(x̄, ū) − A x̄ − B ū`` — so that
+``x⁺ ≈ Ad x + Bd u + cd`` over one step ``dt`` with ``u`` held constant.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import expm
+
+from dartmpc.errors import ConfigError
+
+NX, NU = 7, 2
+V_MIN = 1.0  # m/s, floor of the speed used in the lateral dynamics
+_ONE_MINUS_KE_MIN = 0.05
+
+
+class StateIdx:
+    """Indices into the controller state vector."""
+
+    E1, DE1, E2, DE2, VX, S, DELTA = range(7)
+
+
+class InputIdx:
+    """Indices into the controller input vector."""
+
+    DELTA, PEDAL = range(2)
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Parameters of the controller's model (identified, not read from the plant).
+
+    m: mass (kg); Iz: yaw inertia (kg m²); lf, lr: CoG to front / rear axle (m);
+    Cf, Cr: linear cornering stiffness per axle (N/rad); K_delta: steering actuator bandwidth
+    (1/s); K_p: acceleration per unit pedal (m/s²); K_f: speed damping (1/s);
+    delta_max (rad), delta_rate_max (rad/s): steering limits; width, length: footprint (m).
+    """
+
+    m: float
+    Iz: float
+    lf: float
+    lr: float
+    Cf: float
+    Cr: float
+    K_delta: float
+    K_p: float
+    K_f: float
+    delta_max: float
+    delta_rate_max: float
+    width: float
+    length: float
+
+    def __post_init__(self) -> None:
+        for fld in fields(self):
+            v = getattr(self, fld.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ConfigError(f"ControllerParams.{fld.name} must be a finite number, got {v!r}")
+        for name in ("m", "Iz", "lf", "lr", "Cf", "Cr", "K_delta", "K_p", "delta_max",
+                     "delta_rate_max", "width", "length"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)}")
+        if self.K_f < 0:
+            raise ConfigError(f"ControllerParams.K_f must be >= 0, got {self.K_f}")
+
+    @classmethod
+    def from_identification(cls, identified: Any, **overrides: float) -> ControllerParams:
+        """Build from an identification result (a mapping or an object with these field names).
+
+        ``identified`` must provide every field of this class (e.g. the merged output of
+        ``dartmpc.vehicle.identify``); ``overrides`` replace single values.
+        """
+        values: dict[str, float] = {}
+        for fld in fields(cls):
+            if fld.name in overrides:
+                values[fld.name] = float(overrides[fld.name])
+                continue
+            if isinstance(identified, Mapping):
+                v = identified.get(fld.name)
+            else:
+                v = getattr(identified, fld.name, None)
+            if v is None:
+                raise ConfigError(f"identification result lacks '{fld.name}'")
+            values[fld.name] = float(v)
+        return cls(**values)
+
+
+def _coeffs(p: ControllerParams) -> tuple[float, float, float]:
+    a = p.Cf + p.Cr
+    b = p.Cf * p.lf - p.Cr * p.lr
+    c = p.Cf * p.lf**2 + p.Cr * p.lr**2
+    return a, b, c
+
+
+def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDArray:
+    """Continuous-time ``dx/dt`` (units of x per second); broadcasts over leading axes.
+
+    ``x`` (..., 7), ``u`` (..., 2), ``kappa`` (...) the reference curvature at ``s`` (1/m).
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    kappa = np.asarray(kappa, dtype=float)
+    e1, de1, e2, de2, vx, _, da = np.moveaxis(x, -1, 0)
+    delta, ped = np.moveaxis(u, -1, 0)
+    a, b, c = _coeffs(p)
+    V = np.maximum(vx, V_MIN)
+    dde1 = (-a * de1 / V + a * e2 - b * de2 / V + p.Cf * da) / p.m - (b / p.m + V**2) * kappa
+    dde2 = (-b * de1 / V + b * e2 - c * de2 / V + p.Cf * p.lf * da) / p.Iz - c * kappa / p.Iz
+    dvx = p.K_p * ped - p.K_f * vx
+    ds = (vx - de1 * np.sin(e2)) / (np.cos(e2) * np.maximum(1.0 - kappa * e1, _ONE_MINUS_KE_MIN))
+    dda = p.K_delta * (delta - da)
+    return np.stack(np.broadcast_arrays(de1, dde1, de2, dde2, dvx, ds, dda), axis=-1)
+
+
+def _f_scalar(x: NDArray, d: float, ped: float, kappa: float, p: ControllerParams) -> NDArray:
+    """Same as :func:`f` for one state, in plain floats (the rollout's hot path)."""
+    e1, de1, e2, de2, vx, _, da = x.tolist()
+    a, b, c = _coeffs(p)
+    V = max(V_MIN, vx)
+    one = 1.0 - kappa * e1
+    one = max(one, _ONE_MINUS_KE_MIN)
+    return np.array((
+        de1,
+        (-a * de1 / V + a * e2 - b * de2 / V + p.Cf * da) / p.m - (b / p.m + V * V) * kappa,
+        de2,
+        (-b * de1 / V + b * e2 - c * de2 / V + p.Cf * p.lf * da) / p.Iz - c * kappa / p.Iz,
+        p.K_p * ped - p.K_f * vx,
+        (vx - de1 * math.sin(e2)) / (math.cos(e2) * one),
+        p.K_delta * (d - da),
+    ))
+
+
+def jacobians(x: ArrayLike, u: ArrayLike, kappa: ArrayLike,
+              p: ControllerParams) -> tuple[NDArray, NDArray]:
+    """Analytic ``(A, B) = (∂f/∂x, ∂f/∂u)``; shapes (..., 7, 7) and (..., 7, 2).
+
+    Where ``v_x < 1 m/s`` (speed floor) or ``1 − κ e1 < 0.05`` the corresponding one-sided
+    derivative (zero) is used.
+    """
+    x = np.asarray(x, dtype=float)
+    kappa = np.asarray(kappa, dtype=float)
+    lead = np.broadcast_shapes(x.shape[:-1], np.shape(u)[:-1], kappa.shape)
+    x = np.broadcast_to(x, (*lead, NX))
+    kappa = np.broadcast_to(kappa, lead)
+    e1, de1, e2, de2, vx, _, _ = np.moveaxis(x, -1, 0)
+    a, b, c = _coeffs(p)
+    I = StateIdx
+    fast = vx > V_MIN
+    V = np.where(fast, vx, V_MIN)
+    dV = fast.astype(float)  # dV/dvx
+    A = np.zeros((*lead, NX, NX))
+    A[..., I.E1, I.DE1] = 1.0
+    A[..., I.E2, I.DE2] = 1.0
+    # ë1 row
+    A[..., I.DE1, I.DE1] = -a / (p.m * V)
+    A[..., I.DE1, I.E2] = a / p.m
+    A[..., I.DE1, I.DE2] = -b / (p.m * V)
+    A[..., I.DE1, I.DELTA] = p.Cf / p.m
+    A[..., I.DE1, I.VX] = dV * ((a * de1 + b * de2) / (p.m * V**2) - 2.0 * V * kappa)
+    # ë2 row
+    A[..., I.DE2, I.DE1] = -b / (p.Iz * V)
+    A[..., I.DE2, I.E2] = b / p.Iz
+    A[..., I.DE2, I.DE2] = -c / (p.Iz * V)
+    A[..., I.DE2, I.DELTA] = p.Cf * p.lf / p.Iz
+    A[..., I.DE2, I.VX] = dV * (b * de1 + c * de2) / (p.Iz * V**2)
+    # v̇x, δ̇a
+    A[..., I.VX, I.VX] = -p.K_f
+    A[..., I.DELTA, I.DELTA] = -p.K_delta
+    # ṡ = num / (cos e2 · g),  num = vx − ė1 sin e2,  g = max(1 − κ e1, floor)
+    one = 1.0 - kappa * e1
+    active = one > _ONE_MINUS_KE_MIN
+    g = np.where(active, one, _ONE_MINUS_KE_MIN)
+    ce, se = np.cos(e2), np.sin(e2)
+    num = vx - de1 * se
+    den = ce * g
+    A[..., I.S, I.VX] = 1.0 / den
+    A[..., I.S, I.DE1] = -se / den
+    # d/de2 [num / (ce g)] = (−ė1 ce)/(ce g) + num se / (ce² g)
+    A[..., I.S, I.E2] = -de1 / g + num * se / (ce**2 * g)
+    A[..., I.S, I.E1] = np.where(active, num * kappa / (ce * g**2), 0.0)
+    B = np.zeros((*lead, NX, NU))
+    B[..., I.VX, InputIdx.PEDAL] = p.K_p
+    B[..., I.DELTA, InputIdx.DELTA] = p.K_delta
+    return A, B
+
+
+def discretize(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams,
+               dt: float) -> tuple[NDArray, NDArray, NDArray]:
+    """ZOH discretisation of the affine linearisation at ``(x, u, κ)`` over ``dt`` seconds.
+
+    Returns ``(Ad, Bd, cd)`` with ``x⁺ ≈ Ad x + Bd u + cd`` (exact for the affine model);
+    broadcasts over leading axes: (..., 7, 7), (..., 7, 2), (..., 7).
+    """
+    if not dt > 0:
+        raise ConfigError(f"dt must be > 0, got {dt}")
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    A, B = jacobians(x, u, kappa, p)
+    lead = A.shape[:-2]
+    r = f(x, u, kappa, p) - np.einsum("...ij,...j->...i", A, x) - np.einsum("...ij,...j->...i", B, u)
+    M = np.zeros((*lead, NX + NU + 1, NX + NU + 1))
+    M[..., :NX, :NX] = A
+    M[..., :NX, NX:NX + NU] = B
+    M[..., :NX, -1] = np.broadcast_to(r, (*lead, NX))
+    E = expm(M * dt)
+    return E[..., :NX, :NX], E[..., :NX, NX:NX + NU], E[..., :NX, -1]
+
+
+KappaSpec = float | ArrayLike | Callable[[float], float]
+
+
+def _kappa_at(kappa: KappaSpec, k: int, s: float) -> float:
+    if callable(kappa):
+        return float(kappa(s))
+    arr = np.asarray(kappa, dtype=float)
+    if arr.ndim == 0:
+        return float(arr)
+    return float(arr[min(k, arr.size - 1)])
+
+
+def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerParams, dt: float,
+            *, duration: float | None = None, max_step: float = 0.01) -> NDArray:
+    """Integrate the nonlinear model (fixed-step RK4) under piecewise-constant inputs.
+
+    ``u_seq`` (N, 2): input ``k`` is held on ``[k dt, (k+1) dt)``; ``kappa``: a scalar, a
+    sequence (value ``k`` used on step ``k``, the last one beyond its end) or a callable
+    ``κ(s)`` evaluated at the start of each RK4 sub-step. Each step of ``dt`` is split into
+    ``ceil(dt / max_step)`` RK4 sub-steps.
+
+    Returns ``X`` with ``X[k]`` the state at ``k dt``: shape (N + 1, 7) when ``duration`` is None;
+    otherwise the integration stops at ``duration`` seconds (≤ N dt): ``ceil(duration / dt)``
+    steps, the last one fractional, ``X[-1]`` the state at exactly ``duration``.
+    """
+    if not dt > 0:
+        raise ConfigError(f"dt must be > 0, got {dt}")
+    x = np.array(x0, dtype=float).reshape(NX)
+    U = np.asarray(u_seq, dtype=float).reshape(-1, NU)
+    n = U.shape[0]
+    if duration is None:
+        steps = [dt] * n
+    else:
+        if duration < 0 or duration > n * dt + 1e-12:
+            raise ConfigError(f"rollout duration {duration} s outside [0, {n * dt}] s")
+        full = math.floor(duration / dt + 1e-9)
+        rest = duration - full * dt
+        steps = [dt] * full + ([rest] if rest > 1e-12 else [])
+    X = np.empty((len(steps) + 1, NX))
+    X[0] = x
+    for k, h_step in enumerate(steps):
+        d, ped = float(U[k, 0]), float(U[k, 1])
+        m = max(1, math.ceil(h_step / max_step - 1e-9))
+        h = h_step / m
+        for _ in range(m):
+            kap = _kappa_at(kappa, k, float(x[StateIdx.S]))
+            k1 = _f_scalar(x, d, ped, kap, p)
+            k2 = _f_scalar(x + 0.5 * h * k1, d, ped, kap, p)
+            k3 = _f_scalar(x + 0.5 * h * k2, d, ped, kap, p)
+            k4 = _f_scalar(x + h * k3, d, ped, kap, p)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        X[k + 1] = x
+    return X
+
+
+def linearize_along(X: ArrayLike, U: ArrayLike, kappa_seq: ArrayLike, p: ControllerParams,
+                    dt: float) -> tuple[NDArray, NDArray, NDArray]:
+    """Vectorised :func:`discretize` at the points ``(X[k], U[k], κ_k)``, k < N.
+
+    ``X`` (≥ N, 7), ``U`` (N, 2), ``kappa_seq`` (N,) or scalar. Returns (N, 7, 7), (N, 7, 2),
+    (N, 7).
+    """
+    U = np.asarray(U, dtype=float).reshape(-1, NU)
+    n = U.shape[0]
+    X = np.asarray(X, dtype=float)[:n]
+    kap = np.broadcast_to(np.asarray(kappa_seq, dtype=float), (n,))
+    return discretize(X, U, kap, p, dt)
+
+
+def linearize_horizon(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerParams,
+                      dt: float, *, return_states: bool = False):
+    """LTV model along the nominal trajectory: rollout of :func:`f` from ``x0`` under ``u_seq``.
+
+    ``kappa`` as in :func:`rollout` (a callable ``κ(s)`` is evaluated at the rolled-out ``s_k``).
+    Returns ``(A, B, c)`` of shapes (N, 7, 7), (N, 7, 2), (N, 7) with
+    ``x_{k+1} ≈ A[k] x_k + B[k] u_k + c[k]``; with ``return_states`` also the rollout
+    ``X`` (N + 1, 7) as a fourth element.
+    """
+    U = np.asarray(u_seq, dtype=float).reshape(-1, NU)
+    X = rollout(x0, U, kappa, p, dt)
+    n = U.shape[0]
+    if callable(kappa):
+        kap = np.array([float(kappa(s)) for s in X[:n, StateIdx.S]])
+    else:
+        arr = np.asarray(kappa, dtype=float)
+        kap = np.full(n, float(arr)) if arr.ndim == 0 else arr[np.minimum(np.arange(n), arr.size - 1)]
+    A, B, c = linearize_along(X, U, kap, p, dt)
+    return (A, B, c, X) if return_states else (A, B, c)
+
+
+def state_from_plant(plant_state: ArrayLike, reference_track: Any,
+                     kappa: float | None = None) -> NDArray:
+    """Controller state (7,) from a plant state (PlantState layout) and a reference line.
+
+    ``reference_track`` provides ``to_frenet``, ``heading`` and ``curvature`` (a Track, e.g.
+    ``RacingLine.as_reference()``). ``e1, s`` from the Frenet projection of (X, Y);
+    ``e2 = wrap(ψ − ψ_ref(s))``; ``ė1 = v_x sin e2 + v_y cos e2`` (body-frame velocities);
+    ``ė2 = r − v_x κ`` (the model's road yaw rate, ``κ = κ_ref(s)`` unless given);
+    ``v_x`` and ``δ_a`` copied.
+    """
+    st = np.asarray(plant_state, dtype=float).reshape(-1)
+    X_, Y_, PSI, VX, VY, R, DELTA = range(7)  # PlantState layout (dartmpc.vehicle)
+    s_arr, e_arr = reference_track.to_frenet(st[[X_, Y_]].reshape(1, 2))
+    s = float(np.asarray(s_arr).reshape(-1)[0])
+    e1 = float(np.asarray(e_arr).reshape(-1)[0])
+    psi_ref = float(np.asarray(reference_track.heading(s)).reshape(-1)[0])
+    e2 = math.pi - (math.pi - (st[PSI] - psi_ref)) % (2.0 * math.pi)  # in (-pi, pi]
+    if kappa is None:
+        kappa = float(np.asarray(reference_track.curvature(s)).reshape(-1)[0])
+    vx, vy = st[VX], st[VY]
+    return np.array([e1, vx * math.sin(e2) + vy * math.cos(e2), e2, st[R] - vx * kappa, vx, s,
+                     st[DELTA]])

@@ -1,0 +1,228 @@
+"""Controller error-state model: Jacobians, discretisation, rollout, plant consistency."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from dartmpc.control.model import (
+    NU,
+    NX,
+    ControllerParams,
+    StateIdx,
+    _f_scalar,
+    discretize,
+    f,
+    jacobians,
+    linearize_horizon,
+    rollout,
+    state_from_plant,
+)
+from dartmpc.errors import ConfigError
+
+P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=195600.0,
+                     K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4, delta_rate_max=1.2,
+                     width=2.0, length=4.6)
+
+finite = {"allow_nan": False, "allow_infinity": False}
+states = st.tuples(
+    st.floats(-3, 3, **finite), st.floats(-3, 3, **finite), st.floats(-0.5, 0.5, **finite),
+    st.floats(-1, 1, **finite), st.floats(2, 80, **finite), st.floats(0, 5000, **finite),
+    st.floats(-0.4, 0.4, **finite))
+inputs = st.tuples(st.floats(-0.4, 0.4, **finite), st.floats(-1, 1, **finite))
+curv = st.floats(-0.05, 0.05, **finite)
+
+
+def fd_jacobians(x, u, kappa, h=1e-6):
+    A = np.empty((NX, NX))
+    B = np.empty((NX, NU))
+    for i in range(NX):
+        e = np.zeros(NX)
+        e[i] = h * max(1.0, abs(x[i]))
+        A[:, i] = (f(x + e, u, kappa, P) - f(x - e, u, kappa, P)) / (2 * e[i])
+    for i in range(NU):
+        e = np.zeros(NU)
+        e[i] = h
+        B[:, i] = (f(x, u + e, kappa, P) - f(x, u - e, kappa, P)) / (2 * h)
+    return A, B
+
+
+@settings(max_examples=150, deadline=None)
+@given(states, inputs, curv)
+def test_jacobians_match_central_differences(x, u, kappa):
+    x, u = np.array(x), np.array(u)
+    A, B = jacobians(x, u, kappa, P)
+    Afd, Bfd = fd_jacobians(x, u, kappa)
+    np.testing.assert_allclose(A, Afd, rtol=1e-6, atol=1e-6 * (1 + np.abs(Afd).max()))
+    np.testing.assert_allclose(B, Bfd, rtol=1e-6, atol=1e-9)
+
+
+@settings(max_examples=50, deadline=None)
+@given(states, inputs, curv)
+def test_scalar_fast_path_equals_vectorised_f(x, u, kappa):
+    x, u = np.array(x), np.array(u)
+    np.testing.assert_allclose(_f_scalar(x, u[0], u[1], kappa, P), f(x, u, kappa, P),
+                               rtol=1e-13, atol=1e-12)
+
+
+def test_f_broadcasts_and_has_the_documented_structure():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(5, NX))
+    X[:, StateIdx.VX] = 20.0
+    U = rng.normal(size=(5, NU)) * 0.1
+    out = f(X, U, 0.01, P)
+    assert out.shape == (5, NX)
+    for k in range(5):
+        np.testing.assert_allclose(out[k], f(X[k], U[k], 0.01, P))
+    # the δ_a term acts on the yaw row (the paper's printed matrix drops it)
+    A, _ = jacobians(X[0], U[0], 0.0, P)
+    assert A[StateIdx.DE2, StateIdx.DELTA] == pytest.approx(P.Cf * P.lf / P.Iz)
+    assert A[StateIdx.DE1, StateIdx.DELTA] == pytest.approx(P.Cf / P.m)
+    # ṡ includes 1/(1 − κ e1): on the inside of a left turn (e1 > 0, κ > 0) s advances faster
+    x = np.zeros(NX)
+    x[StateIdx.VX], x[StateIdx.E1] = 20.0, 2.0
+    assert f(x, np.zeros(2), 0.02, P)[StateIdx.S] == pytest.approx(20.0 / (1 - 0.04))
+
+
+def test_steady_state_cornering_on_the_reference_is_an_equilibrium_of_the_lateral_rows():
+    # at δ_a = δ_ss the lateral rows balance the road's yaw rate with a constant e2
+    v, kappa = 25.0, 0.01
+    x = np.zeros(NX)
+    x[StateIdx.VX] = v
+    A, _ = jacobians(x, np.zeros(2), kappa, P)
+    lat = [StateIdx.DE1, StateIdx.DE2]
+    M = A[np.ix_(lat, [StateIdx.E2, StateIdx.DELTA])]
+    rhs = -f(x, np.zeros(2), kappa, P)[lat]
+    e2, da = np.linalg.solve(M, rhs)
+    x[StateIdx.E2], x[StateIdx.DELTA] = e2, da
+    assert np.abs(f(x, np.array([da, 0.0]), kappa, P)[lat]).max() < 1e-9
+    L = P.lf + P.lr
+    assert da == pytest.approx(L * kappa, rel=0.15)  # near-neutral steer car: δ ≈ L κ
+
+
+def test_zoh_discretisation_matches_fine_integration_of_the_linearisation():
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        xb = np.array([0.3, 0.2, 0.02, -0.05, rng.uniform(5, 60), 100.0, 0.02])
+        ub = np.array([0.03, 0.2])
+        kappa, dt = rng.uniform(-0.02, 0.02), 0.05
+        A, B = jacobians(xb, ub, kappa, P)
+        r = f(xb, ub, kappa, P) - A @ xb - B @ ub
+        x0 = xb + rng.normal(size=NX) * 0.05
+        u = ub + rng.normal(size=NU) * 0.02
+        sol = solve_ivp(lambda t, x, A=A, B=B, u=u, r=r: A @ x + B @ u + r, (0, dt), x0, method="DOP853",
+                        rtol=1e-12, atol=1e-12)
+        Ad, Bd, cd = discretize(xb, ub, kappa, P, dt)
+        np.testing.assert_allclose(Ad @ x0 + Bd @ u + cd, sol.y[:, -1], rtol=1e-9, atol=1e-9)
+
+
+def test_linearised_step_predicts_the_nonlinear_model_to_second_order():
+    xb = np.array([0.2, 0.1, 0.01, 0.02, 30.0, 0.0, 0.01])
+    ub = np.array([0.015, 0.1])
+    Ad, Bd, cd = discretize(xb, ub, 0.005, P, 0.05)
+    exact = rollout(xb, ub[None], 0.005, P, 0.05, max_step=0.001)[-1]
+    # from the linearisation point itself only the drift within the step (v_x changes) remains
+    np.testing.assert_allclose(Ad @ xb + Bd @ ub + cd, exact, atol=5e-5)
+    for eps in (1e-2, 5e-3):
+        dx = eps * np.array([1, 1, 0.1, 0.1, 1, 0, 0.1])
+        err = np.abs(Ad @ (xb + dx) + Bd @ ub + cd
+                     - rollout(xb + dx, ub[None], 0.005, P, 0.05, max_step=0.001)[-1]).max()
+        assert err < 50 * eps**2
+
+
+def test_rollout_fractional_duration_and_shapes():
+    x0 = np.array([0.5, 0.0, 0.01, 0.0, 20.0, 0.0, 0.0])
+    U = np.tile([0.02, 0.1], (10, 1))
+    X = rollout(x0, U, 0.0, P, 0.05)
+    assert X.shape == (11, NX)
+    Xd = rollout(x0, U, 0.0, P, 0.05, duration=0.137)
+    assert Xd.shape == (4, NX)
+    np.testing.assert_allclose(Xd[:3], X[:3])
+    # the fractional end state equals a fine integration to 0.137 s
+    fine = rollout(x0, np.tile([0.02, 0.1], (137, 1)), 0.0, P, 0.001)
+    np.testing.assert_allclose(Xd[-1], fine[-1], atol=2e-6)  # RK4 at h = 0.01 s vs 0.001 s
+    with pytest.raises(ConfigError):
+        rollout(x0, U, 0.0, P, 0.05, duration=0.6)
+
+
+def test_rollout_with_curvature_function_and_linearize_horizon():
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, 20.0, 0.0, 0.0])
+    U = np.tile([0.0, 0.1], (20, 1))
+    kfn = lambda s: 0.01 * min(s / 20.0, 1.0)
+    X = rollout(x0, U, kfn, P, 0.05)
+    assert X[-1, StateIdx.E1] < -0.05  # the reference turns left, the straight car falls right
+    A, B, c, Xh = linearize_horizon(x0, U, kfn, P, 0.05, return_states=True)
+    assert A.shape == (20, NX, NX) and B.shape == (20, NX, NU) and c.shape == (20, NX)
+    np.testing.assert_allclose(Xh, X)
+    # with per-step curvature the LTV model reproduces the rollout up to linearisation error
+    kseq = np.linspace(0.0, 0.01, 20)
+    A, B, c, X = linearize_horizon(x0, U, kseq, P, 0.05, return_states=True)
+    pred = np.einsum("kij,kj->ki", A, X[:-1]) + np.einsum("kij,kj->ki", B, U) + c
+    np.testing.assert_allclose(pred, X[1:], atol=1e-4)
+
+
+def test_params_validation_and_identification_mapping():
+    d = {k: getattr(P, k) for k in P.__dataclass_fields__}
+    assert ControllerParams.from_identification(d) == P
+    assert ControllerParams.from_identification(d, K_p=5.0).K_p == 5.0
+    d.pop("Cf")
+    with pytest.raises(ConfigError, match="Cf"):
+        ControllerParams.from_identification(d)
+    with pytest.raises(ConfigError):
+        ControllerParams(**{**{k: getattr(P, k) for k in P.__dataclass_fields__}, "m": -1.0})
+
+
+class _Line:
+    """Straight reference along +x (the Frenet interface state_from_plant needs)."""
+
+    def to_frenet(self, xy):
+        return xy[:, 0], xy[:, 1]
+
+    def heading(self, s):
+        return np.zeros_like(np.asarray(s, dtype=float))
+
+    def curvature(self, s):
+        return np.zeros_like(np.asarray(s, dtype=float))
+
+
+def test_state_from_plant_on_a_straight_line():
+    # PlantState layout: X, Y, PSI, VX, VY, R, DELTA
+    ps = np.array([12.0, 0.7, 0.05, 20.0, 0.3, 0.02, 0.01])
+    x = state_from_plant(ps, _Line())
+    np.testing.assert_allclose(x, [0.7, 20 * math.sin(0.05) + 0.3 * math.cos(0.05), 0.05, 0.02,
+                                   20.0, 12.0, 0.01])
+    ps[2] = math.pi + 0.1  # heading error wraps into (-pi, pi]
+    assert state_from_plant(ps, _Line())[StateIdx.E2] == pytest.approx(-math.pi + 0.1)
+    assert state_from_plant(ps, _Line(), kappa=0.01)[StateIdx.DE2] == pytest.approx(0.02 - 0.2)
+
+
+def test_linear_model_predicts_the_plant_half_second_response():
+    """Small steering step at 20 m/s on a straight reference: e1, e2 after 0.5 s.
+
+    Tolerance: 5 mm in e1 and 0.5 mrad in e2 (response ~10 cm / ~10 mrad at 0.5 s: < 5 %).
+    """
+    pytest.importorskip("dartmpc.vehicle.plant")
+    from dartmpc.control.model import ControllerParams as CP
+    from dartmpc.vehicle import RACE_CAR, Plant, identify_all, initial_state
+
+    p = CP.from_identification(identify_all(RACE_CAR))
+    plant = Plant(RACE_CAR)
+    dt, steps, step = 0.05, 10, 0.01
+    ps = initial_state(v=20.0)
+    x0 = state_from_plant(ps, _Line())
+    u_ff = np.array([step, p.K_f * 20.0 / p.K_p])
+    for _ in range(steps):
+        ps = plant.advance(ps, (step, float(u_ff[1])), dt)
+    x_plant = state_from_plant(ps, _Line())
+    Ad, Bd, cd = discretize(x0, u_ff, 0.0, p, dt)
+    x = x0
+    for _ in range(steps):
+        x = Ad @ x + Bd @ u_ff + cd
+    assert abs(x_plant[StateIdx.E1]) > 0.05  # the step did something
+    assert x[StateIdx.E1] == pytest.approx(x_plant[StateIdx.E1], abs=5e-3)
+    assert x[StateIdx.E2] == pytest.approx(x_plant[StateIdx.E2], abs=5e-4)
