@@ -1,0 +1,123 @@
+"""Arc-length parameterised planar cubic splines on a uniform knot grid.
+
+A centre line given as points (m, world frame) is first interpolated with a cubic spline on the
+chord-length parameter (periodic for closed curves, not-a-knot for open ones). That spline is
+then resampled at equal *true* arc-length steps ``h`` (arc length by Gauss-Legendre quadrature)
+and interpolated again on the parameter ``s = k h``: the result is a C2 curve whose parameter is
+arc length (the deviation is measured by :func:`arc_length_error`) and whose segment index is
+``floor(s / h)``, so evaluation needs no search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicHermiteSpline, CubicSpline
+
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
+_GL_X = 0.5 * (_GL_X + 1.0)  # nodes on [0, 1]
+_GL_W = 0.5 * _GL_W
+
+
+@dataclass(frozen=True)
+class UniformCubic:
+    """Planar C2 cubic spline ``r(s)`` with knots at ``s = k h``, ``k = 0..n``.
+
+    ``coef`` has shape ``(4, n, 2)``: on segment ``k``, with ``u = s - k h`` in ``[0, h]``,
+    ``r = ((c0 u + c1) u + c2) u + c3``. Closed curves are periodic with period ``n h``.
+    """
+
+    coef: NDArray[np.float64]
+    h: float
+    closed: bool
+
+    @property
+    def n(self) -> int:
+        """Number of segments."""
+        return self.coef.shape[1]
+
+    @property
+    def length(self) -> float:
+        """Parameter range ``n h`` (m)."""
+        return self.n * self.h
+
+    def _locate(self, s: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        s = np.asarray(s, dtype=float)
+        if self.closed:
+            s = np.mod(s, self.length)
+        k = np.clip(np.floor(s / self.h).astype(np.intp), 0, self.n - 1)
+        return k, s - k * self.h
+
+    def eval(self, s: ArrayLike, order: int = 0) -> tuple[NDArray[np.float64], ...]:
+        """Return ``(r, r', ..., r^(order))`` at ``s``, each of shape ``s.shape + (2,)``.
+
+        Open curves extrapolate with their end polynomials outside ``[0, length]``.
+        """
+        k, u = self._locate(s)
+        u = u[..., None]
+        c0, c1, c2, c3 = self.coef[:, k]
+        out = [((c0 * u + c1) * u + c2) * u + c3]
+        if order >= 1:
+            out.append((3.0 * c0 * u + 2.0 * c1) * u + c2)
+        if order >= 2:
+            out.append(6.0 * c0 * u + 2.0 * c1)
+        return tuple(out)
+
+
+def _chord_spline(xy: NDArray[np.float64], closed: bool) -> CubicSpline:
+    pts = np.vstack([xy, xy[:1]]) if closed else xy
+    t = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    return CubicSpline(t, pts, bc_type="periodic" if closed else "not-a-knot")
+
+
+def _cumulative_arc(spl: CubicSpline, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Arc length from ``t[0]`` to every ``t`` (5-point Gauss-Legendre per interval)."""
+    dt = np.diff(t)
+    nodes = t[:-1, None] + dt[:, None] * _GL_X[None, :]
+    speed = np.linalg.norm(spl(nodes, 1), axis=-1)
+    return np.concatenate([[0.0], np.cumsum(dt * (speed @ _GL_W))])
+
+
+def _dense_grid(knots: NDArray[np.float64], step: float) -> NDArray[np.float64]:
+    """Refine a knot vector so that no interval exceeds ``step``; keeps every knot."""
+    m = np.maximum(1, np.ceil(np.diff(knots) / step).astype(np.intp))
+    seg = np.repeat(np.arange(len(m)), m)
+    frac = (np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m)) / np.repeat(m, m)
+    return np.append(knots[seg] + frac * np.diff(knots)[seg], knots[-1])
+
+
+def fit_arc_length_spline(xy: NDArray[np.float64], closed: bool, h_target: float = 1.0,
+                          min_segments: int = 64
+                          ) -> tuple[UniformCubic, NDArray[np.float64]]:
+    """Interpolate points ``xy`` (n, 2) by an arc-length parameterised spline.
+
+    ``h_target`` is the wanted knot spacing (m); at least ``min_segments`` segments are used.
+    Returns the spline and the arc-length position ``s`` (m) of every input point on it.
+    Closed: ``xy`` must not repeat its first point at the end.
+    """
+    spl0 = _chord_spline(xy, closed)
+    grid = _dense_grid(spl0.x, 0.25 * h_target)
+    arc = _cumulative_arc(spl0, grid)
+    speed = np.linalg.norm(spl0(grid, 1), axis=-1)
+    t_of_s = CubicHermiteSpline(arc, grid, 1.0 / speed)
+    total = float(arc[-1])
+    n = max(min_segments, int(np.ceil(total / h_target)))
+    h = total / n
+    s_k = h * np.arange(n + 1)
+    pts = spl0(t_of_s(s_k))
+    if closed:
+        pts[-1] = pts[0]
+    new = CubicSpline(s_k, pts, bc_type="periodic" if closed else "not-a-knot")
+    s_pts = arc[np.searchsorted(grid, spl0.x[: len(xy)])]
+    return UniformCubic(np.ascontiguousarray(new.c), h, closed), s_pts
+
+
+def arc_length_error(curve: UniformCubic) -> float:
+    """Max over knots of |true arc length from 0 - parameter s| / total length."""
+    k = np.arange(curve.n)
+    nodes = (k[:, None] + _GL_X[None, :]) * curve.h
+    speed = np.linalg.norm(curve.eval(nodes, 1)[1], axis=-1)
+    arc = np.concatenate([[0.0], np.cumsum(curve.h * (speed @ _GL_W))])
+    return float(np.max(np.abs(arc - curve.h * np.arange(curve.n + 1))) / curve.length)

@@ -1,0 +1,289 @@
+"""The :class:`Track`: a smooth centre line parameterised by arc length, with widths.
+
+Frames and units: world frame x east, y north (m); ``s`` is arc length along the centre line
+(m, in ``[0, length)`` on closed tracks, ``[0, length]`` on open ones); ``e`` is the lateral
+offset, positive to the left (m); heading ``psi`` counter-clockwise from +x (rad, in (-pi, pi]);
+curvature ``kappa`` positive when the line turns left (1/m).
+
+The centre line is a C2 cubic spline (periodic on circuits) whose parameter is arc length to
+~1e-8 relative (see :mod:`dartmpc.track.spline`). Widths are interpolated linearly in ``s``
+between the data points (periodically on circuits), so they stay positive; a uniform bin
+table finds a point's data interval in O(1).
+
+Cartesian -> Frenet: the nearest of a dense sampling of the centre line (k-d tree) seeds a
+vectorised Newton iteration on the spline for the exact foot point (tangential residual < 1e-9
+m). A point that lies outside the track with respect to that foot (|e| beyond the width) gets a
+second chance: every local distance minimum among its 48 nearest samples is refined and the
+nearest foot at which the point is *inside* the track wins (the right branch at hairpins and
+where distant parts of a circuit run side by side); if there is none the nearest foot is kept.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from dartmpc.track.spline import UniformCubic, fit_arc_length_spline
+from dartmpc.track.validate import TrackWarning, boundary_crossings, validate_centerline
+
+_NEWTON_TOL = 1e-9   # m, step size at which the foot point counts as converged
+_NEWTON_MAX = 20
+_BRANCH_K = 48       # samples searched for another branch when the nearest foot is off track
+
+
+class Track:
+    """A closed circuit or open road: centre line, widths and Frenet transforms. Immutable."""
+
+    name: str
+    closed: bool
+    length: float
+    source: str
+
+    def __init__(self, name: str, curve: UniformCubic, s_data: NDArray[np.float64],
+                 w_right: NDArray[np.float64], w_left: NDArray[np.float64], source: str):
+        """Use :meth:`from_centerline` (or :func:`dartmpc.track.load_track`) instead."""
+        d = self.__dict__
+        d["name"], d["closed"], d["source"] = name, curve.closed, source
+        d["length"] = curve.length
+        d["_curve"] = curve
+        if curve.closed:
+            s_data = np.append(s_data, curve.length)
+            w_right, w_left = np.append(w_right, w_right[0]), np.append(w_left, w_left[0])
+        d["_s_w"], d["_w_r"], d["_w_l"] = s_data, w_right, w_left
+        # bin table for width look-up: bin b starts in data interval _w_bins[b]
+        n_bins = int(min(max(curve.length / np.diff(s_data).min(), 1.0), 1e6))
+        bin_s = np.arange(n_bins) * (curve.length / n_bins)
+        d["_w_bins"] = np.clip(np.searchsorted(s_data, bin_s, side="right") - 1, 0,
+                               len(s_data) - 2)
+        n = max(int(np.ceil(curve.length / curve.h)), 8)
+        s_samp = (np.arange(n) * (curve.length / n) if curve.closed
+                  else np.linspace(0.0, curve.length, n + 1))
+        d["_s_samp"] = s_samp
+        d["_tree"] = cKDTree(self.position(s_samp))
+        for arr in (s_data, w_right, w_left, s_samp, curve.coef, self._w_bins):
+            arr.setflags(write=False)
+
+    def __setattr__(self, key, value):
+        raise AttributeError(f"Track is immutable (cannot set {key!r})")
+
+    def __repr__(self) -> str:
+        kind = "closed" if self.closed else "open"
+        return f"Track({self.name!r}, {kind}, length={self.length:.1f} m, source={self.source!r})"
+
+    @classmethod
+    def from_centerline(cls, name: str, xy: ArrayLike, w_right: ArrayLike, w_left: ArrayLike,
+                        *, closed: bool, source: str = "") -> Track:
+        """Build a track from centre-line points ``xy`` (n, 2) and widths (scalar or (n,)), m.
+
+        Raises :class:`~dartmpc.errors.TrackError` on invalid data and warns
+        (:class:`~dartmpc.track.validate.TrackWarning`) when the boundaries self-intersect.
+        A closed track may repeat its first point at the end.
+        """
+        xy, w_r, w_l = validate_centerline(xy, w_right, w_left, closed=closed,
+                                           where=source or name)
+        curve, s_data = fit_arc_length_spline(xy, closed)
+        track = cls(name, curve, s_data, w_r, w_l, source)
+        problem = track.boundary_problems()
+        if problem:
+            warnings.warn(f"track {name!r}: {problem}", TrackWarning, stacklevel=2)
+        return track
+
+    # --- geometry along s ---------------------------------------------------------------------
+    def wrap(self, s: ArrayLike) -> NDArray[np.float64]:
+        """``s mod length`` on closed tracks, ``s`` clipped to ``[0, length]`` on open ones (m)."""
+        s = np.asarray(s, dtype=float)
+        if not self.closed:
+            return np.clip(s, 0.0, self.length)
+        r = np.mod(s, self.length)
+        return np.where(r >= self.length, 0.0, r)     # mod of a tiny negative rounds to L
+
+    def position(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Centre-line point(s) at ``s``, shape ``s.shape + (2,)`` (m)."""
+        return self._curve.eval(s)[0]
+
+    def heading(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Centre-line heading psi_ref(s) (rad, in (-pi, pi])."""
+        d = self._curve.eval(s, 1)[1]
+        return np.arctan2(d[..., 1], d[..., 0])
+
+    def curvature(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Signed curvature kappa(s) (1/m, > 0 turning left)."""
+        _, d1, d2 = self._curve.eval(s, 2)
+        cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+        return cross / np.linalg.norm(d1, axis=-1) ** 3
+
+    def _width_at(self, s: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """Data interval index and fraction of ``s`` (a uniform bin table, then exact steps)."""
+        s = self.wrap(s)
+        s_w, bins = self._s_w, self._w_bins
+        i = bins[np.minimum((s * (len(bins) / self.length)).astype(np.intp), len(bins) - 1)]
+        last = len(s_w) - 2
+        while True:
+            adv = (i < last) & (s_w[np.minimum(i + 1, last + 1)] <= s)
+            if not adv.any():
+                break
+            i = i + adv
+        return i, (s - s_w[i]) / (s_w[i + 1] - s_w[i])
+
+    def width_left(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Distance from the centre line to the left boundary at ``s`` (m, > 0)."""
+        i, f = self._width_at(s)
+        return self._w_l[i] + f * (self._w_l[i + 1] - self._w_l[i])
+
+    def width_right(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Distance from the centre line to the right boundary at ``s`` (m, > 0)."""
+        i, f = self._width_at(s)
+        return self._w_r[i] + f * (self._w_r[i + 1] - self._w_r[i])
+
+    def boundaries(self, ds: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Left and right boundary polylines (m, 2), sampled every ~``ds`` m of centre line.
+
+        Closed tracks: the first point is not repeated at the end.
+        """
+        s = self._boundary_s(ds)
+        return self.to_cartesian(s, self.width_left(s)), self.to_cartesian(s, -self.width_right(s))
+
+    def _boundary_s(self, ds: float) -> NDArray[np.float64]:
+        n = max(int(np.ceil(self.length / ds)), 4)
+        return (np.linspace(0.0, self.length, n, endpoint=False) if self.closed
+                else np.linspace(0.0, self.length, n + 1))
+
+    # --- Frenet transforms --------------------------------------------------------------------
+    def to_cartesian(self, s: ArrayLike, e: ArrayLike) -> NDArray[np.float64]:
+        """World point(s) at arc length ``s`` and left offset ``e`` (m); shape ``(..., 2)``."""
+        s, e = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(e, dtype=float))
+        r, d = self._curve.eval(s, 1)
+        t = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        return r + e[..., None] * np.stack([-t[..., 1], t[..., 0]], axis=-1)
+
+    def _newton(self, p: NDArray[np.float64], s: NDArray[np.float64]
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Refine foot points ``s`` of points ``p`` (m, 2); return ``(s, e, distance)``.
+
+        A point's ``e`` and distance are taken at its last iterate (step < 1e-9 m).
+        """
+        h = self._curve.h
+        e, dist = np.empty(len(s)), np.empty(len(s))
+        active = np.arange(len(s))
+        for it in range(_NEWTON_MAX + 1):
+            r, d1, d2 = self._curve.eval(s[active], 2)
+            diff = p[active] - r
+            g = np.einsum("ij,ij->i", diff, d1)
+            sp2 = np.einsum("ij,ij->i", d1, d1)
+            hess = sp2 - np.einsum("ij,ij->i", diff, d2)
+            hess = np.where(hess > 0.1 * sp2, hess, sp2)
+            step = np.clip(g / hess, -h, h)
+            new = self.wrap(s[active] + step)
+            if not self.closed:           # a foot clipped at an end stops there
+                step = new - s[active]
+            done = (np.abs(step) <= _NEWTON_TOL) | (it == _NEWTON_MAX)
+            idx = active[done]
+            e[idx] = (d1[done, 0] * diff[done, 1] - d1[done, 1] * diff[done, 0]) / np.sqrt(sp2[done])
+            dist[idx] = np.hypot(diff[done, 0], diff[done, 1])
+            s[active[~done]] = new[~done]
+            active = active[~done]
+            if active.size == 0:
+                break
+        return s, e, dist
+
+    def _inside(self, s: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.bool_]:
+        i, f = self._width_at(s)
+        w_l = self._w_l[i] + f * (self._w_l[i + 1] - self._w_l[i])
+        w_r = self._w_r[i] + f * (self._w_r[i + 1] - self._w_r[i])
+        return (e <= w_l + 1e-9) & (e >= -w_r - 1e-9)
+
+    def to_frenet(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Frenet coordinates ``(s, e)`` (m) of world points ``xy`` (..., 2), vectorised.
+
+        ``s`` is the foot point (wrapped), ``e`` the signed left offset. On open tracks points
+        beyond an end get the end as foot point and ``e`` relative to the end's tangent.
+        """
+        p = np.asarray(xy, dtype=float)
+        shape = p.shape[:-1]
+        p = p.reshape(-1, 2)
+        _, i = self._tree.query(p)
+        s, e, _ = self._newton(p, self._s_samp[i].copy())
+        off = np.flatnonzero(~self._inside(s, e))
+        if off.size:
+            s[off], e[off] = self._other_branch(p[off], s[off], e[off])
+        return s.reshape(shape), e.reshape(shape)
+
+    def _other_branch(self, p: NDArray[np.float64], s: NDArray[np.float64],
+                      e: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Best foot among local distance minima of the nearest samples (see module doc)."""
+        m, n = len(p), len(self._s_samp)
+        k = min(_BRANCH_K, n)
+        dist, idx = self._tree.query(p, k=k)
+        dist, idx = dist.reshape(m, k), idx.reshape(m, k)
+        pts = self._tree.data
+        if self.closed:
+            prev, nxt = (idx - 1) % n, (idx + 1) % n
+        else:
+            prev, nxt = np.maximum(idx - 1, 0), np.minimum(idx + 1, n - 1)
+        d_prev = np.linalg.norm(pts[prev] - p[:, None, :], axis=-1)
+        d_next = np.linalg.norm(pts[nxt] - p[:, None, :], axis=-1)
+        seed = (dist <= d_prev) & (dist <= d_next)
+        seed[:, 0] = False          # the nearest sample was refined already
+        rows, cols = np.nonzero(seed)
+        if rows.size == 0:
+            return s, e
+        cs, ce, cd = self._newton(p[rows], self._s_samp[idx[rows, cols]].copy())
+        score = np.where(self._inside(cs, ce), cd, np.inf)
+        order = np.lexsort((score, rows))
+        first = order[np.unique(rows[order], return_index=True)[1]]
+        first = first[np.isfinite(score[first])]
+        s, e = s.copy(), e.copy()
+        s[rows[first]], e[rows[first]] = cs[first], ce[first]
+        return s, e
+
+    # --- checks -------------------------------------------------------------------------------
+    def boundary_problems(self, ds: float = 0.5) -> str:
+        """Describe where the boundaries self-intersect ('' when they do not).
+
+        Local folds: the inner width reaches the corner radius (``kappa * w >= 1``) or the
+        boundary polylines cross near one place; distant overlaps: boundaries of parts of the
+        track far apart along ``s`` cross (overlapping layout or a figure-eight bridge).
+        """
+        s = self._boundary_s(ds)
+        k, wl, wr = self.curvature(s), self.width_left(s), self.width_right(s)
+        ratio = np.maximum(k * wl, -k * wr)      # inner width / corner radius
+        fold = ratio >= 1.0
+        local, distant = [float(x) for x in s[fold]], []
+        left, right = self.to_cartesian(s, wl), self.to_cartesian(s, -wr)
+        span = 4.0 * float(max(wl.max(), wr.max()))
+        for a, b in boundary_crossings(s, left, right, self.closed):
+            gap = abs(a - b)
+            if self.closed:
+                gap = min(gap, self.length - gap)
+            (local.append(a) if gap < span else distant.append((min(a, b), max(a, b))))
+        parts = []
+        if local:
+            worst = f"up to {ratio.max():.2f}x" if fold.any() else "near"
+            parts.append(f"boundary folds over itself (inner width {worst} the corner radius) "
+                         "near s = " + _fmt_places(local))
+        if distant:
+            parts.append("boundaries of distant parts cross near s = "
+                         + _fmt_places([a for a, _ in distant], [b for _, b in distant]))
+        return "; ".join(parts)
+
+
+def _fmt_places(s: list[float], other: list[float] | None = None, limit: int = 6) -> str:
+    """Cluster positions within 25 m and format them as '120 m, 980 m (+2 more)'."""
+    order = np.argsort(s)
+    groups: list[list[int]] = []
+    for i in order:
+        if groups and s[i] - s[groups[-1][-1]] < 25.0:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    texts = []
+    for g in groups[:limit]:
+        txt = f"{s[g[0]]:.0f} m"
+        if other is not None:
+            txt += f" / {other[g[0]]:.0f} m"
+        texts.append(txt)
+    more = f" (+{len(groups) - limit} more)" if len(groups) > limit else ""
+    return ", ".join(texts) + more
