@@ -1,0 +1,226 @@
+"""Frenet planner: polynomials, obstacle avoidance and return, lane keeping, braking fallback."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dartmpc.errors import ConfigError
+from dartmpc.planning.frenet import (
+    FrenetPlanner,
+    FrenetPlannerParams,
+    FrenetState,
+    UniformLane,
+    _eval_held,
+    _quartic,
+    _quintic,
+)
+from dartmpc.planning.prediction import signed_gap
+
+
+@dataclass(frozen=True)
+class Opp:  # same fields as dartmpc.control.base.OpponentObs
+    s: float
+    e: float
+    vs: float = 0.0
+    ve: float = 0.0
+    length: float = 4.6
+    width: float = 2.0
+
+
+LANE = UniformLane(left=5.0, right=5.0)
+PARAMS = FrenetPlannerParams()
+
+
+def overlaps(plan, opps, params=PARAMS, L=None):
+    """Raw footprint boxes (no margins) of the plan and constant-velocity opponents overlap."""
+    for o in opps:
+        s_o = o.s + o.vs * plan.t
+        e_o = o.e + o.ve * plan.t
+        ds = np.abs(signed_gap(plan.s, s_o, L))
+        de = np.abs(plan.d - e_o)
+        if np.any((ds < 0.5 * (params.ego_length + o.length))
+                  & (de < 0.5 * (params.ego_width + o.width))):
+            return True
+    return False
+
+
+def in_lane(plan, lane=LANE, params=PARAMS):
+    half = 0.5 * params.ego_width
+    return bool(np.all(plan.d[1:] + half <= lane.left + 1e-9)
+                and np.all(plan.d[1:] - half >= -lane.right - 1e-9))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    d0=st.floats(-3, 3), v0=st.floats(-2, 2), a0=st.floats(-2, 2), dT=st.floats(-3, 3),
+    T=st.floats(0.5, 5.0),
+)
+def test_quintic_meets_boundary_conditions(d0, v0, a0, dT, T):
+    c = _quintic(d0, v0, a0, np.array([dT]), np.array([T]))
+    t = np.array([0.0, T * (1 - 1e-12), T + 1.0])
+    p, v, a, _ = _eval_held(c, np.array([T]), t)
+    np.testing.assert_allclose([p[0, 0], v[0, 0], a[0, 0]], [d0, v0, a0], atol=1e-9)
+    np.testing.assert_allclose([p[0, 1], v[0, 1], a[0, 1]], [dT, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose([p[0, 2], v[0, 2], a[0, 2]], [dT, 0.0, 0.0], atol=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(v0=st.floats(0, 40), a0=st.floats(-5, 5), vT=st.floats(0, 40), T=st.floats(0.5, 5.0))
+def test_quartic_meets_boundary_conditions(v0, a0, vT, T):
+    c = _quartic(3.0, v0, a0, np.array([vT]), np.array([T]))
+    t = np.array([0.0, T * (1 - 1e-12), T + 2.0])
+    p, v, a, _ = _eval_held(c, np.array([T]), t)
+    np.testing.assert_allclose([p[0, 0], v[0, 0], a[0, 0]], [3.0, v0, a0], atol=1e-9)
+    np.testing.assert_allclose([v[0, 1], a[0, 1]], [vT, 0.0], atol=1e-6)
+    np.testing.assert_allclose(p[0, 2], p[0, 1] + 2.0 * vT, rtol=1e-9, atol=1e-6)
+
+
+def test_free_lane_follows_reference_line_and_speed():
+    plan = FrenetPlanner(LANE, 20.0).plan(FrenetState(s=0.0, s_d=15.0, d=1.0))
+    assert not plan.no_free_candidate and plan.reason == "ok"
+    assert abs(plan.d[-1]) < 1e-9 and plan.target_offset == 0.0
+    assert plan.s_d[-1] == pytest.approx(20.0) and in_lane(plan)
+    assert plan.n_candidates >= 200
+
+
+def step_along(plan, t):
+    """Perfect tracking: the Frenet state of the plan at time t (a grid point)."""
+    k = round(t / (plan.t[1] - plan.t[0]))
+    return FrenetState(plan.s[k], plan.s_d[k], plan.s_dd[k], plan.d[k], plan.d_d[k], plan.d_dd[k])
+
+
+def test_avoids_static_obstacle_then_returns_to_reference():
+    planner = FrenetPlanner(LANE, 20.0)
+    obstacle = [Opp(s=60.0, e=0.0)]
+    state = FrenetState(s=0.0, s_d=20.0)
+    ds, passed_at = [], None
+    for cycle in range(40):  # 8 s of closed loop, replanning every 0.2 s
+        plan = planner.plan(state, obstacle)
+        assert not plan.no_free_candidate
+        assert not overlaps(plan, obstacle) and in_lane(plan)
+        state = step_along(plan, 0.2)
+        ds.append(state.d)
+        if passed_at is None and state.s > 60.0 + 4.6 + 1.0:
+            passed_at = cycle
+    assert max(abs(d) for d in ds) > 2.0  # it went around
+    assert passed_at is not None
+    assert abs(ds[-1]) < 0.2  # and came back to the reference line
+
+
+def test_blocked_lane_far_ahead_stays_behind():
+    planner = FrenetPlanner(LANE, 20.0)
+    wall = [Opp(s=80.0, e=e, width=3.4) for e in (-3.3, 0.0, 3.3)]
+    plan = planner.plan(FrenetState(s=0.0, s_d=20.0), wall)
+    assert not plan.no_free_candidate
+    assert np.all(plan.s + 0.5 * PARAMS.ego_length < 80.0 - 2.3)
+    assert plan.s_d[-1] < 20.0 and not overlaps(plan, wall)
+
+
+def test_blocked_lane_close_ahead_brakes_and_flags():
+    planner = FrenetPlanner(LANE, 20.0)
+    wall = [Opp(s=25.0, e=e, width=3.4) for e in (-3.3, 0.0, 3.3)]
+    plan = planner.plan(FrenetState(s=0.0, s_d=20.0, d=0.5), wall)
+    assert plan.no_free_candidate and plan.reason == "collision" and plan.n_free == 0
+    np.testing.assert_allclose(np.diff(plan.s_d)[:5], -PARAMS.brake_decel * PARAMS.dt)
+    assert plan.s_d[-1] == 0.0 and np.all(np.diff(plan.s) >= -1e-12)
+    assert plan.d[-1] == pytest.approx(0.5)  # holds its offset, inside the lane
+
+
+def test_infeasible_curve_is_flagged_infeasible():
+    planner = FrenetPlanner(UniformLane(5.0, 5.0, kappa=0.1), 40.0)
+    plan = planner.plan(FrenetState(s=0.0, s_d=40.0))  # 160 m/s² lateral
+    assert plan.no_free_candidate and plan.reason == "infeasible" and plan.n_feasible == 0
+
+
+def test_same_inputs_same_output():
+    planner = FrenetPlanner(LANE, 20.0)
+    opps = [Opp(40.0, 0.5, 10.0, 0.0), Opp(70.0, -3.0, 15.0, 0.2)]
+    a = planner.plan(FrenetState(0.0, 20.0, 0.0, 0.2, 0.1), opps)
+    b = FrenetPlanner(LANE, 20.0).plan(FrenetState(0.0, 20.0, 0.0, 0.2, 0.1), opps)
+    for f in ("s", "d", "s_d", "d_d"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    assert a.cost == b.cost
+
+
+def test_moving_opponent_is_overtaken_without_overlap():
+    planner = FrenetPlanner(LANE, 25.0)
+    opp = [Opp(s=25.0, e=0.0, vs=12.0)]
+    plan = planner.plan(FrenetState(s=0.0, s_d=25.0), opp)
+    assert not plan.no_free_candidate and not overlaps(plan, opp)
+
+
+def test_wraps_around_closed_track():
+    L = 500.0
+    planner = FrenetPlanner(LANE, 20.0, track_length=L)
+    opp = [Opp(s=10.0, e=0.0)]  # just past the start line, 40 m ahead of the ego
+    plan = planner.plan(FrenetState(s=470.0, s_d=20.0), opp)
+    assert not plan.no_free_candidate and not overlaps(plan, opp, L=L)
+    assert np.max(np.abs(plan.d)) > 2.0  # it had to swerve: the obstacle was seen across s = 0
+    # the reference functions accept wrapped s
+    k = 20
+    assert plan.s[k] > L
+    assert plan.e1_ref(plan.s[k] - L) == pytest.approx(plan.d[k])
+    assert plan.v_ref(plan.s[k] - L) == pytest.approx(plan.s_d[k])
+
+
+def test_offsets_respect_lane_and_narrow_lanes():
+    narrow = UniformLane(left=1.2, right=1.2)
+    plan = FrenetPlanner(narrow, 15.0).plan(FrenetState(s=0.0, s_d=15.0))
+    assert not plan.no_free_candidate and in_lane(plan, narrow)
+
+
+def test_rejects_bad_input():
+    with pytest.raises(ConfigError):
+        FrenetPlannerParams(dt=0.0)
+    with pytest.raises(ConfigError):
+        FrenetPlanner(LANE, 10.0).plan(FrenetState(s=float("nan"), s_d=1.0))
+    with pytest.raises(ConfigError):
+        replace(PARAMS, lat_durations=())
+
+
+@st.composite
+def traffic(draw):
+    n = draw(st.integers(0, 3))
+    return [Opp(s=draw(st.floats(15.0, 90.0)), e=draw(st.floats(-3.5, 3.5)),
+                vs=draw(st.floats(0.0, 20.0)), ve=draw(st.floats(-0.3, 0.3)))
+            for _ in range(n)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(opps=traffic(), d0=st.floats(-2.0, 2.0), v0=st.floats(5.0, 25.0))
+def test_chosen_plan_is_free_and_in_lane_or_flagged(opps, d0, v0):
+    planner = FrenetPlanner(LANE, 20.0)
+    plan = planner.plan(FrenetState(s=0.0, s_d=v0, d=d0), opps)
+    if plan.no_free_candidate:
+        assert plan.n_free == 0 and plan.s_d[-1] < v0
+    else:
+        assert not overlaps(plan, opps) and in_lane(plan)
+        assert np.all(np.abs(plan.s_dd) <= PARAMS.a_lon_max + 1e-9)
+
+
+def test_custom_predictor_is_used():
+    class Frozen:  # opponents predicted to stay where they are
+        name = "frozen"
+
+        def predict(self, opponents, t_grid, *, track_length=None):
+            from dartmpc.planning.prediction import predict_constant_velocity
+
+            still = [Opp(o.s, o.e, 0.0, 0.0, o.length, o.width) for o in opponents]
+            return predict_constant_velocity(still, t_grid, track_length=track_length)
+
+    opp = [Opp(s=40.0, e=0.0, vs=20.0)]  # moving away at the ego's speed: no conflict
+    assert FrenetPlanner(LANE, 20.0).plan(FrenetState(0.0, 20.0), opp).target_offset == 0.0
+    frozen = FrenetPlanner(LANE, 20.0, predictor=Frozen()).plan(FrenetState(0.0, 20.0), opp)
+    assert abs(frozen.target_offset) > 2.0  # now it is an obstacle to go around
+
+
+def test_plan_resamples_on_another_time_grid():
+    plan = FrenetPlanner(LANE, 20.0).plan(FrenetState(0.0, 20.0, d=1.0))
+    s, d, v = plan.at([0.0, 0.05, 10.0])
+    assert s[0] == 0.0 and d[0] == 1.0 and v[-1] == pytest.approx(plan.s_d[-1])
+    assert plan.s[0] < s[1] < plan.s[1]
