@@ -1,0 +1,173 @@
+"""Velocity profile along a path under a velocity-dependent ggv diagram.
+
+Forward pass (acceleration) and backward pass (braking) on a curvature profile, the standard
+quasi-steady-state lap-time scheme (Heilmeier et al. 2020, velocity profile of the
+minimum-curvature pipeline):
+
+* lateral limit ``ay_max(v) = mu (g + c_down v^2 / m)`` (optional aerodynamic downforce);
+* tyre longitudinal force from the friction ellipse,
+  ``F_tyre = mu m g_eff sqrt(1 - (ay / ay_max)^2)``;
+* drive force ``min(F_tyre, F_drive_max, P_max / v)``, brake force ``min(F_tyre, F_brake_max)``;
+* drag ``c_drag v^2`` and rolling resistance ``c_roll`` oppose the motion in both passes;
+* speed cap ``v_max``.
+
+Units: SI (m, s, m/s, m/s^2, N, W, kg); curvature in 1/m, sign ignored.
+Closed paths are solved exactly periodic: the passes start at the point of the lowest
+cornering-speed limit, whose speed is that limit on the periodic solution, so the profile's start
+and end speeds agree without iterating laps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dartmpc.errors import ConfigError
+
+G = 9.81  # gravitational acceleration, m/s^2
+
+
+@dataclass(frozen=True)
+class AccelLimits:
+    """ggv limits of a vehicle (SI units). Defaults: the race car (RACE_CAR)."""
+
+    m: float = 1300.0  # mass, kg
+    mu: float = 1.4  # tyre-road friction coefficient
+    F_drive_max: float = 1.0 * 1300.0 * G  # maximum drive force at the wheels, N
+    P_max: float = 450e3  # maximum drive power, W
+    F_brake_max: float = 1.4 * 1300.0 * G  # maximum brake force, N
+    c_drag: float = 0.54  # aerodynamic drag, N/(m/s)^2
+    c_roll: float = 0.0  # rolling resistance, N
+    c_down: float = 0.0  # aerodynamic downforce, N/(m/s)^2
+    v_max: float = 80.0  # speed cap, m/s
+
+    def __post_init__(self) -> None:
+        for name in ("m", "mu", "F_drive_max", "P_max", "F_brake_max", "v_max"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"AccelLimits.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("c_drag", "c_roll", "c_down"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"AccelLimits.{name} must be >= 0, got {getattr(self, name)}")
+
+    @classmethod
+    def from_vehicle(cls, params: Any, **overrides: float) -> AccelLimits:
+        """Limits from a ``dartmpc.vehicle.VehicleParams`` (fields m, mu, F_drive_max, P_max,
+        F_brake_max, c_drag, c_roll, v_max; ``c_down`` if present); ``overrides`` win."""
+        fields = {
+            name: float(getattr(params, name))
+            for name in cls.__dataclass_fields__
+            if hasattr(params, name)
+        }
+        fields.update(overrides)
+        return cls(**fields)
+
+    def ay_max(self, v: ArrayLike) -> NDArray[np.float64]:
+        """Maximum lateral acceleration at speed ``v`` (m/s^2)."""
+        v = np.asarray(v, dtype=float)
+        return self.mu * (G + self.c_down * v**2 / self.m)
+
+    def _tyre_force(self, v: NDArray[np.float64], kappa: NDArray[np.float64]) -> NDArray:
+        ay_max = self.ay_max(v)
+        ratio = np.minimum(v**2 * np.abs(kappa) / ay_max, 1.0)
+        return self.m * ay_max * np.sqrt(1.0 - ratio**2)
+
+    def ax_max(self, v: ArrayLike, kappa: ArrayLike = 0.0) -> NDArray[np.float64]:
+        """Largest forward acceleration at speed ``v`` on curvature ``kappa`` (m/s^2)."""
+        v = np.asarray(v, dtype=float)
+        kappa = np.asarray(kappa, dtype=float)
+        drive = np.minimum(self.F_drive_max, self.P_max / np.maximum(v, 1e-3))
+        force = np.minimum(self._tyre_force(v, kappa), drive)
+        return (force - self.c_drag * v**2 - self.c_roll) / self.m
+
+    def ax_min(self, v: ArrayLike, kappa: ArrayLike = 0.0) -> NDArray[np.float64]:
+        """Strongest deceleration at speed ``v`` on curvature ``kappa`` (m/s^2, negative)."""
+        v = np.asarray(v, dtype=float)
+        kappa = np.asarray(kappa, dtype=float)
+        force = np.minimum(self._tyre_force(v, kappa), self.F_brake_max)
+        return -(force + self.c_drag * v**2 + self.c_roll) / self.m
+
+    def corner_speed(self, kappa: ArrayLike) -> NDArray[np.float64]:
+        """Steady-state cornering speed limit ``v^2 |kappa| = ay_max(v)``, capped at v_max."""
+        k = np.abs(np.asarray(kappa, dtype=float))
+        denom = k - self.mu * self.c_down / self.m
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = np.where(denom > 0, np.sqrt(self.mu * G / np.where(denom > 0, denom, 1.0)), np.inf)
+        return np.minimum(v, self.v_max)
+
+
+@dataclass(frozen=True, eq=False)
+class VelocityProfile:
+    """Speed and acceleration at the path samples, and the time to drive the path."""
+
+    vx: NDArray[np.float64]  # m/s at each sample
+    ax: NDArray[np.float64]  # m/s^2 at each sample (forward difference towards the next sample)
+    lap_time: float  # s, whole path (closed: one lap back to the first sample)
+
+
+def _passes(
+    ds: NDArray, kappa: NDArray, v_lim: NDArray, lim: AccelLimits, v0: float, v_end: float
+) -> NDArray:
+    """Forward then backward pass over ``len(kappa)`` samples with ``ds[i]`` from i to i+1."""
+    n = len(kappa)
+    v = v_lim.copy()
+    v[0] = min(v[0], v0)
+    for i in range(n - 1):
+        a = float(lim.ax_max(v[i], kappa[i]))
+        v[i + 1] = min(v[i + 1], np.sqrt(max(v[i] ** 2 + 2.0 * a * ds[i], 0.0)))
+    v[-1] = min(v[-1], v_end)
+    for i in range(n - 2, -1, -1):
+        d = -float(lim.ax_min(v[i + 1], kappa[i + 1]))
+        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2.0 * d * ds[i]))
+    return v
+
+
+def velocity_profile(
+    s: ArrayLike,
+    kappa: ArrayLike,
+    limits: AccelLimits | None = None,
+    *,
+    closed: bool,
+    length: float | None = None,
+    v_start: float | None = None,
+    v_end: float | None = None,
+) -> VelocityProfile:
+    """Velocity profile on samples at arc lengths ``s`` (m, increasing) with curvature ``kappa``.
+
+    Closed paths need ``length`` (the lap length, > s[-1]); the profile is periodic.
+    Open paths start at ``v_start`` and end at ``v_end`` (None: free, i.e. flying start / no
+    stop).
+    """
+    lim = limits or AccelLimits()
+    s = np.asarray(s, dtype=float)
+    kappa = np.asarray(kappa, dtype=float)
+    if s.ndim != 1 or s.shape != kappa.shape or len(s) < 2:
+        raise ConfigError("velocity_profile needs 1-D s and kappa of equal length >= 2")
+    ds = np.diff(s)
+    if np.any(ds <= 0):
+        raise ConfigError("velocity_profile needs strictly increasing s")
+    v_lim = lim.corner_speed(kappa)
+    if closed:
+        if length is None or length <= s[-1]:
+            raise ConfigError("a closed velocity profile needs length > s[-1]")
+        ds = np.append(ds, length - s[-1])
+        k0 = int(np.argmin(v_lim))
+        order = np.r_[np.arange(k0, len(s)), np.arange(0, k0), k0]
+        v_ring = _passes(ds[order[:-1]], kappa[order], v_lim[order], lim, v_lim[k0], v_lim[k0])
+        vx = np.empty_like(v_lim)
+        vx[order[:-1]] = v_ring[:-1]
+        v_next = np.roll(vx, -1)
+    else:
+        v0 = np.inf if v_start is None else float(v_start)
+        v1 = np.inf if v_end is None else float(v_end)
+        vx = _passes(ds, kappa, v_lim, lim, v0, v1)
+        v_next = np.append(vx[1:], vx[-1])
+        ds = np.append(ds, 1.0)
+    ax = (v_next**2 - vx**2) / (2.0 * ds)
+    seg = (ds / np.maximum(0.5 * (vx + v_next), 1e-6))
+    lap_time = float(np.sum(seg if closed else seg[:-1]))
+    if not closed:
+        ax[-1] = ax[-2]
+    return VelocityProfile(vx=vx, ax=ax, lap_time=lap_time)
