@@ -214,6 +214,141 @@ def run_cmd(
               f"{res['wall_time_s']:.1f} s" + (f"; files in {out}" if out else ""))
 
 
+def _progress_rows(total_hint: str):
+    """A rich progress bar on stderr fed by ``on_row(row, done, total)`` callbacks."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    progress = Progress("[progress.description]{task.description}", BarColumn(),
+                        MofNCompleteColumn(), TimeElapsedColumn(), console=err, transient=False)
+    task = progress.add_task(total_hint, total=None)
+
+    def on_row(row: dict[str, Any], done: int, total: int) -> None:
+        progress.update(task, completed=done, total=total)
+        if row.get("status") != "ok":
+            progress.console.print(f"[yellow]run {row['run_id']} failed:[/] {row.get('error')}")
+
+    return progress, on_row
+
+
+@app.command()
+def sweep(
+    config: str = typer.Argument(..., help="Campaign YAML (tracks, controllers, modes, delays, seeds)."),
+    executor: str = typer.Option("local", help="'local' (process pool) or 'dask:ADDRESS'."),
+    workers: int = typer.Option(2, min=1, help="Local worker processes."),
+    out: str = typer.Option("", help="Output folder (default: sweep-<config name>)."),
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Campaign over tracks x delays x seeds x controllers x modes (resumable)."""
+    from dartmpc.experiments.campaign import CampaignConfig, run_campaign, summarize
+
+    cfg = CampaignConfig.load(config)
+    out_dir = out or f"sweep-{cfg.name}"
+    progress, on_row = _progress_rows(f"campaign {cfg.name}")
+    with progress:
+        rows = run_campaign(cfg, out_dir, executor=executor, workers=workers, on_row=on_row)
+    summary = summarize(rows)
+    err.print(f"{len(rows)} runs, {sum(r['status'] != 'ok' for r in rows)} failed; "
+              f"table {out_dir}/results.csv, summary {out_dir}/summary.md")
+    if json_out:
+        emit_json({"campaign": cfg.name, "out": out_dir, "runs": len(rows), "summary": summary})
+
+
+@app.command()
+def experiment(
+    name: str = typer.Argument("paper", help="Experiment set (only 'paper')."),
+    out: str = typer.Option("out/paper", help="Output folder for report.md, figures and runs."),
+    quick: bool = typer.Option(False, "--quick", help="Short variant: a few minutes on 2 cores."),
+    workers: int = typer.Option(2, min=1, help="Worker processes."),
+    only: list[str] = typer.Option([], help="Run only these experiment keys (repeatable)."),
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Reproduce the paper's experiments: Markdown tables and figures in OUT/report.md."""
+    import json as _json
+
+    from dartmpc.errors import ConfigError
+    from dartmpc.experiments.paper import EXPERIMENTS, run_paper
+
+    if name != "paper":
+        raise ConfigError(f"unknown experiment set {name!r} (only 'paper')")
+    keys = {e.key for e in EXPERIMENTS}
+    bad = [k for k in only if k not in keys]
+    if bad:
+        raise ConfigError(f"unknown experiment {bad[0]!r} (known: {', '.join(sorted(keys))})")
+    err.print("expected time: " + ("a few minutes" if quick else "about 15-25 minutes") +
+              f" on {workers} workers; finished runs are kept and reused in {out}/runs")
+    progress, on_row = _progress_rows("paper experiments")
+    with progress:
+        report = run_paper(out, quick=quick, workers=workers, only=tuple(only), on_row=on_row)
+    err.print(f"report: {report}")
+    if json_out:
+        emit_json(_json.loads((report.parent / "report.json").read_text()) | {"report": str(report)})
+
+
+@app.command()
+def raceline(
+    track: str = typer.Argument(None, help="Built-in track name or track file (default circuit)."),
+    out: str = typer.Option(None, "--out", help="Write the line to this CSV file."),
+    plot: str = typer.Option(None, "--plot", help="Write a PNG (map coloured by speed + v(s))."),
+    w_veh: float = typer.Option(2.0, "--w-veh", help="Vehicle width for the optimisation (m)."),
+    margin: float = typer.Option(0.5, "--margin", help="Extra clearance to each boundary (m)."),
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Minimum-curvature racing line and velocity profile of TRACK."""
+    import time
+
+    import numpy as np
+
+    from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.track import DEFAULT_TRACK, load_track
+
+    tk = load_track(track or DEFAULT_TRACK)
+    err.print(f"racing line on {tk.name} ({tk.length:.0f} m) ...")
+    t0 = time.perf_counter()
+    line = compute_racing_line(tk, w_veh=w_veh, margin=margin)
+    runtime = time.perf_counter() - t0
+    if out:
+        cols = np.column_stack([line.s, line.x, line.y, line.psi, line.kappa, line.vx, line.ax])
+        np.savetxt(out, cols, delimiter=",", fmt="%.6f", comments="",
+                   header="s_m,x_m,y_m,psi_rad,kappa_radpm,vx_mps,ax_mps2")
+        err.print(f"wrote {out}")
+    if plot:
+        from dartmpc.viz.raceline_plots import plot_racing_line
+
+        plot_racing_line(line, plot)
+        err.print(f"wrote {plot}")
+    result = {"track": tk.name, "points": len(line.s), "length_m": line.length,
+              "lap_time_s": line.lap_time, "curvature_cost": line.curvature_cost,
+              "max_abs_kappa": float(np.max(np.abs(line.kappa))), "runtime_s": runtime}
+    if json_out:
+        emit_json(result)
+    else:
+        err.print(f"{tk.name}: {result['points']} points, {line.length:.1f} m, lap "
+                  f"{line.lap_time:.2f} s, curvature cost {line.curvature_cost:.4f} 1/m, "
+                  f"{runtime:.2f} s")
+
+
+@app.command("train-policy")
+def train_policy_cmd(
+    out: str = typer.Option("policy.onnx", "--out", help="ONNX file to write"),
+    seed: int = typer.Option(0, "--seed", help="random seed (training is deterministic)"),
+    rounds: int = typer.Option(3, "--rounds", min=0, help="DAgger rounds after cloning"),
+    expert: str = typer.Option(None, "--expert", help="demonstrator (a registered controller)"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Train the Plan B policy by imitation + DAgger of the MPC (needs the 'learn' extra)."""
+    from dartmpc.learn.dagger import DemoConfig, train_and_export
+
+    demo = DemoConfig() if expert is None else DemoConfig(expert=expert)
+    res = train_and_export(out, seed=seed, rounds=rounds, demo=demo, log=lambda m: err.print(m))
+    if as_json:
+        emit_json(res)
+        return
+    last = res["rounds"][-1]
+    err.print(f"policy {res['out']} ({res['size_bytes']} B, {res['samples']} samples, "
+              f"{len(res['rounds'])} rounds, {res['train_s']:.0f} s): alone on a delay-free "
+              f"lap completed={last['completed']}, violations {last['boundary_violations']}")
+
+
 def main() -> None:
     """Console-script entry point: run the app, turning :class:`DartError` into exit code 2."""
     try:

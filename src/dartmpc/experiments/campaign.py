@@ -159,7 +159,7 @@ def _typed(key: str, value: Any, types: type | tuple[type, ...]) -> Any:
 
 def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
     """Run one spec; never raises. Returns a table row (status 'ok' or 'error')."""
-    from dartmpc.sim import run_scenario
+    from dartmpc.sim.run import run_scenario
 
     row: dict[str, Any] = {"run_id": spec.run_id, **asdict(spec)}
     row.pop("t_max", None)
@@ -244,7 +244,7 @@ def _dask_results(specs: list[RunSpec], out: str, address: str) -> Iterator[dict
     except OSError as exc:
         raise ConfigError(f"cannot reach the Dask scheduler at {address}: {exc}") from exc
     try:
-        futures = client.map(execute_run, specs, out=out, pure=False)
+        futures = client.map(execute_run, specs, out_root=out, pure=False)
         for fut in as_completed(futures):
             yield fut.result()
     finally:

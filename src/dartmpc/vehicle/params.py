@@ -13,9 +13,9 @@ Preset sources (typical values, not a specific homologated car):
 - tyres: Pacejka magic formula with the standard "dry tarmac" shape B ~ 10, C ~ 1.3..1.9,
   E ~ 0.9..0.97 and peak D = mu * Fz (Pacejka, *Tire and Vehicle Dynamics*, 3rd ed., ch. 4);
   mu ~ 1.0 for road tyres, ~ 1.4 for racing slicks. The rear stiffness factor B_r > B gives a
-  mildly understeering car (about 0.4 deg/g race car, 1.2 deg/g passenger car; road cars are
+  mildly understeering car (about 0.8 deg/g race car, 1.2 deg/g passenger car; road cars are
   typically 1..4 deg/g, Rajamani sec. 3.5). Linear cornering stiffness per axle Cf = B C mu Fz_f
-  is then ~ 176 / 196 kN/rad (race, front / rear) and ~ 111 / 124 kN/rad (passenger).
+  is then ~ 176 / 261 kN/rad (race, front / rear) and ~ 111 / 124 kN/rad (passenger).
 - steering actuator: first-order lag bandwidth K_delta = 11 1/s, identified in CARLA by the
   paper's authors for the race car, and 30 1/s for the Gazebo Prius (paper, sec. "Experiments").
   Road-wheel angle and rate limits are typical (race: 0.4 rad, 1.2 rad/s; EPS passenger car:
@@ -141,12 +141,17 @@ class VehicleParams:
 
 
 RACE_CAR = VehicleParams(
-    name="race-car", m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, length=4.6, width=2.0, h_cg=0.4,
-    mu=1.4, B=10.0, C=1.9, E=0.97, B_r=12.0, K_delta=11.0, delta_max=0.4, delta_rate_max=1.2,
+    name="race-car", m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, length=4.6, width=2.0, h_cg=0.3,
+    mu=1.4, B=10.0, C=1.9, E=0.97, B_r=16.0, K_delta=11.0, delta_max=0.4, delta_rate_max=1.2,
     F_drive_max=7000.0, P_max=400e3, F_brake_max=16500.0, c_drag=0.6, c_roll=190.0,
-    v_max=80.0, drive_front_share=0.0, brake_front_share=0.6,
+    v_max=80.0, drive_front_share=0.0, brake_front_share=0.7,
 )
-"""Full-size (GT-class) race car on slicks, rear-wheel drive; K_delta as identified in CARLA."""
+"""Full-size (GT-class) race car on slicks, rear-wheel drive; K_delta as identified in CARLA.
+
+Balance: B_r = 16 (understeer gradient about 0.8 deg/g), a CoG height of 0.3 m and a 70 % front
+brake balance keep the car stable under straight-line braking at full pedal from 72 m/s; like a
+real car it still oversteers and can spin when braking hard while cornering near the limit
+(trail braking beyond the rear axle's combined grip), which controllers must respect."""
 
 PASSENGER_CAR = VehicleParams(
     name="passenger-car", m=1450.0, Iz=2400.0, lf=1.2, lr=1.5, length=4.54, width=1.76,

@@ -1,0 +1,122 @@
+"""Controller registry: name -> factory. Add a controller with one line in ``CONTROLLERS``.
+
+Every factory takes the same keyword arguments:
+
+- ``reference``: the controller's reference line as a Track (``RacingLine.as_reference()``);
+- ``racing_line``: the RacingLine (velocity profile ``speed_at(s)``, ``lap_time``);
+- ``vehicle``: the nominal VehicleParams preset of the car (geometry, limits);
+- ``identified``: Mapping of identified model parameters (``K_delta``, ``K_p``, ... — lazily
+  computed by the caller on first access, so controllers that do not read it cost nothing);
+- ``compensation``: ``none`` | ``fixed`` | ``computation`` | ``full``;
+- ``compute_delay``: the compute-delay spec string of the run (for information only: the
+  simulator samples t_c, controllers learn it through ``observe_compute_time``);
+- ``actuation_delay``: t_a (s);
+- ``config``: Mapping of controller-specific settings (the scenario's ``controller_config``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from dartmpc.control.base import Controller
+from dartmpc.errors import ConfigError
+
+COMPENSATION_MODES = ("none", "fixed", "computation", "full")
+
+Factory = Callable[..., Controller]
+
+
+def _pure_pursuit(*, reference, racing_line, vehicle, config, **_: Any) -> Controller:
+    from dartmpc.control.pure_pursuit import PurePursuit, PurePursuitConfig, margin_speed_profile
+
+    cfg = PurePursuitConfig.from_mapping(config)
+    speed_at = racing_line.speed_at
+    if cfg.grip < 1.0 or cfg.brake_max < 1.0:
+        speed_at = margin_speed_profile(racing_line, vehicle, cfg.grip, cfg.brake_max)
+    return PurePursuit(reference, speed_at, vehicle, cfg)
+
+
+def _plan_a(**kw: Any) -> Controller:
+    from dartmpc.control.plan_a import make_plan_a
+
+    return make_plan_a(**kw)
+
+
+CONTROLLERS: dict[str, Factory] = {
+    "pure-pursuit": _pure_pursuit,
+    "plan-a": _plan_a,
+    "le-only": lambda **kw: __import__("dartmpc.control.plan_b", fromlist=["_"]).make_le_only(**kw),
+    "plan-b": lambda **kw: __import__("dartmpc.control.plan_b", fromlist=["_"]).make_plan_b(**kw),
+}
+"""name -> factory(**kwargs) -> Controller; factories import their modules lazily."""
+
+DELAY_UNAWARE = frozenset({"pure-pursuit", "le-only"})
+"""Controllers that ignore ``compensation`` (the caller logs that)."""
+
+
+def controller_names() -> list[str]:
+    """Registered controller names, sorted."""
+    return sorted(CONTROLLERS)
+
+
+def make_controller(
+    name: str,
+    *,
+    reference,
+    racing_line,
+    vehicle,
+    identified: Mapping,
+    compensation: str,
+    compute_delay: str,
+    actuation_delay: float,
+    config: Mapping | None = None,
+) -> Controller:
+    """Build the controller ``name`` (see the module docstring for the arguments).
+
+    Raises:
+        ConfigError: unknown controller or compensation mode (the message lists the known).
+    """
+    if name not in CONTROLLERS:
+        raise ConfigError(f"unknown controller {name!r} (known: {', '.join(controller_names())})")
+    if compensation not in COMPENSATION_MODES:
+        raise ConfigError(
+            f"unknown compensation {compensation!r} (known: {', '.join(COMPENSATION_MODES)})"
+        )
+    return CONTROLLERS[name](
+        reference=reference,
+        racing_line=racing_line,
+        vehicle=vehicle,
+        identified=identified,
+        compensation=compensation,
+        compute_delay=compute_delay,
+        actuation_delay=float(actuation_delay),
+        config=dict(config or {}),
+    )
+
+
+class LazyIdentification(Mapping):
+    """Mapping view of ``dartmpc.vehicle.identify_all(vehicle)``, computed on first access
+    (field names of ``IdentifiedParams``: K_delta, K_p, K_f, Cf, Cr, m, Iz, lf, lr, ...)."""
+
+    def __init__(self, vehicle) -> None:
+        self._vehicle = vehicle
+        self._values: dict[str, Any] | None = None
+
+    def _load(self) -> dict[str, Any]:
+        if self._values is None:
+            from dataclasses import asdict
+
+            from dartmpc.vehicle import identify_all
+
+            self._values = asdict(identify_all(self._vehicle))
+        return self._values
+
+    def __getitem__(self, key: str) -> Any:
+        return self._load()[key]
+
+    def __iter__(self):
+        return iter(self._load())
+
+    def __len__(self) -> int:
+        return len(self._load())

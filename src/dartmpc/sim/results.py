@@ -1,0 +1,153 @@
+"""From a :class:`SimLog` to the metrics of the CLI contract and the run's output files.
+
+``evaluate`` computes the per-tick derived signals (reference Frenet pose, boundary excursion,
+opponent gaps) vectorised over the whole log and the metric dict (DESIGN.md definitions,
+evaluated at every low-level tick). ``write_trajectory_csv`` writes them deterministically:
+the same log gives a byte-identical file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dartmpc.sim.geometry import box_corners, box_distance
+from dartmpc.sim.metrics import (
+    boundary_excursion,
+    boundary_summary,
+    collision_summary,
+    delay_bound_summary,
+    ego_corners,
+    percentile_summary_ms,
+    tracking_summary,
+)
+from dartmpc.sim.opponents import Opponent
+from dartmpc.sim.simulator import SimLog
+
+TRAJECTORY_COLUMNS = (
+    "time", "x", "y", "psi", "vx", "vy", "r", "delta_cmd", "delta_actual", "pedal",
+    "s", "e1", "e2", "s_ref", "violation_m", "min_gap_m", "t_c", "bound",
+)
+"""trajectory.csv columns: s = centre-line arc length (m); e1, e2, s_ref w.r.t. the controller
+reference (racing line); violation_m = deepest footprint excursion (> 0 outside); min_gap_m =
+smallest gap to any opponent (empty without opponents); t_c, bound (s) on the first tick at or
+after a high-level cycle start (empty elsewhere)."""
+
+
+@dataclass(frozen=True)
+class Derived:
+    """Per-tick signals computed after the run (arrays of length n)."""
+
+    s_ref: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    depth: np.ndarray
+    gaps: np.ndarray  # (n, n_opponents)
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def opponent_gaps(log: SimLog, ego_length: float, ego_width: float,
+                  opponents: Sequence[Opponent]) -> np.ndarray:
+    """Exact footprint-to-footprint distance (m, 0 = overlap) per tick and opponent (n, n_opp)."""
+    n = len(log.t)
+    gaps = np.empty((n, len(opponents)))
+    if not opponents or n == 0:
+        return gaps
+    x, y, psi = log.state[:, 0].tolist(), log.state[:, 1].tolist(), log.state[:, 2].tolist()
+    for j, opp in enumerate(opponents):
+        s = np.array([opp.kinematics(float(t))[0] for t in log.t])
+        sw = opp.track.wrap(s)
+        oxy = np.asarray(opp.track.to_cartesian(sw, np.full_like(sw, opp.spec.e))).reshape(-1, 2)
+        opsi = np.asarray(opp.track.heading(sw), dtype=float).tolist()
+        ox, oy = oxy[:, 0].tolist(), oxy[:, 1].tolist()
+        L, W = opp.spec.length, opp.spec.width
+        for i in range(n):
+            a = box_corners(x[i], y[i], psi[i], ego_length, ego_width)
+            gaps[i, j] = box_distance(a, box_corners(ox[i], oy[i], opsi[i], L, W))
+    return gaps
+
+
+def derive(log: SimLog, track, reference, ego_length: float, ego_width: float,
+           opponents: Sequence[Opponent] = ()) -> Derived:
+    """Per-tick reference Frenet pose, boundary excursion and opponent gaps."""
+    xy = log.state[:, :2]
+    if len(xy):
+        s_ref, e1 = (np.asarray(v, dtype=float) for v in reference.to_frenet(xy))
+        e2 = _wrap(log.state[:, 2] - np.asarray(reference.heading(s_ref), dtype=float))
+        corners = ego_corners(log.state[:, 0], log.state[:, 1], log.state[:, 2],
+                              ego_length, ego_width)
+        depth = boundary_excursion(track, corners)
+    else:
+        s_ref = e1 = e2 = depth = np.empty(0)
+    return Derived(s_ref, e1, e2, depth, opponent_gaps(log, ego_length, ego_width, opponents))
+
+
+def evaluate(log: SimLog, derived: Derived) -> dict:
+    """The metric part of the result dict (CLI-contract keys plus counters)."""
+    speed = np.hypot(log.state[:, 3], log.state[:, 4])
+    out: dict = {
+        "completed": log.completed,
+        "lap_time_s": log.lap_times[0] if log.completed and log.lap_times else None,
+        "lap_times_s": list(log.lap_times),
+    }
+    out.update(boundary_summary(log.t, derived.depth))
+    out.update(collision_summary(log.t, derived.gaps))
+    out.update(tracking_summary(log.t, derived.e1, speed))
+    out["mpc_ms"] = percentile_summary_ms(log.cycle_wall)
+    out["infeasible_cycles"] = log.counters["infeasible_cycles"]
+    out["fallback_cycles"] = log.counters["fallback_cycles"]
+    out["delay_bound"] = delay_bound_summary(log.cycle_tc, log.cycle_bound)
+    out["sim_time_s"] = float(log.sim_time)
+    out["wall_time_s"] = float(log.wall_time)
+    out["stop_reason"] = log.stop_reason
+    out["counters"] = dict(log.counters)
+    return out
+
+
+def _fmt(v: float) -> str:
+    return repr(float(v))
+
+
+def write_trajectory_csv(path: Path, log: SimLog, derived: Derived) -> None:
+    """Write trajectory.csv (columns :data:`TRAJECTORY_COLUMNS`, one row per tick)."""
+    lines = [",".join(TRAJECTORY_COLUMNS)]
+    has_gap = derived.gaps.shape[1] > 0
+    gmin = derived.gaps.min(axis=1) if has_gap else None
+    for i in range(len(log.t)):
+        st = log.state[i]
+        c = int(log.cycle_row[i])
+        row = [
+            _fmt(log.t[i]), *(_fmt(v) for v in st[:6]), _fmt(log.u_cmd[i, 0]), _fmt(st[6]),
+            _fmt(log.u_cmd[i, 1]), _fmt(log.s_center[i]), _fmt(derived.e1[i]),
+            _fmt(derived.e2[i]), _fmt(derived.s_ref[i]), _fmt(derived.depth[i]),
+            _fmt(gmin[i]) if has_gap else "",
+            _fmt(log.cycle_tc[c]) if c >= 0 else "",
+            _fmt(log.cycle_bound[c]) if c >= 0 else "",
+        ]
+        lines.append(",".join(row))
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def write_result_json(path: Path, result: dict) -> None:
+    """Write result.json (NaN/inf as null, numpy values as Python)."""
+    Path(path).write_text(json.dumps(_clean(result), indent=2, sort_keys=False) + "\n")
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return _clean(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

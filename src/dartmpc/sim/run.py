@@ -1,0 +1,194 @@
+"""``run_scenario``: one closed-loop run from a scenario to the result dict and output files.
+
+Random streams: one ``numpy.random.SeedSequence(seed)`` is spawned into independent
+generators for the simulator (computation-delay samples, measurement noise) and the plant
+(process noise); the controller gets ``reset(seed)``. With a non-``measured`` compute-delay
+spec the same seed gives a byte-identical ``trajectory.csv``; ``measured`` (and
+``measured*K``) use the controller's real wall-clock time and are not reproducible.
+
+``wall_time_s`` is the wall-clock of the simulation loop only (not track loading, racing-line
+computation, metric evaluation or file output). The ``lap`` start (s = 0, e and v null) is a
+flying start on the racing line in steady cornering at the racing line's speed there.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dartmpc.errors import ConfigError, ScenarioError
+from dartmpc.sim.scenario import Scenario, load_scenario
+
+log = logging.getLogger("dartmpc.sim")
+
+RESULT_FILES = ("result.json", "trajectory.csv", "trajectory.png", "signals.png", "delay.png")
+
+
+def _start_state(sc: Scenario, track, reference, speed_at, wheelbase: float) -> np.ndarray:
+    """Initial plant state (PlantState layout) from the scenario's start spec: on the given
+    pose at speed v, in steady cornering on the reference's curvature (r = v kappa, steering
+    angle atan(wheelbase kappa))."""
+    from dartmpc.vehicle import initial_state
+
+    s0 = float(track.wrap(sc.start.s))
+    if sc.start.e is not None:
+        x, y = np.asarray(track.to_cartesian(s0, sc.start.e)).reshape(2)
+        psi = float(track.heading(s0))
+        s_r = float(np.asarray(reference.to_frenet(np.array([[x, y]]))[0]).reshape(-1)[0])
+    else:
+        # the racing-line point whose centre-line foot point is s0 (dense local search)
+        guess = float(np.asarray(reference.to_frenet(track.position(np.array([s0]))))[0][0])
+        cand = reference.wrap(guess + np.linspace(-15.0, 15.0, 601))
+        cs = np.asarray(track.to_frenet(reference.position(cand))[0], dtype=float)
+        d = (cs - s0 + 0.5 * track.length) % track.length - 0.5 * track.length
+        s_r = float(cand[int(np.argmin(np.abs(d)))])
+        x, y = np.asarray(reference.position(s_r)).reshape(2)
+        psi = float(reference.heading(s_r))
+    v = sc.start.v if sc.start.v is not None else float(np.asarray(speed_at(s_r)).reshape(-1)[0])
+    # steady cornering on the reference's curvature there: yaw rate v kappa, kinematic steer
+    kappa = float(reference.curvature(s_r))
+    x0 = initial_state(float(x), float(y), psi, v, delta=math.atan(wheelbase * kappa))
+    x0[5] = v * kappa
+    return x0
+
+
+def prepare(sc: Scenario) -> dict[str, Any]:
+    """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
+    from dartmpc.control.registry import (
+        CONTROLLERS,
+        LazyIdentification,
+        controller_names,
+        make_controller,
+    )
+    from dartmpc.delay import parse_compute_delay
+    from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.sim.opponents import Opponent
+    from dartmpc.sim.simulator import SimConfig
+    from dartmpc.track import DEFAULT_TRACK, load_track
+    from dartmpc.vehicle import Plant, ProcessNoise, get_vehicle
+
+    delay = parse_compute_delay(sc.compute_delay)
+    vehicle = get_vehicle(sc.vehicle)
+    if sc.controller not in CONTROLLERS:
+        raise ConfigError(
+            f"unknown controller {sc.controller!r} (known: {', '.join(controller_names())})"
+        )
+    track = load_track(sc.track or DEFAULT_TRACK)
+    racing_line = compute_racing_line(track, vehicle=vehicle)
+    reference = racing_line.as_reference()
+    t_max = sc.t_max if sc.t_max is not None else max(60.0, 2.5 * racing_line.lap_time * sc.laps)
+    config = SimConfig(
+        t_max=t_max, low_level_hz=sc.low_level_hz, actuation_delay=sc.actuation_delay,
+        cycle_period=sc.cycle_period, laps=sc.laps, measurement_noise=sc.measurement_noise,
+    )
+    seeds = np.random.SeedSequence(sc.seed).spawn(2)
+    sim_rng, plant_rng = (np.random.default_rng(s) for s in seeds)
+    noise = ProcessNoise(**sc.process_noise) if sc.process_noise else None
+    plant = Plant(vehicle, dt=sc.plant_dt, noise=noise, rng=plant_rng)
+    controller = make_controller(
+        sc.controller, reference=reference, racing_line=racing_line, vehicle=vehicle,
+        identified=LazyIdentification(vehicle), compensation=sc.compensation,
+        compute_delay=sc.compute_delay, actuation_delay=sc.actuation_delay,
+        config=sc.controller_config,
+    )
+    controller.reset(sc.seed)
+    opponents = [Opponent(spec, track) for spec in sc.opponents]
+    return {
+        "track": track, "racing_line": racing_line, "reference": reference,
+        "vehicle": vehicle, "plant": plant, "controller": controller, "delay": delay,
+        "config": config, "rng": sim_rng, "opponents": opponents,
+        "x0": _start_state(sc, track, reference, racing_line.speed_at, vehicle.wheelbase),
+    }
+
+
+def _echo(sc: Scenario, t_max: float) -> dict[str, Any]:
+    return {
+        "vehicle": sc.vehicle, "compute_delay": sc.compute_delay,
+        "actuation_delay_s": sc.actuation_delay, "laps": sc.laps, "seed": sc.seed,
+        "t_max_s": t_max, "low_level_hz": sc.low_level_hz, "plant_dt_s": sc.plant_dt,
+        "cycle_period_s": sc.cycle_period, "measurement_noise": sc.measurement_noise,
+        "process_noise": dict(sc.process_noise) if sc.process_noise else None,
+        "start": {"s": sc.start.s, "e": sc.start.e, "v": sc.start.v},
+        "controller_config": dict(sc.controller_config),
+        "opponents": [o.name for o in sc.opponents], "source": sc.source,
+    }
+
+
+def run_scenario(
+    scenario: Scenario | str | Path,
+    overrides: Mapping[str, Any] | None = None,
+    out_dir: str | Path | None = None,
+    progress: bool | Callable[[float, float], None] = True,
+) -> dict[str, Any]:
+    """Run ``scenario`` (a Scenario, built-in name or YAML path) with ``overrides`` (top-level
+    scenario fields, None values ignored) and return the result dict of the CLI contract.
+
+    With ``out_dir`` writes ``result.json``, ``trajectory.csv`` and the plots there.
+    ``progress``: True = rich progress bar on stderr, or a callback(sim_time, fraction).
+    """
+    from dartmpc.control.registry import DELAY_UNAWARE
+    from dartmpc.sim.results import derive, evaluate, write_result_json, write_trajectory_csv
+    from dartmpc.sim.simulator import simulate
+
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    sc = sc.with_overrides(overrides)
+    if out_dir is not None:
+        out = Path(out_dir)
+        if out.exists() and not out.is_dir():
+            raise ScenarioError(f"output path {out} exists and is not a folder")
+    env = prepare(sc)
+    if sc.controller in DELAY_UNAWARE:
+        log.info("controller %s is delay-unaware: compensation %r is ignored",
+                 sc.controller, sc.compensation)
+    cfg = env["config"]
+    kwargs = {"track": env["track"], "reference": env["reference"], "x0": env["x0"],
+              "config": cfg, "rng": env["rng"], "opponents": env["opponents"]}
+    if progress is True:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                      TextColumn("{task.percentage:>3.0f}% of the laps, t = {task.fields[t]:.1f} s"),
+                      TimeElapsedColumn(), console=Console(stderr=True), transient=True) as bar:
+            task = bar.add_task(f"run {sc.name}", total=1.0, t=0.0)
+            slog = simulate(env["plant"], env["controller"], env["delay"],
+                            progress=lambda t, f: bar.update(task, completed=f, t=t), **kwargs)
+    else:
+        slog = simulate(env["plant"], env["controller"], env["delay"],
+                        progress=progress or None, **kwargs)
+    vehicle = env["vehicle"]
+    derived = derive(slog, env["track"], env["reference"], vehicle.length, vehicle.width,
+                     env["opponents"])
+    result: dict[str, Any] = {
+        "scenario": sc.name,
+        "track": env["track"].name,
+        "controller": sc.controller,
+        "compensation": sc.compensation,
+    }
+    result.update(evaluate(slog, derived))
+    result["racing_line_lap_time_s"] = float(env["racing_line"].lap_time)
+    result["config"] = _echo(sc, cfg.t_max)
+    if out_dir is not None:
+        from dartmpc.viz.run_plots import plot_run
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_trajectory_csv(out / "trajectory.csv", slog, derived)
+        plot_run(out, slog, derived, env["track"], env["reference"], env["opponents"],
+                 title=f"{sc.name}: {sc.controller} / {sc.compensation}",
+                 racing_line_speed=env["racing_line"].speed_at)
+        result["files"] = [str(out / f) for f in RESULT_FILES]
+        if env["opponents"]:
+            from dartmpc.viz.scenario_plots import plot_scenario
+
+            result["files"] += [str(p) for p in plot_scenario(
+                out, slog, derived, env["track"], env["opponents"],
+                ego_size=(vehicle.length, vehicle.width), controller=env["controller"],
+                title=f"{sc.name}: {sc.controller} / {sc.compensation}")]
+        write_result_json(out / "result.json", result)
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in result.items()}

@@ -1,0 +1,299 @@
+"""Scenarios: strictly validated YAML describing one closed-loop run.
+
+Schema (every key optional; unknown keys raise ScenarioError naming the key; types checked):
+
+```yaml
+name: lap                  # default: the file stem
+description: ""
+track: null                # built-in name or track file path; null = DEFAULT_TRACK
+vehicle: race-car          # race-car | passenger-car
+controller: pure-pursuit   # a name registered in dartmpc.control.registry
+compensation: full         # none | fixed | computation | full
+compute_delay: paper       # compute-delay SPEC (measured, measured*K, const:S, normal:M,S, paper,
+                           #   trace:PATH[:COLUMN])
+actuation_delay: 0.0       # t_a (s, >= 0)
+laps: 1
+seed: 0
+t_max: null                # s; null = max(60, 2.5 x racing-line lap time x laps)
+low_level_hz: 100.0
+plant_dt: 0.002            # RK4 step (s)
+cycle_period: null         # s; null = next cycle when the previous finishes
+measurement_noise: null    # 7 std devs (PlantState layout, SI) or null
+process_noise: null        # {ax: m/s^2, ay: m/s^2, yaw: rad/s^2} or null
+start: {s: 0.0, e: null, v: null}
+                           # s on the centre line (m); e lateral offset from the centre line
+                           # (m, + left; null = on the racing line, heading along it);
+                           # v (m/s; null = racing-line speed there: a flying start)
+controller_config: {}      # passed to the controller factory as ``config``
+opponents:                 # scripted opponents (dartmpc.sim.opponents)
+  - {name: car1, kind: vehicle, s: 200.0, e: 0.0, v: 30.0, length: 4.6, width: 2.0,
+     events: [{t: 5.0, accel: 8.0, v: 0.0}]}
+  - {name: box, kind: obstacle, s: 400.0, e: -2.0, length: 2.0, width: 2.0}
+```
+
+Relative ``trace:`` paths and track paths in a scenario file are resolved against the file's
+folder. Built-in scenarios live in ``dartmpc/data/scenarios/*.yaml`` and are named by stem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dartmpc.errors import ScenarioError
+from dartmpc.sim.opponents import OpponentSpec, SpeedEvent
+
+
+@dataclass(frozen=True)
+class StartSpec:
+    """Ego start: centre-line s (m), lateral offset e (m, None = racing line), speed v."""
+
+    s: float = 0.0
+    e: float | None = None
+    v: float | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated scenario (see the module docstring for the meaning of each field)."""
+
+    name: str = "scenario"
+    description: str = ""
+    track: str | None = None
+    vehicle: str = "race-car"
+    controller: str = "pure-pursuit"
+    compensation: str = "full"
+    compute_delay: str = "paper"
+    actuation_delay: float = 0.0
+    laps: int = 1
+    seed: int = 0
+    t_max: float | None = None
+    low_level_hz: float = 100.0
+    plant_dt: float = 0.002
+    cycle_period: float | None = None
+    measurement_noise: tuple[float, ...] | None = None
+    process_noise: Mapping[str, float] | None = None
+    start: StartSpec = field(default_factory=StartSpec)
+    controller_config: Mapping[str, Any] = field(default_factory=dict)
+    opponents: tuple[OpponentSpec, ...] = ()
+    source: str = "builtin"
+
+    def with_overrides(self, overrides: Mapping[str, Any] | None) -> Scenario:
+        """A copy with top-level fields replaced (None values ignored), validated like YAML."""
+        clean = {k: v for k, v in (overrides or {}).items() if v is not None}
+        if not clean:
+            return self
+        checked = _parse_top({**clean}, where="override")
+        return dataclasses.replace(self, **checked)
+
+
+# --- validation ------------------------------------------------------------------------------
+
+_NUM = (int, float)
+
+
+def _check(value: Any, types: tuple, key: str, where: str, nullable: bool = False) -> Any:
+    if value is None and nullable:
+        return None
+    if isinstance(value, bool) and bool not in types:
+        raise ScenarioError(f"{where}: '{key}' must be {_tname(types)}, got {value!r}")
+    if not isinstance(value, types):
+        raise ScenarioError(f"{where}: '{key}' must be {_tname(types)}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ScenarioError(f"{where}: '{key}' must be finite, got {value!r}")
+    return value
+
+
+def _tname(types: tuple) -> str:
+    names = {int: "an integer", float: "a number", str: "a string", bool: "a boolean",
+             dict: "a mapping", list: "a list"}
+    return " or ".join(dict.fromkeys(names.get(t, t.__name__) for t in types))
+
+
+def _positive(v: float | None, key: str, where: str, zero_ok: bool = False) -> None:
+    if v is not None and not (v >= 0 if zero_ok else v > 0):
+        raise ScenarioError(f"{where}: '{key}' must be {'>= 0' if zero_ok else '> 0'}, got {v!r}")
+
+
+def _unknown(d: Mapping, allowed: set[str], where: str) -> None:
+    for k in d:
+        if k not in allowed:
+            raise ScenarioError(f"{where}: unknown key '{k}' (allowed: {', '.join(sorted(allowed))})")
+
+
+_TOP_TYPES: dict[str, tuple[tuple, bool]] = {
+    "name": ((str,), False), "description": ((str,), False), "track": ((str,), True),
+    "vehicle": ((str,), False), "controller": ((str,), False), "compensation": ((str,), False),
+    "compute_delay": ((str,), False), "actuation_delay": (_NUM, False), "laps": ((int,), False),
+    "seed": ((int,), False), "t_max": (_NUM, True), "low_level_hz": (_NUM, False),
+    "plant_dt": (_NUM, False), "cycle_period": (_NUM, True),
+}
+_ALLOWED_TOP = set(_TOP_TYPES) | {"measurement_noise", "process_noise", "start",
+                                  "controller_config", "opponents"}
+
+
+def _parse_top(d: dict, where: str) -> dict:
+    _unknown(d, _ALLOWED_TOP, where)
+    out: dict[str, Any] = {}
+    for key, (types, nullable) in _TOP_TYPES.items():
+        if key in d:
+            v = _check(d[key], types, key, where, nullable)
+            out[key] = float(v) if v is not None and types is _NUM else v
+    if "compensation" in out and out["compensation"] not in ("none", "fixed", "computation", "full"):
+        raise ScenarioError(f"{where}: 'compensation' must be none|fixed|computation|full, "
+                            f"got {out['compensation']!r}")
+    _positive(out.get("actuation_delay"), "actuation_delay", where, zero_ok=True)
+    for key in ("t_max", "low_level_hz", "plant_dt", "cycle_period"):
+        _positive(out.get(key), key, where)
+    if "laps" in out and out["laps"] < 1:
+        raise ScenarioError(f"{where}: 'laps' must be >= 1, got {out['laps']!r}")
+    if "seed" in out and out["seed"] < 0:
+        raise ScenarioError(f"{where}: 'seed' must be >= 0, got {out['seed']!r}")
+    if "measurement_noise" in d and d["measurement_noise"] is not None:
+        mn = _check(d["measurement_noise"], (list,), "measurement_noise", where)
+        if len(mn) != 7:
+            raise ScenarioError(f"{where}: 'measurement_noise' needs 7 values, got {len(mn)}")
+        vals = tuple(float(_check(v, _NUM, "measurement_noise", where)) for v in mn)
+        for v in vals:
+            _positive(v, "measurement_noise", where, zero_ok=True)
+        out["measurement_noise"] = vals
+    if "process_noise" in d and d["process_noise"] is not None:
+        pn = _check(d["process_noise"], (dict,), "process_noise", where)
+        _unknown(pn, {"ax", "ay", "yaw"}, f"{where}: process_noise")
+        out["process_noise"] = {k: float(_check(v, _NUM, k, f"{where}: process_noise"))
+                                for k, v in pn.items()}
+        for k, v in out["process_noise"].items():
+            _positive(v, k, f"{where}: process_noise", zero_ok=True)
+    if "start" in d:
+        out["start"] = _parse_start(d["start"], where)
+    if "controller_config" in d:
+        cc = d["controller_config"]
+        out["controller_config"] = dict(_check(cc, (dict,), "controller_config", where, True) or {})
+    if "opponents" in d:
+        ops = _check(d["opponents"], (list,), "opponents", where, True) or []
+        out["opponents"] = tuple(_parse_opponent(o, i, where) for i, o in enumerate(ops))
+        names = [o.name for o in out["opponents"]]
+        if len(set(names)) != len(names):
+            raise ScenarioError(f"{where}: opponent names must be unique, got {names}")
+    return out
+
+
+def _parse_start(d: Any, where: str) -> StartSpec:
+    w = f"{where}: start"
+    d = _check(d, (dict,), "start", where)
+    _unknown(d, {"s", "e", "v"}, w)
+    s = float(_check(d.get("s", 0.0), _NUM, "s", w))
+    e = _check(d.get("e"), _NUM, "e", w, nullable=True)
+    v = _check(d.get("v"), _NUM, "v", w, nullable=True)
+    _positive(s, "s", w, zero_ok=True)
+    _positive(v, "v", w, zero_ok=True)
+    return StartSpec(s, None if e is None else float(e), None if v is None else float(v))
+
+
+_OPP_KEYS = {"name", "kind", "s", "e", "v", "length", "width", "events"}
+
+
+def _parse_opponent(d: Any, i: int, where: str) -> OpponentSpec:
+    w = f"{where}: opponents[{i}]"
+    d = _check(d, (dict,), f"opponents[{i}]", where)
+    _unknown(d, _OPP_KEYS, w)
+    if "s" not in d:
+        raise ScenarioError(f"{w}: 's' is required")
+    kw: dict[str, Any] = {"name": _check(d.get("name", f"opponent{i}"), (str,), "name", w)}
+    kw["kind"] = _check(d.get("kind", "vehicle"), (str,), "kind", w)
+    for key in ("s", "e", "v", "length", "width"):
+        if key in d:
+            kw[key] = float(_check(d[key], _NUM, key, w))
+    evs = _check(d.get("events", []), (list,), "events", w, nullable=True) or []
+    events = []
+    for j, ev in enumerate(evs):
+        we = f"{w}: events[{j}]"
+        ev = _check(ev, (dict,), f"events[{j}]", w)
+        _unknown(ev, {"t", "accel", "v"}, we)
+        for key in ("t", "v"):
+            if key not in ev:
+                raise ScenarioError(f"{we}: '{key}' is required")
+        acc = ev.get("accel", math.inf)
+        acc = math.inf if acc in ("inf", math.inf) else float(_check(acc, _NUM, "accel", we))
+        events.append(SpeedEvent(float(_check(ev["t"], _NUM, "t", we)), acc,
+                                 float(_check(ev["v"], _NUM, "v", we))))
+    kw["events"] = tuple(events)
+    try:
+        return OpponentSpec(**kw)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{w}: {exc}") from None
+
+
+# --- loading ---------------------------------------------------------------------------------
+
+def _scenario_dir():
+    return resources.files("dartmpc") / "data" / "scenarios"
+
+
+def builtin_scenario_names() -> list[str]:
+    """Names of the scenarios shipped in ``dartmpc/data/scenarios``."""
+    d = _scenario_dir()
+    return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".yaml"))
+
+
+def parse_scenario(data: Any, *, name: str, source: str, base_dir: Path | None = None) -> Scenario:
+    """Validate a decoded YAML mapping into a :class:`Scenario`."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a scenario must be a mapping, got {type(data).__name__}")
+    fields_ = _parse_top(data, where=source)
+    fields_.setdefault("name", name)
+    if base_dir is not None:
+        fields_ = _resolve_paths(fields_, base_dir)
+    return Scenario(**fields_, source=source)
+
+
+def _resolve_paths(f: dict, base: Path) -> dict:
+    tr = f.get("track")
+    if tr and ("/" in tr or tr.endswith((".csv", ".txt", ".yaml", ".yml"))):
+        p = Path(tr)
+        f["track"] = str(p if p.is_absolute() else (base / p))
+    cd = f.get("compute_delay", "")
+    if cd.startswith("trace:"):
+        rest = cd[len("trace:"):]
+        candidates = [(rest, "")]
+        if ":" in rest:
+            head, col = rest.rsplit(":", 1)
+            candidates.append((head, ":" + col))
+        for path, tail in candidates:
+            if not Path(path).is_absolute() and (base / path).is_file():
+                f["compute_delay"] = f"trace:{base / path}{tail}"
+                break
+    return f
+
+
+def load_scenario(spec: str | Path) -> Scenario:
+    """A built-in scenario by name, or a scenario YAML file by path.
+
+    Raises:
+        ScenarioError: unknown name, unreadable file, invalid YAML or schema violation.
+    """
+    text = str(spec)
+    if text in builtin_scenario_names():
+        res = _scenario_dir() / f"{text}.yaml"
+        return parse_scenario(yaml.safe_load(res.read_text()), name=text, source="builtin")
+    path = Path(text)
+    if not path.is_file():
+        raise ScenarioError(
+            f"unknown scenario {text!r}: not a built-in ({', '.join(builtin_scenario_names())}) "
+            "and no such file"
+        )
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ScenarioError(f"cannot read scenario {path}: {first}") from None
+    return parse_scenario(data, name=path.stem, source=str(path), base_dir=path.parent)

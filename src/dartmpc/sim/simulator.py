@@ -1,0 +1,391 @@
+"""The deterministic event-driven closed loop: plant, low-level loop, buffer, high-level cycles.
+
+Events (time, priority) are processed in time order; at equal times the order is
+cycle start < plan arrival < low-level tick < actuation arrival, so with zero delays a cycle
+started at a tick is used by that same tick and its command reaches the plant immediately —
+exactly the undelayed loop (one plan per tick, applied at once). Between consecutive event
+times the plant is integrated with ``Plant.advance`` (fixed RK4 steps + a fractional last
+step, so event times are exact).
+
+- Low-level ticks at ``k / low_level_hz`` (index-based, no accumulated round-off).
+- A high-level cycle starting at t observes the (optionally noisy) state x(t), calls
+  ``controller.plan``, and its plan arrives at t + t_c with
+  t_c = ``compute_delay.sample(wall-clock of plan, rng)``. The next cycle starts when the
+  previous one finishes, but at least one low-level tick later (so t_c = 0 gives one cycle per
+  tick); with ``cycle_period`` set, on the first multiple of the period at or after the finish.
+- The tick at tau takes u from the buffer (see :mod:`dartmpc.sim.buffer`), adds the tube
+  feedback K (feedback_state(obs(tau)) - x_bar(tau)) when the plan carries K and x, clips to
+  the actuator limits and sends it into the actuation FIFO: it reaches the plant at
+  tau + t_a (t_a = 0: immediately). Before the first plan arrives the low-level loop holds
+  the initial steering angle with zero pedal (not an underrun); after the plan in use has run
+  out it brakes (pedal = -underrun_brake, steering held) and counts a buffer underrun.
+- Opponents are analytic functions of time (:mod:`dartmpc.sim.opponents`), their speed events
+  need no clock events.
+- The run stops after ``laps`` laps along the centre line, at ``t_max``, when the state
+  becomes non-finite, or when the CoG is more than ``abort_off_track_m`` outside the track.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dartmpc.control.base import Controller, Observation, OpponentObs
+from dartmpc.errors import ConfigError
+from dartmpc.sim.buffer import TIME_EPS, CommandBuffer, nominal_state
+from dartmpc.sim.frenet import LocalProjector
+from dartmpc.sim.opponents import Opponent
+
+_CYCLE, _ARRIVAL, _TICK, _ACTUATION = range(4)
+
+START_TOLERANCE_M = 1.0
+"""A start this close past s = 0 (m) is a start on the line (lap timed from t = 0)."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Clock and loop settings. Times in s, rates in Hz.
+
+    ``measurement_noise``: std of additive Gaussian noise per PlantState component (7 values,
+    SI units) on every observation; None = exact measurements.
+    """
+
+    t_max: float = 300.0
+    low_level_hz: float = 100.0
+    actuation_delay: float = 0.0
+    cycle_period: float | None = None
+    laps: int = 1
+    measurement_noise: tuple[float, ...] | None = None
+    underrun_brake: float = 1.0
+    abort_off_track_m: float = 20.0
+
+    def __post_init__(self) -> None:
+        def bad(what: str) -> ConfigError:
+            return ConfigError(f"simulation setting {what}")
+
+        if not (math.isfinite(self.t_max) and self.t_max > 0):
+            raise bad(f"t_max must be > 0, got {self.t_max!r}")
+        if not (math.isfinite(self.low_level_hz) and self.low_level_hz > 0):
+            raise bad(f"low_level_hz must be > 0, got {self.low_level_hz!r}")
+        if not (math.isfinite(self.actuation_delay) and self.actuation_delay >= 0):
+            raise bad(f"actuation_delay must be >= 0, got {self.actuation_delay!r}")
+        if self.cycle_period is not None and not (
+            math.isfinite(self.cycle_period) and self.cycle_period >= 1.0 / self.low_level_hz - TIME_EPS
+        ):
+            raise bad(f"cycle_period must be >= one low-level tick, got {self.cycle_period!r}")
+        if self.laps < 1:
+            raise bad(f"laps must be >= 1, got {self.laps!r}")
+        if self.measurement_noise is not None and (
+            len(self.measurement_noise) != 7 or min(self.measurement_noise) < 0
+        ):
+            raise bad("measurement_noise must be 7 standard deviations >= 0")
+        if not 0.0 <= self.underrun_brake <= 1.0:
+            raise bad(f"underrun_brake must be in [0, 1], got {self.underrun_brake!r}")
+        if not self.abort_off_track_m > 0:
+            raise bad(f"abort_off_track_m must be > 0, got {self.abort_off_track_m!r}")
+
+    @property
+    def tick(self) -> float:
+        """Low-level period (s)."""
+        return 1.0 / self.low_level_hz
+
+
+@dataclass
+class SimLog:
+    """Everything a run produced. Per-tick rows (``t``, ``state`` (n, 7) true plant state,
+    ``u_cmd`` (n, 2) command issued by the low-level loop, ``cycle_row`` index into the cycle
+    arrays of the cycle that started in (t_k-1, t_k], else -1); per-cycle arrays; counters."""
+
+    t: np.ndarray
+    state: np.ndarray
+    u_cmd: np.ndarray
+    s_center: np.ndarray
+    cycle_row: np.ndarray
+    cycle_t: np.ndarray
+    cycle_tc: np.ndarray
+    cycle_bound: np.ndarray
+    cycle_wall: np.ndarray
+    counters: dict[str, int]
+    lap_times: list[float]
+    completed: bool
+    stop_reason: str
+    sim_time: float
+    wall_time: float
+    infos: list[dict] = field(default_factory=list)
+
+
+def _wrap_angle(a: float) -> float:
+    """Wrap to (-pi, pi]."""
+    a = math.fmod(a + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+def _snap(t: float, tick: float) -> float:
+    """Snap an event time onto the low-level grid when within TIME_EPS of a tick."""
+    k = round(t / tick)
+    g = k * tick
+    return g if abs(t - g) < TIME_EPS else t
+
+
+class Observer:
+    """Builds :class:`Observation` s: measured state (+ noise) and reference-Frenet pose."""
+
+    def __init__(
+        self,
+        reference,
+        opponents: Sequence[Opponent] = (),
+        noise: Sequence[float] | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        self.reference = reference
+        self.opponents = tuple(opponents)
+        self.noise = None if noise is None or not any(noise) else np.asarray(noise, dtype=float)
+        if self.noise is not None and rng is None:
+            raise ConfigError("measurement noise needs an rng")
+        self.rng = rng
+
+    def _frenet(self, x: float, y: float, psi: float) -> tuple[float, float, float]:
+        s, e = self.reference.to_frenet(np.array([[x, y]]))
+        s, e = float(np.asarray(s).reshape(-1)[0]), float(np.asarray(e).reshape(-1)[0])
+        return s, e, _wrap_angle(psi - float(self.reference.heading(s)))
+
+    def observe(self, t: float, state: np.ndarray) -> Observation:
+        """Observation of the true plant ``state`` at time ``t`` (s)."""
+        meas = np.array(state, dtype=float)
+        if self.noise is not None:
+            meas = meas + self.noise * self.rng.standard_normal(7)
+        s, e1, e2 = self._frenet(meas[0], meas[1], meas[2])
+        opps = []
+        for opp in self.opponents:
+            x, y, psi, v = opp.pose(t)
+            so, eo, dpsi = self._frenet(x, y, psi)
+            opps.append(OpponentObs(so, eo, v * math.cos(dpsi), v * math.sin(dpsi),
+                                    opp.spec.length, opp.spec.width))
+        return Observation(t=t, state=meas, s=s, e1=e1, e2=e2, opponents=tuple(opps))
+
+
+class _LapCounter:
+    """Unwrapped centre-line progress; lap k completes when progress passes c0 + k L.
+
+    Closed tracks: the timer starts when the car crosses s = 0 (c0 = L ahead of a start at
+    s0 > 0); a start less than ``START_TOLERANCE_M`` past the line counts as on it (timer
+    from t = 0, c0 = 0). Open tracks: timer from t = 0, done 1 m before the end.
+    """
+
+    def __init__(self, track, s0: float, laps: int) -> None:
+        self.L = float(track.length)
+        self.closed = bool(track.closed)
+        self.laps = laps
+        self.s_unw = s0
+        self.s_prev = s0
+        self.t_prev = 0.0
+        if self.closed:
+            self.c0 = 0.0 if s0 < START_TOLERANCE_M else self.L  # first crossing ahead
+        else:
+            self.c0 = 0.0
+        self.t_cross = 0.0 if self.c0 == 0.0 else None
+        self.lap_times: list[float] = []
+
+    def update(self, t: float, s: float) -> bool:
+        """Feed the centre-line s at time t; True once all laps are done."""
+        ds = s - self.s_prev
+        if self.closed:
+            if ds > 0.5 * self.L:
+                ds -= self.L
+            elif ds < -0.5 * self.L:
+                ds += self.L
+        s_new = self.s_unw + ds
+        target = (
+            self.c0 + (len(self.lap_times) + 1) * self.L if self.closed else self.L - 1.0
+        )
+        if self.t_cross is None and s_new >= self.c0 > self.s_unw:
+            self.t_cross = self._interp(t, s_new, self.c0)
+        elif self.t_cross is not None and s_new >= target > self.s_unw:
+            t_hit = self._interp(t, s_new, target)
+            done_before = self.t_cross + sum(self.lap_times)
+            self.lap_times.append(t_hit - done_before)
+        self.s_unw, self.s_prev, self.t_prev = s_new, s, t
+        return len(self.lap_times) >= (self.laps if self.closed else 1)
+
+    def _interp(self, t: float, s_new: float, mark: float) -> float:
+        if s_new == self.s_unw:
+            return t
+        return self.t_prev + (t - self.t_prev) * (mark - self.s_unw) / (s_new - self.s_unw)
+
+    def fraction(self) -> float:
+        """Fraction of the requested distance covered so far (0..1)."""
+        total = self.L * (self.laps if self.closed else 1)
+        start = self.c0 if self.closed else 0.0
+        return min(1.0, max(0.0, (self.s_unw - start) / total)) if self.t_cross is not None else 0.0
+
+
+def simulate(
+    plant,
+    controller: Controller,
+    compute_delay,
+    *,
+    track,
+    reference,
+    x0: np.ndarray,
+    config: SimConfig,
+    rng: np.random.Generator,
+    opponents: Sequence[Opponent] = (),
+    progress: Callable[[float, float], None] | None = None,
+) -> SimLog:
+    """Run one closed loop (see module docstring) and return its :class:`SimLog`.
+
+    ``track`` is the circuit (centre line, widths: lap progress and abort), ``reference`` the
+    controller's reference line as a Track (observations), ``x0`` the initial plant state.
+    ``progress(sim_time, lap_fraction)`` is called about once per simulated second.
+    """
+    tick = config.tick
+    t_a = config.actuation_delay
+    dmax = float(plant.params.delta_max)
+    brake = -config.underrun_brake
+    observer = Observer(reference, opponents, config.measurement_noise, rng)
+    proj = LocalProjector(track)
+    s0 = proj.project(float(x0[0]), float(x0[1]))[0]
+    laps = _LapCounter(track, s0, config.laps)
+    buffer = CommandBuffer()
+    fifo: deque = deque()
+
+    state = np.array(x0, dtype=float)
+    t = 0.0
+    u_plant = (float(x0[6]), 0.0)
+    last_delta = float(x0[6])
+    counters = {"cycles": 0, "buffer_underruns": 0, "no_plan_ticks": 0,
+                "infeasible_cycles": 0, "fallback_cycles": 0}
+    rows_t: list[float] = []
+    rows_x: list[np.ndarray] = []
+    rows_u: list[tuple[float, float]] = []
+    rows_s: list[float] = []
+    rows_c: list[int] = []
+    cyc_t: list[float] = []
+    cyc_tc: list[float] = []
+    cyc_b: list[float] = []
+    cyc_w: list[float] = []
+    infos: list[dict] = []
+    pending_cycle = -1
+    heap: list = [(0.0, _CYCLE, 0, None), (0.0, _TICK, 1, 0)]
+    seq = 2
+    stop_reason = "t_max"
+    done = False
+    k_tick = 0
+    wall0 = time.perf_counter()
+    while heap:
+        te, kind, _, payload = heapq.heappop(heap)
+        if te > t:
+            state = plant.advance(state, u_plant, te - t)
+            t = te
+        if kind == _ACTUATION:
+            u_plant = fifo.popleft()
+        elif kind == _TICK:
+            looked = buffer.lookup(t)
+            if looked is None:
+                u = (last_delta, 0.0)
+                counters["no_plan_ticks"] += 1
+            else:
+                entry, k, frac = looked
+                if k >= entry.n:
+                    u = (last_delta, brake)
+                    counters["buffer_underruns"] += 1
+                else:
+                    u = entry.u[k]
+                    if entry.K is not None:
+                        obs = observer.observe(t, state)
+                        dx = controller.feedback_state(obs) - nominal_state(entry, k, frac)
+                        fb = entry.K @ dx
+                        u = (u[0] + float(fb[0]), u[1] + float(fb[1]))
+            d = min(max(u[0], -dmax), dmax)
+            p = min(max(u[1], -1.0), 1.0)
+            if not (math.isfinite(d) and math.isfinite(p)):
+                d, p = last_delta, brake
+            last_delta = d
+            if t_a == 0.0:
+                u_plant = (d, p)
+            else:
+                fifo.append((d, p))
+                heapq.heappush(heap, (_snap(t + t_a, tick), _ACTUATION, seq, None))
+                seq += 1
+            st = state.tolist()
+            s_c, e_c, wl, wr = proj.project(st[0], st[1])
+            rows_t.append(t)
+            rows_x.append(state)
+            rows_u.append((d, p))
+            rows_s.append(s_c)
+            rows_c.append(pending_cycle)
+            pending_cycle = -1
+            if laps.update(t, s_c):
+                stop_reason, done = "completed", True
+            elif not math.isfinite(sum(st)):
+                stop_reason, done = "non-finite state", True
+            elif max(e_c - wl, -wr - e_c) > config.abort_off_track_m:
+                stop_reason, done = "off track", True
+            k_tick += 1
+            t_next = k_tick * tick
+            if done or t_next > config.t_max + TIME_EPS:
+                break
+            heapq.heappush(heap, (t_next, _TICK, seq, k_tick))
+            seq += 1
+            if progress is not None and k_tick % max(1, round(config.low_level_hz)) == 0:
+                progress(t, laps.fraction())
+        elif kind == _CYCLE:
+            obs = observer.observe(t, state)
+            w0 = time.perf_counter()
+            plan = controller.plan(obs)
+            wall = time.perf_counter() - w0
+            t_c = float(compute_delay.sample(wall, rng))
+            if not (math.isfinite(t_c) and t_c >= 0.0):
+                raise ConfigError(f"computation-delay source returned t_c = {t_c!r}")
+            bound = float(controller.compute_bound())
+            controller.observe_compute_time(t_c)
+            info = dict(plan.info) if plan.info else {}
+            counters["cycles"] += 1
+            counters["infeasible_cycles"] += bool(info.get("infeasible", False))
+            counters["fallback_cycles"] += bool(info.get("fallback", False))
+            pending_cycle = len(cyc_t)
+            cyc_t.append(t)
+            cyc_tc.append(t_c)
+            cyc_b.append(bound)
+            cyc_w.append(wall)
+            infos.append(info)
+            heapq.heappush(heap, (_snap(t + t_c, tick), _ARRIVAL, seq, plan))
+            seq += 1
+            finish = t + max(t_c, tick)
+            if config.cycle_period is not None:
+                per = config.cycle_period
+                finish = max(finish, t + per)
+                finish = per * math.ceil(finish / per - TIME_EPS / per)
+            heapq.heappush(heap, (_snap(finish, tick), _CYCLE, seq, None))
+            seq += 1
+        else:  # _ARRIVAL
+            buffer.push(payload, t)
+    counters["late_plans"] = buffer.late_plans
+    counters["plans_arrived"] = buffer.plans
+    wall_time = time.perf_counter() - wall0
+    return SimLog(
+        t=np.asarray(rows_t),
+        state=np.asarray(rows_x).reshape(-1, 7),
+        u_cmd=np.asarray(rows_u).reshape(-1, 2),
+        s_center=np.asarray(rows_s),
+        cycle_row=np.asarray(rows_c, dtype=int),
+        cycle_t=np.asarray(cyc_t),
+        cycle_tc=np.asarray(cyc_tc),
+        cycle_bound=np.asarray(cyc_b),
+        cycle_wall=np.asarray(cyc_w),
+        counters=counters,
+        lap_times=list(laps.lap_times),
+        completed=stop_reason == "completed",
+        stop_reason=stop_reason,
+        sim_time=t,
+        wall_time=wall_time,
+        infos=infos,
+    )

@@ -1,0 +1,127 @@
+"""Campaigns: config validation, local vs. Dask LocalCluster equality, kill-and-resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from dartmpc.errors import ConfigError
+from dartmpc.experiments import campaign as cp
+from dartmpc.experiments.campaign import CampaignConfig, run_campaign, wilson_interval
+
+#: A small but real campaign: short pure-pursuit runs on the tight circuit.
+SMALL = {
+    "name": "small", "scenario": "lap", "tracks": ["dart-short"],
+    "controllers": ["pure-pursuit"], "compensations": ["none"],
+    "compute_delays": ["const:0.02", "paper"], "actuation_delays": [0.0, 0.05],
+    "seeds": [0], "t_max": 4.0,
+}
+#: Columns that depend on the wall clock, not on the simulated run.
+WALL = {"wall_time_s", "mpc_ms_median", "mpc_ms_p99"}
+
+
+def _table(path: Path) -> list[dict[str, str]]:
+    with (path / "results.csv").open() as fh:
+        return [{k: v for k, v in row.items() if k not in WALL} for row in csv.DictReader(fh)]
+
+
+def test_config_validation_names_the_problem(tmp_path):
+    with pytest.raises(ConfigError, match="unknown key 'trakcs'"):
+        CampaignConfig.from_dict({"trakcs": ["dart-gp"]})
+    with pytest.raises(ConfigError, match="actuation_delays"):
+        CampaignConfig.from_dict({"actuation_delays": [-0.1]})
+    with pytest.raises(ConfigError, match="seeds"):
+        CampaignConfig.from_dict({"seeds": ["zero"]})
+    with pytest.raises(ConfigError, match="no such file"):
+        CampaignConfig.load(tmp_path / "missing.yaml")
+
+
+def test_grid_is_full_factorial_with_stable_ids():
+    cfg = CampaignConfig.from_dict(SMALL | {"seeds": [0, 1]})
+    runs = cfg.runs()
+    assert len(runs) == 1 * 1 * 1 * 2 * 2 * 2
+    assert len({r.run_id for r in runs}) == len(runs)
+    assert [r.run_id for r in runs] == [r.run_id for r in CampaignConfig.from_dict(SMALL | {"seeds": [0, 1]}).runs()]
+
+
+def test_wilson_interval_brackets_the_rate():
+    lo, hi = wilson_interval(3, 10)
+    assert lo < 0.3 < hi and 0 <= lo and hi <= 1
+    assert wilson_interval(0, 20)[0] == 0.0
+
+
+def test_failed_run_is_recorded_not_raised(tmp_path):
+    cfg = CampaignConfig.from_dict(SMALL | {"compute_delays": ["trace:/no/such/file.csv"],
+                                            "actuation_delays": [0.0]})
+    rows = run_campaign(cfg, tmp_path, workers=1)
+    assert len(rows) == 1 and rows[0]["status"] == "error"
+    assert "file" in rows[0]["error"]
+    assert (tmp_path / "results.csv").is_file() and (tmp_path / "summary.md").is_file()
+
+
+def test_local_and_dask_local_cluster_give_the_same_table(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    cfg = CampaignConfig.from_dict(SMALL)
+    run_campaign(cfg, tmp_path / "local", workers=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        run_campaign(cfg, tmp_path / "dask", executor=f"dask:{cluster.scheduler_address}")
+    local, dask = _table(tmp_path / "local"), _table(tmp_path / "dask")
+    assert len(local) == 4
+    assert all(r["status"] == "ok" for r in local)
+    assert local == dask
+
+
+def test_killed_campaign_resumes_without_repeating_finished_runs(tmp_path, monkeypatch):
+    cfg_path = tmp_path / "c.yaml"
+    cfg_path.write_text(yaml.safe_dump(SMALL | {"seeds": [0, 1], "actuation_delays": [0.0]}))
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dartmpc.cli", "sweep", str(cfg_path), "--workers", "1",
+         "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list((out / "runs").glob("*.json"))) < 1:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
+    assert 1 <= len(before) < 4, "the campaign must be killed half-way"
+
+    executed = []
+    real = cp.execute_run
+    monkeypatch.setattr(cp, "execute_run", lambda spec, o=None: executed.append(spec) or real(spec, o))
+    rows = run_campaign(CampaignConfig.load(cfg_path), out, workers=1)
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    assert len(executed) == 4 - len(before)
+    assert not {s.run_id + ".json" for s in executed} & set(before)
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
+    assert all(after[name] == mtime for name, mtime in before.items())
+
+
+def test_report_numbers_are_the_runs_numbers(tmp_path):
+    from dartmpc.experiments.paper import TABLE, format_cell, table_markdown
+
+    spec = CampaignConfig.from_dict(SMALL | {"compute_delays": ["paper"],
+                                             "actuation_delays": [0.03]}).runs()[0]
+    row = cp.execute_run(spec, str(tmp_path))
+    cp._store(tmp_path, row)
+    result = json.loads((tmp_path / "runs" / spec.run_id / "result.json").read_text())
+    line = table_markdown([(spec, row)]).splitlines()[-1]
+    cells = [c.strip() for c in line.strip("|").split("|")][2:]
+    for (key, _, fmt), cell in zip(TABLE, cells):
+        value = result.get(key)
+        if key == "delay_bound_coverage":
+            value = result["delay_bound"]["coverage"]
+        elif key == "mpc_ms_median":
+            value = result["mpc_ms"]["median"]
+        assert cell == format_cell(value, fmt), key
