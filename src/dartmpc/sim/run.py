@@ -13,6 +13,8 @@ flying start on the racing line in steady cornering at the racing line's speed t
 
 from __future__ import annotations
 
+import dataclasses
+
 import logging
 import math
 from collections.abc import Callable, Mapping
@@ -97,6 +99,9 @@ def prepare(sc: Scenario) -> dict[str, Any]:
         config=sc.controller_config,
     )
     controller.reset(sc.seed)
+    period = getattr(controller, "cycle_period", None)
+    if sc.cycle_period is None and period is not None:  # e.g. the fixed-bound mode's t_h
+        config = dataclasses.replace(config, cycle_period=float(period))
     opponents = [Opponent(spec, track) for spec in sc.opponents]
     return {
         "track": track, "racing_line": racing_line, "reference": reference,

@@ -32,7 +32,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -367,6 +367,9 @@ def simulate(
             heapq.heappush(heap, (_snap(finish, tick), _CYCLE, seq, None))
             seq += 1
         else:  # _ARRIVAL
+            if payload.info.get("start_on_arrival"):
+                # a delay-unaware plan: its first command applies when it arrives
+                payload = replace(payload, t_start=t)
             buffer.push(payload, t)
     counters["late_plans"] = buffer.late_plans
     counters["plans_arrived"] = buffer.plans
