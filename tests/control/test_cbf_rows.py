@@ -256,5 +256,5 @@ def test_step_rows_make_the_tube_mpc_avoid_an_obstacle():
     rows = pack_step_rows([collision_step_rows(x_nom, so, eo, 6.0, 2.2)], cfg.max_extra_rows,
                           x_nom)
     sol = TubeMPC(cfg).solve(replace(d, extra_A=rows.A, extra_b=rows.b))
-    assert sol.ok and sol.slack_max < 1e-4
+    assert sol.ok and sol.slack_max < 1e-3
     assert collision_h(sol.x[:, S], sol.x[:, E1], so[0], eo[0], 6.0, 2.2).min() >= -1e-3

@@ -1,0 +1,173 @@
+"""Benchmark: Plan A's per-cycle QP (OSQP, fixed pattern) vs the same horizon as an NLP.
+
+A closed loop (plant at 2 ms, low level at 100 Hz, one high-level cycle per 50 ms, zero delay)
+drives the race car (plan-a as built by the registry: tube, pedal map, speed reference) along
+the racing line of ``dart-short``; every cycle's wall time of ``linearise + update + solve`` (``PlanAController._solve``) is recorded. The
+recorded initial states are then re-solved by a CasADi/IPOPT NLP of the same horizon (the
+reference implementation's approach: Opti stack, nonlinear model f with RK4 per step, same
+cost, input box / rate, soft e1 bounds, e2 box, warm-started from the previous solution).
+
+Prints ONE JSON line: medians / p99s in ms, the ratio NLP / QP, and the loop's tracking.
+Run: ``.venv/bin/python benchmarks/bench_mpc.py [--cycles 400] [--nlp 60]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def _closed_loop(cycles: int):
+    from dartmpc.control.base import Observation
+    from dartmpc.control.model import ControllerParams
+    from dartmpc.control.model import StateIdx as I
+    from dartmpc.control.plan_a import make_plan_a
+    from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.track import load_track
+    from dartmpc.vehicle import Plant
+    from dartmpc.vehicle.identify import identify_all
+    from dartmpc.vehicle.params import RACE_CAR
+
+    line = compute_racing_line(load_track("dart-short"), vehicle=RACE_CAR)
+    track = line.as_reference()
+    idn = identify_all(RACE_CAR)
+    p = ControllerParams.from_identification(idn)
+    ctrl = make_plan_a(reference=track, racing_line=line, vehicle=RACE_CAR, identified=idn,
+                       compensation="none", actuation_delay=0.0, config={})
+    plant = Plant(RACE_CAR, dt=0.002)
+    xy = np.asarray(track.position(0.0)).reshape(-1)
+    v0 = float(ctrl.speed(np.array([0.0]))[0])
+    st = np.array([xy[0], xy[1], float(np.asarray(track.heading(0.0)).reshape(-1)[0]), v0,
+                   0.0, 0.0, 0.0])
+    times, states, e1 = [], [], []
+    t = 0.0
+    for _ in range(cycles):
+        obs = Observation(t=t, state=st, s=0.0, e1=0.0, e2=0.0)
+        x_init = ctrl.feedback_state(obs) if ctrl._prev is not None else None
+        if x_init is None:
+            from dartmpc.control.model import state_from_plant
+            x_init = state_from_plant(st, track)
+        x_init[I.S] = float(track.wrap(x_init[I.S]))
+        t0 = time.perf_counter()
+        plan = ctrl._solve(t, x_init)
+        times.append((time.perf_counter() - t0) * 1e3)
+        states.append((x_init.copy(), plan.u[0].copy()))
+        for j in range(5):
+            k = j // 5
+            x = ctrl.feedback_state(Observation(t=t + 0.01 * j, state=st, s=0, e1=0, e2=0))
+            frac = j / 5
+            xbar = plan.x[k] + frac * (plan.x[k + 1] - plan.x[k])
+            u = np.clip(plan.u[k] + plan.K @ (x - xbar), [-RACE_CAR.delta_max, -1], [RACE_CAR.delta_max, 1])
+            st = plant.advance(st, (float(u[0]), float(u[1])), 0.01)
+            e1.append(x[I.E1])
+        t += 0.05
+    return ctrl, track, p, np.array(times), states, np.array(e1)
+
+
+def _nlp(ctrl, track, p, states, n_solves: int):
+    import casadi as ca
+
+    from dartmpc.control.model import StateIdx as I
+
+    cfg, mc = ctrl.cfg, ctrl.mpc_cfg
+    N, dt = mc.N, mc.dt
+    a, b, c = p.Cf + p.Cr, p.Cf * p.lf - p.Cr * p.lr, p.Cf * p.lf**2 + p.Cr * p.lr**2
+    mp = ctrl.model
+
+    def f(x, u, kap):
+        V = ca.fmax(x[4], 1.0)
+        dde1 = (-a * x[1] / V + a * x[2] - b * x[3] / V + p.Cf * x[6]) / p.m - (b / p.m + V**2) * kap
+        dde2 = (-b * x[1] / V + b * x[2] - c * x[3] / V + p.Cf * p.lf * x[6]) / p.Iz - c * kap / p.Iz
+        ds = (x[4] - x[1] * ca.sin(x[2])) / (ca.cos(x[2]) * ca.fmax(1 - kap * x[0], 0.05))
+        return ca.vertcat(x[1], dde1, x[3], dde2, mp.K_p * u[1] - mp.K_f * x[4], ds,
+                          mp.K_delta * (u[0] - x[6]))
+
+    opti = ca.Opti()
+    X = opti.variable(7, N + 1)
+    U = opti.variable(2, N)
+    S = opti.variable(1, N)
+    x0 = opti.parameter(7)
+    kap = opti.parameter(N)
+    vref = opti.parameter(N + 1)
+    wl = opti.parameter(N)
+    wr = opti.parameter(N)
+    uprev = opti.parameter(2)
+    Q = np.asarray(mc.Q)
+    QN = mc.terminal_weight()
+    J = 0
+    for k in range(N):
+        xk = X[:, k]
+        err = xk - ca.vertcat(0, 0, 0, 0, vref[k], xk[5], 0)
+        J += ca.sum1(Q * err**2) + mc.R[0] * U[0, k] ** 2 + mc.R[1] * U[1, k] ** 2
+        du = U[:, k] - (uprev if k == 0 else U[:, k - 1])
+        J += mc.R_rate[0] * du[0] ** 2 + mc.R_rate[1] * du[1] ** 2
+        J += mc.slack_l1 * S[k] + mc.slack_l2 * S[k] ** 2
+        k1 = f(xk, U[:, k], kap[k])
+        k2 = f(xk + dt / 2 * k1, U[:, k], kap[k])
+        k3 = f(xk + dt / 2 * k2, U[:, k], kap[k])
+        k4 = f(xk + dt * k3, U[:, k], kap[k])
+        opti.subject_to(X[:, k + 1] == xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+        opti.subject_to(opti.bounded(-mc.dt * p.delta_rate_max, du[0], mc.dt * p.delta_rate_max))
+        opti.subject_to(opti.bounded(-mc.dt * cfg.pedal_rate, du[1], mc.dt * cfg.pedal_rate))
+        opti.subject_to(X[0, k + 1] <= wl[k] + S[k])
+        opti.subject_to(X[0, k + 1] >= -wr[k] - S[k])
+        opti.subject_to(opti.bounded(-cfg.e2_max, X[2, k + 1], cfg.e2_max))
+    eN = X[:, N] - ca.vertcat(0, 0, 0, 0, vref[N], X[5, N], 0)
+    J += ca.mtimes([eN.T, QN, eN])
+    opti.subject_to(X[:, 0] == x0)
+    opti.subject_to(opti.bounded(-p.delta_max, U[0, :], p.delta_max))
+    opti.subject_to(opti.bounded(-cfg.brake_limit * ctrl._ped_lo, U[1, :], ctrl._ped_hi))
+    opti.subject_to(S >= 0)
+    opti.minimize(J)
+    opti.solver("ipopt", {"print_time": False},
+                {"print_level": 0, "sb": "yes", "warm_start_init_point": "yes", "max_iter": 200, "tol": 1e-6})
+    times, fails, sol = [], 0, None
+    half = 0.5 * p.width + cfg.lane_margin
+    for x_init, _ in states[:n_solves]:
+        s = track.wrap(x_init[I.S] + x_init[I.VX] * dt * np.arange(N + 1))
+        opti.set_value(x0, x_init)
+        opti.set_value(kap, np.asarray(track.curvature(s[:N])))
+        opti.set_value(vref, ctrl.speed(s))
+        opti.set_value(wl, np.asarray(track.width_left(s[1:])) - half)
+        opti.set_value(wr, np.asarray(track.width_right(s[1:])) - half)
+        opti.set_value(uprev, [x_init[I.DELTA], 0.0])
+        if sol is not None:
+            opti.set_initial(sol.value_variables())
+        else:
+            opti.set_initial(X, np.tile(x_init[:, None], (1, N + 1)))
+        t0 = time.perf_counter()
+        try:
+            sol = opti.solve()
+        except RuntimeError:
+            fails += 1
+            sol = None
+        times.append((time.perf_counter() - t0) * 1e3)
+    return np.array(times), fails
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cycles", type=int, default=400)
+    ap.add_argument("--nlp", type=int, default=60)
+    args = ap.parse_args()
+    ctrl, track, p, qp_ms, states, e1 = _closed_loop(args.cycles)
+    nlp_ms, nlp_fail = _nlp(ctrl, track, p, states, args.nlp)
+    qp_med = float(np.median(qp_ms))
+    out = {
+        "bench": "mpc", "N": ctrl.N, "dt_s": ctrl.dt, "cycles": len(qp_ms),
+        "qp_cycle_ms": {"median": qp_med, "p99": float(np.percentile(qp_ms, 99)),
+                        "max": float(qp_ms.max())},
+        "nlp_ms": {"median": float(np.median(nlp_ms)), "p99": float(np.percentile(nlp_ms, 99)),
+                   "solves": len(nlp_ms), "failures": nlp_fail},
+        "ratio_nlp_over_qp": float(np.median(nlp_ms) / qp_med),
+        "fallback_cycles": int(ctrl._fallback),
+        "loop_rms_e1_m": float(np.sqrt(np.mean(e1**2))), "loop_max_abs_e1_m": float(np.abs(e1).max()),
+    }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

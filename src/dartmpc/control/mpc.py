@@ -1,0 +1,456 @@
+"""Plan A's robust tube MPC as one fixed-pattern sparse OSQP problem.
+
+The QP is built once (:class:`TubeMPC`); every cycle only the numeric data change (``q``, ``l``,
+``u`` and the data array ``Ax`` of the constraint matrix, through a precomputed index map), and
+OSQP is warm-started from the shifted previous solution.
+
+Decision vector ``z = [x̄_0 … x̄_N, ū_0 … ū_{N−1}, σ_e, σ_c, σ_x]``:
+
+- ``x̄_k`` nominal controller states (layout of :mod:`dartmpc.control.model`, 7 each),
+  at times ``k dt`` after the plan's start;
+- ``ū_k = [δ (rad), p (−1..1)]`` nominal commands, held on ``[k dt, (k+1) dt)``;
+- slacks (≥ 0): ``σ_e[k−1]`` softens the lateral bounds on ``e1`` of ``x̄_k`` (k = 1..N),
+  ``σ_c[k]`` the lane-CBF rows of step k (k = 0..N−1), ``σ_x[k−1]`` all extra rows of step k
+  (k = 1..N; one slack per step keeps the problem small: the penalty is on the step's worst
+  violation). They carry an exact ℓ1 penalty plus a small quadratic one.
+
+Cost: Σ_{k<N} (x̄_k − x_ref,k)ᵀ Q (x̄_k − x_ref,k) + ū_kᵀ R ū_k + Δū_kᵀ R_Δ Δū_k
++ (x̄_N − x_ref,N)ᵀ Q_N (x̄_N − x_ref,N) + slack penalties, with Δū_0 = ū_0 − u_prev.
+
+Constraints (all per-cycle data are already tightened by the caller, see
+:mod:`dartmpc.control.plan_a`):
+
+- LTV dynamics ``x̄_{k+1} = A_k x̄_k + B_k ū_k + c_k`` (dense 7×7 / 7×2 blocks in the pattern);
+- initial condition ``x̄_0 = x_init`` (the paper's ``x_init ∈ x̄_0 ⊕ Z`` is realised with the
+  nominal start on the (shifted) measured state: the tube then starts at zero error);
+- input box ``u_lb ≤ ū_k ≤ u_ub`` and rate ``|ū_k − ū_{k−1}| ≤ du_max`` (``ū_{−1} = u_prev``);
+- steering-actuator rate: ``|δ_k − δ_a(x̄_k)| ≤ steer_lag_max_k`` (k = 0..N−1), i.e. the
+  model's ``δ̇_a = K_δ (δ − δ_a)`` stays within the actuator's rate limit;
+- hard state box on ``cfg.box_states`` of ``x̄_1..x̄_N`` (default e2 and v_x);
+- soft lateral bounds ``−e1_right_k − σ ≤ e1(x̄_k) ≤ e1_left_k + σ`` (k = 1..N);
+- soft lane CBF (paper eq. ``lane_cbf_B``) ``−L_r − σ ≤ (ë1 + λ ė1 + λ² e1)/λ² ≤ L_l + σ`` with
+  ``ë1_k = (ė1_{k+1} − ė1_k)/dt`` — exactly the LTV model's prediction of ë1 over the step,
+  since x̄_{k+1} is tied to x̄_k by the dynamics rows (constant coefficients, k = 0..N−1);
+- up to ``cfg.max_extra_rows`` soft affine rows per step ``a_{k,j}ᵀ x̄_k ≤ b_{k,j}`` (k = 1..N),
+  e.g. IRIS half-planes in (s, e1) or linearised collision CBFs; unused rows have a = 0 and
+  b = +inf so the sparsity pattern never changes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from dartmpc.control.model import NU, NX, StateIdx
+from dartmpc.errors import ConfigError
+
+_INF = np.inf
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Horizon, weights and solver settings of :class:`TubeMPC`.
+
+    Weights are per state ``[e1, ė1, e2, ė2, v_x, s, δ_a]`` (units: 1/m², s²/m², 1/rad², ...)
+    and per input ``[δ, p]``; ``R_rate`` weighs the change of the command per step.
+    ``Q_N`` (row-major 7×7 tuple) is the terminal weight; ``None`` means ``terminal_scale · Q``.
+    """
+
+    N: int = 30
+    dt: float = 0.05
+    Q: tuple[float, ...] = (2.0, 0.05, 20.0, 0.1, 1.0, 0.0, 0.0)
+    R: tuple[float, float] = (1.0, 0.05)
+    R_rate: tuple[float, float] = (100.0, 1.0)
+    Q_N: tuple[tuple[float, ...], ...] | None = None
+    terminal_scale: float = 5.0
+    cbf_lambda: float = 3.0          # 1/s, lane-CBF rate (paper's λ)
+    # slack penalties: exact ℓ1 part + small quadratic part. Larger weights than these make
+    # OSQP converge far slower (ill-conditioning) without changing solutions that can be
+    # feasible (measured on 108 cold-start cases: max 200 vs 3900 iterations)
+    slack_l1: float = 100.0          # per m of lateral slack
+    slack_l2: float = 10.0           # per m² of lateral slack
+    extra_slack_l1: float = 1000.0   # per unit of violation of an extra row
+    extra_slack_l2: float = 100.0
+    max_extra_rows: int = 8
+    box_states: tuple[int, ...] = (StateIdx.E2, StateIdx.VX)
+    eps_abs: float = 1e-4
+    eps_rel: float = 1e-4
+    max_iter: int = 4000
+    time_limit: float = 0.0          # s, 0 = none
+    inaccurate_ok: float = 1e-2      # accept "solved inaccurate" below this residual
+
+    def __post_init__(self) -> None:
+        if self.N < 2:
+            raise ConfigError(f"MPC horizon N must be >= 2, got {self.N}")
+        if not (self.dt > 0 and math.isfinite(self.dt)):
+            raise ConfigError(f"MPC step dt must be > 0, got {self.dt}")
+        if len(self.Q) != NX or len(self.R) != NU or len(self.R_rate) != NU:
+            raise ConfigError("MPC weights need 7 state weights and 2 input weights")
+        if min(self.Q) < 0 or min(self.R) < 0 or min(self.R_rate) < 0:
+            raise ConfigError("MPC weights must be >= 0")
+        if self.cbf_lambda <= 0 or self.max_extra_rows < 0:
+            raise ConfigError("cbf_lambda must be > 0 and max_extra_rows >= 0")
+
+    def terminal_weight(self) -> np.ndarray:
+        """Q_N as a symmetric (7, 7) array."""
+        if self.Q_N is None:
+            return self.terminal_scale * np.diag(self.Q)
+        qn = np.asarray(self.Q_N, dtype=float).reshape(NX, NX)
+        return 0.5 * (qn + qn.T)
+
+
+@dataclass
+class QPData:
+    """Numeric data of one MPC cycle (shapes for horizon N, M = max extra rows).
+
+    Attributes:
+        x_init: (7,) initial nominal state (controller frame).
+        A, B, c: (N, 7, 7), (N, 7, 2), (N, 7) LTV discrete dynamics per step.
+        x_ref: (N + 1, 7) reference states (only the weighted components matter).
+        u_lb, u_ub: (N, 2) tightened input bounds [rad, pedal].
+        u_prev: (2,) command in force just before the plan starts.
+        du_max: (2,) maximum command change per step [rad, pedal].
+        steer_lag_max: (N,) bound on |δ_k − δ_a,k| (rad), e.g. δ̇_max / K_δ (tightened).
+        e1_left, e1_right: (N,) tightened lateral room (m) of x̄_1..x̄_N: −right ≤ e1 ≤ left.
+        cbf_left, cbf_right: (N,) tightened lane-CBF bounds (m) for steps 0..N−1.
+        box_lb, box_ub: (N, len(cfg.box_states)) hard bounds on those states of x̄_1..x̄_N.
+        extra_A, extra_b: (N, M, 7), (N, M) extra rows ``a ᵀ x̄_k ≤ b`` for k = 1..N
+            (``None`` = no extra rows this cycle).
+    """
+
+    x_init: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    x_ref: np.ndarray
+    u_lb: np.ndarray
+    u_ub: np.ndarray
+    u_prev: np.ndarray
+    du_max: np.ndarray
+    steer_lag_max: np.ndarray
+    e1_left: np.ndarray
+    e1_right: np.ndarray
+    cbf_left: np.ndarray
+    cbf_right: np.ndarray
+    box_lb: np.ndarray
+    box_ub: np.ndarray
+    extra_A: np.ndarray | None = None
+    extra_b: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class MPCSolution:
+    """Result of :meth:`TubeMPC.solve`.
+
+    ``ok`` is False when the solver did not deliver a usable solution (then ``x``/``u`` are
+    None). ``slack_max`` (m or row units) and ``soft_active`` (number of softened rows whose
+    slack exceeds 1e-4) describe how much the soft constraints had to give.
+    """
+
+    ok: bool
+    status: str
+    x: np.ndarray | None
+    u: np.ndarray | None
+    iterations: int
+    solve_ms: float
+    slack_max: float = 0.0
+    soft_active: int = 0
+    objective: float = field(default=float("nan"))
+
+
+class TubeMPC:
+    """The fixed-pattern OSQP problem of Plan A (built once, updated every cycle).
+
+    Build with :class:`MPCConfig`; call :meth:`solve` with a :class:`QPData` every cycle.
+    The OSQP setup happens at the first :meth:`solve` (so its scaling sees real data); later
+    calls only ``update`` vectors and ``Ax`` in place.
+    """
+
+    def __init__(self, cfg: MPCConfig | None = None) -> None:
+        self.cfg = cfg = cfg or MPCConfig()
+        N, M = cfg.N, cfg.max_extra_rows
+        self.nb = len(cfg.box_states)
+        # variable offsets
+        self.ox = 0
+        self.ou = NX * (N + 1)
+        self.ose = self.ou + NU * N
+        self.osc = self.ose + N
+        self.osx = self.osc + N
+        self.n = self.osx + (N if M else 0)
+        self._build_pattern()
+        self._P = self._build_cost_matrix()
+        self._prob: osqp.OSQP | None = None
+        self._z_prev: np.ndarray | None = None
+        self._y_prev: np.ndarray | None = None
+
+    # --- pattern --------------------------------------------------------------------------
+    def _xi(self, k: int | np.ndarray, i: int | np.ndarray) -> np.ndarray:
+        return self.ox + NX * np.asarray(k) + np.asarray(i)
+
+    def _ui(self, k: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
+        return self.ou + NU * np.asarray(k) + np.asarray(j)
+
+    def _build_pattern(self) -> None:
+        cfg = self.cfg
+        N, M, lam, dt = cfg.N, cfg.max_extra_rows, cfg.cbf_lambda, cfg.dt
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
+        vals: list[np.ndarray] = []
+        r = 0
+
+        def add(rr, cc, vv) -> None:
+            rr, cc = np.broadcast_arrays(np.asarray(rr), np.asarray(cc))
+            rows.append(rr.ravel())
+            cols.append(cc.ravel())
+            vals.append(np.broadcast_to(np.asarray(vv, dtype=float), rr.shape).ravel().copy())
+
+        k = np.arange(N)
+        # dynamics: x_{k+1} - A_k x_k - B_k u_k = c_k   (rows 7k + i)
+        self.r_dyn = r
+        i = np.arange(NX)
+        add(r + NX * k[:, None] + i[None, :], self._xi(k[:, None] + 1, i[None, :]), 1.0)
+        # variable blocks appended later in a fixed order: -A, -B, extra
+        kk, ii, jj = np.meshgrid(k, i, i, indexing="ij")             # (N, 7, 7)
+        self._var_A = (r + NX * kk + ii, self._xi(kk, jj))
+        kk2, ii2, jj2 = np.meshgrid(k, i, np.arange(NU), indexing="ij")  # (N, 7, 2)
+        self._var_B = (r + NX * kk2 + ii2, self._ui(kk2, jj2))
+        r += NX * N
+        # initial condition
+        self.r_init = r
+        add(r + i, self._xi(0, i), 1.0)
+        r += NX
+        # input box
+        self.r_u = r
+        add(r + np.arange(NU * N), self.ou + np.arange(NU * N), 1.0)
+        r += NU * N
+        # input rate: row (k, j): u_k,j - u_{k-1},j
+        self.r_rate = r
+        add(r + np.arange(NU * N), self.ou + np.arange(NU * N), 1.0)
+        add(r + NU + np.arange(NU * (N - 1)), self.ou + np.arange(NU * (N - 1)), -1.0)
+        r += NU * N
+        # steering lag rows: delta_k - delta_a(x_k)
+        self.r_lag = r
+        add(r + k, self._ui(k, 0), 1.0)
+        add(r + k, self._xi(k, StateIdx.DELTA), -1.0)
+        r += N
+        # state box on x_1..x_N
+        self.r_box = r
+        if self.nb:
+            bs = np.asarray(cfg.box_states)
+            add(r + self.nb * k[:, None] + np.arange(self.nb)[None, :],
+                self._xi(k[:, None] + 1, bs[None, :]), 1.0)
+        r += self.nb * N
+        # soft e1 bounds on x_1..x_N: e1 - σ ≤ left ; e1 + σ ≥ -right
+        self.r_e1 = r
+        e1c = self._xi(k + 1, StateIdx.E1)
+        add(r + 2 * k, e1c, 1.0)
+        add(r + 2 * k, self.ose + k, -1.0)
+        add(r + 2 * k + 1, e1c, 1.0)
+        add(r + 2 * k + 1, self.ose + k, 1.0)
+        r += 2 * N
+        # soft lane CBF, steps 0..N-1: h = e1_k + (λ - 1/dt)/λ² ė1_k + 1/(dt λ²) ė1_{k+1}
+        self.r_cbf = r
+        coef = np.array([1.0, (lam - 1.0 / dt) / lam**2, 1.0 / (dt * lam**2)])
+        for side, sgn in ((0, -1.0), (1, 1.0)):
+            rr = r + 2 * k + side
+            add(rr, self._xi(k, StateIdx.E1), coef[0])
+            add(rr, self._xi(k, StateIdx.DE1), coef[1])
+            add(rr, self._xi(k + 1, StateIdx.DE1), coef[2])
+            add(rr, self.osc + k, sgn)
+        r += 2 * N
+        # extra rows (k = 1..N, j < M): a·x_k - σ ≤ b
+        self.r_extra = r
+        if M:
+            ke, je, ie = np.meshgrid(k, np.arange(M), i, indexing="ij")  # (N, M, 7)
+            self._var_E = (r + M * ke + je, self._xi(ke + 1, ie))
+            add(r + M * k[:, None] + np.arange(M)[None, :], self.osx + k[:, None], -1.0)
+        r += M * N
+        # slacks >= 0
+        self.r_slack = r
+        ns = self.n - self.ose
+        add(r + np.arange(ns), self.ose + np.arange(ns), 1.0)
+        r += ns
+        self.m = r
+
+        const_rows, const_cols = np.concatenate(rows), np.concatenate(cols)
+        self._const_vals = np.concatenate(vals)
+        var_rows = [self._var_A[0].ravel(), self._var_B[0].ravel()]
+        var_cols = [self._var_A[1].ravel(), self._var_B[1].ravel()]
+        if M:
+            var_rows.append(self._var_E[0].ravel())
+            var_cols.append(self._var_E[1].ravel())
+        all_rows = np.concatenate([const_rows, *var_rows])
+        all_cols = np.concatenate([const_cols, *var_cols])
+        nnz = all_rows.size
+        # CSC with placeholder values = COO index + 1, to recover the permutation
+        tag = sp.csc_matrix((np.arange(1, nnz + 1, dtype=float), (all_rows, all_cols)),
+                            shape=(self.m, self.n))
+        tag.sort_indices()
+        if tag.nnz != nnz:
+            raise ConfigError("internal: duplicate entries in the MPC constraint pattern")
+        self._perm = tag.data.astype(np.int64) - 1           # csc position -> coo entry
+        self._A_indices, self._A_indptr = tag.indices.copy(), tag.indptr.copy()
+        self._coo_vals = np.zeros(nnz)
+        self._coo_vals[: self._const_vals.size] = self._const_vals
+        self._nconst = self._const_vals.size
+
+    def _build_cost_matrix(self) -> sp.csc_matrix:
+        cfg = self.cfg
+        N = cfg.N
+        P = sp.lil_matrix((self.n, self.n))
+        Q = np.diag(cfg.Q)
+        for k in range(N):
+            s = self._xi(k, 0)
+            P[s:s + NX, s:s + NX] = 2.0 * Q
+        s = self._xi(N, 0)
+        P[s:s + NX, s:s + NX] = 2.0 * cfg.terminal_weight()
+        R, Rd = np.asarray(cfg.R), np.asarray(cfg.R_rate)
+        for k in range(N):
+            for j in range(NU):
+                a = self._ui(k, j)
+                diag = 2.0 * (R[j] + Rd[j] * (2.0 if k < N - 1 else 1.0))
+                P[a, a] = diag
+                if k < N - 1:
+                    b = self._ui(k + 1, j)
+                    P[a, b] = -2.0 * Rd[j]
+                    P[b, a] = -2.0 * Rd[j]
+        ns_lat = 2 * N
+        lat = np.arange(self.ose, self.ose + ns_lat)
+        P[lat, lat] = 2.0 * cfg.slack_l2
+        ext = np.arange(self.osx, self.n)
+        if ext.size:
+            P[ext, ext] = 2.0 * cfg.extra_slack_l2
+        return sp.triu(P.tocsc(), format="csc")
+
+    # --- per-cycle data -------------------------------------------------------------------
+    def _check(self, d: QPData) -> None:
+        N, M = self.cfg.N, self.cfg.max_extra_rows
+        shapes = {
+            "x_init": (d.x_init, (NX,)), "A": (d.A, (N, NX, NX)), "B": (d.B, (N, NX, NU)),
+            "c": (d.c, (N, NX)), "x_ref": (d.x_ref, (N + 1, NX)), "u_lb": (d.u_lb, (N, NU)),
+            "u_ub": (d.u_ub, (N, NU)), "u_prev": (d.u_prev, (NU,)), "du_max": (d.du_max, (NU,)),
+            "steer_lag_max": (d.steer_lag_max, (N,)),
+            "e1_left": (d.e1_left, (N,)), "e1_right": (d.e1_right, (N,)),
+            "cbf_left": (d.cbf_left, (N,)), "cbf_right": (d.cbf_right, (N,)),
+            "box_lb": (d.box_lb, (N, self.nb)), "box_ub": (d.box_ub, (N, self.nb)),
+        }
+        if d.extra_A is not None:
+            shapes["extra_A"] = (d.extra_A, (N, M, NX))
+            shapes["extra_b"] = (d.extra_b, (N, M))
+        for name, (arr, shape) in shapes.items():
+            if np.shape(arr) != shape:
+                raise ConfigError(f"QPData.{name} has shape {np.shape(arr)}, expected {shape}")
+
+    def matrices(self, d: QPData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Assemble (Ax, q, l, u) of the QP for ``d`` (Ax in the fixed CSC order)."""
+        cfg = self.cfg
+        N, M = cfg.N, cfg.max_extra_rows
+        v = self._coo_vals
+        o = self._nconst
+        v[o:o + N * NX * NX] = -d.A.reshape(-1)
+        o += N * NX * NX
+        v[o:o + N * NX * NU] = -d.B.reshape(-1)
+        o += N * NX * NU
+        if M:
+            v[o:] = 0.0 if d.extra_A is None else d.extra_A.reshape(-1)
+        Ax = v[self._perm]
+
+        q = np.zeros(self.n)
+        Q = np.asarray(cfg.Q)
+        xr = d.x_ref
+        q[self.ox:self.ox + NX * N] = (-2.0 * Q * xr[:N]).reshape(-1)
+        q[self._xi(N, 0):self._xi(N, 0) + NX] = -2.0 * cfg.terminal_weight() @ xr[N]
+        q[self._ui(0, 0):self._ui(0, 0) + NU] = -2.0 * np.asarray(cfg.R_rate) * d.u_prev
+        q[self.ose:self.osx] = cfg.slack_l1
+        q[self.osx:] = cfg.extra_slack_l1
+
+        lo = np.empty(self.m)
+        hi = np.empty(self.m)
+        a, b = self.r_dyn, self.r_init
+        lo[a:b] = hi[a:b] = d.c.reshape(-1)
+        lo[b:b + NX] = hi[b:b + NX] = d.x_init
+        a = self.r_u
+        lo[a:a + NU * N], hi[a:a + NU * N] = d.u_lb.reshape(-1), d.u_ub.reshape(-1)
+        a = self.r_rate
+        du = np.tile(d.du_max, N)
+        lo[a:a + NU * N], hi[a:a + NU * N] = -du, du
+        lo[a:a + NU] += d.u_prev
+        hi[a:a + NU] += d.u_prev
+        a = self.r_lag
+        lo[a:a + N], hi[a:a + N] = -d.steer_lag_max, d.steer_lag_max
+        a = self.r_box
+        lo[a:a + self.nb * N], hi[a:a + self.nb * N] = d.box_lb.reshape(-1), d.box_ub.reshape(-1)
+        a = self.r_e1
+        lo[a:a + 2 * N:2], hi[a:a + 2 * N:2] = -_INF, d.e1_left
+        lo[a + 1:a + 2 * N:2], hi[a + 1:a + 2 * N:2] = -d.e1_right, _INF
+        a = self.r_cbf
+        lo[a:a + 2 * N:2], hi[a:a + 2 * N:2] = -_INF, d.cbf_left
+        lo[a + 1:a + 2 * N:2], hi[a + 1:a + 2 * N:2] = -d.cbf_right, _INF
+        a = self.r_extra
+        lo[a:a + M * N] = -_INF
+        hi[a:a + M * N] = _INF if d.extra_b is None else d.extra_b.reshape(-1)
+        a = self.r_slack
+        lo[a:], hi[a:] = 0.0, _INF
+        return Ax, q, lo, hi
+
+    # --- solve ----------------------------------------------------------------------------
+    def solve(self, d: QPData, warm_x: np.ndarray | None = None,
+              warm_u: np.ndarray | None = None) -> MPCSolution:
+        """Solve one cycle. ``warm_x`` (N+1, 7) / ``warm_u`` (N, 2) warm-start the primal.
+
+        Raises :class:`ConfigError` on mis-shaped data; solver trouble is reported through
+        ``MPCSolution.ok`` / ``status`` (never raised).
+        """
+        self._check(d)
+        Ax, q, lo, hi = self.matrices(d)
+        if not (np.all(np.isfinite(Ax)) and np.all(np.isfinite(q))
+                and not np.any(np.isnan(lo)) and not np.any(np.isnan(hi))):
+            return MPCSolution(False, "non-finite data", None, None, 0, 0.0)
+        if np.any(lo > hi):
+            return MPCSolution(False, "empty bounds", None, None, 0, 0.0)
+        t0 = time.perf_counter()
+        if self._prob is None:
+            A = sp.csc_matrix((Ax, self._A_indices, self._A_indptr), shape=(self.m, self.n))
+            self._prob = osqp.OSQP()
+            cfg = self.cfg
+            extra = {"time_limit": cfg.time_limit} if cfg.time_limit > 0 else {}
+            self._prob.setup(self._P, q, A, lo, hi, warm_starting=True, polishing=False,
+                             verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
+                             max_iter=cfg.max_iter, check_termination=10,
+                             adaptive_rho_interval=25, **extra)
+        else:
+            self._prob.update(q=q, l=lo, u=hi, Ax=Ax)
+        if warm_x is not None and warm_u is not None:
+            z = np.zeros(self.n)
+            z[self.ox:self.ou] = np.asarray(warm_x).reshape(-1)
+            z[self.ou:self.ose] = np.asarray(warm_u).reshape(-1)
+            self._prob.warm_start(x=z, y=self._y_prev)
+        res = self._prob.solve(raise_error=False)
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        info = res.info
+        st = info.status_val
+        ok = st == osqp.SolverStatus.OSQP_SOLVED or (
+            st == osqp.SolverStatus.OSQP_SOLVED_INACCURATE
+            and max(info.prim_res, info.dual_res) < self.cfg.inaccurate_ok)
+        z = np.array(res.x, dtype=float)
+        if ok and not np.all(np.isfinite(z)):
+            ok = False
+        if not ok:
+            self._y_prev = None
+            return MPCSolution(False, str(info.status), None, None, int(info.iter), solve_ms)
+        self._y_prev = np.array(res.y, dtype=float)
+        slacks = z[self.ose:]
+        return MPCSolution(
+            True, str(info.status),
+            z[self.ox:self.ou].reshape(self.cfg.N + 1, NX),
+            z[self.ou:self.ose].reshape(self.cfg.N, NU),
+            int(info.iter), solve_ms,
+            slack_max=float(max(0.0, slacks.max(initial=0.0))),
+            soft_active=int(np.count_nonzero(slacks > 1e-4)),
+            objective=float(info.obj_val),
+        )

@@ -1,0 +1,349 @@
+"""Obstacles and traffic in Plan A: Frenet planner reference, convex region and collision CBFs.
+
+:class:`ObstacleLayer` runs inside :class:`~dartmpc.control.plan_a.PlanAController` once per
+cycle when the observation carries opponents (``Observation.opponents``, reference Frenet
+frame: ``s`` arc length (m), ``e`` lateral offset (m, + left), ``vs``/``ve`` (m/s)). Without
+opponents in range it returns None and Plan A runs exactly as without the layer. One step:
+
+1. opponents within ``[-range_behind, range_ahead + range_time · v]`` (m) of the ego's
+   (shifted) ``s`` are kept; they are predicted at constant velocity from the observation time
+   ``t_obs`` to the plan's times (``t_start - t_obs`` is the compensation's look-ahead);
+2. the Werling planner (:mod:`dartmpc.planning.frenet`) runs from the shifted ego state; its
+   best collision-free candidate gives the MPC references ``e1_ref(s_k)``, ``v_ref(s_k)`` at
+   the nominal's ``s_k``. A braking plan (``no_free_candidate``) is counted;
+3. the convex region {A [s, e1]ᵀ ≤ b} (:mod:`dartmpc.planning.region`) around the ego and the
+   planned path when every opponent in range is static (moving ones: see ``region_horizon``),
+   footprints inflated by the ego's half size, a
+   margin and the tube's support in s and e1 (so the region bounds the *nominal* position; the
+   lane is pulled in by the same lateral amount). Its rows become the discrete region CBF
+   ``h_i(z_k) ≥ (1 − γ)^k h_i(z̄_0)`` on the steps the swept boxes cover. A region failure
+   (no free seed, solver error) is counted; the cycle then uses the collision rows only;
+4. per opponent in range, the linearised collision CBF around the nominal trajectory (the
+   previous plan shifted to this cycle), ``h = ((s − s_o)/d_s)² + ((e1 − e_o)/d_e)² − 1`` with
+   the footprint-covering ellipse (:func:`dartmpc.control.cbf.safe_distances`), unrolled onto
+   single steps; each row ``a ᵀ x̄_k ≤ b`` is tightened by the tube, ``b − h_Z(a)``;
+5. all rows packed into the QP's fixed ``(N, M, 7)`` extra-row layout (tightest first).
+
+The CBF rate is ``1 − γ = exp(−λ Δt)`` with ``cbf_lambda`` λ (1/s) and the MPC step Δt.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dartmpc.control.cbf import (
+    StepRows,
+    collision_step_rows,
+    gamma_from_lambda,
+    pack_step_rows,
+    region_step_rows,
+    safe_distances,
+)
+from dartmpc.errors import ConfigError, SolverError
+from dartmpc.planning.frenet import FrenetPlan, FrenetPlanner, FrenetPlannerParams, FrenetState
+from dartmpc.planning.prediction import Prediction, predict_constant_velocity, signed_gap
+from dartmpc.planning.region import Box, ConvexRegion, LaneBounds, convex_region, opponent_boxes
+
+E1, DE1, E2, VX, S = 0, 1, 2, 4, 5  # controller-state indices (dartmpc.control.model)
+
+
+def default_backend() -> str:
+    """``iris`` when pydrake is installed, else the built-in ``halfplane``."""
+    return "iris" if importlib.util.find_spec("pydrake") is not None else "halfplane"
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """Settings of :class:`ObstacleLayer` (m, s, 1/s).
+
+    backend: ``iris`` | ``halfplane`` | None (= :func:`default_backend`); range_ahead /
+    range_behind / range_time: opponents within ``[-range_behind, range_ahead + range_time v]``
+    of the ego are handled; window_back / window_ahead: the region's s window, ahead grown by
+    the distance of one MPC horizon at the current speed; margin_s / margin_e: clearance added
+    to the ego's half size in the region and to the collision ellipse; region_horizon: time the
+    moving opponents are swept over for the region (its rows act on those steps only); the
+    default 0 builds no region while a moving opponent is in range (a box swept from its
+    current position blocks the road behind a car that drives away: measured, the MPC then
+    swerved at 44 m/s and spun) and leaves those cycles to the time-varying collision CBF;
+    seed_time: with only static opponents in range the region is grown from the planned
+    path's point this far ahead (s; the ego's position when that point is not free), so it
+    follows the plan around the obstacle; with moving ones it is grown from the ego;
+    static_speed: opponents slower than this are static (region over the whole horizon);
+    cbf_lambda: CBF decay rate; planner: FrenetPlannerParams overrides (footprint from the
+    controller; ``d_ref`` defaults to the controller's lane offset; the clearances
+    ``margin_s``/``margin_e`` default to half the excess of the collision ellipse over the two
+    boxes, ``horizon`` to 5 s and ``lat_durations`` to (2, 3, 4) s).
+    """
+
+    backend: str | None = None
+    range_ahead: float = 60.0
+    range_behind: float = 15.0
+    range_time: float = 2.0
+    window_back: float = 5.0
+    window_ahead: float = 15.0
+    margin_s: float = 0.5
+    margin_e: float = 0.2
+    region_horizon: float = 0.0
+    seed_time: float = 0.5
+    static_speed: float = 0.5
+    cbf_lambda: float = 3.0
+    planner: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.backend not in (None, "iris", "halfplane"):
+            raise ConfigError(f"obstacles.backend must be iris or halfplane, got {self.backend!r}")
+        for name in ("range_ahead", "range_behind", "range_time", "window_back", "window_ahead",
+                     "margin_s", "margin_e", "region_horizon", "seed_time", "static_speed"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise ConfigError(f"obstacles.{name} must be a number >= 0, got {v!r}")
+        if not self.cbf_lambda > 0:
+            raise ConfigError(f"obstacles.cbf_lambda must be > 0, got {self.cbf_lambda!r}")
+        known = {f.name for f in fields(FrenetPlannerParams)} - {"ego_length", "ego_width"}
+        bad = set(self.planner) - known
+        if bad:
+            raise ConfigError(f"unknown obstacles.planner setting(s) {sorted(bad)} "
+                              f"(known: {', '.join(sorted(known))})")
+
+    @classmethod
+    def from_mapping(cls, m: Mapping[str, Any] | None) -> ObstacleConfig:
+        """From a scenario's ``controller_config.obstacles`` mapping (unknown keys: ConfigError)."""
+        m = dict(m or {})
+        known = {f.name for f in fields(cls)}
+        bad = set(m) - known
+        if bad:
+            raise ConfigError(f"unknown obstacles setting(s) {sorted(bad)} "
+                              f"(known: {', '.join(sorted(known))})")
+        planner = m.pop("planner", None) or {}
+        if not isinstance(planner, Mapping):
+            raise ConfigError("obstacles.planner must be a mapping")
+        planner = {k: (tuple(v) if isinstance(v, list) else v) for k, v in planner.items()}
+        return cls(**m, planner=planner)
+
+
+@dataclass(frozen=True)
+class ObstacleStep:
+    """What one cycle of the layer hands the MPC (N = horizon, M = extra rows per step).
+
+    ``e1_ref``, ``v_ref`` (N+1,): references at the nominal's steps (m, m/s); ``extra_A``
+    (N, M, 7), ``extra_b`` (N, M): rows ``a ᵀ x̄_k ≤ b`` for k = 1..N; ``plan``: the planner's
+    choice; ``region``: the convex region (None after a failure); ``n_opponents`` in range.
+    """
+
+    e1_ref: NDArray
+    v_ref: NDArray
+    extra_A: NDArray
+    extra_b: NDArray
+    plan: FrenetPlan
+    region: ConvexRegion | None
+    n_opponents: int
+
+
+@dataclass(frozen=True)
+class RegionSnapshot:
+    """The planning picture of one cycle, for the paper-style region figure (Frenet frame)."""
+
+    t: float
+    ego_se: NDArray
+    planned_se: NDArray
+    region: ConvexRegion
+    obstacles: tuple[Box, ...]
+    lane: LaneBounds
+    inflate: tuple[float, float]
+    window: tuple[float, float]
+    gap: float
+
+
+class ObstacleLayer:
+    """Per-cycle obstacle handling of Plan A (see the module docstring).
+
+    Args:
+        reference: the controller's reference line as a Track (curvature, widths, wrap).
+        speed: reference speed ``v(s)`` (m/s) the planner aims for (Plan A's scaled profile).
+        ego_length, ego_width: the ego footprint (m).
+        N, dt: MPC horizon steps and step (s); max_rows: the QP's extra rows per step.
+        config: :class:`ObstacleConfig`; d_ref: lateral offset the planner prefers (m), unless
+            ``config.planner`` sets ``d_ref``.
+    """
+
+    def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray], *,
+                 ego_length: float, ego_width: float, N: int, dt: float, max_rows: int,
+                 config: ObstacleConfig | None = None, d_ref: float = 0.0) -> None:
+        if max_rows < 1:
+            raise ConfigError("the obstacle layer needs max_extra_rows >= 1 in the MPC")
+        self.cfg = cfg = config or ObstacleConfig()
+        self.reference = reference
+        self.L = float(reference.length) if getattr(reference, "closed", False) else None
+        self.ego_length, self.ego_width = float(ego_length), float(ego_width)
+        self.N, self.dt, self.max_rows = int(N), float(dt), int(max_rows)
+        self.backend = cfg.backend or default_backend()
+        self.gamma = gamma_from_lambda(cfg.cbf_lambda, dt)
+        # the covering ellipse exceeds the box sum by (sqrt 2 - 1) of it (+ margin) on the axes;
+        # half of that keeps the planner's paths near the ellipse without a dead zone at its
+        # corners (where the box is stricter than the ellipse); a longer look-ahead than the
+        # planner's default starts evasive manoeuvres early enough for the MPC's CBF
+        k = 0.5 * (np.sqrt(2.0) - 1.0)
+        clear = {"margin_s": k * self.ego_length + cfg.margin_e,
+                 "margin_e": k * self.ego_width + cfg.margin_e,
+                 "horizon": 5.0, "lat_durations": (2.0, 3.0, 4.0)}
+        params = FrenetPlannerParams(**{"d_ref": float(d_ref), **clear, **dict(cfg.planner),
+                                        "ego_length": self.ego_length,
+                                        "ego_width": self.ego_width})
+        self.planner = FrenetPlanner(reference, speed, params, track_length=self.L)
+        self._t_mpc = dt * np.arange(self.N + 1)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the counters and the stored region snapshot."""
+        self._counts = {"obstacle_cycles": 0, "no_free_candidate_cycles": 0,
+                        "region_failures": 0}
+        self.snapshot: RegionSnapshot | None = None
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Cycles with opponents in range, planner braking cycles, region failures."""
+        return dict(self._counts)
+
+    def in_range(self, opponents: Sequence[Any], s0: float, v0: float) -> list[Any]:
+        """Opponents whose centre lies within the handled range around the ego's ``s0`` (m)."""
+        c = self.cfg
+        ahead = c.range_ahead + c.range_time * max(v0, 0.0)
+        return [o for o in opponents
+                if -c.range_behind <= float(signed_gap(o.s, s0, self.L)) <= ahead]
+
+    def step(self, opponents: Sequence[Any], t_obs: float, t_start: float, x_init: NDArray,
+             x_nom: NDArray, tube: Any = None) -> ObstacleStep | None:
+        """References and extra rows of one cycle, or None without opponents in range.
+
+        ``opponents`` observed at ``t_obs`` (s); the plan starts at ``t_start`` from the
+        (shifted) controller state ``x_init`` (7,); ``x_nom`` (N+1, 7) is the linearisation
+        trajectory (previous nominal shifted, ``x_nom[0] = x_init``, s unwrapped); ``tube``
+        (``support(dirs)``) tightens the rows, None = no tightening.
+        """
+        s0, e0, v0 = float(x_init[S]), float(x_init[E1]), float(x_init[VX])
+        near = self.in_range(opponents, s0, v0)
+        if not near:
+            return None
+        self._counts["obstacle_cycles"] += 1
+        cfg, N = self.cfg, self.N
+        lead = max(float(t_start) - float(t_obs), 0.0)
+        pred_plan = predict_constant_velocity(near, lead + self.planner.t, track_length=self.L)
+        pred = predict_constant_velocity(near, lead + self._t_mpc, track_length=self.L)
+
+        plan = self.planner.plan(self._frenet_state(x_init), prediction=pred_plan)
+        self._counts["no_free_candidate_cycles"] += int(plan.no_free_candidate)
+        s_nom = x_nom[:, S]
+        e1_ref = np.asarray(plan.e1_ref(s_nom), dtype=float)
+        v_ref = np.asarray(plan.v_ref(s_nom), dtype=float)
+
+        h_s, h_e = (0.0, 0.0) if tube is None else (
+            float(v) for v in np.asarray(tube.support(np.eye(7)[[S, E1]]), float).reshape(2))
+        parts = [self._collision_rows(pred, x_nom, tube)]
+        region = self._region(pred, plan, x_init, x_nom, (h_s, h_e), t_start)
+        if region is not None:
+            parts.append(self._region_rows(region, pred, x_nom))
+        rows = pack_step_rows(parts, self.max_rows, x_nom)
+        return ObstacleStep(e1_ref, v_ref, rows.A, rows.b, plan, region, len(near))
+
+    # --- internals ------------------------------------------------------------------------
+    def _frenet_state(self, x: NDArray) -> FrenetState:
+        s = float(x[S])
+        kap = float(np.asarray(self.reference.curvature(self.reference.wrap(s))).reshape(-1)[0])
+        q = max(1.0 - kap * float(x[E1]), 0.1)
+        s_d = max(float(x[VX]) * float(np.cos(x[E2])) / q, 0.0)
+        s_w = s % self.L if self.L is not None else s
+        return FrenetState(s=s_w, s_d=s_d, d=float(x[E1]), d_d=float(x[DE1]))
+
+    def _collision_rows(self, pred: Prediction, x_nom: NDArray, tube: Any) -> StepRows:
+        d = [safe_distances(self.ego_length, self.ego_width, float(pred.length[i]),
+                            float(pred.width[i]), self.cfg.margin_e) for i in range(pred.n)]
+        d_s, d_e = np.array([x[0] for x in d]), np.array([x[1] for x in d])
+        far = float(np.max(np.abs(signed_gap(x_nom[None, :, S], pred.s, self.L)))) + 1.0
+        rows = collision_step_rows(x_nom, pred.s, pred.e, d_s, d_e, gamma=self.gamma,
+                                   track_length=self.L, max_gap=far)
+        if tube is None or rows.A.shape[1] == 0:
+            return rows
+        h = np.asarray(tube.support(rows.A.reshape(-1, 7)), float).reshape(rows.b.shape)
+        return replace(rows, b=rows.b - h)
+
+    def _sweep_steps(self, pred: Prediction) -> int:
+        """Last MPC step the region's swept boxes cover (0: moving opponents in range and
+        ``region_horizon`` = 0, no region)."""
+        moving = np.hypot(pred.vs[:, 0], pred.ve[:, 0]) > self.cfg.static_speed
+        if not moving.any():
+            return self.N
+        return int(np.clip(np.floor(self.cfg.region_horizon / self.dt + 1e-9), 0, self.N))
+
+    def _region(self, pred: Prediction, plan: FrenetPlan, x_init: NDArray, x_nom: NDArray,
+                h: tuple[float, float], t: float) -> ConvexRegion | None:
+        cfg = self.cfg
+        k_r = self._sweep_steps(pred)
+        if k_r == 0:
+            return None
+        boxes = opponent_boxes(pred, slice(0, k_r + 1))
+        inflate = (0.5 * self.ego_length + cfg.margin_s + h[0],
+                   0.5 * self.ego_width + cfg.margin_e + h[1])
+        s0, e0 = float(x_init[S]), float(x_init[E1])
+        reach = float(np.max(x_nom[:, S]) - s0)
+        window = (cfg.window_back, cfg.window_ahead + max(reach, 0.0))
+        try:
+            lane = LaneBounds.from_road(self.reference, s0, *window, ds=2.0,
+                                        track_length=self.L)
+            # static scene: grown from the plan ahead (follows it around the obstacle);
+            # moving opponents: from the ego (a region it is outside of would pull it in fast)
+            t_seed = cfg.seed_time if k_r >= self.N else 0.0
+            s_seed, e_seed, _ = plan.at(t_seed)
+            path = np.vstack([[s0, e0], plan.se])
+            region = convex_region([float(s_seed), float(e_seed)], boxes, lane,
+                                   backend=self.backend, inflate=inflate, window=window,
+                                   path_se=path, track_length=self.L)
+        except (SolverError, ConfigError, RuntimeError):
+            self._counts["region_failures"] += 1
+            return None
+        self._keep_snapshot(t, s0, e0, plan, region, pred, boxes, lane, inflate, window)
+        return region
+
+    def _region_rows(self, region: ConvexRegion, pred: Prediction, x_nom: NDArray) -> StepRows:
+        rows = region_step_rows(region.A, region.b, x_nom, gamma=self.gamma)
+        k_r = self._sweep_steps(pred)
+        if k_r >= self.N:
+            return rows
+        A, b = rows.A.copy(), rows.b.copy()
+        A[k_r:] = 0.0
+        b[k_r:] = np.inf
+        return StepRows(A, b)
+
+    def _keep_snapshot(self, t: float, s0: float, e0: float, plan: FrenetPlan,
+                       region: ConvexRegion, pred: Prediction, boxes: list[Box],
+                       lane: LaneBounds, inflate: tuple[float, float],
+                       window: tuple[float, float]) -> None:
+        """Keep the cycle whose ego is closest (s gap, m) to an opponent ahead of it."""
+        gaps = signed_gap(pred.s[:, 0], s0, self.L)
+        ahead = gaps[gaps > 0]
+        gap = float(ahead.min()) if ahead.size else float("inf")
+        if self.snapshot is not None and not gap < self.snapshot.gap:
+            return
+        planned = plan.se.copy()
+        planned[:, 0] = s0 + signed_gap(planned[:, 0], s0, self.L)
+        shifted = tuple(b.shifted(float(signed_gap(0.5 * (b.s_min + b.s_max), s0, self.L))
+                                  + s0 - 0.5 * (b.s_min + b.s_max)) for b in boxes)
+        self.snapshot = RegionSnapshot(t=float(t), ego_se=np.array([s0, e0]),
+                                       planned_se=planned, region=region, obstacles=shifted,
+                                       lane=lane, inflate=inflate, window=window, gap=gap)
+
+
+def obstacle_layer_for(reference: Any, speed: Callable[[NDArray], NDArray], params: Any,
+                       mpc: Any, config: Mapping[str, Any] | None,
+                       d_ref: float = 0.0) -> ObstacleLayer:
+    """The layer for a Plan A controller: footprint from ``params`` (ControllerParams),
+    horizon and rows from ``mpc`` (MPCConfig), settings from a mapping (ConfigError on bad keys)."""
+    return ObstacleLayer(reference, speed, ego_length=float(params.length),
+                         ego_width=float(params.width), N=mpc.N, dt=mpc.dt,
+                         max_rows=mpc.max_extra_rows, config=ObstacleConfig.from_mapping(config),
+                         d_ref=d_ref)

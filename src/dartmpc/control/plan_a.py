@@ -1,0 +1,554 @@
+"""Plan A: the delay-aware robust tube MPC as a :class:`~dartmpc.control.base.Controller`.
+
+One cycle (:meth:`PlanAController.plan`):
+
+1. measured controller state ``x(t) = state_from_plant(obs.state, reference)``;
+2. the compensation strategy (:class:`~dartmpc.control.compensation.DelayCompensation`) gives
+   the initial state ``x_init`` and the plan's ``t_start``. In mode ``none`` the plan is
+   stamped ``t_start = obs.t`` (commands computed for "now", the loop applies them late: the
+   simulator drops what lies before the arrival) and ``info["start_on_arrival"] = True`` for a
+   simulator that re-stamps such plans at their arrival;
+3. the LTV model is linearised (vectorised over the horizon) along the previous plan shifted to
+   ``t_start`` (first cycle: constant speed along the line from ``x_init``), at the reference
+   curvature ``κ(s_k)`` of the predicted ``s_k``;
+4. references and bounds at the predicted ``s_k``: ``e1_ref`` = ``e1_offset`` (0 on the line),
+   ``e2 = 0``, ``v_x,ref = speed_scale · v_profile(s_k)``; lateral room = lane width minus
+   half the vehicle width minus ``lane_margin``; every bound tightened by the tube's support
+   function (inputs by ``h_Z(Kᵀc)``, states by ``h_Z(a)``; the lane-CBF rows by
+   ``h_Z(e_e1)`` like the e1 rows: the robust lane guarantee is the tightened e1 bound, the
+   CBF shapes the approach to it);
+5. the QP (:class:`~dartmpc.control.mpc.TubeMPC`, built once) → :class:`Plan` with ``K`` from
+   the tube schedule (or the controller's own LQR gain when no schedule is given).
+
+Fallbacks (no exception ever leaves :meth:`plan`): when the QP gives no usable solution, the
+previous plan shifted to the new ``t_start`` (its ``x̄`` too, so the low-level loop keeps the
+tube feedback); when there is none or it is exhausted, a braking plan (pedal −1, steering the
+curvature feed-forward with the LQR/tube feedback on the lane). ``info`` counts
+``infeasible_cycles`` (the QP was infeasible or needed its slacks) and ``fallback_cycles``.
+
+Controller-state ``s`` inside a plan is continuous (may exceed the lap length ``L``);
+:meth:`feedback_state` unwraps the measured ``s`` to the last plan's range.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import solve_discrete_are
+
+from dartmpc.control.base import Observation, Plan
+from dartmpc.control.compensation import DelayCompensation, model_params_for
+from dartmpc.control.model import (
+    NU,
+    NX,
+    ControllerParams,
+    StateIdx,
+    f,
+    jacobians,
+    state_from_plant,
+)
+from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
+from dartmpc.errors import ConfigError
+
+I = StateIdx
+
+
+@dataclass(frozen=True)
+class PlanAConfig:
+    """Tuning of Plan A beyond the QP weights (``mpc``).
+
+    lane_margin: m kept free between the footprint's side and the boundary (nominal);
+    speed_scale: factor on the racing line's velocity profile; e2_max: rad, bound on the
+    heading error; v_max: m/s, bound on v_x; pedal_rate: 1/s, pedal change rate limit;
+    lin_squarings / lin_order: scaling-and-squaring Taylor discretisation of the LTV model;
+    tighten_longitudinal: also tighten pedal and v_x bounds by the tube (off by default: they
+    are performance limits, not safety limits, and the (v_x, s) part of Z would cap the pedal
+    near ±0.5 — the plant clips the pedal anyway); max_tightening: cap on the share of a
+    range (δ, e2) and on the lateral margin (m) the tube may take, so that an oversized tube
+    (poorly identified W) degrades robustness instead of emptying the QP.
+
+    Tuning (race car, zero delay, ``dartmpc run lap``): N = 30, dt = 0.05 s (1.5 s horizon),
+    Q = diag(2, 0.05, 20, 0.1, 1, 0, 0), R = diag(1, 0.05), R_rate = diag(100, 1), Q_N from
+    the DARE at 30 m/s. The race car spins (rear axle saturating) when the speed reference
+    uses more than ~75 % of the profile's friction with the linear-tyre model, hence
+    ``grip_scale = 0.7`` and ``brake_limit = 0.7``: laps complete without violations but
+    11–14 % slower than the profile (dart-short 39.9 s vs 35.0 s, dart-gp 79.1 s vs 71.0 s).
+    """
+
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    lane_margin: float = 0.3
+    speed_scale: float = 1.0
+    e2_max: float = 0.8
+    v_max: float = 90.0
+    pedal_rate: float = 5.0
+    lin_squarings: int = 3
+    lin_order: int = 4
+    nominal_speed: float = 30.0   # m/s, operating point of the terminal weight / LQR gain
+    tighten_longitudinal: bool = False
+    brake_limit: float = 0.7      # share of the brake pedal used (full braking saturates the
+                                  # unloaded rear axle and spins the race car)
+    grip_scale: float = 0.7       # friction share of the speed reference (make_plan_a)
+    max_tightening: float = 0.75
+    max_lateral_tightening: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.lane_margin < 0 or self.speed_scale <= 0 or self.e2_max <= 0:
+            raise ConfigError("PlanAConfig: lane_margin >= 0, speed_scale > 0, e2_max > 0")
+        if self.pedal_rate <= 0 or self.v_max <= 0 or self.nominal_speed <= 0:
+            raise ConfigError("PlanAConfig: pedal_rate, v_max, nominal_speed must be > 0")
+
+
+def discretize_batch(X: NDArray, U: NDArray, kappa: NDArray, p: ControllerParams, dt: float,
+                     squarings: int = 3, order: int = 4) -> tuple[NDArray, NDArray, NDArray]:
+    """ZOH discretisation of the affine linearisation at each ``(X[k], U[k], κ_k)``.
+
+    Same result as :func:`dartmpc.control.model.discretize` (the matrix exponential of the
+    augmented matrix) but by scaling and squaring with a Taylor series — batched numpy, about
+    20× faster than ``scipy.linalg.expm`` for a 30-step horizon; relative error ~1e-6 at
+    dt = 0.05 s. Shapes: (N, 7), (N, 2), (N,) → (N, 7, 7), (N, 7, 2), (N, 7).
+    """
+    A, B = jacobians(X, U, kappa, p)
+    r = f(X, U, kappa, p) - np.einsum("kij,kj->ki", A, X) - np.einsum("kij,kj->ki", B, U)
+    n = X.shape[0]
+    M = np.zeros((n, NX + NU + 1, NX + NU + 1))
+    M[:, :NX, :NX] = A
+    M[:, :NX, NX:NX + NU] = B
+    M[:, :NX, -1] = r
+    Mh = M * (dt / 2**squarings)
+    E = Mh.copy()
+    T = Mh
+    for j in range(2, order + 1):
+        T = (T @ Mh) / j
+        E += T
+    E[:, range(NX + NU + 1), range(NX + NU + 1)] += 1.0
+    for _ in range(squarings):
+        E = E @ E
+    return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1]
+
+
+def lqr_terminal(p: ControllerParams, cfg: MPCConfig, v: float) -> tuple[NDArray, NDArray]:
+    """(Q_N, K): DARE solution and LQR gain on a straight line at speed ``v`` (m/s).
+
+    ``s`` is left out (unweighted integrator; its row/column of Q_N and column of K are 0).
+    ``K`` follows the tube convention ``u = ū + K (x − x̄)``.
+    """
+    x = np.zeros(NX)
+    x[I.VX] = v
+    Ad, Bd, _ = discretize_batch(x[None], np.zeros((1, NU)), np.zeros(1), p, cfg.dt)
+    keep = [i for i in range(NX) if i != I.S]
+    A, B = Ad[0][np.ix_(keep, keep)], Bd[0][keep]
+    Q = np.diag(np.asarray(cfg.Q)[keep]) + 1e-6 * np.eye(len(keep))
+    R = np.diag(np.asarray(cfg.R) + np.asarray(cfg.R_rate) * 0.1) + 1e-6 * np.eye(NU)
+    P = solve_discrete_are(A, B, Q, R)
+    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    QN = np.zeros((NX, NX))
+    QN[np.ix_(keep, keep)] = 0.5 * (P + P.T)
+    Kf = np.zeros((NU, NX))
+    Kf[:, keep] = K
+    return QN, Kf
+
+
+@dataclass(frozen=True)
+class _Tightening:
+    """Support-function margins of one tube (m, rad, pedal units)."""
+
+    e1: float
+    e2: float
+    vx: float
+    delta: float
+    pedal: float
+
+
+def _tightening(tube: Any) -> _Tightening:
+    e = np.eye(NX)
+    K = np.asarray(tube.K, dtype=float)
+    dirs = np.stack([e[I.E1], e[I.E2], e[I.VX], K[0], K[1]])
+    h = np.asarray(tube.support(dirs), dtype=float).reshape(-1)
+    return _Tightening(*map(float, h))
+
+
+_ZERO_TIGHTENING = _Tightening(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+class PlanAController:
+    """Robust tube MPC controller (Controller protocol of :mod:`dartmpc.control.base`).
+
+    Args:
+        reference: the reference line as a Track (``RacingLine.as_reference()``): its
+            curvature, widths (distances to the circuit boundaries) and Frenet projection.
+        speed: ``v(s)`` velocity profile on the reference (m/s), e.g. ``RacingLine.speed_at``.
+        params: identified controller-model parameters.
+        compensation: ``none`` | ``fixed`` | ``computation`` | ``full``.
+        t_a: actuation processing delay the controller assumes (s).
+        estimator: computation-time bound estimator (``dartmpc.delay``); default INFLUENCE.
+        tube: a ``TubeSchedule`` (``at(vx, kappa) -> Tube``) or None (no tightening, LQR K).
+        config: :class:`PlanAConfig`.
+        e1_offset: optional ``e1_ref(s)`` (m), e.g. a planner's lateral offset.
+        obstacles: optional :class:`~dartmpc.control.obstacles.ObstacleLayer`; used only in
+            cycles whose observation has opponents in its range (planner reference + rows).
+        pedal_gains: identified ``(K_p_drive, K_p_brake)`` (m/s² per unit pedal). The QP's
+            pedal is the model's (acceleration / K_p); the plan's pedal is mapped to the car's
+            pedal by these gains, and the QP bounds are the images of [−1, 1]. None: the
+            one-gain model (plan pedal = QP pedal).
+    """
+
+    name = "plan-a"
+
+    def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray],
+                 params: ControllerParams, *, compensation: str = "none", t_a: float = 0.0,
+                 estimator: Any = None, tube: Any = None, config: PlanAConfig | None = None,
+                 e1_offset: Callable[[NDArray], NDArray] | None = None,
+                 obstacles: Any = None, pedal_gains: tuple[float, float] | None = None) -> None:
+        self.cfg = cfg = config or PlanAConfig()
+        self.obstacles = obstacles
+        self._opponents: tuple = ()
+        self._t_obs = 0.0
+        self.reference = reference
+        self.speed = speed
+        self.identified = params
+        self.model = model_params_for(compensation, params)
+        mc = cfg.mpc
+        QN, self._K_lqr = lqr_terminal(self.model, mc, cfg.nominal_speed)
+        if mc.Q_N is None:
+            mc = replace(mc, Q_N=tuple(map(tuple, QN)))
+        self.mpc_cfg = mc
+        self.N, self.dt = mc.N, mc.dt
+        self.mpc = TubeMPC(mc)
+        self.tube = tube
+        self.e1_offset = e1_offset
+        kp = self.model.K_p
+        self._ped_hi, self._ped_lo = ((1.0, 1.0) if pedal_gains is None
+                                      else (pedal_gains[0] / kp, pedal_gains[1] / kp))
+        if estimator is None:
+            from dartmpc.delay import make_estimator
+
+            estimator = make_estimator("influence")
+        self.estimator = estimator
+        self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=self.N * self.dt,
+                                              model=self.model)
+        self._length = float(reference.length)
+        self._closed = bool(getattr(reference, "closed", True))
+        self._tight_cache: dict[int, _Tightening] = {}
+        self.reset(0)
+
+    # --- Controller protocol --------------------------------------------------------------
+    def reset(self, seed: int) -> None:
+        """Forget the previous plan, counters and the delay estimator's state."""
+        self._prev: Plan | None = None
+        self._infeasible = 0
+        self._fallback = 0
+        self._cycles = 0
+        self._pending_t: float | None = None
+        self.compensation.history.clear()
+        if hasattr(self.estimator, "reset"):
+            self.estimator.reset()
+        if self.obstacles is not None:
+            self.obstacles.reset()
+
+    def compute_bound(self) -> float:
+        """Bound on the computation time in use this cycle (s)."""
+        return float(self.estimator.bound)
+
+    def observe_compute_time(self, t_c: float) -> None:
+        """Update the bound estimator and the arrival time of the last plan."""
+        self.estimator.update(float(t_c))
+        if self._pending_t is not None:
+            self.compensation.history.set_arrival(self._pending_t + float(t_c))
+
+    def feedback_state(self, obs: Observation) -> NDArray:
+        """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
+        x = state_from_plant(obs.state, self.reference)
+        if self._prev is not None and self._prev.x is not None and self._closed:
+            s0 = float(self._prev.x[0, I.S])
+            L = self._length
+            x[I.S] = s0 + ((x[I.S] - s0 + 0.5 * L) % L - 0.5 * L)
+        return x
+
+    def plan(self, obs: Observation) -> Plan:
+        """One high-level cycle (never raises; see the module docstring)."""
+        t0 = time.perf_counter()
+        self._cycles += 1
+        self._opponents, self._t_obs = obs.opponents, obs.t
+        try:
+            x_meas = state_from_plant(obs.state, self.reference)
+            u_hold = np.array([x_meas[I.DELTA], 0.0])
+            shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(),
+                                            self._kappa_fn, u_hold)
+            t_start = obs.t if shift.t_start is None else float(shift.t_start)
+            x_init = np.asarray(shift.x_init, dtype=float).copy()
+            info_extra = {"start_on_arrival": shift.t_start is None,
+                          "shift_s": float(shift.horizon)}
+        except Exception as exc:  # noqa: BLE001 - plan() must not raise
+            return self._finish(self._fallback_plan(obs.t, None, f"state error: {exc}"), t0,
+                                obs.t, {})
+        try:
+            plan = self._solve(t_start, x_init)
+        except Exception as exc:  # noqa: BLE001
+            plan = self._fallback_plan(t_start, x_init, f"error: {type(exc).__name__}: {exc}")
+        return self._finish(plan, t0, obs.t, info_extra)
+
+    # --- internals ------------------------------------------------------------------------
+    def _kappa_fn(self, s: float) -> float:
+        return float(np.asarray(self.reference.curvature(self.reference.wrap(s))).reshape(-1)[0])
+
+    def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, _Tightening]:
+        if self.tube is None:
+            return self._K_lqr, _ZERO_TIGHTENING
+        tube = self.tube.at(vx, kappa)
+        key = id(tube)
+        if key not in self._tight_cache:
+            self._tight_cache[key] = _tightening(tube)
+        return np.asarray(tube.K, dtype=float), self._tight_cache[key]
+
+    def _shifted(self, t_start: float) -> tuple[NDArray, NDArray] | None:
+        """Previous plan's (x̄, ū) shifted to ``t_start`` and padded to N, or None."""
+        prev = self._prev
+        if prev is None or prev.x is None:
+            return None
+        m = round((t_start - prev.t_start) / prev.dt)
+        N = self.N
+        if m < 0 or m >= N or abs(prev.dt - self.dt) > 1e-12:
+            return None
+        X = np.concatenate([prev.x[m:], np.repeat(prev.x[-1:], m, axis=0)])
+        U = np.concatenate([prev.u[m:], np.repeat(prev.u[-1:], m, axis=0)])
+        if m:  # extrapolate s of the padded tail at the last speed
+            X[N + 1 - m:, I.S] = prev.x[-1, I.S] + prev.x[-1, I.VX] * self.dt * np.arange(1, m + 1)
+        return X, U
+
+    def _to_car_pedal(self, U: NDArray) -> NDArray:
+        """QP pedal (acceleration / K_p) → the car's pedal in [-1, 1]."""
+        U = U.copy()
+        p = U[:, 1]
+        U[:, 1] = np.clip(np.where(p >= 0, p / self._ped_hi, p / self._ped_lo), -1.0, 1.0)
+        return U
+
+    def _to_model_pedal(self, U: NDArray) -> NDArray:
+        U = U.copy()
+        p = U[:, 1]
+        U[:, 1] = np.where(p >= 0, p * self._ped_hi, p * self._ped_lo)
+        return U
+
+    def _guess(self, t_start: float, x_init: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """Linearisation trajectory (X (N+1, 7), U (N, 2)) and u_prev for this cycle."""
+        sh = self._shifted(t_start)
+        N, dt = self.N, self.dt
+        if sh is not None:
+            X, U = sh
+            X = X.copy()
+            X[:, I.S] = x_init[I.S] + (X[:, I.S] - X[0, I.S])
+            X[0] = x_init
+            U = self._to_model_pedal(U)
+            return X, U, U[0].copy()
+        X = np.tile(x_init, (N + 1, 1))
+        v = max(x_init[I.VX], 1.0)
+        X[:, I.S] = x_init[I.S] + v * dt * np.arange(N + 1)
+        U = np.zeros((N, NU))
+        U[:, 0] = x_init[I.DELTA]
+        return X, U, np.array([x_init[I.DELTA], 0.0])
+
+    def _solve(self, t_start: float, x_init: NDArray) -> Plan:
+        cfg, N, dt = self.cfg, self.N, self.dt
+        ref = self.reference
+        if not np.all(np.isfinite(x_init)):
+            return self._fallback_plan(t_start, None, "non-finite state")
+        X, U, u_prev = self._guess(t_start, x_init)
+        s = ref.wrap(X[:, I.S])
+        kap = np.asarray(ref.curvature(s), dtype=float)
+        A, B, c = discretize_batch(X[:N], U, kap[:N], self.model, dt,
+                                   cfg.lin_squarings, cfg.lin_order)
+        K, h = self._tube_at(float(x_init[I.VX]), float(kap[0]))
+        half = 0.5 * self.identified.width + cfg.lane_margin + min(h.e1,
+                                                                   cfg.max_lateral_tightening)
+        wl = np.asarray(ref.width_left(s), dtype=float) - half
+        wr = np.asarray(ref.width_right(s), dtype=float) - half
+        x_ref = np.zeros((N + 1, NX))
+        x_ref[:, I.VX] = cfg.speed_scale * np.asarray(self.speed(s), dtype=float)
+        if self.e1_offset is not None:
+            x_ref[:, I.E1] = np.asarray(self.e1_offset(s), dtype=float)
+        layer = None
+        if self.obstacles is not None and self._opponents:
+            tube = None if self.tube is None else self.tube.at(float(x_init[I.VX]),
+                                                                float(kap[0]))
+            layer = self.obstacles.step(self._opponents, self._t_obs, t_start, x_init, X, tube)
+            if layer is not None:
+                x_ref[:, I.E1], x_ref[:, I.VX] = layer.e1_ref, layer.v_ref
+        p = self.identified
+        cap = cfg.max_tightening
+        dmax = p.delta_max - min(h.delta, cap * p.delta_max)
+        hp, hv = (min(h.pedal, cap), h.vx) if cfg.tighten_longitudinal else (0.0, 0.0)
+        u_lb = np.tile([-dmax, (-cfg.brake_limit + hp) * self._ped_lo], (N, 1))
+        u_ub = np.tile([dmax, (1.0 - hp) * self._ped_hi], (N, 1))
+        # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
+        lag = p.delta_rate_max / p.K_delta
+        du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
+        if abs(u_prev[0] - x_init[I.DELTA]) > lag + du[0] - 1e-9:
+            u_prev = np.array([x_init[I.DELTA], u_prev[1]])   # keep step 0 feasible
+        e2m = cfg.e2_max - min(h.e2, cap * cfg.e2_max)
+        box_lb = np.tile([-e2m, 0.0], (N, 1))
+        box_ub = np.tile([e2m, cfg.v_max - hv], (N, 1))
+        d = QPData(x_init=x_init, A=A, B=B, c=c, x_ref=x_ref, u_lb=u_lb, u_ub=u_ub,
+                   u_prev=u_prev, du_max=du, steer_lag_max=np.full(N, lag),
+                   e1_left=wl[1:], e1_right=wr[1:], cbf_left=wl[:N], cbf_right=wr[:N],
+                   box_lb=box_lb, box_ub=box_ub,
+                   extra_A=None if layer is None else layer.extra_A,
+                   extra_b=None if layer is None else layer.extra_b)
+        sol = self.mpc.solve(d, X, U)
+        if not sol.ok:
+            infeasible = "infeasible" in sol.status
+            return self._fallback_plan(t_start, x_init, sol.status, infeasible=infeasible,
+                                       sol=sol)
+        infeasible = sol.soft_active > 0
+        self._infeasible += int(infeasible)
+        info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
+                "slack": sol.slack_max, "soft_active": sol.soft_active,
+                "infeasible": infeasible, "fallback": False}
+        plan = Plan(t_start=t_start, dt=dt, u=self._to_car_pedal(sol.u), x=sol.x, K=K,
+                    info=info)
+        self._prev = plan
+        return plan
+
+    def _fallback_plan(self, t_start: float, x_init: NDArray | None, status: str, *,
+                       infeasible: bool = False, sol: MPCSolution | None = None) -> Plan:
+        self._fallback += 1
+        self._infeasible += int(infeasible)
+        info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
+                                "qp_ms": sol.solve_ms if sol else 0.0,
+                                "iterations": sol.iterations if sol else 0,
+                                "slack": 0.0, "soft_active": 0}
+        sh = self._shifted(t_start)
+        if sh is not None:
+            X, U = sh
+            info["fallback_kind"] = "shifted"
+            K = self._prev.K
+            plan = Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=K, info=info)
+            self._prev = plan
+            return plan
+        info["fallback_kind"] = "brake"
+        if x_init is None:
+            self._prev = None
+            return Plan(t_start=t_start, dt=self.dt, u=np.tile([0.0, -1.0], (self.N, 1)),
+                        info=info)
+        plan = self._braking_plan(t_start, x_init, info)
+        self._prev = plan
+        return plan
+
+    def _braking_plan(self, t_start: float, x_init: NDArray, info: dict) -> Plan:
+        """Full braking along the line; steering = curvature feed-forward + lane feedback."""
+        N, dt, p = self.N, self.dt, self.model
+        v = np.empty(N + 1)
+        v[0] = max(float(x_init[I.VX]), 0.0)
+        for k in range(N):
+            v[k + 1] = max(v[k] - dt * (p.K_p * self._ped_lo + p.K_f * v[k]), 0.0)
+        s = x_init[I.S] + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
+        kap = np.asarray(self.reference.curvature(self.reference.wrap(s)), dtype=float)
+        delta_ff = np.clip((p.lf + p.lr) * kap, -self.identified.delta_max,
+                           self.identified.delta_max)
+        X = np.zeros((N + 1, NX))
+        X[:, I.VX], X[:, I.S], X[:, I.DELTA] = v, s, delta_ff
+        U = np.column_stack([delta_ff[:N], -np.ones(N)])
+        K, _ = self._tube_at(float(v[0]), float(kap[0]))
+        return Plan(t_start=t_start, dt=dt, u=U, x=X, K=K, info=info)
+
+    def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict) -> Plan:
+        info = dict(plan.info)
+        info.update(extra)
+        info["solve_ms"] = (time.perf_counter() - t0) * 1e3
+        info["infeasible_cycles"] = self._infeasible
+        info["fallback_cycles"] = self._fallback
+        info["cycles"] = self._cycles
+        if self.obstacles is not None:
+            info["obstacles"] = self.obstacles.counters
+        final = replace(plan, info=info)
+        if self._prev is plan:
+            self._prev = final
+        plan = final
+        self._pending_t = t_obs
+        self.compensation.history.push(plan, t_obs + self.compute_bound())
+        return plan
+
+
+def plan_a_from_racing_line(line: Any, params: ControllerParams, **kw: Any) -> PlanAController:
+    """Plan A on a ``RacingLine``: reference ``line.as_reference()``, speed ``line.speed_at``."""
+    return PlanAController(line.as_reference(), line.speed_at, params, **kw)
+
+
+
+def _split_config(config: Mapping[str, Any]) -> tuple[PlanAConfig, bool]:
+    """PlanAConfig (MPCConfig keys allowed at top level) and the ``tube`` switch."""
+    cfg = dict(config)
+    use_tube = bool(cfg.pop("tube", True))
+    plan_names = {f.name for f in fields(PlanAConfig)} - {"mpc"}
+    mpc_names = {f.name for f in fields(MPCConfig)}
+    unknown = set(cfg) - plan_names - mpc_names
+    if unknown:
+        raise ConfigError(f"unknown plan-a setting(s) {sorted(unknown)} "
+                          f"(known: tube, {', '.join(sorted(plan_names | mpc_names))})")
+    tuple_keys = {"Q", "R", "R_rate", "box_states"}
+    mpc_kw = {k: (tuple(v) if k in tuple_keys else v) for k, v in cfg.items() if k in mpc_names}
+    plan_kw = {k: v for k, v in cfg.items() if k in plan_names}
+    return PlanAConfig(mpc=MPCConfig(**mpc_kw), **plan_kw), use_tube
+
+
+@lru_cache(maxsize=8)
+def _tube_schedule(vehicle: Any, params: ControllerParams, dt: float) -> Any:
+    from dartmpc.control.disturbance import identify_disturbance
+    from dartmpc.control.tube import TubeSchedule
+
+    fit = identify_disturbance(vehicle, params, dt, np.random.default_rng(0))
+    return TubeSchedule.build(params, dt, fit.W_bins)
+
+
+def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: Mapping,
+                compensation: str, actuation_delay: float, config: Mapping[str, Any],
+                **_: Any) -> PlanAController:
+    """Registry factory (keyword arguments of :func:`dartmpc.control.registry.make_controller`).
+
+    The tube (K, Z) comes from :func:`dartmpc.control.disturbance.identify_disturbance` on
+    the run's vehicle with the mode's model (offline identification, fixed seed 0, cached per
+    process). ``config``: PlanAConfig / MPCConfig field names, plus ``tube: false`` to run
+    without tightening (own LQR gain), ``e1_offset`` (m, constant lateral reference, e.g. the
+    right lane of a road) and ``obstacles`` (:class:`~dartmpc.control.obstacles.ObstacleConfig`
+    keys, or false to ignore opponents; default: the layer with default settings).
+    """
+    from dartmpc.control.obstacles import obstacle_layer_for
+
+    rest = dict(config)
+    obstacles_cfg = rest.pop("obstacles", {})
+    offset = float(rest.pop("e1_offset", 0.0))
+    cfg, use_tube = _split_config(rest)
+    params = ControllerParams.from_identification(identified)
+    model = model_params_for(compensation, params)
+    tube = _tube_schedule(vehicle, model, cfg.mpc.dt) if use_tube else None
+    speed = _speed_reference(racing_line, vehicle, cfg)
+    layer = None if obstacles_cfg is False else obstacle_layer_for(
+        reference, lambda s: cfg.speed_scale * np.asarray(speed(s), dtype=float), params,
+        cfg.mpc, obstacles_cfg, d_ref=offset)
+    e1_offset = None if offset == 0.0 else (lambda s: np.full(np.shape(s), offset))
+    gains = _get(identified, "K_p_drive"), _get(identified, "K_p_brake")
+    return PlanAController(reference, speed, params, compensation=compensation,
+                           t_a=actuation_delay, tube=tube, config=cfg, e1_offset=e1_offset,
+                           obstacles=layer, pedal_gains=None if None in gains else gains)
+
+
+def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig) -> Callable[[NDArray], NDArray]:
+    """The racing line's velocity profile recomputed with the braking the controller uses
+    (``brake_limit``) and ``grip_scale`` · μ; ``v(s)`` periodic on the line's arc length."""
+    from dartmpc.planning.velocity import AccelLimits, velocity_profile
+
+    lim = AccelLimits.from_vehicle(vehicle, F_brake_max=cfg.brake_limit * vehicle.F_brake_max,
+                                   mu=cfg.grip_scale * vehicle.mu)
+    L = float(line.as_reference().length)
+    prof = velocity_profile(line.s, line.kappa, lim, closed=True, length=L)
+    s_p = np.append(line.s, L)
+    v_p = np.append(prof.vx, prof.vx[0])
+    return lambda s: np.interp(np.mod(s, L), s_p, v_p)
+
+
+def _get(obj: Any, name: str) -> Any:
+    return obj.get(name) if isinstance(obj, Mapping) else getattr(obj, name, None)

@@ -1,0 +1,162 @@
+"""PlanAController: discretisation, fallbacks, protocol behaviour and a short closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dartmpc.control.base import Observation
+from dartmpc.control.model import ControllerParams, discretize
+from dartmpc.control.model import StateIdx as I
+from dartmpc.control.mpc import MPCConfig
+from dartmpc.control.plan_a import PlanAConfig, PlanAController, discretize_batch
+
+P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
+                     K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,
+                     length=4.6)
+
+
+class Straight:
+    """A straight reference along +x (Track-like): s = x, e = y."""
+
+    length, closed = 1.0e4, True
+
+    def wrap(self, s):
+        return np.mod(s, self.length)
+
+    def to_frenet(self, xy):
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        return xy[:, 0], xy[:, 1]
+
+    def heading(self, s):
+        return np.zeros(np.shape(s))
+
+    def curvature(self, s):
+        return np.zeros(np.shape(s))
+
+    def width_left(self, s):
+        return np.full(np.shape(s), 5.0)
+
+    def width_right(self, s):
+        return np.full(np.shape(s), 5.0)
+
+
+def ctrl(**kw):
+    return PlanAController(Straight(), lambda s: np.full(np.shape(s), 20.0), P, **kw)
+
+
+def obs(t, y=0.0, v=20.0, x=0.0, psi=0.0):
+    return Observation(t=t, state=np.array([x, y, psi, v, 0.0, 0.0, 0.0]), s=x, e1=y, e2=psi)
+
+
+def test_batched_discretisation_matches_expm():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(30, 7)) * 0.2
+    X[:, I.VX] = rng.uniform(0.5, 70.0, 30)
+    U = rng.normal(size=(30, 2)) * 0.2
+    kap = rng.normal(size=30) * 0.02
+    Ad, Bd, cd = discretize(X, U, kap, P, 0.05)
+    A2, B2, c2 = discretize_batch(X, U, kap, P, 0.05)
+    scale = np.abs(Ad).max()
+    assert np.abs(A2 - Ad).max() < 1e-5 * scale
+    assert np.abs(B2 - Bd).max() < 1e-5 * max(1.0, np.abs(Bd).max())
+    assert np.abs(c2 - cd).max() < 1e-5 * max(1.0, np.abs(cd).max())
+
+
+def test_plan_has_protocol_shapes_and_steers_back_to_the_line():
+    c = ctrl()
+    plan = c.plan(obs(0.0, y=1.0))
+    assert plan.u.shape == (c.N, 2) and plan.x.shape == (c.N + 1, 7) and plan.K.shape == (2, 7)
+    assert plan.t_start == 0.0 and plan.dt == c.dt
+    assert not plan.info["fallback"] and plan.info["fallback_cycles"] == 0
+    assert plan.info["solve_ms"] > 0
+    assert plan.u[:5, 0].mean() < 0                  # offset to the left -> steer right
+    assert plan.x[-1, I.E1] < 0.5
+
+
+def test_solver_failure_falls_back_to_shifted_plan_then_brakes():
+    c = ctrl()
+    first = c.plan(obs(0.0))
+    c.mpc._prob.update_settings(max_iter=1)
+    second = c.plan(obs(0.1, y=2.0))                 # 2 steps later
+    assert second.info["fallback"] and second.info["fallback_kind"] == "shifted"
+    assert np.allclose(second.u[0], first.u[2])
+    assert second.info["fallback_cycles"] == 1
+    third = c.plan(obs(5.0, y=2.0))                  # previous plan long exhausted
+    assert third.info["fallback_kind"] == "brake"
+    assert np.all(third.u[:, 1] == -1.0)
+    assert third.x is not None and np.all(np.diff(third.x[:, I.VX]) <= 0)
+    assert third.info["fallback_cycles"] == 2
+
+
+def test_plan_never_raises_on_garbage_state():
+    c = ctrl()
+    bad = Observation(t=0.0, state=np.full(7, np.nan), s=0.0, e1=0.0, e2=0.0)
+    plan = c.plan(bad)
+    assert plan.info["fallback"] and plan.u.shape == (c.N, 2)
+
+
+def test_feedback_state_unwraps_s_to_the_plan():
+    c = ctrl()
+    c.plan(obs(0.0, x=Straight.length - 1.0))
+    x = c.feedback_state(obs(0.05, x=0.5))
+    assert x[I.S] == pytest.approx(Straight.length + 0.5)
+
+
+def test_pedal_gains_map_plan_pedal_to_the_car():
+    c = ctrl(pedal_gains=(5.5, 12.5))
+    plan = c.plan(obs(0.0, v=10.0))                  # far below 20 m/s: accelerate
+    assert plan.u[:, 1].max() == pytest.approx(1.0, abs=1e-3)
+    c2 = ctrl(pedal_gains=(5.5, 12.5), config=PlanAConfig(brake_limit=0.5))
+    plan = c2.plan(obs(0.0, v=35.0))                 # far above: brake at the limit
+    assert plan.u[:, 1].min() == pytest.approx(-0.5, abs=1e-3)
+
+
+def test_short_closed_loop_with_the_plant_keeps_the_lane():
+    from dartmpc.vehicle import Plant
+    from dartmpc.vehicle.params import RACE_CAR
+
+    c = ctrl(config=PlanAConfig(mpc=MPCConfig(N=20)))
+    plant = Plant(RACE_CAR, dt=0.002)
+    st = np.array([0.0, 1.5, 0.05, 20.0, 0.0, 0.0, 0.0])
+    e1 = []
+    for i in range(60):                              # 3 s at 20 Hz, low level at 100 Hz
+        t = 0.05 * i
+        plan = c.plan(Observation(t=t, state=st, s=st[0], e1=st[1], e2=st[2]))
+        for j in range(5):
+            x = c.feedback_state(Observation(t=t + 0.01 * j, state=st, s=0, e1=0, e2=0))
+            xbar = plan.x[0] + j / 5 * (plan.x[1] - plan.x[0])
+            u = np.clip(plan.u[0] + plan.K @ (x - xbar), [-0.4, -1.0], [0.4, 1.0])
+            st = plant.advance(st, (float(u[0]), float(u[1])), 0.01)
+            e1.append(x[I.E1])
+    assert plan.info["fallback_cycles"] == 0
+    assert abs(e1[-1]) < 0.2 and max(np.abs(e1)) < 2.0
+    assert abs(st[3] - 20.0) < 1.0
+
+
+def test_circuit_section_through_the_first_corner():
+    """Real simulator, first 6 s of dart-short (straight, braking, first corner)."""
+    from dartmpc.sim.run import run_scenario
+
+    res = run_scenario("lap", {"track": "dart-short", "controller": "plan-a",
+                               "compensation": "none", "compute_delay": "const:0.05",
+                               "actuation_delay": 0.0, "t_max": 6.0},
+                       out_dir=None, progress=False)
+    assert res["boundary_violations"] == 0
+    assert res["fallback_cycles"] == 0
+    assert res["max_abs_e1_m"] < 1.0
+    assert res["mean_speed_mps"] > 20.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("track", ["dart-short", "dart-gp"])
+def test_zero_delay_lap_of_builtin_circuit(track, cli):
+    """Acceptance: plan-a laps the circuit without boundary violations at zero delay."""
+    res = cli("run", "lap", "--controller", "plan-a", "--compensation", "none",
+              "--compute-delay", "const:0", "--actuation-delay", "0", "--track", track,
+              "--json")
+    assert res.code == 0, res.stderr
+    out = res.json()
+    assert out["completed"] and out["boundary_violations"] == 0
+    assert out["fallback_cycles"] == 0
+    assert out["lap_time_s"] <= 1.2 * out["racing_line_lap_time_s"]

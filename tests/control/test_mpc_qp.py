@@ -1,0 +1,170 @@
+"""TubeMPC: the fixed-pattern OSQP QP of Plan A (pure numpy data, no simulator)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dartmpc.control.model import ControllerParams, discretize
+from dartmpc.control.model import StateIdx as I
+from dartmpc.control.mpc import MPCConfig, QPData, TubeMPC
+from dartmpc.errors import ConfigError
+
+P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
+                     K_p=7.0, K_f=0.02, delta_max=0.4, delta_rate_max=1.2, width=2.0,
+                     length=4.6)
+CFG = MPCConfig(N=20, dt=0.05, max_extra_rows=2)
+
+
+def make_data(cfg: MPCConfig, x0, *, v=20.0, kappa=0.0, lane=4.0, dmax=0.4) -> QPData:
+    N, dt = cfg.N, cfg.dt
+    X = np.tile(np.asarray(x0, float), (N, 1))
+    X[:, I.S] += v * dt * np.arange(N)
+    A, B, c = discretize(X, np.zeros((N, 2)), np.full(N, kappa), P, dt)
+    x_ref = np.zeros((N + 1, 7))
+    x_ref[:, I.VX] = v
+    return QPData(
+        x_init=np.asarray(x0, float), A=A, B=B, c=c, x_ref=x_ref,
+        u_lb=np.tile([-dmax, -1.0], (N, 1)), u_ub=np.tile([dmax, 1.0], (N, 1)),
+        u_prev=np.zeros(2), du_max=np.array([1.2 * dt, 5 * dt]),
+        steer_lag_max=np.full(N, 1.2 / 11.0),
+        e1_left=np.full(N, lane), e1_right=np.full(N, lane),
+        cbf_left=np.full(N, lane), cbf_right=np.full(N, lane),
+        box_lb=np.tile([-0.8, 0.0], (N, 1)), box_ub=np.tile([0.8, 90.0], (N, 1)))
+
+
+def x0(e1=0.0, e2=0.0, v=20.0, delta=0.0):
+    return np.array([e1, 0.0, e2, 0.0, v, 10.0, delta])
+
+
+def dyn_residual(d: QPData, X, U):
+    pred = np.einsum("kij,kj->ki", d.A, X[:-1]) + np.einsum("kij,kj->ki", d.B, U) + d.c
+    return np.abs(X[1:] - pred).max()
+
+
+def test_regulates_lateral_offset_and_respects_hard_constraints():
+    mpc = TubeMPC(CFG)
+    d = make_data(CFG, x0(e1=1.0))
+    sol = mpc.solve(d)
+    assert sol.ok and sol.status == "solved"
+    X, U = sol.x, sol.u
+    assert np.allclose(X[0], d.x_init, atol=1e-3)
+    assert dyn_residual(d, X, U) < 1e-2
+    assert abs(X[-1, I.E1]) < 0.5 * abs(X[0, I.E1])
+    tol = 1e-3
+    assert np.all(U >= d.u_lb - tol) and np.all(U <= d.u_ub + tol)
+    dU = np.diff(np.vstack([d.u_prev, U]), axis=0)
+    assert np.all(np.abs(dU) <= d.du_max + tol)
+    assert np.all(np.abs(U[:, 0] - X[:-1, I.DELTA]) <= d.steer_lag_max + tol)
+    assert sol.soft_active == 0 and sol.slack_max < 1e-3
+
+
+def test_curvature_needs_steering_in_the_turning_direction():
+    mpc = TubeMPC(CFG)
+    sol = mpc.solve(make_data(CFG, x0(), kappa=0.02))
+    assert sol.ok
+    assert sol.u[-5:, 0].mean() > 0.02          # left turn -> positive steering
+    assert np.all(np.abs(sol.x[:, I.E1]) < 0.5)
+
+
+def test_tight_lane_uses_slack_and_reports_it():
+    mpc = TubeMPC(CFG)
+    d = make_data(CFG, x0(e1=1.5), lane=0.2)
+    sol = mpc.solve(d)
+    assert sol.ok
+    assert sol.soft_active > 0 and sol.slack_max > 0.1
+
+
+def test_primal_infeasible_hard_box_is_reported_not_raised():
+    mpc = TubeMPC(CFG)
+    d = make_data(CFG, x0(e2=0.6))
+    d.box_ub[:, 0] = 0.05
+    d.box_lb[:, 0] = -0.05
+    sol = mpc.solve(d)
+    assert not sol.ok and "infeasible" in sol.status
+    assert sol.x is None and sol.u is None
+
+
+def test_iteration_limit_and_bad_data_fail_cleanly():
+    mpc = TubeMPC(replace(CFG, max_iter=1))
+    assert not mpc.solve(make_data(CFG, x0(e1=1.0))).ok
+    mpc = TubeMPC(CFG)
+    d = make_data(CFG, x0())
+    d.c[3, 1] = np.nan
+    assert mpc.solve(d).status == "non-finite data"
+    d = make_data(CFG, x0())
+    d.u_lb[0, 0] = 1.0
+    assert mpc.solve(d).status == "empty bounds"
+    with pytest.raises(ConfigError):
+        mpc.solve(replace(make_data(CFG, x0()), A=np.zeros((3, 7, 7))))
+
+
+def test_extra_rows_are_enforced_and_pattern_is_fixed():
+    mpc = TubeMPC(CFG)
+    d = make_data(CFG, x0(e1=1.0))
+    sol0 = mpc.solve(d)
+    assert sol0.ok and sol0.x[-1, I.E1] < 0.4
+    ea = np.zeros((CFG.N, CFG.max_extra_rows, 7))
+    eb = np.full((CFG.N, CFG.max_extra_rows), np.inf)
+    ea[:, 0, I.E1] = -1.0                    # -e1 <= -0.6  i.e. stay left of 0.6 m
+    eb[:, 0] = -0.6
+    d.extra_A, d.extra_b = ea, eb
+    sol = mpc.solve(d, sol0.x, sol0.u)
+    assert sol.ok
+    assert np.all(sol.x[1:, I.E1] >= 0.6 - 5e-3)
+    # the constraint matrix rebuilt from (Ax, fixed indices) evaluates the rows exactly
+    Ax = mpc.matrices(d)[0]
+    A = sp.csc_matrix((Ax, mpc._A_indices, mpc._A_indptr), shape=(mpc.m, mpc.n))
+    z = np.concatenate([sol.x.ravel(), sol.u.ravel(), np.zeros(mpc.n - mpc.ose)])
+    r = A @ z
+    dyn = r[mpc.r_dyn:mpc.r_init].reshape(CFG.N, 7)
+    assert np.allclose(dyn, d.c, atol=1e-2)
+    assert np.allclose(r[mpc.r_extra:mpc.r_extra + CFG.max_extra_rows * CFG.N:2],
+                       -sol.x[1:, I.E1])
+
+
+def test_lane_cbf_row_limits_the_approach_speed():
+    """(ë1 + λė1 + λ²e1)/λ² ≤ L_l: with a target beyond the lane the nominal stays inside."""
+    cfg = replace(CFG, N=30)
+    mpc = TubeMPC(cfg)
+    d = make_data(cfg, x0())
+    d.x_ref[:, I.E1] = 3.0                   # attracted 3 m left, lane edge at 1 m
+    d.e1_left[:] = 1.0
+    d.cbf_left[:] = 1.0
+    sol = mpc.solve(d)
+    assert sol.ok
+    X = sol.x
+    lam = cfg.cbf_lambda
+    h = X[:-1, I.E1] + (lam - 1 / cfg.dt) / lam**2 * X[:-1, I.DE1] + X[1:, I.DE1] / (cfg.dt * lam**2)
+    assert np.all(h <= 1.0 + 1e-2 + sol.slack_max)
+    assert X[:, I.E1].max() <= 1.0 + 1e-2 + sol.slack_max
+    assert X[-1, I.E1] > 0.5
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(e1=st.floats(-2.0, 2.0), e2=st.floats(-0.1, 0.1), v=st.floats(5.0, 60.0),
+       ay=st.floats(-10.0, 10.0), dmax=st.floats(0.1, 0.4))
+def test_random_cycles_satisfy_dynamics_and_input_bounds(e1, e2, v, ay, dmax):
+    """Cold starts over drivable cases (lateral acceleration |v² κ| ≤ 10 m/s²)."""
+    kappa = float(np.clip(ay / v**2, -0.02, 0.02))
+    mpc = TubeMPC(CFG)
+    d = make_data(CFG, x0(e1=e1, e2=e2, v=v), v=v, kappa=kappa, dmax=dmax)
+    sol = mpc.solve(d)
+    assert sol.ok, sol.status
+    assert dyn_residual(d, sol.x, sol.u) < 2e-2
+    assert np.all(np.abs(sol.u[:, 0]) <= dmax + 1e-3)
+    assert np.all(np.abs(sol.u[:, 1]) <= 1.0 + 1e-3)
+
+
+def test_config_validation():
+    with pytest.raises(ConfigError):
+        MPCConfig(N=1)
+    with pytest.raises(ConfigError):
+        MPCConfig(dt=0.0)
+    with pytest.raises(ConfigError):
+        MPCConfig(Q=(1.0,) * 6)

@@ -1,0 +1,168 @@
+"""ObstacleLayer: in-range selection, planner reference, rows in the QP layout, tightening,
+counters, and Plan A's no-opponent path left untouched."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dartmpc.control.base import Observation, OpponentObs
+from dartmpc.control.obstacles import ObstacleConfig, ObstacleLayer, default_backend
+from dartmpc.errors import ConfigError
+from dartmpc.planning.prediction import predict_constant_velocity
+from dartmpc.track import load_track
+
+N, DT, M = 30, 0.05, 8
+
+
+@pytest.fixture(scope="module")
+def road():
+    return load_track("dart-road")
+
+
+def _layer(road, **cfg) -> ObstacleLayer:
+    return ObstacleLayer(road, lambda s: np.full(np.shape(s), 12.0), ego_length=4.5,
+                         ego_width=1.8, N=N, dt=DT, max_rows=M,
+                         config=ObstacleConfig(backend="halfplane", **cfg), d_ref=-1.75)
+
+
+def _state(s=200.0, e1=-1.75, v=12.0):
+    x = np.zeros(7)
+    x[0], x[4], x[5] = e1, v, s
+    return x
+
+
+def _nominal(x):
+    X = np.tile(x, (N + 1, 1))
+    X[:, 5] = x[5] + x[4] * DT * np.arange(N + 1)
+    return X
+
+
+class _Tube:
+    """A box-shaped Z of half widths w: h_Z(a) = Σ |a_i| w_i."""
+
+    def __init__(self, w):
+        self.w = np.asarray(w, float)
+
+    def support(self, dirs):
+        return np.abs(np.asarray(dirs, float)) @ self.w
+
+
+def test_nothing_in_range_returns_none(road):
+    layer = _layer(road)
+    x = _state()
+    far = [OpponentObs(500.0, -1.75, 0.0, 0.0, 4.5, 1.8), OpponentObs(150.0, 0, 0, 0, 4.5, 1.8)]
+    assert layer.step(far, 0.0, 0.0, x, _nominal(x)) is None
+    assert layer.counters["obstacle_cycles"] == 0
+
+
+def test_static_obstacle_ahead_gives_evasive_reference_and_rows(road):
+    layer = _layer(road)
+    x = _state(s=215.0)
+    opp = [OpponentObs(250.0, -1.75, 0.0, 0.0, 4.5, 1.8)]
+    out = layer.step(opp, 0.0, 0.0, x, _nominal(x))
+    assert out is not None and out.n_opponents == 1
+    assert out.extra_A.shape == (N, M, 7) and out.extra_b.shape == (N, M)
+    assert out.e1_ref.shape == (N + 1,) and out.v_ref.shape == (N + 1,)
+    # only s and e1 carry coefficients
+    assert np.all(out.extra_A[:, :, [1, 2, 3, 4, 6]] == 0.0)
+    # the planner leaves the right lane towards the left one
+    assert not out.plan.no_free_candidate
+    assert out.plan.target_offset > 0.0
+    # the region exists, contains the ego or the plan and excludes the inflated obstacle centre
+    assert out.region is not None
+    assert not out.region.contains([250.0, -1.75])
+    # the collision row of step 1 is satisfied by the start (h_0 >= 0 there)
+    assert np.any(np.isfinite(out.extra_b[0]))
+    assert layer.counters == {"obstacle_cycles": 1, "no_free_candidate_cycles": 0,
+                              "region_failures": 0}
+    assert layer.snapshot is not None and layer.snapshot.gap == pytest.approx(35.0)
+
+
+def test_tube_tightens_collision_rows_by_the_row_support(road):
+    x = _state(s=225.0)
+    opp = [OpponentObs(250.0, -1.75, 0.0, 0.0, 4.5, 1.8)]
+    X = _nominal(x)
+    plain = _layer(road)._collision_rows(
+        predict_constant_velocity(
+            opp, DT * np.arange(N + 1)), X, None)
+    w = np.array([0.05, 0.1, 0.01, 0.05, 0.5, 0.3, 0.01])
+    tight = _layer(road)._collision_rows(
+        predict_constant_velocity(
+            opp, DT * np.arange(N + 1)), X, _Tube(w))
+    expect = plain.b - np.abs(plain.A) @ w
+    np.testing.assert_allclose(tight.b, expect)
+    assert np.all(tight.b < plain.b)
+
+
+def test_blocked_road_counts_braking_and_region_failure(road):
+    layer = _layer(road)
+    x = _state(s=240.0, v=12.0)
+    wall = [OpponentObs(250.0, e, 0.0, 0.0, 4.5, 2.4) for e in (-2.4, 0.0, 2.4)]
+    out = layer.step(wall, 0.0, 0.0, x, _nominal(x))
+    assert out is not None
+    assert out.plan.no_free_candidate
+    assert out.v_ref[-1] < x[4]          # the braking plan slows the reference
+    c = layer.counters
+    assert c["no_free_candidate_cycles"] == 1
+    assert c["region_failures"] == (0 if out.region is not None else 1)
+
+
+def test_moving_opponents_limit_the_region_rows_to_the_swept_steps(road):
+    layer = _layer(road, region_horizon=0.5)  # sweep moving ones
+    x = _state(s=200.0, v=15.0)
+    opp = [OpponentObs(230.0, -1.75, 8.0, 0.0, 4.5, 1.8)]
+    pred = predict_constant_velocity(
+        opp, DT * np.arange(N + 1))
+    assert layer._sweep_steps(pred) == 10
+    static = predict_constant_velocity(
+        [OpponentObs(230.0, -1.75, 0.0, 0.0, 4.5, 1.8)], DT * np.arange(N + 1))
+    assert layer._sweep_steps(static) == N
+
+
+def test_config_validation():
+    with pytest.raises(ConfigError, match="backend"):
+        ObstacleConfig(backend="voronoi")
+    with pytest.raises(ConfigError, match="unknown obstacles setting"):
+        ObstacleConfig.from_mapping({"rnage_ahead": 3})
+    with pytest.raises(ConfigError, match="planner"):
+        ObstacleConfig.from_mapping({"planner": {"ego_width": 3.0}})
+    cfg = ObstacleConfig.from_mapping({"planner": {"lat_durations": [1.0, 2.0]}})
+    assert cfg.planner["lat_durations"] == (1.0, 2.0)
+    assert default_backend() in ("iris", "halfplane")
+
+
+def test_plan_a_without_opponents_never_calls_the_layer(monkeypatch):
+    from dartmpc.control.model import ControllerParams
+    from dartmpc.control.plan_a import PlanAController
+    from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.vehicle import get_vehicle, initial_state
+    from dartmpc.vehicle.identify import identify_all
+
+    veh = get_vehicle("passenger-car")
+    track = load_track("dart-road")
+    line = compute_racing_line(track, vehicle=veh)
+    ref = line.as_reference()
+    from dataclasses import asdict
+
+    params = ControllerParams.from_identification(asdict(identify_all(veh)))
+
+    class Boom:
+        def reset(self):
+            pass
+
+        counters = {}
+
+        def step(self, *a, **k):
+            raise AssertionError("layer used without opponents")
+
+    ctl = PlanAController(ref, line.speed_at, params, obstacles=Boom())
+    xy = np.asarray(ref.position(50.0)).reshape(2)
+    st = initial_state(float(xy[0]), float(xy[1]), float(ref.heading(50.0)), 12.0)
+    plan = ctl.plan(Observation(0.0, st, 50.0, 0.0, 0.0))
+    assert not plan.info["fallback"]
+    with pytest.raises(AssertionError, match="layer used"):
+        # with an opponent the layer is consulted (plan() turns the error into a fallback)
+        ctl._opponents = (OpponentObs(80.0, 0.0, 0.0, 0.0, 4.5, 1.8),)
+        ctl._t_obs = 0.0
+        ctl._solve(0.1, ctl.feedback_state(Observation(0.1, st, 50.0, 0.0, 0.0)))

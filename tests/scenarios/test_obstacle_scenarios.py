@@ -1,0 +1,69 @@
+"""The paper's three obstacle scenarios with Plan A at the paper's delays (fixed seed).
+
+Quick tier: shortened variants (start closer to the event, shorter t_max, no tube) that still
+contain the avoidance manoeuvre; slow tier: the shipped scenarios as they are, `full` mode.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dartmpc.sim.run import run_scenario
+from dartmpc.sim.scenario import load_scenario
+
+PAPER = {"compute_delay": "paper", "actuation_delay": 0.03, "seed": 0}
+NAMES = ("static-obstacle", "sudden-braking", "overtake-turn")
+
+QUICK = {
+    "static-obstacle": {"start": {"s": 210.0, "e": -1.75, "v": 12.0}, "t_max": 7.0},
+    "sudden-braking": {"t_max": 4.5},
+    "overtake-turn": {"start": {"s": 1360.0}, "t_max": 6.0},
+}
+
+
+def _quick(name: str):
+    sc = load_scenario(name)
+    cc = {**sc.controller_config, "tube": False}
+    return sc.with_overrides({**PAPER, **QUICK[name], "compensation": "full",
+                              "controller_config": cc})
+
+
+def test_scenarios_are_shipped_and_strict():
+    for name in NAMES:
+        sc = load_scenario(name)
+        assert sc.controller == "plan-a" and sc.opponents
+    sb = load_scenario("sudden-braking").opponents[0]
+    assert sb.events[0].t == 2.0 and sb.events[0].v == 0.0
+    assert 13.0 <= sb.events[0].accel <= 14.5          # about mu g of the race car
+    so = load_scenario("static-obstacle")
+    assert so.track == "dart-road" and so.vehicle == "passenger-car"
+    assert so.opponents[0].kind == "obstacle" and so.opponents[0].e == -1.75
+
+
+OVERTAKE_OPEN = pytest.mark.xfail(
+    strict=True, reason="open: Plan A + obstacle layer still touches the slower car in the "
+                        "corner (min gap 0) at the paper's delays")
+
+
+@pytest.mark.parametrize("name", [NAMES[0], NAMES[1], pytest.param(NAMES[2], marks=OVERTAKE_OPEN)])
+def test_quick_variant_is_safe_with_full_compensation(name, tmp_path):
+    res = run_scenario(_quick(name), out_dir=tmp_path, progress=False)
+    assert res["collisions"] == 0, res["min_gap_m"]
+    assert res["boundary_violations"] == 0, res["max_violation_m"]
+    assert res["min_gap_m"] > 0.0
+    files = json.loads((tmp_path / "result.json").read_text())["files"]
+    assert any(f.endswith("scene.png") for f in files)
+    assert (tmp_path / "scene.png").stat().st_size > 0
+    if name == "static-obstacle":   # regions are built while only static opponents are near
+        assert (tmp_path / "region.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_full_scenario_is_safe_with_full_compensation(name, tmp_path):
+    res = run_scenario(name, {**PAPER, "compensation": "full"}, out_dir=tmp_path,
+                       progress=False)
+    assert res["collisions"] == 0, res["min_gap_m"]
+    assert res["boundary_violations"] == 0, res["max_violation_m"]
