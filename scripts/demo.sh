@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Quick start, command 1: set up and run the main job on the built-in default.
+# Quick start, command 1: set up and run the main job on the built-in default: the paper's
+# experiments in their quick variant (closed-loop runs of Plan A and Plan B with and without
+# delay compensation) -> out/paper/report.md with tables and figures.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh core
-mkdir -p out
-.venv/bin/dartmpc raceline --out out/raceline.csv --plot out/raceline.png
-echo "wrote out/raceline.csv and out/raceline.png" >&2
+.venv/bin/dartmpc experiment paper --quick --out out/paper
+echo "report: out/paper/report.md" >&2

@@ -13,6 +13,11 @@ Each iteration is a Gauss-Newton step: kappa linearised around the current line,
 backtracking step on the true cost keeps every iterate improving. It stops when the step is below
 ``tol`` (1 mm by default). Unlike a single linearisation around the centre line (TUM's
 ``opt_min_curv``), the converged line is optimal for the curvature of the shifted line itself.
+
+On a :class:`Track` the box of each reference point is found along that point's own normal
+(root of the Frenet clearance, vectorised secant), and the returned line is verified with the
+track's Frenet frame: where it comes closer than the asked clearance, the bounds of the nearest
+optimisation points are tightened by the deficit and the problem re-solved.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline, splev, splprep
+from scipy.spatial import cKDTree
 
 from dartmpc.errors import ConfigError, SolverError, TrackError
 from dartmpc.planning.velocity import AccelLimits, velocity_profile
@@ -263,12 +269,83 @@ def min_curvature_offsets(
 # --- racing line on a Track -------------------------------------------------------------------
 
 
-def _corridor(track: Track, xy: NDArray, clearance: float) -> tuple[NDArray, NDArray]:
-    """Allowed shifts [lower, upper] (m) along the normals of points ``xy`` that keep
-    ``clearance`` (m) to the track boundaries (first order: the normals of ``xy`` are taken
-    parallel to the centre line's, which only makes the corridor narrower where they are not)."""
+def _clearances(track: Track, xy: NDArray) -> tuple[NDArray, NDArray]:
+    """Distances (m) of points ``xy`` (n, 2) to the left and right boundaries, measured in the
+    track's Frenet frame (``width_left(s) - e`` and ``width_right(s) + e`` at the foot point)."""
     s_c, e = track.to_frenet(xy)
-    return -(track.width_right(s_c) + e) + clearance, track.width_left(s_c) - e - clearance
+    return track.width_left(s_c) - e, track.width_right(s_c) + e
+
+
+def _corridor(
+    track: Track, p: NDArray, nrm: NDArray, clearance: float, *, tol: float = 1e-4,
+    max_iter: int = 12,
+) -> tuple[NDArray, NDArray]:
+    """Allowed shifts [lower, upper] (m) of points ``p`` (N, 2) along their own unit normals
+    ``nrm`` (N, 2) that keep ``clearance`` (m) to the boundaries in the track's Frenet frame.
+
+    Each bound is the root of ``g(alpha) = clearance_to_that_side(p + alpha n) - clearance``,
+    found by a safeguarded secant iteration for all points at once (vectorised
+    :meth:`Track.to_frenet`), started from the first-order guess that treats ``n`` as parallel to
+    the centre line's normal — which is wrong in hairpins, where the reference's normal leaves
+    the centre line at an angle and ``e`` grows slower (or, inside, faster) than ``alpha``.
+    """
+    left0, right0 = _clearances(track, p)
+    bounds = []
+    for side, sign, g0 in ((0, 1.0, left0), (1, -1.0, right0)):
+        # alpha measured towards this side: a = sign * alpha, g decreasing in a
+        a_prev, g_prev = np.zeros(len(p)), g0 - clearance
+        a = a_prev + g_prev
+        for _ in range(max_iter):
+            g = _clearances(track, p + (sign * a)[:, None] * nrm)[side] - clearance
+            if np.max(np.abs(g)) < tol:
+                break
+            da = a - a_prev
+            slope = np.where(np.abs(da) > 1e-9, -(g - g_prev) / np.where(da == 0, 1, da), 1.0)
+            a_prev, g_prev = a, g
+            a = a + g / np.clip(slope, 0.2, 5.0)
+        bounds.append(sign * a)
+    return bounds[1], bounds[0]
+
+
+def _enforce_clearance(
+    track: Track, p: NDArray, nrm: NDArray, lo: NDArray, hi: NDArray, alpha: NDArray,
+    clearance: float, ds: float, *, tol: float = 1e-3, rounds: int = 10,
+) -> NDArray:
+    """The final line ``p + alpha n`` resampled at ``ds`` (m) as returned to the user, (n, 2).
+
+    Its spline is checked with the track's Frenet frame every ``ds / 5`` (so the check does not
+    depend on where the samples fall): where it comes closer than ``clearance - tol`` (m) to a
+    boundary, that side's bound (``lo``/``hi``, updated in place) of the four nearest
+    optimisation points is moved to the deficit inside their current shift and the problem is
+    re-solved from the current shifts, at most ``rounds`` times. Raises :class:`SolverError` if
+    the line still comes more than 1 cm too close."""
+    N = len(p)
+    for k in range(rounds + 1):
+        line = p + alpha[:, None] * nrm
+        dense = resample_closed(line, 0.2 * ds)
+        left, right = _clearances(track, dense)
+        deficit_l, deficit_r = clearance - left, clearance - right
+        bad = (deficit_l > tol) | (deficit_r > tol)
+        if not bad.any() or k == rounds:
+            break
+        _, near = cKDTree(line).query(dense[bad], k=4)
+        for deficit, bound, sign in ((deficit_l[bad], hi, -1.0), (deficit_r[bad], lo, 1.0)):
+            over = deficit > 0
+            cut = np.zeros(N)
+            for col in range(near.shape[1]):
+                np.maximum.at(cut, near[over, col], deficit[over] + 0.5 * tol)
+            moved = cut > 0  # the bound moves to `deficit` inside the point's current shift
+            bound[moved] = sign * np.maximum(sign * bound[moved], sign * alpha[moved] + cut[moved])
+        empty = lo > hi  # too narrow for the clearance along this normal: keep the middle
+        lo[empty] = hi[empty] = 0.5 * (lo[empty] + hi[empty])
+        alpha = min_curvature_offsets(p, nrm, lo, hi, alpha0=alpha).alpha
+    worst = float(max(deficit_l.max(), deficit_r.max()))
+    if worst > 0.01:
+        raise SolverError(
+            f"racing line comes {worst:.3f} m closer to the edge than the asked {clearance:.2f} m "
+            f"after {rounds} corrections"
+        )
+    return resample_closed(line, ds)
 
 
 @dataclass(frozen=True, eq=False)
@@ -329,18 +406,25 @@ def compute_racing_line(
     ds: float = 2.5,
     w_veh: float = 2.0,
     margin: float = 0.5,
-    smoothing: float = 0.1,
-    passes: int = 2,
+    smoothing: float = 5.0,
+    passes: int = 3,
     lane_offset: float = 0.0,
     target_speed: float | None = None,
 ) -> RacingLine:
     """Minimum-curvature racing line of a closed circuit with its velocity profile.
 
-    The centre line is sampled every 1 m, smoothed (``smoothing`` m RMS) and resampled at ``ds``
-    (m); the shifts keep ``w_veh / 2 + margin`` (m) to both boundaries. ``passes`` re-reference
-    rounds: after each optimisation the line itself, resampled uniformly, becomes the reference
-    for the next (as in TUM's iterative scheme) — this removes the distortion of crossing
-    centre-line normals in hairpins narrower than the track.
+    The centre line is sampled every 1 m, smoothed (``smoothing`` m RMS; in hairpins the
+    smoothed reference may cut across the infield, which the corridor search along each
+    point's own normal handles) and resampled at ``ds`` (m); the shifts keep
+    ``w_veh / 2 + margin`` (m) to both boundaries, measured in the track's Frenet frame. The
+    corridor of every reference point is found along its own normal, and the final line is
+    checked point by point (bounds tightened and re-solved where it comes closer). ``passes``
+    rounds with a continuation on the reference: after each optimisation the line itself,
+    smoothed again with a five times smaller tolerance (the last reference: interpolated, not
+    smoothed) and resampled uniformly, becomes the reference for the next. Starting from a
+    strongly smoothed reference keeps its normals from crossing in hairpins, where a reference
+    near the centre line leads to poorer local optima (the line swinging wide round the
+    outside); re-referencing removes the first-order error of shifting along fixed normals.
 
     Open roads are not optimised: the line is the centre line shifted by ``lane_offset`` (m,
     + left) and the speed is ``target_speed`` (m/s, default the vehicle's v_max), lowered only
@@ -353,22 +437,32 @@ def compute_racing_line(
         if vehicle is None:
             vehicle = RACE_CAR
         limits = AccelLimits.from_vehicle(vehicle)
-    if ds <= 0 or w_veh < 0 or margin < 0 or passes < 1:
-        raise ConfigError("compute_racing_line needs ds > 0, w_veh >= 0, margin >= 0, passes >= 1")
+    if ds <= 0 or w_veh < 0 or margin < 0 or smoothing < 0 or passes < 1:
+        raise ConfigError(
+            "compute_racing_line needs ds > 0, w_veh >= 0, margin >= 0, smoothing >= 0, passes >= 1"
+        )
     if target_speed is not None:
         limits = replace(limits, v_max=min(limits.v_max, float(target_speed)))
     if not track.closed:
         return _lane_line(track, limits, ds, lane_offset)
     clearance = 0.5 * w_veh + margin
-    s0 = np.arange(0.0, track.length, min(1.0, ds))
-    p, nrm = smooth_closed_centerline(track.position(s0), ds, smoothing)
+    sigma = smoothing
+    p, nrm = smooth_closed_centerline(
+        track.position(np.arange(0.0, track.length, min(1.0, ds))), ds, sigma
+    )
     for k in range(passes):
-        lo, hi = _corridor(track, p, clearance)
+        lo, hi = _corridor(track, p, nrm, clearance)
+        if np.any(lo > hi):
+            i = int(np.argmax(lo - hi))
+            raise TrackError(
+                f"track too narrow for the vehicle near s = {float(track.to_frenet(p[i])[0]):.0f}"
+                f" m: w_veh + 2 margin = {2 * clearance:.2f} m does not fit (reduce w_veh or margin)"
+            )
         res = min_curvature_offsets(p, nrm, lo, hi)
-        line = p + res.alpha[:, None] * nrm
         if k < passes - 1:
-            p, nrm = smooth_closed_centerline(line, ds, 0.0)
-    xy = resample_closed(line, ds)
+            sigma = sigma / 5.0 if k < passes - 2 else 0.0
+            p, nrm = smooth_closed_centerline(p + res.alpha[:, None] * nrm, ds, sigma)
+    xy = _enforce_clearance(track, p, nrm, lo, hi, res.alpha, clearance, ds)
     s, psi, kappa, length = spline_curvature(xy)
     prof = velocity_profile(s, kappa, limits, closed=True, length=length)
     _, alpha = track.to_frenet(xy)
