@@ -87,7 +87,7 @@ def _paths(key: str, runs: list, path: Path) -> Path:
 def _speeds(key: str, runs: list, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 3.5))
     for spec, _, traj, _ in runs:
-        ax.plot(traj["t"], np.hypot(traj["vx"], traj["vy"]), lw=1.0, label=_label(spec))
+        ax.plot(traj["time"], np.hypot(traj["vx"], traj["vy"]), lw=1.0, label=_label(spec))
     ax.set_xlabel("time (s)")
     ax.set_ylabel("speed (m/s)")
     ax.grid(alpha=0.3)
@@ -106,8 +106,8 @@ def _delays(key: str, runs: list, path: Path) -> Path | None:
     spec, traj = next(((s, t) for s, t in with_bound if s.compensation == "full"), with_bound[0])
     m = np.isfinite(traj["t_c"])
     fig, ax = plt.subplots(figsize=(7.5, 3.5))
-    ax.plot(traj["t"][m], 1e3 * traj["t_c"][m], lw=1.0, label="actual computation time")
-    ax.plot(traj["t"][m], 1e3 * traj["bound"][m], lw=1.0, label="bound in use")
+    ax.plot(traj["time"][m], 1e3 * traj["t_c"][m], lw=1.0, label="actual computation time")
+    ax.plot(traj["time"][m], 1e3 * traj["bound"][m], lw=1.0, label="bound in use")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("ms")
     ax.grid(alpha=0.3)
