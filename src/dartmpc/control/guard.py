@@ -1,0 +1,279 @@
+"""Plan B's safety guard: the paper's actuator-dynamics compensator QP with lane/collision CBFs.
+
+Given a (shifted) initial controller state ``x_0`` and a black-box policy, one guard cycle
+
+1. **rolls the policy out** on the nominal controller model (:func:`policy_rollout`): at each
+   step the features ξ_k of the rolled-out state x̂_k give ``û_k = [δ̂_k, p̂_k]``, held for
+   ``dt``; ``X̂`` (N+1, 7), ``Û`` (N, 2);
+2. **solves** the paper's eq. "actuator_dynamics_compensator" as a
+   :class:`~dartmpc.control.mpc.TubeMPC` QP (built once, warm-started) linearised along
+   ``(X̂, Û)``:
+
+   min Σ_k q_δ (δ_a,k+1 − δ̂_k)² + q_v (v_x,k − v̂_x,k)² + r_δ δ_k² + r_Δ (δ_k − δ_k−1)²
+
+   subject to the LTV dynamics, ``u_−1 = u_start`` (rate limits from the command in force),
+   input limits, the actuator rate limit, the lane CBF (paper eq. "lane_cbf_B") and, with
+   opponents, the linearised collision CBF (:func:`dartmpc.control.cbf.collision_step_rows`).
+
+Why tracking ``δ̂`` with the model's lag state is the paper's objective: with the ZOH
+discretisation of ``δ̇_a = K_δ (δ − δ_a)`` and ``δ_a,0 = δ_0 = u_start``, the lag state after k
+steps is exactly ``δ_0 + Σ_{i=1}^{k} (δ_i − δ_{i−1}) r_{k−i+1}`` with the unit-step response
+``r_i = 1 − exp(−K_δ i Δt)`` (paper's index: command δ_i holds on [(i−1)Δt, iΔt)). Pedal
+tracking of ``p̂`` is expressed through the speed the rollout reaches (``q_v``), which the
+linear pedal model maps one-to-one to ``p̂``.
+
+CBF rows are soft with an exact ℓ1 penalty (``slack_l1``, large): whenever the hard-constrained
+QP is feasible the solution satisfies them (up to solver tolerance); otherwise the guard
+returns the least-violating commands and reports ``soft_active > 0`` (counted as infeasible).
+
+Frames and units: controller state ``[e1, ė1, e2, ė2, v_x, s, δ_a]`` of
+:mod:`dartmpc.control.model` (m, m/s, rad, rad/s, m/s, m, rad); commands [δ (rad), p (−1..1)].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dartmpc.control.base import OpponentObs
+from dartmpc.control.model import NU, NX, ControllerParams, StateIdx, rollout
+from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
+from dartmpc.control.plan_a import discretize_batch
+from dartmpc.control.policy import DEFAULT_FEATURES, FeatureConfig, Policy, checked_call, features
+from dartmpc.errors import ConfigError
+
+I = StateIdx
+
+#: Bounds (m/s, rad/s) on ė1, ė2 of the linearisation trajectory (see
+#: :meth:`SafetyGuard._linearisation_states`).
+LIN_RATE_MAX = (20.0, 3.0)
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """Horizon, weights and margins of the guard QP.
+
+    ``q_delta`` (1/rad²) weighs δ_a − δ̂, ``q_speed`` (s²/m²) v_x − v̂_x, ``r_delta`` (1/rad²)
+    the steering effort R‖δ‖², ``r_rate`` (per step) the command changes; ``cbf_lambda`` (1/s)
+    the lane-CBF rate; ``lane_margin`` (m) kept between footprint side and boundary;
+    ``collision_margin`` (m) added to the collision ellipse's semi-axes, ``collision_gamma``
+    the discrete collision-CBF rate; ``pedal_rate`` (1/s); ``e2_max`` (rad); ``v_max`` (m/s);
+    ``slack_l1``/``slack_l2`` the exact penalty of the soft rows; ``eps`` OSQP's tolerances.
+    """
+
+    N: int = 20
+    dt: float = 0.05
+    q_delta: float = 1e3
+    q_speed: float = 1.0
+    r_delta: float = 1.0
+    r_rate: tuple[float, float] = (10.0, 0.01)
+    cbf_lambda: float = 3.0
+    lane_margin: float = 0.3
+    collision_margin: float = 0.5
+    collision_gamma: float = 0.3
+    max_opponents: int = 2
+    pedal_rate: float = 5.0
+    e2_max: float = 0.8
+    v_max: float = 90.0
+    slack_l1: float = 1e4
+    slack_l2: float = 1e3
+    eps: float = 1e-5
+
+    def __post_init__(self) -> None:
+        if min(self.q_delta, self.q_speed, self.r_delta, *self.r_rate) < 0:
+            raise ConfigError("guard weights must be >= 0")
+        if self.lane_margin < 0 or self.collision_margin < 0 or self.max_opponents < 0:
+            raise ConfigError("guard margins and max_opponents must be >= 0")
+        if not 0.0 < self.collision_gamma <= 1.0:
+            raise ConfigError("guard collision_gamma must lie in (0, 1]")
+
+    def mpc_config(self) -> MPCConfig:
+        """The :class:`MPCConfig` realising the guard's objective."""
+        Q = [0.0] * NX
+        Q[I.VX], Q[I.DELTA] = self.q_speed, self.q_delta
+        return MPCConfig(N=self.N, dt=self.dt, Q=tuple(Q), R=(self.r_delta, 0.0),
+                         R_rate=self.r_rate, terminal_scale=1.0, cbf_lambda=self.cbf_lambda,
+                         slack_l1=self.slack_l1, slack_l2=self.slack_l2,
+                         extra_slack_l1=self.slack_l1, extra_slack_l2=self.slack_l2,
+                         max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps)
+
+
+def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: ControllerParams,
+                   reference: Any, speed_at: Callable[[NDArray], NDArray],
+                   feature_cfg: FeatureConfig = DEFAULT_FEATURES
+                   ) -> tuple[NDArray, NDArray] | None:
+    """Closed-loop rollout of ``policy`` on the controller model from ``x0`` (7,).
+
+    Returns ``(X̂ (N+1, 7), Û (N, 2))`` with ``û_k`` clipped to the command limits, or None
+    when the policy fails or returns non-finite values, or the rollout diverges.
+    """
+    X = np.empty((N + 1, NX))
+    U = np.empty((N, NU))
+    X[0] = x0
+    kappa = _kappa_fn(reference)
+    lim = np.array([model.delta_max, 1.0])
+    for k in range(N):
+        x = X[k]
+        xi = features(reference.wrap(x[I.S]), x[I.E1], x[I.E2], x[I.VX], reference, speed_at,
+                      feature_cfg)
+        u = checked_call(policy, xi)
+        if u is None:
+            return None
+        U[k] = np.clip(u[0], -lim, lim)
+        X[k + 1] = rollout(x, U[k:k + 1], kappa, model, dt)[-1]
+        if not np.all(np.isfinite(X[k + 1])):
+            return None
+    return X, U
+
+
+def _kappa_fn(reference: Any) -> Callable[[float], float]:
+    def kappa(s: float) -> float:
+        return float(np.asarray(reference.curvature(reference.wrap(s))).reshape(-1)[0])
+
+    return kappa
+
+
+@dataclass(frozen=True)
+class GuardResult:
+    """One guard solve: refined commands ``u`` (N, 2) and states ``x`` (N+1, 7), or None."""
+
+    ok: bool
+    u: NDArray | None
+    x: NDArray | None
+    solution: MPCSolution
+    data: QPData
+
+
+class SafetyGuard:
+    """The guard QP of Plan B (see the module docstring); one instance per controller.
+
+    ``params`` are the identified controller parameters (actuator limits, width),
+    ``model`` the parameters of the model the mode uses (its ``K_δ``), ``reference`` the
+    racing line as a Track (curvature, lane widths).
+    """
+
+    def __init__(self, reference: Any, params: ControllerParams, model: ControllerParams,
+                 config: GuardConfig | None = None) -> None:
+        self.cfg = cfg = config or GuardConfig()
+        self.reference = reference
+        self.params = params
+        self.model = model
+        self.mpc = TubeMPC(cfg.mpc_config())
+        self._length = float(reference.length)
+        self._closed = bool(getattr(reference, "closed", True))
+
+    def qp_data(self, X_hat: NDArray, U_hat: NDArray, u_start: NDArray,
+                opponents: Sequence[OpponentObs] = (), t_offset: float = 0.0) -> QPData:
+        """The QP of one cycle around the rollout ``(X̂, Û)``.
+
+        ``u_start`` (2,): command in force when the plan starts; ``opponents`` observed at
+        the cycle start, ``t_offset`` (s) the time from that observation to x̂_0.
+        """
+        cfg, p, ref = self.cfg, self.params, self.reference
+        N, dt = cfg.N, cfg.dt
+        X_hat = np.asarray(X_hat, dtype=float)
+        U_hat = np.asarray(U_hat, dtype=float)
+        s = ref.wrap(X_hat[:, I.S])
+        kap = np.asarray(ref.curvature(s), dtype=float)
+        half = 0.5 * p.width + cfg.lane_margin
+        wl = np.asarray(ref.width_left(s), dtype=float) - half
+        wr = np.asarray(ref.width_right(s), dtype=float) - half
+        A, B, c = discretize_batch(self._linearisation_states(X_hat, wl, wr)[:N], U_hat,
+                                   kap[:N], self.model, dt)
+        x_ref = np.zeros((N + 1, NX))
+        x_ref[:, I.VX] = X_hat[:, I.VX]
+        x_ref[0, I.DELTA] = X_hat[0, I.DELTA]
+        x_ref[1:, I.DELTA] = U_hat[:, 0]
+        lim = np.array([p.delta_max, 1.0])
+        lag = p.delta_rate_max / p.K_delta
+        du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
+        u_start = np.clip(np.asarray(u_start, dtype=float).reshape(NU), -lim, lim)
+        if abs(u_start[0] - X_hat[0, I.DELTA]) > lag + du[0]:
+            u_start = np.array([X_hat[0, I.DELTA], u_start[1]])   # keep step 0 feasible
+        extra_A = extra_b = None
+        if opponents and cfg.max_opponents:
+            extra_A, extra_b = self._collision_rows(X_hat, opponents, t_offset)
+        return QPData(
+            x_init=X_hat[0].copy(), A=A, B=B, c=c, x_ref=x_ref,
+            u_lb=np.tile(-lim, (N, 1)), u_ub=np.tile(lim, (N, 1)), u_prev=u_start,
+            du_max=du, steer_lag_max=np.full(N, lag), e1_left=wl[1:], e1_right=wr[1:],
+            cbf_left=wl[:N], cbf_right=wr[:N],
+            box_lb=np.tile([-cfg.e2_max, 0.0], (N, 1)),
+            box_ub=np.tile([cfg.e2_max, cfg.v_max], (N, 1)),
+            extra_A=extra_A, extra_b=extra_b)
+
+    def _linearisation_states(self, X_hat: NDArray, wl: NDArray, wr: NDArray) -> NDArray:
+        """The rollout with its lane and heading errors clipped to the feasible box: a wild
+        policy's rollout (e.g. |e2| → π/2, where ṡ ∝ 1/cos e2 explodes) would otherwise give
+        a useless, ill-conditioned linearisation far from any admissible solution."""
+        X = X_hat.copy()
+        X[1:, I.E1] = np.clip(X[1:, I.E1], -np.maximum(wr[1:], 0.0), np.maximum(wl[1:], 0.0))
+        X[1:, I.E2] = np.clip(X[1:, I.E2], -self.cfg.e2_max, self.cfg.e2_max)
+        X[:, I.VX] = np.clip(X[:, I.VX], 0.0, self.cfg.v_max)
+        X[:, I.DE1] = np.clip(X[:, I.DE1], -LIN_RATE_MAX[0], LIN_RATE_MAX[0])
+        X[:, I.DE2] = np.clip(X[:, I.DE2], -LIN_RATE_MAX[1], LIN_RATE_MAX[1])
+        return X
+
+    def _collision_rows(self, X_hat: NDArray, opponents: Sequence[OpponentObs],
+                        t_offset: float) -> tuple[NDArray, NDArray]:
+        from dartmpc.control.cbf import collision_step_rows, pack_step_rows, safe_distances
+        from dartmpc.planning.prediction import predict_constant_velocity
+
+        cfg, p = self.cfg, self.params
+        L = self._length if self._closed else None
+        t_grid = t_offset + cfg.dt * np.arange(cfg.N + 1)
+        pred = predict_constant_velocity(list(opponents), t_grid, track_length=L)
+        ds, de = zip(*(safe_distances(p.length, p.width, o.length, o.width,
+                                      cfg.collision_margin) for o in opponents))
+        rows = collision_step_rows(X_hat, pred.s, pred.e, np.array(ds), np.array(de),
+                                   gamma=cfg.collision_gamma, track_length=L)
+        packed = pack_step_rows([rows], cfg.max_opponents, X_hat)
+        return packed.A, packed.b
+
+    def solve(self, X_hat: NDArray, U_hat: NDArray, u_start: NDArray,
+              opponents: Sequence[OpponentObs] = (), t_offset: float = 0.0) -> GuardResult:
+        """Refine the policy's plan ``Û`` (see :meth:`qp_data`); never raises on solver
+        trouble (``ok`` False). A failed solve is retried once on a freshly built QP."""
+        d = self.qp_data(X_hat, U_hat, u_start, opponents, t_offset)
+        if not _valid(d):
+            return GuardResult(False, None, None,
+                               MPCSolution(False, "invalid QP data", None, None, 0, 0.0), d)
+        X_hat, U_hat = np.asarray(X_hat, dtype=float), np.asarray(U_hat, dtype=float)
+        sol = self.mpc.solve(d, X_hat, U_hat)
+        if not sol.ok:   # once more from a cold start: a stale dual warm start can stall OSQP
+            self.mpc = TubeMPC(self.cfg.mpc_config())
+            sol = self.mpc.solve(d, X_hat, U_hat)
+        return GuardResult(sol.ok, sol.u, sol.x, sol, d)
+
+
+#: Largest magnitude accepted in the LTV data (beyond it the linearisation is meaningless
+#: and OSQP's KKT factorisation fails, printing to stdout).
+_DATA_MAX = 1e6
+
+
+def _valid(d: QPData) -> bool:
+    """Finite, moderate QP data (no NaN / −inf bound of an extra row)."""
+    core = (d.x_init, d.A, d.B, d.c, d.x_ref, d.u_prev, d.e1_left, d.e1_right, d.cbf_left,
+            d.cbf_right)
+    if not all(np.all(np.isfinite(a)) for a in core):
+        return False
+    if max(float(np.abs(a).max()) for a in (d.A, d.B, d.c, d.x_ref)) > _DATA_MAX:
+        return False
+    if d.extra_A is not None:
+        if not np.all(np.isfinite(d.extra_A)) or np.abs(d.extra_A).max() > _DATA_MAX:
+            return False
+        if np.any(np.isnan(d.extra_b)) or np.any(d.extra_b == -np.inf):
+            return False
+    return True
+
+
+def lane_cbf_values(x: NDArray, dt: float, lam: float) -> NDArray:
+    """The lane-CBF expression ``(ë1 + λ ė1 + λ² e1)/λ²`` (m) at steps 0..N−1 of ``x`` (N+1, 7),
+    with ``ë1_k = (ė1_{k+1} − ė1_k)/dt`` (the guard's and Plan A's discretisation)."""
+    x = np.asarray(x, dtype=float)
+    dd = (x[1:, I.DE1] - x[:-1, I.DE1]) / dt
+    return (dd + lam * x[:-1, I.DE1] + lam**2 * x[:-1, I.E1]) / lam**2

@@ -1,0 +1,365 @@
+"""Plan B controllers: a learned policy alone (``le-only``) and guarded (``plan-b``).
+
+``le-only`` (:class:`LEOnlyController`) is the delay-unaware black box as trained: each cycle
+ξ from the observation (the racing line's Frenet pose, speed ``v_x``) → ``u = [δ, p]``, a plan
+of one command held from its arrival (``info["start_on_arrival"]``; ``compute_bound() = 0``).
+
+``plan-b`` (:class:`PlanBController`) is the paper's Plan B: per cycle
+
+1. measured controller state ``x(t) = state_from_plant(obs.state, reference)``;
+2. the delay compensation of the mode (:class:`~dartmpc.control.compensation.DelayCompensation`,
+   the same estimator and shift as Plan A): initial state ``x_init`` and ``t_start``;
+3. the policy rolled out on the nominal model of the mode from ``x_init`` → ``(X̂, Û)``;
+4. the guard QP (:class:`~dartmpc.control.guard.SafetyGuard`) → refined ``U``, states ``X``;
+5. a :class:`Plan` (``t_start``, ``dt``, ``U``, ``X``) for the buffer and low-level loop;
+   with ``PlanBConfig.feedback`` also ``K``, the LQR gain of the controller model.
+
+Fallbacks (counted in ``info``; :meth:`PlanBController.plan` never raises): QP without a usable
+solution → the previous refined plan shifted to ``t_start``; none left (or the policy failed)
+→ braking (pedal −1, steering held at the current angle). ``infeasible_cycles`` counts cycles
+whose QP needed its CBF/lane slacks.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dartmpc.control.base import Observation, Plan
+from dartmpc.control.compensation import DelayCompensation, model_params_for
+from dartmpc.control.guard import GuardConfig, SafetyGuard, policy_rollout
+from dartmpc.control.model import NU, ControllerParams, StateIdx, state_from_plant
+from dartmpc.control.mpc import MPCConfig
+from dartmpc.control.plan_a import lqr_terminal
+from dartmpc.control.policy import FeatureConfig, Policy, checked_call, features, load_policy
+from dartmpc.errors import ConfigError
+
+I = StateIdx
+
+
+@dataclass(frozen=True)
+class LEOnlyConfig:
+    """``hold_s``: how long (s) the one-command plan is valid (the next cycle replaces it)."""
+
+    hold_s: float = 0.5
+    feature: FeatureConfig = field(default_factory=FeatureConfig)
+
+
+class LEOnlyController:
+    """The learned policy alone, delay-unaware (Controller protocol).
+
+    ``policy``: anything :func:`~dartmpc.control.policy.load_policy` accepts (None = the
+    shipped ONNX policy); ``speed_at(s)`` the reference's speed profile (m/s);
+    ``delta_max`` (rad) the steering limit the command is clipped to.
+    """
+
+    name = "le-only"
+
+    def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray], policy: Any = None,
+                 *, delta_max: float = 0.4, config: LEOnlyConfig | None = None) -> None:
+        self.reference = reference
+        self.speed_at = speed_at
+        self.policy: Policy = load_policy(policy)
+        self.delta_max = float(delta_max)
+        self.cfg = config or LEOnlyConfig()
+        self.reset(0)
+
+    def reset(self, seed: int) -> None:
+        """Forget the fallback counter (the policy is deterministic; seed unused)."""
+        self._fallback = 0
+        self._cycles = 0
+
+    def command(self, obs: Observation) -> NDArray | None:
+        """The policy's command [δ, p] for ``obs`` (clipped) or None if it failed."""
+        xi = features(obs.s, obs.e1, obs.e2, float(obs.state[3]), self.reference,
+                      self.speed_at, self.cfg.feature)
+        u = checked_call(self.policy, xi)
+        if u is None:
+            return None
+        return np.clip(u[0], [-self.delta_max, -1.0], [self.delta_max, 1.0])
+
+    def plan(self, obs: Observation) -> Plan:
+        """One command held from its arrival; braking (steering held) if the policy fails."""
+        t0 = time.perf_counter()
+        self._cycles += 1
+        u = self.command(obs)
+        fallback = u is None
+        if fallback:
+            self._fallback += 1
+            u = np.array([float(obs.state[6]), -1.0])
+        info = {"status": "policy failed" if fallback else "ok", "fallback": fallback,
+                "infeasible": False, "fallback_cycles": self._fallback,
+                "cycles": self._cycles, "start_on_arrival": True,
+                "solve_ms": (time.perf_counter() - t0) * 1e3}
+        return Plan(t_start=obs.t, dt=self.cfg.hold_s, u=u.reshape(1, NU), info=info)
+
+    def observe_compute_time(self, t_c: float) -> None:
+        """Ignored: the policy is delay-unaware."""
+
+    def compute_bound(self) -> float:
+        """0: the policy assumes no computation delay."""
+        return 0.0
+
+    def feedback_state(self, obs: Observation) -> NDArray:
+        """Not used (plans carry no K): the raw measured state."""
+        return np.asarray(obs.state, dtype=float)
+
+
+@dataclass(frozen=True)
+class PlanBConfig:
+    """Plan B settings: the guard QP (``guard``), the policy's features, and ``feedback``
+    (plans carry the LQR gain at ``nominal_speed`` m/s for the low-level loop). Off by
+    default: measured on the default circuit at the paper's delays (``full``), the LQR
+    feedback on x̄ made the car weave at > 50 m/s and leave the track, while the guard's
+    commands alone, re-planned every cycle, drove cleanly."""
+
+    guard: GuardConfig = field(default_factory=GuardConfig)
+    feature: FeatureConfig = field(default_factory=FeatureConfig)
+    feedback: bool = False
+    nominal_speed: float = 30.0
+
+    @classmethod
+    def from_mapping(cls, cfg: Mapping | None) -> PlanBConfig:
+        """From a scenario's ``controller_config``: keys of this class and of
+        :class:`GuardConfig` (flat); ``policy`` is handled by the factory. Unknown keys →
+        ConfigError naming the key."""
+        cfg = dict(cfg or {})
+        cfg.pop("policy", None)
+        top = {f.name for f in fields(cls)} - {"guard", "feature"}
+        gk = {f.name for f in fields(GuardConfig)}
+        g, t = {}, {}
+        for k, v in cfg.items():
+            if k in gk:
+                g[k] = tuple(v) if isinstance(v, list) else v
+            elif k in top:
+                t[k] = v
+            else:
+                raise ConfigError(f"unknown plan-b setting {k!r} (known: {sorted(top | gk)})")
+        return cls(guard=GuardConfig(**g), **t)
+
+
+class PlanBController:
+    """Learned policy + delay-aware safety guard (Controller protocol; module docstring).
+
+    Args:
+        reference: the racing line as a Track; ``speed_at(s)`` its speed profile (m/s).
+        params: identified controller-model parameters.
+        policy: anything :func:`~dartmpc.control.policy.load_policy` accepts (None: shipped).
+        compensation: ``none`` | ``fixed`` | ``computation`` | ``full``.
+        t_a: actuation processing delay the controller assumes (s).
+        estimator: computation-time bound estimator (default ``DEFAULT_ESTIMATOR``).
+    """
+
+    name = "plan-b"
+
+    def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray],
+                 params: ControllerParams, policy: Any = None, *, compensation: str = "full",
+                 t_a: float = 0.0, estimator: Any = None,
+                 config: PlanBConfig | None = None) -> None:
+        self.cfg = cfg = config or PlanBConfig()
+        self.reference = reference
+        self.speed_at = speed_at
+        self.params = params
+        self.model = model_params_for(compensation, params)
+        self.policy: Policy = load_policy(policy)
+        g = cfg.guard
+        self.N, self.dt = g.N, g.dt
+        self.guard = SafetyGuard(reference, params, self.model, g)
+        self.K = (lqr_terminal(self.model, MPCConfig(N=g.N, dt=g.dt), cfg.nominal_speed)[1]
+                  if cfg.feedback else None)
+        if estimator is None:
+            from dartmpc.delay import DEFAULT_ESTIMATOR
+
+            estimator = DEFAULT_ESTIMATOR.build()
+        self.estimator = estimator
+        self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=g.N * g.dt,
+                                              model=self.model)
+        self._length = float(reference.length)
+        self._closed = bool(getattr(reference, "closed", True))
+        self.reset(0)
+
+    # --- Controller protocol --------------------------------------------------------------
+    def reset(self, seed: int) -> None:
+        """Forget the previous plan, the counters and the estimator's measurements."""
+        self._prev: Plan | None = None
+        self._infeasible = self._fallback = self._cycles = 0
+        self._pending_t: float | None = None
+        self.compensation.history.clear()
+        self.estimator.reset()
+
+    def compute_bound(self) -> float:
+        """Bound on the computation time in use this cycle (s); 0 in mode ``none``."""
+        if self.compensation.mode == "none":
+            return 0.0
+        return float(self.estimator.bound)
+
+    def observe_compute_time(self, t_c: float) -> None:
+        """Update the bound estimator and the arrival time of the last plan."""
+        self.estimator.update(float(t_c))
+        if self._pending_t is not None:
+            self.compensation.history.set_arrival(self._pending_t + float(t_c))
+
+    def feedback_state(self, obs: Observation) -> NDArray:
+        """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
+        x = state_from_plant(obs.state, self.reference)
+        if self._prev is not None and self._prev.x is not None and self._closed:
+            s0, L = float(self._prev.x[0, I.S]), self._length
+            x[I.S] = s0 + ((x[I.S] - s0 + 0.5 * L) % L - 0.5 * L)
+        return x
+
+    def plan(self, obs: Observation) -> Plan:
+        """One high-level cycle (never raises; see the module docstring)."""
+        t0 = time.perf_counter()
+        self._cycles += 1
+        extra: dict[str, Any] = {}
+        try:
+            x_meas = state_from_plant(obs.state, self.reference)
+            u_hold = np.array([x_meas[I.DELTA], 0.0])
+            shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(),
+                                            self.guard_kappa, u_hold)
+            t_start = obs.t if shift.t_start is None else float(shift.t_start)
+            x_init = np.asarray(shift.x_init, dtype=float)
+            extra = {"start_on_arrival": shift.t_start is None, "shift_s": float(shift.horizon)}
+            plan = self._solve(obs, t_start, x_init, float(shift.horizon), u_hold)
+        except Exception as exc:  # noqa: BLE001 - plan() must not raise
+            plan = self._fallback_plan(obs.t, None, float(obs.state[6]),
+                                       f"error: {type(exc).__name__}: {exc}")
+        return self._finish(plan, t0, obs.t, extra)
+
+    # --- internals ------------------------------------------------------------------------
+    def guard_kappa(self, s: float) -> float:
+        """Reference curvature κ(s) (1/m) at an unwrapped arc length ``s``."""
+        return float(np.asarray(self.reference.curvature(self.reference.wrap(s))).reshape(-1)[0])
+
+    def _solve(self, obs: Observation, t_start: float, x_init: NDArray, shift_s: float,
+               u_hold: NDArray) -> Plan:
+        if not np.all(np.isfinite(x_init)):
+            return self._fallback_plan(t_start, None, float(u_hold[0]), "non-finite state")
+        ro = policy_rollout(self.policy, x_init, self.N, self.dt, self.model, self.reference,
+                            self.speed_at, self.cfg.feature)
+        if ro is None:
+            return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), "policy failed")
+        X_hat, U_hat = ro
+        u_start = self.compensation.history.command_at(t_start)
+        u_start = u_hold if u_start is None else u_start
+        res = self.guard.solve(X_hat, U_hat, u_start, obs.opponents, shift_s)
+        sol = res.solution
+        if not res.ok:
+            return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), sol.status,
+                                       infeasible="infeasible" in sol.status,
+                                       qp_ms=sol.solve_ms)
+        infeasible = sol.soft_active > 0
+        self._infeasible += int(infeasible)
+        info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
+                "slack": sol.slack_max, "soft_active": sol.soft_active,
+                "infeasible": infeasible, "fallback": False,
+                "policy_delta0": float(U_hat[0, 0]), "policy_pedal0": float(U_hat[0, 1])}
+        plan = Plan(t_start=t_start, dt=self.dt, u=res.u, x=res.x, K=self.K, info=info)
+        self._prev = plan
+        return plan
+
+    def _shifted(self, t_start: float) -> Plan | None:
+        prev = self._prev
+        if prev is None or prev.x is None:
+            return None
+        m = round((t_start - prev.t_start) / prev.dt)
+        if m < 0 or m >= self.N:
+            return None
+        X = np.concatenate([prev.x[m:], np.repeat(prev.x[-1:], m, axis=0)])
+        U = np.concatenate([prev.u[m:], np.repeat(prev.u[-1:], m, axis=0)])
+        if m:
+            X[self.N + 1 - m:, I.S] = (prev.x[-1, I.S]
+                                       + prev.x[-1, I.VX] * self.dt * np.arange(1, m + 1))
+        return Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=prev.K)
+
+    def _fallback_plan(self, t_start: float, x_init: NDArray | None, delta: float, status: str,
+                       *, infeasible: bool = False, qp_ms: float = 0.0) -> Plan:
+        self._fallback += 1
+        self._infeasible += int(infeasible)
+        info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
+                                "qp_ms": qp_ms, "slack": 0.0, "soft_active": 0}
+        sh = self._shifted(t_start)
+        if sh is not None:
+            info["fallback_kind"] = "shifted"
+            plan = replace(sh, info=info)
+        else:
+            info["fallback_kind"] = "brake"
+            plan = Plan(t_start=t_start, dt=self.dt, u=np.tile([delta, -1.0], (self.N, 1)),
+                        info=info)
+        self._prev = plan
+        return plan
+
+    def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict) -> Plan:
+        info = dict(plan.info)
+        info.update(extra)
+        info.update(solve_ms=(time.perf_counter() - t0) * 1e3, cycles=self._cycles,
+                    infeasible_cycles=self._infeasible, fallback_cycles=self._fallback)
+        final = replace(plan, info=info)
+        if self._prev is plan:
+            self._prev = final
+        self._pending_t = t_obs
+        self.compensation.history.push(final, t_obs + self.compute_bound())
+        return final
+
+
+#: Friction and brake-force shares of the speed profile the policy sees as ``v_target``: the
+#: racing line's own profile assumes the full tyre grip, which the plant cannot hold under
+#: braking; the policy is trained and run on the same reduced profile (as pure pursuit's).
+PROFILE_GRIP, PROFILE_BRAKE = 0.6, 0.3
+
+
+def policy_speed_profile(racing_line: Any, vehicle: Any, grip: float = PROFILE_GRIP,
+                         brake_max: float = PROFILE_BRAKE) -> Callable[[NDArray], NDArray]:
+    """``v(s)`` (m/s) on the racing line re-solved with friction × ``grip`` and brake force ×
+    ``brake_max`` (both 1: the racing line's own ``speed_at``)."""
+    if not (0.0 < grip <= 1.0 and 0.0 < brake_max <= 1.0):
+        raise ConfigError(f"speed-profile grip and brake_max must lie in (0, 1], got "
+                          f"{grip}, {brake_max}")
+    if grip == 1.0 and brake_max == 1.0:
+        return racing_line.speed_at
+    from dartmpc.control.pure_pursuit import margin_speed_profile
+
+    return margin_speed_profile(racing_line, vehicle, grip, brake_max)
+
+
+def _profile(racing_line: Any, vehicle: Any, cfg: dict) -> Callable[[NDArray], NDArray]:
+    return policy_speed_profile(racing_line, vehicle, float(cfg.pop("grip", PROFILE_GRIP)),
+                                float(cfg.pop("brake_max", PROFILE_BRAKE)))
+
+
+def _controller_params(identified: Mapping, vehicle: Any) -> ControllerParams:
+    return ControllerParams.from_identification(
+        identified, **({} if "width" in identified else {"width": float(vehicle.width),
+                                                          "length": float(vehicle.length)}))
+
+
+def make_le_only(*, reference, racing_line, vehicle, config, **_: Any) -> LEOnlyController:
+    """Registry factory of ``le-only`` (``config``: ``policy`` path, ``hold_s``, ``grip``,
+    ``brake_max`` of the speed profile)."""
+    cfg = dict(config or {})
+    policy = cfg.pop("policy", None)
+    speed_at = _profile(racing_line, vehicle, cfg)
+    unknown = set(cfg) - {"hold_s"}
+    if unknown:
+        raise ConfigError(f"unknown le-only setting {min(unknown)!r} "
+                          "(known: policy, hold_s, grip, brake_max)")
+    return LEOnlyController(reference, speed_at, policy,
+                            delta_max=float(vehicle.delta_max), config=LEOnlyConfig(**cfg))
+
+
+def make_plan_b(*, reference, racing_line, vehicle, identified, compensation, actuation_delay,
+                config, **_: Any) -> PlanBController:
+    """Registry factory of ``plan-b`` (``config``: ``policy`` path, ``grip``/``brake_max`` of
+    the speed profile, PlanBConfig/GuardConfig keys)."""
+    cfg = dict(config or {})
+    speed_at = _profile(racing_line, vehicle, cfg)
+    return PlanBController(reference, speed_at,
+                           _controller_params(identified, vehicle), cfg.get("policy"),
+                           compensation=compensation, t_a=actuation_delay,
+                           config=PlanBConfig.from_mapping(cfg))
+

@@ -1,0 +1,1 @@
+"""dartmpc.learn — imitation learning of the Plan B policy (extra ``learn``)."""

@@ -1,0 +1,176 @@
+"""The Plan B guard: CBF conditions hold whenever feasible, safe commands pass unchanged."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import lru_cache
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+from dartmpc.control.base import Observation, OpponentObs
+from dartmpc.control.compensation import model_params_for
+from dartmpc.control.guard import GuardConfig, SafetyGuard, lane_cbf_values, policy_rollout
+from dartmpc.control.model import ControllerParams, StateIdx
+from dartmpc.control.plan_b import PlanBConfig, PlanBController
+from dartmpc.track import Track
+
+I = StateIdx
+HALF_WIDTH = 5.0
+
+
+@lru_cache(maxsize=1)
+def _params() -> ControllerParams:
+    from dartmpc.vehicle import RACE_CAR, identify_all
+
+    return ControllerParams.from_identification(identify_all(RACE_CAR))
+
+
+@lru_cache(maxsize=1)
+def _straight() -> Track:
+    s = np.linspace(0.0, 600.0, 301)
+    return Track.from_centerline("straight", np.column_stack([s, 0 * s]), HALF_WIDTH, HALF_WIDTH,
+                                 closed=False)
+
+
+def _speed(s):
+    return np.full(np.shape(s), 25.0)
+
+
+def _fresh(mode: str) -> SafetyGuard:
+    """A new guard (no warm start carried over from unrelated problems)."""
+    p = _params()
+    return SafetyGuard(_straight(), p, model_params_for(mode, p), GuardConfig())
+
+
+def _x0(e1, de1, e2, v, delta):
+    x = np.zeros(7)
+    x[[I.E1, I.DE1, I.E2, I.VX, I.S, I.DELTA]] = [e1, de1, e2, v, 100.0, delta]
+    return x
+
+
+def _const_policy(delta, pedal):
+    return lambda xi: np.tile([delta, pedal], (len(xi), 1))
+
+
+def _hard_feasible(guard: SafetyGuard, d, margin: float = 0.05) -> bool:
+    """LP feasibility (HiGHS) of the guard QP with every slack forced to zero and the lane
+    rows tightened by ``margin`` (m): a safe command sequence exists with some room."""
+    d = replace(d, e1_left=d.e1_left - margin, e1_right=d.e1_right - margin,
+                cbf_left=d.cbf_left - margin, cbf_right=d.cbf_right - margin)
+    Ax, _, lo, hi = guard.mpc.matrices(d)
+    m = guard.mpc
+    A = sp.csc_matrix((Ax, m._A_indices, m._A_indptr), shape=(m.m, m.n))
+    lo, hi = lo.copy(), hi.copy()
+    hi[m.r_slack:] = 0.0          # slacks = 0: the soft rows become hard
+    eq = lo == hi
+    rows_ub = np.where(~eq & np.isfinite(hi))[0]
+    rows_lb = np.where(~eq & np.isfinite(lo))[0]
+    A_ub = sp.vstack([A[rows_ub], -A[rows_lb]])
+    b_ub = np.concatenate([hi[rows_ub], -lo[rows_lb]])
+    res = linprog(np.zeros(m.n), A_ub=A_ub, b_ub=b_ub, A_eq=A[np.where(eq)[0]], b_eq=lo[eq],
+                  bounds=(None, None), method="highs")
+    return res.status == 0
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(e1=st.floats(-3.0, 3.0), de1=st.floats(-1.5, 1.5), e2=st.floats(-0.05, 0.05),
+       v=st.floats(10.0, 40.0), delta=st.floats(-0.4, 0.4), pedal=st.floats(-1.0, 1.0),
+       mode=st.sampled_from(["full", "none"]))
+def test_guard_output_satisfies_lane_cbf_whenever_feasible(e1, de1, e2, v, delta, pedal, mode):
+    g = _fresh(mode)
+    x0 = _x0(e1, de1, e2, v, delta * 0.5)
+    X_hat, U_hat = policy_rollout(_const_policy(delta, pedal), x0, g.cfg.N, g.cfg.dt, g.model,
+                                  _straight(), _speed)
+    res = g.solve(X_hat, U_hat, U_hat[0])
+    d = res.data
+    feasible = _hard_feasible(g, d)
+    assume(feasible)
+    assert res.ok
+    h = lane_cbf_values(res.x, g.cfg.dt, g.cfg.cbf_lambda)
+    tol = 2e-3
+    assert np.all(h <= d.cbf_left + tol) and np.all(h >= -d.cbf_right - tol)
+    assert np.all(res.x[1:, I.E1] <= d.e1_left + tol)
+    assert np.all(res.x[1:, I.E1] >= -d.e1_right - tol)
+    assert np.all(np.abs(res.u[:, 0]) <= _params().delta_max + 1e-6)
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(e1=st.floats(-1.0, 1.0), v=st.floats(15.0, 30.0), delta=st.floats(-0.004, 0.004),
+       pedal=st.floats(-0.3, 0.5))
+def test_safe_command_passes_unchanged_without_delays(e1, v, delta, pedal):
+    g = _fresh("none")
+    x0 = _x0(e1, 0.0, 0.0, v, delta)
+    X_hat, U_hat = policy_rollout(_const_policy(delta, pedal), x0, g.cfg.N, g.cfg.dt, g.model,
+                                  _straight(), _speed)
+    d = g.qp_data(X_hat, U_hat, U_hat[0])
+    h = lane_cbf_values(X_hat, g.cfg.dt, g.cfg.cbf_lambda)
+    assume(np.all(h < d.cbf_left - 0.2) and np.all(h > -d.cbf_right + 0.2))
+    assume(np.all(np.abs(X_hat[1:, I.E1]) < d.e1_left - 0.2))
+    res = g.solve(X_hat, U_hat, U_hat[0])
+    assert res.ok and res.solution.soft_active == 0
+    np.testing.assert_allclose(res.u[:, 0], U_hat[:, 0], atol=2e-3)
+    np.testing.assert_allclose(res.u[:, 1], U_hat[:, 1], atol=2e-2)
+
+
+def test_unsafe_policy_is_overridden_near_the_boundary():
+    g = _fresh("full")
+    x0 = _x0(2.5, 0.5, 0.02, 30.0, 0.0)
+    X_hat, U_hat = policy_rollout(_const_policy(0.2, 0.5), x0, g.cfg.N, g.cfg.dt, g.model,
+                                  _straight(), _speed)
+    assert X_hat[:, I.E1].max() > HALF_WIDTH       # the policy alone leaves the lane
+    res = g.solve(X_hat, U_hat, np.array([0.0, 0.0]))
+    assert res.ok
+    assert res.x[:, I.E1].max() <= res.data.e1_left.max() + 1e-3
+    assert res.u[:, 0].min() < 0.0                   # steers back right
+
+
+def test_collision_rows_keep_the_ellipse_free():
+    g = _fresh("full")
+    x0 = _x0(0.0, 0.0, 0.0, 30.0, 0.0)
+    X_hat, U_hat = policy_rollout(_const_policy(0.0, 0.3), x0, g.cfg.N, g.cfg.dt, g.model,
+                                  _straight(), _speed)
+    opp = OpponentObs(s=118.0, e=0.0, vs=18.0, ve=0.0, length=4.6, width=2.0)
+    res = g.solve(X_hat, U_hat, U_hat[0], [opp])
+    assert res.ok
+    t = g.cfg.dt * np.arange(g.cfg.N + 1)
+    from dartmpc.control.cbf import safe_distances
+
+    ds, de = safe_distances(4.6, 2.0, 4.6, 2.0, g.cfg.collision_margin)
+    h = ((res.x[:, I.S] - (118.0 + 18.0 * t)) / ds) ** 2 + ((res.x[:, I.E1]) / de) ** 2 - 1
+    h_policy = ((X_hat[:, I.S] - (118.0 + 18.0 * t)) / ds) ** 2 + (X_hat[:, I.E1] / de) ** 2 - 1
+    assert h_policy.min() < 0.0           # the policy alone runs into the opponent
+    assert h.min() >= -1e-2               # the guarded plan keeps the ellipse free
+
+
+def _obs(t=0.0, e1=0.0, v=25.0):
+    state = np.array([100.0, e1, 0.0, v, 0.0, 0.0, 0.0])
+    return Observation(t=t, state=state, s=100.0, e1=e1, e2=0.0)
+
+
+@pytest.mark.parametrize("mode", ["none", "fixed", "computation", "full"])
+def test_plan_b_controller_plans_in_every_mode(mode):
+    ctrl = PlanBController(_straight(), _speed, _params(), _const_policy(0.0, 0.2),
+                           compensation=mode, t_a=0.03, config=PlanBConfig(feedback=True))
+    for k in range(3):
+        plan = ctrl.plan(_obs(t=0.05 * k))
+        ctrl.observe_compute_time(0.02)
+        assert not plan.info["fallback"], plan.info
+        assert plan.u.shape == (20, 2) and plan.x.shape == (21, 7) and plan.K.shape == (2, 7)
+        assert abs(plan.u[0, 1] - 0.2) < 0.05       # the safe policy passes (pedal)
+    assert plan.info["start_on_arrival"] == (mode == "none")
+    if mode != "none":
+        assert plan.t_start > 0.1
+
+
+def test_plan_b_failing_policy_falls_back_and_counts():
+    ctrl = PlanBController(_straight(), _speed, _params(), _const_policy(np.nan, 0.0),
+                           compensation="full", t_a=0.03)
+    plans = [ctrl.plan(_obs(t=0.05 * k)) for k in range(2)]
+    assert all(p.info["fallback"] for p in plans)
+    assert plans[-1].info["fallback_cycles"] == 2
+    assert np.all(plans[-1].u[:, 1] == -1.0)
