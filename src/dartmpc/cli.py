@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from typing import Any
 
@@ -349,8 +350,27 @@ def train_policy_cmd(
               f"lap completed={last['completed']}, violations {last['boundary_violations']}")
 
 
+def _protect_json_stdout() -> None:
+    """With ``--json``, point file descriptor 1 at stderr and keep the real stdout for the JSON.
+
+    Native libraries (e.g. OSQP's C code) may print to fd 1; this keeps stdout one JSON object.
+    Only done when ``sys.stdout`` is the process's real stdout (not under a redirect).
+    """
+    try:
+        if sys.stdout.fileno() != 1:
+            return
+    except (AttributeError, OSError, ValueError):
+        return
+    sys.stdout.flush()
+    real = os.dup(1)
+    os.dup2(2, 1)
+    sys.stdout = os.fdopen(real, "w", buffering=1)
+
+
 def main() -> None:
     """Console-script entry point: run the app, turning :class:`DartError` into exit code 2."""
+    if "--json" in sys.argv[1:]:
+        _protect_json_stdout()
     try:
         app()
     except DartError as exc:

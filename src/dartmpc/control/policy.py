@@ -80,7 +80,7 @@ class CallablePolicy:
         self.fn = fn
 
     def __call__(self, xi: NDArray) -> NDArray:
-        xi = np.asarray(xi, dtype=np.float32).reshape(-1, N_FEATURES)
+        xi = _as_float32(xi)
         try:
             out = np.asarray(self.fn(xi), dtype=float)
         except Exception as exc:  # a black box may fail in any way
@@ -119,7 +119,7 @@ class OnnxPolicy:
         self(np.zeros((1, N_FEATURES)))  # shape check of the output on a probe input
 
     def __call__(self, xi: NDArray) -> NDArray:
-        x = np.asarray(xi, dtype=np.float32).reshape(-1, N_FEATURES)
+        x = _as_float32(xi)
         try:
             out = self.session.run(None, {self.input_name: x})[0]
         except Exception as exc:
@@ -139,13 +139,21 @@ class TorchPolicy:
         self._torch = torch
 
     def __call__(self, xi: NDArray) -> NDArray:
-        x = self._torch.as_tensor(np.asarray(xi, dtype=np.float32).reshape(-1, N_FEATURES))
+        x = self._torch.as_tensor(_as_float32(xi))
         try:
             with self._torch.no_grad():
                 out = self.module(x).cpu().numpy()
         except Exception as exc:  # e.g. a module expecting another input width
             raise PolicyError(f"torch policy failed ({type(exc).__name__}: {exc})") from exc
         return _check_shape(np.asarray(out, dtype=float), x.shape[0], "torch policy")
+
+
+def _as_float32(xi: NDArray) -> NDArray:
+    """Features as float32 (n, 5); values beyond float32's range (a diverged rollout) -> PolicyError."""
+    x = np.asarray(xi, dtype=float).reshape(-1, N_FEATURES)
+    if not np.all(np.abs(x) < 1e30):
+        raise PolicyError("policy features are not finite (diverged state)")
+    return x.astype(np.float32)
 
 
 def _check_shape(out: NDArray, n: int, who: str) -> NDArray:
