@@ -7,7 +7,6 @@ to stderr; exit code 0 on success, 2 on bad input with one line naming the probl
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 from typing import Any
@@ -32,22 +31,11 @@ def _root() -> None:
     """Delay-Aware Robust Tube MPC: delay-aware safe control for autonomous and race cars."""
 
 
-def _clean(obj: Any) -> Any:
-    """Make ``obj`` JSON-safe: numpy scalars/arrays to Python, NaN/inf to null."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return _clean(obj.tolist())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def emit_json(obj: dict[str, Any]) -> None:
     """Print one JSON object on stdout (the only thing a ``--json`` command prints there)."""
-    sys.stdout.write(json.dumps(_clean(obj)) + "\n")
+    from dartmpc.jsonsafe import json_safe
+
+    sys.stdout.write(json.dumps(json_safe(obj)) + "\n")
     sys.stdout.flush()
 
 
@@ -260,7 +248,7 @@ def experiment(
     out: str = typer.Option("out/paper", help="Output folder for report.md, figures and runs."),
     quick: bool = typer.Option(False, "--quick", help="Short variant: a few minutes on 2 cores."),
     workers: int = typer.Option(2, min=1, help="Worker processes."),
-    only: list[str] = typer.Option([], help="Run only these experiment keys (repeatable)."),
+    only: list[str] = typer.Option(None, help="Run only these experiment keys (repeatable)."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Reproduce the paper's experiments: Markdown tables and figures in OUT/report.md."""
@@ -272,6 +260,7 @@ def experiment(
     if name != "paper":
         raise ConfigError(f"unknown experiment set {name!r} (only 'paper')")
     keys = {e.key for e in EXPERIMENTS}
+    only = only or []
     bad = [k for k in only if k not in keys]
     if bad:
         raise ConfigError(f"unknown experiment {bad[0]!r} (known: {', '.join(sorted(keys))})")

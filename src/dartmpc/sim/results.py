@@ -9,13 +9,13 @@ the same log gives a byte-identical file.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from dartmpc.jsonsafe import json_safe
 from dartmpc.sim.geometry import box_corners, box_distance
 from dartmpc.sim.metrics import (
     boundary_excursion,
@@ -138,16 +138,6 @@ def write_trajectory_csv(path: Path, log: SimLog, derived: Derived) -> None:
 
 def write_result_json(path: Path, result: dict) -> None:
     """Write result.json (NaN/inf as null, numpy values as Python)."""
-    Path(path).write_text(json.dumps(_clean(result), indent=2, sort_keys=False) + "\n")
+    Path(path).write_text(json.dumps(json_safe(result), indent=2, sort_keys=False) + "\n")
 
 
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return _clean(obj.tolist())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
