@@ -13,7 +13,8 @@ def test_json_stdout_is_one_object_even_if_native_code_prints():
         "import dartmpc.cli as c; c._protect_json_stdout(); os.write(1, b'native noise\\n');"
         "sys.argv = ['dartmpc', 'tracks', '--json']; c.main()"
     )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         check=False)
     assert res.returncode == 0, res.stderr
     assert "native noise" in res.stderr
     obj = json.loads(res.stdout)

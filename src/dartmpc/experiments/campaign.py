@@ -88,7 +88,7 @@ class CampaignConfig:
     base_dir: Path = field(default=Path("."), compare=False)
 
     @classmethod
-    def from_dict(cls, data: Any, base_dir: Path = Path(".")) -> "CampaignConfig":
+    def from_dict(cls, data: Any, base_dir: Path = Path(".")) -> CampaignConfig:
         """Validate a parsed YAML mapping; unknown keys and wrong types are ConfigErrors."""
         if not isinstance(data, dict):
             raise ConfigError("campaign config must be a mapping of keys to values")
@@ -122,7 +122,7 @@ class CampaignConfig:
         return cls(base_dir=base_dir, **kw)
 
     @classmethod
-    def load(cls, path: str | Path) -> "CampaignConfig":
+    def load(cls, path: str | Path) -> CampaignConfig:
         """Load and validate a campaign YAML file."""
         p = Path(path)
         if not p.is_file():
@@ -178,7 +178,7 @@ def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
         result = run_scenario(spec.scenario, overrides, out_dir=run_dir, progress=False)
         row.update(_flatten(result))
         row["status"], row["error"] = "ok", ""
-    except Exception as exc:  # a failed run is recorded, never aborts the campaign
+    except Exception as exc:  # noqa: BLE001 - a failed run is recorded, never aborts the campaign
         row["status"] = "error"
         row["error"] = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
         row["traceback"] = traceback.format_exc(limit=8)

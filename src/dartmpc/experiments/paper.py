@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dartmpc.experiments.campaign import RunSpec, execute_run, load_rows, _store
+from dartmpc.experiments.campaign import RunSpec, _store, execute_run, load_rows
 
 PAPER_COMPUTE_DELAY = "paper"
 PAPER_ACTUATION_DELAY = 0.03
@@ -113,10 +113,11 @@ def write_report(results: dict[str, list[tuple[RunSpec, dict[str, Any]]]],
     """Markdown report with one table and its figures per experiment, plus ``report.json``."""
     from dartmpc.viz.experiment_plots import plot_experiment
 
-    lines = ["# dartmpc — the paper's experiments", "",
-             f"Delays: compute `{PAPER_COMPUTE_DELAY}` (built-in model of the paper's measured "
-             f"computation times), actuation {PAPER_ACTUATION_DELAY * 1000:.0f} ms; seed 0; "
-             f"{'quick mode (racing on ' + QUICK_TRACK + ')' if quick else 'full mode'}.", ""]
+    mode = f"quick mode (racing on {QUICK_TRACK})" if quick else "full mode"
+    delays = (f"Delays: compute `{PAPER_COMPUTE_DELAY}` (built-in model of the paper's measured "
+              f"computation times), actuation {PAPER_ACTUATION_DELAY * 1000:.0f} ms; seed 0; "
+              f"{mode}.")
+    lines = ["# dartmpc — the paper's experiments", "", delays, ""]
     summary: dict[str, list[dict[str, Any]]] = {}
     for exp in exps:
         rows = results[exp.key]

@@ -14,7 +14,6 @@ flying start on the racing line in steady cornering at the racing line's speed t
 from __future__ import annotations
 
 import dataclasses
-
 import logging
 import math
 from collections.abc import Callable, Mapping

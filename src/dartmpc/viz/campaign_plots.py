@@ -8,7 +8,7 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
 
 def plot_campaign(rows: list[dict[str, Any]], summary: list[dict[str, Any]], out: Path) -> list[Path]:

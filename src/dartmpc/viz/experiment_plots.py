@@ -14,7 +14,7 @@ import matplotlib
 import numpy as np
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
 
 def read_trajectory(run_dir: Path) -> dict[str, np.ndarray] | None:
@@ -53,12 +53,13 @@ def plot_experiment(key: str, rows: list[tuple[Any, dict[str, Any]]], out_root: 
 
 
 def _track_of(run_dir: Path):
+    from dartmpc.errors import DartError
     from dartmpc.track import load_track
 
     try:
         result = json.loads((run_dir / "result.json").read_text())
         return load_track(result["track"])
-    except Exception:  # the figure is still useful without the boundaries
+    except (OSError, KeyError, ValueError, DartError):  # the figure is useful without them
         return None
 
 
