@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.base import Plan
-from dartmpc.control.model import NX, ControllerParams, KappaSpec, rollout
+from dartmpc.control.model import NX, ControllerParams, KappaSpec, StateIdx, rollout
 from dartmpc.errors import ConfigError
 
 MODES: tuple[str, ...] = ("none", "fixed", "computation", "full")
@@ -83,13 +83,29 @@ class CommandHistory:
                 plan = replace(plan, t_start=arrival)
             self._plans[-1] = (arrival, plan)
 
-    def command_at(self, tau: float) -> NDArray | None:
-        """Nominal command [δ, p] in force at time ``tau`` or None if the buffer is empty."""
+    def plan_at(self, tau: float) -> Plan | None:
+        """The plan the buffer uses at time ``tau`` or None if it is empty."""
         for arrival, plan in reversed(self._plans):
             if arrival <= tau + 1e-12 and plan.t_start <= tau + 1e-12:
-                k = int(math.floor((tau - plan.t_start) / plan.dt + 1e-9))
-                return plan.u[min(max(k, 0), len(plan.u) - 1)]
+                return plan
         return None
+
+    def command_at(self, tau: float) -> NDArray | None:
+        """Nominal command [δ, p] in force at time ``tau`` or None if the buffer is empty."""
+        plan = self.plan_at(tau)
+        if plan is None:
+            return None
+        k = math.floor((tau - plan.t_start) / plan.dt + 1e-9)
+        return plan.u[min(max(k, 0), len(plan.u) - 1)]
+
+
+def nominal_at(plan: Plan, tau: float) -> NDArray:
+    """x̄(τ) of ``plan``: linear interpolation of ``plan.x`` (the simulator's rule)."""
+    q = max((tau - plan.t_start) / plan.dt, 0.0)
+    k = math.floor(q + 1e-9)
+    if k + 1 >= plan.x.shape[0]:
+        return plan.x[-1]
+    return plan.x[k] + (q - k) * (plan.x[k + 1] - plan.x[k])
 
 
 @dataclass(frozen=True)
@@ -100,21 +116,42 @@ class Shift:
     t_start: float | None  # when ū_0 is issued (None: when the plan arrives)
     t_x0: float | None   # time at which the plant should be in x̄_0 (None: on arrival)
     horizon: float       # the shift d (s): x_init = x̂(t + d)
+    x_start: NDArray | None = None  # x̂(t_start), the predicted state when ū_0 is issued
+                                    # (None: x_init, i.e. t_x0 = t_start)
+
+    @property
+    def lead(self) -> float:
+        """t_x0 − t_start (s): how far x̄_0 lies after the issue of ū_0 (t_a in ``full``)."""
+        return 0.0 if self.t_x0 is None or self.t_start is None else self.t_x0 - self.t_start
 
 
 class DelayCompensation:
     """Initial-state shift and time stamps for one mode (see the module docstring).
 
     ``t_a``: actuation processing delay the controller assumes (s); ``t_h``: the fixed mode's
-    period (s); ``model``: the controller-model parameters used for the prediction.
+    period (s); ``model``: the controller-model parameters used for the prediction; ``step``:
+    the low-level period (s) the prediction replays; ``s_period``: lap length (m) of a closed
+    reference (``s`` errors are wrapped to ±L/2), None on open ones; ``pedal_gains``: model
+    pedal per unit of the car's pedal (drive, brake) — plans carry the car's pedal, the model
+    integrates ``K_p`` times its own (Plan A maps with the identified drive / brake gains).
+
+    The prediction replays what the low-level loop sends: ``ū(τ) + K (x(τ) − x̄(τ))`` for
+    plans that carry ``K`` and ``x`` (clipped to ±δ_max and the pedal range), with ``x(τ)`` the
+    predicted state for ``τ ≥ t`` and the measured error ``x(t) − x̄(t)`` for the commands
+    already in flight (issued before ``t``). Ignoring that feedback makes the predicted
+    ``x_init`` miss exactly the correction the tube applies, and each new plan then restarts
+    from a state the car is not in (a cycle-to-cycle oscillation of the ancillary loop).
     """
 
     def __init__(self, mode: str, *, t_a: float, t_h: float, model: ControllerParams,
-                 step: float = 0.01) -> None:
+                 step: float = 0.01, s_period: float | None = None,
+                 pedal_gains: tuple[float, float] = (1.0, 1.0)) -> None:
         self.mode = check_mode(mode)
         if t_a < 0 or t_h <= 0:
             raise ConfigError(f"delays must be t_a >= 0 and t_h > 0 (got t_a={t_a}, t_h={t_h})")
         self.t_a, self.t_h, self.model, self.step = float(t_a), float(t_h), model, step
+        self.s_period = s_period
+        self.pedal_gains = (float(pedal_gains[0]), float(pedal_gains[1]))
         self.history = CommandHistory()
 
     @property
@@ -137,7 +174,10 @@ class DelayCompensation:
         elif self.mode == "computation":
             d, t_start, lag = bound_c, t + bound_c, 0.0
         else:
-            d, t_start, lag = bound_c + self.t_a, t + bound_c, self.t_a
+            x_start = self.predict(t, x_meas, bound_c, kappa, u_hold, self.t_a)
+            x_init = self.predict(t + bound_c, x_start, self.t_a, kappa, u_hold, self.t_a)
+            return Shift(x_init, t + bound_c, t + bound_c + self.t_a, bound_c + self.t_a,
+                         x_start)
         x_init = self.predict(t, x_meas, d, kappa, u_hold, lag)
         return Shift(x_init, t_start, t + d, d)
 
@@ -145,14 +185,71 @@ class DelayCompensation:
                 lag: float | None = None) -> NDArray:
         """Controller state at ``t + d`` under the buffered commands (plant sees ``τ − lag``)."""
         lag = self.t_a if lag is None else lag
+        x = np.asarray(x, dtype=float).reshape(NX)
         if d <= 0:
-            return np.asarray(x, dtype=float).reshape(NX)
-        n = max(1, math.ceil(d / self.step - 1e-9))
-        times = t + self.step * np.arange(n) - lag
-        u_seq = np.array([_or(self.history.command_at(float(tau)), u_hold) for tau in times])
-        X = rollout(x, u_seq, kappa, self.model, self.step, duration=d)
+            return x
+        h = self.step
+        n = max(1, math.ceil(d / h - 1e-9))
+        X = [x]
+        e_now = self._error(x, t)
+        for i in range(n):
+            tau = t + i * h - lag
+            u = self._sent(tau, e_now if tau < t - 1e-9 else None, t, X, u_hold)
+            u[1] *= self.pedal_gains[0] if u[1] >= 0 else self.pedal_gains[1]
+            dur = min(h, d - i * h)
+            X.append(rollout(X[-1], u[None], kappa, self.model, dur)[-1])
         return X[-1]
 
+    def _error(self, x: NDArray, tau: float) -> NDArray | None:
+        """x − x̄(τ) of the plan in force at τ (None without tube feedback)."""
+        plan = self.history.plan_at(tau)
+        if plan is None or plan.K is None or plan.x is None:
+            return None
+        e = x - nominal_at(plan, tau)
+        if self.s_period is not None:
+            L = self.s_period
+            e[StateIdx.S] = (e[StateIdx.S] + 0.5 * L) % L - 0.5 * L
+        return e
 
-def _or(u: NDArray | None, default: NDArray) -> NDArray:
-    return default if u is None else u
+    def _sent(self, tau: float, e_flight: NDArray | None, t: float, X: list[NDArray],
+              u_hold: NDArray) -> NDArray:
+        """Command [δ, car pedal] the low-level loop issues at ``tau`` (predicted)."""
+        plan = self.history.plan_at(tau)
+        if plan is None:
+            return np.array(u_hold, dtype=float)
+        k = math.floor((tau - plan.t_start) / plan.dt + 1e-9)
+        u = np.array(plan.u[min(max(k, 0), len(plan.u) - 1)], dtype=float)
+        if plan.K is None or plan.x is None:
+            return u
+        if tau < t - 1e-9:
+            e = e_flight
+        else:  # the predicted state at tau (X[j] is at t + j step), interpolated
+            q = (tau - t) / self.step
+            j = min(math.floor(q + 1e-9), len(X) - 1)
+            xq = X[j] if j + 1 >= len(X) else X[j] + (q - j) * (X[j + 1] - X[j])
+            e = self._error(xq, tau)
+        if e is None:
+            return u
+        u = u + np.asarray(plan.K, dtype=float) @ e
+        dmax = self.model.delta_max
+        return np.array([min(max(u[0], -dmax), dmax), min(max(u[1], -1.0), 1.0)])
+
+
+def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> NDArray:
+    """Nominal states on the command-issue grid ``t_start + k dt`` (k = 0..N) for the low level.
+
+    ``X`` (N+1, 7): the optimised states, ``X[k]`` at ``t_start + lead + k dt`` (``lead`` =
+    t_x0 − t_start, s); ``x_start``: the predicted state at ``t_start``. The low-level loop
+    compares the measured state at τ with x̄(τ) (Plan contract: ``x[k]`` at ``t_start + k
+    dt``); feeding it the states ``lead`` seconds ahead would turn every nominal rate (e.g.
+    v_x · t_a of ``s``) into a spurious tracking error. Piecewise-linear in time through
+    ``x_start`` and ``X``; ``lead = 0`` returns ``X`` unchanged.
+    """
+    X = np.asarray(X, dtype=float)
+    if lead <= 0.0:
+        return X
+    n = X.shape[0]
+    t_src = np.concatenate([[0.0], lead + dt * np.arange(n)])
+    x_src = np.vstack([np.asarray(x_start, dtype=float).reshape(1, NX), X])
+    t_out = dt * np.arange(n)
+    return np.column_stack([np.interp(t_out, t_src, x_src[:, j]) for j in range(NX)])

@@ -18,7 +18,12 @@ One cycle (:meth:`PlanAController.plan`):
    ``h_Z(e_e1)`` like the e1 rows: the robust lane guarantee is the tightened e1 bound, the
    CBF shapes the approach to it);
 5. the QP (:class:`~dartmpc.control.mpc.TubeMPC`, built once) → :class:`Plan` with ``K`` from
-   the tube schedule (or the controller's own LQR gain when no schedule is given).
+   the tube schedule (or the controller's own LQR gain when no schedule is given). The QP's
+   x̄_0 is the state at ``t_x0 = t_start + t_a`` in mode ``full``; the emitted ``plan.x`` is
+   resampled to ``t_start + k dt`` (:func:`~dartmpc.control.compensation.issue_time_states`)
+   so that the low-level loop compares x(τ) with x̄(τ), not with x̄(τ + t_a) (a v_x t_a error
+   in ``s`` — 2 m at 70 m/s — that the pedal row of K turned into full throttle). The
+   internal copy keeps the optimisation grid for the warm start.
 
 Fallbacks (no exception ever leaves :meth:`plan`): when the QP gives no usable solution, the
 previous plan shifted to the new ``t_start`` (its ``x̄`` too, so the low-level loop keeps the
@@ -43,7 +48,11 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 
 from dartmpc.control.base import Observation, Plan
-from dartmpc.control.compensation import DelayCompensation, model_params_for
+from dartmpc.control.compensation import (
+    DelayCompensation,
+    issue_time_states,
+    model_params_for,
+)
 from dartmpc.control.model import (
     NU,
     NX,
@@ -186,7 +195,7 @@ class PlanAController:
         params: identified controller-model parameters.
         compensation: ``none`` | ``fixed`` | ``computation`` | ``full``.
         t_a: actuation processing delay the controller assumes (s).
-        estimator: computation-time bound estimator (``dartmpc.delay``); default INFLUENCE.
+        estimator: computation-time bound estimator (``dartmpc.delay``); default ``DEFAULT_ESTIMATOR``.
         tube: a ``TubeSchedule`` (``at(vx, kappa) -> Tube``) or None (no tightening, LQR K).
         config: :class:`PlanAConfig`.
         e1_offset: optional ``e1_ref(s)`` (m), e.g. a planner's lateral offset.
@@ -226,14 +235,16 @@ class PlanAController:
         self._ped_hi, self._ped_lo = ((1.0, 1.0) if pedal_gains is None
                                       else (pedal_gains[0] / kp, pedal_gains[1] / kp))
         if estimator is None:
-            from dartmpc.delay import make_estimator
+            from dartmpc.delay import DEFAULT_ESTIMATOR
 
-            estimator = make_estimator("influence")
+            estimator = DEFAULT_ESTIMATOR.build()
         self.estimator = estimator
-        self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=self.N * self.dt,
-                                              model=self.model)
         self._length = float(reference.length)
         self._closed = bool(getattr(reference, "closed", True))
+        self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=self.N * self.dt,
+                                              model=self.model,
+                                              s_period=self._length if self._closed else None,
+                                              pedal_gains=(self._ped_hi, self._ped_lo))
         self._tight_cache: dict[int, _Tightening] = {}
         self.reset(0)
 
@@ -245,11 +256,18 @@ class PlanAController:
         self._fallback = 0
         self._cycles = 0
         self._pending_t: float | None = None
+        self._x_start: NDArray | None = None   # this cycle's x̂(t_start) and t_x0 − t_start
+        self._lead = 0.0
         self.compensation.history.clear()
         if hasattr(self.estimator, "reset"):
             self.estimator.reset()
         if self.obstacles is not None:
             self.obstacles.reset()
+
+    @property
+    def cycle_period(self) -> float | None:
+        """High-level period the simulator must use (fixed mode: t_h), else None."""
+        return self.compensation.cycle_period
 
     def compute_bound(self) -> float:
         """Bound on the computation time in use this cycle (s)."""
@@ -275,6 +293,7 @@ class PlanAController:
         t0 = time.perf_counter()
         self._cycles += 1
         self._opponents, self._t_obs = obs.opponents, obs.t
+        self._x_start, self._lead = None, 0.0
         try:
             x_meas = state_from_plant(obs.state, self.reference)
             u_hold = np.array([x_meas[I.DELTA], 0.0])
@@ -282,6 +301,7 @@ class PlanAController:
                                             self._kappa_fn, u_hold)
             t_start = obs.t if shift.t_start is None else float(shift.t_start)
             x_init = np.asarray(shift.x_init, dtype=float).copy()
+            self._x_start, self._lead = shift.x_start, shift.lead
             info_extra = {"start_on_arrival": shift.t_start is None,
                           "shift_s": float(shift.horizon)}
         except Exception as exc:  # noqa: BLE001 - plan() must not raise
@@ -466,11 +486,13 @@ class PlanAController:
             info["obstacles"] = self.obstacles.counters
         final = replace(plan, info=info)
         if self._prev is plan:
-            self._prev = final
-        plan = final
+            self._prev = final   # kept with x̄ on the optimisation grid (t_x0 + k dt)
+        if final.x is not None and self._lead > 0.0 and self._x_start is not None:
+            final = replace(final, x=issue_time_states(final.x, self._x_start, self._lead,
+                                                       final.dt))
         self._pending_t = t_obs
-        self.compensation.history.push(plan, t_obs + self.compute_bound())
-        return plan
+        self.compensation.history.push(final, t_obs + self.compute_bound())
+        return final
 
 
 def plan_a_from_racing_line(line: Any, params: ControllerParams, **kw: Any) -> PlanAController:
