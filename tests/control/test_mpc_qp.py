@@ -100,6 +100,9 @@ def test_iteration_limit_and_bad_data_fail_cleanly():
     d = make_data(CFG, x0())
     d.u_lb[0, 0] = 1.0
     assert mpc.solve(d).status == "empty bounds"
+    d = make_data(CFG, x0())
+    d.e1_left[2] = -np.inf  # an upper bound of -inf: OSQP would reject the update silently
+    assert mpc.solve(d).status == "empty bounds"
     with pytest.raises(ConfigError):
         mpc.solve(replace(make_data(CFG, x0()), A=np.zeros((3, 7, 7))))
 

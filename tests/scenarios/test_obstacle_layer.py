@@ -166,3 +166,35 @@ def test_plan_a_without_opponents_never_calls_the_layer(monkeypatch):
         ctl._opponents = (OpponentObs(80.0, 0.0, 0.0, 0.0, 4.5, 1.8),)
         ctl._t_obs = 0.0
         ctl._solve(0.1, ctl.feedback_state(Observation(0.1, st, 50.0, 0.0, 0.0)))
+
+
+def test_observed_braking_is_extrapolated_to_standstill(road):
+    """Two observations 0.1 s apart with vs 12 -> 10.6 m/s (14 m/s²): the prediction brakes
+    the opponent to a stop (it stands after 10.6/14 s), constant velocity does not."""
+    layer = _layer(road)
+    x = _state(s=200.0, v=12.0)
+    first = [OpponentObs(215.0, -1.75, 12.0, 0.0, 4.5, 1.8)]
+    second = [OpponentObs(216.13, -1.75, 10.6, 0.0, 4.5, 1.8)]
+    layer.step(first, 0.0, 0.0, x, _nominal(x))
+    t = np.linspace(0.0, 4.0, 41)
+    decel = layer._decelerations(second, 0.1)
+    assert decel[0] == pytest.approx(14.0, rel=1e-6)
+    pred = layer._predict(second, decel, t)
+    cv = predict_constant_velocity(second, t)
+    stop = 216.13 + 10.6**2 / (2 * 14.0)
+    assert pred.s[0, -1] == pytest.approx(stop, abs=1e-6)
+    assert pred.vs[0, -1] == 0.0 and cv.s[0, -1] > stop + 30.0
+    assert np.all(np.diff(pred.s[0]) >= -1e-12)
+
+
+def test_small_speed_changes_and_disabled_option_keep_constant_velocity(road):
+    layer = _layer(road)
+    a = [OpponentObs(215.0, -1.75, 12.0, 0.0, 4.5, 1.8)]
+    b = [OpponentObs(216.2, -1.75, 11.9, 0.0, 4.5, 1.8)]   # 1 m/s² < brake_threshold
+    layer._decelerations(a, 0.0)
+    assert layer._decelerations(b, 0.1)[0] == 0.0
+    off = _layer(road, brake_prediction=False)
+    off._decelerations(a, 0.0)
+    assert off._decelerations([OpponentObs(216.0, -1.75, 5.0, 0.0, 4.5, 1.8)], 0.1)[0] == 0.0
+    with pytest.raises(ConfigError):
+        ObstacleConfig(max_decel=-1.0)

@@ -411,7 +411,8 @@ class TubeMPC:
         if not (np.all(np.isfinite(Ax)) and np.all(np.isfinite(q))
                 and not np.any(np.isnan(lo)) and not np.any(np.isnan(hi))):
             return MPCSolution(False, "non-finite data", None, None, 0, 0.0)
-        if np.any(lo > hi):
+        if np.any(lo > hi) or np.any(lo == _INF) or np.any(hi == -_INF):
+            # OSQP rejects such data (printing to stdout) and would solve the stale problem
             return MPCSolution(False, "empty bounds", None, None, 0, 0.0)
         t0 = time.perf_counter()
         if self._prob is None:

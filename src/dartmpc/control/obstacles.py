@@ -6,8 +6,13 @@ frame: ``s`` arc length (m), ``e`` lateral offset (m, + left), ``vs``/``ve`` (m/
 opponents in range it returns None and Plan A runs exactly as without the layer. One step:
 
 1. opponents within ``[-range_behind, range_ahead + range_time · v]`` (m) of the ego's
-   (shifted) ``s`` are kept; they are predicted at constant velocity from the observation time
-   ``t_obs`` to the plan's times (``t_start - t_obs`` is the compensation's look-ahead);
+   (shifted) ``s`` are kept; they are predicted from the observation time ``t_obs`` to the
+   plan's times (``t_start - t_obs`` is the compensation's look-ahead): at constant velocity
+   (the paper), plus — with ``brake_prediction`` — a deceleration seen between two
+   consecutive observations (m/s², from the change of ``vs``), held to standstill. Measured
+   on ``sudden-braking``: with constant velocity the braking opponent is always predicted
+   faster than it is, the planner keeps a passing plan with too little lateral room and the
+   ego throttles until ~1 s after the braking began, then swerves at 57 m/s and spins;
 2. the Werling planner (:mod:`dartmpc.planning.frenet`) runs from the shifted ego state; its
    best collision-free candidate gives the MPC references ``e1_ref(s_k)``, ``v_ref(s_k)`` at
    the nominal's ``s_k``. A braking plan (``no_free_candidate``) is counted;
@@ -75,6 +80,10 @@ class ObstacleConfig:
     path's point this far ahead (s; the ego's position when that point is not free), so it
     follows the plan around the obstacle; with moving ones it is grown from the ego;
     static_speed: opponents slower than this are static (region over the whole horizon);
+    brake_prediction: extrapolate an observed deceleration (see the module docstring; False =
+    constant velocity only); brake_threshold / max_decel: decelerations below the threshold
+    are ignored (the reference's geometry alone changes ``vs`` a little in corners), larger
+    ones capped (m/s²);
     cbf_lambda: CBF decay rate; planner: FrenetPlannerParams overrides (footprint from the
     controller; ``d_ref`` defaults to the controller's lane offset; the clearances
     ``margin_s``/``margin_e`` default to half the excess of the collision ellipse over the two
@@ -92,6 +101,9 @@ class ObstacleConfig:
     region_horizon: float = 0.0
     seed_time: float = 0.5
     static_speed: float = 0.5
+    brake_prediction: bool = True
+    brake_threshold: float = 3.0
+    max_decel: float = 15.0
     cbf_lambda: float = 3.0
     planner: Mapping[str, Any] = field(default_factory=dict)
 
@@ -99,7 +111,8 @@ class ObstacleConfig:
         if self.backend not in (None, "iris", "halfplane"):
             raise ConfigError(f"obstacles.backend must be iris or halfplane, got {self.backend!r}")
         for name in ("range_ahead", "range_behind", "range_time", "window_back", "window_ahead",
-                     "margin_s", "margin_e", "region_horizon", "seed_time", "static_speed"):
+                     "margin_s", "margin_e", "region_horizon", "seed_time", "static_speed",
+                     "brake_threshold", "max_decel"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ConfigError(f"obstacles.{name} must be a number >= 0, got {v!r}")
@@ -185,12 +198,15 @@ class ObstacleLayer:
         self.backend = cfg.backend or default_backend()
         self.gamma = gamma_from_lambda(cfg.cbf_lambda, dt)
         # the covering ellipse exceeds the box sum by (sqrt 2 - 1) of it (+ margin) on the axes;
-        # half of that keeps the planner's paths near the ellipse without a dead zone at its
-        # corners (where the box is stricter than the ellipse); a longer look-ahead than the
-        # planner's default starts evasive manoeuvres early enough for the MPC's CBF
-        k = 0.5 * (np.sqrt(2.0) - 1.0)
-        clear = {"margin_s": k * self.ego_length + cfg.margin_e,
-                 "margin_e": k * self.ego_width + cfg.margin_e,
+        # longitudinally half of that keeps the planner's paths near the ellipse without a dead
+        # zone at its corners (where the box is stricter than the ellipse); laterally the full
+        # excess (+ the margin again, for the tube): a passing plan with less lateral room than
+        # the ellipse's (measured on sudden-braking: 2.6 m vs 3.0 m) is cut by the collision
+        # CBF only when alongside, a late swerve at 57 m/s that spun the car; a longer
+        # look-ahead than the planner's default starts evasive manoeuvres early enough
+        k = np.sqrt(2.0) - 1.0
+        clear = {"margin_s": 0.5 * k * self.ego_length + cfg.margin_e,
+                 "margin_e": k * self.ego_width + 2.0 * cfg.margin_e,
                  "horizon": 5.0, "lat_durations": (2.0, 3.0, 4.0)}
         params = FrenetPlannerParams(**{"d_ref": float(d_ref), **clear, **dict(cfg.planner),
                                         "ego_length": self.ego_length,
@@ -204,6 +220,7 @@ class ObstacleLayer:
         self._counts = {"obstacle_cycles": 0, "no_free_candidate_cycles": 0,
                         "region_failures": 0}
         self.snapshot: RegionSnapshot | None = None
+        self._last_obs: tuple[float, NDArray] | None = None   # (t_obs, vs of every opponent)
 
     @property
     def counters(self) -> dict[str, int]:
@@ -227,14 +244,17 @@ class ObstacleLayer:
         (``support(dirs)``) tightens the rows, None = no tightening.
         """
         s0, e0, v0 = float(x_init[S]), float(x_init[E1]), float(x_init[VX])
-        near = self.in_range(opponents, s0, v0)
-        if not near:
+        decel = self._decelerations(opponents, float(t_obs))
+        keep = set(map(id, self.in_range(opponents, s0, v0)))
+        idx = [i for i, o in enumerate(opponents) if id(o) in keep]
+        if not idx:
             return None
+        near = [opponents[i] for i in idx]
         self._counts["obstacle_cycles"] += 1
         cfg, N = self.cfg, self.N
         lead = max(float(t_start) - float(t_obs), 0.0)
-        pred_plan = predict_constant_velocity(near, lead + self.planner.t, track_length=self.L)
-        pred = predict_constant_velocity(near, lead + self._t_mpc, track_length=self.L)
+        pred_plan = self._predict(near, decel[idx], lead + self.planner.t)
+        pred = self._predict(near, decel[idx], lead + self._t_mpc)
 
         plan = self.planner.plan(self._frenet_state(x_init), prediction=pred_plan)
         self._counts["no_free_candidate_cycles"] += int(plan.no_free_candidate)
@@ -252,6 +272,35 @@ class ObstacleLayer:
         return ObstacleStep(e1_ref, v_ref, rows.A, rows.b, plan, region, len(near))
 
     # --- internals ------------------------------------------------------------------------
+    def _decelerations(self, opponents: Sequence[Any], t_obs: float) -> NDArray:
+        """Per opponent the deceleration (m/s², >= 0) seen since the previous observation
+        (0 without one, with another opponent count, or with ``brake_prediction`` off)."""
+        vs = np.array([float(o.vs) for o in opponents])
+        last, self._last_obs = self._last_obs, (t_obs, vs)
+        if not self.cfg.brake_prediction or last is None or last[1].shape != vs.shape:
+            return np.zeros(vs.size)
+        dt = t_obs - last[0]
+        if not dt > 1e-6:
+            return np.zeros(vs.size)
+        a = (last[1] - vs) / dt
+        return np.where(a >= self.cfg.brake_threshold, np.minimum(a, self.cfg.max_decel), 0.0)
+
+    def _predict(self, near: Sequence[Any], decel: NDArray, t: NDArray) -> Prediction:
+        """Constant velocity, plus each opponent's deceleration ``decel`` (m/s²) held until
+        it stands (the lateral part stays at constant velocity)."""
+        pred = predict_constant_velocity(near, t, track_length=self.L)
+        if not np.any(decel > 0):
+            return pred
+        v0 = pred.vs[:, :1]
+        a = decel[:, None]
+        t_stop = np.where(a > 0, v0 / np.maximum(a, 1e-9), np.inf)
+        tc = np.minimum(t[None, :], t_stop)
+        lost = 0.5 * a * tc**2 + v0 * (t[None, :] - tc)   # distance not driven vs. constant v
+        s = pred.s - lost
+        if self.L is not None:
+            s = np.mod(s, self.L)
+        return replace(pred, s=s, vs=np.maximum(v0 - a * t[None, :], 0.0))
+
     def _frenet_state(self, x: NDArray) -> FrenetState:
         s = float(x[S])
         kap = float(np.asarray(self.reference.curvature(self.reference.wrap(s))).reshape(-1)[0])

@@ -323,8 +323,10 @@ class PlanAController:
         tube = self.tube.at(vx, kappa)
         key = id(tube)
         if key not in self._tight_cache:
-            self._tight_cache[key] = _tightening(tube)
-        return np.asarray(tube.K, dtype=float), self._tight_cache[key]
+            K = np.array(tube.K, dtype=float)
+            K[:, I.S] = 0.0  # the low-level loop tracks speed, not time-indexed progress s
+            self._tight_cache[key] = (K, _tightening(tube))
+        return self._tight_cache[key]
 
     def _shifted(self, t_start: float) -> tuple[NDArray, NDArray] | None:
         """Previous plan's (x̄, ū) shifted to ``t_start`` and padded to N, or None."""

@@ -1,10 +1,12 @@
 # Paper, "Sudden change scenario (racing)" (CARLA): the race car follows an opponent of the
-# same size on the default circuit's main straight; the opponent is a little faster than the
-# ego's racing-line profile here (so the ego follows instead of overtaking) and at t = 2 s it
-# brakes at full force, about mu g = 1.4 x 9.81 m/s^2, to a standstill. The ego must brake
-# and/or swerve.
+# same size on the default circuit's main straight. Both start at the speed the ego's own
+# speed reference (Plan A: grip_scale 0.7, brake_limit 0.7) allows at s ~ 100 m, 48 m/s, the
+# opponent 25 m ahead on the line the racing line takes where it brakes (e = -2 m); the ego's reference accelerates
+# along the straight, so it closes in and follows. At t = 2 s the opponent brakes at full
+# force, about mu g = 1.4 x 9.81 m/s^2, to a standstill. The ego's own braking (brake_limit
+# 0.7, ~9 m/s^2) is weaker than that: it must brake and swerve (the straight is 12 m wide).
 name: sudden-braking
-description: race car behind an opponent that brakes at mu g at t = 2 s (Plan A)
+description: race car follows an opponent that brakes at mu g at t = 2 s (Plan A)
 track: null            # DEFAULT_TRACK (dart-gp)
 vehicle: race-car
 controller: plan-a
@@ -19,14 +21,14 @@ plant_dt: 0.002
 cycle_period: null
 measurement_noise: null
 process_noise: null
-start: {s: 0.0, e: null, v: null}   # on the racing line at its speed (~44 m/s)
+start: {s: 100.0, e: null, v: 48.0}   # on the racing line, at Plan A's reference speed there
 controller_config: {}
 opponents:
   - name: opponent
     kind: vehicle
-    s: 30.0
-    e: -3.0            # where the racing line runs here
-    v: 52.0
+    s: 125.0
+    e: -2.0            # where the racing line runs when it brakes (s ~ 230-270 m)
+    v: 55.0
     length: 4.6
     width: 2.0
     events: [{t: 2.0, accel: 13.7, v: 0.0}]
