@@ -322,21 +322,23 @@ def train_policy_cmd(
     out: str = typer.Option("policy.onnx", "--out", help="ONNX file to write"),
     seed: int = typer.Option(0, "--seed", help="random seed (training is deterministic)"),
     rounds: int = typer.Option(3, "--rounds", min=0, help="DAgger rounds after cloning"),
-    expert: str = typer.Option(None, "--expert", help="demonstrator (a registered controller)"),
+    expert: str = typer.Option("plan-a", "--expert",
+                               help="demonstrator (a registered controller; default the MPC)"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
     """Train the Plan B policy by imitation + DAgger of the MPC (needs the 'learn' extra)."""
     from dartmpc.learn.dagger import DemoConfig, train_and_export
 
-    demo = DemoConfig() if expert is None else DemoConfig(expert=expert)
+    demo = DemoConfig(expert=expert)
     res = train_and_export(out, seed=seed, rounds=rounds, demo=demo, log=lambda m: err.print(m))
     if as_json:
         emit_json(res)
         return
-    last = res["rounds"][-1]
+    sel = res["rounds"][res["selected_round"]]
     err.print(f"policy {res['out']} ({res['size_bytes']} B, {res['samples']} samples, "
-              f"{len(res['rounds'])} rounds, {res['train_s']:.0f} s): alone on a delay-free "
-              f"lap completed={last['completed']}, violations {last['boundary_violations']}")
+              f"round {sel['round']} of {len(res['rounds'])}, {res['train_s']:.0f} s): alone on "
+              f"a delay-free lap completed={sel['completed']}, lap {sel['lap_time_s']} s, "
+              f"violations {sel['boundary_violations']}")
 
 
 def _protect_json_stdout() -> None:

@@ -8,9 +8,13 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("onnx")
 
+from hypothesis import given
+from hypothesis import strategies as st
+
 from dartmpc.control.base import Observation, Plan
 from dartmpc.control.policy import OnnxPolicy, TorchPolicy
-from dartmpc.learn.dagger import DemoConfig, DemoController, collect
+from dartmpc.errors import ConfigError
+from dartmpc.learn.dagger import DemoConfig, DemoController, _score, collect, perturbed_start
 from dartmpc.learn.imitation import TrainConfig, export_onnx, train_policy
 
 SMALL = TrainConfig(hidden=(16, 16), epochs=40, batch_size=64, lr=1e-2)
@@ -92,3 +96,106 @@ def test_collect_short_delay_free_run():
     assert xi.shape[1] == 5 and u.shape == (len(xi), 2) and np.all(np.isfinite(xi))
     assert m["stop_reason"] == "t_max" and m["sim_time_s"] == pytest.approx(2.0, abs=0.02)
     assert np.all(np.abs(u[:, 0]) <= 0.4 + 1e-9)
+
+
+def test_demo_controller_queries_the_expert_every_cycle_whoever_drives():
+    from dartmpc.track import Track
+
+    s = np.linspace(0, 300, 101)
+    ref = Track.from_centerline("straight", np.column_stack([s, 0 * s]), 5.0, 5.0, closed=False)
+    expert = _Expert()
+    demo = DemoController(expert, ref, lambda q: np.full(np.shape(q), 20.0),
+                          policy=lambda xi: np.tile([-0.2, 0.1], (len(xi), 1)), beta=0.5,
+                          rng=np.random.default_rng(3))
+    for k in range(40):
+        obs = Observation(t=0.05 * k, state=np.array([50.0 + k, 0.0, 0.0, 20.0, 0, 0, 0]),
+                          s=50.0 + k, e1=0.0, e2=0.0)
+        demo.plan(obs)
+    xi, u = demo.dataset()
+    assert expert.calls == 40 and len(xi) == 40          # labelled at every visited state
+    assert 5 < demo.policy_cycles < 35                    # β = 0.5 mixes both drivers
+    np.testing.assert_allclose(u, np.tile([0.1, 0.5], (40, 1)))
+
+
+@given(psi=st.floats(-np.pi, np.pi), off=st.floats(-1.0, 1.0), dpsi=st.floats(-0.05, 0.05))
+def test_perturbed_start_moves_left_of_the_heading(psi, off, dpsi):
+    x0 = np.array([10.0, -4.0, psi, 30.0, 0.0, 0.1, 0.02])
+    x = perturbed_start(x0, off, dpsi)
+    d = x[:2] - x0[:2]
+    left = np.array([-np.sin(psi), np.cos(psi)])
+    assert d @ left == pytest.approx(off, abs=1e-12)
+    assert np.hypot(*d) == pytest.approx(abs(off), abs=1e-12)
+    assert x[2] == pytest.approx(psi + dpsi) and np.array_equal(x[3:], x0[3:])
+
+
+def test_mpc_demonstrator_tracks_the_policy_speed_profile():
+    from dartmpc.control.plan_b import PROFILE_BRAKE, PROFILE_GRIP
+
+    cfg = DemoConfig()
+    assert cfg.expert == "plan-a"
+    assert cfg.controller_config() == {"grip_scale": PROFILE_GRIP, "brake_limit": PROFILE_BRAKE}
+    assert DemoConfig(expert="pure-pursuit").controller_config() == {}
+    assert DemoConfig(expert_config={"tube": False}).controller_config() == {"tube": False}
+    assert cfg.betas == tuple(0.5 ** i for i in range(len(cfg.betas)))
+    with pytest.raises(ConfigError):
+        DemoConfig(betas=(1.0, 1.5))
+
+
+def test_round_selection_prefers_clean_completed_laps():
+    def row(completed, viol, lap, t):
+        return {"completed": completed, "boundary_violations": viol, "lap_time_s": lap,
+                "sim_time_s": t}
+
+    rows = [row(False, 3, None, 20.0), row(False, 1, None, 50.0), row(True, 2, 90.0, 92.0),
+            row(True, 0, 99.0, 101.0), row(True, 0, 88.0, 90.0)]
+    assert max(range(len(rows)), key=lambda i: _score(rows[i])) == 4
+    assert _score(rows[1]) > _score(rows[0])
+
+
+def test_shipped_policy_runs_with_onnx_runtime():
+    from dartmpc.control.policy import SHIPPED_POLICY, load_policy
+
+    assert SHIPPED_POLICY.stat().st_size < 100_000
+    pol = load_policy()
+    xi = np.array([[20.0, 0.0, 0.0, 40.0, 40.0], [20.0, 3.0, 0.2, 40.0, 40.0],
+                   [20.0, -3.0, -0.2, 40.0, 40.0], [20.0, 0.0, 0.0, 60.0, 30.0]])
+    u = pol(xi)
+    assert u.shape == (4, 2) and np.all(np.isfinite(u))
+    assert np.all(np.abs(u[:, 0]) <= 0.4 + 1e-6) and np.all(np.abs(u[:, 1]) <= 1 + 1e-6)
+    assert u[1, 0] > u[0, 0] > u[2, 0]          # steers towards a waypoint on its left
+    assert u[3, 1] < u[0, 1]                    # brakes harder when faster than the target
+
+
+class _StuckExpert(_Expert):
+    """Falls back (no usable label) after its first plan, like an MPC stuck on its fallback."""
+
+    def plan(self, obs):
+        fresh = self.calls == 0
+        self.calls += 1
+        u = np.array([[0.05, 0.2]]) if fresh else np.array([[0.0, -1.0]])
+        return Plan(t_start=obs.t, dt=0.05, u=u, info={"fallback": not fresh})
+
+
+def test_demo_controller_never_labels_with_fallback_plans():
+    from dartmpc.track import Track
+
+    s = np.linspace(0, 300, 101)
+    ref = Track.from_centerline("straight", np.column_stack([s, 0 * s]), 5.0, 5.0, closed=False)
+    demo = DemoController(_StuckExpert(), ref, lambda q: np.full(np.shape(q), 20.0))
+    demo.reset(7)
+    for k in range(5):
+        obs = Observation(t=0.05 * k, state=np.array([50.0 + k, 0.0, 0.0, 20.0, 0, 0, 0]),
+                          s=50.0 + k, e1=0.0, e2=0.0)
+        demo.plan(obs)
+    xi, u = demo.dataset()
+    assert demo.unlabelled == 4 and len(xi) == 1
+    np.testing.assert_allclose(u, [[0.05, 0.2]])
+
+
+@pytest.mark.slow
+def test_shipped_policy_alone_laps_the_default_circuit_delay_free():
+    from dartmpc.learn.dagger import evaluate_policy
+
+    m = evaluate_policy(None)
+    assert m["completed"] and m["boundary_violations"] == 0
+    assert m["lap_time_s"] < 95.0 and m["rms_e1_m"] < 0.2

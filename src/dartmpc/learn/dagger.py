@@ -3,25 +3,38 @@
 Data collection runs the ordinary closed loop of :mod:`dartmpc.sim` in a **delay-free**
 setting (computation delay ``const:0``, actuation delay 0; the steering actuator's lag is part
 of the plant and stays) with a :class:`DemoController` in the loop: every high-level cycle it
-asks the demonstrator (a registered controller in mode ``none``: ``plan-a``, the MPC, or
-``pure-pursuit``, the default, see :class:`DemoConfig`) for its plan,
-records ``(ξ, u)`` with ``ξ`` the policy features of the observation (``v_target`` from
-:func:`~dartmpc.control.plan_b.policy_speed_profile`, as at run time) and ``u`` the
-demonstrator's first command ``[δ, p]``, and drives with the demonstrator's plan (probability
-β) or the policy's command (1 − β) — DAgger's mixture (Ross et al. 2011): round 0 is
-behaviour cloning (β = 1), later rounds let the policy visit its own states.
+*queries* the demonstrator (a registered controller in mode ``none``; default ``plan-a``, the
+MPC, see :class:`DemoConfig`) at the observed state, records ``(ξ, u)`` with ``ξ`` the policy
+features of the observation and ``u`` the demonstrator's first command ``[δ, p]`` at the plant
+input (Plan A's ``Plan.u`` is already in car pedal units), and drives with the demonstrator's
+plan (probability β) or the policy's command (1 − β) — DAgger's mixture (Ross et al. 2011):
+round 0 is behaviour cloning (β = 1), round i drives with β_i = 0.5^i.
+
+Consistency with run time: ``v_target`` comes from
+:func:`~dartmpc.control.plan_b.policy_speed_profile` (grip 0.6, brake 0.3), the profile
+``le-only`` / ``plan-b`` feed the policy, and the MPC demonstrator tracks the *same* profile
+(its ``grip_scale`` / ``brake_limit`` are set to those shares), so the label's speed intent is
+a function of the features. The MPC is queried every cycle (also when the policy drives), so
+its warm start is always its previous cycle's plan from the previous observation.
+
+Diversity: every run starts 3 m before the start line with a lateral offset and heading error
+drawn uniformly from ``±start_offset`` m and ``±start_heading`` rad (seeded).
 
 :func:`train_dagger` aggregates the rounds on the default circuit and ``dart-short``, refits
-the MLP after each round (:func:`dartmpc.learn.imitation.train_policy`), and stops as soon as
-the policy alone completes a delay-free lap of the default circuit without boundary
-violations. Everything is deterministic for a given seed.
+the MLP after each round (:func:`dartmpc.learn.imitation.train_policy`), evaluates the policy
+alone on a delay-free lap of the default circuit, and stops as soon as it completes that lap
+without boundary violations; otherwise it returns the best round's policy. Everything is
+deterministic for a given seed (a fresh process, single-threaded torch).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +62,13 @@ class DemoController:
 
     ``expert`` is a Controller whose ``plan(obs).u[0]`` is the command for ``obs`` (e.g. Plan A
     in mode ``none``); ``policy`` any policy (None: expert only); ``beta`` the probability of
-    driving with the expert's plan in a cycle, drawn from ``rng``.
+    driving with the expert's plan in a cycle, drawn from ``rng``. The expert is queried in
+    every cycle, whoever drives, and keeps its own warm start (its previous cycle's plan);
+    a fallback plan (shifted old plan or braking) is no label: the state stays unlabelled
+    (counted in ``unlabelled``). Resetting the MPC and re-solving from a cold start instead
+    labels states it cannot recover from (spinning, off the track: full lock and full
+    throttle); measured on the default settings it was no better (seed 0: no clean lap in
+    rounds 0–1 instead of one in round 1; seed 1: round 1 instead of round 2).
     """
 
     def __init__(self, expert: Any, reference: Any, speed_at: Callable[[NDArray], NDArray], *,
@@ -65,26 +84,31 @@ class DemoController:
         self.name = f"demo({getattr(expert, 'name', 'expert')})"
         self.xi: list[NDArray] = []
         self.u: list[NDArray] = []
-        self._expert_plan = True
+        self.policy_cycles = 0
+        self.unlabelled = 0
 
     def reset(self, seed: int) -> None:
         self.expert.reset(seed)
         self.xi.clear()
         self.u.clear()
+        self.policy_cycles = 0
+        self.unlabelled = 0
 
     def plan(self, obs: Observation) -> Plan:
         xi = features(obs.s, obs.e1, obs.e2, float(obs.state[3]), self.reference,
                       self.speed_at, self.feature_cfg)
         plan = self.expert.plan(obs)
-        if not plan.info.get("fallback", False):
+        if plan.info.get("fallback", False):
+            self.unlabelled += 1
+        else:
             self.xi.append(xi[0])
             self.u.append(np.asarray(plan.u[0], dtype=float))
-        self._expert_plan = self.policy is None or self.rng.random() < self.beta
-        if self._expert_plan:
+        if self.policy is None or self.rng.random() < self.beta:
             return plan
         u = checked_call(self.policy, xi)
         if u is None:
             return plan
+        self.policy_cycles += 1
         u = np.clip(u[0], [-self.delta_max, -1.0], [self.delta_max, 1.0])
         return Plan(t_start=obs.t, dt=self.hold_s, u=u.reshape(1, 2),
                     info={"status": "policy", "start_on_arrival": True})
@@ -104,29 +128,60 @@ class DemoController:
                 np.asarray(self.u, dtype=float).reshape(-1, 2))
 
 
+def default_expert_config(expert: str) -> dict[str, Any]:
+    """The demonstrator's ``controller_config`` used when :class:`DemoConfig` gives none:
+    for ``plan-a`` the speed reference of ``v_target`` (friction and brake shares of
+    :func:`~dartmpc.control.plan_b.policy_speed_profile`), else ``{}``."""
+    if expert == "plan-a":
+        from dartmpc.control.plan_b import PROFILE_BRAKE, PROFILE_GRIP
+
+        return {"grip_scale": PROFILE_GRIP, "brake_limit": PROFILE_BRAKE}
+    return {}
+
+
 @dataclass(frozen=True)
 class DemoConfig:
     """Data collection settings.
 
-    ``expert``: the demonstrator. The shipped policy was trained from ``pure-pursuit``: with
-    ``plan-a`` (tracks the line far tighter, rms e1 0.05 m on dart-short) the cloned policy
-    did not yet complete the default circuit alone (measured 2026-12-12, seed 0, 3 rounds).
+    ``expert``: the demonstrator (a registered controller, run in mode ``none``);
+    ``expert_config``: its ``controller_config`` (None: :func:`default_expert_config`);
     ``tracks``: circuits driven in every round; ``cycle_period`` (s): high-level period of the
-    demonstrator in the delay-free simulation (its MPC step); ``expert_config``: the
-    demonstrator's ``controller_config``; ``t_max`` (s) per run (None: scenario default);
-    ``betas``: β of round r is ``betas[min(r, len - 1)]``.
+    demonstrator (its MPC step); ``t_max`` (s) per run (None: scenario default);
+    ``betas``: β of round r is ``betas[min(r, len - 1)]`` (0.5^r); ``start_offset`` (m) and
+    ``start_heading`` (rad): half-ranges of the uniform start perturbation of every run.
+
+    The shipped policy is ``train_dagger(seed=0)`` with these defaults: the policy alone
+    laps the default circuit cleanly after round 1 (85.5 s, 4231 samples, ~110 s of training
+    on one core, measured 2026-12-12); seed 1 after round 2 (85.3 s).
     """
 
     tracks: tuple[str, ...] = ("dart-gp", "dart-short")
-    expert: str = "pure-pursuit"
-    expert_config: Mapping = field(default_factory=dict)
+    expert: str = "plan-a"
+    expert_config: Mapping | None = None
     cycle_period: float = 0.05
     t_max: float | None = None
-    betas: tuple[float, ...] = (1.0, 0.5, 0.25, 0.0)
+    betas: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)
+    start_offset: float = 1.0
+    start_heading: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not self.tracks or not self.betas or any(not 0 <= b <= 1 for b in self.betas):
+            raise ConfigError("DemoConfig: tracks and betas must be non-empty, betas in [0, 1]")
+        if self.start_offset < 0 or self.start_heading < 0:
+            raise ConfigError("DemoConfig: start perturbations must be >= 0")
+
+    def controller_config(self) -> dict[str, Any]:
+        """The demonstrator's ``controller_config``."""
+        if self.expert_config is None:
+            return default_expert_config(self.expert)
+        return dict(self.expert_config)
 
 
-def _env(track: str | None, controller: str, controller_config: Mapping, seed: int,
-         t_max: float | None, cycle_period: float | None) -> dict[str, Any]:
+@lru_cache(maxsize=6)
+def _prepared(track: str | None, controller: str, config_items: tuple) -> dict[str, Any]:
+    """The delay-free ``lap`` environment of ``track`` (racing line, plant, controller, ...),
+    cached: the racing line and Plan A's tube cost ~20 s to build. Runs reset the controller
+    and take their own start state and random generator."""
     from dartmpc.sim.run import prepare
     from dartmpc.sim.scenario import load_scenario
     from dartmpc.track import DEFAULT_TRACK, load_track
@@ -134,63 +189,95 @@ def _env(track: str | None, controller: str, controller_config: Mapping, seed: i
     length = load_track(track or DEFAULT_TRACK).length
     sc = load_scenario("lap").with_overrides({
         "track": track, "controller": controller, "compensation": "none",
-        "compute_delay": "const:0", "actuation_delay": 0.0, "seed": seed, "t_max": t_max,
-        "cycle_period": cycle_period, "controller_config": dict(controller_config),
+        "compute_delay": "const:0", "actuation_delay": 0.0,
+        "controller_config": dict(config_items),
         "start": {"s": length - START_BEFORE_LINE_M}})
     return prepare(sc)
 
 
-def _simulate(env: dict[str, Any], controller: Any) -> dict[str, Any]:
+def _env(track: str | None, controller: str, controller_config: Mapping) -> dict[str, Any]:
+    return _prepared(track, controller, tuple(sorted(controller_config.items())))
+
+
+def perturbed_start(x0: NDArray, offset: float, heading: float) -> NDArray:
+    """Plant state ``x0`` moved ``offset`` m to the left of its heading, turned by ``heading``."""
+    x = np.array(x0, dtype=float)
+    psi = float(x[2])
+    x[0] -= offset * math.sin(psi)
+    x[1] += offset * math.cos(psi)
+    x[2] = psi + heading
+    return x
+
+
+def _simulate(env: dict[str, Any], controller: Any, seed: int, x0: NDArray,
+              t_max: float | None, cycle_period: float | None) -> dict[str, Any]:
+    from dartmpc.delay import parse_compute_delay
     from dartmpc.sim.results import derive, evaluate
     from dartmpc.sim.simulator import simulate
 
-    slog = simulate(env["plant"], controller, env["delay"], track=env["track"],
-                    reference=env["reference"], x0=env["x0"], config=env["config"],
-                    rng=env["rng"], opponents=env["opponents"])
+    config = dataclasses.replace(env["config"], cycle_period=cycle_period,
+                                 **({} if t_max is None else {"t_max": float(t_max)}))
+    controller.reset(seed)
+    slog = simulate(env["plant"], controller, parse_compute_delay("const:0"),
+                    track=env["track"], reference=env["reference"], x0=x0, config=config,
+                    rng=np.random.default_rng(seed), opponents=[])
     v = env["vehicle"]
     return evaluate(slog, derive(slog, env["track"], env["reference"], v.length, v.width, []))
 
 
 def collect(track: str | None, policy: Any = None, beta: float = 1.0, seed: int = 0,
             cfg: DemoConfig = DemoConfig()) -> tuple[NDArray, NDArray, dict[str, Any]]:
-    """One delay-free run on ``track`` with the demonstrator labelling every cycle.
-
-    Returns ``(ξ (n, 5), u (n, 2), metrics)`` (metrics: the run's result dict).
-    """
+    """One delay-free run on ``track`` from a perturbed start (drawn from ``seed``) with the
+    demonstrator labelling every cycle. Returns ``(ξ (n, 5), u (n, 2), metrics)`` (metrics:
+    the run's result dict plus ``policy_cycles``)."""
     from dartmpc.control.plan_b import policy_speed_profile
 
-    env = _env(track, cfg.expert, cfg.expert_config, seed, cfg.t_max, cfg.cycle_period)
+    env = _env(track, cfg.expert, cfg.controller_config())
+    rng = np.random.default_rng(seed)
+    offset = rng.uniform(-cfg.start_offset, cfg.start_offset)
+    heading = rng.uniform(-cfg.start_heading, cfg.start_heading)
+    x0 = perturbed_start(env["x0"], offset, heading)
     speed_at = policy_speed_profile(env["racing_line"], env["vehicle"])
     demo = DemoController(env["controller"], env["reference"], speed_at,
-                          policy=policy, beta=beta, rng=np.random.default_rng(seed),
+                          policy=policy, beta=beta, rng=rng,
                           delta_max=float(env["vehicle"].delta_max))
-    demo.reset(seed)
-    metrics = _simulate(env, demo)
+    metrics = _simulate(env, demo, seed, x0, cfg.t_max, cfg.cycle_period)
     xi, u = demo.dataset()
+    metrics["policy_cycles"] = demo.policy_cycles
+    metrics["unlabelled"] = demo.unlabelled
     return xi, u, metrics
 
 
 def evaluate_policy(policy: Any, track: str | None = None, seed: int = 0,
                     t_max: float | None = None) -> dict[str, Any]:
-    """The policy alone (``le-only``) on a delay-free lap of ``track``: the result dict."""
+    """The policy alone (``le-only``) on a delay-free lap of ``track`` from 3 m before the
+    start line (unperturbed): the result dict."""
     from dartmpc.control.plan_b import LEOnlyController, policy_speed_profile
 
-    env = _env(track, "pure-pursuit", {}, seed, t_max, None)
+    env = _env(track, "pure-pursuit", {})
     speed_at = policy_speed_profile(env["racing_line"], env["vehicle"])
     ctrl = LEOnlyController(env["reference"], speed_at, policy,
                             delta_max=float(env["vehicle"].delta_max))
-    return _simulate(env, ctrl)
+    return _simulate(env, ctrl, seed, env["x0"], t_max, None)
 
 
 @dataclass(frozen=True)
 class DaggerResult:
-    """The trained module, the aggregated data and one summary row per round."""
+    """The selected module (the successful or else the best round's), the aggregated data and
+    one summary row per round."""
 
     net: Any
     xi: NDArray
     u: NDArray
     rounds: list[dict[str, Any]]
     success: bool
+    selected_round: int
+
+
+def _score(row: dict[str, Any]) -> tuple:
+    """Order of rounds: completed, then fewer violations, then shorter lap / longer run."""
+    lap = row["lap_time_s"] if row["lap_time_s"] is not None else math.inf
+    return (row["completed"], -row["boundary_violations"], -lap, row["sim_time_s"])
 
 
 def train_dagger(seed: int = 0, rounds: int = 3, demo: DemoConfig = DemoConfig(),
@@ -200,8 +287,10 @@ def train_dagger(seed: int = 0, rounds: int = 3, demo: DemoConfig = DemoConfig()
 
     ``train``: a :class:`~dartmpc.learn.imitation.TrainConfig` (its seed is replaced by
     ``seed``). Stops early when the policy alone completes a delay-free lap of ``eval_track``
-    (default circuit) with 0 boundary violations.
+    (default circuit) with 0 boundary violations; else the best round's policy is selected.
     """
+    import copy
+
     from dartmpc.control.policy import TorchPolicy
     from dartmpc.learn.imitation import TrainConfig, train_policy
     from dartmpc.vehicle import get_vehicle
@@ -212,8 +301,8 @@ def train_dagger(seed: int = 0, rounds: int = 3, demo: DemoConfig = DemoConfig()
     xs: list[NDArray] = []
     us: list[NDArray] = []
     history: list[dict[str, Any]] = []
-    net = None
-    success = False
+    net = best = None
+    best_row: dict[str, Any] | None = None
     for r in range(rounds + 1):
         beta = demo.betas[min(r, len(demo.betas) - 1)] if net is not None else 1.0
         policy = None if net is None else TorchPolicy(net)
@@ -222,31 +311,38 @@ def train_dagger(seed: int = 0, rounds: int = 3, demo: DemoConfig = DemoConfig()
             xi, u, m = collect(track, policy, beta, seed + 1000 * r + i, demo)
             xs.append(xi)
             us.append(u)
-            say(f"round {r} ({track}, beta {beta:.2f}): {len(xi)} samples, "
-                f"completed {m['completed']}, violations {m['boundary_violations']}")
+            say(f"round {r} ({track}, beta {beta:.3f}): {len(xi)} samples "
+                f"({m['policy_cycles']} cycles driven by the policy, {m['unlabelled']} "
+                f"unlabelled), completed "
+                f"{m['completed']}, violations {m['boundary_violations']}")
         X, U = np.concatenate(xs), np.concatenate(us)
-        net = train_policy(X, U, out_scale, tcfg, log=say)
+        losses: list[float] = []
+        net = train_policy(X, U, out_scale, tcfg, log=say, history=losses)
         ev = evaluate_policy(TorchPolicy(net), eval_track, seed)
-        row = {"round": r, "beta": beta, "samples": len(X),
+        row = {"round": r, "beta": beta, "samples": len(X), "loss": losses[-1],
                "completed": bool(ev["completed"]), "lap_time_s": ev["lap_time_s"],
                "boundary_violations": int(ev["boundary_violations"]),
                "max_violation_m": ev["max_violation_m"], "rms_e1_m": ev["rms_e1_m"],
+               "sim_time_s": float(ev["sim_time_s"]), "stop_reason": ev["stop_reason"],
                "wall_s": time.perf_counter() - t0}
         history.append(row)
-        say(f"round {r}: policy alone completed {row['completed']}, lap "
-            f"{row['lap_time_s']}, violations {row['boundary_violations']}")
+        say(f"round {r}: loss {row['loss']:.3e}; policy alone completed {row['completed']}, "
+            f"lap {row['lap_time_s']}, violations {row['boundary_violations']}")
+        if best_row is None or _score(row) > _score(best_row):
+            best, best_row = copy.deepcopy(net), row
         if row["completed"] and row["boundary_violations"] == 0:
-            success = True
             break
-    return DaggerResult(net, np.concatenate(xs), np.concatenate(us), history, success)
+    success = bool(best_row["completed"] and best_row["boundary_violations"] == 0)
+    return DaggerResult(best, np.concatenate(xs), np.concatenate(us), history, success,
+                        int(best_row["round"]))
 
 
 def train_and_export(out: str | Path, seed: int = 0, rounds: int = 3,
                      demo: DemoConfig = DemoConfig(), log: Log | None = None) -> dict[str, Any]:
     """:func:`train_dagger` then :func:`~dartmpc.learn.imitation.export_onnx` to ``out``.
 
-    Returns a summary: ``out``, ``size_bytes``, ``seed``, ``success``, ``samples``,
-    ``rounds`` (per-round rows), ``train_s`` (wall-clock, s).
+    Returns a summary: ``out``, ``size_bytes``, ``seed``, ``success``, ``selected_round``,
+    ``samples``, ``rounds`` (per-round rows), ``expert``, ``tracks``, ``train_s`` (s).
     """
     from dartmpc.learn.imitation import export_onnx
 
@@ -256,6 +352,6 @@ def train_and_export(out: str | Path, seed: int = 0, rounds: int = 3,
     res = train_dagger(seed, rounds, demo, log=log)
     path = export_onnx(res.net, out)
     return {"out": str(path), "size_bytes": path.stat().st_size, "seed": seed,
-            "success": res.success, "samples": len(res.xi), "rounds": res.rounds,
-            "expert": demo.expert, "tracks": list(demo.tracks),
-            "train_s": time.perf_counter() - t0}
+            "success": res.success, "selected_round": res.selected_round,
+            "samples": len(res.xi), "rounds": res.rounds, "expert": demo.expert,
+            "tracks": list(demo.tracks), "train_s": time.perf_counter() - t0}

@@ -77,13 +77,15 @@ def build_mlp(mean: NDArray, std: NDArray, out_lo: NDArray, out_hi: NDArray,
 
 
 def train_policy(xi: NDArray, u: NDArray, out_scale: NDArray, cfg: TrainConfig = TrainConfig(),
-                 init: Any = None, log: Callable[[str], None] | None = None):
+                 init: Any = None, log: Callable[[str], None] | None = None,
+                 history: list[float] | None = None):
     """Fit the MLP to ``(xi (n, 5), u (n, 2))``; returns the torch module (eval mode).
 
     ``out_scale`` = [δ_max (rad), 1]: the command limits; the outputs are bounded by the
     demonstrated range within them (the policy never brakes or steers harder than its
-    demonstrator did). ``init``: a module to continue from. Deterministic for a given seed
-    (single-threaded torch).
+    demonstrator did). ``init``: a module to continue from; ``history``: a list that receives
+    the weighted mean squared error of every epoch (the label-variance-normalised loss).
+    Deterministic for a given seed (single-threaded torch).
     """
     torch = _torch()
     torch.manual_seed(cfg.seed)
@@ -118,6 +120,8 @@ def train_policy(xi: NDArray, u: NDArray, out_scale: NDArray, cfg: TrainConfig =
             opt.step()
             total += float(loss.detach()) * len(idx)
         sched.step()
+        if history is not None:
+            history.append(total / X.shape[0])
         if log is not None and (epoch % 50 == 0 or epoch == cfg.epochs - 1):
             log(f"epoch {epoch:4d}  loss {total / X.shape[0]:.3e}")
     return net.eval()
