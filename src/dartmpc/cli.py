@@ -35,8 +35,9 @@ def emit_json(obj: dict[str, Any]) -> None:
     """Print one JSON object on stdout (the only thing a ``--json`` command prints there)."""
     from dartmpc.jsonsafe import json_safe
 
-    sys.stdout.write(json.dumps(json_safe(obj)) + "\n")
-    sys.stdout.flush()
+    out = _JSON_OUT if _JSON_OUT is not None else sys.stdout
+    out.write(json.dumps(json_safe(obj)) + "\n")
+    out.flush()
 
 
 # --- commands -------------------------------------------------------------------------------
@@ -341,6 +342,10 @@ def train_policy_cmd(
               f"violations {sel['boundary_violations']}")
 
 
+_JSON_OUT = None
+"""The real stdout once :func:`_protect_json_stdout` has moved fd 1 to stderr."""
+
+
 def _protect_json_stdout() -> None:
     """With ``--json``, point file descriptor 1 at stderr and keep the real stdout for the JSON.
 
@@ -352,10 +357,13 @@ def _protect_json_stdout() -> None:
             return
     except (AttributeError, OSError, ValueError):
         return
+    global _JSON_OUT
+    if _JSON_OUT is not None:
+        return
     sys.stdout.flush()
     real = os.dup(1)
-    os.dup2(2, 1)
-    sys.stdout = os.fdopen(real, "w", buffering=1)
+    os.dup2(2, 1)  # native prints and Python prints (sys.stdout) now go to stderr
+    _JSON_OUT = os.fdopen(real, "w", buffering=1)
 
 
 def main() -> None:

@@ -103,6 +103,9 @@ def test_iteration_limit_and_bad_data_fail_cleanly():
     d = make_data(CFG, x0())
     d.e1_left[2] = -np.inf  # an upper bound of -inf: OSQP would reject the update silently
     assert mpc.solve(d).status == "empty bounds"
+    d = make_data(CFG, x0())
+    d.x_init[5] = 3e30  # a diverged state (e.g. s after a spin): refused, not sent to OSQP
+    assert mpc.solve(d).status == "non-finite data"
     with pytest.raises(ConfigError):
         mpc.solve(replace(make_data(CFG, x0()), A=np.zeros((3, 7, 7))))
 

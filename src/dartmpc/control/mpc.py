@@ -52,6 +52,19 @@ from dartmpc.errors import ConfigError
 _INF = np.inf
 
 
+_HUGE = 1e20  # beyond this a datum is a diverged state, not a number OSQP can work with
+
+
+def _sane(v: np.ndarray, allow_inf: bool = False) -> bool:
+    """No NaN and no huge finite value (infinite only where ``allow_inf``: one-sided bounds)."""
+    if np.any(np.isnan(v)):
+        return False
+    finite = np.isfinite(v)
+    if not allow_inf and not np.all(finite):
+        return False
+    return bool(np.all(np.abs(v[finite]) < _HUGE))
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """Horizon, weights and solver settings of :class:`TubeMPC`.
@@ -408,8 +421,8 @@ class TubeMPC:
         """
         self._check(d)
         Ax, q, lo, hi = self.matrices(d)
-        if not (np.all(np.isfinite(Ax)) and np.all(np.isfinite(q))
-                and not np.any(np.isnan(lo)) and not np.any(np.isnan(hi))):
+        if not (_sane(Ax) and _sane(q) and _sane(lo, allow_inf=True)
+                and _sane(hi, allow_inf=True)):
             return MPCSolution(False, "non-finite data", None, None, 0, 0.0)
         if np.any(lo > hi) or np.any(lo == _INF) or np.any(hi == -_INF):
             # OSQP rejects such data (printing to stdout) and would solve the stale problem
