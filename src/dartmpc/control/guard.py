@@ -12,8 +12,17 @@ Given a (shifted) initial controller state ``x_0`` and a black-box policy, one g
    min Σ_k q_δ (δ_a,k+1 − δ̂_k)² + q_v (v_x,k − v̂_x,k)² + r_δ δ_k² + r_Δ (δ_k − δ_k−1)²
 
    subject to the LTV dynamics, ``u_−1 = u_start`` (rate limits from the command in force),
-   input limits, the actuator rate limit, the lane CBF (paper eq. "lane_cbf_B") and, with
-   opponents, the linearised collision CBF (:func:`dartmpc.control.cbf.collision_step_rows`).
+   input limits, the actuator rate limit, the lane CBF (paper eq. "lane_cbf_B"), with
+   opponents the linearised collision CBF (:func:`dartmpc.control.cbf.collision_step_rows`),
+   and, given a speed limit ``v_lim(s)``, the hard speed cap of :func:`speed_cap`.
+
+Why a speed cap: the policy knows only the racing line's (reduced-grip) speed profile and brakes
+as gently as it was trained to; started above that profile before a corner (``overtake-turn``:
+45 m/s against the profile's 38 m/s at s = 1400 m of dart-gp) it reaches the corner too fast,
+the car slides and spins (|v_y| > 20 m/s) whatever the lane and collision rows say, because
+those rows act on the kinematic model's (s, e1) only. The cap makes the guard brake onto the
+profile (``cap_decel`` × the speed loss of the model's hardest braking, which keeps the QP
+feasible).
 
 Why tracking ``δ̂`` with the model's lag state is the paper's objective: with the ZOH
 discretisation of ``δ̇_a = K_δ (δ − δ_a)`` and ``δ_a,0 = δ_0 = u_start``, the lag state after k
@@ -62,7 +71,10 @@ class GuardConfig:
     the lane-CBF rate; ``lane_margin`` (m) kept between footprint side and boundary;
     ``collision_margin`` (m) added to the collision ellipse's semi-axes, ``collision_gamma``
     the discrete collision-CBF rate; ``pedal_rate`` (1/s); ``e2_max`` (rad); ``v_max`` (m/s);
-    ``slack_l1``/``slack_l2`` the exact penalty of the soft rows; ``eps`` OSQP's tolerances.
+    ``slack_l1``/``slack_l2`` the exact penalty of the soft rows; ``eps`` OSQP's tolerances;
+    ``speed_cap`` the hard cap on v_x as a multiple of the speed limit ``v_lim(s)`` given to
+    :class:`SafetyGuard` (0: no cap), ``cap_decel`` the fraction of the model's hardest
+    braking's speed loss the cap asks for while the car is above it (see :func:`speed_cap`).
     """
 
     N: int = 20
@@ -82,6 +94,8 @@ class GuardConfig:
     slack_l1: float = 1e4
     slack_l2: float = 1e3
     eps: float = 1e-5
+    speed_cap: float = 1.0
+    cap_decel: float = 0.5
 
     def __post_init__(self) -> None:
         if min(self.q_delta, self.q_speed, self.r_delta, *self.r_rate) < 0:
@@ -90,6 +104,8 @@ class GuardConfig:
             raise ConfigError("guard margins and max_opponents must be >= 0")
         if not 0.0 < self.collision_gamma <= 1.0:
             raise ConfigError("guard collision_gamma must lie in (0, 1]")
+        if self.speed_cap < 0 or not 0.0 < self.cap_decel <= 1.0:
+            raise ConfigError("guard speed_cap must be >= 0 and cap_decel in (0, 1]")
 
     def mpc_config(self) -> MPCConfig:
         """The :class:`MPCConfig` realising the guard's objective."""
@@ -130,6 +146,34 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
     return X, U
 
 
+def braking_speeds(v0: float, pedal0: float, N: int, dt: float, K_p: float, K_f: float,
+                   pedal_rate: float) -> NDArray:
+    """Speeds (m/s) at steps 1..N of the model's hardest braking from ``v0``: the pedal falls
+    from ``pedal0`` at ``pedal_rate`` (1/s) to −1, ``v̇ = K_p p − K_f v`` integrated exactly."""
+    pedal = np.maximum(-1.0, pedal0 - pedal_rate * dt * np.arange(1, N + 1))
+    a = np.exp(-K_f * dt)
+    gain = dt if K_f == 0 else (1.0 - a) / K_f
+    v = np.empty(N)
+    vk = float(v0)
+    for k in range(N):
+        vk = a * vk + gain * K_p * pedal[k]
+        v[k] = vk
+    return v
+
+
+def speed_cap(v_lim: NDArray, v_brake: NDArray, v0: float, fraction: float,
+              v_max: float) -> NDArray:
+    """Upper bounds (m/s) on v_x at steps 1..N:
+    ``min(v_max, max(v_lim_k, v_brake_k, v0 − fraction (v0 − v_brake_k)))``.
+
+    ``v_lim`` (N,) the limit at the steps' arc lengths, ``v_brake`` (N,) the speeds of the
+    hardest braking from ``v0`` (:func:`braking_speeds`): above the limit the cap asks for
+    ``fraction`` (in (0, 1]) of that speed loss, so a plan starting too fast stays feasible."""
+    v_brake = np.asarray(v_brake, dtype=float)
+    brake = np.maximum(v_brake, v0 - fraction * (v0 - v_brake))   # v_brake > v0: pedal ramps
+    return np.minimum(v_max, np.maximum(np.asarray(v_lim, dtype=float), brake))
+
+
 def _kappa_fn(reference: Any) -> Callable[[float], float]:
     def kappa(s: float) -> float:
         return float(np.asarray(reference.curvature(reference.wrap(s))).reshape(-1)[0])
@@ -153,13 +197,16 @@ class SafetyGuard:
 
     ``params`` are the identified controller parameters (actuator limits, width),
     ``model`` the parameters of the model the mode uses (its ``K_δ``), ``reference`` the
-    racing line as a Track (curvature, lane widths).
+    racing line as a Track (curvature, lane widths), ``speed_limit(s)`` (m/s, wrapped s) the
+    profile the cap ``v_x ≤ speed_cap × speed_limit(s)`` refers to (None: no cap).
     """
 
     def __init__(self, reference: Any, params: ControllerParams, model: ControllerParams,
-                 config: GuardConfig | None = None) -> None:
+                 config: GuardConfig | None = None,
+                 speed_limit: Callable[[NDArray], NDArray] | None = None) -> None:
         self.cfg = cfg = config or GuardConfig()
         self.reference = reference
+        self.speed_limit = speed_limit
         self.params = params
         self.model = model
         self.mpc = TubeMPC(cfg.mpc_config())
@@ -197,13 +244,19 @@ class SafetyGuard:
         extra_A = extra_b = None
         if opponents and cfg.max_opponents:
             extra_A, extra_b = self._collision_rows(X_hat, opponents, t_offset)
+        v_ub = np.full(N, cfg.v_max)
+        if self.speed_limit is not None and cfg.speed_cap > 0:
+            v_lim = cfg.speed_cap * np.asarray(self.speed_limit(s[1:]), dtype=float)
+            v0, m = float(X_hat[0, I.VX]), self.model
+            v_brake = braking_speeds(v0, float(u_start[1]), N, dt, m.K_p, m.K_f, cfg.pedal_rate)
+            v_ub = speed_cap(v_lim, v_brake, v0, cfg.cap_decel, cfg.v_max)
         return QPData(
             x_init=X_hat[0].copy(), A=A, B=B, c=c, x_ref=x_ref,
             u_lb=np.tile(-lim, (N, 1)), u_ub=np.tile(lim, (N, 1)), u_prev=u_start,
             du_max=du, steer_lag_max=np.full(N, lag), e1_left=wl[1:], e1_right=wr[1:],
             cbf_left=wl[:N], cbf_right=wr[:N],
             box_lb=np.tile([-cfg.e2_max, 0.0], (N, 1)),
-            box_ub=np.tile([cfg.e2_max, cfg.v_max], (N, 1)),
+            box_ub=np.column_stack([np.full(N, cfg.e2_max), v_ub]),
             extra_A=extra_A, extra_b=extra_b)
 
     def _linearisation_states(self, X_hat: NDArray, wl: NDArray, wr: NDArray) -> NDArray:

@@ -15,8 +15,9 @@ of one command held from its arrival (``info["start_on_arrival"]``; ``compute_bo
    with ``PlanBConfig.feedback`` also ``K``, the LQR gain of the controller model.
 
 Fallbacks (counted in ``info``; :meth:`PlanBController.plan` never raises): QP without a usable
-solution → the previous refined plan shifted to ``t_start``; none left (or the policy failed)
-→ braking (pedal −1, steering held at the current angle). ``infeasible_cycles`` counts cycles
+solution → the last refined (QP-solved) plan shifted to ``t_start`` — never a fallback plan
+shifted again, so a stale plan expires N steps after its solve; none left (or the policy
+failed) → braking (pedal −1, steering held at the current angle). ``infeasible_cycles`` counts cycles
 whose QP needed its CBF/lane slacks.
 """
 
@@ -169,7 +170,7 @@ class PlanBController:
         self.policy: Policy = load_policy(policy)
         g = cfg.guard
         self.N, self.dt = g.N, g.dt
-        self.guard = SafetyGuard(reference, params, self.model, g)
+        self.guard = SafetyGuard(reference, params, self.model, g, speed_limit=speed_at)
         self.K = (lqr_terminal(self.model, MPCConfig(N=g.N, dt=g.dt), cfg.nominal_speed)[1]
                   if cfg.feedback else None)
         if estimator is None:
@@ -187,6 +188,7 @@ class PlanBController:
     def reset(self, seed: int) -> None:
         """Forget the previous plan, the counters and the estimator's measurements."""
         self._prev: Plan | None = None
+        self._solved: Plan | None = None
         self._infeasible = self._fallback = self._cycles = 0
         self._pending_t: float | None = None
         self.compensation.history.clear()
@@ -260,11 +262,11 @@ class PlanBController:
                 "infeasible": infeasible, "fallback": False,
                 "policy_delta0": float(U_hat[0, 0]), "policy_pedal0": float(U_hat[0, 1])}
         plan = Plan(t_start=t_start, dt=self.dt, u=res.u, x=res.x, K=self.K, info=info)
-        self._prev = plan
+        self._prev = self._solved = plan
         return plan
 
     def _shifted(self, t_start: float) -> Plan | None:
-        prev = self._prev
+        prev = self._solved
         if prev is None or prev.x is None:
             return None
         m = round((t_start - prev.t_start) / prev.dt)
@@ -302,6 +304,8 @@ class PlanBController:
         final = replace(plan, info=info)
         if self._prev is plan:
             self._prev = final
+        if self._solved is plan:
+            self._solved = final
         self._pending_t = t_obs
         self.compensation.history.push(final, t_obs + self.compute_bound())
         return final

@@ -1,0 +1,130 @@
+"""Plan B: the guard's speed cap (brakes onto the profile, stays feasible when too fast) and
+the fallback's expiry (a stale plan is shifted at most N steps, then the car brakes)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dartmpc.control.base import Observation
+from dartmpc.control.compensation import model_params_for
+from dartmpc.control.guard import (GuardConfig, GuardResult, SafetyGuard, braking_speeds,
+                                   policy_rollout, speed_cap)
+from dartmpc.control.model import ControllerParams, StateIdx
+from dartmpc.control.mpc import MPCSolution
+from dartmpc.control.plan_b import PlanBController
+from dartmpc.track import Track
+
+I = StateIdx
+
+
+@lru_cache(maxsize=1)
+def _params() -> ControllerParams:
+    from dartmpc.vehicle import RACE_CAR, identify_all
+
+    return ControllerParams.from_identification(identify_all(RACE_CAR))
+
+
+@lru_cache(maxsize=1)
+def _straight() -> Track:
+    s = np.linspace(0.0, 600.0, 301)
+    return Track.from_centerline("straight-cap", np.column_stack([s, 0 * s]), 5.0, 5.0,
+                                 closed=False)
+
+
+def _limit(s):
+    """25 m/s up to s = 150 m, 15 m/s beyond."""
+    return np.where(np.asarray(s) < 150.0, 25.0, 15.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(v_lim=st.lists(st.floats(0.0, 80.0), min_size=1, max_size=30),
+       v0=st.floats(0.0, 90.0), pedal0=st.floats(-1.0, 1.0), fraction=st.floats(0.05, 1.0),
+       v_max=st.floats(10.0, 90.0))
+def test_speed_cap_is_reachable_and_never_above_limit_and_vmax(v_lim, v0, pedal0, fraction,
+                                                               v_max):
+    p = _params()
+    v_lim = np.array(v_lim)
+    v_brake = braking_speeds(v0, pedal0, v_lim.size, 0.05, p.K_p, p.K_f, 5.0)
+    assert np.all(np.diff(np.concatenate([[v0], v_brake])) <= 1e-12 + 0.05 * p.K_p)
+    cap = speed_cap(v_lim, v_brake, v0, fraction, v_max)
+    assert np.all(cap <= v_max)
+    # the hardest braking always satisfies the cap (below v_max): the QP stays feasible
+    assert np.all(np.minimum(v_brake, v_max) <= cap + 1e-12)
+    # where the demanded braking line is below the limit the cap is exactly the limit
+    line = np.maximum(v_brake, v0 - fraction * (v0 - v_brake))
+    below = line <= v_lim
+    np.testing.assert_allclose(cap[below], np.minimum(v_lim, v_max)[below])
+    np.testing.assert_allclose(cap[~below], np.minimum(line, v_max)[~below])
+
+
+def _x0(v, s=100.0):
+    x = np.zeros(7)
+    x[I.VX], x[I.S] = v, s
+    return x
+
+
+def _const_policy(delta, pedal):
+    return lambda xi: np.tile([delta, pedal], (len(xi), 1))
+
+
+def test_guard_brakes_onto_the_speed_limit_from_above():
+    p = _params()
+    model = model_params_for("full", p)
+    g = SafetyGuard(_straight(), p, model, GuardConfig(), speed_limit=_limit)
+    x0 = _x0(35.0, s=120.0)          # 10 m/s above the limit, 30 m before it drops to 15 m/s
+    X_hat, U_hat = policy_rollout(_const_policy(0.0, 0.0), x0, g.cfg.N, g.cfg.dt, model,
+                                  _straight(), _limit)
+    res = g.solve(X_hat, U_hat, U_hat[0])
+    assert res.ok and res.solution.soft_active == 0
+    cap = res.data.box_ub[:, 1]
+    assert np.all(res.x[1:, I.VX] <= cap + 1e-2)     # OSQP tolerance
+    assert X_hat[-1, I.VX] > cap[-1] + 1.5           # the coasting policy alone is too fast
+    assert res.u[:, 1].min() < -0.3                  # the guard brakes
+    # without a limit the same QP keeps the policy's (coasting) pedal
+    free = SafetyGuard(_straight(), p, model, GuardConfig()).solve(X_hat, U_hat, U_hat[0])
+    assert free.ok and np.abs(free.u[:, 1]).max() < 0.05
+
+
+def test_speed_cap_zero_disables_the_cap():
+    p = _params()
+    model = model_params_for("full", p)
+    g = SafetyGuard(_straight(), p, model, GuardConfig(speed_cap=0.0), speed_limit=_limit)
+    X_hat, U_hat = policy_rollout(_const_policy(0.0, 0.0), _x0(35.0), g.cfg.N, g.cfg.dt, model,
+                                  _straight(), _limit)
+    assert np.all(g.qp_data(X_hat, U_hat, U_hat[0]).box_ub[:, 1] == g.cfg.v_max)
+
+
+def _obs(t):
+    state = np.array([100.0 + 20.0 * t, 0.0, 0.0, 20.0, 0.0, 0.0, 0.0])
+    return Observation(t=t, state=state, s=100.0 + 20.0 * t, e1=0.0, e2=0.0)
+
+
+def test_failed_solves_shift_the_last_solved_plan_then_brake():
+    ctrl = PlanBController(_straight(), _limit, _params(), _const_policy(0.0, 0.1),
+                           compensation="none")
+    first = ctrl.plan(_obs(0.0))
+    assert not first.info["fallback"]
+
+    def failing(X_hat, U_hat, u_start, opponents=(), t_offset=0.0):
+        return GuardResult(False, None, None,
+                           MPCSolution(False, "maximum iterations reached", None, None, 0, 0.0),
+                           None)
+
+    ctrl.guard.solve = failing
+    horizon = ctrl.N * ctrl.dt
+    kinds = []
+    for k in range(1, 30):
+        t = 0.05 * k
+        plan = ctrl.plan(_obs(t))
+        assert plan.info["fallback"]
+        kinds.append((t, plan.info["fallback_kind"]))
+        if plan.info["fallback_kind"] == "shifted":
+            m = round(t / ctrl.dt)
+            np.testing.assert_allclose(plan.u[0], first.u[m])   # shifted from the solved plan
+    assert all(kind == "shifted" for t, kind in kinds if t < horizon - 1e-9)
+    assert all(kind == "brake" for t, kind in kinds if t >= horizon - 1e-9)
+    assert np.all(plan.u[:, 1] == -1.0)
