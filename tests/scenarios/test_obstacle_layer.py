@@ -198,3 +198,63 @@ def test_small_speed_changes_and_disabled_option_keep_constant_velocity(road):
     assert off._decelerations([OpponentObs(216.0, -1.75, 5.0, 0.0, 4.5, 1.8)], 0.1)[0] == 0.0
     with pytest.raises(ConfigError):
         ObstacleConfig(max_decel=-1.0)
+
+
+def test_lateral_velocity_decays_instead_of_drifting_for_the_whole_horizon(road):
+    opp = [OpponentObs(230.0, -1.0, 10.0, -1.0, 4.5, 1.8)]
+    t = np.linspace(0.0, 5.0, 51)
+    pred = _layer(road, lateral_tau=1.0)._predict(opp, np.zeros(1), t)
+    assert pred.e[0, 0] == pytest.approx(-1.0)
+    assert pred.e[0, -1] == pytest.approx(-1.0 - (1.0 - np.exp(-5.0)), abs=1e-9)
+    assert np.all(np.diff(pred.e[0]) < 0) and abs(pred.ve[0, -1]) < 0.01
+    held = _layer(road, lateral_tau=0.0)._predict(opp, np.zeros(1), t)
+    np.testing.assert_allclose(held.e, predict_constant_velocity(opp, t).e)
+
+
+def test_planner_clearance_grows_with_the_ego_speed(road):
+    layer = _layer(road, pass_margin_time=0.03)
+    opp = [OpponentObs(260.0, -1.75, 0.0, 0.0, 4.5, 1.8)]
+    margins = []
+    for v in (12.0, 30.0):
+        x = _state(s=200.0, v=v)
+        layer.step(opp, 0.0, 0.0, x, _nominal(x))
+        margins.append(layer.planner.params.margin_e)
+    assert margins[1] - margins[0] == pytest.approx(0.03 * 18.0)
+
+
+def test_braking_plan_is_steered_beside_the_opponent_ahead(road):
+    """No free candidate: the braking plan keeps its speed profile and sidesteps the nearest
+    opponent ahead to the side that fits the lane (here: left of an obstacle in the right
+    lane), smoothly from the ego's lateral state; escape_duration = 0 brakes in lane."""
+    layer = _layer(road, escape_duration=2.0)
+    x = _state(s=240.0, e1=-1.75, v=12.0)
+    state = layer._frenet_state(x)
+    opp = [OpponentObs(252.0, -1.75, 0.0, 0.0, 4.5, 1.8)]
+    pred = layer._predict(opp, np.zeros(1), layer.planner.t)
+    braking = layer.planner._braking_plan(state, 1, 0, -2.4, 2.4)
+    esc = layer._escape(braking, state, pred)
+    p = layer.planner.params
+    clear = 0.5 * (p.ego_width + 1.8) + p.margin_e
+    assert esc.target_offset == pytest.approx(-1.75 + clear)
+    assert esc.d[0] == pytest.approx(-1.75) and esc.d[-1] == pytest.approx(esc.target_offset)
+    assert np.all(np.diff(esc.d) >= -1e-12)
+    np.testing.assert_array_equal(esc.s_d, braking.s_d)
+    assert np.max(np.abs(esc.d_dd)) < 5.77 * clear / 2.0**2 + 1e-6   # quintic peak
+    behind = [OpponentObs(230.0, -1.75, 0.0, 0.0, 4.5, 1.8)]
+    pred_b = layer._predict(behind, np.zeros(1), layer.planner.t)
+    assert layer._escape(braking, state, pred_b) is braking
+
+
+def test_after_the_pass_the_layer_keeps_a_smooth_return_to_d_ref(road):
+    layer = _layer(road)
+    x = _state(s=200.0, e1=1.5, v=12.0)
+    ahead = [OpponentObs(230.0, -1.75, 0.0, 0.0, 4.5, 1.8)]
+    assert layer.step(ahead, 0.0, 0.0, x, _nominal(x)) is not None
+    gone = [OpponentObs(150.0, -1.75, 0.0, 0.0, 4.5, 1.8)]     # out of range behind
+    out = layer.step(gone, 0.1, 0.1, x, _nominal(x))
+    assert out is not None and out.n_opponents == 0 and np.all(np.isinf(out.extra_b))
+    assert out.e1_ref[0] == pytest.approx(1.5, abs=0.05)       # no step back to d_ref
+    assert np.all(np.diff(out.e1_ref) <= 1e-9) and out.e1_ref[-1] < 1.5
+    back = _state(s=210.0, e1=-1.6, v=12.0)
+    assert layer.step(gone, 0.2, 0.2, back, _nominal(back)) is None
+    assert layer.step(gone, 0.3, 0.3, x, _nominal(x)) is None   # released: not engaged

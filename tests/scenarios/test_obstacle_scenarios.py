@@ -46,15 +46,7 @@ def test_scenarios_are_shipped_and_strict():
     assert so.opponents[0].kind == "obstacle" and so.opponents[0].e == -1.75
 
 
-BRAKING_OPEN = pytest.mark.xfail(
-    strict=False, reason="open: the ego passes the braking opponent at ~57 m/s, the MPC's "
-                        "swerve spins the race car (boundary violation, no collision)")
-OVERTAKE_OPEN = pytest.mark.xfail(
-    strict=False, reason="open: overtaking inside the corner at the paper's delays")
-
-
-@pytest.mark.parametrize("name", [NAMES[0], pytest.param(NAMES[1], marks=BRAKING_OPEN),
-                                  pytest.param(NAMES[2], marks=OVERTAKE_OPEN)])
+@pytest.mark.parametrize("name", NAMES)
 def test_quick_variant_is_safe_with_full_compensation(name, tmp_path):
     res = run_scenario(_quick(name), out_dir=tmp_path, progress=False)
     assert res["collisions"] == 0, res["min_gap_m"]

@@ -12,10 +12,18 @@ opponents in range it returns None and Plan A runs exactly as without the layer.
    consecutive observations (m/s², from the change of ``vs``), held to standstill. Measured
    on ``sudden-braking``: with constant velocity the braking opponent is always predicted
    faster than it is, the planner keeps a passing plan with too little lateral room and the
-   ego throttles until ~1 s after the braking began, then swerves at 57 m/s and spins;
+   ego throttles until ~1 s after the braking began, then swerves at 57 m/s and spins. The
+   lateral velocity decays with ``lateral_tau`` (an opponent keeping its lane drifts in the
+   racing line's frame only while the line crosses the road);
 2. the Werling planner (:mod:`dartmpc.planning.frenet`) runs from the shifted ego state; its
    best collision-free candidate gives the MPC references ``e1_ref(s_k)``, ``v_ref(s_k)`` at
-   the nominal's ``s_k``. A braking plan (``no_free_candidate``) is counted;
+   the nominal's ``s_k`` (Plan A caps ``v_ref`` by its own speed profile). The paths keep
+   a speed-dependent extra lateral clearance (``pass_margin_time``). A braking plan
+   (``no_free_candidate``) is counted; it is steered beside the nearest opponent ahead
+   (``escape_duration``): behind a car that brakes harder than the ego can, braking in lane
+   leaves no room, braking while sidestepping early does. After the last opponent left the
+   range the planner keeps giving the references (without opponents) until the ego is back
+   near ``d_ref``, so the MPC does not snap back to its lane reference at speed;
 3. the convex region {A [s, e1]ᵀ ≤ b} (:mod:`dartmpc.planning.region`) around the ego and the
    planned path when every opponent in range is static (moving ones: see ``region_horizon``),
    footprints inflated by the ego's half size, a
@@ -83,7 +91,17 @@ class ObstacleConfig:
     brake_prediction: extrapolate an observed deceleration (see the module docstring; False =
     constant velocity only); brake_threshold / max_decel: decelerations below the threshold
     are ignored (the reference's geometry alone changes ``vs`` a little in corners), larger
-    ones capped (m/s²);
+    ones capped (m/s²); lateral_tau: the observed lateral velocity ``ve`` decays with this time
+    constant (s; 0 = held): an opponent keeping its lane still drifts in the racing line's
+    frame where the line crosses the road (measured on sudden-braking: ~1 m/s, extrapolated
+    over the planner's 5 s it made a path through the opponent look free);
+    pass_margin_time: extra lateral clearance of the planner's paths per m/s of the ego's
+    speed (s; 0.03 → 1.5 m at 50 m/s, 0.36 m at 12 m/s): at speed the planner otherwise picks
+    passes that are free by centimetres, which the MPC cannot follow once the plan shifts;
+    escape_duration: when the planner finds no free candidate, its braking plan is steered
+    beside the nearest opponent ahead over this time (s; 0 = brake in lane, see ``_escape``);
+    release_tol: after the last opponent left the range the layer keeps planning (without
+    opponents) until the ego is back within this distance (m) of ``d_ref``;
     cbf_lambda: CBF decay rate; planner: FrenetPlannerParams overrides (footprint from the
     controller; ``d_ref`` defaults to the controller's lane offset; the clearances
     ``margin_s``/``margin_e`` default to half the excess of the collision ellipse over the two
@@ -104,6 +122,10 @@ class ObstacleConfig:
     brake_prediction: bool = True
     brake_threshold: float = 3.0
     max_decel: float = 15.0
+    lateral_tau: float = 1.0
+    pass_margin_time: float = 0.03
+    escape_duration: float = 3.0
+    release_tol: float = 0.3
     cbf_lambda: float = 3.0
     planner: Mapping[str, Any] = field(default_factory=dict)
 
@@ -112,7 +134,8 @@ class ObstacleConfig:
             raise ConfigError(f"obstacles.backend must be iris or halfplane, got {self.backend!r}")
         for name in ("range_ahead", "range_behind", "range_time", "window_back", "window_ahead",
                      "margin_s", "margin_e", "region_horizon", "seed_time", "static_speed",
-                     "brake_threshold", "max_decel"):
+                     "brake_threshold", "max_decel", "lateral_tau", "pass_margin_time",
+                     "escape_duration", "release_tol"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ConfigError(f"obstacles.{name} must be a number >= 0, got {v!r}")
@@ -207,11 +230,14 @@ class ObstacleLayer:
         k = np.sqrt(2.0) - 1.0
         clear = {"margin_s": 0.5 * k * self.ego_length + cfg.margin_e,
                  "margin_e": k * self.ego_width + 2.0 * cfg.margin_e,
-                 "horizon": 5.0, "lat_durations": (2.0, 3.0, 4.0)}
+                 "horizon": 5.0, "lat_durations": (2.0, 3.0, 4.0),
+                 "speed_factors": (0.0, 0.4, 0.55, 0.7, 0.85, 1.0),
+                 "lon_durations": (2.0, 4.0, 6.0)}
         params = FrenetPlannerParams(**{"d_ref": float(d_ref), **clear, **dict(cfg.planner),
                                         "ego_length": self.ego_length,
                                         "ego_width": self.ego_width})
         self.planner = FrenetPlanner(reference, speed, params, track_length=self.L)
+        self._planner_params = params
         self._t_mpc = dt * np.arange(self.N + 1)
         self.reset()
 
@@ -221,6 +247,7 @@ class ObstacleLayer:
                         "region_failures": 0}
         self.snapshot: RegionSnapshot | None = None
         self._last_obs: tuple[float, NDArray] | None = None   # (t_obs, vs of every opponent)
+        self._engaged = False   # a plan around opponents is being followed (see _release)
 
     @property
     def counters(self) -> dict[str, int]:
@@ -243,21 +270,27 @@ class ObstacleLayer:
         trajectory (previous nominal shifted, ``x_nom[0] = x_init``, s unwrapped); ``tube``
         (``support(dirs)``) tightens the rows, None = no tightening.
         """
-        s0, e0, v0 = float(x_init[S]), float(x_init[E1]), float(x_init[VX])
+        s0, v0 = float(x_init[S]), float(x_init[VX])
         decel = self._decelerations(opponents, float(t_obs))
         keep = set(map(id, self.in_range(opponents, s0, v0)))
         idx = [i for i, o in enumerate(opponents) if id(o) in keep]
         if not idx:
-            return None
+            return self._release(x_init, x_nom)
         near = [opponents[i] for i in idx]
         self._counts["obstacle_cycles"] += 1
-        cfg, N = self.cfg, self.N
+        cfg = self.cfg
         lead = max(float(t_start) - float(t_obs), 0.0)
         pred_plan = self._predict(near, decel[idx], lead + self.planner.t)
         pred = self._predict(near, decel[idx], lead + self._t_mpc)
 
-        plan = self.planner.plan(self._frenet_state(x_init), prediction=pred_plan)
+        state = self._frenet_state(x_init)
+        base = self._planner_params
+        self.planner.params = replace(base, margin_e=base.margin_e
+                                      + cfg.pass_margin_time * max(v0, 0.0))
+        plan = self.planner.plan(state, prediction=pred_plan)
         self._counts["no_free_candidate_cycles"] += int(plan.no_free_candidate)
+        if plan.no_free_candidate and cfg.escape_duration > 0:
+            plan = self._escape(plan, state, pred_plan)
         s_nom = x_nom[:, S]
         e1_ref = np.asarray(plan.e1_ref(s_nom), dtype=float)
         v_ref = np.asarray(plan.v_ref(s_nom), dtype=float)
@@ -269,7 +302,28 @@ class ObstacleLayer:
         if region is not None:
             parts.append(self._region_rows(region, pred, x_nom))
         rows = pack_step_rows(parts, self.max_rows, x_nom)
+        self._engaged = True
         return ObstacleStep(e1_ref, v_ref, rows.A, rows.b, plan, region, len(near))
+
+    def _release(self, x_init: NDArray, x_nom: NDArray) -> ObstacleStep | None:
+        """After the last opponent left the range: while the ego is still more than
+        ``release_tol`` (m) off the planner's ``d_ref``, a plan without opponents (a smooth
+        return within the planner's limits) instead of None (the MPC's step back to its own
+        lane reference: measured on sudden-braking, 3.5 m off the line at 42 m/s, it steered
+        -0.19 rad under full throttle and spun the car)."""
+        d_ref = self.planner.params.d_ref
+        if not self._engaged or abs(float(x_init[E1]) - d_ref) <= self.cfg.release_tol:
+            self._engaged = False
+            return None
+        plan = self.planner.plan(self._frenet_state(x_init))
+        if plan.no_free_candidate:
+            self._engaged = False
+            return None
+        s_nom = x_nom[:, S]
+        rows = pack_step_rows([], self.max_rows, x_nom)
+        return ObstacleStep(np.asarray(plan.e1_ref(s_nom), dtype=float),
+                            np.asarray(plan.v_ref(s_nom), dtype=float), rows.A, rows.b,
+                            plan, None, 0)
 
     # --- internals ------------------------------------------------------------------------
     def _decelerations(self, opponents: Sequence[Any], t_obs: float) -> NDArray:
@@ -287,8 +341,14 @@ class ObstacleLayer:
 
     def _predict(self, near: Sequence[Any], decel: NDArray, t: NDArray) -> Prediction:
         """Constant velocity, plus each opponent's deceleration ``decel`` (m/s²) held until
-        it stands (the lateral part stays at constant velocity)."""
+        it stands; the lateral velocity decays with ``lateral_tau`` (see ObstacleConfig)."""
         pred = predict_constant_velocity(near, t, track_length=self.L)
+        tau = self.cfg.lateral_tau
+        if tau > 0:
+            e0 = np.array([float(o.e) for o in near])[:, None]
+            ve0 = np.array([float(o.ve) for o in near])[:, None]
+            decay = np.exp(-t[None, :] / tau)
+            pred = replace(pred, e=e0 + ve0 * tau * (1.0 - decay), ve=ve0 * decay)
         if not np.any(decel > 0):
             return pred
         v0 = pred.vs[:, :1]
@@ -300,6 +360,38 @@ class ObstacleLayer:
         if self.L is not None:
             s = np.mod(s, self.L)
         return replace(pred, s=s, vs=np.maximum(v0 - a * t[None, :], 0.0))
+
+    def _escape(self, plan: FrenetPlan, state: FrenetState, pred: Prediction) -> FrenetPlan:
+        """The planner's braking plan, steered beside the nearest opponent ahead instead of
+        held in lane: a quintic over ``escape_duration`` (s) from the current lateral state
+        to the nearer of ``e_o ± (half widths + planner margin_e)`` that fits the lane (m; the
+        side with more room when neither fits), ``e_o`` the opponent's predicted offset at the
+        end of the planner's horizon. Braking behind a car that stops harder than the ego can
+        leaves it no room in lane; braking while sidestepping early at a moderate lateral
+        acceleration does (measured on sudden-braking: a late swerve at 57 m/s spun the car)."""
+        p = self.planner.params
+        gaps = signed_gap(pred.s[:, 0], state.s, self.L)
+        ahead = np.flatnonzero(gaps > 0)
+        if ahead.size == 0:
+            return plan
+        i = int(ahead[np.argmin(gaps[ahead])])
+        half_w = 0.5 * p.ego_width + p.lane_margin
+        wl = float(np.asarray(self.reference.width_left(self.reference.wrap(state.s))))
+        wr = float(np.asarray(self.reference.width_right(self.reference.wrap(state.s))))
+        lo, hi = -wr + half_w, wl - half_w
+        e_o = float(pred.e[i, -1])
+        clear = 0.5 * (p.ego_width + float(pred.width[i])) + p.margin_e
+        sides = np.array([e_o + clear, e_o - clear])
+        fits = (sides >= lo) & (sides <= hi)
+        if fits.any():
+            target = float(sides[fits][np.argmin(np.abs(sides[fits] - state.d))])
+        else:
+            target = hi if hi - e_o >= e_o - lo else lo
+        target = float(np.clip(target, min(lo, hi), max(lo, hi)))
+        d, d_d, d_dd = _quintic_held(state.d, state.d_d, state.d_dd, target,
+                                     self.cfg.escape_duration, plan.t)
+        return replace(plan, d=d, d_d=d_d, d_dd=d_dd, target_offset=target,
+                       lat_duration=self.cfg.escape_duration)
 
     def _frenet_state(self, x: NDArray) -> FrenetState:
         s = float(x[S])
@@ -385,6 +477,19 @@ class ObstacleLayer:
         self.snapshot = RegionSnapshot(t=float(t), ego_se=np.array([s0, e0]),
                                        planned_se=planned, region=region, obstacles=shifted,
                                        lane=lane, inflate=inflate, window=window, gap=gap)
+
+
+def _quintic_held(d0: float, v0: float, a0: float, d_T: float, T: float,
+                  t: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Quintic from (d0, v0, a0) to (d_T, 0, 0) in T (s), held at d_T afterwards: value,
+    first and second derivative on the times ``t`` (s)."""
+    h = d_T - d0
+    c = np.array([d0, v0, 0.5 * a0, (20 * h - 12 * v0 * T - 3 * a0 * T**2) / (2 * T**3),
+                  (-30 * h + 16 * v0 * T + 3 * a0 * T**2) / (2 * T**4),
+                  (12 * h - 6 * v0 * T - a0 * T**2) / (2 * T**5)])
+    tc = np.minimum(np.asarray(t, float), T)
+    P = np.polynomial.polynomial
+    return P.polyval(tc, c), P.polyval(tc, P.polyder(c)), P.polyval(tc, P.polyder(c, 2))
 
 
 def obstacle_layer_for(reference: Any, speed: Callable[[NDArray], NDArray], params: Any,

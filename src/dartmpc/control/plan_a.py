@@ -399,7 +399,10 @@ class PlanAController:
                                                                 float(kap[0]))
             layer = self.obstacles.step(self._opponents, self._t_obs, t_start, x_init, X, tube)
             if layer is not None:
-                x_ref[:, I.E1], x_ref[:, I.VX] = layer.e1_ref, layer.v_ref
+                # the planner slows down for traffic; it never exceeds the speed profile
+                # (its candidates hold a speed target from s_0 into the next corner)
+                x_ref[:, I.E1] = layer.e1_ref
+                x_ref[:, I.VX] = np.minimum(layer.v_ref, x_ref[:, I.VX])
         p = self.identified
         cap = cfg.max_tightening
         dmax = p.delta_max - min(h.delta, cap * p.delta_max)
