@@ -138,10 +138,34 @@ def run(n_opp: int, seed: int, extra: dict[str, Callable[[dict], object]] | None
     }
 
 
+def closed_loop(n_opp: int) -> dict:
+    """Planner + region + MPC per cycle: Plan A's whole ``plan()`` in the overtake-turn scenario.
+
+    ``mpc_ms`` of a run is the wall-clock of every high-level cycle (obstacle layer: prediction,
+    Frenet planner, IRIS/half-plane region, CBF rows; then linearisation, QP update and solve).
+    Computation delay const:0 isolates the controller's own cost; with 3 opponents two more
+    slower cars are placed further along the corner.
+    """
+    from dataclasses import replace
+
+    from dartmpc.sim.opponents import OpponentSpec
+    from dartmpc.sim.run import run_scenario
+    from dartmpc.sim.scenario import load_scenario
+
+    sc = load_scenario("overtake-turn")
+    extra = (OpponentSpec("car-2", s=1530.0, e=3.0, v=15.0),
+             OpponentSpec("car-3", s=1600.0, e=-3.0, v=14.0))
+    sc = replace(sc, opponents=tuple(sc.opponents) + extra[: n_opp - 1], compute_delay="const:0")
+    res = run_scenario(sc, {}, progress=False)
+    return {"plan_a_cycle_ms": {k: round(float(res["mpc_ms"][k]), 3) for k in ("median", "p99")},
+            "cycles": res["counters"]["cycles"], "collisions": res["collisions"]}
+
+
 def main() -> None:
     _, _, road_name = _road()
     out = {"bench": "planning", "road": road_name, "cycles": CYCLES, "v_ego_mps": V_EGO,
-           "opponents": {str(n): run(n, seed=n) for n in (1, 3)}}
+           "opponents": {str(n): run(n, seed=n) | {"closed_loop": closed_loop(n)}
+                         for n in (1, 3)}}
     print(json.dumps(out))
 
 
