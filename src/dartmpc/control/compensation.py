@@ -30,8 +30,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.base import Plan
-from dartmpc.control.model import NX, ControllerParams, KappaSpec, StateIdx, rollout
+from dartmpc.control.base import Observation, Plan
+from dartmpc.control.model import (
+    NX,
+    ControllerParams,
+    KappaSpec,
+    StateIdx,
+    rollout,
+    state_from_plant,
+)
 from dartmpc.errors import ConfigError
 
 MODES: tuple[str, ...] = ("none", "fixed", "computation", "full")
@@ -253,3 +260,26 @@ def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> N
     x_src = np.vstack([np.asarray(x_start, dtype=float).reshape(1, NX), X])
     t_out = dt * np.arange(n)
     return np.column_stack([np.interp(t_out, t_src, x_src[:, j]) for j in range(NX)])
+
+
+class CompensatedController:
+    """Shared bookkeeping of the controllers that use :class:`DelayCompensation` (Plan A, B).
+
+    Expects ``self.estimator`` (a bound estimator), ``self.compensation``, ``self.reference``
+    (the reference Track), ``self._pending_t`` (start time of the last cycle), ``self._prev``
+    (the last emitted Plan or None), ``self._closed`` and ``self._length`` (of the reference).
+    """
+
+    def observe_compute_time(self, t_c: float) -> None:
+        """Update the bound estimator and the arrival time of the last plan."""
+        self.estimator.update(float(t_c))
+        if self._pending_t is not None:
+            self.compensation.history.set_arrival(self._pending_t + float(t_c))
+
+    def feedback_state(self, obs: Observation) -> NDArray:
+        """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
+        x = state_from_plant(obs.state, self.reference)
+        if self._prev is not None and self._prev.x is not None and self._closed:
+            s0, L = float(self._prev.x[0, StateIdx.S]), self._length
+            x[StateIdx.S] = s0 + ((x[StateIdx.S] - s0 + 0.5 * L) % L - 0.5 * L)
+        return x

@@ -49,6 +49,7 @@ from scipy.linalg import solve_discrete_are
 
 from dartmpc.control.base import Observation, Plan
 from dartmpc.control.compensation import (
+    CompensatedController,
     DelayCompensation,
     issue_time_states,
     model_params_for,
@@ -185,7 +186,7 @@ def _tightening(tube: Any) -> _Tightening:
 _ZERO_TIGHTENING = _Tightening(0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-class PlanAController:
+class PlanAController(CompensatedController):
     """Robust tube MPC controller (Controller protocol of :mod:`dartmpc.control.base`).
 
     Args:
@@ -272,21 +273,6 @@ class PlanAController:
     def compute_bound(self) -> float:
         """Bound on the computation time in use this cycle (s)."""
         return float(self.estimator.bound)
-
-    def observe_compute_time(self, t_c: float) -> None:
-        """Update the bound estimator and the arrival time of the last plan."""
-        self.estimator.update(float(t_c))
-        if self._pending_t is not None:
-            self.compensation.history.set_arrival(self._pending_t + float(t_c))
-
-    def feedback_state(self, obs: Observation) -> NDArray:
-        """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
-        x = state_from_plant(obs.state, self.reference)
-        if self._prev is not None and self._prev.x is not None and self._closed:
-            s0 = float(self._prev.x[0, I.S])
-            L = self._length
-            x[I.S] = s0 + ((x[I.S] - s0 + 0.5 * L) % L - 0.5 * L)
-        return x
 
     def plan(self, obs: Observation) -> Plan:
         """One high-level cycle (never raises; see the module docstring)."""

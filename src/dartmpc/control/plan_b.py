@@ -32,7 +32,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.base import Observation, Plan
-from dartmpc.control.compensation import DelayCompensation, model_params_for
+from dartmpc.control.compensation import (
+    CompensatedController,
+    DelayCompensation,
+    model_params_for,
+)
 from dartmpc.control.guard import GuardConfig, SafetyGuard, policy_rollout
 from dartmpc.control.model import NU, ControllerParams, StateIdx, state_from_plant
 from dartmpc.control.mpc import MPCConfig
@@ -144,7 +148,7 @@ class PlanBConfig:
         return cls(guard=GuardConfig(**g), **t)
 
 
-class PlanBController:
+class PlanBController(CompensatedController):
     """Learned policy + delay-aware safety guard (Controller protocol; module docstring).
 
     Args:
@@ -199,20 +203,6 @@ class PlanBController:
         if self.compensation.mode == "none":
             return 0.0
         return float(self.estimator.bound)
-
-    def observe_compute_time(self, t_c: float) -> None:
-        """Update the bound estimator and the arrival time of the last plan."""
-        self.estimator.update(float(t_c))
-        if self._pending_t is not None:
-            self.compensation.history.set_arrival(self._pending_t + float(t_c))
-
-    def feedback_state(self, obs: Observation) -> NDArray:
-        """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
-        x = state_from_plant(obs.state, self.reference)
-        if self._prev is not None and self._prev.x is not None and self._closed:
-            s0, L = float(self._prev.x[0, I.S]), self._length
-            x[I.S] = s0 + ((x[I.S] - s0 + 0.5 * L) % L - 0.5 * L)
-        return x
 
     def plan(self, obs: Observation) -> Plan:
         """One high-level cycle (never raises; see the module docstring)."""
