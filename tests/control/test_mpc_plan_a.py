@@ -124,7 +124,8 @@ def test_short_closed_loop_with_the_plant_keeps_the_lane():
         t = 0.05 * i
         plan = c.plan(Observation(t=t, state=st, s=st[0], e1=st[1], e2=st[2]))
         for j in range(5):
-            x = c.feedback_state(Observation(t=t + 0.01 * j, state=st, s=0, e1=0, e2=0))
+            x = c.feedback_state(Observation(t=t + 0.01 * j, state=st, s=st[0], e1=st[1],
+                                             e2=st[2]))  # straight reference: x, y, psi
             xbar = plan.x[0] + j / 5 * (plan.x[1] - plan.x[0])
             u = np.clip(plan.u[0] + plan.K @ (x - xbar), [-0.4, -1.0], [0.4, 1.0])
             st = plant.advance(st, (float(u[0]), float(u[1])), 0.01)

@@ -37,7 +37,7 @@ from dartmpc.control.model import (
     KappaSpec,
     StateIdx,
     rollout,
-    state_from_plant,
+    state_from_observation,
 )
 from dartmpc.errors import ConfigError
 
@@ -278,7 +278,7 @@ class CompensatedController:
 
     def feedback_state(self, obs: Observation) -> NDArray:
         """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
-        x = state_from_plant(obs.state, self.reference)
+        x = state_from_observation(obs, self.reference)
         if self._prev is not None and self._prev.x is not None and self._closed:
             s0, L = float(self._prev.x[0, StateIdx.S]), self._length
             x[StateIdx.S] = s0 + ((x[StateIdx.S] - s0 + 0.5 * L) % L - 0.5 * L)

@@ -355,12 +355,25 @@ def state_from_plant(plant_state: ArrayLike, reference_track: Any,
     ``v_x`` and ``δ_a`` copied.
     """
     st = np.asarray(plant_state, dtype=float).reshape(-1)
-    X_, Y_, PSI, VX, VY, R, DELTA = range(7)  # PlantState layout (dartmpc.vehicle)
-    s_arr, e_arr = reference_track.to_frenet(st[[X_, Y_]].reshape(1, 2))
+    s_arr, e_arr = reference_track.to_frenet(st[[0, 1]].reshape(1, 2))
     s = float(np.asarray(s_arr).reshape(-1)[0])
     e1 = float(np.asarray(e_arr).reshape(-1)[0])
     psi_ref = float(np.asarray(reference_track.heading(s)).reshape(-1)[0])
-    e2 = math.pi - (math.pi - (st[PSI] - psi_ref)) % (2.0 * math.pi)  # in (-pi, pi]
+    e2 = math.pi - (math.pi - (st[2] - psi_ref)) % (2.0 * math.pi)  # in (-pi, pi]
+    return _state_from_frenet(st, s, e1, e2, reference_track, kappa)
+
+
+def state_from_observation(obs: Any, reference_track: Any) -> NDArray:
+    """Controller state (7,) of an Observation whose ``s, e1, e2`` are already w.r.t. the
+    reference line (as the simulator's observer provides them): no second projection."""
+    st = np.asarray(obs.state, dtype=float).reshape(-1)
+    return _state_from_frenet(st, float(obs.s), float(obs.e1), float(obs.e2), reference_track,
+                              None)
+
+
+def _state_from_frenet(st: NDArray, s: float, e1: float, e2: float, reference_track: Any,
+                       kappa: float | None) -> NDArray:
+    VX, VY, R, DELTA = 3, 4, 5, 6  # PlantState layout (dartmpc.vehicle)
     if kappa is None:
         kappa = float(np.asarray(reference_track.curvature(s)).reshape(-1)[0])
     vx, vy = st[VX], st[VY]

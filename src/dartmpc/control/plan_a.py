@@ -2,7 +2,7 @@
 
 One cycle (:meth:`PlanAController.plan`):
 
-1. measured controller state ``x(t) = state_from_plant(obs.state, reference)``;
+1. measured controller state ``x(t) = state_from_observation(obs, reference)``;
 2. the compensation strategy (:class:`~dartmpc.control.compensation.DelayCompensation`) gives
    the initial state ``x_init`` and the plan's ``t_start``. In mode ``none`` the plan is
    stamped ``t_start = obs.t`` (commands computed for "now", the loop applies them late: the
@@ -61,7 +61,7 @@ from dartmpc.control.model import (
     StateIdx,
     f,
     jacobians,
-    state_from_plant,
+    state_from_observation,
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.errors import ConfigError
@@ -281,7 +281,7 @@ class PlanAController(CompensatedController):
         self._opponents, self._t_obs = obs.opponents, obs.t
         self._x_start, self._lead = None, 0.0
         try:
-            x_meas = state_from_plant(obs.state, self.reference)
+            x_meas = state_from_observation(obs, self.reference)
             u_hold = np.array([x_meas[I.DELTA], 0.0])
             shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(),
                                             self._kappa_fn, u_hold)

@@ -6,7 +6,7 @@ of one command held from its arrival (``info["start_on_arrival"]``; ``compute_bo
 
 ``plan-b`` (:class:`PlanBController`) is the paper's Plan B: per cycle
 
-1. measured controller state ``x(t) = state_from_plant(obs.state, reference)``;
+1. measured controller state ``x(t) = state_from_observation(obs, reference)``;
 2. the delay compensation of the mode (:class:`~dartmpc.control.compensation.DelayCompensation`,
    the same estimator and shift as Plan A): initial state ``x_init`` and ``t_start``;
 3. the policy rolled out on the nominal model of the mode from ``x_init`` → ``(X̂, Û)``;
@@ -38,7 +38,7 @@ from dartmpc.control.compensation import (
     model_params_for,
 )
 from dartmpc.control.guard import GuardConfig, SafetyGuard, policy_rollout
-from dartmpc.control.model import NU, ControllerParams, StateIdx, state_from_plant
+from dartmpc.control.model import NU, ControllerParams, StateIdx, state_from_observation
 from dartmpc.control.mpc import MPCConfig
 from dartmpc.control.plan_a import lqr_terminal
 from dartmpc.control.policy import FeatureConfig, Policy, checked_call, features, load_policy
@@ -210,7 +210,7 @@ class PlanBController(CompensatedController):
         self._cycles += 1
         extra: dict[str, Any] = {}
         try:
-            x_meas = state_from_plant(obs.state, self.reference)
+            x_meas = state_from_observation(obs, self.reference)
             u_hold = np.array([x_meas[I.DELTA], 0.0])
             shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(),
                                             self.guard_kappa, u_hold)
