@@ -68,7 +68,16 @@ def _check_positive(name: str, value: float, *, allow_zero: bool = False) -> flo
     return value
 
 
-class InfluenceEstimator:
+class _StoredBound:
+    """Estimators that keep the bound for the next cycle in ``self._bound``."""
+
+    @property
+    def bound(self) -> float:
+        """Bound (s) in use for the next cycle."""
+        return self._bound
+
+
+class InfluenceEstimator(_StoredBound):
     """INFLUENCE (adaptIve kalmaN FiLter with Unknown process modEl and Noise CovariancE).
 
     Scalar state x = computation time (s), process model x+ = theta0 x + theta1 with theta
@@ -121,10 +130,6 @@ class InfluenceEstimator:
         self.forecast = self.initial
         self.std = 0.0
         self._bound = self.initial
-
-    @property
-    def bound(self) -> float:
-        return self._bound
 
     def update(self, t_c: float) -> float:
         z = float(t_c)
@@ -190,7 +195,7 @@ class FixedBound:
         return self.t_h
 
 
-class LastValue:
+class LastValue(_StoredBound):
     """Bound = last measured computation time + ``margin`` (s)."""
 
     name = "last"
@@ -203,16 +208,12 @@ class LastValue:
     def reset(self) -> None:
         self._bound = self.initial
 
-    @property
-    def bound(self) -> float:
-        return self._bound
-
     def update(self, t_c: float) -> float:
         self._bound = float(t_c) + self.margin
         return self._bound
 
 
-class EwmaBound:
+class EwmaBound(_StoredBound):
     """Bound = EW mean + ``k`` * EW standard deviation (weight ``a`` on the newest sample).
 
     Incremental EW variance (Finch 2009): d = t - m; m += a d; v = (1 - a)(v + a d^2).
@@ -236,10 +237,6 @@ class EwmaBound:
         self.var = 0.0
         self._bound = self.initial
 
-    @property
-    def bound(self) -> float:
-        return self._bound
-
     def update(self, t_c: float) -> float:
         t = float(t_c)
         if not self._started:
@@ -253,7 +250,7 @@ class EwmaBound:
         return self._bound
 
 
-class WindowMax:
+class WindowMax(_StoredBound):
     """Bound = maximum of the last ``window`` measurements (monotone deque, amortised O(1))."""
 
     name = "window-max"
@@ -270,10 +267,6 @@ class WindowMax:
         self._q: deque[tuple[int, float]] = deque()   # (index, value), values decreasing
         self._bound = self.initial
 
-    @property
-    def bound(self) -> float:
-        return self._bound
-
     def update(self, t_c: float) -> float:
         t = float(t_c)
         q = self._q
@@ -287,7 +280,7 @@ class WindowMax:
         return self._bound
 
 
-class AciBound:
+class AciBound(_StoredBound):
     """INFLUENCE bound raised by an online quantile tracker (Gibbs & Candes 2021).
 
     The defaults (alpha = 0.03, eta = 0.05, beta = 2: the paper's INFLUENCE bound plus a
@@ -319,10 +312,6 @@ class AciBound:
         self.q = 0.0
         self._step = 0.0
         self._bound = self.initial
-
-    @property
-    def bound(self) -> float:
-        return self._bound
 
     def update(self, t_c: float) -> float:
         t = float(t_c)
