@@ -7,7 +7,8 @@ recorded initial states are then re-solved by a CasADi/IPOPT NLP of the same hor
 reference implementation's approach: Opti stack, nonlinear model f with RK4 per step, same
 cost, input box / rate, soft e1 bounds, e2 box, warm-started from the previous solution).
 
-Prints ONE JSON line: medians / p99s in ms, the ratio NLP / QP, and the loop's tracking.
+Prints ONE JSON line: medians / p99s in ms (whole cycle and its OSQP part), OSQP iterations,
+the ratio NLP / QP, and the loop's tracking.
 Run: ``.venv/bin/python benchmarks/bench_mpc.py [--cycles 400] [--nlp 60]``.
 """
 
@@ -21,11 +22,11 @@ import numpy as np
 
 
 def _closed_loop(cycles: int):
-    from dartmpc.control.base import Observation
     from dartmpc.control.model import ControllerParams
     from dartmpc.control.model import StateIdx as I
     from dartmpc.control.plan_a import make_plan_a
     from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.sim.simulator import Observer
     from dartmpc.track import load_track
     from dartmpc.vehicle import Plant
     from dartmpc.vehicle.identify import identify_all
@@ -42,29 +43,29 @@ def _closed_loop(cycles: int):
     v0 = float(ctrl.speed(np.array([0.0]))[0])
     st = np.array([xy[0], xy[1], float(np.asarray(track.heading(0.0)).reshape(-1)[0]), v0,
                    0.0, 0.0, 0.0])
-    times, states, e1 = [], [], []
+    observer = Observer(track)   # the simulator's: true Frenet pose of the plant state
+    times, osqp_ms, iters, states, e1 = [], [], [], [], []
     t = 0.0
     for _ in range(cycles):
-        obs = Observation(t=t, state=st, s=0.0, e1=0.0, e2=0.0)
-        x_init = ctrl.feedback_state(obs) if ctrl._prev is not None else None
-        if x_init is None:
-            from dartmpc.control.model import state_from_plant
-            x_init = state_from_plant(st, track)
+        x_init = ctrl.feedback_state(observer.observe(t, st))
         x_init[I.S] = float(track.wrap(x_init[I.S]))
         t0 = time.perf_counter()
         plan = ctrl._solve(t, x_init)
         times.append((time.perf_counter() - t0) * 1e3)
+        osqp_ms.append(plan.info.get("qp_ms", 0.0))
+        iters.append(plan.info.get("iterations", 0))
         states.append((x_init.copy(), plan.u[0].copy()))
         for j in range(5):
             k = j // 5
-            x = ctrl.feedback_state(Observation(t=t + 0.01 * j, state=st, s=0, e1=0, e2=0))
+            x = ctrl.feedback_state(observer.observe(t + 0.01 * j, st))
             frac = j / 5
             xbar = plan.x[k] + frac * (plan.x[k + 1] - plan.x[k])
             u = np.clip(plan.u[k] + plan.K @ (x - xbar), [-RACE_CAR.delta_max, -1], [RACE_CAR.delta_max, 1])
             st = plant.advance(st, (float(u[0]), float(u[1])), 0.01)
             e1.append(x[I.E1])
         t += 0.05
-    return ctrl, track, p, np.array(times), states, np.array(e1)
+    phases = {"osqp_ms": np.array(osqp_ms), "iterations": np.array(iters)}
+    return ctrl, track, p, np.array(times), phases, states, np.array(e1)
 
 
 def _nlp(ctrl, track, p, states, n_solves: int):
@@ -153,13 +154,19 @@ def main() -> None:
     ap.add_argument("--cycles", type=int, default=400)
     ap.add_argument("--nlp", type=int, default=60)
     args = ap.parse_args()
-    ctrl, track, p, qp_ms, states, e1 = _closed_loop(args.cycles)
+    ctrl, track, p, qp_ms, phases, states, e1 = _closed_loop(args.cycles)
     nlp_ms, nlp_fail = _nlp(ctrl, track, p, states, args.nlp)
     qp_med = float(np.median(qp_ms))
     out = {
         "bench": "mpc", "N": ctrl.N, "dt_s": ctrl.dt, "cycles": len(qp_ms),
         "qp_cycle_ms": {"median": qp_med, "p99": float(np.percentile(qp_ms, 99)),
                         "max": float(qp_ms.max())},
+        # the OSQP part of the cycle (data update + warm start + solve) and its iterations
+        "osqp_ms": {"median": float(np.median(phases["osqp_ms"])),
+                    "p99": float(np.percentile(phases["osqp_ms"], 99))},
+        "iterations": {"median": float(np.median(phases["iterations"])),
+                       "p99": float(np.percentile(phases["iterations"], 99)),
+                       "max": int(phases["iterations"].max())},
         "nlp_ms": {"median": float(np.median(nlp_ms)), "p99": float(np.percentile(nlp_ms, 99)),
                    "solves": len(nlp_ms), "failures": nlp_fail},
         "ratio_nlp_over_qp": float(np.median(nlp_ms) / qp_med),

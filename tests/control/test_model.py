@@ -17,6 +17,7 @@ from dartmpc.control.model import (
     StateIdx,
     _f_scalar,
     discretize,
+    discretize_batch,
     f,
     jacobians,
     linearize_horizon,
@@ -226,3 +227,46 @@ def test_linear_model_predicts_the_plant_half_second_response():
     assert abs(x_plant[StateIdx.E1]) > 0.05  # the step did something
     assert x[StateIdx.E1] == pytest.approx(x_plant[StateIdx.E1], abs=5e-3)
     assert x[StateIdx.E2] == pytest.approx(x_plant[StateIdx.E2], abs=5e-4)
+
+
+def _taylor_zoh(X, U, kap, dt, squarings=3, order=4):
+    """Reference: the augmented matrix from ``jacobians`` and ``f − A x − B u``, its exponential
+    by the plain Taylor sum and squaring (the algorithm ``discretize_batch`` reorganises)."""
+    A, B = jacobians(X, U, kap, P)
+    r = f(X, U, kap, P) - np.einsum("kij,kj->ki", A, X) - np.einsum("kij,kj->ki", B, U)
+    M = np.zeros((len(X), NX + NU + 1, NX + NU + 1))
+    M[:, :NX, :NX], M[:, :NX, NX:-1], M[:, :NX, -1] = A, B, r
+    Mh = M * (dt / 2**squarings)
+    E, T = np.eye(NX + NU + 1) + Mh, Mh
+    for j in range(2, order + 1):
+        T = T @ Mh / j
+        E = E + T
+    for _ in range(squarings):
+        E = E @ E
+    return E[:, :NX, :NX], E[:, :NX, NX:-1], E[:, :NX, -1]
+
+
+@settings(max_examples=30, deadline=None)
+@given(data=st.data(), n=st.integers(1, 12), dt=st.sampled_from([0.02, 0.05]))
+def test_fast_batched_discretisation_is_the_taylor_zoh_including_the_floors(data, n, dt):
+    """``discretize_batch`` (closed-form residual, Horner form) = the Taylor ZOH of the model's
+    own Jacobians and residual, also where the speed floor (v_x < 1 m/s) or the ``1 − κ e1``
+    floor switch Jacobian entries off; and ≈ ``discretize`` (expm) above walking speed."""
+    X = np.array([data.draw(states) for _ in range(n)])
+    slow = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    X[slow, StateIdx.VX] = data.draw(st.floats(0.0, 1.5, **finite))
+    U = np.array([data.draw(inputs) for _ in range(n)])
+    kap = np.array([data.draw(st.one_of(curv, st.sampled_from([0.4, -0.4])))
+                    for _ in range(n)])     # |κ| = 0.4 with |e1| up to 3 m: floor active
+    got = discretize_batch(X, U, kap, P, dt)
+    for a, b in zip(got, _taylor_zoh(X, U, kap, dt), strict=True):
+        assert np.abs(a - b).max() <= 1e-11 * max(1.0, np.abs(b).max())
+    fast = X[:, StateIdx.VX] >= 10.0
+    if fast.any():
+        for a, b in zip(got, discretize(X[fast], U[fast], kap[fast], P, dt), strict=True):
+            assert np.abs(a[fast] - b).max() <= 1e-5 * max(1.0, np.abs(b).max())
+
+
+def test_fast_batched_discretisation_rejects_bad_dt():
+    with pytest.raises(ConfigError):
+        discretize_batch(np.zeros((2, NX)), np.zeros((2, NU)), np.zeros(2), P, 0.0)

@@ -175,3 +175,74 @@ def test_config_validation():
         MPCConfig(dt=0.0)
     with pytest.raises(ConfigError):
         MPCConfig(Q=(1.0,) * 6)
+
+
+def test_config_validation_of_solver_and_pattern_options():
+    with pytest.raises(ConfigError):
+        MPCConfig(scaling=-1)
+    with pytest.raises(ConfigError):
+        MPCConfig(extra_states=(I.E1, 7))
+    with pytest.raises(ConfigError):
+        MPCConfig(extra_states=(I.S, I.S))
+
+
+def test_updates_reach_the_solver_like_a_fresh_public_osqp_setup():
+    """Every cycle's data (vectors and Ax) must reach OSQP: a warm TubeMPC sequence gives the
+    solutions of fresh setups of the same matrices through osqp's public API."""
+    import osqp
+
+    cfg = replace(CFG, eps_abs=1e-8, eps_rel=1e-8, max_iter=20000)
+    mpc = TubeMPC(cfg)
+    for e1, v, kappa in ((1.0, 20.0, 0.0), (-0.5, 35.0, 0.01), (0.3, 10.0, -0.02)):
+        d = make_data(cfg, x0(e1=e1, v=v), v=v, kappa=kappa)
+        sol = mpc.solve(d, np.tile(d.x_init, (cfg.N + 1, 1)), np.zeros((cfg.N, 2)), warm_shift=1)
+        Ax, q, lo, hi = mpc.matrices(d)
+        ref = osqp.OSQP()
+        ref.setup(mpc._P, q, sp.csc_matrix((Ax, mpc._A_indices, mpc._A_indptr),
+                                           shape=(mpc.m, mpc.n)),
+                  lo, hi, verbose=False, polishing=False, eps_abs=1e-8, eps_rel=1e-8,
+                  max_iter=20000)
+        z = ref.solve(raise_error=False).x
+        assert sol.ok
+        assert np.abs(sol.u - z[mpc.ou:mpc.ose].reshape(-1, 2)).max() < 1e-4
+        assert np.abs(sol.x - z[:mpc.ou].reshape(-1, 7)).max() < 1e-3
+
+
+def test_dual_warm_shift_moves_each_step_block_and_keeps_the_solution():
+    mpc = TubeMPC(CFG)
+    N = CFG.N
+    idx = mpc._dual_shift_map(2)
+    k = np.arange(N)
+    src = np.minimum(k + 2, N - 1)
+    assert np.array_equal(idx[mpc.r_dyn + 7 * k + 3], mpc.r_dyn + 7 * src + 3)
+    assert np.array_equal(idx[mpc.r_e1 + 2 * k + 1], mpc.r_e1 + 2 * src + 1)
+    assert np.array_equal(idx[mpc.r_slack + N + k], mpc.r_slack + N + src)
+    assert np.array_equal(idx[mpc.r_init:mpc.r_init + 7], np.arange(mpc.r_init, mpc.r_init + 7))
+    assert np.array_equal(np.sort(np.unique(idx)), np.unique(idx))   # rows map to rows
+    # a receding-horizon step: next problem starts at the predicted state x̄_1
+    d0 = make_data(CFG, x0(e1=1.0))
+    first = mpc.solve(d0)
+    x1 = first.x[1]
+    d1 = make_data(CFG, x1, v=20.0)
+    X = np.vstack([first.x[1:], first.x[-1:]])
+    U = np.vstack([first.u[1:], first.u[-1:]])
+    warm = mpc.solve(d1, X, U, warm_shift=1)
+    cold = TubeMPC(CFG).solve(d1)
+    assert warm.ok and cold.ok      # same optimum to OSQP's tolerance (the pedal is weakly
+    du = np.abs(warm.u - cold.u).max(axis=0)    # weighted: loosest component)
+    assert du[0] < 1e-3 and du[1] < 2e-2
+    with pytest.raises(ConfigError):
+        mpc.solve(d1, X, U, warm_shift=-1)
+
+
+def test_extra_rows_may_weigh_only_the_configured_states():
+    d = make_data(CFG, x0(e1=1.0))
+    ea = np.zeros((CFG.N, CFG.max_extra_rows, 7))
+    eb = np.full((CFG.N, CFG.max_extra_rows), np.inf)
+    ea[:, 0, I.DE1] = 1.0            # ė1 <= -0.05: not in the default pattern (e1, s)
+    eb[:, 0] = -0.05
+    d.extra_A, d.extra_b = ea, eb
+    with pytest.raises(ConfigError, match="extra_states"):
+        TubeMPC(CFG).solve(d)
+    sol = TubeMPC(replace(CFG, extra_states=tuple(range(7)))).solve(d)
+    assert sol.ok and np.all(sol.x[1:, I.DE1] <= -0.05 + 5e-3)

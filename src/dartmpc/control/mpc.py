@@ -33,7 +33,11 @@ Constraints (all per-cycle data are already tightened by the caller, see
   since x̄_{k+1} is tied to x̄_k by the dynamics rows (constant coefficients, k = 0..N−1);
 - up to ``cfg.max_extra_rows`` soft affine rows per step ``a_{k,j}ᵀ x̄_k ≤ b_{k,j}`` (k = 1..N),
   e.g. IRIS half-planes in (s, e1) or linearised collision CBFs; unused rows have a = 0 and
-  b = +inf so the sparsity pattern never changes.
+  b = +inf so the sparsity pattern never changes. Only the states of ``cfg.extra_states``
+  (default e1 and s) are columns of these rows: a smaller KKT system to factorise.
+
+Warm start: the primal from the caller (the previous plan shifted), the dual from the previous
+solve moved by ``warm_shift`` steps in every per-step constraint block.
 """
 
 from __future__ import annotations
@@ -57,12 +61,10 @@ _HUGE = 1e20  # beyond this a datum is a diverged state, not a number OSQP can w
 
 def _sane(v: np.ndarray, allow_inf: bool = False) -> bool:
     """No NaN and no huge finite value (infinite only where ``allow_inf``: one-sided bounds)."""
-    if np.any(np.isnan(v)):
-        return False
-    finite = np.isfinite(v)
-    if not allow_inf and not np.all(finite):
-        return False
-    return bool(np.all(np.abs(v[finite]) < _HUGE))
+    w = np.abs(v)
+    if not allow_inf:
+        return bool(w.max(initial=0.0) < _HUGE)   # False on NaN and inf too
+    return bool(np.all((w < _HUGE) | (w == _INF)))  # NaN fails both
 
 
 @dataclass(frozen=True)
@@ -90,12 +92,20 @@ class MPCConfig:
     extra_slack_l1: float = 1000.0   # per unit of violation of an extra row
     extra_slack_l2: float = 100.0
     max_extra_rows: int = 8
+    # states an extra row may weigh (the pattern's columns; other entries of extra_A must be
+    # 0): the CBF / region rows of dartmpc.control.cbf use e1 and s only
+    extra_states: tuple[int, ...] = (StateIdx.E1, StateIdx.S)
     box_states: tuple[int, ...] = (StateIdx.E2, StateIdx.VX)
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     max_iter: int = 4000
     time_limit: float = 0.0          # s, 0 = none
     inaccurate_ok: float = 1e-2      # accept "solved inaccurate" below this residual
+    # OSQP's Ruiz equilibration passes, recomputed at every Ax update. Measured on 400 Plan A
+    # cycles (dart-short): 2 passes give the iterations and solutions of OSQP's default 10
+    # (same p99 / max iterations, control difference < 1e-4 rad) at 0.11 instead of 0.25 ms
+    # per update (re-scaling dominates the re-factorisation)
+    scaling: int = 2
 
     def __post_init__(self) -> None:
         if self.N < 2:
@@ -108,6 +118,11 @@ class MPCConfig:
             raise ConfigError("MPC weights must be >= 0")
         if self.cbf_lambda <= 0 or self.max_extra_rows < 0:
             raise ConfigError("cbf_lambda must be > 0 and max_extra_rows >= 0")
+        if not set(self.extra_states) <= set(range(NX)) or len(set(self.extra_states)) != len(
+                self.extra_states):
+            raise ConfigError(f"extra_states must be distinct state indices, got {self.extra_states}")
+        if self.scaling < 0:
+            raise ConfigError(f"MPC scaling (Ruiz passes) must be >= 0, got {self.scaling}")
 
     def terminal_weight(self) -> np.ndarray:
         """Q_N as a symmetric (7, 7) array."""
@@ -181,13 +196,17 @@ class TubeMPC:
 
     Build with :class:`MPCConfig`; call :meth:`solve` with a :class:`QPData` every cycle.
     The OSQP setup happens at the first :meth:`solve` (so its scaling sees real data); later
-    calls only ``update`` vectors and ``Ax`` in place.
+    calls only ``update`` vectors and ``Ax`` in place. The per-cycle path talks to OSQP's
+    compiled solver object directly (``OSQP._solver``: the wrapper's ``update`` / ``solve``
+    add ~0.1 ms of Python bookkeeping per cycle, for derivatives this class never uses).
     """
 
     def __init__(self, cfg: MPCConfig | None = None) -> None:
         self.cfg = cfg = cfg or MPCConfig()
         N, M = cfg.N, cfg.max_extra_rows
         self.nb = len(cfg.box_states)
+        self._extra_cols = np.asarray(cfg.extra_states, dtype=int)
+        self._extra_off = np.setdiff1d(np.arange(NX), self._extra_cols)
         # variable offsets
         self.ox = 0
         self.ou = NX * (N + 1)
@@ -197,9 +216,10 @@ class TubeMPC:
         self.n = self.osx + (N if M else 0)
         self._build_pattern()
         self._P = self._build_cost_matrix()
+        self._build_templates()
         self._prob: osqp.OSQP | None = None
-        self._z_prev: np.ndarray | None = None
         self._y_prev: np.ndarray | None = None
+        self._shift_maps: dict[int, np.ndarray] = {}
 
     # --- pattern --------------------------------------------------------------------------
     def _xi(self, k: int | np.ndarray, i: int | np.ndarray) -> np.ndarray:
@@ -279,7 +299,8 @@ class TubeMPC:
         # extra rows (k = 1..N, j < M): a·x_k - σ ≤ b
         self.r_extra = r
         if M:
-            ke, je, ie = np.meshgrid(k, np.arange(M), i, indexing="ij")  # (N, M, 7)
+            ie = np.asarray(cfg.extra_states, dtype=int)
+            ke, je, ie = np.meshgrid(k, np.arange(M), ie, indexing="ij")  # (N, M, n_extra)
             self._var_E = (r + M * ke + je, self._xi(ke + 1, ie))
             add(r + M * k[:, None] + np.arange(M)[None, :], self.osx + k[:, None], -1.0)
         r += M * N
@@ -340,6 +361,47 @@ class TubeMPC:
             P[ext, ext] = 2.0 * cfg.extra_slack_l2
         return sp.triu(P.tocsc(), format="csc")
 
+    def _build_templates(self) -> None:
+        """Constant parts of q, l, u (filled once; :meth:`matrices` copies and fills in)."""
+        cfg = self.cfg
+        N, M = cfg.N, cfg.max_extra_rows
+        self._Q = np.asarray(cfg.Q, dtype=float)
+        self._QN2 = -2.0 * cfg.terminal_weight()
+        self._Rd2 = -2.0 * np.asarray(cfg.R_rate, dtype=float)
+        q = np.zeros(self.n)
+        q[self.ose:self.osx] = cfg.slack_l1
+        q[self.osx:] = cfg.extra_slack_l1
+        lo = np.zeros(self.m)
+        hi = np.zeros(self.m)
+        a = self.r_e1
+        lo[a:a + 2 * N:2], hi[a + 1:a + 2 * N:2] = -_INF, _INF
+        a = self.r_cbf
+        lo[a:a + 2 * N:2], hi[a + 1:a + 2 * N:2] = -_INF, _INF
+        a = self.r_extra
+        lo[a:a + M * N], hi[a:a + M * N] = -_INF, _INF
+        lo[self.r_slack:], hi[self.r_slack:] = 0.0, _INF
+        self._q0, self._lo0, self._hi0 = q, lo, hi
+
+    def _dual_shift_map(self, shift: int) -> np.ndarray:
+        """Row permutation moving each per-step constraint block ``shift`` steps earlier
+        (the last step repeated into the tail; initial-condition rows kept)."""
+        N = self.cfg.N
+        shift = min(shift, N - 1)
+        if shift not in self._shift_maps:
+            idx = np.arange(self.m)
+            ns = self.n - self.ose
+            blocks = [(self.r_dyn, NX), (self.r_u, NU), (self.r_rate, NU), (self.r_lag, 1),
+                      (self.r_box, self.nb), (self.r_e1, 2), (self.r_cbf, 2),
+                      (self.r_extra, self.cfg.max_extra_rows)]
+            blocks += [(self.r_slack + j * N, 1) for j in range(ns // N)]
+            src = np.minimum(np.arange(N) + shift, N - 1)
+            for r0, w in blocks:
+                if w:
+                    rows = r0 + w * np.arange(N)[:, None] + np.arange(w)[None, :]
+                    idx[rows] = r0 + w * src[:, None] + np.arange(w)[None, :]
+            self._shift_maps[shift] = idx
+        return self._shift_maps[shift]
+
     # --- per-cycle data -------------------------------------------------------------------
     def _check(self, d: QPData) -> None:
         N, M = self.cfg.N, self.cfg.max_extra_rows
@@ -358,6 +420,9 @@ class TubeMPC:
         for name, (arr, shape) in shapes.items():
             if np.shape(arr) != shape:
                 raise ConfigError(f"QPData.{name} has shape {np.shape(arr)}, expected {shape}")
+        if d.extra_A is not None and np.any(d.extra_A[:, :, self._extra_off]):
+            raise ConfigError(f"QPData.extra_A weighs states outside MPCConfig.extra_states "
+                              f"{self.cfg.extra_states}")
 
     def matrices(self, d: QPData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Assemble (Ax, q, l, u) of the QP for ``d`` (Ax in the fixed CSC order)."""
@@ -370,28 +435,26 @@ class TubeMPC:
         v[o:o + N * NX * NU] = -d.B.reshape(-1)
         o += N * NX * NU
         if M:
-            v[o:] = 0.0 if d.extra_A is None else d.extra_A.reshape(-1)
-        Ax = v[self._perm]
+            v[o:] = 0.0 if d.extra_A is None else d.extra_A[:, :, self._extra_cols].reshape(-1)
+        Ax = v.take(self._perm)
 
-        q = np.zeros(self.n)
-        Q = np.asarray(cfg.Q)
+        q = self._q0.copy()
         xr = d.x_ref
-        q[self.ox:self.ox + NX * N] = (-2.0 * Q * xr[:N]).reshape(-1)
-        q[self._xi(N, 0):self._xi(N, 0) + NX] = -2.0 * cfg.terminal_weight() @ xr[N]
-        q[self._ui(0, 0):self._ui(0, 0) + NU] = -2.0 * np.asarray(cfg.R_rate) * d.u_prev
-        q[self.ose:self.osx] = cfg.slack_l1
-        q[self.osx:] = cfg.extra_slack_l1
+        q[self.ox:self.ox + NX * N] = (-2.0 * self._Q * xr[:N]).reshape(-1)
+        q[self._xi(N, 0):self._xi(N, 0) + NX] = self._QN2 @ xr[N]
+        q[self._ui(0, 0):self._ui(0, 0) + NU] = self._Rd2 * d.u_prev
 
-        lo = np.empty(self.m)
-        hi = np.empty(self.m)
+        lo = self._lo0.copy()
+        hi = self._hi0.copy()
         a, b = self.r_dyn, self.r_init
         lo[a:b] = hi[a:b] = d.c.reshape(-1)
         lo[b:b + NX] = hi[b:b + NX] = d.x_init
         a = self.r_u
         lo[a:a + NU * N], hi[a:a + NU * N] = d.u_lb.reshape(-1), d.u_ub.reshape(-1)
         a = self.r_rate
-        du = np.tile(d.du_max, N)
-        lo[a:a + NU * N], hi[a:a + NU * N] = -du, du
+        du = np.asarray(d.du_max, dtype=float)
+        lo[a:a + NU * N].reshape(N, NU)[:] = -du
+        hi[a:a + NU * N].reshape(N, NU)[:] = du
         lo[a:a + NU] += d.u_prev
         hi[a:a + NU] += d.u_prev
         a = self.r_lag
@@ -399,33 +462,35 @@ class TubeMPC:
         a = self.r_box
         lo[a:a + self.nb * N], hi[a:a + self.nb * N] = d.box_lb.reshape(-1), d.box_ub.reshape(-1)
         a = self.r_e1
-        lo[a:a + 2 * N:2], hi[a:a + 2 * N:2] = -_INF, d.e1_left
-        lo[a + 1:a + 2 * N:2], hi[a + 1:a + 2 * N:2] = -d.e1_right, _INF
+        hi[a:a + 2 * N:2], lo[a + 1:a + 2 * N:2] = d.e1_left, -d.e1_right
         a = self.r_cbf
-        lo[a:a + 2 * N:2], hi[a:a + 2 * N:2] = -_INF, d.cbf_left
-        lo[a + 1:a + 2 * N:2], hi[a + 1:a + 2 * N:2] = -d.cbf_right, _INF
-        a = self.r_extra
-        lo[a:a + M * N] = -_INF
-        hi[a:a + M * N] = _INF if d.extra_b is None else d.extra_b.reshape(-1)
-        a = self.r_slack
-        lo[a:], hi[a:] = 0.0, _INF
+        hi[a:a + 2 * N:2], lo[a + 1:a + 2 * N:2] = d.cbf_left, -d.cbf_right
+        if d.extra_b is not None:
+            hi[self.r_extra:self.r_extra + M * N] = d.extra_b.reshape(-1)
         return Ax, q, lo, hi
 
     # --- solve ----------------------------------------------------------------------------
     def solve(self, d: QPData, warm_x: np.ndarray | None = None,
-              warm_u: np.ndarray | None = None) -> MPCSolution:
+              warm_u: np.ndarray | None = None, warm_shift: int = 0) -> MPCSolution:
         """Solve one cycle. ``warm_x`` (N+1, 7) / ``warm_u`` (N, 2) warm-start the primal.
 
-        Raises :class:`ConfigError` on mis-shaped data; solver trouble is reported through
-        ``MPCSolution.ok`` / ``status`` (never raised).
+        ``warm_shift``: steps of ``dt`` from the grid of the previous successful solve to this
+        one; its dual (multipliers) warm-starts this solve moved by that many steps per
+        constraint block (0: as it is). Raises :class:`ConfigError` on mis-shaped data or a
+        negative ``warm_shift``; solver trouble is reported through ``MPCSolution.ok`` /
+        ``status`` (never raised).
         """
         self._check(d)
+        if warm_shift < 0:
+            raise ConfigError(f"warm_shift must be >= 0, got {warm_shift}")
         Ax, q, lo, hi = self.matrices(d)
         if not (_sane(Ax) and _sane(q) and _sane(lo, allow_inf=True)
                 and _sane(hi, allow_inf=True)):
+            self._y_prev = None
             return MPCSolution(False, "non-finite data", None, None, 0, 0.0)
         if np.any(lo > hi) or np.any(lo == _INF) or np.any(hi == -_INF):
             # OSQP rejects such data (printing to stdout) and would solve the stale problem
+            self._y_prev = None
             return MPCSolution(False, "empty bounds", None, None, 0, 0.0)
         t0 = time.perf_counter()
         if self._prob is None:
@@ -436,28 +501,36 @@ class TubeMPC:
             self._prob.setup(self._P, q, A, lo, hi, warm_starting=True, polishing=False,
                              verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
                              max_iter=cfg.max_iter, check_termination=10,
-                             adaptive_rho_interval=25, **extra)
-        else:
-            self._prob.update(q=q, l=lo, u=hi, Ax=Ax)
+                             adaptive_rho_interval=25, scaling=cfg.scaling, **extra)
+            self._osqp_inf = float(self._prob.constant("OSQP_INFTY"))
+        else:   # what OSQP.update does, without its bookkeeping (infinite bounds clipped)
+            big = self._osqp_inf
+            self._prob._solver.update_data_vec(q=q, l=np.maximum(lo, -big, out=lo),
+                                               u=np.minimum(hi, big, out=hi))
+            self._prob._solver.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+        solver = self._prob._solver
         if warm_x is not None and warm_u is not None:
             z = np.zeros(self.n)
             z[self.ox:self.ou] = np.asarray(warm_x).reshape(-1)
             z[self.ou:self.ose] = np.asarray(warm_u).reshape(-1)
-            self._prob.warm_start(x=z, y=self._y_prev)
-        res = self._prob.solve(raise_error=False)
+            y = self._y_prev
+            if y is not None and warm_shift:
+                y = y.take(self._dual_shift_map(warm_shift))
+            solver.warm_start(z, y)
+        solver.solve()
         solve_ms = (time.perf_counter() - t0) * 1e3
-        info = res.info
+        info = solver.info
         st = info.status_val
         ok = st == osqp.SolverStatus.OSQP_SOLVED or (
             st == osqp.SolverStatus.OSQP_SOLVED_INACCURATE
             and max(info.prim_res, info.dual_res) < self.cfg.inaccurate_ok)
-        z = np.array(res.x, dtype=float)
+        z = np.array(solver.solution.x, dtype=float)
         if ok and not np.all(np.isfinite(z)):
             ok = False
         if not ok:
             self._y_prev = None
             return MPCSolution(False, str(info.status), None, None, int(info.iter), solve_ms)
-        self._y_prev = np.array(res.y, dtype=float)
+        self._y_prev = np.array(solver.solution.y, dtype=float)
         slacks = z[self.ose:]
         return MPCSolution(
             True, str(info.status),

@@ -59,8 +59,7 @@ from dartmpc.control.model import (
     NX,
     ControllerParams,
     StateIdx,
-    f,
-    jacobians,
+    discretize_batch,
     state_from_observation,
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
@@ -112,34 +111,6 @@ class PlanAConfig:
             raise ConfigError("PlanAConfig: lane_margin >= 0, speed_scale > 0, e2_max > 0")
         if self.pedal_rate <= 0 or self.v_max <= 0 or self.nominal_speed <= 0:
             raise ConfigError("PlanAConfig: pedal_rate, v_max, nominal_speed must be > 0")
-
-
-def discretize_batch(X: NDArray, U: NDArray, kappa: NDArray, p: ControllerParams, dt: float,
-                     squarings: int = 3, order: int = 4) -> tuple[NDArray, NDArray, NDArray]:
-    """ZOH discretisation of the affine linearisation at each ``(X[k], U[k], κ_k)``.
-
-    Same result as :func:`dartmpc.control.model.discretize` (the matrix exponential of the
-    augmented matrix) but by scaling and squaring with a Taylor series — batched numpy, about
-    20× faster than ``scipy.linalg.expm`` for a 30-step horizon; relative error ~1e-6 at
-    dt = 0.05 s. Shapes: (N, 7), (N, 2), (N,) → (N, 7, 7), (N, 7, 2), (N, 7).
-    """
-    A, B = jacobians(X, U, kappa, p)
-    r = f(X, U, kappa, p) - np.einsum("kij,kj->ki", A, X) - np.einsum("kij,kj->ki", B, U)
-    n = X.shape[0]
-    M = np.zeros((n, NX + NU + 1, NX + NU + 1))
-    M[:, :NX, :NX] = A
-    M[:, :NX, NX:NX + NU] = B
-    M[:, :NX, -1] = r
-    Mh = M * (dt / 2**squarings)
-    E = Mh.copy()
-    T = Mh
-    for j in range(2, order + 1):
-        T = (T @ Mh) / j
-        E += T
-    E[:, range(NX + NU + 1), range(NX + NU + 1)] += 1.0
-    for _ in range(squarings):
-        E = E @ E
-    return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1]
 
 
 def lqr_terminal(p: ControllerParams, cfg: MPCConfig, v: float) -> tuple[NDArray, NDArray]:
@@ -259,6 +230,7 @@ class PlanAController(CompensatedController):
         self._pending_t: float | None = None
         self._x_start: NDArray | None = None   # this cycle's x̂(t_start) and t_x0 − t_start
         self._lead = 0.0
+        self._qp_t: float | None = None         # t_start of the last solved QP (dual warm start)
         self.compensation.history.clear()
         if hasattr(self.estimator, "reset"):
             self.estimator.reset()
@@ -393,27 +365,33 @@ class PlanAController(CompensatedController):
         cap = cfg.max_tightening
         dmax = p.delta_max - min(h.delta, cap * p.delta_max)
         hp, hv = (min(h.pedal, cap), h.vx) if cfg.tighten_longitudinal else (0.0, 0.0)
-        u_lb = np.tile([-dmax, (-cfg.brake_limit + hp) * self._ped_lo], (N, 1))
-        u_ub = np.tile([dmax, (1.0 - hp) * self._ped_hi], (N, 1))
+        u_lb = np.empty((N, NU))
+        u_ub = np.empty((N, NU))
+        u_lb[:] = (-dmax, (-cfg.brake_limit + hp) * self._ped_lo)
+        u_ub[:] = (dmax, (1.0 - hp) * self._ped_hi)
         # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
         lag = p.delta_rate_max / p.K_delta
         du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
         if abs(u_prev[0] - x_init[I.DELTA]) > lag + du[0] - 1e-9:
             u_prev = np.array([x_init[I.DELTA], u_prev[1]])   # keep step 0 feasible
         e2m = cfg.e2_max - min(h.e2, cap * cfg.e2_max)
-        box_lb = np.tile([-e2m, 0.0], (N, 1))
-        box_ub = np.tile([e2m, cfg.v_max - hv], (N, 1))
+        box_lb = np.empty((N, 2))
+        box_ub = np.empty((N, 2))
+        box_lb[:] = (-e2m, 0.0)
+        box_ub[:] = (e2m, cfg.v_max - hv)
         d = QPData(x_init=x_init, A=A, B=B, c=c, x_ref=x_ref, u_lb=u_lb, u_ub=u_ub,
                    u_prev=u_prev, du_max=du, steer_lag_max=np.full(N, lag),
                    e1_left=wl[1:], e1_right=wr[1:], cbf_left=wl[:N], cbf_right=wr[:N],
                    box_lb=box_lb, box_ub=box_ub,
                    extra_A=None if layer is None else layer.extra_A,
                    extra_b=None if layer is None else layer.extra_b)
-        sol = self.mpc.solve(d, X, U)
+        shift = 0 if self._qp_t is None else max(0, round((t_start - self._qp_t) / dt))
+        sol = self.mpc.solve(d, X, U, warm_shift=shift)
         if not sol.ok:
             infeasible = "infeasible" in sol.status
             return self._fallback_plan(t_start, x_init, sol.status, infeasible=infeasible,
                                        sol=sol)
+        self._qp_t = t_start
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
         info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
