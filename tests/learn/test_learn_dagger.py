@@ -130,10 +130,13 @@ def test_perturbed_start_moves_left_of_the_heading(psi, off, dpsi):
 
 def test_mpc_demonstrator_tracks_the_policy_speed_profile():
     from dartmpc.control.plan_b import PROFILE_BRAKE, PROFILE_GRIP
+    from dartmpc.learn.dagger import EXPERT_BRAKE
 
     cfg = DemoConfig()
     assert cfg.expert == "plan-a"
-    assert cfg.controller_config() == {"grip_scale": PROFILE_GRIP, "brake_limit": PROFILE_BRAKE}
+    assert cfg.controller_config() == {"grip_scale": PROFILE_GRIP, "profile_brake": PROFILE_BRAKE,
+                                       "brake_limit": EXPERT_BRAKE}
+    assert EXPERT_BRAKE > PROFILE_BRAKE      # above the profile the expert brakes harder
     assert DemoConfig(expert="pure-pursuit").controller_config() == {}
     assert DemoConfig(expert_config={"tube": False}).controller_config() == {"tube": False}
     assert cfg.betas == tuple(0.5 ** i for i in range(len(cfg.betas)))
@@ -199,3 +202,30 @@ def test_shipped_policy_alone_laps_the_default_circuit_delay_free():
     m = evaluate_policy(None)
     assert m["completed"] and m["boundary_violations"] == 0
     assert m["lap_time_s"] < 95.0 and m["rms_e1_m"] < 0.2
+
+
+def test_overspeed_start_is_on_the_line_above_the_profile():
+    from dartmpc.control.plan_b import policy_speed_profile
+    from dartmpc.learn.dagger import _env, overspeed_start
+
+    env = _env("dart-short", "pure-pursuit", {})
+    speed_at = policy_speed_profile(env["racing_line"], env["vehicle"])
+    ref = env["reference"]
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        x0 = overspeed_start(env, speed_at, rng, (0.1, 0.3))
+        s, e = (float(np.asarray(a).reshape(-1)[0]) for a in ref.to_frenet(x0[None, :2]))
+        ratio = x0[3] / float(np.asarray(speed_at(np.array([s]))).reshape(-1)[0])
+        assert abs(e) < 1e-6 and 1.1 - 1e-6 <= ratio <= 1.3 + 1e-6
+        assert x0[5] == pytest.approx(x0[3] * float(ref.curvature(s)), rel=1e-6, abs=1e-9)
+    with pytest.raises(ConfigError):
+        DemoConfig(overspeed=(0.3, 0.1))
+
+
+def test_overspeed_runs_label_the_expert_braking_harder_than_the_profile():
+    cfg = DemoConfig(tracks=("dart-short",), overspeed_t=2.0)
+    xi, u, m = collect("dart-short", seed=7, cfg=cfg, overspeed=True)
+    assert m["sim_time_s"] == pytest.approx(2.0, abs=0.06) and len(xi) > 30
+    over = xi[:, 3] > 1.05 * xi[:, 4]
+    assert over[0]                                    # starts above v_target
+    assert u[over, 1].min() < -0.5                    # expert brakes beyond the profile's 0.3

@@ -103,6 +103,7 @@ class PlanAConfig:
     brake_limit: float = 0.7      # share of the brake pedal used (full braking saturates the
                                   # unloaded rear axle and spins the race car)
     grip_scale: float = 0.7       # friction share of the speed reference (make_plan_a)
+    profile_brake: float | None = None  # brake share of the speed reference (None: brake_limit)
     max_tightening: float = 0.75
     max_lateral_tightening: float = 1.0
 
@@ -111,6 +112,8 @@ class PlanAConfig:
             raise ConfigError("PlanAConfig: lane_margin >= 0, speed_scale > 0, e2_max > 0")
         if self.pedal_rate <= 0 or self.v_max <= 0 or self.nominal_speed <= 0:
             raise ConfigError("PlanAConfig: pedal_rate, v_max, nominal_speed must be > 0")
+        if self.profile_brake is not None and not 0 < self.profile_brake <= 1:
+            raise ConfigError("PlanAConfig: profile_brake must lie in (0, 1] (or be null)")
 
 
 def lqr_terminal(p: ControllerParams, cfg: MPCConfig, v: float) -> tuple[NDArray, NDArray]:
@@ -529,10 +532,12 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
 
 def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig) -> Callable[[NDArray], NDArray]:
     """The racing line's velocity profile recomputed with the braking the controller uses
-    (``brake_limit``) and ``grip_scale`` · μ; ``v(s)`` periodic on the line's arc length."""
+    (``profile_brake``, default ``brake_limit``) and ``grip_scale`` · μ; ``v(s)`` periodic on
+    the line's arc length."""
     from dartmpc.planning.velocity import AccelLimits, velocity_profile
 
-    lim = AccelLimits.from_vehicle(vehicle, F_brake_max=cfg.brake_limit * vehicle.F_brake_max,
+    brake = cfg.brake_limit if cfg.profile_brake is None else cfg.profile_brake
+    lim = AccelLimits.from_vehicle(vehicle, F_brake_max=brake * vehicle.F_brake_max,
                                    mu=cfg.grip_scale * vehicle.mu)
     L = float(line.as_reference().length)
     prof = velocity_profile(line.s, line.kappa, lim, closed=True, length=L)

@@ -18,7 +18,12 @@ a function of the features. The MPC is queried every cycle (also when the policy
 its warm start is always its previous cycle's plan from the previous observation.
 
 Diversity: every run starts 3 m before the start line with a lateral offset and heading error
-drawn uniformly from ``±start_offset`` m and ``±start_heading`` rad (seeded).
+drawn uniformly from ``±start_offset`` m and ``±start_heading`` rad (seeded). Each round also
+drives ``overspeed_runs`` short runs per circuit (``overspeed_t`` s) from random points of the
+racing line at ``1 + U(overspeed)`` times ``v_target`` there: a policy that never saw the car
+faster than its profile brakes no harder than the profile does (``overtake-turn`` starts Plan B
+18 % above it). The demonstrator may brake harder than the profile for that
+(``brake_limit`` 0.7, Plan A's own, against the profile's 0.3).
 
 :func:`train_dagger` aggregates the rounds on the default circuit and ``dart-short``, refits
 the MLP after each round (:func:`dartmpc.learn.imitation.train_policy`), evaluates the policy
@@ -55,6 +60,8 @@ Log = Callable[[str], None]
 
 #: Runs start this far (m) before the start line so that the timed lap begins at once.
 START_BEFORE_LINE_M = 3.0
+#: Brake pedal share the Plan A demonstrator may use (above the profile it tracks).
+EXPERT_BRAKE = 0.7
 
 
 class DemoController:
@@ -135,7 +142,8 @@ def default_expert_config(expert: str) -> dict[str, Any]:
     if expert == "plan-a":
         from dartmpc.control.plan_b import PROFILE_BRAKE, PROFILE_GRIP
 
-        return {"grip_scale": PROFILE_GRIP, "brake_limit": PROFILE_BRAKE}
+        return {"grip_scale": PROFILE_GRIP, "profile_brake": PROFILE_BRAKE,
+                "brake_limit": EXPERT_BRAKE}
     return {}
 
 
@@ -151,8 +159,8 @@ class DemoConfig:
     ``start_heading`` (rad): half-ranges of the uniform start perturbation of every run.
 
     The shipped policy is ``train_dagger(seed=0)`` with these defaults: the policy alone
-    laps the default circuit cleanly after round 1 (85.5 s, 4231 samples, ~110 s of training
-    on one core, measured 2026-12-12); seed 1 after round 2 (85.3 s).
+    laps the default circuit cleanly after round 2 (86.8 s, 10291 samples of which 36 % from
+    over-speed runs, ~135 s of training on one core, measured 2026-12-12).
     """
 
     tracks: tuple[str, ...] = ("dart-gp", "dart-short")
@@ -163,12 +171,19 @@ class DemoConfig:
     betas: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)
     start_offset: float = 1.0
     start_heading: float = 0.05
+    overspeed_runs: int = 6
+    overspeed: tuple[float, float] = (0.05, 0.3)
+    overspeed_t: float = 6.0
 
     def __post_init__(self) -> None:
         if not self.tracks or not self.betas or any(not 0 <= b <= 1 for b in self.betas):
             raise ConfigError("DemoConfig: tracks and betas must be non-empty, betas in [0, 1]")
         if self.start_offset < 0 or self.start_heading < 0:
             raise ConfigError("DemoConfig: start perturbations must be >= 0")
+        lo, hi = self.overspeed
+        if self.overspeed_runs < 0 or not 0 <= lo <= hi or self.overspeed_t <= 0:
+            raise ConfigError("DemoConfig: overspeed_runs >= 0, 0 <= overspeed[0] <= "
+                              "overspeed[1], overspeed_t > 0")
 
     def controller_config(self) -> dict[str, Any]:
         """The demonstrator's ``controller_config``."""
@@ -225,23 +240,42 @@ def _simulate(env: dict[str, Any], controller: Any, seed: int, x0: NDArray,
     return evaluate(slog, derive(slog, env["track"], env["reference"], v.length, v.width, []))
 
 
+def overspeed_start(env: dict[str, Any], speed_at: Callable[[NDArray], NDArray],
+                    rng: np.random.Generator, factor: tuple[float, float]) -> NDArray:
+    """Plant state on a uniformly drawn point of the racing line, heading along it, at
+    ``1 + U(factor)`` times ``speed_at`` there, in steady cornering."""
+    from dartmpc.sim.run import cornering_state
+
+    ref = env["reference"]
+    s = float(rng.uniform(0.0, float(ref.length)))
+    v = (1.0 + rng.uniform(*factor)) * float(np.asarray(speed_at(np.array([s]))).reshape(-1)[0])
+    x, y = np.asarray(ref.position(s)).reshape(2)
+    return cornering_state(float(x), float(y), float(ref.heading(s)), v,
+                           float(ref.curvature(s)), float(env["vehicle"].wheelbase))
+
+
 def collect(track: str | None, policy: Any = None, beta: float = 1.0, seed: int = 0,
-            cfg: DemoConfig = DemoConfig()) -> tuple[NDArray, NDArray, dict[str, Any]]:
-    """One delay-free run on ``track`` from a perturbed start (drawn from ``seed``) with the
-    demonstrator labelling every cycle. Returns ``(ξ (n, 5), u (n, 2), metrics)`` (metrics:
-    the run's result dict plus ``policy_cycles``)."""
+            cfg: DemoConfig = DemoConfig(), overspeed: bool = False
+            ) -> tuple[NDArray, NDArray, dict[str, Any]]:
+    """One delay-free run on ``track`` with the demonstrator labelling every cycle: a lap
+    from a perturbed start, or (``overspeed``) ``cfg.overspeed_t`` s from
+    :func:`overspeed_start` (both drawn from ``seed``). Returns ``(ξ (n, 5), u (n, 2),
+    metrics)`` (metrics: the run's result dict plus ``policy_cycles``)."""
     from dartmpc.control.plan_b import policy_speed_profile
 
     env = _env(track, cfg.expert, cfg.controller_config())
     rng = np.random.default_rng(seed)
-    offset = rng.uniform(-cfg.start_offset, cfg.start_offset)
-    heading = rng.uniform(-cfg.start_heading, cfg.start_heading)
-    x0 = perturbed_start(env["x0"], offset, heading)
     speed_at = policy_speed_profile(env["racing_line"], env["vehicle"])
+    if overspeed:
+        x0, t_max = overspeed_start(env, speed_at, rng, cfg.overspeed), cfg.overspeed_t
+    else:
+        offset = rng.uniform(-cfg.start_offset, cfg.start_offset)
+        heading = rng.uniform(-cfg.start_heading, cfg.start_heading)
+        x0, t_max = perturbed_start(env["x0"], offset, heading), cfg.t_max
     demo = DemoController(env["controller"], env["reference"], speed_at,
                           policy=policy, beta=beta, rng=rng,
                           delta_max=float(env["vehicle"].delta_max))
-    metrics = _simulate(env, demo, seed, x0, cfg.t_max, cfg.cycle_period)
+    metrics = _simulate(env, demo, seed, x0, t_max, cfg.cycle_period)
     xi, u = demo.dataset()
     metrics["policy_cycles"] = demo.policy_cycles
     metrics["unlabelled"] = demo.unlabelled
@@ -315,6 +349,16 @@ def train_dagger(seed: int = 0, rounds: int = 3, demo: DemoConfig = DemoConfig()
                 f"({m['policy_cycles']} cycles driven by the policy, {m['unlabelled']} "
                 f"unlabelled), completed "
                 f"{m['completed']}, violations {m['boundary_violations']}")
+            n_over = 0
+            for j in range(demo.overspeed_runs):
+                xi, u, m = collect(track, policy, beta, seed + 1000 * r + 100 * (j + 1) + i,
+                                   demo, overspeed=True)
+                xs.append(xi)
+                us.append(u)
+                n_over += len(xi)
+            if demo.overspeed_runs:
+                say(f"round {r} ({track}): {n_over} samples from {demo.overspeed_runs} "
+                    "over-speed runs")
         X, U = np.concatenate(xs), np.concatenate(us)
         losses: list[float] = []
         net = train_policy(X, U, out_scale, tcfg, log=say, history=losses)

@@ -34,8 +34,6 @@ def _start_state(sc: Scenario, track, reference, speed_at, wheelbase: float) -> 
     """Initial plant state (PlantState layout) from the scenario's start spec: on the given
     pose at speed v, in steady cornering on the reference's curvature (r = v kappa, steering
     angle atan(wheelbase kappa))."""
-    from dartmpc.vehicle import initial_state
-
     s0 = float(track.wrap(sc.start.s))
     if sc.start.e is not None:
         x, y = np.asarray(track.to_cartesian(s0, sc.start.e)).reshape(2)
@@ -51,9 +49,16 @@ def _start_state(sc: Scenario, track, reference, speed_at, wheelbase: float) -> 
         x, y = np.asarray(reference.position(s_r)).reshape(2)
         psi = float(reference.heading(s_r))
     v = sc.start.v if sc.start.v is not None else float(np.asarray(speed_at(s_r)).reshape(-1)[0])
-    # steady cornering on the reference's curvature there: yaw rate v kappa, kinematic steer
-    kappa = float(reference.curvature(s_r))
-    x0 = initial_state(float(x), float(y), psi, v, delta=math.atan(wheelbase * kappa))
+    return cornering_state(float(x), float(y), psi, v, float(reference.curvature(s_r)), wheelbase)
+
+
+def cornering_state(x: float, y: float, psi: float, v: float, kappa: float,
+                    wheelbase: float) -> np.ndarray:
+    """Plant state at pose (x, y, psi) (m, m, rad), speed v (m/s), in steady cornering on
+    curvature ``kappa`` (1/m): yaw rate v kappa, kinematic steering angle atan(wheelbase kappa)."""
+    from dartmpc.vehicle import initial_state
+
+    x0 = initial_state(x, y, psi, v, delta=math.atan(wheelbase * kappa))
     x0[5] = v * kappa
     return x0
 
