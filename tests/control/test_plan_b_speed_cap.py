@@ -11,8 +11,14 @@ from hypothesis import strategies as st
 
 from dartmpc.control.base import Observation
 from dartmpc.control.compensation import model_params_for
-from dartmpc.control.guard import (GuardConfig, GuardResult, SafetyGuard, braking_speeds,
-                                   policy_rollout, speed_cap)
+from dartmpc.control.guard import (
+    GuardConfig,
+    GuardResult,
+    SafetyGuard,
+    braking_speeds,
+    policy_rollout,
+    speed_cap,
+)
 from dartmpc.control.model import ControllerParams, StateIdx
 from dartmpc.control.mpc import MPCSolution
 from dartmpc.control.plan_b import PlanBController

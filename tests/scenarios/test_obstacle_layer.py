@@ -3,6 +3,8 @@ counters, and Plan A's no-opponent path left untouched."""
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import pytest
 
@@ -110,7 +112,6 @@ def test_blocked_road_counts_braking_and_region_failure(road):
 
 def test_moving_opponents_limit_the_region_rows_to_the_swept_steps(road):
     layer = _layer(road, region_horizon=0.5)  # sweep moving ones
-    x = _state(s=200.0, v=15.0)
     opp = [OpponentObs(230.0, -1.75, 8.0, 0.0, 4.5, 1.8)]
     pred = predict_constant_velocity(
         opp, DT * np.arange(N + 1))
@@ -151,7 +152,7 @@ def test_plan_a_without_opponents_never_calls_the_layer(monkeypatch):
         def reset(self):
             pass
 
-        counters = {}
+        counters: ClassVar[dict] = {}
 
         def step(self, *a, **k):
             raise AssertionError("layer used without opponents")

@@ -19,12 +19,12 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.collections import LineCollection
+from matplotlib.patches import Polygon
 
-from dartmpc.sim.geometry import box_corners  # noqa: E402
+from dartmpc.sim.geometry import box_corners
 
 
 def _scene(path: Path, log: Any, derived: Any, track: Any, opponents: Sequence[Any],
