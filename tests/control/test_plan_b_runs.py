@@ -1,0 +1,41 @@
+"""Plan B closed loops with the shipped policy at the paper's delays (issue bars): the guarded
+policy overtakes in the turn without touching the opponent and laps without leaving the track.
+
+The quick test covers the part of ``overtake-turn`` where an unguarded or badly trained policy
+fails: the ego starts 18 % above the policy's speed profile, 70 m behind the opponent, and
+must brake onto the profile before the corner (the policy shipped before the over-speed
+demonstrations slid into the opponent at t = 3.2 s).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from dartmpc.sim.run import run_scenario
+
+PAPER = {"compute_delay": "paper", "actuation_delay": 0.03, "seed": 0}
+
+
+def _run(scenario: str, **over):
+    return run_scenario(scenario, overrides={**PAPER, **over}, progress=False)
+
+
+def test_guarded_policy_brakes_before_the_turn_and_keeps_clear_of_the_opponent():
+    r = _run("overtake-turn", controller="plan-b", compensation="full", t_max=5.0)
+    assert r["collisions"] == 0 and r["boundary_violations"] == 0
+    assert r["min_gap_m"] > 0.5
+    assert r["fallback_cycles"] == 0
+
+
+@pytest.mark.slow
+def test_guarded_policy_overtake_turn_whole_scenario():
+    r = _run("overtake-turn", controller="plan-b", compensation="full")
+    assert r["collisions"] == 0 and r["boundary_violations"] == 0 and r["min_gap_m"] > 0.5
+
+
+@pytest.mark.slow
+def test_guarded_policy_laps_the_default_circuit_and_the_unguarded_policy_does_not():
+    full = _run("lap", controller="plan-b", compensation="full")
+    assert full["completed"] and full["boundary_violations"] == 0
+    alone = _run("lap", controller="le-only", compensation="none")
+    assert alone["boundary_violations"] > 0
