@@ -7,8 +7,9 @@ recorded initial states are then re-solved by a CasADi/IPOPT NLP of the same hor
 reference implementation's approach: Opti stack, nonlinear model f with RK4 per step, same
 cost, input box / rate, soft e1 bounds, e2 box, warm-started from the previous solution).
 
-Prints ONE JSON line: medians / p99s in ms (whole cycle and its OSQP part), OSQP iterations,
-the ratio NLP / QP, and the loop's tracking.
+Prints ONE JSON line: medians / p99s in ms (whole cycle in wall and thread CPU time, its OSQP
+part — data update, warm start, solve — and the rest: linearisation, track / tube look-ups, QP
+assembly and checks), OSQP iterations, the ratio NLP / QP, and the loop's tracking.
 Run: ``.venv/bin/python benchmarks/bench_mpc.py [--cycles 400] [--nlp 60]``.
 """
 
@@ -44,14 +45,15 @@ def _closed_loop(cycles: int):
     st = np.array([xy[0], xy[1], float(np.asarray(track.heading(0.0)).reshape(-1)[0]), v0,
                    0.0, 0.0, 0.0])
     observer = Observer(track)   # the simulator's: true Frenet pose of the plant state
-    times, osqp_ms, iters, states, e1 = [], [], [], [], []
+    times, cpu_ms, osqp_ms, iters, states, e1 = [], [], [], [], [], []
     t = 0.0
     for _ in range(cycles):
         x_init = ctrl.feedback_state(observer.observe(t, st))
         x_init[I.S] = float(track.wrap(x_init[I.S]))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         plan = ctrl._solve(t, x_init)
         times.append((time.perf_counter() - t0) * 1e3)
+        cpu_ms.append((time.thread_time() - c0) * 1e3)
         osqp_ms.append(plan.info.get("qp_ms", 0.0))
         iters.append(plan.info.get("iterations", 0))
         states.append((x_init.copy(), plan.u[0].copy()))
@@ -64,7 +66,8 @@ def _closed_loop(cycles: int):
             st = plant.advance(st, (float(u[0]), float(u[1])), 0.01)
             e1.append(x[I.E1])
         t += 0.05
-    phases = {"osqp_ms": np.array(osqp_ms), "iterations": np.array(iters)}
+    phases = {"osqp_ms": np.array(osqp_ms), "iterations": np.array(iters),
+              "cpu_ms": np.array(cpu_ms)}
     return ctrl, track, p, np.array(times), phases, states, np.array(e1)
 
 
@@ -161,9 +164,15 @@ def main() -> None:
         "bench": "mpc", "N": ctrl.N, "dt_s": ctrl.dt, "cycles": len(qp_ms),
         "qp_cycle_ms": {"median": qp_med, "p99": float(np.percentile(qp_ms, 99)),
                         "max": float(qp_ms.max())},
+        # the same cycles in thread CPU time (excludes time descheduled on a shared machine)
+        "qp_cycle_cpu_ms": {"median": float(np.median(phases["cpu_ms"])),
+                            "p99": float(np.percentile(phases["cpu_ms"], 99))},
         # the OSQP part of the cycle (data update + warm start + solve) and its iterations
         "osqp_ms": {"median": float(np.median(phases["osqp_ms"])),
                     "p99": float(np.percentile(phases["osqp_ms"], 99))},
+        # everything else of the cycle (Python / numpy): per cycle, cycle minus its OSQP part
+        "non_osqp_ms": {"median": float(np.median(qp_ms - phases["osqp_ms"])),
+                        "p99": float(np.percentile(qp_ms - phases["osqp_ms"], 99))},
         "iterations": {"median": float(np.median(phases["iterations"])),
                        "p99": float(np.percentile(phases["iterations"], 99)),
                        "max": int(phases["iterations"].max())},

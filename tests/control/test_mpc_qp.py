@@ -246,3 +246,71 @@ def test_extra_rows_may_weigh_only_the_configured_states():
         TubeMPC(CFG).solve(d)
     sol = TubeMPC(replace(CFG, extra_states=tuple(range(7)))).solve(d)
     assert sol.ok and np.all(sol.x[1:, I.DE1] <= -0.05 + 5e-3)
+
+
+def _dense(mpc: TubeMPC, Ax) -> np.ndarray:
+    return sp.csc_matrix((Ax, mpc._A_indices, mpc._A_indptr), shape=(mpc.m, mpc.n)).toarray()
+
+
+def test_assembled_rows_reproduce_the_data_on_a_consistent_trajectory():
+    """A z that follows the LTV dynamics from x_init makes the equality rows exact, and the
+    cost's linear part is −2 Q x_ref (−2 Q_N x_ref,N; −2 R_Δ u_prev), whatever the data."""
+    rng = np.random.default_rng(4)
+    mpc = TubeMPC(CFG)
+    N = CFG.N
+    d = make_data(CFG, x0(e1=0.3, v=25.0), v=25.0, kappa=0.01)
+    d.A = d.A + rng.normal(0.0, 1e-3, d.A.shape)
+    d.B = d.B + rng.normal(0.0, 1e-3, d.B.shape)
+    d.x_ref = rng.normal(size=(N + 1, 7))
+    d.u_prev = rng.normal(size=2)
+    Ax, q, lo, hi = mpc.matrices(d)
+    U = rng.normal(0.0, 0.1, (N, 2))
+    X = [d.x_init]
+    for k in range(N):
+        X.append(d.A[k] @ X[-1] + d.B[k] @ U[k] + d.c[k])
+    z = np.zeros(mpc.n)
+    z[:mpc.ou], z[mpc.ou:mpc.ose] = np.ravel(X), U.ravel()
+    r = _dense(mpc, Ax) @ z
+    eq = slice(mpc.r_dyn, mpc.r_init + 7)
+    np.testing.assert_array_equal(lo[eq], hi[eq])
+    np.testing.assert_allclose(r[eq], lo[eq], atol=1e-9)
+    np.testing.assert_allclose(r[mpc.r_u:mpc.r_u + 2 * N], U.ravel(), atol=1e-15)
+    rate = r[mpc.r_rate:mpc.r_rate + 2 * N].reshape(N, 2)
+    np.testing.assert_allclose(rate, np.diff(np.vstack([np.zeros(2), U]), axis=0), atol=1e-15)
+    np.testing.assert_allclose(lo[mpc.r_rate:mpc.r_rate + 2], d.u_prev - d.du_max)
+    Q = np.asarray(CFG.Q)
+    np.testing.assert_allclose(q[:mpc.ou - 7].reshape(N, 7), -2.0 * Q * d.x_ref[:N])
+    np.testing.assert_allclose(q[mpc.ou - 7:mpc.ou], -2.0 * CFG.terminal_weight() @ d.x_ref[N])
+    np.testing.assert_allclose(q[mpc.ou:mpc.ou + 2], -2.0 * np.asarray(CFG.R_rate) * d.u_prev)
+
+
+def test_matrices_returns_new_arrays_every_call():
+    mpc = TubeMPC(CFG)
+    d = make_data(CFG, x0(e1=0.5))
+    first = [a.copy() for a in mpc.matrices(d)]
+    for a in mpc.matrices(d):
+        a[:] = np.nan                                 # the caller may scribble on them
+    assert mpc.solve(d).ok                            # solve clips its own bounds in place
+    for a, b in zip(first, mpc.matrices(d)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_bound_checks_tell_infinite_from_non_finite():
+    mpc = TubeMPC(CFG)
+    d = make_data(CFG, x0(e1=0.5))
+    d.extra_A = np.zeros((CFG.N, CFG.max_extra_rows, 7))
+    d.extra_b = np.full((CFG.N, CFG.max_extra_rows), np.inf)   # unused rows: fine
+    assert mpc.solve(d).ok
+    d.extra_b[3, 1] = np.nan
+    assert mpc.solve(d).status == "non-finite data"
+    d = make_data(CFG, x0())
+    d.box_lb[:, 1] = -np.inf                                  # one-sided box: fine
+    assert mpc.solve(d).ok
+    d.box_lb[4, 1] = np.inf
+    assert mpc.solve(d).status == "empty bounds"
+    d = make_data(CFG, x0())
+    d.x_ref[7, 4] = 2e20                                      # huge cost term
+    assert mpc.solve(d).status == "non-finite data"
+    d = make_data(CFG, x0())
+    d.B[2, 1, 0] = -np.inf
+    assert mpc.solve(d).status == "non-finite data"

@@ -61,10 +61,10 @@ _HUGE = 1e20  # beyond this a datum is a diverged state, not a number OSQP can w
 
 def _sane(v: np.ndarray, allow_inf: bool = False) -> bool:
     """No NaN and no huge finite value (infinite only where ``allow_inf``: one-sided bounds)."""
-    w = np.abs(v)
     if not allow_inf:
-        return bool(w.max(initial=0.0) < _HUGE)   # False on NaN and inf too
-    return bool(np.all((w < _HUGE) | (w == _INF)))  # NaN fails both
+        return bool(v.size == 0 or max(v.max(), -v.min()) < _HUGE)   # False on NaN and inf too
+    w = np.abs(v)
+    return bool(((w < _HUGE) | (w == _INF)).all())  # NaN fails both
 
 
 @dataclass(frozen=True)
@@ -217,6 +217,12 @@ class TubeMPC:
         self._build_pattern()
         self._P = self._build_cost_matrix()
         self._build_templates()
+        self._shapes = (
+            ("x_init", (NX,)), ("A", (N, NX, NX)), ("B", (N, NX, NU)), ("c", (N, NX)),
+            ("x_ref", (N + 1, NX)), ("u_lb", (N, NU)), ("u_ub", (N, NU)), ("u_prev", (NU,)),
+            ("du_max", (NU,)), ("steer_lag_max", (N,)), ("e1_left", (N,)), ("e1_right", (N,)),
+            ("cbf_left", (N,)), ("cbf_right", (N,)), ("box_lb", (N, self.nb)),
+            ("box_ub", (N, self.nb)))
         self._prob: osqp.OSQP | None = None
         self._y_prev: np.ndarray | None = None
         self._shift_maps: dict[int, np.ndarray] = {}
@@ -365,7 +371,7 @@ class TubeMPC:
         """Constant parts of q, l, u (filled once; :meth:`matrices` copies and fills in)."""
         cfg = self.cfg
         N, M = cfg.N, cfg.max_extra_rows
-        self._Q = np.asarray(cfg.Q, dtype=float)
+        self._Q2 = -2.0 * np.asarray(cfg.Q, dtype=float)
         self._QN2 = -2.0 * cfg.terminal_weight()
         self._Rd2 = -2.0 * np.asarray(cfg.R_rate, dtype=float)
         q = np.zeros(self.n)
@@ -380,7 +386,7 @@ class TubeMPC:
         a = self.r_extra
         lo[a:a + M * N], hi[a:a + M * N] = -_INF, _INF
         lo[self.r_slack:], hi[self.r_slack:] = 0.0, _INF
-        self._q0, self._lo0, self._hi0 = q, lo, hi
+        self._q0, self._lh0 = q, np.stack([lo, hi])
 
     def _dual_shift_map(self, shift: int) -> np.ndarray:
         """Row permutation moving each per-step constraint block ``shift`` steps earlier
@@ -405,34 +411,31 @@ class TubeMPC:
     # --- per-cycle data -------------------------------------------------------------------
     def _check(self, d: QPData) -> None:
         N, M = self.cfg.N, self.cfg.max_extra_rows
-        shapes = {
-            "x_init": (d.x_init, (NX,)), "A": (d.A, (N, NX, NX)), "B": (d.B, (N, NX, NU)),
-            "c": (d.c, (N, NX)), "x_ref": (d.x_ref, (N + 1, NX)), "u_lb": (d.u_lb, (N, NU)),
-            "u_ub": (d.u_ub, (N, NU)), "u_prev": (d.u_prev, (NU,)), "du_max": (d.du_max, (NU,)),
-            "steer_lag_max": (d.steer_lag_max, (N,)),
-            "e1_left": (d.e1_left, (N,)), "e1_right": (d.e1_right, (N,)),
-            "cbf_left": (d.cbf_left, (N,)), "cbf_right": (d.cbf_right, (N,)),
-            "box_lb": (d.box_lb, (N, self.nb)), "box_ub": (d.box_ub, (N, self.nb)),
-        }
+        shapes = self._shapes
         if d.extra_A is not None:
-            shapes["extra_A"] = (d.extra_A, (N, M, NX))
-            shapes["extra_b"] = (d.extra_b, (N, M))
-        for name, (arr, shape) in shapes.items():
-            if np.shape(arr) != shape:
-                raise ConfigError(f"QPData.{name} has shape {np.shape(arr)}, expected {shape}")
+            shapes += (("extra_A", (N, M, NX)), ("extra_b", (N, M)))
+        for name, shape in shapes:
+            if np.shape(getattr(d, name)) != shape:
+                raise ConfigError(f"QPData.{name} has shape {np.shape(getattr(d, name))}, "
+                                  f"expected {shape}")
         if d.extra_A is not None and np.any(d.extra_A[:, :, self._extra_off]):
             raise ConfigError(f"QPData.extra_A weighs states outside MPCConfig.extra_states "
                               f"{self.cfg.extra_states}")
 
     def matrices(self, d: QPData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Assemble (Ax, q, l, u) of the QP for ``d`` (Ax in the fixed CSC order)."""
+        Ax, q, lh = self._assemble(d)
+        return Ax, q, lh[0], lh[1]
+
+    def _assemble(self, d: QPData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Ax, q, lh): new arrays each call; ``lh`` (2, m) stacks the bounds l and u."""
         cfg = self.cfg
         N, M = cfg.N, cfg.max_extra_rows
         v = self._coo_vals
         o = self._nconst
-        v[o:o + N * NX * NX] = -d.A.reshape(-1)
+        np.negative(np.reshape(d.A, -1), out=v[o:o + N * NX * NX])
         o += N * NX * NX
-        v[o:o + N * NX * NU] = -d.B.reshape(-1)
+        np.negative(np.reshape(d.B, -1), out=v[o:o + N * NX * NU])
         o += N * NX * NU
         if M:
             v[o:] = 0.0 if d.extra_A is None else d.extra_A[:, :, self._extra_cols].reshape(-1)
@@ -440,15 +443,16 @@ class TubeMPC:
 
         q = self._q0.copy()
         xr = d.x_ref
-        q[self.ox:self.ox + NX * N] = (-2.0 * self._Q * xr[:N]).reshape(-1)
-        q[self._xi(N, 0):self._xi(N, 0) + NX] = self._QN2 @ xr[N]
-        q[self._ui(0, 0):self._ui(0, 0) + NU] = self._Rd2 * d.u_prev
+        np.multiply(self._Q2, xr[:N], out=q[self.ox:self.ox + NX * N].reshape(N, NX))
+        a = self.ox + NX * N          # x_N
+        q[a:a + NX] = self._QN2 @ xr[N]
+        q[self.ou:self.ou + NU] = self._Rd2 * d.u_prev
 
-        lo = self._lo0.copy()
-        hi = self._hi0.copy()
+        lh = self._lh0.copy()
+        lo, hi = lh
         a, b = self.r_dyn, self.r_init
-        lo[a:b] = hi[a:b] = d.c.reshape(-1)
-        lo[b:b + NX] = hi[b:b + NX] = d.x_init
+        lh[:, a:b] = np.reshape(d.c, -1)
+        lh[:, b:b + NX] = d.x_init
         a = self.r_u
         lo[a:a + NU * N], hi[a:a + NU * N] = d.u_lb.reshape(-1), d.u_ub.reshape(-1)
         a = self.r_rate
@@ -467,7 +471,7 @@ class TubeMPC:
         hi[a:a + 2 * N:2], lo[a + 1:a + 2 * N:2] = d.cbf_left, -d.cbf_right
         if d.extra_b is not None:
             hi[self.r_extra:self.r_extra + M * N] = d.extra_b.reshape(-1)
-        return Ax, q, lo, hi
+        return Ax, q, lh
 
     # --- solve ----------------------------------------------------------------------------
     def solve(self, d: QPData, warm_x: np.ndarray | None = None,
@@ -483,12 +487,12 @@ class TubeMPC:
         self._check(d)
         if warm_shift < 0:
             raise ConfigError(f"warm_shift must be >= 0, got {warm_shift}")
-        Ax, q, lo, hi = self.matrices(d)
-        if not (_sane(Ax) and _sane(q) and _sane(lo, allow_inf=True)
-                and _sane(hi, allow_inf=True)):
+        Ax, q, lh = self._assemble(d)
+        lo, hi = lh
+        if not (_sane(Ax) and _sane(q) and _sane(lh, allow_inf=True)):
             self._y_prev = None
             return MPCSolution(False, "non-finite data", None, None, 0, 0.0)
-        if np.any(lo > hi) or np.any(lo == _INF) or np.any(hi == -_INF):
+        if lo.max() == _INF or hi.min() == -_INF or (lo > hi).any():
             # OSQP rejects such data (printing to stdout) and would solve the stale problem
             self._y_prev = None
             return MPCSolution(False, "empty bounds", None, None, 0, 0.0)
@@ -525,7 +529,7 @@ class TubeMPC:
             st == osqp.SolverStatus.OSQP_SOLVED_INACCURATE
             and max(info.prim_res, info.dual_res) < self.cfg.inaccurate_ok)
         z = np.array(solver.solution.x, dtype=float)
-        if ok and not np.all(np.isfinite(z)):
+        if ok and not np.isfinite(z).all():
             ok = False
         if not ok:
             self._y_prev = None

@@ -30,6 +30,7 @@ need not be invariant — use ``G_full`` where invariance is needed (:meth:`Tube
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -262,11 +263,14 @@ class TubeSchedule:
         return _build_cached(params, float(dt), tuple(map(tuple, Wa.tolist())), config)
 
     def at(self, vx: float, kappa: float = 0.0) -> Tube:
-        """Tube of the speed bin containing ``vx`` (m/s) and the curvature class of ``|κ|``."""
-        i = int(np.clip(np.searchsorted(self.config.speed_edges, vx, side="right") - 1,
-                        0, len(self.tubes) - 1))
-        j = int(np.searchsorted(self.config.kappa_edges, abs(kappa), side="right"))
-        return self.tubes[i][j]
+        """Tube of the speed bin containing ``vx`` (m/s) and the curvature class of ``|κ|``.
+
+        Speeds outside the edges use the end bins (NaN: the last, as ``np.searchsorted``).
+        Plain-Python bisection on the config's edge tuples: called once per MPC cycle.
+        """
+        cfg = self.config
+        i = min(max(bisect_right(cfg.speed_edges, vx) - 1, 0), len(self.tubes) - 1)
+        return self.tubes[i][bisect_right(cfg.kappa_edges, abs(kappa))]
 
 
 @lru_cache(maxsize=16)

@@ -27,11 +27,22 @@ class UniformCubic:
 
     ``coef`` has shape ``(4, n, 2)``: on segment ``k``, with ``u = s - k h`` in ``[0, h]``,
     ``r = ((c0 u + c1) u + c2) u + c3``. Closed curves are periodic with period ``n h``.
+    Evaluation gathers one segment row per point from tables built at construction
+    (``(n, 4, 2)``: the coefficients, and ``3 c0, 2 c1, c2, 6 c0`` for the derivatives).
     """
 
     coef: NDArray[np.float64]
     h: float
     closed: bool
+
+    def __post_init__(self) -> None:
+        c0, c1, c2 = self.coef[0], self.coef[1], self.coef[2]
+        seg = np.ascontiguousarray(np.moveaxis(self.coef, 0, 1))
+        dseg = np.ascontiguousarray(np.stack([3.0 * c0, 2.0 * c1, c2, 6.0 * c0], axis=1))
+        for arr in (seg, dseg):
+            arr.setflags(write=False)
+        object.__setattr__(self, "_seg", seg)
+        object.__setattr__(self, "_dseg", dseg)
 
     @property
     def n(self) -> int:
@@ -44,10 +55,11 @@ class UniformCubic:
         return self.n * self.h
 
     def _locate(self, s: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """Segment index ``k`` and local parameter ``u = s - k h`` (m) of every ``s``."""
         s = np.asarray(s, dtype=float)
         if self.closed:
             s = np.mod(s, self.length)
-        k = np.clip(np.floor(s / self.h).astype(np.intp), 0, self.n - 1)
+        k = np.minimum(np.maximum(np.floor(s / self.h).astype(np.intp), 0), self.n - 1)
         return k, s - k * self.h
 
     def eval(self, s: ArrayLike, order: int = 0) -> tuple[NDArray[np.float64], ...]:
@@ -57,13 +69,32 @@ class UniformCubic:
         """
         k, u = self._locate(s)
         u = u[..., None]
-        c0, c1, c2, c3 = self.coef[:, k]
-        out = [((c0 * u + c1) * u + c2) * u + c3]
+        c = self._seg.take(k, axis=0)
+        out = [((c[..., 0, :] * u + c[..., 1, :]) * u + c[..., 2, :]) * u + c[..., 3, :]]
         if order >= 1:
-            out.append((3.0 * c0 * u + 2.0 * c1) * u + c2)
-        if order >= 2:
-            out.append(6.0 * c0 * u + 2.0 * c1)
+            d = self._dseg.take(k, axis=0)
+            out.append((d[..., 0, :] * u + d[..., 1, :]) * u + d[..., 2, :])
+            if order >= 2:
+                out.append(d[..., 3, :] * u + d[..., 1, :])
         return tuple(out)
+
+    def tangent(self, s: ArrayLike) -> NDArray[np.float64]:
+        """``r'(s)``, shape ``s.shape + (2,)`` (unit length up to the arc-length error)."""
+        k, u = self._locate(s)
+        u = u[..., None]
+        d = self._dseg.take(k, axis=0)
+        return (d[..., 0, :] * u + d[..., 1, :]) * u + d[..., 2, :]
+
+    def curvature(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Signed curvature ``(r' x r'') / |r'|^3`` (1/m, > 0 turning left), shape ``s.shape``."""
+        k, u = self._locate(s)
+        d = self._dseg.take(k, axis=0)
+        a, b, c, e = d[..., 0, :], d[..., 1, :], d[..., 2, :], d[..., 3, :]
+        u2 = u[..., None]
+        d1 = (a * u2 + b) * u2 + c
+        d2 = e * u2 + b
+        x1, y1 = d1[..., 0], d1[..., 1]
+        return (x1 * d2[..., 1] - y1 * d2[..., 0]) / np.sqrt(x1 * x1 + y1 * y1) ** 3
 
 
 def _chord_spline(xy: NDArray[np.float64], closed: bool) -> CubicSpline:

@@ -7,8 +7,9 @@ curvature ``kappa`` positive when the line turns left (1/m).
 
 The centre line is a C2 cubic spline (periodic on circuits) whose parameter is arc length to
 ~1e-8 relative (see :mod:`dartmpc.track.spline`). Widths are interpolated linearly in ``s``
-between the data points (periodically on circuits), so they stay positive; a uniform bin
-table finds a point's data interval in O(1).
+between the data points (periodically on circuits), so they stay positive. A point's data
+interval comes from a binary search for small batches (the MPC's horizon) and from a uniform
+bin table plus exact forward steps for large ones (O(1) per point; same intervals).
 
 Cartesian -> Frenet: the nearest of a dense sampling of the centre line (k-d tree) seeds a
 vectorised Newton iteration on the spline for the exact foot point (tangential residual < 1e-9
@@ -32,6 +33,7 @@ from dartmpc.track.validate import TrackWarning, boundary_crossings, validate_ce
 _NEWTON_TOL = 1e-9   # m, step size at which the foot point counts as converged
 _NEWTON_MAX = 20
 _BRANCH_K = 48       # samples searched for another branch when the nearest foot is off track
+_SEARCH_MAX = 64     # up to this many points np.searchsorted beats the bin table (measured)
 
 
 class Track:
@@ -53,17 +55,22 @@ class Track:
             s_data = np.append(s_data, curve.length)
             w_right, w_left = np.append(w_right, w_right[0]), np.append(w_left, w_left[0])
         d["_s_w"], d["_w_r"], d["_w_l"] = s_data, w_right, w_left
-        # bin table for width look-up: bin b starts in data interval _w_bins[b]
+        # per data interval: length and width increments (the linear interpolation's terms)
+        d["_ds_w"], d["_dw_r"], d["_dw_l"] = np.diff(s_data), np.diff(w_right), np.diff(w_left)
+        # bin table for large batches: bin b starts in data interval _w_bins[b] or later (the
+        # bin start is taken 1e-9 L early, so rounding of s * _w_scale never skips a point)
         n_bins = int(min(max(curve.length / np.diff(s_data).min(), 1.0), 1e6))
-        bin_s = np.arange(n_bins) * (curve.length / n_bins)
+        bin_s = np.arange(n_bins) * (curve.length / n_bins) - 1e-9 * curve.length
         d["_w_bins"] = np.clip(np.searchsorted(s_data, bin_s, side="right") - 1, 0,
                                len(s_data) - 2)
+        d["_w_scale"] = n_bins / curve.length
         n = max(int(np.ceil(curve.length / curve.h)), 8)
         s_samp = (np.arange(n) * (curve.length / n) if curve.closed
                   else np.linspace(0.0, curve.length, n + 1))
         d["_s_samp"] = s_samp
         d["_tree"] = cKDTree(self.position(s_samp))
-        for arr in (s_data, w_right, w_left, s_samp, curve.coef, self._w_bins):
+        for arr in (s_data, w_right, w_left, s_samp, curve.coef, self._ds_w, self._dw_r,
+                    self._dw_l, self._w_bins):
             arr.setflags(write=False)
 
     def __setattr__(self, key, value):
@@ -96,7 +103,7 @@ class Track:
         """``s mod length`` on closed tracks, ``s`` clipped to ``[0, length]`` on open ones (m)."""
         s = np.asarray(s, dtype=float)
         if not self.closed:
-            return np.clip(s, 0.0, self.length)
+            return np.minimum(np.maximum(s, 0.0), self.length)
         r = np.mod(s, self.length)
         return np.where(r >= self.length, 0.0, r)     # mod of a tiny negative rounds to L
 
@@ -106,37 +113,39 @@ class Track:
 
     def heading(self, s: ArrayLike) -> NDArray[np.float64]:
         """Centre-line heading psi_ref(s) (rad, in (-pi, pi])."""
-        d = self._curve.eval(s, 1)[1]
+        d = self._curve.tangent(s)
         return np.arctan2(d[..., 1], d[..., 0])
 
     def curvature(self, s: ArrayLike) -> NDArray[np.float64]:
         """Signed curvature kappa(s) (1/m, > 0 turning left)."""
-        _, d1, d2 = self._curve.eval(s, 2)
-        cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
-        return cross / np.linalg.norm(d1, axis=-1) ** 3
+        return self._curve.curvature(s)
 
     def _width_at(self, s: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-        """Data interval index and fraction of ``s`` (a uniform bin table, then exact steps)."""
+        """Data interval ``i`` (``s_w[i] <= s < s_w[i + 1]``, ends clipped) and fraction of ``s``."""
         s = self.wrap(s)
-        s_w, bins = self._s_w, self._w_bins
-        i = bins[np.minimum((s * (len(bins) / self.length)).astype(np.intp), len(bins) - 1)]
-        last = len(s_w) - 2
-        while True:
-            adv = (i < last) & (s_w[np.minimum(i + 1, last + 1)] <= s)
-            if not adv.any():
-                break
-            i = i + adv
-        return i, (s - s_w[i]) / (s_w[i + 1] - s_w[i])
+        s_w, last = self._s_w, len(self._s_w) - 2
+        if s.size <= _SEARCH_MAX:
+            i = np.minimum(np.maximum(np.searchsorted(s_w, s, side="right") - 1, 0), last)
+        else:
+            bins = self._w_bins
+            b = np.minimum(np.maximum((s * self._w_scale).astype(np.intp), 0), len(bins) - 1)
+            i = bins.take(b)
+            while True:
+                adv = (i < last) & (s_w.take(i + 1) <= s)
+                if not adv.any():
+                    break
+                i = i + adv
+        return i, (s - s_w.take(i)) / self._ds_w.take(i)
 
     def width_left(self, s: ArrayLike) -> NDArray[np.float64]:
         """Distance from the centre line to the left boundary at ``s`` (m, > 0)."""
         i, f = self._width_at(s)
-        return self._w_l[i] + f * (self._w_l[i + 1] - self._w_l[i])
+        return self._w_l.take(i) + f * self._dw_l.take(i)
 
     def width_right(self, s: ArrayLike) -> NDArray[np.float64]:
         """Distance from the centre line to the right boundary at ``s`` (m, > 0)."""
         i, f = self._width_at(s)
-        return self._w_r[i] + f * (self._w_r[i + 1] - self._w_r[i])
+        return self._w_r.take(i) + f * self._dw_r.take(i)
 
     def boundaries(self, ds: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Left and right boundary polylines (m, 2), sampled every ~``ds`` m of centre line.
@@ -191,8 +200,8 @@ class Track:
 
     def _inside(self, s: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.bool_]:
         i, f = self._width_at(s)
-        w_l = self._w_l[i] + f * (self._w_l[i + 1] - self._w_l[i])
-        w_r = self._w_r[i] + f * (self._w_r[i + 1] - self._w_r[i])
+        w_l = self._w_l.take(i) + f * self._dw_l.take(i)
+        w_r = self._w_r.take(i) + f * self._dw_r.take(i)
         return (e <= w_l + 1e-9) & (e >= -w_r - 1e-9)
 
     def to_frenet(self, xy: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
