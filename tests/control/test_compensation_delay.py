@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from fakes import StraightReference
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -159,34 +160,11 @@ def test_zero_delay_full_run_equals_the_none_run():
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
 
 
-class _Straight:
-    """A straight closed reference along +x (Track-like)."""
-
-    length, closed = 1.0e4, True
-
-    def wrap(self, s):
-        return np.mod(s, self.length)
-
-    def to_frenet(self, xy):
-        xy = np.asarray(xy, float).reshape(-1, 2)
-        return xy[:, 0], xy[:, 1]
-
-    def heading(self, s):
-        return np.zeros(np.shape(s))
-
-    curvature = heading
-
-    def width_left(self, s):
-        return np.full(np.shape(s), 5.0)
-
-    width_right = width_left
-
-
 @pytest.mark.parametrize("mode, period", [("fixed", 1.5), ("full", None), ("none", None),
                                           ("computation", None)])
 def test_plan_a_exposes_the_fixed_mode_cycle_period(mode, period):
     from dartmpc.control.plan_a import PlanAController
 
-    c = PlanAController(_Straight(), lambda s: np.full(np.shape(s), 20.0), P,
+    c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), P,
                         compensation=mode, t_a=0.03)
     assert c.cycle_period == (None if period is None else pytest.approx(period))

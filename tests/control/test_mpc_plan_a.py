@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fakes import StraightReference
 
 from dartmpc.control.base import Observation
 from dartmpc.control.model import ControllerParams, discretize
@@ -16,33 +17,8 @@ P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_
                      length=4.6)
 
 
-class Straight:
-    """A straight reference along +x (Track-like): s = x, e = y."""
-
-    length, closed = 1.0e4, True
-
-    def wrap(self, s):
-        return np.mod(s, self.length)
-
-    def to_frenet(self, xy):
-        xy = np.asarray(xy, float).reshape(-1, 2)
-        return xy[:, 0], xy[:, 1]
-
-    def heading(self, s):
-        return np.zeros(np.shape(s))
-
-    def curvature(self, s):
-        return np.zeros(np.shape(s))
-
-    def width_left(self, s):
-        return np.full(np.shape(s), 5.0)
-
-    def width_right(self, s):
-        return np.full(np.shape(s), 5.0)
-
-
 def ctrl(**kw):
-    return PlanAController(Straight(), lambda s: np.full(np.shape(s), 20.0), P, **kw)
+    return PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), P, **kw)
 
 
 def obs(t, y=0.0, v=20.0, x=0.0, psi=0.0):
@@ -98,9 +74,9 @@ def test_plan_never_raises_on_garbage_state():
 
 def test_feedback_state_unwraps_s_to_the_plan():
     c = ctrl()
-    c.plan(obs(0.0, x=Straight.length - 1.0))
+    c.plan(obs(0.0, x=StraightReference.length - 1.0))
     x = c.feedback_state(obs(0.05, x=0.5))
-    assert x[I.S] == pytest.approx(Straight.length + 0.5)
+    assert x[I.S] == pytest.approx(StraightReference.length + 0.5)
 
 
 def test_pedal_gains_map_plan_pedal_to_the_car():
