@@ -111,12 +111,40 @@ def test_short_closed_loop_with_the_plant_keeps_the_lane():
     assert abs(st[3] - 20.0) < 1.0
 
 
+def test_traction_limit_leaves_the_rear_axle_what_its_lateral_force_does_not_use():
+    from dataclasses import replace
+
+    from dartmpc.control.model import axle_force, slip_angles
+
+    sat = replace(P, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3)
+    c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), sat,
+                        config=PlanAConfig(saturating_tyres=True))
+    X = np.zeros((3, 7))
+    X[:, I.VX] = 30.0
+    X[1, I.E2] = 0.02                      # rear slip 0.02 rad
+    X[2, I.E2] = 0.04
+    kap = np.zeros(3)
+    cap = c._traction_limit(X, kap)
+    _, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], X[:, I.VX], kap, sat)
+    Fr = axle_force(ar, sat.Cr, sat.Fyr_max, sat.shape_r)[0]
+    expect = np.sqrt((0.95 * sat.Fyr_max) ** 2 - Fr**2) / (sat.m * sat.K_p)
+    np.testing.assert_allclose(cap, expect, rtol=1e-12)
+    assert cap[0] == pytest.approx(0.95 * 8600.0 / (1300.0 * 7.5))
+    assert cap[2] < cap[1] < cap[0]
+    # the QP's drive pedal obeys it, and without saturating tyres there is no such bound
+    res = c.plan(obs(0.0, y=0.0, v=30.0))
+    assert np.all(res.u[:, 1] <= 0.95 * 8600.0 / (1300.0 * 7.5) + 1e-6)
+    assert PlanAConfig().traction_share is not None and ctrl().model.saturating is False
+
+
 def test_circuit_section_through_the_first_corner():
-    """Real simulator, first 6 s of dart-short (straight, braking, first corner)."""
+    """Real simulator, first 6 s of dart-short (straight, braking, first corner) with a 50 ms
+    computation delay, compensated (uncompensated the car reaches the corner off its plan:
+    about 20 infeasible QPs, each caught by the fallback)."""
     from dartmpc.sim.run import run_scenario
 
     res = run_scenario("lap", {"track": "dart-short", "controller": "plan-a",
-                               "compensation": "none", "compute_delay": "const:0.05",
+                               "compensation": "computation", "compute_delay": "const:0.05",
                                "actuation_delay": 0.0, "t_max": 6.0},
                        out_dir=None, progress=False)
     assert res["boundary_violations"] == 0
@@ -136,4 +164,26 @@ def test_zero_delay_lap_of_builtin_circuit(track, cli):
     out = res.json()
     assert out["completed"] and out["boundary_violations"] == 0
     assert out["fallback_cycles"] == 0
-    assert out["lap_time_s"] <= 1.2 * out["racing_line_lap_time_s"]
+    # measured: dart-gp 76.8 s vs 70.9 s (+8.4 %), dart-short 38.4 s vs 35.0 s (+9.9 %)
+    assert out["lap_time_s"] <= 1.12 * out["racing_line_lap_time_s"]
+
+
+@pytest.mark.slow
+def test_saturating_tyres_hold_the_line_where_linear_tyres_weave_off():
+    """dart-gp at zero delay, speed reference at 80 % of the friction: with the paper's
+    linear tyres the MPC overestimates the yaw damping near the limit, weaves and leaves the
+    line in the fast left-hander (s ~ 900 m, t ~ 16 s); with the identified magic-formula
+    tyres it holds the line."""
+    from dartmpc.sim.run import run_scenario
+
+    def run(saturating):
+        return run_scenario("lap", {"track": "dart-gp", "controller": "plan-a",
+                                    "compensation": "none", "compute_delay": "const:0",
+                                    "actuation_delay": 0.0, "t_max": 20.0,
+                                    "controller_config": {"saturating_tyres": saturating}},
+                            out_dir=None, progress=False)
+
+    sat, lin = run(True), run(False)
+    assert sat["boundary_violations"] == 0 and sat["max_abs_e1_m"] < 0.5
+    assert sat["fallback_cycles"] == 0
+    assert lin["max_abs_e1_m"] > 2.0

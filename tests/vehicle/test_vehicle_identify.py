@@ -7,11 +7,13 @@ from dartmpc.errors import ConfigError
 from dartmpc.vehicle.identify import (
     IdentifiedParams,
     identify_all,
+    identify_grip,
     identify_lateral,
     identify_pedal,
     identify_steering,
 )
 from dartmpc.vehicle.params import PASSENGER_CAR, RACE_CAR
+from dartmpc.vehicle.tyre import magic_formula
 
 PRESETS = [RACE_CAR, PASSENGER_CAR]
 
@@ -60,3 +62,25 @@ def test_identify_all_is_cached_and_complete():
     assert a.K_delta == pytest.approx(30.0, rel=0.05)
     assert (a.m, a.lf, a.lr, a.width, a.length) == (1450.0, 1.2, 1.5, 1.76, 4.54)
     assert a.Cf > 0 and a.Cr > 0 and a.K_p > 0
+    assert a.Fyf_max > 0 and a.Fyr_max > 0
+
+
+@pytest.mark.parametrize("p", PRESETS, ids=lambda p: p.name)
+def test_identify_grip_finds_the_axles_peak_force(p):
+    # the ramp-steer passes the limit: the car reaches (nearly) mu g, and the fitted tyres'
+    # peaks match mu Fz per axle
+    la = identify_lateral(p)
+    res = identify_grip(p, la["Cf"], la["Cr"])
+    assert res["Fyf_max"] == pytest.approx(p.mu * p.Fz_f, rel=0.03)
+    assert res["Fyr_max"] == pytest.approx(p.mu * p.Fz_r, rel=0.03)
+    assert res["max_ay_mps2"] > 0.9 * p.mu * 9.81
+    assert res["rmse_N"] < 0.01 * max(res["Fyf_max"], res["Fyr_max"])
+    # the fit reproduces the plant's Pacejka forces near the limit (the plant's E is not in it)
+    for C_a, D, shape, alpha, fy in ((la["Cf"], res["Fyf_max"], res["shape_f"], res["alpha_f"],
+                                      res["Fy_f"]),
+                                     (la["Cr"], res["Fyr_max"], res["shape_r"], res["alpha_r"],
+                                      res["Fy_r"])):
+        near = fy > 0.8 * D
+        assert near.sum() > 20
+        np.testing.assert_allclose(magic_formula(alpha[near], C_a, D, shape)[0], fy[near],
+                                   rtol=0.02)

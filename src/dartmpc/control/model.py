@@ -34,6 +34,14 @@ derivation ``m(ë1 + V ψ̇_des) = F_yf + F_yr``, ``Iz (ë2 + ψ̈_des) = lf F_y
   = (v_x − ė1 sin e2)/(cos e2 (1 − κ e1))``, whose small-angle form is the paper's expression
   divided by ``1 − κ e1``: the exact form is implemented (``1 − κ e1`` floored at 0.05).
 
+Saturating tyres (``ControllerParams.Fyf_max``, ``Fyr_max``, ``shape_f``, ``shape_r`` set,
+identified on the plant): the axle forces ``Cf α_f``, ``Cr α_r`` above become magic-formula
+forces ``F(α)`` with the same zero-slip stiffnesses (:func:`axle_force`)
+of the small-angle slip angles of :func:`slip_angles`; the linearisation then uses each
+axle's slope at the linearisation point (``a, b, c`` and the ``δ_a`` gains from the slopes) and
+the tangent lines' offsets ``F − F' α`` enter the affine term. Without them the rows above are
+the paper's model exactly.
+
 Neglected, as in the paper: ``ψ̈_des`` (curvature changes along s and speed changes), and the
 actuator's rate limit (the MPC enforces it as the linear input constraint
 ``|K_δ (δ − δ_a)| ≤ δ̇_max``). The pedal is linear: the identified ``K_p`` (m/s² per unit pedal)
@@ -58,6 +66,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
 from dartmpc.errors import ConfigError
+from dartmpc.vehicle.tyre import magic_formula
 
 NX, NU = 7, 2
 V_MIN = 1.0  # m/s, floor of the speed used in the lateral dynamics
@@ -83,7 +92,10 @@ class ControllerParams:
     m: mass (kg); Iz: yaw inertia (kg m²); lf, lr: CoG to front / rear axle (m);
     Cf, Cr: linear cornering stiffness per axle (N/rad); K_delta: steering actuator bandwidth
     (1/s); K_p: acceleration per unit pedal (m/s²); K_f: speed damping (1/s);
-    delta_max (rad), delta_rate_max (rad/s): steering limits; width, length: footprint (m).
+    delta_max (rad), delta_rate_max (rad/s): steering limits; width, length: footprint (m);
+    Fyf_max, Fyr_max: peak lateral force per axle (N) and shape_f, shape_r the magic-formula
+    shape factors (−) of the saturating tyres, or all None for the paper's linear tyres
+    (see :func:`axle_force`).
     """
 
     m: float
@@ -99,27 +111,46 @@ class ControllerParams:
     delta_rate_max: float
     width: float
     length: float
+    Fyf_max: float | None = None
+    Fyr_max: float | None = None
+    shape_f: float | None = None
+    shape_r: float | None = None
 
     def __post_init__(self) -> None:
+        tyre = (self.Fyf_max, self.Fyr_max, self.shape_f, self.shape_r)
+        if any(v is None for v in tyre) and any(v is not None for v in tyre):
+            raise ConfigError("ControllerParams: give all of Fyf_max, Fyr_max, shape_f, "
+                              "shape_r (saturating tyres) or none")
         for fld in fields(self):
             v = getattr(self, fld.name)
+            if v is None and fld.default is None:
+                continue
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ConfigError(f"ControllerParams.{fld.name} must be a finite number, got {v!r}")
         for name in ("m", "Iz", "lf", "lr", "Cf", "Cr", "K_delta", "K_p", "delta_max",
-                     "delta_rate_max", "width", "length"):
-            if getattr(self, name) <= 0:
+                     "delta_rate_max", "width", "length", "Fyf_max", "Fyr_max", "shape_f",
+                     "shape_r"):
+            if getattr(self, name) is not None and getattr(self, name) <= 0:
                 raise ConfigError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)}")
         if self.K_f < 0:
             raise ConfigError(f"ControllerParams.K_f must be >= 0, got {self.K_f}")
 
+    @property
+    def saturating(self) -> bool:
+        """True when the lateral tyre forces saturate (magic formula), False for linear tyres."""
+        return self.Fyf_max is not None
+
     @classmethod
-    def from_identification(cls, identified: Any, **overrides: float) -> ControllerParams:
+    def from_identification(cls, identified: Any, *, saturating: bool = False,
+                            **overrides: float) -> ControllerParams:
         """Build from an identification result (a mapping or an object with these field names).
 
-        ``identified`` must provide every field of this class (e.g. the merged output of
-        ``dartmpc.vehicle.identify``); ``overrides`` replace single values.
+        ``identified`` must provide every required field of this class (e.g. the merged output
+        of ``dartmpc.vehicle.identify``); with ``saturating`` the saturating tyres' parameters
+        are taken when it has all of them (else the paper's linear tyres); ``overrides`` replace
+        single values.
         """
-        values: dict[str, float] = {}
+        values: dict[str, float | None] = {}
         for fld in fields(cls):
             if fld.name in overrides:
                 values[fld.name] = float(overrides[fld.name])
@@ -128,9 +159,15 @@ class ControllerParams:
                 v = identified.get(fld.name)
             else:
                 v = getattr(identified, fld.name, None)
+            if fld.default is None:   # optional (saturating tyres)
+                values[fld.name] = float(v) if saturating and v is not None else None
+                continue
             if v is None:
                 raise ConfigError(f"identification result lacks '{fld.name}'")
             values[fld.name] = float(v)
+        tyre = ("Fyf_max", "Fyr_max", "shape_f", "shape_r")
+        if any(values[k] is None for k in tyre):
+            values.update(dict.fromkeys(tyre))
         return cls(**values)
 
 
@@ -139,6 +176,52 @@ def _coeffs(p: ControllerParams) -> tuple[float, float, float]:
     b = p.Cf * p.lf - p.Cr * p.lr
     c = p.Cf * p.lf**2 + p.Cr * p.lr**2
     return a, b, c
+
+
+TANGENT_FLOOR = 0.05   # share of the zero-slip stiffness kept as the tangent beyond the peak
+
+
+def slip_angles(e1d: ArrayLike, e2: ArrayLike, e2d: ArrayLike, da: ArrayLike, V: ArrayLike,
+                kappa: ArrayLike, p: ControllerParams) -> tuple[NDArray, NDArray]:
+    """Small-angle axle slip angles (rad) of the error model: ``α_f = δ_a − (ė1 + lf ė2)/V
+    + e2 − lf κ``, ``α_r = −(ė1 − lr ė2)/V + e2 + lr κ`` (``Cf α_f + Cr α_r`` and
+    ``lf Cf α_f − lr Cr α_r`` are the linear model's ë1 / ë2 force terms)."""
+    e1d, e2, e2d, V, kappa = (np.asarray(v, dtype=float) for v in (e1d, e2, e2d, V, kappa))
+    af = np.asarray(da, dtype=float) - (e1d + p.lf * e2d) / V + e2 - p.lf * kappa
+    ar = -(e1d - p.lr * e2d) / V + e2 + p.lr * kappa
+    return af, ar
+
+
+def axle_force(alpha: ArrayLike, C: float, D: float | None, shape: float | None = None
+               ) -> tuple[NDArray, NDArray]:
+    """Lateral axle force (N) and the slope used for linearisation (N/rad) at slip ``alpha``.
+
+    ``D`` None: linear tyre ``C α``. Otherwise the simplified magic formula with zero-slip
+    stiffness ``C``, peak ``D`` and shape ``shape`` (:func:`dartmpc.vehicle.tyre.magic_formula`);
+    the slope is floored at ``TANGENT_FLOOR · C`` (beyond the peak it would turn negative):
+    a saturated axle keeps a small, conservative control authority in the linearisation.
+    """
+    a = np.asarray(alpha, dtype=float)
+    if D is None:
+        return C * a, np.full(a.shape, float(C))
+    F, dF = magic_formula(a, C, D, shape)
+    return F, np.maximum(dF, TANGENT_FLOOR * C)
+
+
+def _axle_force_scalar(alpha: float, C: float, D: float, shape: float) -> float:
+    return D * math.sin(shape * math.atan(C / (shape * D) * alpha))
+
+
+def _tangent_coeffs(de1: NDArray, e2: NDArray, de2: NDArray, da: NDArray, V: NDArray,
+                    kappa: NDArray, p: ControllerParams) -> tuple[Any, Any, Any, Any]:
+    """``(Cf_t, a, b, c)`` of the lateral rows' Jacobian: the axles' slopes at the state's slip
+    angles (the constants ``Cf``, ``Cr`` for linear tyres) combined as in :func:`_coeffs`."""
+    if not p.saturating:
+        return (p.Cf, *_coeffs(p))
+    af, ar = slip_angles(de1, e2, de2, da, V, kappa, p)
+    _, ctf = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
+    _, ctr = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
+    return (ctf, ctf + ctr, ctf * p.lf - ctr * p.lr, ctf * p.lf**2 + ctr * p.lr**2)
 
 
 def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDArray:
@@ -153,8 +236,15 @@ def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDAr
     delta, ped = np.moveaxis(u, -1, 0)
     a, b, c = _coeffs(p)
     V = np.maximum(vx, V_MIN)
-    dde1 = (-a * de1 / V + a * e2 - b * de2 / V + p.Cf * da) / p.m - (b / p.m + V**2) * kappa
-    dde2 = (-b * de1 / V + b * e2 - c * de2 / V + p.Cf * p.lf * da) / p.Iz - c * kappa / p.Iz
+    if p.saturating:
+        af, ar = slip_angles(de1, e2, de2, da, V, kappa, p)
+        Ff, _ = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
+        Fr, _ = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
+        dde1 = (Ff + Fr) / p.m - V**2 * kappa
+        dde2 = (p.lf * Ff - p.lr * Fr) / p.Iz
+    else:
+        dde1 = (-a * de1 / V + a * e2 - b * de2 / V + p.Cf * da) / p.m - (b / p.m + V**2) * kappa
+        dde2 = (-b * de1 / V + b * e2 - c * de2 / V + p.Cf * p.lf * da) / p.Iz - c * kappa / p.Iz
     dvx = p.K_p * ped - p.K_f * vx
     ds = (vx - de1 * np.sin(e2)) / (np.cos(e2) * np.maximum(1.0 - kappa * e1, _ONE_MINUS_KE_MIN))
     dda = p.K_delta * (delta - da)
@@ -168,11 +258,21 @@ def _f_scalar(x: NDArray, d: float, ped: float, kappa: float, p: ControllerParam
     V = max(V_MIN, vx)
     one = 1.0 - kappa * e1
     one = max(one, _ONE_MINUS_KE_MIN)
+    if p.saturating:
+        Ff = _axle_force_scalar(da - (de1 + p.lf * de2) / V + e2 - p.lf * kappa, p.Cf, p.Fyf_max,
+                                p.shape_f)
+        Fr = _axle_force_scalar(-(de1 - p.lr * de2) / V + e2 + p.lr * kappa, p.Cr, p.Fyr_max,
+                                p.shape_r)
+        dde1 = (Ff + Fr) / p.m - V * V * kappa
+        dde2 = (p.lf * Ff - p.lr * Fr) / p.Iz
+    else:
+        dde1 = (-a * de1 / V + a * e2 - b * de2 / V + p.Cf * da) / p.m - (b / p.m + V * V) * kappa
+        dde2 = (-b * de1 / V + b * e2 - c * de2 / V + p.Cf * p.lf * da) / p.Iz - c * kappa / p.Iz
     return np.array((
         de1,
-        (-a * de1 / V + a * e2 - b * de2 / V + p.Cf * da) / p.m - (b / p.m + V * V) * kappa,
+        dde1,
         de2,
-        (-b * de1 / V + b * e2 - c * de2 / V + p.Cf * p.lf * da) / p.Iz - c * kappa / p.Iz,
+        dde2,
         p.K_p * ped - p.K_f * vx,
         (vx - de1 * math.sin(e2)) / (math.cos(e2) * one),
         p.K_delta * (d - da),
@@ -191,12 +291,12 @@ def jacobians(x: ArrayLike, u: ArrayLike, kappa: ArrayLike,
     lead = np.broadcast_shapes(x.shape[:-1], np.shape(u)[:-1], kappa.shape)
     x = np.broadcast_to(x, (*lead, NX))
     kappa = np.broadcast_to(kappa, lead)
-    e1, de1, e2, de2, vx, _, _ = np.moveaxis(x, -1, 0)
-    a, b, c = _coeffs(p)
+    e1, de1, e2, de2, vx, _, da = np.moveaxis(x, -1, 0)
     I = StateIdx
     fast = vx > V_MIN
     V = np.where(fast, vx, V_MIN)
     dV = fast.astype(float)  # dV/dvx
+    Ctf, a, b, c = _tangent_coeffs(de1, e2, de2, da, V, kappa, p)
     A = np.zeros((*lead, NX, NX))
     A[..., I.E1, I.DE1] = 1.0
     A[..., I.E2, I.DE2] = 1.0
@@ -204,13 +304,13 @@ def jacobians(x: ArrayLike, u: ArrayLike, kappa: ArrayLike,
     A[..., I.DE1, I.DE1] = -a / (p.m * V)
     A[..., I.DE1, I.E2] = a / p.m
     A[..., I.DE1, I.DE2] = -b / (p.m * V)
-    A[..., I.DE1, I.DELTA] = p.Cf / p.m
+    A[..., I.DE1, I.DELTA] = Ctf / p.m
     A[..., I.DE1, I.VX] = dV * ((a * de1 + b * de2) / (p.m * V**2) - 2.0 * V * kappa)
     # ë2 row
     A[..., I.DE2, I.DE1] = -b / (p.Iz * V)
     A[..., I.DE2, I.E2] = b / p.Iz
     A[..., I.DE2, I.DE2] = -c / (p.Iz * V)
-    A[..., I.DE2, I.DELTA] = p.Cf * p.lf / p.Iz
+    A[..., I.DE2, I.DELTA] = Ctf * p.lf / p.Iz
     A[..., I.DE2, I.VX] = dV * (b * de1 + c * de2) / (p.Iz * V**2)
     # v̇x, δ̇a
     A[..., I.VX, I.VX] = -p.K_f
@@ -301,7 +401,6 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     n = U.shape[0]
     X = np.asarray(X, dtype=float)[:n]
     kap = np.asarray(kappa, dtype=float)
-    a, b, c = _coeffs(p)
     I = StateIdx
     h = dt / 2**squarings
     e1, de1, e2, vx = X[:, I.E1], X[:, I.DE1], X[:, I.E2], X[:, I.VX]
@@ -309,6 +408,15 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     fast = vx > V_MIN
     V = np.where(fast, vx, V_MIN)
     iV = 1.0 / V
+    if p.saturating:
+        af, ar = slip_angles(de1, e2, de2, X[:, I.DELTA], V, kap, p)
+        Ff, ctf = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
+        Fr, ctr = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
+        a, b = ctf + ctr, ctf * p.lf - ctr * p.lr
+        c = ctf * p.lf**2 + ctr * p.lr**2
+        F0f, F0r = Ff - ctf * af, Fr - ctr * ar   # offsets of the tangent lines
+    else:
+        a, b, c = _coeffs(p)
     one = 1.0 - kap * e1
     active = one > _ONE_MINUS_KE_MIN
     g = np.where(active, one, _ONE_MINUS_KE_MIN)
@@ -332,6 +440,13 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     M[:, I.S, I.E1] = a_se1
     M[:, I.DE1, -1] = -(b / p.m + V * V) * kap - a_e1v * vx
     M[:, I.DE2, -1] = -c / p.Iz * kap - a_e2v * vx
+    if p.saturating:
+        M[:, I.DE1, I.E2] = a / p.m
+        M[:, I.DE1, I.DELTA] = ctf / p.m
+        M[:, I.DE2, I.E2] = b / p.Iz
+        M[:, I.DE2, I.DELTA] = ctf * p.lf / p.Iz
+        M[:, I.DE1, -1] += (F0f + F0r) / p.m
+        M[:, I.DE2, -1] += (p.lf * F0f - p.lr * F0r) / p.Iz
     M[:, I.S, -1] = -a_se2 * e2 - a_se1 * e1
     M *= h
     # Taylor polynomial of exp(M h) in Horner form: I + Mh (I + Mh/2 (I + ... (I + Mh/order)))

@@ -57,9 +57,12 @@ from dartmpc.control.compensation import (
 from dartmpc.control.model import (
     NU,
     NX,
+    V_MIN,
     ControllerParams,
     StateIdx,
+    axle_force,
     discretize_batch,
+    slip_angles,
     state_from_observation,
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
@@ -84,10 +87,14 @@ class PlanAConfig:
 
     Tuning (race car, zero delay, ``dartmpc run lap``): N = 30, dt = 0.05 s (1.5 s horizon),
     Q = diag(2, 0.05, 20, 0.1, 1, 0, 0), R = diag(1, 0.05), R_rate = diag(100, 1), Q_N from
-    the DARE at 30 m/s. The race car spins (rear axle saturating) when the speed reference
-    uses more than ~75 % of the profile's friction with the linear-tyre model, hence
-    ``grip_scale = 0.7`` and ``brake_limit = 0.7``: laps complete without violations but
-    11–14 % slower than the profile (dart-short 39.9 s vs 35.0 s, dart-gp 79.1 s vs 71.0 s).
+    the DARE at 30 m/s. With the paper's linear tyres (``saturating_tyres = False``) the MPC
+    overestimates the yaw damping near the limit and weaves off the line above ~75 % of the
+    friction (grip_scale 0.7: dart-gp 79.0 s, dart-short 39.9 s). With the identified
+    magic-formula tyres and the traction limit (defaults) the speed reference uses 80 %:
+    dart-gp 76.8 s (+8.4 % on the racing line's profile), dart-short 38.4 s (+9.9 %), no
+    violations. Higher shares still fail: at 85–88 % dart-short laps in 37.3–37.4 s, but
+    dart-gp leaves the track at 50 m/s in its fast left-hander (s ≈ 890 m, front axle
+    saturated) or, at 88 %, spins braking through the chicane at s ≈ 1400 m. ``brake_limit = 0.7``: full braking in a corner unloads the rear.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -102,10 +109,15 @@ class PlanAConfig:
     tighten_longitudinal: bool = False
     brake_limit: float = 0.7      # share of the brake pedal used (full braking saturates the
                                   # unloaded rear axle and spins the race car)
-    grip_scale: float = 0.7       # friction share of the speed reference (make_plan_a)
+    grip_scale: float = 0.8       # friction share of the speed reference (make_plan_a)
     profile_brake: float | None = None  # brake share of the speed reference (None: brake_limit)
     max_tightening: float = 0.75
     max_lateral_tightening: float = 1.0
+    saturating_tyres: bool = True  # magic-formula tyres identified to the limit (False:
+                                   # the paper's linear tyres)
+    traction_share: float | None = 0.95  # traction limit on the drive pedal: share of each
+                                         # driven axle's peak force its predicted lateral plus
+                                         # drive force may use (None: off; saturating tyres)
 
     def __post_init__(self) -> None:
         if self.lane_margin < 0 or self.speed_scale <= 0 or self.e2_max <= 0:
@@ -114,6 +126,8 @@ class PlanAConfig:
             raise ConfigError("PlanAConfig: pedal_rate, v_max, nominal_speed must be > 0")
         if self.profile_brake is not None and not 0 < self.profile_brake <= 1:
             raise ConfigError("PlanAConfig: profile_brake must lie in (0, 1] (or be null)")
+        if self.traction_share is not None and not 0 < self.traction_share <= 1:
+            raise ConfigError("PlanAConfig: traction_share must lie in (0, 1] (or be null)")
 
 
 def lqr_terminal(p: ControllerParams, cfg: MPCConfig, v: float) -> tuple[NDArray, NDArray]:
@@ -188,8 +202,10 @@ class PlanAController(CompensatedController):
                  params: ControllerParams, *, compensation: str = "none", t_a: float = 0.0,
                  estimator: Any = None, tube: Any = None, config: PlanAConfig | None = None,
                  e1_offset: Callable[[NDArray], NDArray] | None = None,
-                 obstacles: Any = None, pedal_gains: tuple[float, float] | None = None) -> None:
+                 obstacles: Any = None, pedal_gains: tuple[float, float] | None = None,
+                 drive_rear_share: float = 1.0) -> None:
         self.cfg = cfg = config or PlanAConfig()
+        self._drive_rear_share = drive_rear_share
         self.obstacles = obstacles
         self._opponents: tuple = ()
         self._t_obs = 0.0
@@ -372,6 +388,9 @@ class PlanAController(CompensatedController):
         u_ub = np.empty((N, NU))
         u_lb[:] = (-dmax, (-cfg.brake_limit + hp) * self._ped_lo)
         u_ub[:] = (dmax, (1.0 - hp) * self._ped_hi)
+        if cfg.traction_share is not None and self.model.saturating:
+            np.minimum(u_ub[:, 1], self._traction_limit(X[:N], kap[:N]), out=u_ub[:, 1])
+            u_prev = np.array([u_prev[0], min(u_prev[1], u_ub[0, 1])])
         # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
         lag = p.delta_rate_max / p.K_delta
         du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
@@ -404,6 +423,24 @@ class PlanAController(CompensatedController):
                     info=info)
         self._prev = plan
         return plan
+
+    def _traction_limit(self, X: NDArray, kap: NDArray) -> NDArray:
+        """Upper model-pedal bound (≥ 0, (N,)): each driven axle's share of the drive force
+        ``m K_p p`` and its predicted lateral force (magic-formula tyre at the linearisation
+        states ``X``) stay inside ``traction_share`` times the axle's peak force (friction
+        ellipse), so that the MPC does not plan power oversteer out of a corner."""
+        p, share = self.model, self.cfg.traction_share
+        V = np.maximum(X[:, I.VX], V_MIN)
+        af, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], V, kap, p)
+        cap = np.full(V.shape, np.inf)
+        rear = self._drive_rear_share
+        for F_y, peak, part in ((axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)[0], p.Fyr_max, rear),
+                                (axle_force(af, p.Cf, p.Fyf_max, p.shape_f)[0], p.Fyf_max,
+                                 1.0 - rear)):
+            if part > 0:
+                room = np.sqrt(np.maximum((share * peak) ** 2 - F_y * F_y, 0.0))
+                cap = np.minimum(cap, room / (part * p.m * p.K_p))
+        return cap
 
     def _fallback_plan(self, t_start: float, x_init: NDArray | None, status: str, *,
                        infeasible: bool = False, sol: MPCSolution | None = None) -> Plan:
@@ -516,7 +553,8 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     obstacles_cfg = rest.pop("obstacles", {})
     offset = float(rest.pop("e1_offset", 0.0))
     cfg, use_tube = _split_config(rest)
-    params = ControllerParams.from_identification(identified)
+    params = ControllerParams.from_identification(identified,
+                                                  saturating=cfg.saturating_tyres)
     model = model_params_for(compensation, params)
     tube = _tube_schedule(vehicle, model, cfg.mpc.dt) if use_tube else None
     speed = _speed_reference(racing_line, vehicle, cfg)
@@ -527,7 +565,8 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     gains = _get(identified, "K_p_drive"), _get(identified, "K_p_brake")
     return PlanAController(reference, speed, params, compensation=compensation,
                            t_a=actuation_delay, tube=tube, config=cfg, e1_offset=e1_offset,
-                           obstacles=layer, pedal_gains=None if None in gains else gains)
+                           obstacles=layer, pedal_gains=None if None in gains else gains,
+                           drive_rear_share=1.0 - float(vehicle.drive_front_share))
 
 
 def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig) -> Callable[[NDArray], NDArray]:

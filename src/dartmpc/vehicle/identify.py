@@ -9,6 +9,9 @@ Fitted models (controller-side, body frame, SI units):
 - longitudinal       v_x'     = K_p p - K_f v_x                      K_p m/s^2, K_f 1/s
 - coast-down         m v_x'   = -(c_roll + c_drag v_x^2)             N, N/(m/s)^2
 - lateral (linear)   Fy_f = Cf a_f,  Fy_r = Cr a_r                   N/rad per axle
+- lateral (limit)    Fy = D sin(C atan(B a)), B = C_a / (C D) per axle (same Cf, Cr):
+                     Fyf_max, Fyr_max = D (N) and shape_f, shape_r = C, from a coasting
+                     ramp-steer past the limit
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from scipy.optimize import least_squares
 from dartmpc.errors import ConfigError
 from dartmpc.vehicle.params import VehicleParams
 from dartmpc.vehicle.plant import Plant, PlantState, initial_state
+from dartmpc.vehicle.tyre import magic_formula
 
 
 @dataclass(frozen=True)
@@ -42,6 +46,8 @@ class IdentifiedParams:
         K_f: linear speed damping of the longitudinal model, 1/s.
         c_drag: drag coefficient from the coast-down, N/(m/s)^2.  c_roll: rolling force, N.
         Cf, Cr: linear cornering stiffness per axle, N/rad.
+        Fyf_max, Fyr_max: peak lateral force per axle of the fitted magic-formula tyre, N.
+        shape_f, shape_r: its shape factors, -.
     """
 
     name: str
@@ -63,6 +69,10 @@ class IdentifiedParams:
     c_roll: float
     Cf: float
     Cr: float
+    Fyf_max: float
+    Fyr_max: float
+    shape_f: float
+    shape_r: float
 
     @property
     def wheelbase(self) -> float:
@@ -246,16 +256,81 @@ def identify_lateral(params: VehicleParams, *, speed: float = 15.0,
             "Fy_f": fyf, "Fy_r": fyr}
 
 
+def identify_grip(params: VehicleParams, Cf: float, Cr: float, *, speed: float = 30.0,
+                  steer_rate: float = 0.02, sample_dt: float = 0.01,
+                  max_sideslip: float = 0.12) -> dict[str, Any]:
+    """Fit each axle's peak lateral force from a coasting ramp-steer to the friction limit.
+
+    The car coasts (pedal 0, so no longitudinal tyre force) from ``speed`` m/s while the
+    steering command ramps up at ``steer_rate`` rad/s; the plant state is sampled every
+    ``sample_dt`` s until the sideslip exceeds ``max_sideslip`` rad (the car has passed the
+    limit and starts to spin) or the speed has halved. With the lateral acceleration
+    ``a_y = v̇y + v_x r`` and the yaw acceleration ``ṙ`` (central differences), the spec-sheet
+    geometry gives the axle forces ``Fy_f cos δ = (m a_y lr + Iz ṙ) / L`` and
+    ``Fy_r = (m a_y lf − Iz ṙ) / L``; each axle's ``(α, Fy)`` points are fitted by the
+    simplified magic formula (:func:`dartmpc.vehicle.tyre.magic_formula`) with the zero-slip
+    stiffness held at ``Cf`` / ``Cr``: least squares in the peak force ``D`` and the shape
+    factor ``C`` in [1, 2].
+
+    Returns:
+        dict with ``Fyf_max``, ``Fyr_max`` (N), ``shape_f``, ``shape_r`` (−),
+        ``max_ay_mps2``, the fit's ``rmse_N`` and the arrays ``alpha_f``, ``alpha_r`` (rad),
+        ``Fy_f``, ``Fy_r`` (N).
+    """
+    m, iz, lf, lr = params.m, params.Iz, params.lf, params.lr
+    L = lf + lr
+    plant = Plant(params)
+    x = initial_state(v=speed)
+    rows, t = [x.copy()], 0.0
+    while True:
+        t += sample_dt
+        x = plant.advance(x, (min(steer_rate * t, params.delta_max), 0.0), sample_dt)
+        rows.append(x.copy())
+        vx, vy = x[PlantState.VX], x[PlantState.VY]
+        if abs(math.atan2(vy, vx)) > max_sideslip or vx < 0.5 * speed or not np.isfinite(x).all():
+            break
+    X = np.asarray(rows)
+    vx, vy, r, d = (X[:, k] for k in (PlantState.VX, PlantState.VY, PlantState.R,
+                                      PlantState.DELTA))
+    dvy = np.gradient(vy, sample_dt)
+    dr = np.gradient(r, sample_dt)
+    ay = dvy + vx * r
+    sel = slice(1, -1)
+    fyf = ((m * ay * lr + iz * dr) / L / np.cos(d))[sel]
+    fyr = ((m * ay * lf - iz * dr) / L)[sel]
+    af = (d - np.arctan((vy + lf * r) / vx))[sel]
+    ar = (-np.arctan((vy - lr * r) / vx))[sel]
+    if af.size < 20:
+        raise ConfigError(f"grip identification: the ramp-steer from {speed} m/s gave "
+                          f"{af.size} samples")
+
+    def fit(alpha: np.ndarray, fy: np.ndarray, C_alpha: float) -> tuple[float, float, np.ndarray]:
+        top = float(np.max(np.abs(fy)))
+        res = least_squares(lambda z: magic_formula(alpha, C_alpha, z[0], z[1])[0] - fy,
+                            x0=[top, 1.5], bounds=([0.5 * top, 1.0], [2.0 * top, 2.0]))
+        return float(res.x[0]), float(res.x[1]), res.fun
+
+    dfm, shf, rf = fit(af, fyf, Cf)
+    drm, shr, rr = fit(ar, fyr, Cr)
+    rmse = float(np.sqrt(np.mean(np.concatenate([rf, rr]) ** 2)))
+    return {"Fyf_max": dfm, "Fyr_max": drm, "shape_f": shf, "shape_r": shr,
+            "max_ay_mps2": float(np.max(np.abs(ay[sel]))), "rmse_N": rmse, "alpha_f": af,
+            "alpha_r": ar, "Fy_f": fyf, "Fy_r": fyr}
+
+
 @lru_cache(maxsize=16)
 def identify_all(params: VehicleParams) -> IdentifiedParams:
     """Run all identification experiments on ``params`` (cached per parameter set)."""
     st = identify_steering(params)
     pe = identify_pedal(params)
     la = identify_lateral(params)
+    gr = identify_grip(params, la["Cf"], la["Cr"])
     return IdentifiedParams(
         name=params.name, m=params.m, Iz=params.Iz, lf=params.lf, lr=params.lr,
         length=params.length, width=params.width, delta_max=params.delta_max,
         delta_rate_max=params.delta_rate_max, v_max=params.v_max,
         K_delta=st["K_delta_1ps"], K_p=pe["K_p"], K_p_drive=pe["K_p_drive"],
         K_p_brake=pe["K_p_brake"], K_f=pe["K_f"], c_drag=pe["c_drag"],
-        c_roll=pe["c_roll"], Cf=la["Cf"], Cr=la["Cr"])
+        c_roll=pe["c_roll"], Cf=la["Cf"], Cr=la["Cr"],
+        Fyf_max=gr["Fyf_max"], Fyr_max=gr["Fyr_max"], shape_f=gr["shape_f"],
+        shape_r=gr["shape_r"])
