@@ -164,15 +164,15 @@ def test_zero_delay_lap_of_builtin_circuit(track, cli):
     out = res.json()
     assert out["completed"] and out["boundary_violations"] == 0
     assert out["fallback_cycles"] == 0
-    # measured: dart-gp 76.8 s vs 70.9 s (+8.4 %), dart-short 38.4 s vs 35.0 s (+9.9 %)
-    assert out["lap_time_s"] <= 1.12 * out["racing_line_lap_time_s"]
+    # measured: dart-gp 75.8 s vs 70.9 s (+7.0 %), dart-short 37.7 s vs 35.0 s (+8.0 %)
+    assert out["lap_time_s"] <= 1.10 * out["racing_line_lap_time_s"]
 
 
 @pytest.mark.slow
 def test_saturating_tyres_hold_the_line_where_linear_tyres_weave_off():
-    """dart-gp at zero delay, speed reference at 80 % of the friction: with the paper's
-    linear tyres the MPC overestimates the yaw damping near the limit, weaves and leaves the
-    line in the fast left-hander (s ~ 900 m, t ~ 16 s); with the identified magic-formula
+    """dart-gp at zero delay, speed reference at the default 85 % of the friction: with the
+    paper's linear tyres the MPC overestimates the yaw damping near the limit, weaves and
+    leaves the line in the fast left-hander (s ~ 900 m); with the identified magic-formula
     tyres it holds the line."""
     from dartmpc.sim.run import run_scenario
 

@@ -90,11 +90,10 @@ class PlanAConfig:
     the DARE at 30 m/s. With the paper's linear tyres (``saturating_tyres = False``) the MPC
     overestimates the yaw damping near the limit and weaves off the line above ~75 % of the
     friction (grip_scale 0.7: dart-gp 79.0 s, dart-short 39.9 s). With the identified
-    magic-formula tyres and the traction limit (defaults) the speed reference uses 80 %:
-    dart-gp 76.8 s (+8.4 % on the racing line's profile), dart-short 38.4 s (+9.9 %), no
-    violations. Higher shares still fail: at 85–88 % dart-short laps in 37.3–37.4 s, but
-    dart-gp leaves the track at 50 m/s in its fast left-hander (s ≈ 890 m, front axle
-    saturated) or, at 88 %, spins braking through the chicane at s ≈ 1400 m. ``brake_limit = 0.7``: full braking in a corner unloads the rear.
+    magic-formula tyres and the traction limit (defaults) the speed reference uses 85 %:
+    dart-gp 75.8 s (+7.0 % on the racing line's profile), dart-short 37.7 s (+8.0 %), no
+    violations. At 88 % dart-short laps in 37.4 s, but dart-gp spins braking through the
+    chicane at s ≈ 1400 m (55 m/s, trail braking unloads the rear). ``brake_limit = 0.7``: full braking in a corner unloads the rear.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -109,7 +108,7 @@ class PlanAConfig:
     tighten_longitudinal: bool = False
     brake_limit: float = 0.7      # share of the brake pedal used (full braking saturates the
                                   # unloaded rear axle and spins the race car)
-    grip_scale: float = 0.8       # friction share of the speed reference (make_plan_a)
+    grip_scale: float = 0.85      # friction share of the speed reference (make_plan_a)
     profile_brake: float | None = None  # brake share of the speed reference (None: brake_limit)
     max_tightening: float = 0.75
     max_lateral_tightening: float = 1.0

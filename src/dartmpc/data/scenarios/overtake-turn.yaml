@@ -1,6 +1,6 @@
 # Paper, "Overtaking in a turn scenario (racing)" (CARLA): a slower opponent drives through the
 # default circuit's left-hand corner at s ~ 1450-1650 m (R ~ 80 m; Plan A's speed reference,
-# grip_scale 0.8, ~30 m/s at the apex) on the centre line at 17 m/s, under 60 % of the ego's
+# grip_scale 0.85, ~31 m/s at the apex) on the centre line at 17 m/s, under 60 % of the ego's
 # corner speed. The ego starts at the end of the straight before it, 70 m behind the
 # opponent, on the racing line at its own reference speed there (45 m/s), brakes into the
 # corner and catches the opponent inside it (around s ~ 1540 m): it has to overtake in the
