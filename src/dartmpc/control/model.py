@@ -212,15 +212,24 @@ def _axle_force_scalar(alpha: float, C: float, D: float, shape: float) -> float:
     return D * math.sin(shape * math.atan(C / (shape * D) * alpha))
 
 
+def tyre_forces(de1: ArrayLike, e2: ArrayLike, de2: ArrayLike, da: ArrayLike, V: ArrayLike,
+                kappa: ArrayLike, p: ControllerParams) -> tuple[NDArray, NDArray, NDArray, NDArray,
+                                                                NDArray, NDArray]:
+    """``(α_f, α_r, F_f, F_r, F_f', F_r')``: slip angles (rad, :func:`slip_angles`), lateral
+    axle forces (N) and their linearisation slopes (N/rad, :func:`axle_force`) of ``p``'s tyres."""
+    af, ar = slip_angles(de1, e2, de2, da, V, kappa, p)
+    Ff, ctf = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
+    Fr, ctr = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
+    return af, ar, Ff, Fr, ctf, ctr
+
+
 def _tangent_coeffs(de1: NDArray, e2: NDArray, de2: NDArray, da: NDArray, V: NDArray,
                     kappa: NDArray, p: ControllerParams) -> tuple[Any, Any, Any, Any]:
     """``(Cf_t, a, b, c)`` of the lateral rows' Jacobian: the axles' slopes at the state's slip
     angles (the constants ``Cf``, ``Cr`` for linear tyres) combined as in :func:`_coeffs`."""
     if not p.saturating:
         return (p.Cf, *_coeffs(p))
-    af, ar = slip_angles(de1, e2, de2, da, V, kappa, p)
-    _, ctf = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
-    _, ctr = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
+    *_, ctf, ctr = tyre_forces(de1, e2, de2, da, V, kappa, p)
     return (ctf, ctf + ctr, ctf * p.lf - ctr * p.lr, ctf * p.lf**2 + ctr * p.lr**2)
 
 
@@ -237,9 +246,7 @@ def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDAr
     a, b, c = _coeffs(p)
     V = np.maximum(vx, V_MIN)
     if p.saturating:
-        af, ar = slip_angles(de1, e2, de2, da, V, kappa, p)
-        Ff, _ = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
-        Fr, _ = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
+        _, _, Ff, Fr, _, _ = tyre_forces(de1, e2, de2, da, V, kappa, p)
         dde1 = (Ff + Fr) / p.m - V**2 * kappa
         dde2 = (p.lf * Ff - p.lr * Fr) / p.Iz
     else:
@@ -409,9 +416,7 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     V = np.where(fast, vx, V_MIN)
     iV = 1.0 / V
     if p.saturating:
-        af, ar = slip_angles(de1, e2, de2, X[:, I.DELTA], V, kap, p)
-        Ff, ctf = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
-        Fr, ctr = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
+        af, ar, Ff, Fr, ctf, ctr = tyre_forces(de1, e2, de2, X[:, I.DELTA], V, kap, p)
         a, b = ctf + ctr, ctf * p.lf - ctr * p.lr
         c = ctf * p.lf**2 + ctr * p.lr**2
         F0f, F0r = Ff - ctf * af, Fr - ctr * ar   # offsets of the tangent lines

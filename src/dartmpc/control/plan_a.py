@@ -60,10 +60,9 @@ from dartmpc.control.model import (
     V_MIN,
     ControllerParams,
     StateIdx,
-    axle_force,
     discretize_batch,
-    slip_angles,
     state_from_observation,
+    tyre_forces,
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.errors import ConfigError
@@ -430,12 +429,11 @@ class PlanAController(CompensatedController):
         ellipse), so that the MPC does not plan power oversteer out of a corner."""
         p, share = self.model, self.cfg.traction_share
         V = np.maximum(X[:, I.VX], V_MIN)
-        af, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], V, kap, p)
+        _, _, Ff, Fr, _, _ = tyre_forces(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], V,
+                                         kap, p)
         cap = np.full(V.shape, np.inf)
         rear = self._drive_rear_share
-        for F_y, peak, part in ((axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)[0], p.Fyr_max, rear),
-                                (axle_force(af, p.Cf, p.Fyf_max, p.shape_f)[0], p.Fyf_max,
-                                 1.0 - rear)):
+        for F_y, peak, part in ((Fr, p.Fyr_max, rear), (Ff, p.Fyf_max, 1.0 - rear)):
             if part > 0:
                 room = np.sqrt(np.maximum((share * peak) ** 2 - F_y * F_y, 0.0))
                 cap = np.minimum(cap, room / (part * p.m * p.K_p))
