@@ -115,7 +115,8 @@ class GuardConfig:
                          R_rate=self.r_rate, terminal_scale=1.0, cbf_lambda=self.cbf_lambda,
                          slack_l1=self.slack_l1, slack_l2=self.slack_l2,
                          extra_slack_l1=self.slack_l1, extra_slack_l2=self.slack_l2,
-                         max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps)
+                         max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps,
+                         rho=0.1, adaptive_rho=True)   # OSQP's defaults (rho tuned for Plan A)
 
 
 def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: ControllerParams,

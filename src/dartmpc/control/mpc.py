@@ -106,6 +106,12 @@ class MPCConfig:
     # (same p99 / max iterations, control difference < 1e-4 rad) at 0.11 instead of 0.25 ms
     # per update (re-scaling dominates the re-factorisation)
     scaling: int = 2
+    # OSQP's ADMM step size, fixed by default. Measured on 400 Plan A cycles (dart-short): the
+    # adaptive rho starts at OSQP's 0.1 and settles near 0.012 only after ~12 cycles of 40-100
+    # iterations; a fixed 0.02 needs 20-30 from the third cycle on (p99 30 instead of 70), and
+    # its solutions are closer to the exact QP optimum (max control error 9e-3 vs 2e-2)
+    rho: float = 0.02
+    adaptive_rho: bool = False
 
     def __post_init__(self) -> None:
         if self.N < 2:
@@ -123,6 +129,8 @@ class MPCConfig:
             raise ConfigError(f"extra_states must be distinct state indices, got {self.extra_states}")
         if self.scaling < 0:
             raise ConfigError(f"MPC scaling (Ruiz passes) must be >= 0, got {self.scaling}")
+        if not (self.rho > 0 and math.isfinite(self.rho)):
+            raise ConfigError(f"MPC rho (OSQP step size) must be > 0, got {self.rho}")
 
     def terminal_weight(self) -> np.ndarray:
         """Q_N as a symmetric (7, 7) array."""
@@ -505,6 +513,7 @@ class TubeMPC:
             self._prob.setup(self._P, q, A, lo, hi, warm_starting=True, polishing=False,
                              verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
                              max_iter=cfg.max_iter, check_termination=10,
+                             rho=cfg.rho, adaptive_rho=cfg.adaptive_rho,
                              adaptive_rho_interval=25, scaling=cfg.scaling, **extra)
             self._osqp_inf = float(self._prob.constant("OSQP_INFTY"))
         else:   # what OSQP.update does, without its bookkeeping (infinite bounds clipped)
