@@ -7,7 +7,7 @@ import pytest
 from fakes import StraightReference
 
 from dartmpc.control.base import Observation
-from dartmpc.control.model import ControllerParams, discretize
+from dartmpc.control.model import ControllerParams, discretize, slip_angles
 from dartmpc.control.model import StateIdx as I
 from dartmpc.control.mpc import MPCConfig
 from dartmpc.control.plan_a import PlanAConfig, PlanAController, discretize_batch
@@ -37,6 +37,13 @@ def test_batched_discretisation_matches_expm():
     assert np.abs(A2 - Ad).max() < 1e-5 * scale
     assert np.abs(B2 - Bd).max() < 1e-5 * max(1.0, np.abs(Bd).max())
     assert np.abs(c2 - cd).max() < 1e-5 * max(1.0, np.abs(cd).max())
+    # forces=True: the same matrices, then the (here linear) axle forces at those states
+    A3, B3, c3, Ff, Fr = discretize_batch(X, U, kap, P, 0.05, forces=True)
+    assert np.array_equal(A3, A2) and np.array_equal(B3, B2) and np.array_equal(c3, c2)
+    af, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA],
+                         np.maximum(X[:, I.VX], 1.0), kap, P)
+    np.testing.assert_allclose(Ff, P.Cf * af, rtol=1e-12)
+    np.testing.assert_allclose(Fr, P.Cr * ar, rtol=1e-12)
 
 
 def test_plan_has_protocol_shapes_and_steers_back_to_the_line():
@@ -124,9 +131,14 @@ def test_traction_limit_leaves_the_rear_axle_what_its_lateral_force_does_not_use
     X[1, I.E2] = 0.02                      # rear slip 0.02 rad
     X[2, I.E2] = 0.04
     kap = np.zeros(3)
-    cap = c._traction_limit(X, kap)
-    _, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], X[:, I.VX], kap, sat)
+    # the forces come with the linearisation of the same states (computed once per cycle)
+    *_, Ff_lin, Fr_lin = discretize_batch(X, np.zeros((3, 2)), kap, c.model, 0.05, forces=True)
+    cap = c._traction_limit(Ff_lin, Fr_lin)
+    af, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], X[:, I.VX], kap, sat)
     Fr = axle_force(ar, sat.Cr, sat.Fyr_max, sat.shape_r)[0]
+    np.testing.assert_allclose(Fr_lin, Fr, rtol=1e-12)
+    np.testing.assert_allclose(Ff_lin, axle_force(af, sat.Cf, sat.Fyf_max, sat.shape_f)[0],
+                               rtol=1e-12)
     expect = np.sqrt((0.95 * sat.Fyr_max) ** 2 - Fr**2) / (sat.m * sat.K_p)
     np.testing.assert_allclose(cap, expect, rtol=1e-12)
     assert cap[0] == pytest.approx(0.95 * 8600.0 / (1300.0 * 7.5))

@@ -386,7 +386,8 @@ def _augmented_template(p: ControllerParams, n: int) -> NDArray:
 
 
 def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: ControllerParams,
-                     dt: float, squarings: int = 3, order: int = 4) -> tuple[NDArray, NDArray, NDArray]:
+                     dt: float, squarings: int = 3, order: int = 4, *, forces: bool = False
+                     ) -> tuple[NDArray, ...]:
     """ZOH discretisation of the affine linearisation at each ``(X[k], U[k], κ_k)`` (fast path).
 
     Same model as :func:`discretize` (the exponential of ``[[A, B, r], [0, 0, 0]] dt`` with
@@ -400,7 +401,8 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     ``−A[s, e2] e2 − A[s, e1] e1``.
 
     Shapes: ``X`` (n, 7) (or longer: the first n rows are used), ``U`` (n, 2), ``kappa`` (n,)
-    (1/m) → (n, 7, 7), (n, 7, 2), (n, 7); ``dt`` in s.
+    (1/m) → (n, 7, 7), (n, 7, 2), (n, 7); ``dt`` in s. With ``forces`` the lateral axle forces
+    ``F_f``, ``F_r`` (n,) (N, :func:`tyre_forces`) at the same points follow.
     """
     if not dt > 0:
         raise ConfigError(f"dt must be > 0, got {dt}")
@@ -463,7 +465,11 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
         E.reshape(n, -1)[:, ::_AUG + 1] += 1.0
     for _ in range(squarings):
         E = E @ E
-    return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1]
+    if not forces:
+        return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1]
+    if not p.saturating:
+        _, _, Ff, Fr, _, _ = tyre_forces(de1, e2, de2, X[:, I.DELTA], V, kap, p)
+    return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1], Ff, Fr
 
 
 KappaSpec = float | ArrayLike | Callable[[float], float]

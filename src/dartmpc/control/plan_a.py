@@ -57,12 +57,10 @@ from dartmpc.control.compensation import (
 from dartmpc.control.model import (
     NU,
     NX,
-    V_MIN,
     ControllerParams,
     StateIdx,
     discretize_batch,
     state_from_observation,
-    tyre_forces,
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.errors import ConfigError
@@ -357,8 +355,8 @@ class PlanAController(CompensatedController):
         X, U, u_prev = self._guess(t_start, x_init)
         s = ref.wrap(X[:, I.S])
         kap = np.asarray(ref.curvature(s), dtype=float)
-        A, B, c = discretize_batch(X[:N], U, kap[:N], self.model, dt,
-                                   cfg.lin_squarings, cfg.lin_order)
+        A, B, c, Ff, Fr = discretize_batch(X[:N], U, kap[:N], self.model, dt,
+                                           cfg.lin_squarings, cfg.lin_order, forces=True)
         K, h = self._tube_at(float(x_init[I.VX]), float(kap[0]))
         half = 0.5 * self.identified.width + cfg.lane_margin + min(h.e1,
                                                                    cfg.max_lateral_tightening)
@@ -387,7 +385,7 @@ class PlanAController(CompensatedController):
         u_lb[:] = (-dmax, (-cfg.brake_limit + hp) * self._ped_lo)
         u_ub[:] = (dmax, (1.0 - hp) * self._ped_hi)
         if cfg.traction_share is not None and self.model.saturating:
-            np.minimum(u_ub[:, 1], self._traction_limit(X[:N], kap[:N]), out=u_ub[:, 1])
+            np.minimum(u_ub[:, 1], self._traction_limit(Ff, Fr), out=u_ub[:, 1])
             u_prev = np.array([u_prev[0], min(u_prev[1], u_ub[0, 1])])
         # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
         lag = p.delta_rate_max / p.K_delta
@@ -422,16 +420,14 @@ class PlanAController(CompensatedController):
         self._prev = plan
         return plan
 
-    def _traction_limit(self, X: NDArray, kap: NDArray) -> NDArray:
+    def _traction_limit(self, Ff: NDArray, Fr: NDArray) -> NDArray:
         """Upper model-pedal bound (≥ 0, (N,)): each driven axle's share of the drive force
-        ``m K_p p`` and its predicted lateral force (magic-formula tyre at the linearisation
-        states ``X``) stay inside ``traction_share`` times the axle's peak force (friction
-        ellipse), so that the MPC does not plan power oversteer out of a corner."""
+        ``m K_p p`` and its predicted lateral force (N; ``Ff``, ``Fr`` of the magic-formula
+        tyres at the linearisation states, from :func:`discretize_batch`) stay inside
+        ``traction_share`` times the axle's peak force (friction ellipse), so that the MPC does
+        not plan power oversteer out of a corner."""
         p, share = self.model, self.cfg.traction_share
-        V = np.maximum(X[:, I.VX], V_MIN)
-        _, _, Ff, Fr, _, _ = tyre_forces(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], V,
-                                         kap, p)
-        cap = np.full(V.shape, np.inf)
+        cap = np.full(Ff.shape, np.inf)
         rear = self._drive_rear_share
         for F_y, peak, part in ((Fr, p.Fyr_max, rear), (Ff, p.Fyf_max, 1.0 - rear)):
             if part > 0:
