@@ -157,3 +157,21 @@ def test_tyre_parameters_come_together_and_positive():
     assert ControllerParams.from_identification(d) == LIN          # the paper's model
     assert not ControllerParams.from_identification(
         {k: v for k, v in d.items() if k != "Fyr_max"}, saturating=True).saturating
+
+
+@pytest.mark.parametrize("p", [LIN, SAT], ids=["linear", "saturating"])
+def test_batched_discretisation_is_zero_exactly_outside_the_dynamics_pattern(p):
+    """DYNAMICS_PATTERN (the MPCs' sparsity of [A_k | B_k]) covers every entry discretize_batch
+    can make nonzero — low speeds and a floored 1 − κ e1 included — and no more."""
+    from dartmpc.control.model import DYNAMICS_PATTERN
+
+    rng = np.random.default_rng(7)
+    X = rng.normal(size=(200, 7)) * [1.0, 2.0, 0.2, 0.5, 1.0, 50.0, 0.2]
+    X[:, I.VX] = rng.uniform(-2.0, 70.0, 200)
+    X[:5, I.E1] = 30.0                           # 1 − κ e1 below its floor
+    U = rng.normal(size=(200, 2)) * 0.3
+    kap = rng.normal(size=200) * 0.04
+    A, B, _ = discretize_batch(X, U, kap, p, 0.05)
+    pat = np.asarray(DYNAMICS_PATTERN, dtype=bool)
+    nonzero = np.concatenate([(A != 0).any(axis=0), (B != 0).any(axis=0)], axis=1)
+    np.testing.assert_array_equal(nonzero, pat)

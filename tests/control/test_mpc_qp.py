@@ -316,3 +316,30 @@ def test_bound_checks_tell_infinite_from_non_finite():
     d = make_data(CFG, x0())
     d.B[2, 1, 0] = -np.inf
     assert mpc.solve(d).status == "non-finite data"
+
+
+def test_dynamics_pattern_leaves_the_structural_zeros_out_with_the_same_solution():
+    from dartmpc.control.model import DYNAMICS_PATTERN, discretize_batch
+
+    cfg = replace(CFG, eps_abs=1e-8, eps_rel=1e-8, max_iter=20000)
+    N = cfg.N
+    d = make_data(cfg, x0(e1=0.8, v=25.0), v=25.0, kappa=0.01)
+    X = np.tile(d.x_init, (N, 1))
+    X[:, I.S] += 25.0 * cfg.dt * np.arange(N)
+    d.A, d.B, d.c = discretize_batch(X, np.zeros((N, 2)), np.full(N, 0.01), P, cfg.dt)
+    dense = TubeMPC(cfg)
+    sparse = TubeMPC(replace(cfg, dynamics_pattern=DYNAMICS_PATTERN))
+    left_out = 7 * 9 - int(np.sum(DYNAMICS_PATTERN))     # entries of [A_k | B_k] dropped
+    assert sparse.matrices(d)[0].size == dense.matrices(d)[0].size - N * left_out
+    a, b = dense.solve(d), sparse.solve(d)
+    assert a.ok and b.ok
+    np.testing.assert_allclose(b.u, a.u, atol=1e-6)
+    np.testing.assert_allclose(b.x, a.x, atol=1e-5)
+    d.A[3, I.VX, I.E2] = 1e-3                      # an entry the pattern leaves out
+    with pytest.raises(ConfigError, match="dynamics_pattern"):
+        sparse.solve(d)
+    d.A[3, I.VX, I.E2] = np.nan
+    assert sparse.solve(d).status == "non-finite data"
+    with pytest.raises(ConfigError, match="dynamics_pattern"):
+        MPCConfig(dynamics_pattern=((1,) * 9,) * 6)
+

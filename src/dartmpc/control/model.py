@@ -85,6 +85,21 @@ class InputIdx:
     DELTA, PEDAL = range(2)
 
 
+# Entries of the discrete dynamics [Ad | Bd] (7 × 9: states, then inputs δ, p) that can be
+# nonzero at some linearisation point; the others are exact zeros of discretize_batch (roundoff
+# in discretize): s drives nothing, v_x and δ_a are first-order lags of their own command, and
+# e1 enters only ṡ. The MPCs leave the zeros out of their constraint matrix.
+DYNAMICS_PATTERN: tuple[tuple[int, ...], ...] = (
+    (1, 1, 1, 1, 1, 0, 1, 1, 1),   # e1
+    (0, 1, 1, 1, 1, 0, 1, 1, 1),   # ė1
+    (0, 1, 1, 1, 1, 0, 1, 1, 1),   # e2
+    (0, 1, 1, 1, 1, 0, 1, 1, 1),   # ė2
+    (0, 0, 0, 0, 1, 0, 0, 0, 1),   # v_x
+    (1, 1, 1, 1, 1, 1, 1, 1, 1),   # s
+    (0, 0, 0, 0, 0, 0, 1, 1, 0),   # δ_a
+)
+
+
 @dataclass(frozen=True)
 class ControllerParams:
     """Parameters of the controller's model (identified, not read from the plant).

@@ -20,7 +20,9 @@ Cost: Σ_{k<N} (x̄_k − x_ref,k)ᵀ Q (x̄_k − x_ref,k) + ū_kᵀ R ū_k + �
 Constraints (all per-cycle data are already tightened by the caller, see
 :mod:`dartmpc.control.plan_a`):
 
-- LTV dynamics ``x̄_{k+1} = A_k x̄_k + B_k ū_k + c_k`` (dense 7×7 / 7×2 blocks in the pattern);
+- LTV dynamics ``x̄_{k+1} = A_k x̄_k + B_k ū_k + c_k`` (the 7×7 / 7×2 blocks' entries of
+  ``cfg.dynamics_pattern`` in the pattern: dense by default, the model's structural nonzeros
+  in Plan A);
 - initial condition ``x̄_0 = x_init`` (the paper's ``x_init ∈ x̄_0 ⊕ Z`` is realised with the
   nominal start on the (shifted) measured state: the tube then starts at zero error);
 - input box ``u_lb ≤ ū_k ≤ u_ub`` and rate ``|ū_k − ū_{k−1}| ≤ du_max`` (``ū_{−1} = u_prev``);
@@ -112,6 +114,10 @@ class MPCConfig:
     # its solutions are closer to the exact QP optimum (max control error 9e-3 vs 2e-2)
     rho: float = 0.02
     adaptive_rho: bool = False
+    # entries of the dynamics blocks [A_k | B_k] (7 × 9 of 0/1, row-major) that may be nonzero;
+    # the others are left out of the constraint matrix (fewer nonzeros to scale, factorise and
+    # multiply: ~50 µs per Plan A cycle with model.DYNAMICS_PATTERN). None: dense
+    dynamics_pattern: tuple[tuple[int, ...], ...] | None = None
 
     def __post_init__(self) -> None:
         if self.N < 2:
@@ -131,6 +137,9 @@ class MPCConfig:
             raise ConfigError(f"MPC scaling (Ruiz passes) must be >= 0, got {self.scaling}")
         if not (self.rho > 0 and math.isfinite(self.rho)):
             raise ConfigError(f"MPC rho (OSQP step size) must be > 0, got {self.rho}")
+        if self.dynamics_pattern is not None and np.shape(self.dynamics_pattern) != (NX, NX + NU):
+            raise ConfigError(f"MPC dynamics_pattern must be {NX} x {NX + NU} (0/1), got shape "
+                              f"{np.shape(self.dynamics_pattern)}")
 
     def terminal_weight(self) -> np.ndarray:
         """Q_N as a symmetric (7, 7) array."""
@@ -215,6 +224,13 @@ class TubeMPC:
         self.nb = len(cfg.box_states)
         self._extra_cols = np.asarray(cfg.extra_states, dtype=int)
         self._extra_off = np.setdiff1d(np.arange(NX), self._extra_cols)
+        pat = (np.ones((NX, NX + NU), dtype=bool) if cfg.dynamics_pattern is None
+               else np.asarray(cfg.dynamics_pattern, dtype=bool))
+        # flat indices into A_k (7 x 7) and B_k (7 x 2): kept entries and left-out ones
+        self._dyn_in = (np.flatnonzero(pat[:, :NX]), np.flatnonzero(pat[:, NX:]))
+        self._dyn_out = tuple((name, idx) for name, idx in (("A", np.flatnonzero(~pat[:, :NX])),
+                                                            ("B", np.flatnonzero(~pat[:, NX:])))
+                              if idx.size)
         # variable offsets
         self.ox = 0
         self.ou = NX * (N + 1)
@@ -262,10 +278,14 @@ class TubeMPC:
         i = np.arange(NX)
         add(r + NX * k[:, None] + i[None, :], self._xi(k[:, None] + 1, i[None, :]), 1.0)
         # variable blocks appended later in a fixed order: -A, -B, extra
+        # (the entries of cfg.dynamics_pattern only, step-major)
+        keep_A, keep_B = self._dyn_in
         kk, ii, jj = np.meshgrid(k, i, i, indexing="ij")             # (N, 7, 7)
-        self._var_A = (r + NX * kk + ii, self._xi(kk, jj))
+        self._var_A = ((r + NX * kk + ii).reshape(N, -1)[:, keep_A],
+                       self._xi(kk, jj).reshape(N, -1)[:, keep_A])
         kk2, ii2, jj2 = np.meshgrid(k, i, np.arange(NU), indexing="ij")  # (N, 7, 2)
-        self._var_B = (r + NX * kk2 + ii2, self._ui(kk2, jj2))
+        self._var_B = ((r + NX * kk2 + ii2).reshape(N, -1)[:, keep_B],
+                       self._ui(kk2, jj2).reshape(N, -1)[:, keep_B])
         r += NX * N
         # initial condition
         self.r_init = r
@@ -430,6 +450,20 @@ class TubeMPC:
             raise ConfigError(f"QPData.extra_A weighs states outside MPCConfig.extra_states "
                               f"{self.cfg.extra_states}")
 
+    def _left_out_finite(self, d: QPData) -> bool:
+        """True when the A / B entries outside ``cfg.dynamics_pattern`` are zero, False when one
+        is not finite; :class:`ConfigError` when one is a finite nonzero (data the QP would
+        drop)."""
+        N, finite = self.cfg.N, True
+        for name, idx in self._dyn_out:
+            w = np.reshape(getattr(d, name), (N, -1)).take(idx, axis=1)
+            if np.any(w):
+                if np.isfinite(w).all():
+                    raise ConfigError(f"QPData.{name} has nonzero entries outside "
+                                      f"MPCConfig.dynamics_pattern")
+                finite = False
+        return finite
+
     def matrices(self, d: QPData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Assemble (Ax, q, l, u) of the QP for ``d`` (Ax in the fixed CSC order)."""
         Ax, q, lh = self._assemble(d)
@@ -441,10 +475,10 @@ class TubeMPC:
         N, M = cfg.N, cfg.max_extra_rows
         v = self._coo_vals
         o = self._nconst
-        np.negative(np.reshape(d.A, -1), out=v[o:o + N * NX * NX])
-        o += N * NX * NX
-        np.negative(np.reshape(d.B, -1), out=v[o:o + N * NX * NU])
-        o += N * NX * NU
+        for blk, keep in zip((d.A, d.B), self._dyn_in):
+            w = N * keep.size
+            np.negative(np.reshape(blk, (N, -1)).take(keep, axis=1), out=v[o:o + w].reshape(N, -1))
+            o += w
         if M:
             v[o:] = 0.0 if d.extra_A is None else d.extra_A[:, :, self._extra_cols].reshape(-1)
         Ax = v.take(self._perm)
@@ -497,7 +531,8 @@ class TubeMPC:
             raise ConfigError(f"warm_shift must be >= 0, got {warm_shift}")
         Ax, q, lh = self._assemble(d)
         lo, hi = lh
-        if not (_sane(Ax) and _sane(q) and _sane(lh, allow_inf=True)):
+        if not (_sane(Ax) and _sane(q) and _sane(lh, allow_inf=True)
+                and self._left_out_finite(d)):
             self._y_prev = None
             return MPCSolution(False, "non-finite data", None, None, 0, 0.0)
         if lo.max() == _INF or hi.min() == -_INF or (lo > hi).any():

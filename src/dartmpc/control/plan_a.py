@@ -55,6 +55,7 @@ from dartmpc.control.compensation import (
     model_params_for,
 )
 from dartmpc.control.model import (
+    DYNAMICS_PATTERN,
     NU,
     NX,
     ControllerParams,
@@ -213,6 +214,8 @@ class PlanAController(CompensatedController):
         QN, self._K_lqr = lqr_terminal(self.model, mc, cfg.nominal_speed)
         if mc.Q_N is None:
             mc = replace(mc, Q_N=tuple(map(tuple, QN)))
+        if mc.dynamics_pattern is None:   # the structural zeros of discretize_batch
+            mc = replace(mc, dynamics_pattern=DYNAMICS_PATTERN)
         self.mpc_cfg = mc
         self.N, self.dt = mc.N, mc.dt
         self.mpc = TubeMPC(mc)
