@@ -212,8 +212,10 @@ class TubeMPC:
     """The fixed-pattern OSQP problem of Plan A (built once, updated every cycle).
 
     Build with :class:`MPCConfig`; call :meth:`solve` with a :class:`QPData` every cycle.
-    The OSQP setup happens at the first :meth:`solve` (so its scaling sees real data); later
-    calls only ``update`` vectors and ``Ax`` in place. The per-cycle path talks to OSQP's
+    The OSQP setup happens at construction, on the pattern with placeholder data (the
+    symbolic factorisation, once); every :meth:`solve` only ``update``s the vectors and ``Ax``
+    in place, which redoes the scaling, the constraint types and the numeric factorisation on
+    that cycle's data (the first solve equals a fresh setup's). The per-cycle path talks to OSQP's
     compiled solver object directly (``OSQP._solver``: the wrapper's ``update`` / ``solve``
     add ~0.1 ms of Python bookkeeping per cycle, for derivatives this class never uses).
     """
@@ -247,7 +249,8 @@ class TubeMPC:
             ("du_max", (NU,)), ("steer_lag_max", (N,)), ("e1_left", (N,)), ("e1_right", (N,)),
             ("cbf_left", (N,)), ("cbf_right", (N,)), ("box_lb", (N, self.nb)),
             ("box_ub", (N, self.nb)))
-        self._prob: osqp.OSQP | None = None
+        self._prob = self._setup()
+        self._osqp_inf = float(self._prob.constant("OSQP_INFTY"))
         self._y_prev: np.ndarray | None = None
         self._shift_maps: dict[int, np.ndarray] = {}
 
@@ -416,6 +419,20 @@ class TubeMPC:
         lo[self.r_slack:], hi[self.r_slack:] = 0.0, _INF
         self._q0, self._lh0 = q, np.stack([lo, hi])
 
+    def _setup(self) -> osqp.OSQP:
+        """OSQP on the pattern: constant entries, zero variable blocks, template q, l, u."""
+        cfg = self.cfg
+        A = sp.csc_matrix((self._coo_vals.take(self._perm), self._A_indices, self._A_indptr),
+                          shape=(self.m, self.n))
+        prob = osqp.OSQP()
+        extra = {"time_limit": cfg.time_limit} if cfg.time_limit > 0 else {}
+        prob.setup(self._P, self._q0, A, self._lh0[0], self._lh0[1], warm_starting=True,
+                   polishing=False, verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
+                   max_iter=cfg.max_iter, check_termination=10, rho=cfg.rho,
+                   adaptive_rho=cfg.adaptive_rho, adaptive_rho_interval=25,
+                   scaling=cfg.scaling, **extra)
+        return prob
+
     def _dual_shift_map(self, shift: int) -> np.ndarray:
         """Row permutation moving each per-step constraint block ``shift`` steps earlier
         (the last step repeated into the tail; initial-condition rows kept)."""
@@ -541,23 +558,11 @@ class TubeMPC:
             self._y_prev = None
             return MPCSolution(False, "empty bounds", None, None, 0, 0.0)
         t0 = time.perf_counter()
-        if self._prob is None:
-            A = sp.csc_matrix((Ax, self._A_indices, self._A_indptr), shape=(self.m, self.n))
-            self._prob = osqp.OSQP()
-            cfg = self.cfg
-            extra = {"time_limit": cfg.time_limit} if cfg.time_limit > 0 else {}
-            self._prob.setup(self._P, q, A, lo, hi, warm_starting=True, polishing=False,
-                             verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
-                             max_iter=cfg.max_iter, check_termination=10,
-                             rho=cfg.rho, adaptive_rho=cfg.adaptive_rho,
-                             adaptive_rho_interval=25, scaling=cfg.scaling, **extra)
-            self._osqp_inf = float(self._prob.constant("OSQP_INFTY"))
-        else:   # what OSQP.update does, without its bookkeeping (infinite bounds clipped)
-            big = self._osqp_inf
-            self._prob._solver.update_data_vec(q=q, l=np.maximum(lo, -big, out=lo),
-                                               u=np.minimum(hi, big, out=hi))
-            self._prob._solver.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
         solver = self._prob._solver
+        # what OSQP.update does, without its bookkeeping (infinite bounds clipped)
+        big = self._osqp_inf
+        solver.update_data_vec(q=q, l=np.maximum(lo, -big, out=lo), u=np.minimum(hi, big, out=hi))
+        solver.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
         if warm_x is not None and warm_u is not None:
             z = np.zeros(self.n)
             z[self.ox:self.ou] = np.asarray(warm_x).reshape(-1)
