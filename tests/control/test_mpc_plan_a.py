@@ -214,3 +214,18 @@ def test_the_qp_after_one_linearised_along_the_constant_speed_guess_starts_cold(
     for k in range(3):
         c.plan(obs(0.05 * k, y=0.5, x=20.0 * 0.05 * k))
     assert warm == [False, False, True]
+
+
+def test_a_tube_schedule_gets_its_margins_at_construction_not_in_a_cycle():
+    from dartmpc.control.tube import TubeSchedule
+
+    W = np.array([9.5e-4, 3.5e-2, 9.3e-4, 2.0e-2, 0.10, 2.5e-3, 1e-4])
+    sch = TubeSchedule.build(P, 0.05, W)
+    c = ctrl(tube=sch)
+    n_tubes = sum(len(row) for row in sch.tubes)
+    assert len(c._tight_cache) == n_tubes
+    plan = c.plan(obs(0.0, y=0.5))
+    assert len(c._tight_cache) == n_tubes
+    K = np.array(sch.at(20.0, 0.0).K)
+    K[:, I.S] = 0.0
+    np.testing.assert_array_equal(plan.K, K)

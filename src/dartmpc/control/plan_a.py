@@ -235,7 +235,10 @@ class PlanAController(CompensatedController):
                                               model=self.model,
                                               s_period=self._length if self._closed else None,
                                               pedal_gains=(self._ped_hi, self._ped_lo))
-        self._tight_cache: dict[int, _Tightening] = {}
+        self._tight_cache: dict[int, tuple[NDArray, _Tightening]] = {}
+        for row in getattr(tube, "tubes", ()):   # a TubeSchedule's tubes: no cycle computes one
+            for t in row:
+                self._tube_entry(t)
         self.reset(0)
 
     # --- Controller protocol --------------------------------------------------------------
@@ -297,7 +300,10 @@ class PlanAController(CompensatedController):
     def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, _Tightening]:
         if self.tube is None:
             return self._K_lqr, _ZERO_TIGHTENING
-        tube = self.tube.at(vx, kappa)
+        return self._tube_entry(self.tube.at(vx, kappa))
+
+    def _tube_entry(self, tube: Any) -> tuple[NDArray, _Tightening]:
+        """Feedback gain and support-function margins of ``tube`` (computed once per tube)."""
         key = id(tube)
         if key not in self._tight_cache:
             K = np.array(tube.K, dtype=float)
