@@ -471,13 +471,16 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
         M[:, I.DE2, -1] += (p.lf * F0f - p.lr * F0r) / p.Iz
     M[:, I.S, -1] = -a_se2 * e2 - a_se1 * e1
     M *= h
-    # Taylor polynomial of exp(M h) in Horner form: I + Mh (I + Mh/2 (I + ... (I + Mh/order)))
-    E = M / order
-    E.reshape(n, -1)[:, ::_AUG + 1] += 1.0          # + I (strided view of the diagonals)
+    # Taylor polynomial of exp(M h) of degree q = order in Horner form, scaled by q! so that no
+    # step divides: G_q = q I + Mh, G_j = (q!/(j-1)!) I + Mh G_{j+1}, exp(M h) ≈ G_1 / q!
+    E = M.copy()
+    gamma = float(order)
+    E.reshape(n, -1)[:, ::_AUG + 1] += gamma         # + γ I (strided view of the diagonals)
     for j in range(order - 1, 0, -1):
+        gamma *= j
         E = M @ E
-        E /= j
-        E.reshape(n, -1)[:, ::_AUG + 1] += 1.0
+        E.reshape(n, -1)[:, ::_AUG + 1] += gamma
+    E *= 1.0 / gamma
     for _ in range(squarings):
         E = E @ E
     if not forces:
