@@ -228,11 +228,13 @@ class TubeMPC:
         self._extra_off = np.setdiff1d(np.arange(NX), self._extra_cols)
         pat = (np.ones((NX, NX + NU), dtype=bool) if cfg.dynamics_pattern is None
                else np.asarray(cfg.dynamics_pattern, dtype=bool))
-        # flat indices into A_k (7 x 7) and B_k (7 x 2): kept entries and left-out ones
-        self._dyn_in = (np.flatnonzero(pat[:, :NX]), np.flatnonzero(pat[:, NX:]))
-        self._dyn_out = tuple((name, idx) for name, idx in (("A", np.flatnonzero(~pat[:, :NX])),
-                                                            ("B", np.flatnonzero(~pat[:, NX:])))
-                              if idx.size)
+        # flat indices into A (N, 7, 7) and B (N, 7, 2) raveled: kept entries, left-out ones
+        step = np.arange(N)[:, None]
+        self._dyn_in = tuple((NX * w * step + np.flatnonzero(blk)).ravel()
+                             for w, blk in ((NX, pat[:, :NX]), (NU, pat[:, NX:])))
+        self._dyn_out = tuple((name, (NX * w * step + np.flatnonzero(~blk)).ravel())
+                              for name, w, blk in (("A", NX, pat[:, :NX]), ("B", NU, pat[:, NX:]))
+                              if not blk.all())
         # variable offsets
         self.ox = 0
         self.ou = NX * (N + 1)
@@ -284,11 +286,9 @@ class TubeMPC:
         # (the entries of cfg.dynamics_pattern only, step-major)
         keep_A, keep_B = self._dyn_in
         kk, ii, jj = np.meshgrid(k, i, i, indexing="ij")             # (N, 7, 7)
-        self._var_A = ((r + NX * kk + ii).reshape(N, -1)[:, keep_A],
-                       self._xi(kk, jj).reshape(N, -1)[:, keep_A])
+        self._var_A = ((r + NX * kk + ii).ravel()[keep_A], self._xi(kk, jj).ravel()[keep_A])
         kk2, ii2, jj2 = np.meshgrid(k, i, np.arange(NU), indexing="ij")  # (N, 7, 2)
-        self._var_B = ((r + NX * kk2 + ii2).reshape(N, -1)[:, keep_B],
-                       self._ui(kk2, jj2).reshape(N, -1)[:, keep_B])
+        self._var_B = ((r + NX * kk2 + ii2).ravel()[keep_B], self._ui(kk2, jj2).ravel()[keep_B])
         r += NX * N
         # initial condition
         self.r_init = r
@@ -471,10 +471,10 @@ class TubeMPC:
         """True when the A / B entries outside ``cfg.dynamics_pattern`` are zero, False when one
         is not finite; :class:`ConfigError` when one is a finite nonzero (data the QP would
         drop)."""
-        N, finite = self.cfg.N, True
+        finite = True
         for name, idx in self._dyn_out:
-            w = np.reshape(getattr(d, name), (N, -1)).take(idx, axis=1)
-            if np.any(w):
+            w = np.reshape(getattr(d, name), -1).take(idx)
+            if w.any():
                 if np.isfinite(w).all():
                     raise ConfigError(f"QPData.{name} has nonzero entries outside "
                                       f"MPCConfig.dynamics_pattern")
@@ -493,9 +493,8 @@ class TubeMPC:
         v = self._coo_vals
         o = self._nconst
         for blk, keep in zip((d.A, d.B), self._dyn_in):
-            w = N * keep.size
-            np.negative(np.reshape(blk, (N, -1)).take(keep, axis=1), out=v[o:o + w].reshape(N, -1))
-            o += w
+            np.negative(np.reshape(blk, -1).take(keep), out=v[o:o + keep.size])
+            o += keep.size
         if M:
             v[o:] = 0.0 if d.extra_A is None else d.extra_A[:, :, self._extra_cols].reshape(-1)
         Ax = v.take(self._perm)
