@@ -201,21 +201,6 @@ def test_saturating_tyres_hold_the_line_where_linear_tyres_weave_off():
     assert lin["max_abs_e1_m"] > 2.0
 
 
-def test_the_qp_after_one_linearised_along_the_constant_speed_guess_starts_cold():
-    c = ctrl()
-    warm = []
-    solve = c.mpc.solve
-
-    def spy(d, *args, **kw):
-        warm.append(bool(args or kw))
-        return solve(d, *args, **kw)
-
-    c.mpc.solve = spy
-    for k in range(3):
-        c.plan(obs(0.05 * k, y=0.5, x=20.0 * 0.05 * k))
-    assert warm == [False, False, True]
-
-
 def test_a_tube_schedule_gets_its_margins_at_construction_not_in_a_cycle():
     from dartmpc.control.tube import TubeSchedule
 

@@ -343,11 +343,3 @@ def test_dynamics_pattern_leaves_the_structural_zeros_out_with_the_same_solution
     with pytest.raises(ConfigError, match="dynamics_pattern"):
         MPCConfig(dynamics_pattern=((1,) * 9,) * 6)
 
-
-
-def test_a_solve_without_warm_start_starts_cold():
-    mpc = TubeMPC(CFG)
-    d = make_data(CFG, x0(e1=1.0))
-    first, again = mpc.solve(d), mpc.solve(d)      # not from the first solve's iterate
-    assert first.ok and again.iterations == first.iterations
-    np.testing.assert_allclose(again.u, first.u, atol=1e-9)

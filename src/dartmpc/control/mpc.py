@@ -534,8 +534,7 @@ class TubeMPC:
     # --- solve ----------------------------------------------------------------------------
     def solve(self, d: QPData, warm_x: np.ndarray | None = None,
               warm_u: np.ndarray | None = None, warm_shift: int = 0) -> MPCSolution:
-        """Solve one cycle. ``warm_x`` (N+1, 7) / ``warm_u`` (N, 2) warm-start the primal
-        (without them the solve starts cold: zero primal and dual).
+        """Solve one cycle. ``warm_x`` (N+1, 7) / ``warm_u`` (N, 2) warm-start the primal.
 
         ``warm_shift``: steps of ``dt`` from the grid of the previous successful solve to this
         one; its dual (multipliers) warm-starts this solve moved by that many steps per
@@ -570,8 +569,6 @@ class TubeMPC:
             if y is not None and warm_shift:
                 y = y.take(self._dual_shift_map(warm_shift))
             solver.warm_start(z, y)
-        else:
-            solver.warm_start(np.zeros(self.n), np.zeros(self.m))
         solver.solve()
         solve_ms = (time.perf_counter() - t0) * 1e3
         info = solver.info

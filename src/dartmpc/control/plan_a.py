@@ -251,8 +251,7 @@ class PlanAController(CompensatedController):
         self._pending_t: float | None = None
         self._x_start: NDArray | None = None   # this cycle's x̂(t_start) and t_x0 − t_start
         self._lead = 0.0
-        self._qp_t: float | None = None         # t_start of the last solved QP linearised along
-                                                # a plan (warm start), else None (cold start)
+        self._qp_t: float | None = None         # t_start of the last solved QP (dual warm start)
         self.compensation.history.clear()
         if hasattr(self.estimator, "reset"):
             self.estimator.reset()
@@ -339,31 +338,30 @@ class PlanAController(CompensatedController):
         U[:, 1] = np.where(p >= 0, p * self._ped_hi, p * self._ped_lo)
         return U
 
-    def _guess(self, t_start: float, x_init: NDArray
-               ) -> tuple[NDArray, NDArray, NDArray, bool]:
-        """Linearisation trajectory (X (N+1, 7), U (N, 2)), u_prev for this cycle, and whether
-        it is the previous plan (False: constant speed along the line from ``x_init``)."""
+    def _guess(self, t_start: float, x_init: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """Linearisation trajectory (X (N+1, 7), U (N, 2)) and u_prev for this cycle."""
         sh = self._shifted(t_start)
         N, dt = self.N, self.dt
         if sh is not None:
             X, U = sh
+            X = X.copy()
             X[:, I.S] = x_init[I.S] + (X[:, I.S] - X[0, I.S])
             X[0] = x_init
             U = self._to_model_pedal(U)
-            return X, U, U[0].copy(), True
+            return X, U, U[0].copy()
         X = np.tile(x_init, (N + 1, 1))
         v = max(x_init[I.VX], 1.0)
         X[:, I.S] = x_init[I.S] + v * dt * np.arange(N + 1)
         U = np.zeros((N, NU))
         U[:, 0] = x_init[I.DELTA]
-        return X, U, np.array([x_init[I.DELTA], 0.0]), False
+        return X, U, np.array([x_init[I.DELTA], 0.0])
 
     def _solve(self, t_start: float, x_init: NDArray) -> Plan:
         cfg, N, dt = self.cfg, self.N, self.dt
         ref = self.reference
         if not np.all(np.isfinite(x_init)):
             return self._fallback_plan(t_start, None, "non-finite state")
-        X, U, u_prev, along_plan = self._guess(t_start, x_init)
+        X, U, u_prev = self._guess(t_start, x_init)
         s = ref.wrap(X[:, I.S])
         kap = np.asarray(ref.curvature(s), dtype=float)
         A, B, c, Ff, Fr = discretize_batch(X[:N], U, kap[:N], self.model, dt,
@@ -414,17 +412,13 @@ class PlanAController(CompensatedController):
                    box_lb=box_lb, box_ub=box_ub,
                    extra_A=None if layer is None else layer.extra_A,
                    extra_b=None if layer is None else layer.extra_b)
-        if self._qp_t is not None and along_plan:
-            sol = self.mpc.solve(d, X, U, warm_shift=max(0, round((t_start - self._qp_t) / dt)))
-        else:
-            sol = self.mpc.solve(d)   # cold
+        shift = 0 if self._qp_t is None else max(0, round((t_start - self._qp_t) / dt))
+        sol = self.mpc.solve(d, X, U, warm_shift=shift)
         if not sol.ok:
             infeasible = "infeasible" in sol.status
             return self._fallback_plan(t_start, x_init, sol.status, infeasible=infeasible,
                                        sol=sol)
-        # a QP linearised along the constant-speed guess is a poor start for the next one,
-        # linearised along its plan (bench_mpc's second cycle: 130 iterations warm, 40 cold)
-        self._qp_t = t_start if along_plan else None
+        self._qp_t = t_start
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
         info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
