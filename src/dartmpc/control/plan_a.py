@@ -329,13 +329,14 @@ class PlanAController(CompensatedController):
         """QP pedal (acceleration / K_p) → the car's pedal in [-1, 1]."""
         U = U.copy()
         p = U[:, 1]
-        U[:, 1] = np.clip(np.where(p >= 0, p / self._ped_hi, p / self._ped_lo), -1.0, 1.0)
+        np.minimum(np.maximum(p / np.where(p >= 0, self._ped_hi, self._ped_lo), -1.0), 1.0,
+                   out=p)
         return U
 
     def _to_model_pedal(self, U: NDArray) -> NDArray:
         U = U.copy()
         p = U[:, 1]
-        U[:, 1] = np.where(p >= 0, p * self._ped_hi, p * self._ped_lo)
+        p *= np.where(p >= 0, self._ped_hi, self._ped_lo)
         return U
 
     def _guess(self, t_start: float, x_init: NDArray) -> tuple[NDArray, NDArray, NDArray]:
@@ -343,8 +344,7 @@ class PlanAController(CompensatedController):
         sh = self._shifted(t_start)
         N, dt = self.N, self.dt
         if sh is not None:
-            X, U = sh
-            X = X.copy()
+            X, U = sh   # new arrays: modified in place
             X[:, I.S] = x_init[I.S] + (X[:, I.S] - X[0, I.S])
             X[0] = x_init
             U = self._to_model_pedal(U)
