@@ -364,8 +364,9 @@ class PlanAController(CompensatedController):
         X, U, u_prev = self._guess(t_start, x_init)
         s = ref.wrap(X[:, I.S])
         kap = np.asarray(ref.curvature(s), dtype=float)
-        A, B, c, Ff, Fr = discretize_batch(X[:N], U, kap[:N], self.model, dt,
-                                           cfg.lin_squarings, cfg.lin_order, forces=True)
+        traction = cfg.traction_share is not None and self.model.saturating
+        A, B, c, *forces = discretize_batch(X[:N], U, kap[:N], self.model, dt, cfg.lin_squarings,
+                                            cfg.lin_order, forces=traction)
         K, h = self._tube_at(float(x_init[I.VX]), float(kap[0]))
         half = 0.5 * self.identified.width + cfg.lane_margin + min(h.e1,
                                                                    cfg.max_lateral_tightening)
@@ -393,8 +394,8 @@ class PlanAController(CompensatedController):
         u_ub = np.empty((N, NU))
         u_lb[:] = (-dmax, (-cfg.brake_limit + hp) * self._ped_lo)
         u_ub[:] = (dmax, (1.0 - hp) * self._ped_hi)
-        if cfg.traction_share is not None and self.model.saturating:
-            np.minimum(u_ub[:, 1], self._traction_limit(Ff, Fr), out=u_ub[:, 1])
+        if traction:
+            np.minimum(u_ub[:, 1], self._traction_limit(*forces), out=u_ub[:, 1])
             u_prev = np.array([u_prev[0], min(u_prev[1], u_ub[0, 1])])
         # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
         lag = p.delta_rate_max / p.K_delta
