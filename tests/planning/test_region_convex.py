@@ -160,4 +160,74 @@ def test_bad_input_is_rejected():
         LaneBounds(np.array([0.0, 1.0]), np.array([1.0, 1.0]), np.array([2.0, 0.0]))
     with pytest.raises(SolverError):
         convex_region([0.0, 0.0], [], lane, inflate=(1.0, 2.5))
+    with pytest.raises(ConfigError):
+        convex_region([0.0, 0.0], [], lane, backend="halfplane", contain_se=[np.nan, 0.0])
     assert polygon_area(np.zeros((2, 2))) == 0.0
+
+
+# static-obstacle (dart-road, Plan A, compensation "computation", seed 0), cycle t = 15.68 s:
+# the region is seeded 0.5 s ahead on the plan, beside the parked car's inflated corner, while
+# the ego is still behind it, half-way out of its lane
+SO_LANE = LaneBounds.uniform(228.58, 260.43, 3.5, -3.5)
+SO_CAR = Box.around(250.0, -1.75, 4.5, 1.8)
+SO_INFLATE = (2.978, 1.138)
+SO_WINDOW = (5.0, 26.85)
+SO_SEED = np.array([237.314, 0.366])
+SO_EGO = np.array([233.581, -0.437])
+
+
+def test_halfplane_region_seeded_ahead_keeps_the_ego_and_the_road_to_the_obstacle():
+    kw = {"backend": "halfplane", "inflate": SO_INFLATE, "window": SO_WINDOW}
+    reg = convex_region(SO_SEED, [SO_CAR], SO_LANE, contain_se=SO_EGO, **kw)
+    assert reg.contains(SO_EGO) and reg.contains(SO_SEED)
+    car = SO_CAR.inflated(*SO_INFLATE)
+    assert separated(*reg, reg.seed, car)
+    # the whole (pulled-in) road from behind the ego up to the inflated car's rear; the strip
+    # beside the car alone (0.29 <= e1, the larger polygon) left the ego 0.72 m outside
+    left, right = 3.5 - SO_INFLATE[1], -3.5 + SO_INFLATE[1]
+    for s in (SO_EGO[0] - 1.0, SO_SEED[0], car.s_min - 0.05):
+        assert reg.contains([s, left - 0.01]) and reg.contains([s, right + 0.01])
+    if "iris" in BACKENDS:  # the region pydrake's IRIS grows from the same seed
+        iris = convex_region(SO_SEED, [SO_CAR], SO_LANE, **{**kw, "backend": "iris"})
+        assert iris.contains(SO_EGO)
+        assert reg.area == pytest.approx(iris.area, rel=1e-3)
+
+
+def test_halfplane_contain_point_is_kept_off_axis_with_a_diagonal_cut():
+    # ego behind the car in its lane, seed beside the car: no edge of the box keeps both, the
+    # line through the corner closest to the ego-seed segment does
+    lane = LaneBounds.uniform(-100.0, 100.0, 5.0, -5.0)
+    box = Box.around(30.0, -2.0, 4.6, 2.0)
+    seed, ego = np.array([30.0, 1.5]), np.array([15.0, -2.0])
+    reg = convex_region(seed, [box], lane, backend="halfplane", inflate=INFLATE,
+                        window=(20.0, 30.0), contain_se=ego)
+    assert reg.contains(ego) and reg.contains(seed)
+    assert separated(*reg, reg.seed, box.inflated(*INFLATE))
+    assert not convex_region(seed, [box], lane, backend="halfplane", inflate=INFLATE,
+                             window=(20.0, 30.0)).contains(ego)
+
+
+def _segment_clear(p, q, boxes, lane, window_lo, window_hi, margin=0.05):
+    z = p + np.linspace(0.0, 1.0, 801)[:, None] * (q - p)
+    if z[:, 0].min() <= window_lo + margin or z[:, 0].max() >= window_hi - margin:
+        return False
+    left, right = lane.at(z[:, 0])
+    if np.any(z[:, 1] >= left - INFLATE[1] - margin) or np.any(
+            z[:, 1] <= right + INFLATE[1] + margin):
+        return False
+    return not any(b.inflated(INFLATE[0] + margin, INFLATE[1] + margin).contains(zi, tol=0.0)
+                   for b in boxes for zi in z)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scene=scenes(), back=st.floats(0.5, 8.0), lat=st.floats(-2.5, 2.5))
+def test_halfplane_with_contain_point_keeps_region_properties(scene, back, lat):
+    lane, boxes, seed = scene
+    assume(not any(b.inflated(*INFLATE).contains(seed, tol=-1e-3) for b in boxes))
+    window = (10.0, 40.0)
+    ego = np.array([seed[0] - back, lat])
+    reg = convex_region(seed, boxes, lane, backend="halfplane", inflate=INFLATE,
+                        window=window, contain_se=ego)
+    check_region(reg, seed, boxes, lane, window)
+    if _segment_clear(seed, ego, boxes, lane, seed[0] - window[0], seed[0] + window[1]):
+        assert reg.contains(ego)

@@ -66,3 +66,19 @@ def test_full_scenario_is_safe_with_full_compensation(name, tmp_path):
                        progress=False)
     assert res["collisions"] == 0, res["min_gap_m"]
     assert res["boundary_violations"] == 0, res["max_violation_m"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ("none", "fixed", "computation", "full"))
+def test_static_obstacle_is_safe_with_the_builtin_region_backend(mode, tmp_path):
+    """The core install's region backend (no pydrake): was 1 boundary violation of 3.4-4.0 m
+    in modes computation / full (a region excluding the ego, see convex_region's contain_se)."""
+    sc = load_scenario("static-obstacle")
+    cc = {**sc.controller_config,
+          "obstacles": {**(sc.controller_config.get("obstacles") or {}), "backend": "halfplane"}}
+    res = run_scenario(sc.with_overrides({**PAPER, "compensation": mode,
+                                          "controller_config": cc}),
+                       out_dir=tmp_path, progress=False)
+    assert res["collisions"] == 0, res["min_gap_m"]
+    assert res["boundary_violations"] == 0, res["max_violation_m"]
+    assert res["max_abs_e1_m"] < 2.5

@@ -86,7 +86,9 @@ class ObstacleConfig:
     swerved at 44 m/s and spun) and leaves those cycles to the time-varying collision CBF;
     seed_time: with only static opponents in range the region is grown from the planned
     path's point this far ahead (s; the ego's position when that point is not free), so it
-    follows the plan around the obstacle; with moving ones it is grown from the ego;
+    follows the plan around the obstacle (the ``halfplane`` backend keeps the ego's own
+    position in it too when it can, see :func:`~dartmpc.planning.region.convex_region`'s
+    ``contain_se``); with moving ones it is grown from the ego;
     static_speed: opponents slower than this are static (region over the whole horizon);
     brake_prediction: extrapolate an observed deceleration (see the module docstring; False =
     constant velocity only); brake_threshold / max_decel: decelerations below the threshold
@@ -443,7 +445,7 @@ class ObstacleLayer:
             path = np.vstack([[s0, e0], plan.se])
             region = convex_region([float(s_seed), float(e_seed)], boxes, lane,
                                    backend=self.backend, inflate=inflate, window=window,
-                                   path_se=path, track_length=self.L)
+                                   path_se=path, contain_se=[s0, e0], track_length=self.L)
         except (SolverError, ConfigError, RuntimeError):
             self._counts["region_failures"] += 1
             return None

@@ -17,8 +17,11 @@ Backends
   line through its point closest to the seed, normal to the seed-to-point direction (the
   reference code's rule, IRIS's first step with a circle), or the line of one of its own
   edges when that leaves a larger polygon (lane segments; boxes beside the seed, whose closest
-  point is a corner). If pydrake is not importable, ``"iris"`` falls back to it with one
-  warning.
+  point is a corner). With ``contain_se`` (the ego, when the seed is a point of the plan ahead
+  of it) a half-plane that keeps that point inside too wins over a larger one that does not
+  (candidates also include the line through the obstacle's point closest to the segment
+  from the seed to that point). If pydrake is not importable, ``"iris"`` falls back to it with
+  one warning.
 Redundant rows are removed and rows are normalised (‖A_i‖ = 1, so b - A z is a distance, m).
 """
 
@@ -214,8 +217,22 @@ def _inside_polygon(poly: FloatArray, z: FloatArray, tol: float = 1e-6) -> bool:
     return bool(np.all(cross / length > tol))
 
 
+def _closest_to_segment(poly: FloatArray, p: FloatArray, q: FloatArray
+                        ) -> tuple[FloatArray, FloatArray]:
+    """(point of convex polygon ``poly``, point of the segment [p, q]) at the smallest distance
+    (the segment assumed outside the polygon: the caller checks the separation)."""
+    best = [(_closest_point(poly, z), z) for z in (p, q)]
+    d = q - p
+    dd = float(d @ d)
+    if dd > _TOL:
+        t = np.clip((poly - p) @ d / dd, 0.0, 1.0)
+        best += [(v, p + t_i * d) for v, t_i in zip(poly, t)]
+    return min(best, key=lambda pair: float(np.sum((pair[0] - pair[1]) ** 2)))
+
+
 def _halfplane_rows(
-    seed: FloatArray, polys: Sequence[FloatArray], lo: FloatArray, hi: FloatArray
+    seed: FloatArray, polys: Sequence[FloatArray], lo: FloatArray, hi: FloatArray,
+    contain: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Greedy separating half-planes over the domain box [lo, hi], nearest obstacle first.
 
@@ -223,7 +240,15 @@ def _halfplane_rows(
     strictly inside: the line through its point closest to the seed (normal along the
     seed-to-point direction), or one of its own edges' lines, whichever leaves the larger
     polygon (an edge wins e.g. for lane segments and for a box beside the seed, where the
-    closest point is a corner and its line would cut the free space diagonally)."""
+    closest point is a corner and its line would cut the free space diagonally).
+
+    ``contain``: a further point (the ego behind a seed ahead on its plan) that the half-plane
+    keeps strictly inside too whenever one of the candidates does — then also the line through
+    the obstacle's point closest to the segment seed–``contain``, normal to the gap (both
+    points inside). The largest polygon alone picks e.g. the strip beside an obstacle ahead
+    over the stretch before it as soon as the strip is longer, while the ego is still in the
+    obstacle's lane: a region that excludes the ego's own position (measured on
+    static-obstacle: 0.72 m outside, the MPC then steered into the strip without braking)."""
     A = [np.array([1.0, 0.0]), np.array([-1.0, 0.0]), np.array([0.0, 1.0]), np.array([0.0, -1.0])]
     b = [hi[0], -lo[0], hi[1], -lo[1]]
     region = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
@@ -244,13 +269,23 @@ def _halfplane_rows(
             if e @ e > _TOL:  # counter-clockwise: the obstacle lies left of each edge
                 a_e = np.array([-e[1], e[0]])
                 cands.append(_unit_row(a_e, float(a_e @ v)))
-        best, best_area = None, -1.0
+        if contain is not None:
+            c_p, c_z = _closest_to_segment(P, seed, contain)
+            n_c = c_p - c_z
+            if n_c @ n_c > _TOL:
+                a_c, b_c = _unit_row(n_c, float(n_c @ c_p))
+                if np.all(P @ a_c >= b_c - 1e-9):  # a separating line (segment outside P)
+                    cands.append((a_c, b_c))
+        best, best_area, best_keeps = None, -1.0, False
         for a_c, b_c in cands:
             if a_c @ seed >= b_c - 1e-6:
                 continue  # would not keep the seed strictly inside
+            keeps = contain is not None and bool(a_c @ contain < b_c - 1e-6)
+            if best_keeps and not keeps:
+                continue
             area = polygon_area(clip_polygon(region, a_c, b_c))
-            if area > best_area + 1e-9:
-                best, best_area = (a_c, b_c), area
+            if (keeps and not best_keeps) or area > best_area + 1e-9:
+                best, best_area, best_keeps = (a_c, b_c), area, keeps
         a_c, b_c = best if best is not None else cands[0]
         A.append(a_c)
         b.append(b_c)
@@ -358,6 +393,7 @@ def convex_region(
     inflate: tuple[float, float] = (0.0, 0.0),
     window: tuple[float, float] = (10.0, 40.0),
     path_se: ArrayLike | None = None,
+    contain_se: ArrayLike | None = None,
     track_length: float | None = None,
     iteration_limit: int = 20,
     iris_start_axes: tuple[float, float] | None = (0.5, 0.05),
@@ -367,10 +403,13 @@ def convex_region(
     ``obstacles``: footprint boxes (m); ``inflate = (d_s, d_e)``: ego half length/width plus
     tube margin (m), added to every obstacle and taken off the lane; ``window = (back, ahead)``
     (m) around the ego's s; ``path_se`` (K, 2): the planned path, whose first free point within
-    the window seeds the region when the ego's own position is not free; ``track_length`` (m)
-    for closed tracks; ``iris_start_axes`` (m): semi-axes (s, e1) of IRIS's initial ellipse at
-    the seed — elongated along s it favours regions along the direction of travel (None:
-    pydrake's default tiny circle). Raises SolverError when no free seed exists."""
+    the window seeds the region when the ego's own position is not free; ``contain_se`` (2,):
+    a point the region should contain too when it can — the ego's own position when
+    ``seed_se`` is a point of its plan ahead (``halfplane`` only, see the module docstring;
+    ``iris`` grows its region from the seed alone); ``track_length`` (m) for closed tracks;
+    ``iris_start_axes`` (m): semi-axes (s, e1) of IRIS's initial ellipse at the seed —
+    elongated along s it favours regions along the direction of travel (None: pydrake's
+    default tiny circle). Raises SolverError when no free seed exists."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown convex-region backend {backend!r} (use iris or halfplane)")
     ego = np.asarray(seed_se, float).reshape(2)
@@ -379,6 +418,12 @@ def convex_region(
     if not np.all(np.isfinite(ego)) or min(d_s, d_e, back, ahead) < 0 or back + ahead <= 0:
         raise ConfigError("convex_region needs a finite seed, inflate >= 0 and a positive window")
     s_lo, s_hi = ego[0] - back, ego[0] + ahead
+    keep = None
+    if contain_se is not None:
+        keep = np.asarray(contain_se, float).reshape(2).copy()
+        if not np.all(np.isfinite(keep)):
+            raise ConfigError("convex_region: contain_se must be a finite point [s, e1]")
+        keep[0] = ego[0] + signed_gap(keep[0], ego[0], track_length)
 
     # lane (pulled in by d_e) sampled over the window
     inner = lane_bounds.s[(lane_bounds.s > s_lo) & (lane_bounds.s < s_hi)]
@@ -429,7 +474,7 @@ def convex_region(
     iris = _import_iris() if backend == "iris" else None
     if iris is None:
         used = "halfplane"
-        A, b = _halfplane_rows(seed, polys, lo, hi)
+        A, b = _halfplane_rows(seed, polys, lo, hi, keep)
     else:
         A, b = _iris_rows(seed, polys, lo, hi, iris, iteration_limit, iris_start_axes)
     A, b = _normalise_prune(A, b, seed)
