@@ -284,13 +284,16 @@ def raceline(
     margin: float = typer.Option(0.5, "--margin", help="Extra clearance to each boundary (m)."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """Minimum-curvature racing line and velocity profile of TRACK."""
+    """Minimum-curvature racing line and velocity profile of TRACK (the race car's axles'
+    friction ellipses; JSON also gives the point-mass profile's lap time)."""
     import time
 
     import numpy as np
 
     from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.planning.velocity import AccelLimits, velocity_profile
     from dartmpc.track import DEFAULT_TRACK, load_track
+    from dartmpc.vehicle.params import RACE_CAR
 
     tk = load_track(track or DEFAULT_TRACK)
     err.print(f"racing line on {tk.name} ({tk.length:.0f} m) ...")
@@ -307,15 +310,18 @@ def raceline(
 
         plot_racing_line(line, plot)
         err.print(f"wrote {plot}")
+    point_mass = velocity_profile(line.s, line.kappa, AccelLimits.from_vehicle(RACE_CAR),
+                                  closed=tk.closed, length=line.length if tk.closed else None)
     result = {"track": tk.name, "points": len(line.s), "length_m": line.length,
               "lap_time_s": line.lap_time, "curvature_cost": line.curvature_cost,
-              "max_abs_kappa": float(np.max(np.abs(line.kappa))), "runtime_s": runtime}
+              "max_abs_kappa": float(np.max(np.abs(line.kappa))), "runtime_s": runtime,
+              "point_mass_lap_time_s": point_mass.lap_time}
     if json_out:
         emit_json(result)
     else:
         err.print(f"{tk.name}: {result['points']} points, {line.length:.1f} m, lap "
-                  f"{line.lap_time:.2f} s, curvature cost {line.curvature_cost:.4f} 1/m, "
-                  f"{runtime:.2f} s")
+                  f"{line.lap_time:.2f} s (point mass {point_mass.lap_time:.2f} s), curvature "
+                  f"cost {line.curvature_cost:.4f} 1/m, {runtime:.2f} s")
 
 
 @app.command("train-policy")

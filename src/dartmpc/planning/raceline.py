@@ -430,13 +430,15 @@ def compute_racing_line(
     + left) and the speed is ``target_speed`` (m/s, default the vehicle's v_max), lowered only
     where the curvature requires it (flying start, no stop at the end).
 
-    Speed limits come from ``limits`` or else from ``vehicle`` (default RACE_CAR).
+    Speed limits come from ``limits`` or else from ``vehicle`` (default RACE_CAR) with each
+    axle's friction ellipse (``AccelLimits.from_vehicle(vehicle, axles=True)``): the profile
+    asks no more drive or brake force of an axle than its share of the corner leaves.
     Raises :class:`TrackError` if the track is too narrow for ``w_veh + 2 margin``.
     """
     if limits is None:
         if vehicle is None:
             vehicle = RACE_CAR
-        limits = AccelLimits.from_vehicle(vehicle)
+        limits = AccelLimits.from_vehicle(vehicle, axles=True)
     if ds <= 0 or w_veh < 0 or margin < 0 or smoothing < 0 or passes < 1:
         raise ConfigError(
             "compute_racing_line needs ds > 0, w_veh >= 0, margin >= 0, smoothing >= 0, passes >= 1"

@@ -5,8 +5,12 @@ quasi-steady-state lap-time scheme (Heilmeier et al. 2020, velocity profile of t
 minimum-curvature pipeline):
 
 * lateral limit ``ay_max(v) = mu (g + c_down v^2 / m)`` (optional aerodynamic downforce);
-* tyre longitudinal force from the friction ellipse,
-  ``F_tyre = mu m g_eff sqrt(1 - (ay / ay_max)^2)``;
+* tyre longitudinal force from the friction ellipse, either of the point mass,
+  ``F_tyre = mu m g_eff sqrt(1 - (ay / ay_max)^2)``, or — when ``axles`` is given (the racing
+  line's profile) — of each axle with its share of the lateral force, the drive / brake split
+  and the longitudinal load transfer (:class:`dartmpc.vehicle.traction.TractionLimits`), so
+  that the profile is one the car can drive: with a rear-biased load under braking and rear
+  drive the first axle to saturate limits the whole car;
 * drive force ``min(F_tyre, F_drive_max, P_max / v)``, brake force ``min(F_tyre, F_brake_max)``;
 * drag ``c_drag v^2`` and rolling resistance ``c_roll`` oppose the motion in both passes;
 * speed cap ``v_max``.
@@ -26,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dartmpc.errors import ConfigError
+from dartmpc.vehicle.traction import TractionLimits
 
 G = 9.81  # gravitational acceleration, m/s^2
 
@@ -43,6 +48,7 @@ class AccelLimits:
     c_roll: float = 0.0  # rolling resistance, N
     c_down: float = 0.0  # aerodynamic downforce, N/(m/s)^2
     v_max: float = 80.0  # speed cap, m/s
+    axles: TractionLimits | None = None  # per-axle friction ellipses (None: point mass)
 
     def __post_init__(self) -> None:
         for name in ("m", "mu", "F_drive_max", "P_max", "F_brake_max", "v_max"):
@@ -53,15 +59,25 @@ class AccelLimits:
                 raise ConfigError(f"AccelLimits.{name} must be >= 0, got {getattr(self, name)}")
 
     @classmethod
-    def from_vehicle(cls, params: Any, **overrides: float) -> AccelLimits:
+    def from_vehicle(cls, params: Any, *, axles: bool = False,
+                     **overrides: float) -> AccelLimits:
         """Limits from a ``dartmpc.vehicle.VehicleParams`` (fields m, mu, F_drive_max, P_max,
-        F_brake_max, c_drag, c_roll, v_max; ``c_down`` if present); ``overrides`` win."""
-        fields = {
+        F_brake_max, c_drag, c_roll, v_max; ``c_down`` if present); ``overrides`` win.
+
+        ``axles``: bound the longitudinal force by each axle's friction ellipse
+        (:class:`~dartmpc.vehicle.traction.TractionLimits` from the vehicle's axle layout at the
+        limits' friction ``mu``; needs ``h_cg`` and no downforce) instead of the point mass."""
+        fields: dict[str, Any] = {
             name: float(getattr(params, name))
             for name in cls.__dataclass_fields__
-            if hasattr(params, name)
+            if name != "axles" and hasattr(params, name)
         }
         fields.update(overrides)
+        if axles:
+            if fields.get("c_down", 0.0) != 0.0 or not hasattr(params, "h_cg"):
+                raise ConfigError("AccelLimits: axle limits need h_cg and no downforce")
+            fields["axles"] = TractionLimits.from_vehicle(params, scale=1.0, mu=fields["mu"],
+                                                          m=fields["m"])
         return cls(**fields)
 
     def ay_max(self, v: ArrayLike) -> NDArray[np.float64]:
@@ -69,7 +85,11 @@ class AccelLimits:
         v = np.asarray(v, dtype=float)
         return self.mu * (G + self.c_down * v**2 / self.m)
 
-    def _tyre_force(self, v: NDArray[np.float64], kappa: NDArray[np.float64]) -> NDArray:
+    def _tyre_force(self, v: NDArray[np.float64], kappa: NDArray[np.float64],
+                    drive: bool) -> NDArray:
+        if self.axles is not None:
+            acc, dec = self.axles.accel_bounds(v, kappa)
+            return self.m * (acc if drive else dec)
         ay_max = self.ay_max(v)
         ratio = np.minimum(v**2 * np.abs(kappa) / ay_max, 1.0)
         return self.m * ay_max * np.sqrt(1.0 - ratio**2)
@@ -79,23 +99,36 @@ class AccelLimits:
         v = np.asarray(v, dtype=float)
         kappa = np.asarray(kappa, dtype=float)
         drive = np.minimum(self.F_drive_max, self.P_max / np.maximum(v, 1e-3))
-        force = np.minimum(self._tyre_force(v, kappa), drive)
+        force = np.minimum(self._tyre_force(v, kappa, True), drive)
         return (force - self.c_drag * v**2 - self.c_roll) / self.m
 
     def ax_min(self, v: ArrayLike, kappa: ArrayLike = 0.0) -> NDArray[np.float64]:
         """Strongest deceleration at speed ``v`` on curvature ``kappa`` (m/s^2, negative)."""
         v = np.asarray(v, dtype=float)
         kappa = np.asarray(kappa, dtype=float)
-        force = np.minimum(self._tyre_force(v, kappa), self.F_brake_max)
+        force = np.minimum(self._tyre_force(v, kappa, False), self.F_brake_max)
         return -(force + self.c_drag * v**2 + self.c_roll) / self.m
 
     def corner_speed(self, kappa: ArrayLike) -> NDArray[np.float64]:
-        """Steady-state cornering speed limit ``v^2 |kappa| = ay_max(v)``, capped at v_max."""
+        """Steady-state cornering speed limit ``v^2 |kappa| = ay_max(v)``, capped at v_max.
+
+        With ``axles``: the highest speed at which the driven axles still carry, on top of the
+        corner, the drive force that holds the speed against drag and rolling resistance
+        (bisection; at high speed the rear's share of the corner plus drag saturates first)."""
         k = np.abs(np.asarray(kappa, dtype=float))
         denom = k - self.mu * self.c_down / self.m
         with np.errstate(divide="ignore", invalid="ignore"):
             v = np.where(denom > 0, np.sqrt(self.mu * G / np.where(denom > 0, denom, 1.0)), np.inf)
-        return np.minimum(v, self.v_max)
+        v = np.minimum(v, self.v_max)
+        if self.axles is None:
+            return v
+        lo, hi = np.zeros_like(v), v.copy()
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            ok = self.axles.accel_bounds(mid, k)[0] * self.m >= self.c_drag * mid**2 + self.c_roll
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        ok_top = self.axles.accel_bounds(v, k)[0] * self.m >= self.c_drag * v**2 + self.c_roll
+        return np.where(ok_top, v, lo)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,110 @@
+"""Friction-ellipse limits on the longitudinal force of a two-axle car (quasi-steady state).
+
+A point-mass ggv diagram lets the whole car's friction carry the drive force at a corner exit;
+a rear-wheel-drive car has only its rear axle for it, and that axle already carries its share
+of the corner. This module gives, for a lateral acceleration ``a_y``, the largest drive and
+brake accelerations that keep every axle inside its friction ellipse (the racing line's
+velocity profile uses them, :meth:`dartmpc.planning.velocity.AccelLimits.from_vehicle`):
+
+* lateral force split by the steady-state moment balance ``F_yf = m a_y l_r / L``,
+  ``F_yr = m a_y l_f / L``;
+* vertical loads with longitudinal load transfer ``F_zf = m (g l_r − a_x h) / L``,
+  ``F_zr = m (g l_f + a_x h) / L`` (a_x > 0 accelerating);
+* axle i may carry ``F_xi ≤ sqrt((μ' F_zi)² − F_yi²)`` with ``μ' = scale · μ``; drive and brake
+  forces are split by the vehicle's drive / brake shares, so the total force is limited by the
+  first axle to saturate. The load transfer depends on the force itself: per axle the bound
+  is the first root of a quadratic in a (exact, vectorised).
+
+Units: SI (m, s, N, kg); results are accelerations ``F / m`` (m/s², ≥ 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dartmpc.errors import ConfigError
+
+G = 9.81  # m/s²
+
+
+@dataclass(frozen=True)
+class TractionLimits:
+    """Axle layout and friction of the friction-ellipse bound.
+
+    m (kg), mu (-), lf / lr (m, CoG to the axles), h_cg (m), drive_front_share /
+    brake_front_share (0..1, share of the drive / brake force on the front axle), scale: share
+    of the friction that may be used (0 < scale <= 1).
+    """
+
+    m: float
+    mu: float
+    lf: float
+    lr: float
+    h_cg: float
+    drive_front_share: float
+    brake_front_share: float
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (self.m > 0 and self.mu > 0 and self.lf > 0 and self.lr > 0 and self.h_cg >= 0):
+            raise ConfigError("TractionLimits: m, mu, lf, lr must be > 0 and h_cg >= 0")
+        if not 0 < self.scale <= 1:
+            raise ConfigError(f"TractionLimits.scale must be in (0, 1], got {self.scale}")
+        for name in ("drive_front_share", "brake_front_share"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ConfigError(f"TractionLimits.{name} must be in [0, 1]")
+
+    @classmethod
+    def from_vehicle(cls, vehicle: Any, scale: float = 1.0, **overrides: float) -> TractionLimits:
+        """From a :class:`dartmpc.vehicle.VehicleParams`; ``overrides`` replace fields."""
+        kw: dict[str, float] = {
+            "m": vehicle.m, "mu": vehicle.mu, "lf": vehicle.lf, "lr": vehicle.lr,
+            "h_cg": vehicle.h_cg, "drive_front_share": vehicle.drive_front_share,
+            "brake_front_share": vehicle.brake_front_share, "scale": scale}
+        kw.update(overrides)
+        return cls(**kw)
+
+    def accel_bounds_ay(self, ay: ArrayLike) -> tuple[NDArray, NDArray]:
+        """Largest drive and brake accelerations (m/s², both ≥ 0) at lateral acceleration
+        ``ay`` (m/s², sign ignored), elementwise."""
+        ay = np.abs(np.asarray(ay, dtype=float))
+        drive = np.minimum(self._axle(ay, self.drive_front_share, self.lr, -1.0),
+                           self._axle(ay, 1.0 - self.drive_front_share, self.lf, 1.0))
+        brake = np.minimum(self._axle(ay, self.brake_front_share, self.lr, 1.0),
+                           self._axle(ay, 1.0 - self.brake_front_share, self.lf, -1.0))
+        return drive, brake
+
+    def _axle(self, ay: NDArray, share: float, arm: float, gain: float) -> NDArray:
+        """Largest a ≥ 0 (m/s²) with ``(share m a)² + F_y² ≤ (μ' F_z(a))²`` on one axle,
+        ``F_y = m ay arm / L``, ``F_z(a) = m (g arm + gain h a) / L`` (gain +1: the axle gains
+        load with a): the first crossing of the quadratic ``A a² + B a + C = 0`` from a = 0.
+        Units: m/s²; ``inf`` when the axle never limits."""
+        L = self.lf + self.lr
+        k = self.scale * self.mu * self.m / L            # friction force per (m/s² of g arm)
+        c1, kh = share * self.m, k * self.h_cg
+        fy = self.m * ay * arm / L
+        A = c1 * c1 - kh * kh
+        B = -2.0 * k * kh * G * arm * gain
+        C = fy * fy - (k * G * arm) ** 2
+        disc = np.maximum(B * B - 4.0 * A * C, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if A > 0:
+                a = (-B + np.sqrt(disc)) / (2.0 * A)
+            elif A < 0:
+                root = (-B + np.sqrt(disc)) / (2.0 * A)      # the smaller root
+                a = np.where((B * B - 4.0 * A * C > 0) & (root >= 0), root, np.inf)
+            else:
+                a = np.full_like(ay, np.inf) if B <= 0 else -C / B
+        a = np.where(C > 0, 0.0, a)                        # saturated by F_y alone
+        if gain < 0 and self.h_cg > 0:
+            a = np.minimum(a, G * arm / self.h_cg)         # the axle would lift off
+        return np.maximum(a, 0.0)
+
+    def accel_bounds(self, vx: ArrayLike, kappa: ArrayLike) -> tuple[NDArray, NDArray]:
+        """The same bounds on a path: ``a_y = vx² |kappa|`` (m/s, 1/m)."""
+        vx = np.asarray(vx, dtype=float)
+        return self.accel_bounds_ay(vx * vx * np.abs(np.asarray(kappa, dtype=float)))
