@@ -11,6 +11,7 @@ from dartmpc.control.model import ControllerParams, discretize, slip_angles
 from dartmpc.control.model import StateIdx as I
 from dartmpc.control.mpc import MPCConfig
 from dartmpc.control.plan_a import PlanAConfig, PlanAController, discretize_batch
+from dartmpc.errors import ConfigError
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,
@@ -176,13 +177,14 @@ def test_zero_delay_lap_of_builtin_circuit(track, cli):
     out = res.json()
     assert out["completed"] and out["boundary_violations"] == 0
     assert out["fallback_cycles"] == 0
-    # measured: dart-gp 75.8 s vs 70.9 s (+7.0 %), dart-short 37.7 s vs 35.0 s (+8.0 %)
-    assert out["lap_time_s"] <= 1.10 * out["racing_line_lap_time_s"]
+    # issue 4's bar, against the racing line's (axle-ellipse) profile; measured: dart-gp
+    # 75.22 s vs 71.88 s (+4.7 %), dart-short 37.20 s vs 35.55 s (+4.6 %)
+    assert out["lap_time_s"] <= 1.05 * out["racing_line_lap_time_s"]
 
 
 @pytest.mark.slow
 def test_saturating_tyres_hold_the_line_where_linear_tyres_weave_off():
-    """dart-gp at zero delay, speed reference at the default 85 % of the friction: with the
+    """dart-gp at zero delay, speed reference at 85 % of the friction: with the
     paper's linear tyres the MPC overestimates the yaw damping near the limit, weaves and
     leaves the line in the fast left-hander (s ~ 900 m); with the identified magic-formula
     tyres it holds the line."""
@@ -192,7 +194,8 @@ def test_saturating_tyres_hold_the_line_where_linear_tyres_weave_off():
         return run_scenario("lap", {"track": "dart-gp", "controller": "plan-a",
                                     "compensation": "none", "compute_delay": "const:0",
                                     "actuation_delay": 0.0, "t_max": 20.0,
-                                    "controller_config": {"saturating_tyres": saturating}},
+                                    "controller_config": {"saturating_tyres": saturating,
+                                                          "grip_scale": 0.85}},
                             out_dir=None, progress=False)
 
     sat, lin = run(True), run(False)
@@ -214,3 +217,46 @@ def test_a_tube_schedule_gets_its_margins_at_construction_not_in_a_cycle():
     K = np.array(sch.at(20.0, 0.0).K)
     K[:, I.S] = 0.0
     np.testing.assert_array_equal(plan.K, K)
+
+
+def test_speed_reference_from_the_axles_is_the_drivable_one():
+    """profile_axles: the reference never asks more than the point mass at the same grip and
+    is slower at the exits, where the rear-driven car's rear axle limits the drive force."""
+    from dartmpc.control.plan_a import _speed_reference
+    from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.track.builtin import builtin_track
+    from dartmpc.vehicle.params import RACE_CAR
+
+    line = compute_racing_line(builtin_track("dart-short"))
+    s = np.linspace(0.0, line.length, 2000, endpoint=False)
+    v_pm = _speed_reference(line, RACE_CAR, PlanAConfig(grip_scale=0.9))(s)
+    v_ax = _speed_reference(line, RACE_CAR, PlanAConfig(grip_scale=0.9, profile_axles=True))(s)
+    assert np.all(v_ax <= v_pm + 1e-9)
+    assert np.max(v_pm - v_ax) > 0.8                      # m/s, at some exit
+    np.testing.assert_allclose(_speed_reference(line, RACE_CAR, PlanAConfig(
+        grip_scale=1.0, profile_brake=1.0, profile_axles=True))(line.s), line.vx, atol=1e-3)
+
+
+def test_traffic_speed_reference_keeps_a_margin_below_the_racing_one():
+    """With opponents observed Plan A tracks the profile at traffic_grip_scale (0.85) instead
+    of grip_scale (0.9): at 0.9 with combined slip sudden-braking and overtake-turn left the
+    road under the paper's delays (slow scenario tests)."""
+    from dartmpc.control.plan_a import _speed_reference
+    from dartmpc.sim.run import prepare
+    from dartmpc.sim.scenario import load_scenario
+    from dartmpc.vehicle.params import RACE_CAR
+
+    over = {"controller": "plan-a", "compensation": "none", "compute_delay": "const:0",
+            "track": "dart-short"}
+    env = prepare(load_scenario("lap").with_overrides(over))
+    ctrl = env["controller"]
+    s = np.linspace(0.0, ctrl.reference.length, 1500, endpoint=False)
+    v_race, v_traffic = ctrl.speed(s), ctrl.traffic_speed(s)
+    assert np.all(v_traffic <= v_race + 1e-9) and np.max(v_race - v_traffic) > 1.0
+    np.testing.assert_allclose(v_traffic, _speed_reference(
+        env["racing_line"], RACE_CAR, PlanAConfig(grip_scale=0.85))(s))
+    off = prepare(load_scenario("lap").with_overrides(
+        {**over, "controller_config": {"traffic_grip_scale": None}}))["controller"]
+    assert off.traffic_speed is None
+    with pytest.raises(ConfigError):
+        PlanAConfig(traffic_grip_scale=1.5)

@@ -42,6 +42,14 @@ axle's slope at the linearisation point (``a, b, c`` and the ``δ_a`` gains from
 the tangent lines' offsets ``F − F' α`` enter the affine term. Without them the rows above are
 the paper's model exactly.
 
+Combined slip (``ControllerParams.h_cg``, ``drive_front_share``, ``brake_front_share`` set from
+the spec sheet, with saturating tyres): the planned pedal's longitudinal force ``m K_p p``
+moves load between the axles (``Fz ∝ 1 ∓ h_cg K_p p / (g l)``) and takes its share of each
+axle's friction ellipse, so each axle's whole lateral curve is scaled,
+``F(α, p) = λ(p) F(α)``, ``λ = sqrt(max(ρ² − X², (0.1 ρ)²))`` with ``ρ`` the load ratio and ``X``
+the axle's longitudinal force over its static peak (:func:`combined_scales`) — the plant's
+friction ellipse with load transfer. The pedal then enters the lateral rows: ``∂F/∂p = λ' F``.
+
 Neglected, as in the paper: ``ψ̈_des`` (curvature changes along s and speed changes), and the
 actuator's rate limit (the MPC enforces it as the linear input constraint
 ``|K_δ (δ − δ_a)| ≤ δ̇_max``). The pedal is linear: the identified ``K_p`` (m/s² per unit pedal)
@@ -110,7 +118,9 @@ class ControllerParams:
     delta_max (rad), delta_rate_max (rad/s): steering limits; width, length: footprint (m);
     Fyf_max, Fyr_max: peak lateral force per axle (N) and shape_f, shape_r the magic-formula
     shape factors (−) of the saturating tyres, or all None for the paper's linear tyres
-    (see :func:`axle_force`).
+    (see :func:`axle_force`); h_cg: CoG height (m), drive_front_share, brake_front_share:
+    front axle's share of the drive / brake force (−) for combined slip
+    (:func:`combined_scales`), all three or none, only with saturating tyres.
     """
 
     m: float
@@ -130,12 +140,21 @@ class ControllerParams:
     Fyr_max: float | None = None
     shape_f: float | None = None
     shape_r: float | None = None
+    h_cg: float | None = None
+    drive_front_share: float | None = None
+    brake_front_share: float | None = None
 
     def __post_init__(self) -> None:
         tyre = (self.Fyf_max, self.Fyr_max, self.shape_f, self.shape_r)
         if any(v is None for v in tyre) and any(v is not None for v in tyre):
             raise ConfigError("ControllerParams: give all of Fyf_max, Fyr_max, shape_f, "
                               "shape_r (saturating tyres) or none")
+        comb = (self.h_cg, self.drive_front_share, self.brake_front_share)
+        if any(v is None for v in comb) and any(v is not None for v in comb):
+            raise ConfigError("ControllerParams: give all of h_cg, drive_front_share, "
+                              "brake_front_share (combined slip) or none")
+        if comb[0] is not None and not self.saturating:
+            raise ConfigError("ControllerParams: combined slip needs the saturating tyres")
         for fld in fields(self):
             v = getattr(self, fld.name)
             if v is None and fld.default is None:
@@ -149,11 +168,22 @@ class ControllerParams:
                 raise ConfigError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)}")
         if self.K_f < 0:
             raise ConfigError(f"ControllerParams.K_f must be >= 0, got {self.K_f}")
+        if self.h_cg is not None:
+            if self.h_cg < 0:
+                raise ConfigError(f"ControllerParams.h_cg must be >= 0, got {self.h_cg}")
+            for name in ("drive_front_share", "brake_front_share"):
+                if not 0 <= getattr(self, name) <= 1:
+                    raise ConfigError(f"ControllerParams.{name} must lie in [0, 1]")
 
     @property
     def saturating(self) -> bool:
         """True when the lateral tyre forces saturate (magic formula), False for linear tyres."""
         return self.Fyf_max is not None
+
+    @property
+    def combined(self) -> bool:
+        """True when the pedal scales the lateral tyre curves (combined slip, load transfer)."""
+        return self.h_cg is not None
 
     @classmethod
     def from_identification(cls, identified: Any, *, saturating: bool = False,
@@ -163,7 +193,8 @@ class ControllerParams:
         ``identified`` must provide every required field of this class (e.g. the merged output
         of ``dartmpc.vehicle.identify``); with ``saturating`` the saturating tyres' parameters
         are taken when it has all of them (else the paper's linear tyres); ``overrides`` replace
-        single values.
+        single values (e.g. the combined-slip spec values ``h_cg``, ``drive_front_share``,
+        ``brake_front_share``, which identification does not provide).
         """
         values: dict[str, float | None] = {}
         for fld in fields(cls):
@@ -182,7 +213,7 @@ class ControllerParams:
             values[fld.name] = float(v)
         tyre = ("Fyf_max", "Fyr_max", "shape_f", "shape_r")
         if any(values[k] is None for k in tyre):
-            values.update(dict.fromkeys(tyre))
+            values.update(dict.fromkeys(tyre + ("h_cg", "drive_front_share", "brake_front_share")))
         return cls(**values)
 
 
@@ -227,25 +258,80 @@ def _axle_force_scalar(alpha: float, C: float, D: float, shape: float) -> float:
     return D * math.sin(shape * math.atan(C / (shape * D) * alpha))
 
 
+G = 9.81            # m/s², gravitational acceleration (load transfer)
+LOAD_FLOOR = 0.05   # smallest axle load ratio of the combined-slip scaling
+ELLIPSE_FLOOR = 0.1  # share of an axle's (load-scaled) lateral curve always kept
+KINK_BAND = 0.1     # model pedal band around coasting in which the pedal slopes fade out
+
+
+def combined_scales(ped: ArrayLike, p: ControllerParams
+                    ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """``(λ_f, λ_r, dλ_f/dp, dλ_r/dp)``: scale of each axle's lateral curve at model pedal ``p``.
+
+    The longitudinal force ``F_x = m K_p p`` (N, + drive) transfers load,
+    ``ρ_f = 1 − h_cg K_p p / (g lr)``, ``ρ_r = 1 + h_cg K_p p / (g lf)`` (floored at
+    ``LOAD_FLOOR``), and takes ``X = share · m K_p |p| / F_y,max`` of the axle's ellipse
+    (``share``: ``drive_front_share`` for p > 0, ``brake_front_share`` for p < 0, the rear the
+    rest); ``λ = sqrt(max(ρ² − X², (ELLIPSE_FLOOR ρ)²))``. Ones (and zero slopes) without
+    combined slip.
+
+    λ has a kink at p = 0 (``|p|`` and the switch of the shares): light drive loads the rear
+    axle more than it uses of it, braking unloads it and uses it, so a tangent taken at one
+    side of the kink and extrapolated across it promises lateral force the axle does not have
+    (measured: with the exact one-sided slopes the MPC leaves the road by 2.1 m in the quick
+    ``sudden-braking`` test, 0 m with the fade). The slopes are therefore faded linearly to zero within
+    ``|p| < KINK_BAND``: there the linearisation is the pure-slip one at the scaled curve.
+    """
+    ped = np.asarray(ped, dtype=float)
+    if not p.combined:
+        one = np.ones(ped.shape)
+        return one, one, np.zeros(ped.shape), np.zeros(ped.shape)
+    load, gain_drive, gain_brake = _combined_constants(p)
+    P = ped[..., None]                                   # (..., 2): front, rear
+    rho_raw = 1.0 + load * P
+    rho = np.maximum(rho_raw, LOAD_FLOOR)
+    drho = load * (rho_raw > LOAD_FLOOR)
+    gain = np.where(P >= 0, gain_drive, gain_brake)
+    X = gain * np.abs(P)
+    lam2 = rho * rho - X * X
+    floor2 = (ELLIPSE_FLOOR * rho) ** 2
+    on = lam2 > floor2
+    lam = np.sqrt(np.where(on, lam2, floor2))
+    # dX/dp = gain sign(p); at p = 0 the fade is 0 anyway
+    dlam = np.where(on, rho * drho - X * gain * np.sign(P), ELLIPSE_FLOOR**2 * rho * drho)
+    dlam *= np.minimum(np.abs(P) / KINK_BAND, 1.0) / lam
+    return lam[..., 0], lam[..., 1], dlam[..., 0], dlam[..., 1]
+
+
+@lru_cache(maxsize=16)
+def _combined_constants(p: ControllerParams) -> tuple[NDArray, NDArray, NDArray]:
+    """(front, rear) load-ratio slopes (1 per unit pedal) and longitudinal shares of the axle
+    peaks per unit pedal under drive and under braking, for :func:`combined_scales`."""
+    load = np.array([-p.h_cg * p.K_p / (G * p.lr), p.h_cg * p.K_p / (G * p.lf)])
+    peaks = np.array([p.Fyf_max, p.Fyr_max])
+    gain_drive = np.array([p.drive_front_share, 1.0 - p.drive_front_share]) * p.m * p.K_p / peaks
+    gain_brake = np.array([p.brake_front_share, 1.0 - p.brake_front_share]) * p.m * p.K_p / peaks
+    for a in (load, gain_drive, gain_brake):
+        a.setflags(write=False)
+    return load, gain_drive, gain_brake
+
+
 def tyre_forces(de1: ArrayLike, e2: ArrayLike, de2: ArrayLike, da: ArrayLike, V: ArrayLike,
-                kappa: ArrayLike, p: ControllerParams) -> tuple[NDArray, NDArray, NDArray, NDArray,
-                                                                NDArray, NDArray]:
+                kappa: ArrayLike, p: ControllerParams, ped: ArrayLike | None = None
+                ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
     """``(α_f, α_r, F_f, F_r, F_f', F_r')``: slip angles (rad, :func:`slip_angles`), lateral
-    axle forces (N) and their linearisation slopes (N/rad, :func:`axle_force`) of ``p``'s tyres."""
+    axle forces (N) and their linearisation slopes (N/rad, :func:`axle_force`) of ``p``'s tyres;
+    with combined slip both scaled by :func:`combined_scales` of the model pedal ``ped``
+    (None: pure slip)."""
     af, ar = slip_angles(de1, e2, de2, da, V, kappa, p)
     Ff, ctf = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
     Fr, ctr = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
+    if ped is not None and p.combined:
+        lam_f, lam_r, _, _ = combined_scales(ped, p)
+        Ff, ctf, Fr, ctr = lam_f * Ff, lam_f * ctf, lam_r * Fr, lam_r * ctr
     return af, ar, Ff, Fr, ctf, ctr
 
 
-def _tangent_coeffs(de1: NDArray, e2: NDArray, de2: NDArray, da: NDArray, V: NDArray,
-                    kappa: NDArray, p: ControllerParams) -> tuple[Any, Any, Any, Any]:
-    """``(Cf_t, a, b, c)`` of the lateral rows' Jacobian: the axles' slopes at the state's slip
-    angles (the constants ``Cf``, ``Cr`` for linear tyres) combined as in :func:`_coeffs`."""
-    if not p.saturating:
-        return (p.Cf, *_coeffs(p))
-    *_, ctf, ctr = tyre_forces(de1, e2, de2, da, V, kappa, p)
-    return (ctf, ctf + ctr, ctf * p.lf - ctr * p.lr, ctf * p.lf**2 + ctr * p.lr**2)
 
 
 def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDArray:
@@ -261,7 +347,7 @@ def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDAr
     a, b, c = _coeffs(p)
     V = np.maximum(vx, V_MIN)
     if p.saturating:
-        _, _, Ff, Fr, _, _ = tyre_forces(de1, e2, de2, da, V, kappa, p)
+        _, _, Ff, Fr, _, _ = tyre_forces(de1, e2, de2, da, V, kappa, p, ped)
         dde1 = (Ff + Fr) / p.m - V**2 * kappa
         dde2 = (p.lf * Ff - p.lr * Fr) / p.Iz
     else:
@@ -285,6 +371,9 @@ def _f_scalar(x: NDArray, d: float, ped: float, kappa: float, p: ControllerParam
                                 p.shape_f)
         Fr = _axle_force_scalar(-(de1 - p.lr * de2) / V + e2 + p.lr * kappa, p.Cr, p.Fyr_max,
                                 p.shape_r)
+        if p.combined:
+            lam_f, lam_r, _, _ = combined_scales(ped, p)
+            Ff, Fr = float(lam_f) * Ff, float(lam_r) * Fr
         dde1 = (Ff + Fr) / p.m - V * V * kappa
         dde2 = (p.lf * Ff - p.lr * Fr) / p.Iz
     else:
@@ -318,7 +407,14 @@ def jacobians(x: ArrayLike, u: ArrayLike, kappa: ArrayLike,
     fast = vx > V_MIN
     V = np.where(fast, vx, V_MIN)
     dV = fast.astype(float)  # dV/dvx
-    Ctf, a, b, c = _tangent_coeffs(de1, e2, de2, da, V, kappa, p)
+    if p.saturating:
+        ped = np.broadcast_to(np.asarray(u, dtype=float)[..., InputIdx.PEDAL], lead)
+        _, _, Ff0, Fr0, Ctf, ctr = tyre_forces(de1, e2, de2, da, V, kappa, p)
+        lam_f, lam_r, dlam_f, dlam_r = combined_scales(ped, p)
+        Ctf, ctr = lam_f * Ctf, lam_r * ctr
+        a, b, c = Ctf + ctr, Ctf * p.lf - ctr * p.lr, Ctf * p.lf**2 + ctr * p.lr**2
+    else:
+        Ctf, (a, b, c) = p.Cf, _coeffs(p)
     A = np.zeros((*lead, NX, NX))
     A[..., I.E1, I.DE1] = 1.0
     A[..., I.E2, I.DE2] = 1.0
@@ -352,6 +448,10 @@ def jacobians(x: ArrayLike, u: ArrayLike, kappa: ArrayLike,
     B = np.zeros((*lead, NX, NU))
     B[..., I.VX, InputIdx.PEDAL] = p.K_p
     B[..., I.DELTA, InputIdx.DELTA] = p.K_delta
+    if p.combined:   # ∂F/∂p = λ'(p) F(α): the pedal's load transfer and ellipse share
+        dFf, dFr = dlam_f * Ff0, dlam_r * Fr0
+        B[..., I.DE1, InputIdx.PEDAL] = (dFf + dFr) / p.m
+        B[..., I.DE2, InputIdx.PEDAL] = (p.lf * dFf - p.lr * dFr) / p.Iz
     return A, B
 
 
@@ -434,6 +534,11 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     iV = 1.0 / V
     if p.saturating:
         af, ar, Ff, Fr, ctf, ctr = tyre_forces(de1, e2, de2, X[:, I.DELTA], V, kap, p)
+        if p.combined:
+            ped = U[:, InputIdx.PEDAL]
+            lam_f, lam_r, dlam_f, dlam_r = combined_scales(ped, p)
+            dFf, dFr = dlam_f * Ff, dlam_r * Fr
+            Ff, ctf, Fr, ctr = lam_f * Ff, lam_f * ctf, lam_r * Fr, lam_r * ctr
         a, b = ctf + ctr, ctf * p.lf - ctr * p.lr
         c = ctf * p.lf**2 + ctr * p.lr**2
         F0f, F0r = Ff - ctf * af, Fr - ctr * ar   # offsets of the tangent lines
@@ -469,6 +574,12 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
         M[:, I.DE2, I.DELTA] = ctf * p.lf / p.Iz
         M[:, I.DE1, -1] += (F0f + F0r) / p.m
         M[:, I.DE2, -1] += (p.lf * F0f - p.lr * F0r) / p.Iz
+        if p.combined:
+            b1, b2 = (dFf + dFr) / p.m, (p.lf * dFf - p.lr * dFr) / p.Iz
+            M[:, I.DE1, NX + InputIdx.PEDAL] = b1
+            M[:, I.DE2, NX + InputIdx.PEDAL] = b2
+            M[:, I.DE1, -1] -= b1 * ped
+            M[:, I.DE2, -1] -= b2 * ped
     M[:, I.S, -1] = -a_se2 * e2 - a_se1 * e1
     M *= h
     # Taylor polynomial of exp(M h) of degree q = order in Horner form, scaled by q! so that no

@@ -88,10 +88,15 @@ class PlanAConfig:
     the DARE at 30 m/s. With the paper's linear tyres (``saturating_tyres = False``) the MPC
     overestimates the yaw damping near the limit and weaves off the line above ~75 % of the
     friction (grip_scale 0.7: dart-gp 79.0 s, dart-short 39.9 s). With the identified
-    magic-formula tyres and the traction limit (defaults) the speed reference uses 85 %:
-    dart-gp 75.8 s (+7.0 % on the racing line's profile), dart-short 37.7 s (+8.0 %), no
-    violations. At 88 % dart-short laps in 37.4 s, but dart-gp spins braking through the
-    chicane at s ≈ 1400 m (55 m/s, trail braking unloads the rear). ``brake_limit = 0.7``: full braking in a corner unloads the rear.
+    magic-formula tyres, combined slip (the planned pedal's load transfer and friction-ellipse
+    share scale the tyre curves) and the traction limit (defaults) the speed reference uses
+    90 % of the friction: dart-gp 75.2 s, dart-short 37.2 s, +4.7 % / +4.6 % on the racing
+    line's profile (71.9 s / 35.6 s, the axles' friction ellipses), no violations. Without
+    combined slip 85 % is the most that laps dart-gp (75.8 s): at 90 % it spins braking
+    through the chicane at s ≈ 1400 m (55 m/s, trail braking unloads the rear).
+    ``profile_axles`` (speed reference from the axles' ellipses instead of the point mass):
+    dart-short 36.8 s at grip_scale 1.0, but dart-gp spins. ``brake_limit = 0.7``: full
+    braking in a corner unloads the rear.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -106,12 +111,18 @@ class PlanAConfig:
     tighten_longitudinal: bool = False
     brake_limit: float = 0.7      # share of the brake pedal used (full braking saturates the
                                   # unloaded rear axle and spins the race car)
-    grip_scale: float = 0.85      # friction share of the speed reference (make_plan_a)
+    grip_scale: float = 0.9       # friction share of the speed reference (make_plan_a)
+    traffic_grip_scale: float | None = 0.85  # the same while opponents are observed (at most
+                                  # grip_scale; None: grip_scale): margin to brake and swerve
     profile_brake: float | None = None  # brake share of the speed reference (None: brake_limit)
+    profile_axles: bool = False   # speed reference from the axles' friction ellipses (else
+                                  # the point mass at grip_scale · μ)
     max_tightening: float = 0.75
     max_lateral_tightening: float = 1.0
     saturating_tyres: bool = True  # magic-formula tyres identified to the limit (False:
                                    # the paper's linear tyres)
+    combined_slip: bool = True    # the planned pedal scales the tyre curves (load transfer,
+                                  # friction ellipse; h_cg and force split from the spec sheet)
     traction_share: float | None = 0.95  # traction limit on the drive pedal: share of each
                                          # driven axle's peak force its predicted lateral plus
                                          # drive force may use (None: off; saturating tyres)
@@ -123,6 +134,10 @@ class PlanAConfig:
             raise ConfigError("PlanAConfig: pedal_rate, v_max, nominal_speed must be > 0")
         if self.profile_brake is not None and not 0 < self.profile_brake <= 1:
             raise ConfigError("PlanAConfig: profile_brake must lie in (0, 1] (or be null)")
+        for name in ("grip_scale", "traffic_grip_scale"):
+            v = getattr(self, name)
+            if v is not None and not 0 < v <= 1:
+                raise ConfigError(f"PlanAConfig: {name} must lie in (0, 1]")
         if self.traction_share is not None and not 0 < self.traction_share <= 1:
             raise ConfigError("PlanAConfig: traction_share must lie in (0, 1] (or be null)")
 
@@ -191,6 +206,9 @@ class PlanAController(CompensatedController):
             pedal is the model's (acceleration / K_p); the plan's pedal is mapped to the car's
             pedal by these gains, and the QP bounds are the images of [−1, 1]. None: the
             one-gain model (plan pedal = QP pedal).
+        traffic_speed: ``v(s)`` (m/s) used instead of ``speed`` in cycles whose observation
+            carries opponents (None: ``speed``), e.g. the profile at
+            ``PlanAConfig.traffic_grip_scale``: margin for braking and swerving.
     """
 
     name = "plan-a"
@@ -200,7 +218,8 @@ class PlanAController(CompensatedController):
                  estimator: Any = None, tube: Any = None, config: PlanAConfig | None = None,
                  e1_offset: Callable[[NDArray], NDArray] | None = None,
                  obstacles: Any = None, pedal_gains: tuple[float, float] | None = None,
-                 drive_rear_share: float = 1.0) -> None:
+                 drive_rear_share: float = 1.0,
+                 traffic_speed: Callable[[NDArray], NDArray] | None = None) -> None:
         self.cfg = cfg = config or PlanAConfig()
         self._drive_rear_share = drive_rear_share
         self.obstacles = obstacles
@@ -208,6 +227,7 @@ class PlanAController(CompensatedController):
         self._t_obs = 0.0
         self.reference = reference
         self.speed = speed
+        self.traffic_speed = traffic_speed
         self.identified = params
         self.model = model_params_for(compensation, params)
         mc = cfg.mpc
@@ -373,7 +393,8 @@ class PlanAController(CompensatedController):
         wl = np.asarray(ref.width_left(s), dtype=float) - half
         wr = np.asarray(ref.width_right(s), dtype=float) - half
         x_ref = np.zeros((N + 1, NX))
-        x_ref[:, I.VX] = cfg.speed_scale * np.asarray(self.speed(s), dtype=float)
+        speed = self.traffic_speed if self._opponents and self.traffic_speed else self.speed
+        x_ref[:, I.VX] = cfg.speed_scale * np.asarray(speed(s), dtype=float)
         if self.e1_offset is not None:
             x_ref[:, I.E1] = np.asarray(self.e1_offset(s), dtype=float)
         layer = None
@@ -556,20 +577,27 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     obstacles_cfg = rest.pop("obstacles", {})
     offset = float(rest.pop("e1_offset", 0.0))
     cfg, use_tube = _split_config(rest)
+    spec = ({"h_cg": vehicle.h_cg, "drive_front_share": vehicle.drive_front_share,
+             "brake_front_share": vehicle.brake_front_share}
+            if cfg.combined_slip and cfg.saturating_tyres else {})
     params = ControllerParams.from_identification(identified,
-                                                  saturating=cfg.saturating_tyres)
+                                                  saturating=cfg.saturating_tyres, **spec)
     model = model_params_for(compensation, params)
     tube = _tube_schedule(vehicle, model, cfg.mpc.dt) if use_tube else None
     speed = _speed_reference(racing_line, vehicle, cfg)
+    grip_traffic = min(cfg.grip_scale, cfg.traffic_grip_scale or cfg.grip_scale)
+    traffic = (speed if grip_traffic == cfg.grip_scale else
+               _speed_reference(racing_line, vehicle, replace(cfg, grip_scale=grip_traffic)))
     layer = None if obstacles_cfg is False else obstacle_layer_for(
-        reference, lambda s: cfg.speed_scale * np.asarray(speed(s), dtype=float), params,
+        reference, lambda s: cfg.speed_scale * np.asarray(traffic(s), dtype=float), params,
         cfg.mpc, obstacles_cfg, d_ref=offset)
     e1_offset = None if offset == 0.0 else (lambda s: np.full(np.shape(s), offset))
     gains = _get(identified, "K_p_drive"), _get(identified, "K_p_brake")
     return PlanAController(reference, speed, params, compensation=compensation,
                            t_a=actuation_delay, tube=tube, config=cfg, e1_offset=e1_offset,
                            obstacles=layer, pedal_gains=None if None in gains else gains,
-                           drive_rear_share=1.0 - float(vehicle.drive_front_share))
+                           drive_rear_share=1.0 - float(vehicle.drive_front_share),
+                           traffic_speed=None if traffic is speed else traffic)
 
 
 def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig) -> Callable[[NDArray], NDArray]:
@@ -579,7 +607,8 @@ def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig) -> Callable[[NDA
     from dartmpc.planning.velocity import AccelLimits, velocity_profile
 
     brake = cfg.brake_limit if cfg.profile_brake is None else cfg.profile_brake
-    lim = AccelLimits.from_vehicle(vehicle, F_brake_max=brake * vehicle.F_brake_max,
+    lim = AccelLimits.from_vehicle(vehicle, axles=cfg.profile_axles,
+                                   F_brake_max=brake * vehicle.F_brake_max,
                                    mu=cfg.grip_scale * vehicle.mu)
     L = float(line.as_reference().length)
     prof = velocity_profile(line.s, line.kappa, lim, closed=True, length=L)

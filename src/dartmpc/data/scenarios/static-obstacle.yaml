@@ -23,5 +23,7 @@ start: {s: 100.0, e: -1.75, v: 12.0}
 controller_config:
   e1_offset: -1.75     # drive in the right lane
   speed_scale: 0.3     # 40 m/s road profile -> 12 m/s on straights
+  combined_slip: false # measured with it (front-driven road car, braking to a stop beside the
+                       # obstacle): mode none 1 violation (2.06 m), 131 fallback cycles; without: 0
 opponents:
   - {name: parked-car, kind: obstacle, s: 250.0, e: -1.75, length: 4.5, width: 1.8}
