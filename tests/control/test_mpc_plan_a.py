@@ -177,8 +177,26 @@ def test_zero_delay_lap_of_builtin_circuit(track, cli):
     out = res.json()
     assert out["completed"] and out["boundary_violations"] == 0
     assert out["fallback_cycles"] == 0
-    # issue 4's bar, against the racing line's (axle-ellipse) profile; measured: dart-gp
-    # 75.22 s vs 71.88 s (+4.7 %), dart-short 37.20 s vs 35.55 s (+4.6 %)
+    # default reference at 85 % of the friction (robust under the paper's delays on the 25
+    # real circuits); against the racing line's (axle-ellipse) profile, see ZERO_DELAY_LAPS
+    assert out["lap_time_s"] <= 1.08 * out["racing_line_lap_time_s"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("track", ["dart-short", "dart-gp"])
+def test_zero_delay_lap_at_ninety_percent_is_within_five_percent_of_the_profile(track):
+    """Issue 4's lap-time bar: with the speed reference at 90 % of the friction (combined
+    slip in the model) the zero-delay lap is within 5 % of the racing line's profile lap time
+    (measured: dart-gp 75.22 s vs 71.88 s, +4.7 %; dart-short 37.20 s vs 35.55 s, +4.6 %),
+    without violations or fallbacks."""
+    from dartmpc.sim.run import run_scenario
+
+    out = run_scenario("lap", {"track": track, "controller": "plan-a", "compensation": "none",
+                               "compute_delay": "const:0", "actuation_delay": 0.0,
+                               "controller_config": {"grip_scale": 0.9}},
+                       out_dir=None, progress=False)
+    assert out["completed"] and out["boundary_violations"] == 0
+    assert out["fallback_cycles"] == 0
     assert out["lap_time_s"] <= 1.05 * out["racing_line_lap_time_s"]
 
 
@@ -239,15 +257,15 @@ def test_speed_reference_from_the_axles_is_the_drivable_one():
 
 def test_traffic_speed_reference_keeps_a_margin_below_the_racing_one():
     """With opponents observed Plan A tracks the profile at traffic_grip_scale (0.85) instead
-    of grip_scale (0.9): at 0.9 with combined slip sudden-braking and overtake-turn left the
-    road under the paper's delays (slow scenario tests)."""
+    of a higher grip_scale (0.9): at 0.9 with combined slip sudden-braking and overtake-turn
+    left the road under the paper's delays."""
     from dartmpc.control.plan_a import _speed_reference
     from dartmpc.sim.run import prepare
     from dartmpc.sim.scenario import load_scenario
     from dartmpc.vehicle.params import RACE_CAR
 
     over = {"controller": "plan-a", "compensation": "none", "compute_delay": "const:0",
-            "track": "dart-short"}
+            "track": "dart-short", "controller_config": {"grip_scale": 0.9}}
     env = prepare(load_scenario("lap").with_overrides(over))
     ctrl = env["controller"]
     s = np.linspace(0.0, ctrl.reference.length, 1500, endpoint=False)
@@ -255,8 +273,9 @@ def test_traffic_speed_reference_keeps_a_margin_below_the_racing_one():
     assert np.all(v_traffic <= v_race + 1e-9) and np.max(v_race - v_traffic) > 1.0
     np.testing.assert_allclose(v_traffic, _speed_reference(
         env["racing_line"], RACE_CAR, PlanAConfig(grip_scale=0.85))(s))
-    off = prepare(load_scenario("lap").with_overrides(
-        {**over, "controller_config": {"traffic_grip_scale": None}}))["controller"]
-    assert off.traffic_speed is None
+    for cc in ({"grip_scale": 0.9, "traffic_grip_scale": None}, {}):   # off; default 0.85 both
+        off = prepare(load_scenario("lap").with_overrides(
+            {**over, "controller_config": cc}))["controller"]
+        assert off.traffic_speed is None
     with pytest.raises(ConfigError):
         PlanAConfig(traffic_grip_scale=1.5)

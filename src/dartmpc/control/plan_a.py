@@ -89,14 +89,22 @@ class PlanAConfig:
     overestimates the yaw damping near the limit and weaves off the line above ~75 % of the
     friction (grip_scale 0.7: dart-gp 79.0 s, dart-short 39.9 s). With the identified
     magic-formula tyres, combined slip (the planned pedal's load transfer and friction-ellipse
-    share scale the tyre curves) and the traction limit (defaults) the speed reference uses
-    90 % of the friction: dart-gp 75.2 s, dart-short 37.2 s, +4.7 % / +4.6 % on the racing
-    line's profile (71.9 s / 35.6 s, the axles' friction ellipses), no violations. Without
-    combined slip 85 % is the most that laps dart-gp (75.8 s): at 90 % it spins braking
-    through the chicane at s ≈ 1400 m (55 m/s, trail braking unloads the rear).
-    ``profile_axles`` (speed reference from the axles' ellipses instead of the point mass):
-    dart-short 36.8 s at grip_scale 1.0, but dart-gp spins. ``brake_limit = 0.7``: full
-    braking in a corner unloads the rear.
+    share scale the tyre curves) and the traction limit (defaults), against the racing line's
+    profile (71.88 s / 35.55 s, the axles' friction ellipses), no violations:
+
+    - grip_scale 0.85 (default): dart-gp 75.50 s (+5.0 %), dart-short 37.60 s (+5.8 %); with the
+      paper's delays and full compensation the 25 real circuits lap without violations;
+    - grip_scale 0.9: dart-gp 75.22 s (+4.7 %), dart-short 37.20 s (+4.6 %), but with the
+      paper's delays 5 of 20 real circuits had violations (2 left the track): the extra speed
+      leaves too little margin for the delays;
+    - without combined slip 85 % is the most that laps dart-gp (75.8 s): at 90 % it spins
+      braking through the chicane at s ≈ 1400 m (55 m/s, trail braking unloads the rear).
+
+    ``traffic_grip_scale``: the reference while opponents are observed (at 0.9 with combined
+    slip sudden-braking and overtake-turn left the road; 0.85 keeps the margin to brake and
+    swerve). ``profile_axles`` (speed reference from the axles' ellipses instead of the point
+    mass): dart-short 36.8 s at grip_scale 1.0, but dart-gp spins. ``brake_limit = 0.7``:
+    full braking in a corner unloads the rear.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -111,7 +119,7 @@ class PlanAConfig:
     tighten_longitudinal: bool = False
     brake_limit: float = 0.7      # share of the brake pedal used (full braking saturates the
                                   # unloaded rear axle and spins the race car)
-    grip_scale: float = 0.9       # friction share of the speed reference (make_plan_a)
+    grip_scale: float = 0.85      # friction share of the speed reference (make_plan_a)
     traffic_grip_scale: float | None = 0.85  # the same while opponents are observed (at most
                                   # grip_scale; None: grip_scale): margin to brake and swerve
     profile_brake: float | None = None  # brake share of the speed reference (None: brake_limit)
