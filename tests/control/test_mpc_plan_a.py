@@ -10,7 +10,12 @@ from dartmpc.control.base import Observation
 from dartmpc.control.model import ControllerParams, discretize, slip_angles
 from dartmpc.control.model import StateIdx as I
 from dartmpc.control.mpc import MPCConfig
-from dartmpc.control.plan_a import PlanAConfig, PlanAController, discretize_batch
+from dartmpc.control.plan_a import (
+    PlanAConfig,
+    PlanAController,
+    cautious_config,
+    discretize_batch,
+)
 from dartmpc.errors import ConfigError
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
@@ -177,26 +182,8 @@ def test_zero_delay_lap_of_builtin_circuit(track, cli):
     out = res.json()
     assert out["completed"] and out["boundary_violations"] == 0
     assert out["fallback_cycles"] == 0
-    # default reference at 85 % of the friction (robust under the paper's delays on the 25
-    # real circuits); against the racing line's (axle-ellipse) profile, see ZERO_DELAY_LAPS
-    assert out["lap_time_s"] <= 1.08 * out["racing_line_lap_time_s"]
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("track", ["dart-short", "dart-gp"])
-def test_zero_delay_lap_at_ninety_percent_is_within_five_percent_of_the_profile(track):
-    """Issue 4's lap-time bar: with the speed reference at 90 % of the friction (combined
-    slip in the model) the zero-delay lap is within 5 % of the racing line's profile lap time
-    (measured: dart-gp 75.22 s vs 71.88 s, +4.7 %; dart-short 37.20 s vs 35.55 s, +4.6 %),
-    without violations or fallbacks."""
-    from dartmpc.sim.run import run_scenario
-
-    out = run_scenario("lap", {"track": track, "controller": "plan-a", "compensation": "none",
-                               "compute_delay": "const:0", "actuation_delay": 0.0,
-                               "controller_config": {"grip_scale": 0.9}},
-                       out_dir=None, progress=False)
-    assert out["completed"] and out["boundary_violations"] == 0
-    assert out["fallback_cycles"] == 0
+    # issue 4's bar, against the racing line's (axle-ellipse) profile; measured: dart-gp
+    # 74.81 s vs 71.88 s (+4.1 %), dart-short 37.25 s vs 35.55 s (+4.8 %)
     assert out["lap_time_s"] <= 1.05 * out["racing_line_lap_time_s"]
 
 
@@ -255,27 +242,49 @@ def test_speed_reference_from_the_axles_is_the_drivable_one():
         grip_scale=1.0, profile_brake=1.0, profile_axles=True))(line.s), line.vx, atol=1e-3)
 
 
-def test_traffic_speed_reference_keeps_a_margin_below_the_racing_one():
-    """With opponents observed Plan A tracks the profile at traffic_grip_scale (0.85) instead
-    of a higher grip_scale (0.9): at 0.9 with combined slip sudden-braking and overtake-turn
-    left the road under the paper's delays."""
+def test_cautious_settings_apply_among_opponents_and_when_late():
+    """Plan A races at grip_scale / brake_limit (0.87 / 0.85) and blends to the cautious
+    0.85 / 0.7 when opponents are observed (w = 1) or when it is late: w = (t_a + computation
+    bound) / cautious_delay, capped at 1, the same in every compensation mode. Measured with
+    the racing settings under the paper's delays: 2 of 25 real circuits with violations,
+    overtake-turn off the road, static-obstacle collided."""
     from dartmpc.control.plan_a import _speed_reference
     from dartmpc.sim.run import prepare
     from dartmpc.sim.scenario import load_scenario
     from dartmpc.vehicle.params import RACE_CAR
 
     over = {"controller": "plan-a", "compensation": "none", "compute_delay": "const:0",
-            "track": "dart-short", "controller_config": {"grip_scale": 0.9}}
+            "track": "dart-short", "actuation_delay": 0.0}
     env = prepare(load_scenario("lap").with_overrides(over))
     ctrl = env["controller"]
     s = np.linspace(0.0, ctrl.reference.length, 1500, endpoint=False)
-    v_race, v_traffic = ctrl.speed(s), ctrl.traffic_speed(s)
-    assert np.all(v_traffic <= v_race + 1e-9) and np.max(v_race - v_traffic) > 1.0
-    np.testing.assert_allclose(v_traffic, _speed_reference(
-        env["racing_line"], RACE_CAR, PlanAConfig(grip_scale=0.85))(s))
-    for cc in ({"grip_scale": 0.9, "traffic_grip_scale": None}, {}):   # off; default 0.85 both
-        off = prepare(load_scenario("lap").with_overrides(
-            {**over, "controller_config": cc}))["controller"]
-        assert off.traffic_speed is None
+    v_race, v_careful = ctrl.speed(s), ctrl.cautious_speed(s)
+    assert np.all(v_careful <= v_race + 1e-9) and np.max(v_race - v_careful) > 1.0
+    np.testing.assert_allclose(v_careful, _speed_reference(
+        env["racing_line"], RACE_CAR, PlanAConfig(grip_scale=0.85, brake_limit=0.7))(s))
+    assert ctrl._cautious_brake == 0.7 < ctrl.cfg.brake_limit
+    for _ in range(200):              # zero computation times: the bound decays to ~0
+        ctrl.observe_compute_time(0.0)
+    assert ctrl.caution() < 0.05
+    ctrl._opponents = (object(),)
+    assert ctrl.caution() == 1.0
+    ctrl._opponents = ()
+    for _ in range(50):
+        ctrl.observe_compute_time(0.02)
+    w = ctrl.caution()
+    assert w == pytest.approx(ctrl.compute_bound() / 0.05) and 0.1 < w < 1.0
+    for mode, t_a in (("none", 0.03), ("full", 0.03)):   # t_a alone: same w in every mode
+        c = prepare(load_scenario("lap").with_overrides(
+            {**over, "compensation": mode, "actuation_delay": t_a}))["controller"]
+        for _ in range(200):
+            c.observe_compute_time(0.0)
+        assert c.caution() == pytest.approx((0.03 + c.compute_bound()) / 0.05)
+    same = prepare(load_scenario("lap").with_overrides({**over, "controller_config": {
+        "grip_scale": 0.85, "brake_limit": 0.7}}))["controller"]
+    assert same.cautious_speed is None and same._cautious_brake == 0.7
+    lowered = cautious_config(PlanAConfig(grip_scale=0.6, brake_limit=0.5))
+    assert (lowered.grip_scale, lowered.brake_limit) == (0.6, 0.5)   # never raised
     with pytest.raises(ConfigError):
-        PlanAConfig(traffic_grip_scale=1.5)
+        PlanAConfig(cautious_grip_scale=1.5)
+    with pytest.raises(ConfigError):
+        PlanAConfig(cautious_delay=0.0)

@@ -92,19 +92,24 @@ class PlanAConfig:
     share scale the tyre curves) and the traction limit (defaults), against the racing line's
     profile (71.88 s / 35.55 s, the axles' friction ellipses), no violations:
 
-    - grip_scale 0.85 (default): dart-gp 75.50 s (+5.0 %), dart-short 37.60 s (+5.8 %); with the
-      paper's delays and full compensation the 25 real circuits lap without violations;
-    - grip_scale 0.9: dart-gp 75.22 s (+4.7 %), dart-short 37.20 s (+4.6 %), but with the
-      paper's delays 5 of 20 real circuits had violations (2 left the track): the extra speed
-      leaves too little margin for the delays;
-    - without combined slip 85 % is the most that laps dart-gp (75.8 s): at 90 % it spins
-      braking through the chicane at s ≈ 1400 m (55 m/s, trail braking unloads the rear).
+    - grip_scale 0.87, brake_limit 0.85 (defaults): dart-gp 74.81 s (+4.1 %), dart-short
+      37.25 s (+4.8 %); with the paper's delays and full compensation the 25 real circuits
+      lap without violations;
+    - grip_scale 0.85, brake_limit 0.7: dart-gp 75.50 s (+5.0 %), dart-short 37.60 s (+5.8 %);
+    - grip_scale 0.9, brake_limit 0.7: dart-gp 75.22 s (+4.7 %, max |e1| 1.27 m), dart-short
+      37.20 s (+4.6 %), but with the paper's delays 5 of 20 real circuits had violations;
+    - without combined slip 85 % / 0.7 is the most that laps dart-gp (75.8 s): at 90 % it
+      spins braking through the chicane at s ≈ 1400 m (55 m/s, trail braking unloads the
+      rear).
 
-    ``traffic_grip_scale``: the reference while opponents are observed (at 0.9 with combined
-    slip sudden-braking and overtake-turn left the road; 0.85 keeps the margin to brake and
-    swerve). ``profile_axles`` (speed reference from the axles' ellipses instead of the point
-    mass): dart-short 36.8 s at grip_scale 1.0, but dart-gp spins. ``brake_limit = 0.7``:
-    full braking in a corner unloads the rear.
+    ``cautious_grip_scale`` / ``cautious_brake_limit`` (0.85 / 0.7): the settings while
+    opponents are observed and, blended in up to ``cautious_delay`` (0.05 s), while the
+    controller is late (:meth:`PlanAController.caution`). Measured with the racing settings
+    under the paper's delays: overtake-turn left the road and static-obstacle collided, and
+    2 of the 25 real circuits had violations (Sochi, Spa; 0 of 25 with the cautious ones).
+    ``profile_axles`` (speed reference from the axles' ellipses instead of the point mass):
+    dart-short 36.8 s at grip_scale 1.0, but dart-gp spins. Full braking in a corner
+    unloads the rear (brake_limit < 1; combined slip lets the MPC see it).
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -117,11 +122,15 @@ class PlanAConfig:
     lin_order: int = 4
     nominal_speed: float = 30.0   # m/s, operating point of the terminal weight / LQR gain
     tighten_longitudinal: bool = False
-    brake_limit: float = 0.7      # share of the brake pedal used (full braking saturates the
+    brake_limit: float = 0.85     # share of the brake pedal used (full braking saturates the
                                   # unloaded rear axle and spins the race car)
-    grip_scale: float = 0.85      # friction share of the speed reference (make_plan_a)
-    traffic_grip_scale: float | None = 0.85  # the same while opponents are observed (at most
-                                  # grip_scale; None: grip_scale): margin to brake and swerve
+    grip_scale: float = 0.87      # friction share of the speed reference (make_plan_a)
+    cautious_grip_scale: float | None = 0.85  # grip_scale while opponents are observed or
+                                  # the controller is late (at most grip_scale; None: same)
+    cautious_brake_limit: float | None = 0.7  # brake_limit likewise (at most brake_limit)
+    cautious_delay: float | None = 0.05  # s: delay (t_a + computation-time bound) from which
+                                  # the cautious settings apply fully (linear blend from 0;
+                                  # None: delays do not matter, only opponents)
     profile_brake: float | None = None  # brake share of the speed reference (None: brake_limit)
     profile_axles: bool = False   # speed reference from the axles' friction ellipses (else
                                   # the point mass at grip_scale · μ)
@@ -142,12 +151,22 @@ class PlanAConfig:
             raise ConfigError("PlanAConfig: pedal_rate, v_max, nominal_speed must be > 0")
         if self.profile_brake is not None and not 0 < self.profile_brake <= 1:
             raise ConfigError("PlanAConfig: profile_brake must lie in (0, 1] (or be null)")
-        for name in ("grip_scale", "traffic_grip_scale"):
+        if self.cautious_delay is not None and not self.cautious_delay > 0:
+            raise ConfigError("PlanAConfig: cautious_delay must be > 0 (or null)")
+        for name in ("grip_scale", "cautious_grip_scale", "brake_limit", "cautious_brake_limit"):
             v = getattr(self, name)
             if v is not None and not 0 < v <= 1:
                 raise ConfigError(f"PlanAConfig: {name} must lie in (0, 1]")
         if self.traction_share is not None and not 0 < self.traction_share <= 1:
             raise ConfigError("PlanAConfig: traction_share must lie in (0, 1] (or be null)")
+
+
+def cautious_config(cfg: PlanAConfig) -> PlanAConfig:
+    """``cfg`` with the settings Plan A uses while opponents are observed or while it is late:
+    grip_scale and brake_limit lowered to ``cautious_grip_scale`` / ``cautious_brake_limit``
+    (never raised)."""
+    return replace(cfg, grip_scale=min(cfg.grip_scale, cfg.cautious_grip_scale or 1.0),
+                   brake_limit=min(cfg.brake_limit, cfg.cautious_brake_limit or 1.0))
 
 
 def lqr_terminal(p: ControllerParams, cfg: MPCConfig, v: float) -> tuple[NDArray, NDArray]:
@@ -214,9 +233,13 @@ class PlanAController(CompensatedController):
             pedal is the model's (acceleration / K_p); the plan's pedal is mapped to the car's
             pedal by these gains, and the QP bounds are the images of [−1, 1]. None: the
             one-gain model (plan pedal = QP pedal).
-        traffic_speed: ``v(s)`` (m/s) used instead of ``speed`` in cycles whose observation
-            carries opponents (None: ``speed``), e.g. the profile at
-            ``PlanAConfig.traffic_grip_scale``: margin for braking and swerving.
+        cautious_speed: ``v(s)`` (m/s), the profile at ``PlanAConfig.cautious_grip_scale``
+            (None: ``speed``). The reference is ``speed + w (cautious_speed − speed)`` and the
+            brake limit blends likewise, with ``w = 1`` in cycles whose observation carries
+            opponents and otherwise ``w = min((t_a + computation-time bound) /
+            cautious_delay, 1)``: the estimator runs in every compensation mode, so all modes
+            of a run drive the same reference. A late controller, or one among other cars,
+            keeps a margin from the friction limit to brake and swerve.
     """
 
     name = "plan-a"
@@ -227,7 +250,7 @@ class PlanAController(CompensatedController):
                  e1_offset: Callable[[NDArray], NDArray] | None = None,
                  obstacles: Any = None, pedal_gains: tuple[float, float] | None = None,
                  drive_rear_share: float = 1.0,
-                 traffic_speed: Callable[[NDArray], NDArray] | None = None) -> None:
+                 cautious_speed: Callable[[NDArray], NDArray] | None = None) -> None:
         self.cfg = cfg = config or PlanAConfig()
         self._drive_rear_share = drive_rear_share
         self.obstacles = obstacles
@@ -235,7 +258,8 @@ class PlanAController(CompensatedController):
         self._t_obs = 0.0
         self.reference = reference
         self.speed = speed
-        self.traffic_speed = traffic_speed
+        self.cautious_speed = cautious_speed
+        self._cautious_brake = cautious_config(cfg).brake_limit
         self.identified = params
         self.model = model_params_for(compensation, params)
         mc = cfg.mpc
@@ -294,6 +318,15 @@ class PlanAController(CompensatedController):
     def compute_bound(self) -> float:
         """Bound on the computation time in use this cycle (s)."""
         return float(self.estimator.bound)
+
+    def caution(self) -> float:
+        """Weight ``w`` in [0, 1] of the cautious settings this cycle (see ``cautious_speed``)."""
+        if self._opponents:
+            return 1.0
+        late = self.cfg.cautious_delay
+        if late is None:
+            return 0.0
+        return min((self.compensation.t_a + self.compute_bound()) / late, 1.0)
 
     def plan(self, obs: Observation) -> Plan:
         """One high-level cycle (never raises; see the module docstring)."""
@@ -401,8 +434,11 @@ class PlanAController(CompensatedController):
         wl = np.asarray(ref.width_left(s), dtype=float) - half
         wr = np.asarray(ref.width_right(s), dtype=float) - half
         x_ref = np.zeros((N + 1, NX))
-        speed = self.traffic_speed if self._opponents and self.traffic_speed else self.speed
-        x_ref[:, I.VX] = cfg.speed_scale * np.asarray(speed(s), dtype=float)
+        w = self.caution()
+        v_ref = np.asarray(self.speed(s), dtype=float)
+        if w > 0 and self.cautious_speed is not None:
+            v_ref = v_ref + w * (np.asarray(self.cautious_speed(s), dtype=float) - v_ref)
+        x_ref[:, I.VX] = cfg.speed_scale * v_ref
         if self.e1_offset is not None:
             x_ref[:, I.E1] = np.asarray(self.e1_offset(s), dtype=float)
         layer = None
@@ -421,7 +457,8 @@ class PlanAController(CompensatedController):
         hp, hv = (min(h.pedal, cap), h.vx) if cfg.tighten_longitudinal else (0.0, 0.0)
         u_lb = np.empty((N, NU))
         u_ub = np.empty((N, NU))
-        u_lb[:] = (-dmax, (-cfg.brake_limit + hp) * self._ped_lo)
+        brake = cfg.brake_limit + w * (self._cautious_brake - cfg.brake_limit)
+        u_lb[:] = (-dmax, (-brake + hp) * self._ped_lo)
         u_ub[:] = (dmax, (1.0 - hp) * self._ped_hi)
         if traction:
             np.minimum(u_ub[:, 1], self._traction_limit(*forces), out=u_ub[:, 1])
@@ -452,6 +489,7 @@ class PlanAController(CompensatedController):
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
         info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
+                "caution": w,
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False}
         plan = Plan(t_start=t_start, dt=dt, u=self._to_car_pedal(sol.u), x=sol.x, K=K,
@@ -593,11 +631,10 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     model = model_params_for(compensation, params)
     tube = _tube_schedule(vehicle, model, cfg.mpc.dt) if use_tube else None
     speed = _speed_reference(racing_line, vehicle, cfg)
-    grip_traffic = min(cfg.grip_scale, cfg.traffic_grip_scale or cfg.grip_scale)
-    traffic = (speed if grip_traffic == cfg.grip_scale else
-               _speed_reference(racing_line, vehicle, replace(cfg, grip_scale=grip_traffic)))
+    careful = cautious_config(cfg)
+    cautious = speed if careful == cfg else _speed_reference(racing_line, vehicle, careful)
     layer = None if obstacles_cfg is False else obstacle_layer_for(
-        reference, lambda s: cfg.speed_scale * np.asarray(traffic(s), dtype=float), params,
+        reference, lambda s: cfg.speed_scale * np.asarray(cautious(s), dtype=float), params,
         cfg.mpc, obstacles_cfg, d_ref=offset)
     e1_offset = None if offset == 0.0 else (lambda s: np.full(np.shape(s), offset))
     gains = _get(identified, "K_p_drive"), _get(identified, "K_p_brake")
@@ -605,7 +642,7 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
                            t_a=actuation_delay, tube=tube, config=cfg, e1_offset=e1_offset,
                            obstacles=layer, pedal_gains=None if None in gains else gains,
                            drive_rear_share=1.0 - float(vehicle.drive_front_share),
-                           traffic_speed=None if traffic is speed else traffic)
+                           cautious_speed=None if cautious is speed else cautious)
 
 
 def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig) -> Callable[[NDArray], NDArray]:
