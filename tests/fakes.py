@@ -1,9 +1,13 @@
-"""Small Track-like fakes shared by several test modules (import: ``from fakes import ...``;
-``tests/`` is on ``sys.path`` through pytest's rootdir conftest)."""
+"""Small Track-like fakes and model parameters shared by several test modules (import:
+``from fakes import ...``; ``tests/`` is on ``sys.path`` through pytest's rootdir conftest)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
+
+from dartmpc.control.model import ControllerParams
 
 
 class StraightReference:
@@ -27,3 +31,11 @@ class StraightReference:
         return np.full(np.shape(s), 5.0)
 
     width_right = width_left
+
+
+# Identified race-car model parameters (linear tyres) and the same with magic-formula tyres,
+# shared by the controller-model tests.
+LIN_PARAMS = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=260800.0,
+                              K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4,
+                              delta_rate_max=1.2, width=2.0, length=4.6)
+SAT_PARAMS = replace(LIN_PARAMS, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3)

@@ -7,12 +7,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from fakes import LIN_PARAMS, SAT_PARAMS
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dartmpc.control.model import (
     KINK_BAND,
-    ControllerParams,
     G,
     InputIdx,
     StateIdx,
@@ -26,10 +26,7 @@ from dartmpc.control.model import (
 from dartmpc.errors import ConfigError
 from dartmpc.vehicle.params import RACE_CAR
 
-LIN = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=260800.0,
-                       K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4, delta_rate_max=1.2,
-                       width=2.0, length=4.6)
-SAT = replace(LIN, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3)
+LIN, SAT = LIN_PARAMS, SAT_PARAMS
 COMB = replace(SAT, h_cg=0.3, drive_front_share=0.0, brake_front_share=0.7)
 I = StateIdx
 finite = {"allow_nan": False, "allow_infinity": False}

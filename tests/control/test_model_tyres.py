@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from fakes import LIN_PARAMS, SAT_PARAMS
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -23,10 +24,7 @@ from dartmpc.control.model import (
 )
 from dartmpc.errors import ConfigError
 
-LIN = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=260800.0,
-                       K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4, delta_rate_max=1.2,
-                       width=2.0, length=4.6)
-SAT = replace(LIN, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3)
+LIN, SAT = LIN_PARAMS, SAT_PARAMS
 
 
 def _peak_slip(C0, D, shape):
