@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from dartmpc.control.model import ControllerParams
+from dartmpc.control.model import NU, NX, ControllerParams, f
 
 
 class StraightReference:
@@ -39,3 +39,19 @@ LIN_PARAMS = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, 
                               K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4,
                               delta_rate_max=1.2, width=2.0, length=4.6)
 SAT_PARAMS = replace(LIN_PARAMS, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3)
+
+
+def fd_jacobians(x, u, kappa, p: ControllerParams, h: float = 1e-6):
+    """Central-difference ``(∂f/∂x, ∂f/∂u)`` of the controller model ``p`` at ``(x, u, κ)``
+    (state steps relative to ``max(1, |x_i|)``)."""
+    A = np.empty((NX, NX))
+    B = np.empty((NX, NU))
+    for i in range(NX):
+        e = np.zeros(NX)
+        e[i] = h * max(1.0, abs(x[i]))
+        A[:, i] = (f(x + e, u, kappa, p) - f(x - e, u, kappa, p)) / (2 * e[i])
+    for i in range(NU):
+        e = np.zeros(NU)
+        e[i] = h
+        B[:, i] = (f(x, u + e, kappa, p) - f(x, u - e, kappa, p)) / (2 * h)
+    return A, B

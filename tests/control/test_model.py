@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from fakes import fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
@@ -39,26 +40,12 @@ inputs = st.tuples(st.floats(-0.4, 0.4, **finite), st.floats(-1, 1, **finite))
 curv = st.floats(-0.05, 0.05, **finite)
 
 
-def fd_jacobians(x, u, kappa, h=1e-6):
-    A = np.empty((NX, NX))
-    B = np.empty((NX, NU))
-    for i in range(NX):
-        e = np.zeros(NX)
-        e[i] = h * max(1.0, abs(x[i]))
-        A[:, i] = (f(x + e, u, kappa, P) - f(x - e, u, kappa, P)) / (2 * e[i])
-    for i in range(NU):
-        e = np.zeros(NU)
-        e[i] = h
-        B[:, i] = (f(x, u + e, kappa, P) - f(x, u - e, kappa, P)) / (2 * h)
-    return A, B
-
-
 @settings(max_examples=150, deadline=None)
 @given(states, inputs, curv)
 def test_jacobians_match_central_differences(x, u, kappa):
     x, u = np.array(x), np.array(u)
     A, B = jacobians(x, u, kappa, P)
-    Afd, Bfd = fd_jacobians(x, u, kappa)
+    Afd, Bfd = fd_jacobians(x, u, kappa, P)
     np.testing.assert_allclose(A, Afd, rtol=1e-6, atol=1e-6 * (1 + np.abs(Afd).max()))
     np.testing.assert_allclose(B, Bfd, rtol=1e-6, atol=1e-9)
 

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from fakes import LIN_PARAMS, SAT_PARAMS
+from fakes import LIN_PARAMS, SAT_PARAMS, fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -67,13 +67,7 @@ def test_scales_are_the_plants_friction_ellipse_with_load_transfer():
 def test_combined_jacobians_match_central_differences(xs, ped, kappa):
     x, u = _state(*xs), np.array([0.01, ped])
     A, B = jacobians(x, u, kappa, COMB)
-    fd_A = np.empty_like(A)
-    for i in range(len(x)):
-        e = np.zeros(len(x))
-        e[i] = 1e-6 * max(1.0, abs(x[i]))
-        fd_A[:, i] = (f(x + e, u, kappa, COMB) - f(x - e, u, kappa, COMB)) / (2 * e[i])
-    fd_B = np.stack([(f(x, u + e, kappa, COMB) - f(x, u - e, kappa, COMB)) / 2e-7
-                     for e in 1e-7 * np.eye(2)], axis=-1)
+    fd_A, fd_B = fd_jacobians(x, u, kappa, COMB)
     np.testing.assert_allclose(A, fd_A, rtol=1e-5, atol=1e-5 * (1 + np.abs(fd_A).max()))
     np.testing.assert_allclose(B, fd_B, rtol=1e-5, atol=1e-5 * (1 + np.abs(fd_B).max()))
     np.testing.assert_allclose(_f_scalar(x, u[0], u[1], kappa, COMB), f(x, u, kappa, COMB),

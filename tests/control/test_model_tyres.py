@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from fakes import LIN_PARAMS, SAT_PARAMS
+from fakes import LIN_PARAMS, SAT_PARAMS, fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -87,11 +87,7 @@ def test_slip_angles_reproduce_the_linear_models_force_terms():
 def test_saturating_jacobians_match_central_differences(xs, kappa):
     x, u = _state(*xs), np.array([0.01, 0.2])
     A, B = jacobians(x, u, kappa, SAT)
-    Afd = np.empty_like(A)
-    for i in range(len(x)):
-        e = np.zeros(len(x))
-        e[i] = 1e-6 * max(1.0, abs(x[i]))
-        Afd[:, i] = (f(x + e, u, kappa, SAT) - f(x - e, u, kappa, SAT)) / (2 * e[i])
+    Afd, _ = fd_jacobians(x, u, kappa, SAT)
     np.testing.assert_allclose(A, Afd, rtol=1e-5, atol=1e-5 * (1 + np.abs(Afd).max()))
     np.testing.assert_array_equal(B, jacobians(x, u, kappa, LIN)[1])   # inputs act via δ_a
     np.testing.assert_allclose(_f_scalar(x, u[0], u[1], kappa, SAT), f(x, u, kappa, SAT),
