@@ -101,6 +101,11 @@ class MPCConfig:
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     max_iter: int = 4000
+    # a slack above this (m or row units) counts as a softened row (MPCSolution.soft_active,
+    # the runs' infeasible_cycles); below it is OSQP's stopping tolerance, not infeasibility.
+    # Measured on the zero-delay Plan A lap of dart-short: 42 cycles had a slack > 1e-4, all
+    # <= 0.93 mm, where the same QPs solved to 1e-8 need <= 3e-6
+    soft_tol: float = 1e-2
     time_limit: float = 0.0          # s, 0 = none
     inaccurate_ok: float = 1e-2      # accept "solved inaccurate" below this residual
     # OSQP's Ruiz equilibration passes, recomputed at every Ax update. Measured on 400 Plan A
@@ -137,6 +142,8 @@ class MPCConfig:
             raise ConfigError(f"MPC scaling (Ruiz passes) must be >= 0, got {self.scaling}")
         if not (self.rho > 0 and math.isfinite(self.rho)):
             raise ConfigError(f"MPC rho (OSQP step size) must be > 0, got {self.rho}")
+        if not (self.soft_tol >= 0 and math.isfinite(self.soft_tol)):
+            raise ConfigError(f"MPC soft_tol must be >= 0, got {self.soft_tol}")
         if self.dynamics_pattern is not None and np.shape(self.dynamics_pattern) != (NX, NX + NU):
             raise ConfigError(f"MPC dynamics_pattern must be {NX} x {NX + NU} (0/1), got shape "
                               f"{np.shape(self.dynamics_pattern)}")
@@ -194,7 +201,7 @@ class MPCSolution:
 
     ``ok`` is False when the solver did not deliver a usable solution (then ``x``/``u`` are
     None). ``slack_max`` (m or row units) and ``soft_active`` (number of softened rows whose
-    slack exceeds 1e-4) describe how much the soft constraints had to give.
+    slack exceeds ``MPCConfig.soft_tol``) describe how much the soft constraints had to give.
     """
 
     ok: bool
@@ -590,6 +597,6 @@ class TubeMPC:
             z[self.ou:self.ose].reshape(self.cfg.N, NU),
             int(info.iter), solve_ms,
             slack_max=float(max(0.0, slacks.max(initial=0.0))),
-            soft_active=int(np.count_nonzero(slacks > 1e-4)),
+            soft_active=int(np.count_nonzero(slacks > self.cfg.soft_tol)),
             objective=float(info.obj_val),
         )
