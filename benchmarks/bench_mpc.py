@@ -10,6 +10,11 @@ cost, input box / rate, soft e1 bounds, e2 box, warm-started from the previous s
 Prints ONE JSON line: medians / p99s in ms (whole cycle in wall and thread CPU time, its OSQP
 part — data update, warm start, solve — and the rest: linearisation, track / tube look-ups, QP
 assembly and checks), OSQP iterations, the ratio NLP / QP, and the loop's tracking.
+
+Jitter baseline: after every cycle a twin controller re-plans the loop's first cycle from a
+reset (the same state, data, warm start and iterations every time: identical work), timed the
+same way. Its spread is the machine's, not the controller's: on a shared VM the cycle's p99
+moves with the baseline's (``p99_over_baseline_p99`` stays near 1 while both vary 2-3x).
 Run: ``.venv/bin/python benchmarks/bench_mpc.py [--cycles 400] [--nlp 60]``.
 """
 
@@ -37,19 +42,23 @@ def _closed_loop(cycles: int):
     track = line.as_reference()
     idn = identify_all(RACE_CAR)
     p = ControllerParams.from_identification(idn)
-    ctrl = make_plan_a(reference=track, racing_line=line, vehicle=RACE_CAR, identified=idn,
-                       compensation="none", actuation_delay=0.0, config={})
+    ctrl, twin = (make_plan_a(reference=track, racing_line=line, vehicle=RACE_CAR,
+                              identified=idn, compensation="none", actuation_delay=0.0,
+                              config={}) for _ in range(2))
     plant = Plant(RACE_CAR, dt=0.002)
     xy = np.asarray(track.position(0.0)).reshape(-1)
     v0 = float(ctrl.speed(np.array([0.0]))[0])
     st = np.array([xy[0], xy[1], float(np.asarray(track.heading(0.0)).reshape(-1)[0]), v0,
                    0.0, 0.0, 0.0])
     observer = Observer(track)   # the simulator's: true Frenet pose of the plant state
-    times, cpu_ms, osqp_ms, iters, states, e1 = [], [], [], [], [], []
+    times, cpu_ms, osqp_ms, iters, states, e1, base = [], [], [], [], [], [], []
     t = 0.0
+    x_first = None
     for _ in range(cycles):
         x_init = ctrl.feedback_state(observer.observe(t, st))
         x_init[I.S] = float(track.wrap(x_init[I.S]))
+        if x_first is None:
+            x_first = x_init.copy()
         t0, c0 = time.perf_counter(), time.thread_time()
         plan = ctrl._solve(t, x_init)
         times.append((time.perf_counter() - t0) * 1e3)
@@ -57,6 +66,11 @@ def _closed_loop(cycles: int):
         osqp_ms.append(plan.info.get("qp_ms", 0.0))
         iters.append(plan.info.get("iterations", 0))
         states.append((x_init.copy(), plan.u[0].copy()))
+        twin.reset(0)
+        x_twin = x_first.copy()
+        t1 = time.perf_counter()
+        twin._solve(0.0, x_twin)
+        base.append((time.perf_counter() - t1) * 1e3)
         for j in range(5):
             k = j // 5
             x = ctrl.feedback_state(observer.observe(t + 0.01 * j, st))
@@ -67,7 +81,7 @@ def _closed_loop(cycles: int):
             e1.append(x[I.E1])
         t += 0.05
     phases = {"osqp_ms": np.array(osqp_ms), "iterations": np.array(iters),
-              "cpu_ms": np.array(cpu_ms)}
+              "cpu_ms": np.array(cpu_ms), "baseline_ms": np.array(base[1:])}
     return ctrl, track, p, np.array(times), phases, states, np.array(e1)
 
 
@@ -179,6 +193,11 @@ def main() -> None:
         "nlp_ms": {"median": float(np.median(nlp_ms)), "p99": float(np.percentile(nlp_ms, 99)),
                    "solves": len(nlp_ms), "failures": nlp_fail},
         "ratio_nlp_over_qp": float(np.median(nlp_ms) / qp_med),
+        # identical work every time (see the module docstring): the machine's jitter
+        "baseline_ms": {"median": float(np.median(phases["baseline_ms"])),
+                        "p99": float(np.percentile(phases["baseline_ms"], 99))},
+        "p99_over_baseline_p99": float(np.percentile(qp_ms, 99)
+                                       / np.percentile(phases["baseline_ms"], 99)),
         "fallback_cycles": int(ctrl._fallback),
         "loop_rms_e1_m": float(np.sqrt(np.mean(e1**2))), "loop_max_abs_e1_m": float(np.abs(e1).max()),
     }
