@@ -78,6 +78,26 @@ def test_solver_failure_falls_back_to_shifted_plan_then_brakes():
     assert third.info["fallback_cycles"] == 2
 
 
+def test_after_a_fallback_the_qp_is_linearised_at_the_measured_state():
+    """A stale plan is no linearisation point: the cycle after a fallback starts from the
+    measured state held along the reference (as at the start), a normal cycle from the
+    previous plan shifted."""
+    c = ctrl()
+    c.plan(obs(0.0, y=1.0))
+    x = c.feedback_state(obs(0.05, y=0.8, v=21.0))
+    X, _, _ = c._guess(0.05, x)
+    assert not np.allclose(X[5, I.E1], x[I.E1])          # follows the plan back to the line
+    c.mpc._prob.update_settings(max_iter=1)
+    assert c.plan(obs(0.1, y=0.8, v=21.0)).info["fallback"]
+    c.mpc._prob.update_settings(max_iter=4000)
+    x = c.feedback_state(obs(0.15, y=0.7, v=21.0))
+    X, U, _ = c._guess(0.15, x)
+    np.testing.assert_array_equal(X[:, I.E1], x[I.E1])
+    np.testing.assert_allclose(np.diff(X[:, I.S]), 21.0 * c.dt)
+    assert np.all(U[:, 1] == 0.0)
+    assert not c.plan(obs(0.15, y=0.7, v=21.0)).info["fallback"]
+
+
 def test_plan_never_raises_on_garbage_state():
     c = ctrl()
     bad = Observation(t=0.0, state=np.full(7, np.nan), s=0.0, e1=0.0, e2=0.0)

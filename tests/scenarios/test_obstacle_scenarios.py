@@ -66,6 +66,8 @@ def test_full_scenario_is_safe_with_full_compensation(name, tmp_path):
                        progress=False)
     assert res["collisions"] == 0, res["min_gap_m"]
     assert res["boundary_violations"] == 0, res["max_violation_m"]
+    if name == "overtake-turn":   # was 101: each fallback's stale plan the next linearisation
+        assert res["fallback_cycles"] <= 5, res["fallback_cycles"]
 
 
 @pytest.mark.slow

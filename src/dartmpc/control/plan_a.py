@@ -28,7 +28,8 @@ One cycle (:meth:`PlanAController.plan`):
 Fallbacks (no exception ever leaves :meth:`plan`): when the QP gives no usable solution, the
 previous plan shifted to the new ``t_start`` (its ``x̄`` too, so the low-level loop keeps the
 tube feedback); when there is none or it is exhausted, a braking plan (pedal −1, steering the
-curvature feed-forward with the LQR/tube feedback on the lane). ``info`` counts
+curvature feed-forward with the LQR/tube feedback on the lane). The QP after a fallback is
+linearised at the measured state, not along the stale plan. ``info`` counts
 ``infeasible_cycles`` (the QP was infeasible or needed its slacks) and ``fallback_cycles``.
 
 Controller-state ``s`` inside a plan is continuous (may exceed the lap length ``L``);
@@ -401,8 +402,18 @@ class PlanAController(CompensatedController):
         return U
 
     def _guess(self, t_start: float, x_init: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """Linearisation trajectory (X (N+1, 7), U (N, 2)) and u_prev for this cycle."""
-        sh = self._shifted(t_start)
+        """Linearisation trajectory (X (N+1, 7), U (N, 2)) and u_prev for this cycle: the
+        previous plan shifted, or — at the start and after a fallback — the measured state
+        held along the reference at its speed.
+
+        A fallback plan is a stale plan (or a braking plan) the car is no longer on: its
+        tyres linearised there say the car cannot turn, the QP fails again, and the next
+        fallback shifts the same plan further (measured in ``overtake-turn`` under the paper's
+        delays: after the first failure 100 failed cycles in a row — max_iter / primal
+        infeasible — to the end of the run; linearised at the measured state, 1)."""
+        prev = self._prev
+        stale = prev is not None and bool(prev.info.get("fallback"))
+        sh = None if stale else self._shifted(t_start)
         N, dt = self.N, self.dt
         if sh is not None:
             X, U = sh   # new arrays: modified in place
