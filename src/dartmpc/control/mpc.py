@@ -98,6 +98,12 @@ class MPCConfig:
     # 0): the CBF / region rows of dartmpc.control.cbf use e1 and s only
     extra_states: tuple[int, ...] = (StateIdx.E1, StateIdx.S)
     box_states: tuple[int, ...] = (StateIdx.E2, StateIdx.VX)
+    # OSQP stops at eps_abs + eps_rel * max(|Ax|, |z|, ...). Known limitation: |Ax| includes the
+    # initial-condition row of the absolute progress s, so the tolerance loosens with the
+    # distance from the start line (~1e-4 s: 0.03 m at 300 m) and is tightest right after it,
+    # where the bench's 210-370-iteration cycles are. Posing the QP in s − s_init (tried, with
+    # eps_rel 1e-3: iterations p99 20 / max 30, same laps) changes every trajectory slightly and
+    # re-rolls the seed-sensitive obstacle runs (README); not adopted yet
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     max_iter: int = 4000
