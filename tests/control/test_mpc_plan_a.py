@@ -264,7 +264,7 @@ def test_speed_reference_from_the_axles_is_the_drivable_one():
 
 def test_cautious_settings_apply_among_opponents_and_when_late():
     """Plan A races at grip_scale / brake_limit (0.87 / 0.85) and blends to the cautious
-    0.85 / 0.7 when opponents are observed (w = 1) or when it is late: w = (t_a + computation
+    0.85 / 0.5 when opponents are observed (w = 1) or when it is late: w = (t_a + computation
     bound) / cautious_delay, capped at 1, the same in every compensation mode. Measured with
     the racing settings under the paper's delays: 2 of 25 real circuits with violations,
     overtake-turn off the road, static-obstacle collided."""
@@ -281,8 +281,8 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
     v_race, v_careful = ctrl.speed(s), ctrl.cautious_speed(s)
     assert np.all(v_careful <= v_race + 1e-9) and np.max(v_race - v_careful) > 1.0
     np.testing.assert_allclose(v_careful, _speed_reference(
-        env["racing_line"], RACE_CAR, PlanAConfig(grip_scale=0.85, brake_limit=0.7))(s))
-    assert ctrl._cautious_brake == 0.7 < ctrl.cfg.brake_limit
+        env["racing_line"], RACE_CAR, PlanAConfig(grip_scale=0.85, brake_limit=0.5))(s))
+    assert ctrl._cautious_brake == 0.5 < ctrl.cfg.brake_limit
     for _ in range(200):              # zero computation times: the bound decays to ~0
         ctrl.observe_compute_time(0.0)
     assert ctrl.caution() < 0.05
@@ -300,8 +300,8 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
             c.observe_compute_time(0.0)
         assert c.caution() == pytest.approx((0.03 + c.compute_bound()) / 0.05)
     same = prepare(load_scenario("lap").with_overrides({**over, "controller_config": {
-        "grip_scale": 0.85, "brake_limit": 0.7}}))["controller"]
-    assert same.cautious_speed is None and same._cautious_brake == 0.7
+        "grip_scale": 0.85, "brake_limit": 0.5}}))["controller"]
+    assert same.cautious_speed is None and same._cautious_brake == 0.5
     lowered = cautious_config(PlanAConfig(grip_scale=0.6, brake_limit=0.5))
     assert (lowered.grip_scale, lowered.brake_limit) == (0.6, 0.5)   # never raised
     with pytest.raises(ConfigError):

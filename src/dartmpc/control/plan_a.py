@@ -103,11 +103,15 @@ class PlanAConfig:
       spins braking through the chicane at s ≈ 1400 m (55 m/s, trail braking unloads the
       rear).
 
-    ``cautious_grip_scale`` / ``cautious_brake_limit`` (0.85 / 0.7): the settings while
+    ``cautious_grip_scale`` / ``cautious_brake_limit`` (0.85 / 0.5): the settings while
     opponents are observed and, blended in up to ``cautious_delay`` (0.05 s), while the
     controller is late (:meth:`PlanAController.caution`). Measured with the racing settings
     under the paper's delays: overtake-turn left the road and static-obstacle collided, and
     2 of the 25 real circuits had violations (Sochi, Spa; 0 of 25 with the cautious ones).
+    The brake share leaves the tyres room to steer: with 0.7, swerving at 37 m/s around the
+    car braking ahead in ``sudden-braking`` spun the race car on 2 of seeds 0-3 (18.7 m and
+    5.8 m off the road) and ``overtake-turn`` left the road on 1 of 4; with 0.5 all 8 runs
+    are clean, without a fallback cycle.
     ``profile_axles`` (speed reference from the axles' ellipses instead of the point mass):
     dart-short 36.8 s at grip_scale 1.0, but dart-gp spins. Full braking in a corner
     unloads the rear (brake_limit < 1; combined slip lets the MPC see it).
@@ -128,7 +132,7 @@ class PlanAConfig:
     grip_scale: float = 0.87      # friction share of the speed reference (make_plan_a)
     cautious_grip_scale: float | None = 0.85  # grip_scale while opponents are observed or
                                   # the controller is late (at most grip_scale; None: same)
-    cautious_brake_limit: float | None = 0.7  # brake_limit likewise (at most brake_limit)
+    cautious_brake_limit: float | None = 0.5  # brake_limit likewise (at most brake_limit)
     cautious_delay: float | None = 0.05  # s: delay (t_a + computation-time bound) from which
                                   # the cautious settings apply fully (linear blend from 0;
                                   # None: delays do not matter, only opponents)

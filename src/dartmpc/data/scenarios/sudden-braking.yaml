@@ -1,10 +1,11 @@
 # Paper, "Sudden change scenario (racing)" (CARLA): the race car follows an opponent of the
 # same size on the default circuit's main straight. Both start at the speed the ego's own
-# speed reference (Plan A, brake_limit 0.7) allows at s ~ 100 m, 48 m/s (power-limited), the
+# speed reference (Plan A) allows at s ~ 100 m, 48 m/s (power-limited), the
 # opponent 25 m ahead on the line the racing line takes where it brakes (e = -2 m); the ego's reference accelerates
 # along the straight, so it closes in and follows. At t = 2 s the opponent brakes at full
-# force, about mu g = 1.4 x 9.81 m/s^2, to a standstill. The ego's own braking (brake_limit
-# 0.7, ~9 m/s^2) is weaker than that: it must brake and swerve (the straight is 12 m wide).
+# force, about mu g = 1.4 x 9.81 m/s^2, to a standstill. The ego's own braking among
+# opponents (cautious_brake_limit 0.5, ~6.5 m/s^2) is weaker than that: it must brake and
+# swerve (the straight is 12 m wide).
 name: sudden-braking
 description: race car follows an opponent that brakes at mu g at t = 2 s (Plan A)
 track: null            # DEFAULT_TRACK (dart-gp)
