@@ -71,6 +71,19 @@ def test_full_scenario_is_safe_with_full_compensation(name, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", (1, 2, 3))
+@pytest.mark.parametrize("name", ("sudden-braking", "overtake-turn"))
+def test_racing_scenarios_are_safe_on_other_delay_samples(name, seed):
+    """Seeds 1-3 (other computation-delay samples): 5 of these 6 runs left the road while
+    each fallback's stale plan was the next linearisation point and the cautious brake share
+    was 0.7 (braking while swerving at 37 m/s spun the race car)."""
+    res = run_scenario(name, {**PAPER, "seed": seed, "compensation": "full"}, progress=False)
+    assert res["collisions"] == 0, res["min_gap_m"]
+    assert res["boundary_violations"] == 0, res["max_violation_m"]
+    assert res["fallback_cycles"] <= 5, res["fallback_cycles"]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ("none", "fixed", "computation", "full"))
 def test_static_obstacle_is_safe_with_the_builtin_region_backend(mode, tmp_path):
     """The core install's region backend (no pydrake): was 1 boundary violation of 3.4-4.0 m
