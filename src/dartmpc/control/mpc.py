@@ -102,8 +102,9 @@ class MPCConfig:
     # initial-condition row of the absolute progress s, so the tolerance loosens with the
     # distance from the start line (~1e-4 s: 0.03 m at 300 m) and is tightest right after it,
     # where the bench's 210-370-iteration cycles are. Posing the QP in s − s_init (tried, with
-    # eps_rel 1e-3: iterations p99 20 / max 30, same laps) changes every trajectory slightly and
-    # re-rolls the seed-sensitive obstacle runs (README); not adopted yet
+    # eps_rel 1e-3: iterations p99 20 / max 30, same laps) changes every trajectory slightly;
+    # tried while the obstacle runs were still seed-sensitive (before the fallback
+    # linearisation fix and the cautious brake share 0.5), it re-rolled them: not adopted yet
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     max_iter: int = 4000

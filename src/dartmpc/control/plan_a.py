@@ -414,7 +414,8 @@ class PlanAController(CompensatedController):
         tyres linearised there say the car cannot turn, the QP fails again, and the next
         fallback shifts the same plan further (measured in ``overtake-turn`` under the paper's
         delays: after the first failure 100 failed cycles in a row — max_iter / primal
-        infeasible — to the end of the run; linearised at the measured state, 1)."""
+        infeasible — to the end of the run; linearised at the measured state, 1 fallback
+        cycle in the whole run)."""
         prev = self._prev
         stale = prev is not None and bool(prev.info.get("fallback"))
         sh = None if stale else self._shifted(t_start)
