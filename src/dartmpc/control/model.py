@@ -74,6 +74,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
 from dartmpc.errors import ConfigError
+from dartmpc.vehicle.params import G
 from dartmpc.vehicle.tyre import magic_formula
 
 NX, NU = 7, 2
@@ -258,7 +259,6 @@ def _axle_force_scalar(alpha: float, C: float, D: float, shape: float) -> float:
     return D * math.sin(shape * math.atan(C / (shape * D) * alpha))
 
 
-G = 9.81            # m/s², gravitational acceleration (load transfer)
 LOAD_FLOOR = 0.05   # smallest axle load ratio of the combined-slip scaling
 ELLIPSE_FLOOR = 0.1  # share of an axle's (load-scaled) lateral curve always kept
 KINK_BAND = 0.1     # model pedal band around coasting in which the pedal slopes fade out
@@ -330,8 +330,6 @@ def tyre_forces(de1: ArrayLike, e2: ArrayLike, de2: ArrayLike, da: ArrayLike, V:
         lam_f, lam_r, _, _ = combined_scales(ped, p)
         Ff, ctf, Fr, ctr = lam_f * Ff, lam_f * ctf, lam_r * Fr, lam_r * ctr
     return af, ar, Ff, Fr, ctf, ctr
-
-
 
 
 def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDArray:

@@ -88,8 +88,8 @@ class AccelLimits:
     def _tyre_force(self, v: NDArray[np.float64], kappa: NDArray[np.float64],
                     drive: bool) -> NDArray:
         if self.axles is not None:
-            acc, dec = self.axles.accel_bounds(v, kappa)
-            return self.m * (acc if drive else dec)
+            ay = v * v * np.abs(kappa)
+            return self.m * (self.axles.drive_accel(ay) if drive else self.axles.brake_accel(ay))
         ay_max = self.ay_max(v)
         ratio = np.minimum(v**2 * np.abs(kappa) / ay_max, 1.0)
         return self.m * ay_max * np.sqrt(1.0 - ratio**2)
@@ -125,9 +125,9 @@ class AccelLimits:
         lo, hi = np.zeros_like(v), v.copy()
         for _ in range(40):
             mid = 0.5 * (lo + hi)
-            ok = self.axles.accel_bounds(mid, k)[0] * self.m >= self.c_drag * mid**2 + self.c_roll
+            ok = self.axles.drive_accel(mid**2 * k) * self.m >= self.c_drag * mid**2 + self.c_roll
             lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-        ok_top = self.axles.accel_bounds(v, k)[0] * self.m >= self.c_drag * v**2 + self.c_roll
+        ok_top = self.axles.drive_accel(v**2 * k) * self.m >= self.c_drag * v**2 + self.c_roll
         return np.where(ok_top, v, lo)
 
 

@@ -27,8 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dartmpc.errors import ConfigError
-
-G = 9.81  # m/s²
+from dartmpc.vehicle.params import G
 
 
 @dataclass(frozen=True)
@@ -71,12 +70,19 @@ class TractionLimits:
     def accel_bounds_ay(self, ay: ArrayLike) -> tuple[NDArray, NDArray]:
         """Largest drive and brake accelerations (m/s², both ≥ 0) at lateral acceleration
         ``ay`` (m/s², sign ignored), elementwise."""
+        return self.drive_accel(ay), self.brake_accel(ay)
+
+    def drive_accel(self, ay: ArrayLike) -> NDArray:
+        """Largest drive acceleration (m/s², ≥ 0) at lateral acceleration ``ay`` (m/s²)."""
         ay = np.abs(np.asarray(ay, dtype=float))
-        drive = np.minimum(self._axle(ay, self.drive_front_share, self.lr, -1.0),
-                           self._axle(ay, 1.0 - self.drive_front_share, self.lf, 1.0))
-        brake = np.minimum(self._axle(ay, self.brake_front_share, self.lr, 1.0),
-                           self._axle(ay, 1.0 - self.brake_front_share, self.lf, -1.0))
-        return drive, brake
+        return np.minimum(self._axle(ay, self.drive_front_share, self.lr, -1.0),
+                          self._axle(ay, 1.0 - self.drive_front_share, self.lf, 1.0))
+
+    def brake_accel(self, ay: ArrayLike) -> NDArray:
+        """Largest brake deceleration (m/s², ≥ 0) at lateral acceleration ``ay`` (m/s²)."""
+        ay = np.abs(np.asarray(ay, dtype=float))
+        return np.minimum(self._axle(ay, self.brake_front_share, self.lr, 1.0),
+                          self._axle(ay, 1.0 - self.brake_front_share, self.lf, -1.0))
 
     def _axle(self, ay: NDArray, share: float, arm: float, gain: float) -> NDArray:
         """Largest a ≥ 0 (m/s²) with ``(share m a)² + F_y² ≤ (μ' F_z(a))²`` on one axle,
