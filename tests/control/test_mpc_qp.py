@@ -163,9 +163,10 @@ def test_random_cycles_satisfy_dynamics_and_input_bounds(e1, e2, v, ay, dmax):
     sol = mpc.solve(d)
     assert sol.ok, sol.status
     assert dyn_residual(d, sol.x, sol.u) < 2e-2
-    # OSQP stops at eps_abs + eps_rel * |data| (1e-4 each): bounds hold to about 1e-3 rad
-    assert np.all(np.abs(sol.u[:, 0]) <= dmax + 2e-3)
-    assert np.all(np.abs(sol.u[:, 1]) <= 1.0 + 1e-3)
+    # OSQP stops at eps_abs + eps_rel * max|Ax| (1e-4 + 1e-3 * ~25, s at the horizon's end
+    # the largest): rows hold to a fraction of that, a few mrad on a cold start
+    assert np.all(np.abs(sol.u[:, 0]) <= dmax + 5e-3)
+    assert np.all(np.abs(sol.u[:, 1]) <= 1.0 + 5e-3)
 
 
 def test_config_validation():
@@ -210,6 +211,33 @@ def test_updates_reach_the_solver_like_a_fresh_public_osqp_setup():
         assert sol.ok
         assert np.abs(sol.u - z[mpc.ou:mpc.ose].reshape(-1, 2)).max() < 1e-4
         assert np.abs(sol.x - z[:mpc.ou].reshape(-1, 7)).max() < 1e-3
+
+
+def test_the_qp_is_the_same_wherever_the_car_is_on_the_lap():
+    """OSQP's stopping rule is relative to the largest |Ax|: in absolute progress that is the
+    distance from the start line. Posed relative to the start, the QP at s = 5 km is the QP at
+    s = 10 m moved along s: same commands, iterations and slacks, a plan shifted by 4990 m —
+    also through the s-dependent data (an extra row s ≤ b, a weighted s reference) and an A_k
+    whose other rows depend on s."""
+    cfg = replace(CFG, Q=CFG.Q[:5] + (0.01,) + CFG.Q[6:])
+    base = make_data(cfg, x0(e1=1.0))
+    base.A[:, I.DE1, I.S] = 1e-4
+    base.x_ref[:, I.S] = base.x_init[I.S] + 20.0 * cfg.dt * np.arange(cfg.N + 1)
+    ea = np.zeros((cfg.N, cfg.max_extra_rows, 7))
+    eb = np.full((cfg.N, cfg.max_extra_rows), np.inf)
+    ea[:, 0, I.S], eb[:, 0] = 1.0, base.x_init[I.S] + 18.0   # 18 m in 1 s
+    base.extra_A, base.extra_b = ea, eb
+    shift = 4990.0
+    far = replace(base, x_init=base.x_init + shift * np.eye(7)[I.S],
+                  x_ref=base.x_ref + shift * np.eye(7)[I.S],
+                  c=base.c + shift * (np.eye(7)[I.S] - base.A[:, :, I.S]), extra_b=eb + shift)
+    near_sol, far_sol = TubeMPC(cfg).solve(base), TubeMPC(cfg).solve(far)
+    assert near_sol.ok and far_sol.ok and near_sol.x[:, I.S].max() < base.x_init[I.S] + 18.05
+    assert far_sol.iterations == near_sol.iterations
+    np.testing.assert_allclose(far_sol.u, near_sol.u, atol=1e-9)
+    np.testing.assert_allclose(far_sol.x[:, I.S] - shift, near_sol.x[:, I.S], atol=1e-9)
+    np.testing.assert_allclose(far_sol.x[:, :I.S], near_sol.x[:, :I.S], atol=1e-9)
+    assert far_sol.slack_max == pytest.approx(near_sol.slack_max, abs=1e-9)
 
 
 def test_dual_warm_shift_moves_each_step_block_and_keeps_the_solution():

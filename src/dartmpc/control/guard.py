@@ -93,7 +93,7 @@ class GuardConfig:
     v_max: float = 90.0
     slack_l1: float = 1e4
     slack_l2: float = 1e3
-    eps: float = 1e-5
+    eps: float = 1e-4   # OSQP's eps_abs = eps_rel (of the QP relative to the start, see mpc)
     speed_cap: float = 1.0
     cap_decel: float = 0.5
 

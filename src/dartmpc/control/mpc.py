@@ -40,13 +40,21 @@ Constraints (all per-cycle data are already tightened by the caller, see
 
 Warm start: the primal from the caller (the previous plan shifted), the dual from the previous
 solve moved by ``warm_shift`` steps in every per-step constraint block.
+
+Progress origin: :meth:`TubeMPC.solve` poses the QP in progress relative to the start,
+``s ← s − s(x_init)`` (dynamics offsets, references, boxes and extra rows translated exactly),
+and adds ``s(x_init)`` back to the plan. OSQP stops when the residuals are below
+``eps_abs + eps_rel · max(|Ax|, |z|, ...)``; in absolute progress the largest ``|Ax|`` is the
+initial-condition row of s, the car's distance from the start line, so the tolerance on every
+row (lane bounds included) would loosen along the lap (0.5 m at s = 5 km with eps_rel = 1e-4)
+and be tightest, with hundreds of iterations, just after the start line.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import osqp
@@ -98,15 +106,12 @@ class MPCConfig:
     # 0): the CBF / region rows of dartmpc.control.cbf use e1 and s only
     extra_states: tuple[int, ...] = (StateIdx.E1, StateIdx.S)
     box_states: tuple[int, ...] = (StateIdx.E2, StateIdx.VX)
-    # OSQP stops at eps_abs + eps_rel * max(|Ax|, |z|, ...). Known limitation: |Ax| includes the
-    # initial-condition row of the absolute progress s, so the tolerance loosens with the
-    # distance from the start line (~1e-4 s: 0.03 m at 300 m) and is tightest right after it,
-    # where the bench's 210-370-iteration cycles are. Posing the QP in s − s_init (tried, with
-    # eps_rel 1e-3: iterations p99 20 / max 30, same laps) changes every trajectory slightly;
-    # tried while the obstacle runs were still seed-sensitive (before the fallback
-    # linearisation fix and the cautious brake share 0.5), it re-rolled them: not adopted yet
+    # OSQP's stopping tolerances; with progress relative to the start the relative part scales
+    # with the largest state (v_x, or s at the horizon's end): ~0.03-0.1 on the Plan A QP.
+    # Measured on 400 Plan A cycles (dart-short): eps_rel 1e-4 needs p99 90 / max 380
+    # iterations (the pedal bound's multiplier moving), 1e-3 p99 20 / max 30, same tracking
     eps_abs: float = 1e-4
-    eps_rel: float = 1e-4
+    eps_rel: float = 1e-3
     max_iter: int = 4000
     # a slack above this (m or row units) counts as a softened row (MPCSolution.soft_active,
     # the runs' infeasible_cycles); below it is OSQP's stopping tolerance, not infeasibility.
@@ -545,6 +550,33 @@ class TubeMPC:
             hi[self.r_extra:self.r_extra + M * N] = d.extra_b.reshape(-1)
         return Ax, q, lh
 
+    def _relative_to_start(self, d: QPData) -> tuple[QPData, float]:
+        """``d`` translated along progress so that ``x_init``'s s is 0, and that s (m).
+
+        Exact for any data: with ``s = s' + s0``, ``x_{k+1} = A_k x_k + B_k u_k + c_k`` becomes
+        ``x'_{k+1} = A_k x'_k + B_k u_k + c_k + s0 (A_k e_s − e_s)`` (no change when s only
+        integrates, as in Plan A's model); the cost sees ``x − x_ref`` and the boxes and extra
+        rows move with s."""
+        S = StateIdx.S
+        s0 = float(d.x_init[S])
+        if s0 == 0.0 or not abs(s0) < _HUGE:   # a diverged s is refused by the sanity check
+            return d, 0.0
+        x_init = d.x_init.copy()
+        x_init[S] = 0.0
+        x_ref = d.x_ref.copy()
+        x_ref[:, S] -= s0
+        c = d.c + s0 * d.A[:, :, S]
+        c[:, S] -= s0
+        box_lb, box_ub = d.box_lb, d.box_ub
+        if S in self.cfg.box_states:
+            j = self.cfg.box_states.index(S)
+            box_lb, box_ub = box_lb.copy(), box_ub.copy()
+            box_lb[:, j] -= s0
+            box_ub[:, j] -= s0
+        extra_b = None if d.extra_b is None else d.extra_b - s0 * d.extra_A[:, :, S]
+        return replace(d, x_init=x_init, x_ref=x_ref, c=c, box_lb=box_lb, box_ub=box_ub,
+                       extra_b=extra_b), s0
+
     # --- solve ----------------------------------------------------------------------------
     def solve(self, d: QPData, warm_x: np.ndarray | None = None,
               warm_u: np.ndarray | None = None, warm_shift: int = 0) -> MPCSolution:
@@ -559,7 +591,8 @@ class TubeMPC:
         self._check(d)
         if warm_shift < 0:
             raise ConfigError(f"warm_shift must be >= 0, got {warm_shift}")
-        Ax, q, lh = self._assemble(d)
+        rel, s0 = self._relative_to_start(d)
+        Ax, q, lh = self._assemble(rel)
         lo, hi = lh
         if not (_sane(Ax) and _sane(q) and _sane(lh, allow_inf=True)
                 and self._left_out_finite(d)):
@@ -578,6 +611,7 @@ class TubeMPC:
         if warm_x is not None and warm_u is not None:
             z = np.zeros(self.n)
             z[self.ox:self.ou] = np.asarray(warm_x).reshape(-1)
+            z[self.ox + StateIdx.S:self.ou:NX] -= s0
             z[self.ou:self.ose] = np.asarray(warm_u).reshape(-1)
             y = self._y_prev
             if y is not None and warm_shift:
@@ -598,6 +632,7 @@ class TubeMPC:
             return MPCSolution(False, str(info.status), None, None, int(info.iter), solve_ms)
         self._y_prev = np.array(solver.solution.y, dtype=float)
         slacks = z[self.ose:]
+        z[self.ox + StateIdx.S:self.ou:NX] += s0
         return MPCSolution(
             True, str(info.status),
             z[self.ox:self.ou].reshape(self.cfg.N + 1, NX),
