@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from fakes import StraightReference
@@ -309,3 +311,62 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
         PlanAConfig(cautious_grip_scale=1.5)
     with pytest.raises(ConfigError):
         PlanAConfig(cautious_delay=0.0)
+
+
+def _static_obstacle_controller():
+    from dartmpc.sim.run import prepare
+    from dartmpc.sim.scenario import load_scenario
+    from dartmpc.sim.simulator import Observer
+
+    env = prepare(load_scenario("static-obstacle").with_overrides(
+        {"compensation": "none", "compute_delay": "const:0", "actuation_delay": 0.0}))
+    return env["controller"], Observer(env["reference"]), env["x0"]
+
+
+def test_cycles_without_traffic_solve_the_qp_without_extra_rows(monkeypatch):
+    """Two fixed-pattern QPs, built once: a cycle without an opponent in range solves the one
+    without extra rows (smaller KKT system), a cycle with one the traffic QP with its rows;
+    the lean QP gives the traffic QP's solution when no row is active, and after a stretch of
+    traffic its multipliers (from another stretch of road) are not reused."""
+    from dartmpc.control.base import OpponentObs
+    from dartmpc.control.mpc import TubeMPC
+
+    c, observer, x0 = _static_obstacle_controller()
+    lean, traffic = c.mpc, c.mpc_traffic
+    assert lean.cfg.max_extra_rows == 0 < traffic.cfg.max_extra_rows == c.mpc_cfg.max_extra_rows
+    assert lean.m < traffic.m and lean.n < traffic.n
+    used, data = [], []
+    solve = TubeMPC.solve
+
+    def spy(self, d, *a, **k):
+        used.append(self)
+        data.append((d, a, k))
+        return solve(self, d, *a, **k)
+
+    monkeypatch.setattr(TubeMPC, "solve", spy)
+    o = observer.observe(0.0, x0)
+    free = c.plan(o)
+    assert used == [lean] and not free.info["fallback"]
+    d, a, k = data[-1]
+    tight = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000}
+    u_lean, u_traffic = (solve(TubeMPC(replace(q.cfg, **tight)), d, *a, **k).u
+                         for q in (lean, traffic))      # the same QP when no row is given
+    np.testing.assert_allclose(u_lean, u_traffic, atol=1e-6)
+    np.testing.assert_allclose(c._to_model_pedal(free.u)[:, 0], u_lean[:, 0], atol=1e-3)
+    parked = OpponentObs(s=o.s + 40.0, e=-1.75, vs=0.0, ve=0.0, length=4.5, width=1.8)
+    busy = c.plan(replace(observer.observe(0.05, x0), opponents=(parked,)))
+    assert used[-1] is traffic and data[-1][0].extra_A is not None
+    assert not busy.info["fallback"]
+    assert lean._y_prev is not None
+    c.plan(observer.observe(0.1, x0))
+    assert used[-1] is lean
+
+
+def test_a_reset_controller_plans_like_a_fresh_one():
+    """reset() forgets the QPs' multipliers too: the same seed gives the same plans."""
+    c, observer, x0 = _static_obstacle_controller()
+    first = [c.plan(observer.observe(0.05 * i, x0)).u for i in range(3)]
+    c.reset(0)
+    again = [c.plan(observer.observe(0.05 * i, x0)).u for i in range(3)]
+    for a, b in zip(first, again, strict=True):   # OSQP's re-scaling: roundoff, not 1e-3
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)

@@ -39,7 +39,8 @@ Constraints (all per-cycle data are already tightened by the caller, see
   (default e1 and s) are columns of these rows: a smaller KKT system to factorise.
 
 Warm start: the primal from the caller (the previous plan shifted), the dual from the previous
-solve moved by ``warm_shift`` steps in every per-step constraint block.
+solve moved by ``warm_shift`` steps in every per-step constraint block (zero after a failed
+solve or :meth:`TubeMPC.reset_warm_start`, so that equal calls give equal solves).
 
 Progress origin: :meth:`TubeMPC.solve` poses the QP in progress relative to the start,
 ``s ← s − s(x_init)`` (dynamics offsets, references, boxes and extra rows translated exactly),
@@ -578,6 +579,10 @@ class TubeMPC:
                        extra_b=extra_b), s0
 
     # --- solve ----------------------------------------------------------------------------
+    def reset_warm_start(self) -> None:
+        """Forget the previous solve's multipliers: the next warm start's dual is zero."""
+        self._y_prev = None
+
     def solve(self, d: QPData, warm_x: np.ndarray | None = None,
               warm_u: np.ndarray | None = None, warm_shift: int = 0) -> MPCSolution:
         """Solve one cycle. ``warm_x`` (N+1, 7) / ``warm_u`` (N, 2) warm-start the primal.
@@ -614,7 +619,9 @@ class TubeMPC:
             z[self.ox + StateIdx.S:self.ou:NX] -= s0
             z[self.ou:self.ose] = np.asarray(warm_u).reshape(-1)
             y = self._y_prev
-            if y is not None and warm_shift:
+            if y is None:     # not OSQP's last iterate: a failed or unrelated solve's
+                y = np.zeros(self.m)
+            elif warm_shift:
                 y = y.take(self._dual_shift_map(warm_shift))
             solver.warm_start(z, y)
         solver.solve()

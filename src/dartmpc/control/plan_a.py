@@ -17,7 +17,8 @@ One cycle (:meth:`PlanAController.plan`):
    function (inputs by ``h_Z(Kᵀc)``, states by ``h_Z(a)``; the lane-CBF rows by
    ``h_Z(e_e1)`` like the e1 rows: the robust lane guarantee is the tightened e1 bound, the
    CBF shapes the approach to it);
-5. the QP (:class:`~dartmpc.control.mpc.TubeMPC`, built once) → :class:`Plan` with ``K`` from
+5. the QP (:class:`~dartmpc.control.mpc.TubeMPC`, built once; a second one with the obstacle
+   layer's extra rows for cycles with opponents in range) → :class:`Plan` with ``K`` from
    the tube schedule (or the controller's own LQR gain when no schedule is given). The QP's
    x̄_0 is the state at ``t_x0 = t_start + t_a`` in mode ``full``; the emitted ``plan.x`` is
    resampled to ``t_start + k dt`` (:func:`~dartmpc.control.compensation.issue_time_states`)
@@ -275,7 +276,13 @@ class PlanAController(CompensatedController):
             mc = replace(mc, dynamics_pattern=DYNAMICS_PATTERN)
         self.mpc_cfg = mc
         self.N, self.dt = mc.N, mc.dt
-        self.mpc = TubeMPC(mc)
+        # two fixed-pattern QPs, both built once: cycles without opponents in range (laps)
+        # solve the one without extra rows (measured on the dart-short bench: 0.35 instead of
+        # 0.45 ms of OSQP per cycle, the rows' zero entries and slacks are most of the KKT
+        # system), cycles with a traffic layer the one with mc.max_extra_rows rows per step
+        self.mpc = TubeMPC(replace(mc, max_extra_rows=0))
+        self.mpc_traffic = (None if obstacles is None
+                            else TubeMPC(mc) if mc.max_extra_rows else self.mpc)
         self.tube = tube
         self.e1_offset = e1_offset
         kp = self.model.K_p
@@ -309,6 +316,7 @@ class PlanAController(CompensatedController):
         self._x_start: NDArray | None = None   # this cycle's x̂(t_start) and t_x0 − t_start
         self._lead = 0.0
         self._qp_t: float | None = None         # t_start of the last solved QP (dual warm start)
+        self._qp_last: TubeMPC | None = None    # the QP solved then (None: forget its dual)
         self.compensation.history.clear()
         if hasattr(self.estimator, "reset"):
             self.estimator.reset()
@@ -495,8 +503,12 @@ class PlanAController(CompensatedController):
                    box_lb=box_lb, box_ub=box_ub,
                    extra_A=None if layer is None else layer.extra_A,
                    extra_b=None if layer is None else layer.extra_b)
+        qp = self.mpc if layer is None else self.mpc_traffic
+        if qp is not self._qp_last:   # its multipliers are from another stretch of road
+            qp.reset_warm_start()
         shift = 0 if self._qp_t is None else max(0, round((t_start - self._qp_t) / dt))
-        sol = self.mpc.solve(d, X, U, warm_shift=shift)
+        sol = qp.solve(d, X, U, warm_shift=shift)
+        self._qp_last = qp
         if not sol.ok:
             infeasible = "infeasible" in sol.status
             return self._fallback_plan(t_start, x_init, sol.status, infeasible=infeasible,
