@@ -498,33 +498,13 @@ def _augmented_template(p: ControllerParams, n: int) -> NDArray:
     return M
 
 
-def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: ControllerParams,
-                     dt: float, squarings: int = 3, order: int = 4, *, forces: bool = False
-                     ) -> tuple[NDArray, ...]:
-    """ZOH discretisation of the affine linearisation at each ``(X[k], U[k], κ_k)`` (fast path).
-
-    Same model as :func:`discretize` (the exponential of ``[[A, B, r], [0, 0, 0]] dt`` with
-    the analytic Jacobians of :func:`jacobians` and ``r = f − A x − B u``), evaluated by
-    scaling and squaring (``dt / 2^squarings``) with a Taylor series of degree ``order``
-    (Horner form) — batched numpy, one pass over the state-dependent entries; relative error
-    ~1e-6 at dt = 0.05 s, about 10× faster than :func:`discretize` (``scipy.linalg.expm``)
-    for a 30-step horizon. ``r`` is used in closed form: only the ë1, ë2 and ṡ rows of
-    ``f − A x − B u`` are nonzero (the other rows of ``f`` are linear in ``(x, u)``), namely
-    ``−(b/m + V²) κ − A[ė1, v_x] v_x``, ``−c κ / Iz − A[ė2, v_x] v_x`` and
-    ``−A[s, e2] e2 − A[s, e1] e1``.
-
-    Shapes: ``X`` (n, 7) (or longer: the first n rows are used), ``U`` (n, 2), ``kappa`` (n,)
-    (1/m) → (n, 7, 7), (n, 7, 2), (n, 7); ``dt`` in s. With ``forces`` the lateral axle forces
-    ``F_f``, ``F_r`` (n,) (N, :func:`tyre_forces`) at the same points follow.
-    """
-    if not dt > 0:
-        raise ConfigError(f"dt must be > 0, got {dt}")
-    U = np.asarray(U, dtype=float)
-    n = U.shape[0]
-    X = np.asarray(X, dtype=float)[:n]
-    kap = np.asarray(kappa, dtype=float)
+def _augmented_numpy(X: NDArray, U: NDArray, kap: NDArray, p: ControllerParams, h: float
+                     ) -> tuple[NDArray, NDArray, NDArray]:
+    """``[[A, B, r], [0, 0, 0]] h`` (n, 10, 10) at each ``(X[k], U[k], κ_k)`` and the lateral
+    axle forces ``F_f``, ``F_r`` (n,) (N) there: numpy over the horizon (the arithmetic of
+    :func:`dartmpc.control.kernels.augmented_entries`, used when numba is not installed)."""
     I = StateIdx
-    h = dt / 2**squarings
+    n = U.shape[0]
     e1, de1, e2, vx = X[:, I.E1], X[:, I.DE1], X[:, I.E2], X[:, I.VX]
     de2 = X[:, I.DE2]
     fast = vx > V_MIN
@@ -579,7 +559,79 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
             M[:, I.DE1, -1] -= b1 * ped
             M[:, I.DE2, -1] -= b2 * ped
     M[:, I.S, -1] = -a_se2 * e2 - a_se1 * e1
+    if not p.saturating:
+        _, _, Ff, Fr, _, _ = tyre_forces(de1, e2, de2, X[:, I.DELTA], V, kap, p)
     M *= h
+    return M, Ff, Fr
+
+
+@lru_cache(maxsize=1)
+def _compiled_kernel() -> Callable[..., None] | None:
+    """:func:`dartmpc.control.kernels.augmented_entries`, or None without numba (extra
+    ``fast``); ``DARTMPC_NO_NUMBA=1`` forces the numpy path."""
+    import os
+
+    if os.environ.get("DARTMPC_NO_NUMBA"):
+        return None
+    try:
+        from dartmpc.control.kernels import augmented_entries
+    except ImportError:
+        return None
+    return augmented_entries
+
+
+_KERNEL_CONSTS = np.array([V_MIN, _ONE_MINUS_KE_MIN, TANGENT_FLOOR, LOAD_FLOOR, ELLIPSE_FLOOR,
+                           KINK_BAND])
+
+
+@lru_cache(maxsize=16)
+def _kernel_params(p: ControllerParams) -> NDArray:
+    """``p`` packed for :func:`dartmpc.control.kernels.augmented_entries` (see its module)."""
+    tyre = ((p.Fyf_max, p.Fyr_max, p.shape_f, p.shape_r) if p.saturating else (0.0,) * 4)
+    comb = (tuple(np.concatenate(_combined_constants(p))) if p.combined else (0.0,) * 6)
+    pv = np.array((p.m, p.Iz, p.lf, p.lr, p.Cf, p.Cr, p.K_f, p.K_delta, p.K_p) + tyre + comb,
+                  dtype=float)
+    pv.setflags(write=False)
+    return pv
+
+
+def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: ControllerParams,
+                     dt: float, squarings: int = 3, order: int = 4, *, forces: bool = False
+                     ) -> tuple[NDArray, ...]:
+    """ZOH discretisation of the affine linearisation at each ``(X[k], U[k], κ_k)`` (fast path).
+
+    Same model as :func:`discretize` (the exponential of ``[[A, B, r], [0, 0, 0]] dt`` with
+    the analytic Jacobians of :func:`jacobians` and ``r = f − A x − B u``), evaluated by
+    scaling and squaring (``dt / 2^squarings``) with a Taylor series of degree ``order``
+    (Horner form) — batched over the horizon, the state-dependent entries from the compiled
+    loop of :mod:`dartmpc.control.kernels` (extra ``fast``; numpy without it: 0.05 instead of
+    0.15 ms for 30 steps); relative error ~1e-6 at dt = 0.05 s, 10-30× faster than
+    :func:`discretize` (``scipy.linalg.expm``). ``r`` is used in closed form: only the ë1, ë2 and ṡ rows of
+    ``f − A x − B u`` are nonzero (the other rows of ``f`` are linear in ``(x, u)``), namely
+    ``−(b/m + V²) κ − A[ė1, v_x] v_x``, ``−c κ / Iz − A[ė2, v_x] v_x`` and
+    ``−A[s, e2] e2 − A[s, e1] e1``.
+
+    Shapes: ``X`` (n, 7) (or longer: the first n rows are used), ``U`` (n, 2), ``kappa`` (n,)
+    (1/m) → (n, 7, 7), (n, 7, 2), (n, 7); ``dt`` in s. With ``forces`` the lateral axle forces
+    ``F_f``, ``F_r`` (n,) (N, :func:`tyre_forces`) at the same points follow.
+    """
+    if not dt > 0:
+        raise ConfigError(f"dt must be > 0, got {dt}")
+    U = np.asarray(U, dtype=float)
+    n = U.shape[0]
+    X = np.asarray(X, dtype=float)[:n]
+    kap = np.asarray(kappa, dtype=float)
+    h = dt / 2**squarings
+    kernel = _compiled_kernel()
+    if kernel is None:
+        M, Ff, Fr = _augmented_numpy(X, U, kap, p, h)
+    else:
+        M = _augmented_template(p, n).copy()
+        F = np.empty((2, n))
+        kernel(np.ascontiguousarray(X), np.ascontiguousarray(U),
+               np.ascontiguousarray(np.broadcast_to(kap, (n,))), _kernel_params(p),
+               p.saturating, p.combined, h, _KERNEL_CONSTS, M, F)
+        Ff, Fr = F
     # Taylor polynomial of exp(M h) of degree q = order in Horner form, scaled by q! so that no
     # step divides: G_q = q I + Mh, G_j = (q!/(j-1)!) I + Mh G_{j+1}, exp(M h) ≈ G_1 / q!
     E = M.copy()
@@ -594,8 +646,6 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
         E = E @ E
     if not forces:
         return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1]
-    if not p.saturating:
-        _, _, Ff, Fr, _, _ = tyre_forces(de1, e2, de2, X[:, I.DELTA], V, kap, p)
     return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1], Ff, Fr
 
 

@@ -1,0 +1,140 @@
+"""Compiled per-cycle numerics (optional extra ``fast``: numba).
+
+:func:`augmented_entries` fills the state-dependent entries of the ZOH augmented matrices
+``[[A, B, r], [0, 0, 0]] h`` of :func:`dartmpc.control.model.discretize_batch` in one compiled
+loop over the horizon. It is the same arithmetic as the numpy path in ``model``
+(``_augmented_numpy``: saturating magic-formula tyres with the floored tangent, combined-slip
+scales with the faded pedal slopes, the closed-form affine residual), written per step
+instead of per array: about 60 numpy calls on 30-element arrays (~110 µs per Plan A cycle)
+become one call of a few µs. Without numba, ``model`` uses its numpy path; the two agree to
+roundoff (tested).
+
+The packed parameters ``pv`` (float64) are built by ``model._kernel_params``:
+``[m, Iz, lf, lr, Cf, Cr, K_f, K_delta, K_p, Fyf_max, Fyr_max, shape_f, shape_r,
+load_f, load_r, gain_drive_f, gain_drive_r, gain_brake_f, gain_brake_r]`` (tyre and
+combined-slip entries unused when ``saturating`` / ``combined`` are False).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# indices of StateIdx / InputIdx, inlined for the compiled loop
+_E1, _DE1, _E2, _DE2, _VX, _S, _DELTA = range(7)
+_NX = 7
+_ONE = 9   # the augmented matrix's affine column
+
+
+@njit(cache=True)
+def _magic(alpha: float, C_alpha: float, D: float, shape: float, floor: float
+           ) -> tuple[float, float]:
+    B = C_alpha / (shape * D)
+    ba = B * alpha
+    theta = shape * math.atan(ba)
+    return D * math.sin(theta), max(C_alpha * math.cos(theta) / (1.0 + ba * ba),
+                                    floor * C_alpha)
+
+
+@njit(cache=True)
+def _scale(P: float, load: float, gain_drive: float, gain_brake: float, load_floor: float,
+           ellipse_floor: float, kink_band: float) -> tuple[float, float]:
+    rho_raw = 1.0 + load * P
+    rho = max(rho_raw, load_floor)
+    drho = load if rho_raw > load_floor else 0.0
+    gain = gain_drive if P >= 0 else gain_brake
+    X = gain * abs(P)
+    lam2 = rho * rho - X * X
+    floor2 = (ellipse_floor * rho) ** 2
+    if lam2 > floor2:
+        lam = math.sqrt(lam2)
+        dlam = rho * drho - X * gain * np.sign(P)
+    else:
+        lam = math.sqrt(floor2)
+        dlam = ellipse_floor**2 * rho * drho
+    return lam, dlam * min(abs(P) / kink_band, 1.0) / lam
+
+
+@njit(cache=True)
+def augmented_entries(X: np.ndarray, U: np.ndarray, kap: np.ndarray, pv: np.ndarray,
+                      saturating: bool, combined: bool, h: float, consts: np.ndarray,
+                      M: np.ndarray, forces: np.ndarray) -> None:
+    """Write ``h ·`` the state-dependent entries of ``M`` (n, 10, 10), whose constant entries
+    the caller has set (unscaled), and scale the whole of ``M`` by ``h``; ``forces`` (2, n)
+    receives the lateral axle forces ``F_f``, ``F_r`` (N). ``consts`` = ``[V_MIN,
+    ONE_MINUS_KE_MIN, TANGENT_FLOOR, LOAD_FLOOR, ELLIPSE_FLOOR, KINK_BAND]``."""
+    m, Iz, lf, lr, Cf, Cr = pv[0], pv[1], pv[2], pv[3], pv[4], pv[5]
+    v_min, ke_min, tangent_floor = consts[0], consts[1], consts[2]
+    n = U.shape[0]
+    for k in range(n):
+        e1, de1, e2, de2, vx, da = X[k, _E1], X[k, _DE1], X[k, _E2], X[k, _DE2], X[k, _VX], \
+            X[k, _DELTA]
+        kp = kap[k]
+        fast = vx > v_min
+        V = vx if fast else v_min
+        iV = 1.0 / V
+        af = da - (de1 + lf * de2) / V + e2 - lf * kp
+        ar = -(de1 - lr * de2) / V + e2 + lr * kp
+        Mk = M[k]
+        if saturating:
+            Ff, ctf = _magic(af, Cf, pv[9], pv[11], tangent_floor)
+            Fr, ctr = _magic(ar, Cr, pv[10], pv[12], tangent_floor)
+            dFf = dFr = ped = 0.0
+            if combined:
+                ped = U[k, 1]
+                lam_f, dlam_f = _scale(ped, pv[13], pv[15], pv[17], consts[3], consts[4],
+                                       consts[5])
+                lam_r, dlam_r = _scale(ped, pv[14], pv[16], pv[18], consts[3], consts[4],
+                                       consts[5])
+                dFf, dFr = dlam_f * Ff, dlam_r * Fr
+                Ff, ctf, Fr, ctr = lam_f * Ff, lam_f * ctf, lam_r * Fr, lam_r * ctr
+            a, b = ctf + ctr, ctf * lf - ctr * lr
+            c = ctf * lf * lf + ctr * lr * lr
+            F0f, F0r = Ff - ctf * af, Fr - ctr * ar
+        else:
+            a, b, c = Cf + Cr, Cf * lf - Cr * lr, Cf * lf * lf + Cr * lr * lr
+            Ff, Fr = Cf * af, Cr * ar
+        forces[0, k], forces[1, k] = Ff, Fr
+        one = 1.0 - kp * e1
+        active = one > ke_min
+        g = one if active else ke_min
+        ce, se = math.cos(e2), math.sin(e2)
+        num = vx - de1 * se
+        iden = 1.0 / (ce * g)
+        a_e1v = (a * de1 + b * de2) / m * iV * iV - 2.0 * V * kp if fast else 0.0
+        a_e2v = (b * de1 + c * de2) / Iz * iV * iV if fast else 0.0
+        a_se2 = -de1 / g + num * se * iden / ce
+        a_se1 = num * kp * iden / g if active else 0.0
+        Mk[_DE1, _DE1] = -a / m * iV
+        Mk[_DE1, _DE2] = -b / m * iV
+        Mk[_DE1, _VX] = a_e1v
+        Mk[_DE2, _DE1] = -b / Iz * iV
+        Mk[_DE2, _DE2] = -c / Iz * iV
+        Mk[_DE2, _VX] = a_e2v
+        Mk[_S, _VX] = iden
+        Mk[_S, _DE1] = -se * iden
+        Mk[_S, _E2] = a_se2
+        Mk[_S, _E1] = a_se1
+        r1 = -(b / m + V * V) * kp - a_e1v * vx
+        r2 = -c / Iz * kp - a_e2v * vx
+        if saturating:
+            Mk[_DE1, _E2] = a / m
+            Mk[_DE1, _DELTA] = ctf / m
+            Mk[_DE2, _E2] = b / Iz
+            Mk[_DE2, _DELTA] = ctf * lf / Iz
+            r1 += (F0f + F0r) / m
+            r2 += (lf * F0f - lr * F0r) / Iz
+            if combined:
+                b1, b2 = (dFf + dFr) / m, (lf * dFf - lr * dFr) / Iz
+                Mk[_DE1, _NX + 1] = b1
+                Mk[_DE2, _NX + 1] = b2
+                r1 -= b1 * ped
+                r2 -= b2 * ped
+        Mk[_DE1, _ONE] = r1
+        Mk[_DE2, _ONE] = r2
+        Mk[_S, _ONE] = -a_se2 * e2 - a_se1 * e1
+        for i in range(_NX):
+            for j in range(_ONE + 1):
+                Mk[i, j] *= h

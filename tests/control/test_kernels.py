@@ -1,0 +1,65 @@
+"""The compiled augmented-matrix kernel (extra ``fast``) is the numpy path of ``model``."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from fakes import LIN_PARAMS, SAT_PARAMS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dartmpc.control import model
+from dartmpc.control.model import KINK_BAND, NU, NX, StateIdx, discretize_batch
+
+pytest.importorskip("numba", reason="the compiled kernel needs the 'fast' extra (numba)")
+
+COMB = replace(SAT_PARAMS, h_cg=0.3, drive_front_share=0.0, brake_front_share=0.7)
+I = StateIdx
+finite = {"allow_nan": False, "allow_infinity": False}
+
+
+def _numpy_path(*args, **kw):
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(model, "_compiled_kernel", lambda: None)
+        return discretize_batch(*args, **kw)
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), n=st.integers(1, 30), which=st.sampled_from(["lin", "sat", "comb"]))
+def test_compiled_kernel_equals_the_numpy_path(data, n, which):
+    """Same matrices and axle forces to roundoff, over the branches: speed below the 1 m/s
+    floor, ``1 − κ e1`` below its floor, slip beyond the tyre peak (floored tangent), pedals
+    inside the kink band, braking, driving and load-transfer floors."""
+    p = {"lin": LIN_PARAMS, "sat": SAT_PARAMS, "comb": COMB}[which]
+    fl = st.floats
+    X = np.array([[data.draw(fl(-3, 3, **finite)), data.draw(fl(-4, 4, **finite)),
+                   data.draw(fl(-0.6, 0.6, **finite)), data.draw(fl(-2, 2, **finite)),
+                   data.draw(st.one_of(fl(0, 1.5, **finite), fl(1.5, 90, **finite))),
+                   data.draw(fl(0, 5000, **finite)), data.draw(fl(-0.4, 0.4, **finite))]
+                  for _ in range(n)])
+    U = np.array([[data.draw(fl(-0.4, 0.4, **finite)),
+                   data.draw(st.one_of(fl(-3, 3, **finite),
+                                       fl(-KINK_BAND, KINK_BAND, **finite)))]
+                  for _ in range(n)])
+    kap = np.array([data.draw(st.one_of(fl(-0.05, 0.05, **finite), st.sampled_from([0.5, -0.5])))
+                    for _ in range(n)])
+    assert model._compiled_kernel() is not None
+    got = discretize_batch(X, U, kap, p, 0.05, forces=True)
+    want = _numpy_path(X, U, kap, p, 0.05, forces=True)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(b).max()))
+
+
+def test_compiled_kernel_leaves_the_structural_zeros_exact():
+    """The MPC's constraint pattern drops the entries DYNAMICS_PATTERN marks 0: the kernel must
+    produce exact zeros there, as the numpy path does."""
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(30, NX)) * [1, 1, 0.2, 0.5, 20, 100, 0.1] + [0, 0, 0, 0, 40, 0, 0]
+    U = rng.normal(size=(30, NU)) * [0.1, 0.5]
+    A, B, _ = discretize_batch(X, U, rng.normal(size=30) * 0.03, COMB, 0.05)
+    keep = np.asarray(model.DYNAMICS_PATTERN, dtype=bool)
+    AB = np.concatenate([A, B], axis=2)
+    assert np.all(AB[:, ~keep] == 0.0)
+    assert np.all(AB[:, keep].any(axis=0))   # and the pattern is not looser than needed
