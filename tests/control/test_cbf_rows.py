@@ -236,7 +236,7 @@ def test_step_rows_make_the_tube_mpc_avoid_an_obstacle():
     p = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3,
                          K_delta=11.0, K_p=7.0, K_f=0.02, delta_max=0.4, delta_rate_max=1.2,
                          width=2.0, length=4.6)
-    cfg = MPCConfig(N=20, dt=0.05, max_extra_rows=4, eps_rel=1e-4)   # the hook, not OSQP's tolerance
+    cfg = MPCConfig(N=20, dt=0.05, max_extra_rows=4)
     N, dt, v = cfg.N, cfg.dt, 20.0
     x0 = np.array([0.0, 0.0, 0.0, 0.0, v, 10.0, 0.0])
     x_nom = np.tile(x0, (N + 1, 1))

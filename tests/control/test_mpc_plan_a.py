@@ -120,8 +120,7 @@ def test_pedal_gains_map_plan_pedal_to_the_car():
     assert plan.u[:, 1].max() == pytest.approx(1.0, abs=1e-3)
     c2 = ctrl(pedal_gains=(5.5, 12.5), config=PlanAConfig(brake_limit=0.5))
     plan = c2.plan(obs(0.0, v=35.0))                 # far above: brake at the limit
-    # to OSQP's tolerance (eps_rel 1e-3 of the largest |state|, here s at the horizon's end)
-    assert plan.u[:, 1].min() == pytest.approx(-0.5, abs=1e-2)
+    assert plan.u[:, 1].min() == pytest.approx(-0.5, abs=1e-3)
 
 
 def test_short_closed_loop_with_the_plant_keeps_the_lane():

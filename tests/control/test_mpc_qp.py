@@ -163,10 +163,10 @@ def test_random_cycles_satisfy_dynamics_and_input_bounds(e1, e2, v, ay, dmax):
     sol = mpc.solve(d)
     assert sol.ok, sol.status
     assert dyn_residual(d, sol.x, sol.u) < 2e-2
-    # OSQP stops at eps_abs + eps_rel * max|Ax| (1e-4 + 1e-3 * ~25, s at the horizon's end
-    # the largest): rows hold to a fraction of that, a few mrad on a cold start
-    assert np.all(np.abs(sol.u[:, 0]) <= dmax + 5e-3)
-    assert np.all(np.abs(sol.u[:, 1]) <= 1.0 + 5e-3)
+    # OSQP stops at eps_abs + eps_rel * max|Ax| (1e-4 each; s at the horizon's end the
+    # largest): bounds hold to about 1e-3 rad
+    assert np.all(np.abs(sol.u[:, 0]) <= dmax + 2e-3)
+    assert np.all(np.abs(sol.u[:, 1]) <= 1.0 + 1e-3)
 
 
 def test_config_validation():

@@ -10,9 +10,9 @@ become one call of a few µs. Without numba, ``model`` uses its numpy path; the 
 roundoff (tested).
 
 The packed parameters ``pv`` (float64) are built by ``model._kernel_params``:
-``[m, Iz, lf, lr, Cf, Cr, K_f, K_delta, K_p, Fyf_max, Fyr_max, shape_f, shape_r,
-load_f, load_r, gain_drive_f, gain_drive_r, gain_brake_f, gain_brake_r]`` (tyre and
-combined-slip entries unused when ``saturating`` / ``combined`` are False).
+``[m, Iz, lf, lr, Cf, Cr, Fyf_max, Fyr_max, shape_f, shape_r, load_f, load_r, gain_drive_f,
+gain_drive_r, gain_brake_f, gain_brake_r]`` (tyre and combined-slip entries unused when
+``saturating`` / ``combined`` are False).
 """
 
 from __future__ import annotations
@@ -79,14 +79,14 @@ def augmented_entries(X: np.ndarray, U: np.ndarray, kap: np.ndarray, pv: np.ndar
         ar = -(de1 - lr * de2) / V + e2 + lr * kp
         Mk = M[k]
         if saturating:
-            Ff, ctf = _magic(af, Cf, pv[9], pv[11], tangent_floor)
-            Fr, ctr = _magic(ar, Cr, pv[10], pv[12], tangent_floor)
+            Ff, ctf = _magic(af, Cf, pv[6], pv[8], tangent_floor)
+            Fr, ctr = _magic(ar, Cr, pv[7], pv[9], tangent_floor)
             dFf = dFr = ped = 0.0
             if combined:
                 ped = U[k, 1]
-                lam_f, dlam_f = _scale(ped, pv[13], pv[15], pv[17], consts[3], consts[4],
+                lam_f, dlam_f = _scale(ped, pv[10], pv[12], pv[14], consts[3], consts[4],
                                        consts[5])
-                lam_r, dlam_r = _scale(ped, pv[14], pv[16], pv[18], consts[3], consts[4],
+                lam_r, dlam_r = _scale(ped, pv[11], pv[13], pv[15], consts[3], consts[4],
                                        consts[5])
                 dFf, dFr = dlam_f * Ff, dlam_r * Fr
                 Ff, ctf, Fr, ctr = lam_f * Ff, lam_f * ctf, lam_r * Fr, lam_r * ctr

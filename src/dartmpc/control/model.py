@@ -589,8 +589,7 @@ def _kernel_params(p: ControllerParams) -> NDArray:
     """``p`` packed for :func:`dartmpc.control.kernels.augmented_entries` (see its module)."""
     tyre = ((p.Fyf_max, p.Fyr_max, p.shape_f, p.shape_r) if p.saturating else (0.0,) * 4)
     comb = (tuple(np.concatenate(_combined_constants(p))) if p.combined else (0.0,) * 6)
-    pv = np.array((p.m, p.Iz, p.lf, p.lr, p.Cf, p.Cr, p.K_f, p.K_delta, p.K_p) + tyre + comb,
-                  dtype=float)
+    pv = np.array((p.m, p.Iz, p.lf, p.lr, p.Cf, p.Cr) + tyre + comb, dtype=float)
     pv.setflags(write=False)
     return pv
 

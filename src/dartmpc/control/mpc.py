@@ -107,12 +107,14 @@ class MPCConfig:
     # 0): the CBF / region rows of dartmpc.control.cbf use e1 and s only
     extra_states: tuple[int, ...] = (StateIdx.E1, StateIdx.S)
     box_states: tuple[int, ...] = (StateIdx.E2, StateIdx.VX)
-    # OSQP's stopping tolerances; with progress relative to the start the relative part scales
-    # with the largest state (v_x, or s at the horizon's end): ~0.03-0.1 on the Plan A QP.
-    # Measured on 400 Plan A cycles (dart-short): eps_rel 1e-4 needs p99 90 / max 380
-    # iterations (the pedal bound's multiplier moving), 1e-3 p99 20 / max 30, same tracking
+    # OSQP's stopping tolerances: eps_abs + eps_rel * max(|Ax|, |z|, ...); with progress
+    # relative to the start the relative part scales with the largest state (v_x, or s at the
+    # horizon's end: 1e-4 * ~50 m on the race car). Measured with the paper's delays
+    # (sudden-braking and overtake-turn, seeds 0-3): eps_rel 1e-3 (20 iterations per lap
+    # cycle instead of 30) leaves sudden-braking seed 1 off the road by 11.8 m after 56
+    # fallback cycles; 1e-4 with the adaptive rho below: all 8 clean, 0 fallback cycles
     eps_abs: float = 1e-4
-    eps_rel: float = 1e-3
+    eps_rel: float = 1e-4
     max_iter: int = 4000
     # a slack above this (m or row units) counts as a softened row (MPCSolution.soft_active,
     # the runs' infeasible_cycles); below it is OSQP's stopping tolerance, not infeasibility.
@@ -126,12 +128,14 @@ class MPCConfig:
     # (same p99 / max iterations, control difference < 1e-4 rad) at 0.11 instead of 0.25 ms
     # per update (re-scaling dominates the re-factorisation)
     scaling: int = 2
-    # OSQP's ADMM step size, fixed by default. Measured on 400 Plan A cycles (dart-short): the
-    # adaptive rho starts at OSQP's 0.1 and settles near 0.012 only after ~12 cycles of 40-100
-    # iterations; a fixed 0.02 needs 20-30 from the third cycle on (p99 30 instead of 70), and
-    # its solutions are closer to the exact QP optimum (max control error 9e-3 vs 2e-2)
+    # OSQP's ADMM step size: starts at rho and adapts (every 25 iterations, when OSQP's
+    # estimate differs enough; 4 updates in 200 lap cycles). Measured on 400 Plan A cycles
+    # (dart-short) at eps_rel 1e-4: a fixed 0.02 needs up to 1250 iterations where the
+    # traction limit closes the drive pedal (s ~ 12 m), adaptive at most 170, and its
+    # commands are closer to the exact QP optimum (median error 1.5e-5 vs 5.5e-4). OSQP's
+    # own start, 0.1, costs 40-100 iterations in each of the first ~12 cycles
     rho: float = 0.02
-    adaptive_rho: bool = False
+    adaptive_rho: bool = True
     # entries of the dynamics blocks [A_k | B_k] (7 × 9 of 0/1, row-major) that may be nonzero;
     # the others are left out of the constraint matrix (fewer nonzeros to scale, factorise and
     # multiply: ~50 µs per Plan A cycle with model.DYNAMICS_PATTERN). None: dense
