@@ -47,8 +47,8 @@ Progress origin: :meth:`TubeMPC.solve` poses the QP in progress relative to the 
 and adds ``s(x_init)`` back to the plan. OSQP stops when the residuals are below
 ``eps_abs + eps_rel · max(|Ax|, |z|, ...)``; in absolute progress the largest ``|Ax|`` is the
 initial-condition row of s, the car's distance from the start line, so the tolerance on every
-row (lane bounds included) would loosen along the lap (0.5 m at s = 5 km with eps_rel = 1e-4)
-and be tightest, with hundreds of iterations, just after the start line.
+row (lane bounds included) would loosen along the lap (0.5 m at s = 5 km with eps_rel = 1e-4):
+how exactly a cycle's QP is solved would depend on where the car is on the circuit.
 """
 
 from __future__ import annotations
