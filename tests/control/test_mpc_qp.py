@@ -186,6 +186,8 @@ def test_config_validation_of_solver_and_pattern_options():
     with pytest.raises(ConfigError):
         MPCConfig(soft_tol=-1e-3)
     with pytest.raises(ConfigError):
+        MPCConfig(check_termination=0)
+    with pytest.raises(ConfigError):
         MPCConfig(extra_states=(I.E1, 7))
     with pytest.raises(ConfigError):
         MPCConfig(extra_states=(I.S, I.S))

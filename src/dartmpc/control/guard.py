@@ -116,7 +116,8 @@ class GuardConfig:
                          slack_l1=self.slack_l1, slack_l2=self.slack_l2,
                          extra_slack_l1=self.slack_l1, extra_slack_l2=self.slack_l2,
                          max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps,
-                         rho=0.1, adaptive_rho=True)   # OSQP's defaults (rho tuned for Plan A)
+                         rho=0.1, adaptive_rho=True,   # OSQP's defaults (rho tuned for Plan A)
+                         check_termination=10)   # (5 stops the guard at eps, 3 mm on h_lane)
 
 
 def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: ControllerParams,

@@ -116,6 +116,11 @@ class MPCConfig:
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     max_iter: int = 4000
+    # OSQP checks the stopping rule every this many iterations (its default 25; each check
+    # costs about an iteration). Measured on 400 Plan A cycles (dart-short), replayed: 5 stops
+    # at a median 25 iterations instead of 30 with 10, 12 % less solve time, same accuracy
+    # against the exact QP (median command error 1.2e-4 vs 3.9e-4)
+    check_termination: int = 5
     # a slack above this (m or row units) counts as a softened row (MPCSolution.soft_active,
     # the runs' infeasible_cycles); below it is OSQP's stopping tolerance, not infeasibility.
     # Measured on the zero-delay Plan A lap of dart-short: 42 cycles had a slack > 1e-4, all
@@ -159,6 +164,8 @@ class MPCConfig:
             raise ConfigError(f"MPC scaling (Ruiz passes) must be >= 0, got {self.scaling}")
         if not (self.rho > 0 and math.isfinite(self.rho)):
             raise ConfigError(f"MPC rho (OSQP step size) must be > 0, got {self.rho}")
+        if self.check_termination < 1:
+            raise ConfigError(f"MPC check_termination must be >= 1, got {self.check_termination}")
         if not (self.soft_tol >= 0 and math.isfinite(self.soft_tol)):
             raise ConfigError(f"MPC soft_tol must be >= 0, got {self.soft_tol}")
         if self.dynamics_pattern is not None and np.shape(self.dynamics_pattern) != (NX, NX + NU):
@@ -452,7 +459,7 @@ class TubeMPC:
         extra = {"time_limit": cfg.time_limit} if cfg.time_limit > 0 else {}
         prob.setup(self._P, self._q0, A, self._lh0[0], self._lh0[1], warm_starting=True,
                    polishing=False, verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
-                   max_iter=cfg.max_iter, check_termination=10, rho=cfg.rho,
+                   max_iter=cfg.max_iter, check_termination=cfg.check_termination, rho=cfg.rho,
                    adaptive_rho=cfg.adaptive_rho, adaptive_rho_interval=25,
                    scaling=cfg.scaling, **extra)
         return prob
