@@ -168,6 +168,8 @@ def _nlp(ctrl, track, p, states, n_solves: int):
 
 
 def main() -> None:
+    from dartmpc.control.model import _compiled_kernel
+
     ap = argparse.ArgumentParser()
     ap.add_argument("--cycles", type=int, default=400)
     ap.add_argument("--nlp", type=int, default=60)
@@ -177,6 +179,7 @@ def main() -> None:
     qp_med = float(np.median(qp_ms))
     out = {
         "bench": "mpc", "N": ctrl.N, "dt_s": ctrl.dt, "cycles": len(qp_ms),
+        "linearisation": "numpy" if _compiled_kernel() is None else "numba",
         "qp_cycle_ms": {"median": qp_med, "p99": float(np.percentile(qp_ms, 99)),
                         "max": float(qp_ms.max())},
         # the same cycles in thread CPU time (excludes time descheduled on a shared machine)
@@ -185,7 +188,8 @@ def main() -> None:
         # the OSQP part of the cycle (data update + warm start + solve) and its iterations
         "osqp_ms": {"median": float(np.median(phases["osqp_ms"])),
                     "p99": float(np.percentile(phases["osqp_ms"], 99))},
-        # everything else of the cycle (Python / numpy): per cycle, cycle minus its OSQP part
+        # everything else of the cycle (Python / numpy, the linearisation's state-dependent
+        # entries compiled with numba when the 'fast' extra is installed): cycle minus OSQP
         "non_osqp_ms": {"median": float(np.median(qp_ms - phases["osqp_ms"])),
                         "p99": float(np.percentile(qp_ms - phases["osqp_ms"], 99))},
         "iterations": {"median": float(np.median(phases["iterations"])),

@@ -93,7 +93,11 @@ class GuardConfig:
     v_max: float = 90.0
     slack_l1: float = 1e4
     slack_l2: float = 1e3
-    eps: float = 1e-4   # OSQP's eps_abs = eps_rel (of the QP relative to the start, see mpc)
+    # OSQP's eps_abs = eps_rel. Measured with the QP's progress relative to the start (see
+    # mpc): 1e-4 lets the guard's QPs on dart-gp without actuation delay turn primal
+    # infeasible at s ~ 436 m (then 2312 fallback cycles, no lap); 1e-5 laps in 87.3 s, but
+    # its hardest overtake-turn QPs need up to ~10000 iterations (max_iter below)
+    eps: float = 1e-5
     speed_cap: float = 1.0
     cap_decel: float = 0.5
 
@@ -117,7 +121,7 @@ class GuardConfig:
                          extra_slack_l1=self.slack_l1, extra_slack_l2=self.slack_l2,
                          max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps,
                          rho=0.1, adaptive_rho=True,   # OSQP's defaults (rho tuned for Plan A)
-                         check_termination=10)   # (5 stops the guard at eps, 3 mm on h_lane)
+                         check_termination=10, max_iter=10000)
 
 
 def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: ControllerParams,
