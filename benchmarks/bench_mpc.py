@@ -13,9 +13,9 @@ assembly and checks), OSQP iterations, the ratio NLP / QP, and the loop's tracki
 
 Jitter baseline: after every cycle a twin controller re-plans the loop's first cycle from a
 reset (the same state, data, warm start and iterations every time: identical work), timed the
-same way. Its spread is the machine's, not the controller's (15 runs on the shared 2-core
-VM: baseline median 1.14-1.74 ms, p99 1.4-10.4 ms for the same 40-iteration solve every
-time); ``p99_over_baseline_p99`` puts the cycle's p99 against it (0.57-2.1 in those runs).
+same way. Its spread is the machine's, not the controller's (20 runs on the shared 2-core
+VM: baseline median 1.60-1.80 ms, p99 1.9-4.4 ms for the same cold 95-iteration solve every
+time); ``p99_over_baseline_p99`` puts the cycle's p99 against it (0.45-4.5 in those runs).
 Run: ``.venv/bin/python benchmarks/bench_mpc.py [--cycles 400] [--nlp 60]``.
 """
 
