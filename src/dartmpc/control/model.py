@@ -605,8 +605,8 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     (Horner form) — batched over the horizon, the state-dependent entries from the compiled
     loop of :mod:`dartmpc.control.kernels` (extra ``fast``; numpy without it: 0.05 instead of
     0.15 ms for 30 steps); relative error ~1e-6 at dt = 0.05 s, 10-30× faster than
-    :func:`discretize` (``scipy.linalg.expm``). ``r`` is used in closed form: only the ë1, ë2 and ṡ rows of
-    ``f − A x − B u`` are nonzero (the other rows of ``f`` are linear in ``(x, u)``), namely
+    :func:`discretize` (``scipy.linalg.expm``). ``r`` is used in closed form: only the ë1, ë2
+    and ṡ rows of ``f − A x − B u`` are nonzero (the other rows of ``f`` are linear in ``(x, u)``), namely
     ``−(b/m + V²) κ − A[ė1, v_x] v_x``, ``−c κ / Iz − A[ė2, v_x] v_x`` and
     ``−A[s, e2] e2 − A[s, e1] e1``.
 
