@@ -606,9 +606,9 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     loop of :mod:`dartmpc.control.kernels` (extra ``fast``; numpy without it: 0.05 instead of
     0.15 ms for 30 steps); relative error ~1e-6 at dt = 0.05 s, 10-30× faster than
     :func:`discretize` (``scipy.linalg.expm``). ``r`` is used in closed form: only the ë1, ë2
-    and ṡ rows of ``f − A x − B u`` are nonzero (the other rows of ``f`` are linear in ``(x, u)``), namely
-    ``−(b/m + V²) κ − A[ė1, v_x] v_x``, ``−c κ / Iz − A[ė2, v_x] v_x`` and
-    ``−A[s, e2] e2 − A[s, e1] e1``.
+    and ṡ rows of ``f − A x − B u`` are nonzero (the other rows of ``f`` are linear in
+    ``(x, u)``), namely ``−(b/m + V²) κ − A[ė1, v_x] v_x``, ``−c κ / Iz − A[ė2, v_x] v_x``
+    and ``−A[s, e2] e2 − A[s, e1] e1``.
 
     Shapes: ``X`` (n, 7) (or longer: the first n rows are used), ``U`` (n, 2), ``kappa`` (n,)
     (1/m) → (n, 7, 7), (n, 7, 2), (n, 7); ``dt`` in s. With ``forces`` the lateral axle forces
