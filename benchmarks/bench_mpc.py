@@ -168,7 +168,7 @@ def _nlp(ctrl, track, p, states, n_solves: int):
 
 
 def main() -> None:
-    from dartmpc.control.model import _compiled_kernel
+    from dartmpc.control.model import linearisation_backend
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--cycles", type=int, default=400)
@@ -179,7 +179,7 @@ def main() -> None:
     qp_med = float(np.median(qp_ms))
     out = {
         "bench": "mpc", "N": ctrl.N, "dt_s": ctrl.dt, "cycles": len(qp_ms),
-        "linearisation": "numpy" if _compiled_kernel() is None else "numba",
+        "linearisation": linearisation_backend(),
         "qp_cycle_ms": {"median": qp_med, "p99": float(np.percentile(qp_ms, 99)),
                         "max": float(qp_ms.max())},
         # the same cycles in thread CPU time (excludes time descheduled on a shared machine)

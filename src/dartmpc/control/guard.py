@@ -121,7 +121,8 @@ class GuardConfig:
                          extra_slack_l1=self.slack_l1, extra_slack_l2=self.slack_l2,
                          max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps,
                          rho=0.1, adaptive_rho=True,   # OSQP's defaults (rho tuned for Plan A)
-                         check_termination=10, max_iter=10000)
+                         check_termination=10,   # as verified (Plan A checks every 5)
+                         max_iter=10000)
 
 
 def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: ControllerParams,

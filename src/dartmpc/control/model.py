@@ -580,6 +580,11 @@ def _compiled_kernel() -> Callable[..., None] | None:
     return augmented_entries
 
 
+def linearisation_backend() -> str:
+    """``"numba"`` when :func:`discretize_batch` runs the compiled kernel, else ``"numpy"``."""
+    return "numpy" if _compiled_kernel() is None else "numba"
+
+
 _KERNEL_CONSTS = np.array([V_MIN, _ONE_MINUS_KE_MIN, TANGENT_FLOOR, LOAD_FLOOR, ELLIPSE_FLOOR,
                            KINK_BAND])
 
