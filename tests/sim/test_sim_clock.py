@@ -223,3 +223,34 @@ def test_lap_timing_from_a_start_just_past_the_line(track):
     assert lc.lap_times[0] == pytest.approx((L - 0.3) / 10.0, abs=1e-9)
     far = _LapCounter(track, 200.0, laps=1)  # timer starts at the first crossing ahead
     assert far.t_cross is None and far.c0 == L
+
+
+def test_a_stepped_simulation_equals_simulate_and_enforces_its_protocol(track):
+    from dartmpc.sim.simulator import Simulation
+
+    def make(obs, i):
+        return Plan(obs.t, 0.05, np.array([[0.02, 0.3], [0.0, 0.3], [0.0, 0.2]]))
+
+    ref = _run(track, Scripted(make), delay="const:0.04", t_a=0.02, t_max=1.0)
+    sim = Simulation(Plant(RACE_CAR), None, track=track, reference=track, x0=_x0(track),
+                     rng=np.random.default_rng(0),
+                     config=SimConfig(t_max=1.0, actuation_delay=0.02))
+    with pytest.raises(ConfigError):
+        sim.submit(Plan(0.0, 0.05, np.zeros((1, 2))))
+    i = 0
+    while (obs := sim.next_cycle()) is not None:
+        with pytest.raises(ConfigError):
+            sim.next_cycle()
+        assert sim.submit(make(obs, i), compute_time=0.04) == 0.04
+        i += 1
+    log = sim.log()
+    assert sim.done and sim.stop_reason == "t_max"
+    assert np.array_equal(log.state, ref.state) and np.array_equal(log.u_cmd, ref.u_cmd)
+    assert log.counters == ref.counters
+    K = np.zeros((2, 7))
+    sim2 = Simulation(Plant(RACE_CAR), None, track=track, reference=track, x0=_x0(track),
+                      rng=np.random.default_rng(0), config=SimConfig(t_max=0.1))
+    assert sim2.next_cycle() is not None
+    with pytest.raises(ConfigError):   # tube feedback needs feedback_state
+        sim2.submit(Plan(0.0, 0.05, np.zeros((2, 2)), x=np.zeros((3, 7)), K=K),
+                    compute_time=0.0)

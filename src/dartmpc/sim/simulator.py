@@ -21,6 +21,9 @@ step, so event times are exact).
   out it brakes (pedal = -underrun_brake, steering held) and counts a buffer underrun.
 - Opponents are analytic functions of time (:mod:`dartmpc.sim.opponents`), their speed events
   need no clock events.
+- :class:`Simulation` is this loop steppable from outside (the caller is the high-level
+  controller: ``next_cycle`` → Observation, ``submit`` ← Plan); :func:`simulate` steps it
+  with a :class:`~dartmpc.control.base.Controller`.
 - The run stops after ``laps`` laps along the centre line, at ``t_max``, when the state
   becomes non-finite, or when the CoG is more than ``abort_off_track_m`` outside the track.
 """
@@ -36,7 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from dartmpc.control.base import Controller, Observation, OpponentObs
+from dartmpc.control.base import Controller, Observation, OpponentObs, Plan
 from dartmpc.errors import ConfigError
 from dartmpc.sim.buffer import TIME_EPS, CommandBuffer, nominal_state
 from dartmpc.sim.frenet import LocalProjector
@@ -227,6 +230,241 @@ class _LapCounter:
         return min(1.0, max(0.0, (self.s_unw - start) / total)) if self.t_cross is not None else 0.0
 
 
+class Simulation:
+    """One closed loop that a caller steps cycle by cycle: the caller is the high-level
+    controller (see the module docstring for the clock and the low-level loop).
+
+    Contract:
+
+    - ``next_cycle()`` processes events (plant integration, low-level ticks, plan arrivals,
+      actuation arrivals) until the next high-level cycle starts and returns that cycle's
+      :class:`Observation` (at that time, with the configured measurement noise), or None
+      once the run has stopped (``done``; then ``stop_reason`` says why). Calling it again
+      before ``submit`` raises :class:`~dartmpc.errors.ConfigError`.
+    - ``submit(plan, ...)`` hands over the plan of the cycle returned last. Its computation
+      time t_c is ``compute_time`` when given (s, told by the caller), else
+      ``compute_delay.sample(wall, rng)`` — ``wall`` (s) is the caller's wall-clock time of
+      the cycle (used by the ``measured`` sources). The plan arrives in the buffer at
+      t + t_c; the next cycle starts at t + max(t_c, one tick) (with ``cycle_period``: on the
+      first multiple of the period at or after that). ``bound`` (s) is the computation-time
+      bound the controller used this cycle (logged, e.g. for the delay-bound coverage);
+      ``plan.info`` is logged and its ``infeasible`` / ``fallback`` flags are counted.
+      Returns t_c.
+    - Plans carrying ``K`` and ``x`` get the tube feedback K (x − x̄) at each tick with
+      x = ``feedback_state(observation)`` (a controller's :meth:`Controller.feedback_state`);
+      a Simulation without ``feedback_state`` refuses such plans.
+    - ``log()`` returns the :class:`SimLog` of the ticks so far (complete once ``done``).
+
+    The random stream ``rng`` is drawn in event order (observation noise, then t_c of that
+    cycle, ...), so a caller that submits the same plans gets the same trajectory.
+    """
+
+    def __init__(
+        self,
+        plant,
+        compute_delay,
+        *,
+        track,
+        reference,
+        x0: np.ndarray,
+        config: SimConfig,
+        rng: np.random.Generator,
+        opponents: Sequence[Opponent] = (),
+        feedback_state: Callable[[Observation], np.ndarray] | None = None,
+        progress: Callable[[float, float], None] | None = None,
+    ) -> None:
+        self.plant = plant
+        self.compute_delay = compute_delay
+        self.config = config
+        self.rng = rng
+        self.feedback_state = feedback_state
+        self.progress = progress
+        self._tick = config.tick
+        self._dmax = float(plant.params.delta_max)
+        self._brake = -config.underrun_brake
+        self.observer = Observer(reference, opponents, config.measurement_noise, rng)
+        self._proj = LocalProjector(track)
+        s0 = self._proj.project(float(x0[0]), float(x0[1]))[0]
+        self._laps = _LapCounter(track, s0, config.laps)
+        self._buffer = CommandBuffer()
+        self._fifo: deque = deque()
+        self.state = np.array(x0, dtype=float)
+        self.t = 0.0
+        self._u_plant = (float(x0[6]), 0.0)
+        self._last_delta = float(x0[6])
+        self.counters = {"cycles": 0, "buffer_underruns": 0, "no_plan_ticks": 0,
+                         "infeasible_cycles": 0, "fallback_cycles": 0}
+        self._rows_t: list[float] = []
+        self._rows_x: list[np.ndarray] = []
+        self._rows_u: list[tuple[float, float]] = []
+        self._rows_s: list[float] = []
+        self._rows_c: list[int] = []
+        self._cyc_t: list[float] = []
+        self._cyc_tc: list[float] = []
+        self._cyc_b: list[float] = []
+        self._cyc_w: list[float] = []
+        self._infos: list[dict] = []
+        self._pending_cycle = -1
+        self._heap: list = [(0.0, _CYCLE, 0, None), (0.0, _TICK, 1, 0)]
+        self._seq = 2
+        self.stop_reason = "t_max"
+        self.done = False
+        self._k_tick = 0
+        self._cycle_t: float | None = None   # start of the cycle awaiting its plan
+        self._wall0 = time.perf_counter()
+        self._wall_end: float | None = None
+
+    def _push(self, t: float, kind: int, payload) -> None:
+        heapq.heappush(self._heap, (t, kind, self._seq, payload))
+        self._seq += 1
+
+    def next_cycle(self) -> Observation | None:
+        """Run until the next high-level cycle starts; its observation (None once done)."""
+        if self._cycle_t is not None:
+            raise ConfigError("Simulation.next_cycle: submit the pending cycle's plan first")
+        while not self.done and self._heap:
+            te, kind, _, payload = heapq.heappop(self._heap)
+            if te > self.t:
+                self.state = self.plant.advance(self.state, self._u_plant, te - self.t)
+                self.t = te
+            if kind == _ACTUATION:
+                self._u_plant = self._fifo.popleft()
+            elif kind == _TICK:
+                self._low_level_tick()
+            elif kind == _CYCLE:
+                self._cycle_t = self.t
+                return self.observer.observe(self.t, self.state)
+            else:  # _ARRIVAL
+                if payload.info.get("start_on_arrival"):
+                    # a delay-unaware plan: its first command applies when it arrives
+                    payload = replace(payload, t_start=self.t)
+                self._buffer.push(payload, self.t)
+        if self._wall_end is None:
+            self._wall_end = time.perf_counter()
+        return None
+
+    def submit(self, plan: Plan, *, wall: float = 0.0, bound: float = math.nan,
+               compute_time: float | None = None) -> float:
+        """Hand over the pending cycle's ``plan``; returns its computation time t_c (s)."""
+        t = self._cycle_t
+        if t is None:
+            raise ConfigError("Simulation.submit: no cycle is waiting for a plan")
+        if compute_time is None:
+            if self.compute_delay is None:
+                raise ConfigError("Simulation.submit: no compute-delay source, pass compute_time")
+            t_c = float(self.compute_delay.sample(wall, self.rng))
+        else:
+            t_c = float(compute_time)
+        if not (math.isfinite(t_c) and t_c >= 0.0):
+            raise ConfigError(f"computation-delay source returned t_c = {t_c!r}")
+        if plan.K is not None and plan.x is not None and self.feedback_state is None:
+            raise ConfigError("Simulation.submit: a plan with tube feedback (K, x) needs "
+                              "feedback_state")
+        self._cycle_t = None
+        info = dict(plan.info) if plan.info else {}
+        c = self.counters
+        c["cycles"] += 1
+        c["infeasible_cycles"] += bool(info.get("infeasible", False))
+        c["fallback_cycles"] += bool(info.get("fallback", False))
+        self._pending_cycle = len(self._cyc_t)
+        self._cyc_t.append(t)
+        self._cyc_tc.append(t_c)
+        self._cyc_b.append(float(bound))
+        self._cyc_w.append(float(wall))
+        self._infos.append(info)
+        tick = self._tick
+        self._push(_snap(t + t_c, tick), _ARRIVAL, plan)
+        finish = t + max(t_c, tick)
+        per = self.config.cycle_period
+        if per is not None:
+            finish = max(finish, t + per)
+            finish = per * math.ceil(finish / per - TIME_EPS / per)
+        self._push(_snap(finish, tick), _CYCLE, None)
+        return t_c
+
+    def _low_level_tick(self) -> None:
+        t, state, cfg = self.t, self.state, self.config
+        looked = self._buffer.lookup(t)
+        if looked is None:
+            u = (self._last_delta, 0.0)
+            self.counters["no_plan_ticks"] += 1
+        else:
+            entry, k, frac = looked
+            if k >= entry.n:
+                u = (self._last_delta, self._brake)
+                self.counters["buffer_underruns"] += 1
+            else:
+                u = entry.u[k]
+                if entry.K is not None:
+                    obs = self.observer.observe(t, state)
+                    dx = self.feedback_state(obs) - nominal_state(entry, k, frac)
+                    fb = entry.K @ dx
+                    u = (u[0] + float(fb[0]), u[1] + float(fb[1]))
+        dmax = self._dmax
+        d = min(max(u[0], -dmax), dmax)
+        p = min(max(u[1], -1.0), 1.0)
+        if not (math.isfinite(d) and math.isfinite(p)):
+            d, p = self._last_delta, self._brake
+        self._last_delta = d
+        if cfg.actuation_delay == 0.0:
+            self._u_plant = (d, p)
+        else:
+            self._fifo.append((d, p))
+            self._push(_snap(t + cfg.actuation_delay, self._tick), _ACTUATION, None)
+        st = state.tolist()
+        s_c, e_c, wl, wr = self._proj.project(st[0], st[1])
+        self._rows_t.append(t)
+        self._rows_x.append(state)
+        self._rows_u.append((d, p))
+        self._rows_s.append(s_c)
+        self._rows_c.append(self._pending_cycle)
+        self._pending_cycle = -1
+        if self._laps.update(t, s_c):
+            self.stop_reason, self.done = "completed", True
+        elif not math.isfinite(sum(st)):
+            self.stop_reason, self.done = "non-finite state", True
+        elif max(e_c - wl, -wr - e_c) > cfg.abort_off_track_m:
+            self.stop_reason, self.done = "off track", True
+        self._k_tick += 1
+        t_next = self._k_tick * self._tick
+        if self.done or t_next > cfg.t_max + TIME_EPS:
+            self.done = True
+            return
+        self._push(t_next, _TICK, self._k_tick)
+        if self.progress is not None and self._k_tick % max(1, round(cfg.low_level_hz)) == 0:
+            self.progress(t, self._laps.fraction())
+
+    @property
+    def lap_fraction(self) -> float:
+        """Fraction (0..1) of the requested laps covered so far along the centre line."""
+        return self._laps.fraction()
+
+    def log(self) -> SimLog:
+        """The :class:`SimLog` of the run so far (complete once ``done``)."""
+        counters = dict(self.counters)
+        counters["late_plans"] = self._buffer.late_plans
+        counters["plans_arrived"] = self._buffer.plans
+        end = self._wall_end if self._wall_end is not None else time.perf_counter()
+        return SimLog(
+            t=np.asarray(self._rows_t),
+            state=np.asarray(self._rows_x).reshape(-1, 7),
+            u_cmd=np.asarray(self._rows_u).reshape(-1, 2),
+            s_center=np.asarray(self._rows_s),
+            cycle_row=np.asarray(self._rows_c, dtype=int),
+            cycle_t=np.asarray(self._cyc_t),
+            cycle_tc=np.asarray(self._cyc_tc),
+            cycle_bound=np.asarray(self._cyc_b),
+            cycle_wall=np.asarray(self._cyc_w),
+            counters=counters,
+            lap_times=list(self._laps.lap_times),
+            completed=self.stop_reason == "completed",
+            stop_reason=self.stop_reason,
+            sim_time=self.t,
+            wall_time=end - self._wall0,
+            infos=list(self._infos),
+        )
+
+
 def simulate(
     plant,
     controller: Controller,
@@ -244,151 +482,17 @@ def simulate(
 
     ``track`` is the circuit (centre line, widths: lap progress and abort), ``reference`` the
     controller's reference line as a Track (observations), ``x0`` the initial plant state.
-    ``progress(sim_time, lap_fraction)`` is called about once per simulated second.
+    ``progress(sim_time, lap_fraction)`` is called about once per simulated second. A
+    :class:`Simulation` stepped with ``controller``: per cycle ``plan``, then the sampled
+    t_c, ``compute_bound`` (the bound that cycle used), ``observe_compute_time(t_c)``.
     """
-    tick = config.tick
-    t_a = config.actuation_delay
-    dmax = float(plant.params.delta_max)
-    brake = -config.underrun_brake
-    observer = Observer(reference, opponents, config.measurement_noise, rng)
-    proj = LocalProjector(track)
-    s0 = proj.project(float(x0[0]), float(x0[1]))[0]
-    laps = _LapCounter(track, s0, config.laps)
-    buffer = CommandBuffer()
-    fifo: deque = deque()
-
-    state = np.array(x0, dtype=float)
-    t = 0.0
-    u_plant = (float(x0[6]), 0.0)
-    last_delta = float(x0[6])
-    counters = {"cycles": 0, "buffer_underruns": 0, "no_plan_ticks": 0,
-                "infeasible_cycles": 0, "fallback_cycles": 0}
-    rows_t: list[float] = []
-    rows_x: list[np.ndarray] = []
-    rows_u: list[tuple[float, float]] = []
-    rows_s: list[float] = []
-    rows_c: list[int] = []
-    cyc_t: list[float] = []
-    cyc_tc: list[float] = []
-    cyc_b: list[float] = []
-    cyc_w: list[float] = []
-    infos: list[dict] = []
-    pending_cycle = -1
-    heap: list = [(0.0, _CYCLE, 0, None), (0.0, _TICK, 1, 0)]
-    seq = 2
-    stop_reason = "t_max"
-    done = False
-    k_tick = 0
-    wall0 = time.perf_counter()
-    while heap:
-        te, kind, _, payload = heapq.heappop(heap)
-        if te > t:
-            state = plant.advance(state, u_plant, te - t)
-            t = te
-        if kind == _ACTUATION:
-            u_plant = fifo.popleft()
-        elif kind == _TICK:
-            looked = buffer.lookup(t)
-            if looked is None:
-                u = (last_delta, 0.0)
-                counters["no_plan_ticks"] += 1
-            else:
-                entry, k, frac = looked
-                if k >= entry.n:
-                    u = (last_delta, brake)
-                    counters["buffer_underruns"] += 1
-                else:
-                    u = entry.u[k]
-                    if entry.K is not None:
-                        obs = observer.observe(t, state)
-                        dx = controller.feedback_state(obs) - nominal_state(entry, k, frac)
-                        fb = entry.K @ dx
-                        u = (u[0] + float(fb[0]), u[1] + float(fb[1]))
-            d = min(max(u[0], -dmax), dmax)
-            p = min(max(u[1], -1.0), 1.0)
-            if not (math.isfinite(d) and math.isfinite(p)):
-                d, p = last_delta, brake
-            last_delta = d
-            if t_a == 0.0:
-                u_plant = (d, p)
-            else:
-                fifo.append((d, p))
-                heapq.heappush(heap, (_snap(t + t_a, tick), _ACTUATION, seq, None))
-                seq += 1
-            st = state.tolist()
-            s_c, e_c, wl, wr = proj.project(st[0], st[1])
-            rows_t.append(t)
-            rows_x.append(state)
-            rows_u.append((d, p))
-            rows_s.append(s_c)
-            rows_c.append(pending_cycle)
-            pending_cycle = -1
-            if laps.update(t, s_c):
-                stop_reason, done = "completed", True
-            elif not math.isfinite(sum(st)):
-                stop_reason, done = "non-finite state", True
-            elif max(e_c - wl, -wr - e_c) > config.abort_off_track_m:
-                stop_reason, done = "off track", True
-            k_tick += 1
-            t_next = k_tick * tick
-            if done or t_next > config.t_max + TIME_EPS:
-                break
-            heapq.heappush(heap, (t_next, _TICK, seq, k_tick))
-            seq += 1
-            if progress is not None and k_tick % max(1, round(config.low_level_hz)) == 0:
-                progress(t, laps.fraction())
-        elif kind == _CYCLE:
-            obs = observer.observe(t, state)
-            w0 = time.perf_counter()
-            plan = controller.plan(obs)
-            wall = time.perf_counter() - w0
-            t_c = float(compute_delay.sample(wall, rng))
-            if not (math.isfinite(t_c) and t_c >= 0.0):
-                raise ConfigError(f"computation-delay source returned t_c = {t_c!r}")
-            bound = float(controller.compute_bound())
-            controller.observe_compute_time(t_c)
-            info = dict(plan.info) if plan.info else {}
-            counters["cycles"] += 1
-            counters["infeasible_cycles"] += bool(info.get("infeasible", False))
-            counters["fallback_cycles"] += bool(info.get("fallback", False))
-            pending_cycle = len(cyc_t)
-            cyc_t.append(t)
-            cyc_tc.append(t_c)
-            cyc_b.append(bound)
-            cyc_w.append(wall)
-            infos.append(info)
-            heapq.heappush(heap, (_snap(t + t_c, tick), _ARRIVAL, seq, plan))
-            seq += 1
-            finish = t + max(t_c, tick)
-            if config.cycle_period is not None:
-                per = config.cycle_period
-                finish = max(finish, t + per)
-                finish = per * math.ceil(finish / per - TIME_EPS / per)
-            heapq.heappush(heap, (_snap(finish, tick), _CYCLE, seq, None))
-            seq += 1
-        else:  # _ARRIVAL
-            if payload.info.get("start_on_arrival"):
-                # a delay-unaware plan: its first command applies when it arrives
-                payload = replace(payload, t_start=t)
-            buffer.push(payload, t)
-    counters["late_plans"] = buffer.late_plans
-    counters["plans_arrived"] = buffer.plans
-    wall_time = time.perf_counter() - wall0
-    return SimLog(
-        t=np.asarray(rows_t),
-        state=np.asarray(rows_x).reshape(-1, 7),
-        u_cmd=np.asarray(rows_u).reshape(-1, 2),
-        s_center=np.asarray(rows_s),
-        cycle_row=np.asarray(rows_c, dtype=int),
-        cycle_t=np.asarray(cyc_t),
-        cycle_tc=np.asarray(cyc_tc),
-        cycle_bound=np.asarray(cyc_b),
-        cycle_wall=np.asarray(cyc_w),
-        counters=counters,
-        lap_times=list(laps.lap_times),
-        completed=stop_reason == "completed",
-        stop_reason=stop_reason,
-        sim_time=t,
-        wall_time=wall_time,
-        infos=infos,
-    )
+    sim = Simulation(plant, compute_delay, track=track, reference=reference, x0=x0,
+                     config=config, rng=rng, opponents=opponents,
+                     feedback_state=controller.feedback_state, progress=progress)
+    while (obs := sim.next_cycle()) is not None:
+        w0 = time.perf_counter()
+        plan = controller.plan(obs)
+        wall = time.perf_counter() - w0
+        bound = float(controller.compute_bound())
+        controller.observe_compute_time(sim.submit(plan, wall=wall, bound=bound))
+    return sim.log()
