@@ -26,6 +26,11 @@ app = typer.Typer(
 err = Console(stderr=True)
 
 
+VEHICLE_HELP = "vehicle preset (race-car, passenger-car, sedan, f1tenth) or spec-sheet YAML"
+PLANT_HELP = "plant: dartmpc | commonroad-MODEL[:SET][,servo=K][,steer_rate=R] (MODEL ks|st|std|mb)"
+CALIB_HELP = "calibration YAML (dartmpc calibrate); default: calibrate on the plant (cached)"
+
+
 @app.callback()
 def _root() -> None:
     """Delay-Aware Robust Tube MPC: delay-aware safe control for autonomous and race cars."""
@@ -90,15 +95,15 @@ def delay_bound(
 
 @app.command("identify-steering")
 def identify_steering_cmd(
-    vehicle: str = typer.Option("race-car", help="vehicle preset: race-car | passenger-car"),
+    vehicle: str = typer.Option("race-car", help=VEHICLE_HELP),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
     plot: str = typer.Option(None, "--plot", help="write the step-response figure here"),
 ) -> None:
     """Identify the steering actuator bandwidth K_delta from a steering step on the plant."""
     from dartmpc.vehicle.identify import identify_steering
-    from dartmpc.vehicle.params import get_vehicle
+    from dartmpc.vehicle.spec import load_vehicle
 
-    params = get_vehicle(vehicle)
+    params = load_vehicle(vehicle)
     res = identify_steering(params)
     out = {"vehicle": params.name, "K_delta_1ps": res["K_delta_1ps"],
            "preset_K_delta_1ps": params.K_delta,
@@ -118,15 +123,15 @@ def identify_steering_cmd(
 
 @app.command("identify-pedal")
 def identify_pedal_cmd(
-    vehicle: str = typer.Option("race-car", help="vehicle preset: race-car | passenger-car"),
+    vehicle: str = typer.Option("race-car", help=VEHICLE_HELP),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
     plot: str = typer.Option(None, "--plot", help="write the pedal-map figure here"),
 ) -> None:
     """Identify the pedal map a = K_p p - K_f v (and drag) from pedal steps on the plant."""
     from dartmpc.vehicle.identify import identify_pedal
-    from dartmpc.vehicle.params import get_vehicle
+    from dartmpc.vehicle.spec import load_vehicle
 
-    params = get_vehicle(vehicle)
+    params = load_vehicle(vehicle)
     res = identify_pedal(params)
     keys = ("K_p", "K_f", "rmse_mps2", "r2", "K_p_drive", "K_p_brake", "c_drag", "c_roll",
             "samples")
@@ -175,6 +180,9 @@ def run_cmd(
     actuation_delay: float = typer.Option(None, "--actuation-delay", help="t_a (s, >= 0)"),
     seed: int = typer.Option(None, "--seed", help="random seed"),
     laps: int = typer.Option(None, "--laps", help="number of laps"),
+    vehicle: str = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    plant: str = typer.Option(None, "--plant", help=PLANT_HELP),
+    calibration: str = typer.Option(None, "--calibration", help=CALIB_HELP),
     out: str = typer.Option(None, "--out", help="folder for result.json, trajectory.csv, plots"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
 ) -> None:
@@ -191,7 +199,8 @@ def run_cmd(
     logger.setLevel(logging.INFO)
     overrides = {"track": track, "controller": controller, "compensation": compensation,
                  "compute_delay": compute_delay, "actuation_delay": actuation_delay,
-                 "seed": seed, "laps": laps}
+                 "seed": seed, "laps": laps, "vehicle": vehicle, "plant": plant,
+                 "calibration": calibration}
     res = run_scenario(scenario, overrides, out_dir=out, progress=True)
     if as_json:
         emit_json(res)
@@ -250,6 +259,9 @@ def experiment(
     quick: bool = typer.Option(False, "--quick", help="Short variant: a few minutes on 2 cores."),
     workers: int = typer.Option(2, min=1, help="Worker processes."),
     only: list[str] = typer.Option(None, help="Run only these experiment keys (repeatable)."),
+    vehicle: str = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
+    plant: str = typer.Option(None, "--plant", help=PLANT_HELP),
+    calibration: str = typer.Option(None, "--calibration", help=CALIB_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Reproduce the paper's experiments: Markdown tables and figures in OUT/report.md."""
@@ -269,7 +281,8 @@ def experiment(
               f" on {workers} workers; finished runs are kept and reused in {out}/runs")
     progress, on_row = _progress_rows("paper experiments")
     with progress:
-        report = run_paper(out, quick=quick, workers=workers, only=tuple(only), on_row=on_row)
+        report = run_paper(out, quick=quick, workers=workers, only=tuple(only), on_row=on_row,
+                           car={"vehicle": vehicle, "plant": plant, "calibration": calibration})
     err.print(f"report: {report}")
     if json_out:
         emit_json(_json.loads((report.parent / "report.json").read_text()) | {"report": str(report)})
@@ -280,11 +293,14 @@ def raceline(
     track: str = typer.Argument(None, help="Built-in track name or track file (default circuit)."),
     out: str = typer.Option(None, "--out", help="Write the line to this CSV file."),
     plot: str = typer.Option(None, "--plot", help="Write a PNG (map coloured by speed + v(s))."),
-    w_veh: float = typer.Option(2.0, "--w-veh", help="Vehicle width for the optimisation (m)."),
-    margin: float = typer.Option(0.5, "--margin", help="Extra clearance to each boundary (m)."),
+    vehicle: str = typer.Option("race-car", "--vehicle", help=VEHICLE_HELP),
+    w_veh: float = typer.Option(None, "--w-veh", help="Vehicle width for the optimisation (m; "
+                                "default max(width, 2 k), k = min(1, width / 1.6 m))."),
+    margin: float = typer.Option(None, "--margin", help="Extra clearance to each boundary (m; "
+                                 "default 0.5 k)."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """Minimum-curvature racing line and velocity profile of TRACK (the race car's axles'
+    """Minimum-curvature racing line and velocity profile of TRACK (the vehicle's axles'
     friction ellipses; JSON also gives the point-mass profile's lap time)."""
     import time
 
@@ -292,13 +308,18 @@ def raceline(
 
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.planning.velocity import AccelLimits, velocity_profile
+    from dartmpc.sim.run import line_clearance
     from dartmpc.track import DEFAULT_TRACK, load_track
-    from dartmpc.vehicle.params import RACE_CAR
+    from dartmpc.vehicle.spec import load_vehicle
 
+    car = load_vehicle(vehicle)
+    clear = line_clearance(car)
     tk = load_track(track or DEFAULT_TRACK)
     err.print(f"racing line on {tk.name} ({tk.length:.0f} m) ...")
     t0 = time.perf_counter()
-    line = compute_racing_line(tk, w_veh=w_veh, margin=margin)
+    line = compute_racing_line(tk, vehicle=car,
+                               w_veh=clear["w_veh"] if w_veh is None else w_veh,
+                               margin=clear["margin"] if margin is None else margin)
     runtime = time.perf_counter() - t0
     if out:
         cols = np.column_stack([line.s, line.x, line.y, line.psi, line.kappa, line.vx, line.ax])
@@ -310,9 +331,9 @@ def raceline(
 
         plot_racing_line(line, plot)
         err.print(f"wrote {plot}")
-    point_mass = velocity_profile(line.s, line.kappa, AccelLimits.from_vehicle(RACE_CAR),
+    point_mass = velocity_profile(line.s, line.kappa, AccelLimits.from_vehicle(car),
                                   closed=tk.closed, length=line.length if tk.closed else None)
-    result = {"track": tk.name, "points": len(line.s), "length_m": line.length,
+    result = {"track": tk.name, "vehicle": car.name, "points": len(line.s), "length_m": line.length,
               "lap_time_s": line.lap_time, "curvature_cost": line.curvature_cost,
               "max_abs_kappa": float(np.max(np.abs(line.kappa))), "runtime_s": runtime,
               "point_mass_lap_time_s": point_mass.lap_time}

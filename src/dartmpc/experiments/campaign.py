@@ -30,7 +30,7 @@ from dartmpc.errors import ConfigError
 #: Columns of the tidy result table, in order (one row per run).
 TABLE_COLUMNS: tuple[str, ...] = (
     "run_id", "scenario", "track", "controller", "compensation", "compute_delay",
-    "actuation_delay", "seed", "laps", "status", "error", "completed", "lap_time_s",
+    "actuation_delay", "seed", "laps", "vehicle", "plant", "status", "error", "completed", "lap_time_s",
     "boundary_violations", "max_violation_m", "collisions", "min_gap_m", "rms_e1_m",
     "max_abs_e1_m", "mean_speed_mps", "mpc_ms_median", "mpc_ms_p99", "infeasible_cycles",
     "fallback_cycles", "delay_bound_coverage", "sim_time_s", "wall_time_s",
@@ -50,11 +50,17 @@ class RunSpec:
     seed: int
     laps: int = 1
     t_max: float | None = None
+    vehicle: str | None = None
+    plant: str | None = None
+    calibration: str | None = None
 
     @property
     def run_id(self) -> str:
-        """Stable 12-hex-digit id derived from every field."""
-        blob = json.dumps(asdict(self), sort_keys=True).encode()
+        """Stable 12-hex-digit id derived from every field (vehicle, plant and calibration
+        only when set, so the ids of campaigns without them are unchanged)."""
+        fields_ = {k: v for k, v in asdict(self).items()
+                   if v is not None or k not in ("vehicle", "plant", "calibration")}
+        blob = json.dumps(fields_, sort_keys=True).encode()
         return hashlib.sha1(blob).hexdigest()[:12]
 
 
@@ -73,6 +79,9 @@ class CampaignConfig:
         actuation_delays: [0.0, 0.05, 0.1]
         seeds: [0, 1]
         laps: 1
+        vehicles: [race-car, ../my-car.yaml]   # optional; default: the scenario's vehicle
+        plants: [dartmpc, commonroad-std]      # optional; default: the scenario's plant
+        calibration: null                      # optional calibration YAML for every run
     """
 
     name: str = "campaign"
@@ -85,6 +94,9 @@ class CampaignConfig:
     seeds: tuple[int, ...] = (0,)
     laps: int = 1
     t_max: float | None = None
+    vehicles: tuple[str | None, ...] = (None,)
+    plants: tuple[str | None, ...] = (None,)
+    calibration: str | None = None
     base_dir: Path = field(default=Path("."), compare=False)
 
     @classmethod
@@ -100,6 +112,8 @@ class CampaignConfig:
         for key, value in data.items():
             if key in ("name", "scenario"):
                 kw[key] = _typed(key, value, str)
+            elif key == "calibration":
+                kw[key] = None if value is None else _typed(key, value, str)
             elif key == "laps":
                 kw[key] = _typed(key, value, int)
                 if kw[key] < 1:
@@ -117,6 +131,10 @@ class CampaignConfig:
                     kw[key] = vals
                 elif key == "seeds":
                     kw[key] = tuple(_typed(key, v, int) for v in items)
+                elif key == "plants":
+                    from dartmpc.plants import parse_plant
+
+                    kw[key] = tuple(parse_plant(_typed(key, v, str)).text for v in items)
                 else:
                     kw[key] = tuple(str(_typed(key, v, (str, int, float))) for v in items)
         return cls(base_dir=base_dir, **kw)
@@ -136,12 +154,15 @@ class CampaignConfig:
     def runs(self) -> list[RunSpec]:
         """The full-factorial list of runs (track paths resolved relative to the config file)."""
         tracks = [self._resolve_track(t) for t in self.tracks]
+        vehicles = [None if v is None else self._resolve_track(v) for v in self.vehicles]
+        calib = None if self.calibration is None else self._resolve_track(self.calibration)
         grid = product(tracks, self.controllers, self.compensations, self.compute_delays,
-                       self.actuation_delays, self.seeds)
-        return [RunSpec(self.scenario, tr, c, m, d, a, s, self.laps, self.t_max)
-                for tr, c, m, d, a, s in grid]
+                       self.actuation_delays, self.seeds, vehicles, self.plants)
+        return [RunSpec(self.scenario, tr, c, m, d, a, s, self.laps, self.t_max, v, p, calib)
+                for tr, c, m, d, a, s, v, p in grid]
 
     def _resolve_track(self, spec: str) -> str:
+        """A file path relative to the config file (tracks, vehicles, calibrations)."""
         if any(spec.endswith(ext) for ext in (".csv", ".txt", ".yaml", ".yml")):
             p = Path(spec)
             return str(p if p.is_absolute() else (self.base_dir / p).resolve())
@@ -174,6 +195,9 @@ def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
             overrides["track"] = spec.track
         if spec.t_max is not None:
             overrides["t_max"] = spec.t_max
+        for key in ("vehicle", "plant", "calibration"):
+            if getattr(spec, key) is not None:
+                overrides[key] = getattr(spec, key)
         run_dir = None if out_root is None else str(Path(out_root) / "runs" / spec.run_id)
         result = run_scenario(spec.scenario, overrides, out_dir=run_dir, progress=False)
         row.update(_flatten(result))

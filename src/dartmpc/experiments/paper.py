@@ -19,7 +19,7 @@ time instead of two) so the whole report takes a few minutes on 2 cores.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -75,15 +75,17 @@ TABLE: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def specs_for(exp: Experiment, quick: bool, seed: int = 0) -> list[RunSpec]:
-    """The runs of one experiment."""
+def specs_for(exp: Experiment, quick: bool, seed: int = 0,
+              car: Mapping[str, str | None] | None = None) -> list[RunSpec]:
+    """The runs of one experiment; ``car``: optional ``vehicle`` / ``plant`` /
+    ``calibration`` for every run (None: the scenario's)."""
     track = (QUICK_TRACK if quick else FULL_TRACK) if exp.racing else ""
     return [RunSpec(exp.scenario, track, ctrl, mode, PAPER_COMPUTE_DELAY, PAPER_ACTUATION_DELAY,
-                    seed) for ctrl, mode in exp.runs]
+                    seed, **dict(car or {})) for ctrl, mode in exp.runs]
 
 
 def run_paper(out: str | Path, *, quick: bool = False, workers: int = 2,
-              only: tuple[str, ...] = (),
+              only: tuple[str, ...] = (), car: Mapping[str, str | None] | None = None,
               on_row: Callable[[dict[str, Any], int, int], None] | None = None) -> Path:
     """Run every experiment (or those in ``only``) and write ``OUT/report.md``; return its path."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -91,7 +93,7 @@ def run_paper(out: str | Path, *, quick: bool = False, workers: int = 2,
     out_root = Path(out)
     out_root.mkdir(parents=True, exist_ok=True)
     exps = [e for e in EXPERIMENTS if not only or e.key in only]
-    plan = [(e, s) for e in exps for s in specs_for(e, quick)]
+    plan = [(e, s) for e in exps for s in specs_for(e, quick, car=car)]
     finished = load_rows(out_root)
     todo = [s for _, s in plan if s.run_id not in finished]
     done = len(plan) - len(todo)
@@ -104,7 +106,8 @@ def run_paper(out: str | Path, *, quick: bool = False, workers: int = 2,
             done += 1
             if on_row is not None:
                 on_row(row, done, len(plan))
-    results = {e.key: [(s, finished[s.run_id]) for s in specs_for(e, quick)] for e in exps}
+    results = {e.key: [(s, finished[s.run_id]) for s in specs_for(e, quick, car=car)]
+               for e in exps}
     return write_report(results, exps, out_root, quick)
 
 

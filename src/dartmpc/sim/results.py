@@ -36,7 +36,8 @@ TRAJECTORY_COLUMNS = (
 """trajectory.csv columns: s = centre-line arc length (m); e1, e2, s_ref w.r.t. the controller
 reference (racing line); violation_m = deepest footprint excursion (> 0 outside); min_gap_m =
 smallest gap to any opponent (empty without opponents); t_c, bound (s) on the first tick at or
-after a high-level cycle start (empty elsewhere)."""
+after a high-level cycle start (empty elsewhere). A plant with extra signals
+(``SimLog.plant_signals``, e.g. wheel speeds) appends one column ``plant_<name>`` each."""
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,8 @@ def _fmt(v: float) -> str:
 
 def write_trajectory_csv(path: Path, log: SimLog, derived: Derived) -> None:
     """Write trajectory.csv (columns :data:`TRAJECTORY_COLUMNS`, one row per tick)."""
-    lines = [",".join(TRAJECTORY_COLUMNS)]
+    extra = list(log.plant_signals)
+    lines = [",".join((*TRAJECTORY_COLUMNS, *(f"plant_{k}" for k in extra)))]
     has_gap = derived.gaps.shape[1] > 0
     gmin = derived.gaps.min(axis=1) if has_gap else None
     for i in range(len(log.t)):
@@ -131,6 +133,7 @@ def write_trajectory_csv(path: Path, log: SimLog, derived: Derived) -> None:
             _fmt(gmin[i]) if has_gap else "",
             _fmt(log.cycle_tc[c]) if c >= 0 else "",
             _fmt(log.cycle_bound[c]) if c >= 0 else "",
+            *(_fmt(log.plant_signals[k][i]) for k in extra),
         ]
         lines.append(",".join(row))
     Path(path).write_text("\n".join(lines) + "\n")

@@ -63,6 +63,14 @@ def cornering_state(x: float, y: float, psi: float, v: float, kappa: float,
     return x0
 
 
+def line_clearance(vehicle) -> dict[str, float]:
+    """Racing-line clearance for ``vehicle``: ``w_veh = max(width, 2 k)`` and ``margin = 0.5 k``
+    (m), with ``k = min(1, width / 1.6 m)`` the car's size relative to a full-size car (every
+    full-size preset: w_veh 2 m, margin 0.5 m; the 1:10 f1tenth car: 0.39 m, 0.10 m)."""
+    k = min(1.0, float(vehicle.width) / 1.6)
+    return {"w_veh": max(float(vehicle.width), 2.0 * k), "margin": 0.5 * k}
+
+
 def prepare(sc: Scenario) -> dict[str, Any]:
     """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
     from dartmpc.control.registry import (
@@ -73,19 +81,22 @@ def prepare(sc: Scenario) -> dict[str, Any]:
     )
     from dartmpc.delay import parse_compute_delay
     from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.plants import make_plant, parse_plant
     from dartmpc.sim.opponents import Opponent
     from dartmpc.sim.simulator import SimConfig
     from dartmpc.track import DEFAULT_TRACK, load_track
-    from dartmpc.vehicle import Plant, ProcessNoise, get_vehicle
+    from dartmpc.vehicle import ProcessNoise
+    from dartmpc.vehicle.spec import load_vehicle
 
     delay = parse_compute_delay(sc.compute_delay)
-    vehicle = get_vehicle(sc.vehicle)
+    vehicle = load_vehicle(sc.vehicle)
+    plant_spec = parse_plant(sc.plant)
     if sc.controller not in CONTROLLERS:
         raise ConfigError(
             f"unknown controller {sc.controller!r} (known: {', '.join(controller_names())})"
         )
     track = load_track(sc.track or DEFAULT_TRACK)
-    racing_line = compute_racing_line(track, vehicle=vehicle)
+    racing_line = compute_racing_line(track, vehicle=vehicle, **line_clearance(vehicle))
     reference = racing_line.as_reference()
     t_max = sc.t_max if sc.t_max is not None else max(60.0, 2.5 * racing_line.lap_time * sc.laps)
     config = SimConfig(
@@ -95,7 +106,7 @@ def prepare(sc: Scenario) -> dict[str, Any]:
     seeds = np.random.SeedSequence(sc.seed).spawn(2)
     sim_rng, plant_rng = (np.random.default_rng(s) for s in seeds)
     noise = ProcessNoise(**sc.process_noise) if sc.process_noise else None
-    plant = Plant(vehicle, dt=sc.plant_dt, noise=noise, rng=plant_rng)
+    plant = make_plant(plant_spec, vehicle, dt=sc.plant_dt, noise=noise, rng=plant_rng)
     controller = make_controller(
         sc.controller, reference=reference, racing_line=racing_line, vehicle=vehicle,
         identified=LazyIdentification(vehicle), compensation=sc.compensation,
@@ -117,7 +128,7 @@ def prepare(sc: Scenario) -> dict[str, Any]:
 
 def _echo(sc: Scenario, t_max: float) -> dict[str, Any]:
     return {
-        "vehicle": sc.vehicle, "compute_delay": sc.compute_delay,
+        "vehicle": sc.vehicle, "plant": sc.plant, "compute_delay": sc.compute_delay,
         "actuation_delay_s": sc.actuation_delay, "laps": sc.laps, "seed": sc.seed,
         "t_max_s": t_max, "low_level_hz": sc.low_level_hz, "plant_dt_s": sc.plant_dt,
         "cycle_period_s": sc.cycle_period, "measurement_noise": sc.measurement_noise,
@@ -178,6 +189,8 @@ def run_scenario(
         "track": env["track"].name,
         "controller": sc.controller,
         "compensation": sc.compensation,
+        "vehicle": vehicle.name,
+        "plant": env["plant"].name,
     }
     result.update(evaluate(slog, derived))
     result["racing_line_lap_time_s"] = float(env["racing_line"].lap_time)

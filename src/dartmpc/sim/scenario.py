@@ -6,7 +6,12 @@ Schema (every key optional; unknown keys raise ScenarioError naming the key; typ
 name: lap                  # default: the file stem
 description: ""
 track: null                # built-in name or track file path; null = DEFAULT_TRACK
-vehicle: race-car          # race-car | passenger-car
+vehicle: race-car          # preset (race-car, passenger-car, sedan, f1tenth) or spec-sheet YAML
+                           #   (schema in dartmpc.vehicle.spec)
+plant: dartmpc             # plant SPEC: dartmpc | commonroad-MODEL[:SET][,servo=K][,steer_rate=R]
+                           #   (dartmpc.plants)
+calibration: null          # calibration YAML (dartmpc calibrate); null = calibrate on the plant
+                           #   (cached by content hash)
 controller: pure-pursuit   # a name registered in dartmpc.control.registry
 compensation: full         # none | fixed | computation | full
 compute_delay: paper       # compute-delay SPEC (measured, measured*K, const:S, normal:M,S, paper,
@@ -31,7 +36,7 @@ opponents:                 # scripted opponents (dartmpc.sim.opponents)
   - {name: box, kind: obstacle, s: 400.0, e: -2.0, length: 2.0, width: 2.0}
 ```
 
-Relative ``trace:`` paths and track paths in a scenario file are resolved against the file's
+Relative ``trace:`` paths and track, vehicle and calibration paths in a scenario file are resolved against the file's
 folder. Built-in scenarios live in ``dartmpc/data/scenarios/*.yaml`` and are named by stem.
 """
 
@@ -47,7 +52,7 @@ from typing import Any
 
 import yaml
 
-from dartmpc.errors import ScenarioError
+from dartmpc.errors import ConfigError, ScenarioError
 from dartmpc.sim.opponents import OpponentSpec, SpeedEvent
 
 
@@ -68,6 +73,8 @@ class Scenario:
     description: str = ""
     track: str | None = None
     vehicle: str = "race-car"
+    plant: str = "dartmpc"
+    calibration: str | None = None
     controller: str = "pure-pursuit"
     compensation: str = "full"
     compute_delay: str = "paper"
@@ -130,7 +137,8 @@ def _unknown(d: Mapping, allowed: set[str], where: str) -> None:
 
 _TOP_TYPES: dict[str, tuple[tuple, bool]] = {
     "name": ((str,), False), "description": ((str,), False), "track": ((str,), True),
-    "vehicle": ((str,), False), "controller": ((str,), False), "compensation": ((str,), False),
+    "vehicle": ((str,), False), "plant": ((str,), False), "calibration": ((str,), True),
+    "controller": ((str,), False), "compensation": ((str,), False),
     "compute_delay": ((str,), False), "actuation_delay": (_NUM, False), "laps": ((int,), False),
     "seed": ((int,), False), "t_max": (_NUM, True), "low_level_hz": (_NUM, False),
     "plant_dt": (_NUM, False), "cycle_period": (_NUM, True),
@@ -152,6 +160,13 @@ def _parse_top(d: dict, where: str) -> dict:
     _positive(out.get("actuation_delay"), "actuation_delay", where, zero_ok=True)
     for key in ("t_max", "low_level_hz", "plant_dt", "cycle_period"):
         _positive(out.get(key), key, where)
+    if "plant" in out:
+        from dartmpc.plants import parse_plant
+
+        try:
+            out["plant"] = parse_plant(out["plant"]).text
+        except ConfigError as exc:
+            raise ScenarioError(f"{where}: {exc}") from None
     if "laps" in out and out["laps"] < 1:
         raise ScenarioError(f"{where}: 'laps' must be >= 1, got {out['laps']!r}")
     if "seed" in out and out["seed"] < 0:
@@ -257,10 +272,11 @@ def parse_scenario(data: Any, *, name: str, source: str, base_dir: Path | None =
 
 
 def _resolve_paths(f: dict, base: Path) -> dict:
-    tr = f.get("track")
-    if tr and ("/" in tr or tr.endswith((".csv", ".txt", ".yaml", ".yml"))):
-        p = Path(tr)
-        f["track"] = str(p if p.is_absolute() else (base / p))
+    for key in ("track", "vehicle", "calibration"):
+        val = f.get(key)
+        if val and ("/" in val or val.endswith((".csv", ".txt", ".yaml", ".yml"))):
+            p = Path(val)
+            f[key] = str(p if p.is_absolute() else (base / p))
     cd = f.get("compute_delay", "")
     if cd.startswith("trace:"):
         rest = cd[len("trace:"):]

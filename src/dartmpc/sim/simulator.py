@@ -25,7 +25,11 @@ step, so event times are exact).
   controller: ``next_cycle`` → Observation, ``submit`` ← Plan); :func:`simulate` steps it
   with a :class:`~dartmpc.control.base.Controller`.
 - The run stops after ``laps`` laps along the centre line, at ``t_max``, when the state
-  becomes non-finite, or when the CoG is more than ``abort_off_track_m`` outside the track.
+  becomes non-finite (the plant blew up: checked right after every integration, before
+  anything observes the state; the log keeps every finite tick), or when the CoG is more than
+  ``abort_off_track_m`` outside the track.
+- The plant is driven through the plant protocol (:mod:`dartmpc.plants.base`): ``reset(x0)``
+  once, then ``advance``; its ``signals()`` (hidden states) are logged per tick.
 """
 
 from __future__ import annotations
@@ -121,6 +125,7 @@ class SimLog:
     sim_time: float
     wall_time: float
     infos: list[dict] = field(default_factory=list)
+    plant_signals: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def _wrap_angle(a: float) -> float:
@@ -280,7 +285,7 @@ class Simulation:
         self.feedback_state = feedback_state
         self.progress = progress
         self._tick = config.tick
-        self._dmax = float(plant.params.delta_max)
+        self._dmax = float(plant.delta_max)
         self._brake = -config.underrun_brake
         self.observer = Observer(reference, opponents, config.measurement_noise, rng)
         self._proj = LocalProjector(track)
@@ -288,7 +293,7 @@ class Simulation:
         self._laps = _LapCounter(track, s0, config.laps)
         self._buffer = CommandBuffer()
         self._fifo: deque = deque()
-        self.state = np.array(x0, dtype=float)
+        self.state = plant.reset(np.array(x0, dtype=float))
         self.t = 0.0
         self._u_plant = (float(x0[6]), 0.0)
         self._last_delta = float(x0[6])
@@ -299,6 +304,7 @@ class Simulation:
         self._rows_u: list[tuple[float, float]] = []
         self._rows_s: list[float] = []
         self._rows_c: list[int] = []
+        self._rows_sig: list[dict[str, float]] = []
         self._cyc_t: list[float] = []
         self._cyc_tc: list[float] = []
         self._cyc_b: list[float] = []
@@ -327,6 +333,9 @@ class Simulation:
             if te > self.t:
                 self.state = self.plant.advance(self.state, self._u_plant, te - self.t)
                 self.t = te
+                if not np.isfinite(self.state).all():
+                    self.stop_reason, self.done = "non-finite state", True
+                    break
             if kind == _ACTUATION:
                 self._u_plant = self._fifo.popleft()
             elif kind == _TICK:
@@ -418,11 +427,10 @@ class Simulation:
         self._rows_u.append((d, p))
         self._rows_s.append(s_c)
         self._rows_c.append(self._pending_cycle)
+        self._rows_sig.append(self.plant.signals())
         self._pending_cycle = -1
         if self._laps.update(t, s_c):
             self.stop_reason, self.done = "completed", True
-        elif not math.isfinite(sum(st)):
-            self.stop_reason, self.done = "non-finite state", True
         elif max(e_c - wl, -wr - e_c) > cfg.abort_off_track_m:
             self.stop_reason, self.done = "off track", True
         self._k_tick += 1
@@ -462,6 +470,8 @@ class Simulation:
             sim_time=self.t,
             wall_time=end - self._wall0,
             infos=list(self._infos),
+            plant_signals={k: np.array([row.get(k, math.nan) for row in self._rows_sig])
+                           for k in dict.fromkeys(k for row in self._rows_sig for k in row)},
         )
 
 

@@ -161,16 +161,48 @@ PASSENGER_CAR = VehicleParams(
 )
 """Front-wheel-drive mid-size passenger car (Prius-like); K_delta as identified in Gazebo."""
 
-PRESETS: dict[str, VehicleParams] = {p.name: p for p in (RACE_CAR, PASSENGER_CAR)}
+F1TENTH = VehicleParams(
+    name="f1tenth", m=3.74, Iz=0.04712, lf=0.15875, lr=0.17145, length=0.58, width=0.31,
+    h_cg=0.074, mu=1.0489, B=4.718 / 1.3507, C=1.3507, E=-0.0074722, B_r=5.4562 / 1.3507,
+    K_delta=50.0, delta_max=0.4189, delta_rate_max=3.2, F_drive_max=3.74 * 9.51,
+    P_max=3.74 * 9.51 * 7.319, F_brake_max=3.74 * 9.51, c_drag=0.0, c_roll=0.0, v_max=20.0,
+    drive_front_share=0.0, brake_front_share=0.5,
+)
+"""1:10 F1TENTH race car: the F1TENTH community's published parameters (``f1tenth_gym``,
+``gym/f110_gym/envs/f110_env.py`` default ``params``: mu 1.0489, C_Sf 4.718, C_Sr 5.4562 1/rad,
+lf 0.15875, lr 0.17145, h 0.074 m, m 3.74 kg, I 0.04712 kg m², steering ±0.4189 rad at
+±3.2 rad/s, a_max 9.51 m/s², v_switch 7.319 m/s, v_max 20 m/s, width 0.31, length 0.58 m).
+Mapped onto this plant: the gym's linear tyres F_y = mu C_S F_z alpha become magic-formula
+axles with the same zero-slip stiffness (B C = C_S) and the CommonRoad tyre's shape factors
+(C = p_cy1 = 1.3507, E = p_ey1; the gym's mu is that tyre's p_dy1); its acceleration limit
+a_max above v_switch (a_max v_switch / v) becomes F_drive_max = m a_max and
+P_max = m a_max v_switch; braking at m a_max split evenly; the gym's bang-bang servo at the
+rate limit is a fast first-order lag (50 1/s; the rate limit dominates every step above
+0.064 rad); no drag or rolling resistance (the gym has none); rear-wheel drive."""
+
+PRESETS: dict[str, VehicleParams] = {p.name: p for p in (RACE_CAR, PASSENGER_CAR, F1TENTH)}
+"""Presets defined here; ``sedan`` (:func:`get_vehicle`) is read from the ``commonroad``
+extra's parameter set 2 (:func:`dartmpc.plants.commonroad.spec_sheet`)."""
+
+LAZY_PRESETS: dict[str, tuple[str, int]] = {"sedan": ("commonroad", 2)}
+"""Presets built from a third-party parameter set on first use: name -> (source, set id)."""
+
+
+def preset_names() -> list[str]:
+    """Every preset name (defined here or read from a third-party parameter set)."""
+    return [*PRESETS, *LAZY_PRESETS]
 
 
 def get_vehicle(name: str) -> VehicleParams:
-    """Return the preset called ``name`` (``race-car`` or ``passenger-car``).
+    """Return the preset called ``name`` (see :func:`preset_names`).
 
     Raises:
-        ConfigError: the name is not a preset.
+        ConfigError: the name is not a preset, or its parameter set's package is missing.
     """
-    try:
+    if name in PRESETS:
         return PRESETS[name]
-    except KeyError:
-        raise ConfigError(f"unknown vehicle {name!r} (choose from {', '.join(PRESETS)})") from None
+    if name in LAZY_PRESETS:
+        from dartmpc.plants.commonroad import spec_sheet
+
+        return spec_sheet(LAZY_PRESETS[name][1], name=name)
+    raise ConfigError(f"unknown vehicle {name!r} (choose from {', '.join(preset_names())})")

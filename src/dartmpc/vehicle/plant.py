@@ -179,7 +179,8 @@ def _make_derivative(p: VehicleParams) -> Kernel:
 
 
 class Plant:
-    """The real car: fixed-step RK4 integration of the nonlinear single-track model.
+    """The real car: fixed-step RK4 integration of the nonlinear single-track model
+    (implements the plant protocol :class:`dartmpc.plants.base.Plant`, spec ``dartmpc``).
 
     Args:
         params: physical parameters of the car.
@@ -200,6 +201,22 @@ class Plant:
         self.noise = noise if noise is not None and (noise.ax or noise.ay or noise.yaw) else None
         self.rng = rng
         self._f = _make_derivative(params)
+
+    name = "dartmpc"
+    """Plant spec of this plant (:mod:`dartmpc.plants`)."""
+
+    @property
+    def delta_max(self) -> float:
+        """Steering command limit, rad."""
+        return self.params.delta_max
+
+    def reset(self, state: np.ndarray) -> np.ndarray:
+        """Plant protocol: no hidden state, ``state`` as a float array."""
+        return np.array(state, dtype=float)
+
+    def signals(self) -> dict[str, float]:
+        """Plant protocol: no extra signals."""
+        return {}
 
     def derivative(self, state: np.ndarray, u: tuple[float, float]) -> np.ndarray:
         """Noise-free state derivative dx/dt (PlantState layout) under command ``u``."""
