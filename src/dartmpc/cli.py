@@ -23,7 +23,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-err = Console(stderr=True)
+err = Console(stderr=True, markup=False)  # file names may contain "[...]": never markup
 
 
 VEHICLE_HELP = "vehicle preset (race-car, passenger-car, sedan, f1tenth) or spec-sheet YAML"
@@ -73,7 +73,10 @@ def delay_bound(
     from rich.table import Table
 
     from dartmpc.delay import estimator_bounds, load_trace, score_estimator_bounds
+    from dartmpc.validate import check_image_file
 
+    if plot:
+        check_image_file(plot)
     times = load_trace(trace, column)
     bounds = estimator_bounds(times, method, beta=beta)
     scores = score_estimator_bounds(times, bounds)
@@ -100,10 +103,13 @@ def identify_steering_cmd(
     plot: str = typer.Option(None, "--plot", help="write the step-response figure here"),
 ) -> None:
     """Identify the steering actuator bandwidth K_delta from a steering step on the plant."""
+    from dartmpc.validate import check_image_file
     from dartmpc.vehicle.identify import identify_steering
     from dartmpc.vehicle.spec import load_vehicle
 
     params = load_vehicle(vehicle)
+    if plot:
+        check_image_file(plot)
     res = identify_steering(params)
     out = {"vehicle": params.name, "K_delta_1ps": res["K_delta_1ps"],
            "preset_K_delta_1ps": params.K_delta,
@@ -128,10 +134,13 @@ def identify_pedal_cmd(
     plot: str = typer.Option(None, "--plot", help="write the pedal-map figure here"),
 ) -> None:
     """Identify the pedal map a = K_p p - K_f v (and drag) from pedal steps on the plant."""
+    from dartmpc.validate import check_image_file
     from dartmpc.vehicle.identify import identify_pedal
     from dartmpc.vehicle.spec import load_vehicle
 
     params = load_vehicle(vehicle)
+    if plot:
+        check_image_file(plot)
     res = identify_pedal(params)
     keys = ("K_p", "K_f", "rmse_mps2", "r2", "K_p_drive", "K_p_brake", "c_drag", "c_roll",
             "samples")
@@ -215,16 +224,18 @@ def run_cmd(
 
 def _progress_rows(total_hint: str):
     """A rich progress bar on stderr fed by ``on_row(row, done, total)`` callbacks."""
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     progress = Progress("[progress.description]{task.description}", BarColumn(),
                         MofNCompleteColumn(), TimeElapsedColumn(), console=err, transient=False)
-    task = progress.add_task(total_hint, total=None)
+    task = progress.add_task(escape(total_hint), total=None)
 
     def on_row(row: dict[str, Any], done: int, total: int) -> None:
         progress.update(task, completed=done, total=total)
         if row.get("status") != "ok":
-            progress.console.print(f"[yellow]run {row['run_id']} failed:[/] {row.get('error')}")
+            progress.console.print(f"run {row['run_id']} failed: {row.get('error')}",
+                                   style="yellow")
 
     return progress, on_row
 
@@ -236,6 +247,7 @@ def sweep(
     workers: int = typer.Option(2, min=1, help="Local worker processes."),
     out: str = typer.Option("", help="Output folder (default: sweep-<config name>)."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    yes: bool = typer.Option(False, "--yes", help="Run a grid of more than 1000 runs."),
 ) -> None:
     """Campaign over tracks x delays x seeds x controllers x modes (resumable)."""
     from dartmpc.experiments.campaign import CampaignConfig, run_campaign, summarize
@@ -244,7 +256,8 @@ def sweep(
     out_dir = out or f"sweep-{cfg.name}"
     progress, on_row = _progress_rows(f"campaign {cfg.name}")
     with progress:
-        rows = run_campaign(cfg, out_dir, executor=executor, workers=workers, on_row=on_row)
+        rows = run_campaign(cfg, out_dir, executor=executor, workers=workers, on_row=on_row,
+                            confirm=yes)
     summary = summarize(rows)
     err.print(f"{len(rows)} runs, {sum(r['status'] != 'ok' for r in rows)} failed; "
               f"table {out_dir}/results.csv, summary {out_dir}/summary.md")
@@ -269,6 +282,7 @@ def experiment(
 
     from dartmpc.errors import ConfigError
     from dartmpc.experiments.paper import EXPERIMENTS, run_paper
+    from dartmpc.validate import check_output_dir
 
     if name != "paper":
         raise ConfigError(f"unknown experiment set {name!r} (only 'paper')")
@@ -277,6 +291,7 @@ def experiment(
     bad = [k for k in only if k not in keys]
     if bad:
         raise ConfigError(f"unknown experiment {bad[0]!r} (known: {', '.join(sorted(keys))})")
+    check_output_dir(out)
     err.print("expected time: " + ("a few minutes" if quick else "about 15-25 minutes") +
               f" on {workers} workers; finished runs are kept and reused in {out}/runs")
     progress, on_row = _progress_rows("paper experiments")
@@ -310,10 +325,15 @@ def raceline(
     from dartmpc.planning.velocity import AccelLimits, velocity_profile
     from dartmpc.sim.run import line_clearance
     from dartmpc.track import DEFAULT_TRACK, load_track
+    from dartmpc.validate import check_image_file, check_output_file
     from dartmpc.vehicle.spec import load_vehicle
 
     car = load_vehicle(vehicle)
     clear = line_clearance(car)
+    if out:
+        check_output_file(out, "--out", (".csv", ".txt"))
+    if plot:
+        check_image_file(plot)
     tk = load_track(track or DEFAULT_TRACK)
     err.print(f"racing line on {tk.name} ({tk.length:.0f} m) ...")
     t0 = time.perf_counter()
@@ -356,7 +376,9 @@ def train_policy_cmd(
 ) -> None:
     """Train the Plan B policy by imitation + DAgger of the MPC (needs the 'learn' extra)."""
     from dartmpc.learn.dagger import DemoConfig, train_and_export
+    from dartmpc.validate import check_output_file
 
+    check_output_file(out, "--out", (".onnx",))
     demo = DemoConfig(expert=expert)
     res = train_and_export(out, seed=seed, rounds=rounds, demo=demo, log=lambda m: err.print(m))
     if as_json:
@@ -401,7 +423,8 @@ def main() -> None:
         app()
     except DartError as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        err.print(f"[bold red]error:[/] {type(exc).__name__}: {msg}", highlight=False, soft_wrap=True)
+        err.print(f"error: {type(exc).__name__}: {msg}", style="bold red", highlight=False,
+                  soft_wrap=True)
         sys.exit(2)
 
 

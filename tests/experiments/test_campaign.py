@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from dartmpc.errors import ConfigError
+from dartmpc.errors import ConfigError, DartError
 from dartmpc.experiments import campaign as cp
 from dartmpc.experiments.campaign import CampaignConfig, run_campaign, wilson_interval
 
@@ -59,9 +59,14 @@ def test_wilson_interval_brackets_the_rate():
     assert wilson_interval(0, 20)[0] == 0.0
 
 
-def test_failed_run_is_recorded_not_raised(tmp_path):
-    cfg = CampaignConfig.from_dict(SMALL | {"compute_delays": ["trace:/no/such/file.csv"],
-                                            "actuation_delays": [0.0]})
+def test_failed_run_is_recorded_not_raised(tmp_path, monkeypatch):
+    import dartmpc.sim.run as run_mod
+
+    def broken(*_a, **_k):
+        raise RuntimeError("the run broke half-way (no such file)")
+
+    monkeypatch.setattr(run_mod, "run_scenario", broken)
+    cfg = CampaignConfig.from_dict(SMALL | {"actuation_delays": [0.0], "compute_delays": ["paper"]})
     rows = run_campaign(cfg, tmp_path, workers=1)
     assert len(rows) == 1 and rows[0]["status"] == "error"
     assert "file" in rows[0]["error"]
@@ -125,3 +130,30 @@ def test_report_numbers_are_the_runs_numbers(tmp_path):
         elif key == "mpc_ms_median":
             value = result["mpc_ms"]["median"]
         assert cell == format_cell(value, fmt), key
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    ({"actuation_delays": [float("nan")]}, "finite"),
+    ({"seeds": [-1]}, "seeds"),
+    ({"t_max": -4.0}, "t_max"),
+    ({"controllers": ["plan-z"]}, "unknown controller 'plan-z'"),
+    ({"tracks": ["no-such-track"]}, "no-such-track"),
+    ({"scenario": "no-such-scenario"}, "no-such-scenario"),
+    ({"compensations": ["most"]}, "compensation mode 'most'"),
+    ({"compute_delays": ["trace:/no/such/file.csv"]}, "no such file"),
+    ({"actuation_delays": [5.0]}, "actuation_delay"),
+])
+def test_invalid_grids_are_refused_before_any_run(tmp_path, change, match):
+    with pytest.raises(DartError, match=match):
+        run_campaign(CampaignConfig.from_dict(SMALL | change), tmp_path / "out", workers=1)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_huge_grid_needs_confirmation(tmp_path):
+    cfg = CampaignConfig.from_dict(SMALL | {"seeds": list(range(1000)),
+                                            "actuation_delays": [0.0, 0.05, 0.1]})
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match="6000 runs.*--yes"):
+        run_campaign(cfg, tmp_path / "out", workers=1)
+    assert time.perf_counter() - t0 < 5.0
+    assert cp.check_campaign(cfg, confirm=True) == 6000

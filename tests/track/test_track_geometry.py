@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dartmpc.errors import TrackError
 from dartmpc.track import Track, TrackWarning
 from dartmpc.track.spline import arc_length_error
 
@@ -108,10 +109,32 @@ def test_fold_warning_names_the_place():
 
 def test_distant_overlap_warning():
     # a figure eight: the centre line crosses itself
-    t = np.linspace(0.0, 2 * np.pi, 400, endpoint=False)
+    t = np.linspace(0.0, 2 * np.pi, 400, endpoint=False) + np.pi / 400  # no point at the crossing
     xy = np.c_[200 * np.sin(t), 100 * np.sin(2 * t)]
     with pytest.warns(TrackWarning, match="distant parts cross"):
         Track.from_centerline("eight", xy, 5.0, 5.0, closed=True)
+
+
+def test_a_point_visited_twice_is_refused():
+    # the same figure eight with a data point at the crossing, twice (t = 0 and t = pi)
+    t = np.linspace(0.0, 2 * np.pi, 400, endpoint=False)
+    xy = np.c_[200 * np.sin(t), 100 * np.sin(2 * t)]
+    with pytest.raises(TrackError, match="passes the same point twice"):
+        Track.from_centerline("eight", xy, 5.0, 5.0, closed=True)
+
+
+@pytest.mark.parametrize(("xy", "w", "match"), [
+    (np.c_[np.linspace(0, 100, 20), np.zeros(20)], 5.0, "collinear"),
+    (np.c_[np.cos(np.arange(60) / 60 * 2 * np.pi), np.sin(np.arange(60) / 60 * 2 * np.pi)],
+     5.0, "too short"),
+    (1e12 * np.c_[np.cos(np.arange(60) / 60 * 2 * np.pi), np.sin(np.arange(60) / 60 * 2 * np.pi)],
+     5.0, "coordinate beyond"),
+    (200 * np.c_[np.cos(np.arange(60) / 60 * 2 * np.pi), np.sin(np.arange(60) / 60 * 2 * np.pi)],
+     1e6, "width"),
+])
+def test_degenerate_tracks_are_refused(xy, w, match):
+    with pytest.raises(TrackError, match=match):
+        Track.from_centerline("bad", xy, w, w, closed=True)
 
 
 @settings(max_examples=30, deadline=None)

@@ -78,6 +78,10 @@ def _sane(v: np.ndarray, allow_inf: bool = False) -> bool:
     return bool(((w < _HUGE) | (w == _INF)).all())  # NaN fails both
 
 
+MAX_HORIZON = 400
+"""Longest MPC horizon N (steps): beyond it one QP takes seconds."""
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """Horizon, weights and solver settings of :class:`TubeMPC`.
@@ -147,10 +151,12 @@ class MPCConfig:
     dynamics_pattern: tuple[tuple[int, ...], ...] | None = None
 
     def __post_init__(self) -> None:
-        if self.N < 2:
-            raise ConfigError(f"MPC horizon N must be >= 2, got {self.N}")
-        if not (self.dt > 0 and math.isfinite(self.dt)):
-            raise ConfigError(f"MPC step dt must be > 0, got {self.dt}")
+        if not 2 <= self.N <= MAX_HORIZON:
+            raise ConfigError(f"MPC horizon N must lie in [2, {MAX_HORIZON}], got {self.N}")
+        if not (0 < self.dt <= 1.0 and math.isfinite(self.dt)):
+            raise ConfigError(f"MPC step dt must lie in (0, 1] s, got {self.dt}")
+        if not 1 <= self.max_iter <= 10**6:
+            raise ConfigError(f"MPC max_iter must lie in [1, 1e6], got {self.max_iter}")
         if len(self.Q) != NX or len(self.R) != NU or len(self.R_rate) != NU:
             raise ConfigError("MPC weights need 7 state weights and 2 input weights")
         if min(self.Q) < 0 or min(self.R) < 0 or min(self.R_rate) < 0:

@@ -62,6 +62,7 @@ from dartmpc.errors import ConfigError, SolverError
 from dartmpc.planning.frenet import FrenetPlan, FrenetPlanner, FrenetPlannerParams, FrenetState
 from dartmpc.planning.prediction import Prediction, predict_constant_velocity, signed_gap
 from dartmpc.planning.region import Box, ConvexRegion, LaneBounds, convex_region, opponent_boxes
+from dartmpc.validate import build_settings
 
 E1, DE1, E2, VX, S = 0, 1, 2, 4, 5  # controller-state indices (dartmpc.control.model)
 
@@ -162,7 +163,7 @@ class ObstacleConfig:
         if not isinstance(planner, Mapping):
             raise ConfigError("obstacles.planner must be a mapping")
         planner = {k: (tuple(v) if isinstance(v, list) else v) for k, v in planner.items()}
-        return cls(**m, planner=planner)
+        return build_settings(cls, m | {"planner": planner}, "obstacles")
 
 
 @dataclass(frozen=True)

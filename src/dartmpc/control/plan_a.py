@@ -67,6 +67,7 @@ from dartmpc.control.model import (
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.errors import ConfigError
+from dartmpc.validate import build_settings, check_number
 
 I = StateIdx
 
@@ -611,17 +612,19 @@ def plan_a_from_racing_line(line: Any, params: ControllerParams, **kw: Any) -> P
 def _split_config(config: Mapping[str, Any]) -> tuple[PlanAConfig, bool]:
     """PlanAConfig (MPCConfig keys allowed at top level) and the ``tube`` switch."""
     cfg = dict(config)
-    use_tube = bool(cfg.pop("tube", True))
+    use_tube = cfg.pop("tube", True)
+    if not isinstance(use_tube, bool):
+        raise ConfigError(f"plan-a setting 'tube' must be true or false, got {use_tube!r}")
     plan_names = {f.name for f in fields(PlanAConfig)} - {"mpc"}
     mpc_names = {f.name for f in fields(MPCConfig)}
     unknown = set(cfg) - plan_names - mpc_names
     if unknown:
         raise ConfigError(f"unknown plan-a setting(s) {sorted(unknown)} "
                           f"(known: tube, {', '.join(sorted(plan_names | mpc_names))})")
-    tuple_keys = {"Q", "R", "R_rate", "box_states"}
-    mpc_kw = {k: (tuple(v) if k in tuple_keys else v) for k, v in cfg.items() if k in mpc_names}
+    mpc = build_settings(MPCConfig, {k: v for k, v in cfg.items() if k in mpc_names},
+                         "plan-a")
     plan_kw = {k: v for k, v in cfg.items() if k in plan_names}
-    return PlanAConfig(mpc=MPCConfig(**mpc_kw), **plan_kw), use_tube
+    return build_settings(PlanAConfig, plan_kw | {"mpc": mpc}, "plan-a"), use_tube
 
 
 @lru_cache(maxsize=8)
@@ -649,7 +652,8 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
 
     rest = dict(config)
     obstacles_cfg = rest.pop("obstacles", {})
-    offset = float(rest.pop("e1_offset", 0.0))
+    offset = float(check_number(rest.pop("e1_offset", 0.0), "plan-a setting 'e1_offset' (m)",
+                                lo=-100.0, hi=100.0))
     cfg, use_tube = _split_config(rest)
     spec = ({"h_cg": vehicle.h_cg, "drive_front_share": vehicle.drive_front_share,
              "brake_front_share": vehicle.brake_front_share}

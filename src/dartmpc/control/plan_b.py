@@ -43,6 +43,7 @@ from dartmpc.control.mpc import MPCConfig
 from dartmpc.control.plan_a import lqr_terminal
 from dartmpc.control.policy import FeatureConfig, Policy, checked_call, features, load_policy
 from dartmpc.errors import ConfigError
+from dartmpc.validate import build_settings
 
 I = StateIdx
 
@@ -140,12 +141,13 @@ class PlanBConfig:
         g, t = {}, {}
         for k, v in cfg.items():
             if k in gk:
-                g[k] = tuple(v) if isinstance(v, list) else v
+                g[k] = v
             elif k in top:
                 t[k] = v
             else:
                 raise ConfigError(f"unknown plan-b setting {k!r} (known: {sorted(top | gk)})")
-        return cls(guard=GuardConfig(**g), **t)
+        return build_settings(cls, t | {"guard": build_settings(GuardConfig, g, "plan-b")},
+                              "plan-b")
 
 
 class PlanBController(CompensatedController):

@@ -27,6 +27,7 @@ import numpy as np
 
 from dartmpc.control.base import Observation, Plan
 from dartmpc.errors import ConfigError
+from dartmpc.validate import build_settings
 
 
 @dataclass(frozen=True)
@@ -63,11 +64,7 @@ class PurePursuitConfig:
     @classmethod
     def from_mapping(cls, cfg) -> PurePursuitConfig:
         """Build from a mapping; unknown keys raise ConfigError naming the key."""
-        names = {f.name for f in fields(cls)}
-        for k in cfg or {}:
-            if k not in names:
-                raise ConfigError(f"unknown pure-pursuit setting {k!r} (known: {sorted(names)})")
-        return cls(**dict(cfg or {}))
+        return build_settings(cls, dict(cfg or {}), "pure-pursuit")
 
 
 def margin_speed_profile(racing_line, vehicle, grip: float, brake_max: float):

@@ -136,13 +136,20 @@ class TraceDelay:
         self._i = 0
 
 
-def _number(spec: str, text: str, what: str) -> float:
+MAX_DELAY_S = 10.0
+"""Largest computation time (s) a spec may name (``const:S``, the mean and std of
+``normal``); the scale K of ``measured*K`` is at most 1000."""
+
+
+def _number(spec: str, text: str, what: str, hi: float = MAX_DELAY_S) -> float:
     try:
         v = float(text)
     except ValueError:
         raise ConfigError(f"compute-delay {spec!r}: {what} {text!r} is not a number") from None
     if not math.isfinite(v) or v < 0:
         raise ConfigError(f"compute-delay {spec!r}: {what} must be finite and >= 0, got {text}")
+    if v > hi:
+        raise ConfigError(f"compute-delay {spec!r}: {what} must be <= {hi:g}, got {text}")
     return v
 
 
@@ -152,12 +159,14 @@ def parse_compute_delay(spec: str) -> ComputeDelaySource:
     Raises :class:`ConfigError` for a malformed spec or invalid number and
     :class:`TraceError` for a missing or malformed trace file.
     """
+    if not isinstance(spec, str):
+        raise ConfigError(f"compute-delay spec must be a string, got {spec!r}")
     s = spec.strip()
     known = "measured, measured*K, const:S, normal:MEAN,STD, paper, trace:PATH[:COLUMN]"
     if s == "measured":
         return MeasuredDelay(1.0, spec=s)
     if s.startswith("measured*"):
-        k = _number(s, s[len("measured*"):], "scale K")
+        k = _number(s, s[len("measured*"):], "scale K", hi=1000.0)
         if k == 0:
             raise ConfigError(f"compute-delay {s!r}: scale K must be > 0")
         return MeasuredDelay(k, spec=s)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import time
 import traceback
@@ -23,9 +24,9 @@ from itertools import product
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from dartmpc.errors import ConfigError
+from dartmpc.validate import check_output_dir
+from dartmpc.yamlsafe import load_yaml_file
 
 #: Columns of the tidy result table, in order (one row per run).
 TABLE_COLUMNS: tuple[str, ...] = (
@@ -120,6 +121,8 @@ class CampaignConfig:
                     raise ConfigError("campaign config: 'laps' must be >= 1")
             elif key == "t_max":
                 kw[key] = None if value is None else float(_typed(key, value, (int, float)))
+                if kw[key] is not None and not kw[key] > 0:
+                    raise ConfigError(f"campaign config: 't_max' must be > 0, got {value!r}")
             else:
                 items = value if isinstance(value, list) else [value]
                 if not items:
@@ -131,6 +134,8 @@ class CampaignConfig:
                     kw[key] = vals
                 elif key == "seeds":
                     kw[key] = tuple(_typed(key, v, int) for v in items)
+                    if any(v < 0 for v in kw[key]):
+                        raise ConfigError("campaign config: 'seeds' must be >= 0")
                 elif key == "plants":
                     from dartmpc.plants import parse_plant
 
@@ -145,10 +150,7 @@ class CampaignConfig:
         p = Path(path)
         if not p.is_file():
             raise ConfigError(f"campaign config {p}: no such file")
-        try:
-            data = yaml.safe_load(p.read_text())
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"campaign config {p}: invalid YAML ({exc.__class__.__name__})") from exc
+        data = load_yaml_file(p, ConfigError, "campaign config")
         return cls.from_dict(data, base_dir=p.parent)
 
     def runs(self) -> list[RunSpec]:
@@ -172,7 +174,58 @@ class CampaignConfig:
 def _typed(key: str, value: Any, types: type | tuple[type, ...]) -> Any:
     if isinstance(value, bool) or not isinstance(value, types):
         raise ConfigError(f"campaign config: '{key}' has invalid value {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"campaign config: '{key}' must be finite, got {value!r}")
     return value
+
+
+#: Largest grid a campaign runs without ``confirm=True`` (the CLI's ``--yes``).
+CONFIRM_ABOVE_RUNS = 1000
+
+
+def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
+    """Validate every axis value of the grid before any run starts; return the run count.
+
+    Checks: the scenario loads; each track is a built-in name or a loadable file; each
+    controller is registered; each compensation mode and compute-delay spec is valid; every
+    actuation delay, seed, ``laps`` and ``t_max`` lies in the scenario's ranges; a grid of
+    more than :data:`CONFIRM_ABOVE_RUNS` runs needs ``confirm``. Raises ConfigError (or a
+    subclass) naming the first problem.
+    """
+    from dartmpc.control.compensation import check_mode
+    from dartmpc.control.registry import CONTROLLERS, controller_names
+    from dartmpc.delay import parse_compute_delay
+    from dartmpc.sim.scenario import load_scenario
+    from dartmpc.track import load_track
+    from dartmpc.vehicle.spec import load_vehicle
+
+    n = math.prod(len(a) for a in (config.tracks, config.controllers, config.compensations,
+                                   config.compute_delays, config.actuation_delays,
+                                   config.seeds, config.vehicles, config.plants))
+    if n > CONFIRM_ABOVE_RUNS and not confirm:
+        raise ConfigError(f"campaign {config.name!r}: {n} runs is more than "
+                          f"{CONFIRM_ABOVE_RUNS}; confirm with --yes")
+    sc = load_scenario(config.scenario)
+    for c in config.controllers:
+        if c not in CONTROLLERS:
+            raise ConfigError(f"campaign config: unknown controller {c!r} "
+                              f"(known: {', '.join(controller_names())})")
+    for m in config.compensations:
+        check_mode(m)
+    for d in config.compute_delays:
+        parse_compute_delay(d)
+    for t in config.tracks:
+        if t:
+            load_track(config._resolve_track(t))
+    for v in config.vehicles:
+        if v:
+            load_vehicle(config._resolve_track(v))
+    for a in config.actuation_delays:
+        sc.with_overrides({"actuation_delay": a})
+    for seed in config.seeds:
+        sc.with_overrides({"seed": seed})
+    sc.with_overrides({"laps": config.laps, "t_max": config.t_max})
+    return n
 
 
 # --- running ----------------------------------------------------------------------------------
@@ -282,23 +335,26 @@ def run_campaign(
     executor: str = "local",
     workers: int = 2,
     on_row: Callable[[dict[str, Any], int, int], None] | None = None,
+    confirm: bool = False,
 ) -> list[dict[str, Any]]:
     """Run (or resume) a campaign; returns every run's row in grid order.
 
-    ``executor`` is ``local`` or ``dask:ADDRESS``. ``on_row(row, done, total)`` is called as
+    The grid is validated first (:func:`check_campaign`; ``confirm`` allows more than
+    :data:`CONFIRM_ABOVE_RUNS` runs). ``executor`` is ``local`` or ``dask:ADDRESS``. ``on_row(row, done, total)`` is called as
     each run finishes (progress reporting).
     """
-    out_root = Path(out)
+    if executor != "local" and not (executor.startswith("dask:") and len(executor) > 5):
+        raise ConfigError(f"unknown executor {executor!r} (use 'local' or 'dask:ADDRESS')")
+    check_campaign(config, confirm=confirm)
+    out_root = check_output_dir(out)
     out_root.mkdir(parents=True, exist_ok=True)
     specs = config.runs()
     finished = load_rows(out_root)
     todo = [s for s in specs if s.run_id not in finished]
     if executor == "local":
         results: Iterable[dict[str, Any]] = _local_results(todo, str(out_root), workers)
-    elif executor.startswith("dask:") and len(executor) > 5:
-        results = _dask_results(todo, str(out_root), executor[5:])
     else:
-        raise ConfigError(f"unknown executor {executor!r} (use 'local' or 'dask:ADDRESS')")
+        results = _dask_results(todo, str(out_root), executor[5:])
     done = len(specs) - len(todo)
     for row in results:
         _store(out_root, row)

@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 from dartmpc.errors import ConfigError, SolverError, TrackError
 from dartmpc.planning.velocity import AccelLimits, velocity_profile
 from dartmpc.track import Track
+from dartmpc.validate import check_number
 from dartmpc.vehicle.params import RACE_CAR, VehicleParams
 
 # --- array-level geometry --------------------------------------------------------------------
@@ -439,6 +440,8 @@ def compute_racing_line(
         if vehicle is None:
             vehicle = RACE_CAR
         limits = AccelLimits.from_vehicle(vehicle, axles=True)
+    for name, v in (("w_veh", w_veh), ("margin", margin), ("ds", ds), ("smoothing", smoothing)):
+        check_number(v, f"racing line: {name} (m)", lo=0.0, hi=100.0)
     if ds <= 0 or w_veh < 0 or margin < 0 or smoothing < 0 or passes < 1:
         raise ConfigError(
             "compute_racing_line needs ds > 0, w_veh >= 0, margin >= 0, smoothing >= 0, passes >= 1"

@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from dartmpc.errors import ConfigError, ScenarioError
-from dartmpc.sim.scenario import Scenario, load_scenario
+from dartmpc.errors import ConfigError
+from dartmpc.sim.scenario import Scenario, check_on_track, load_scenario
+from dartmpc.validate import check_output_dir
 
 log = logging.getLogger("dartmpc.sim")
 
@@ -96,6 +97,7 @@ def prepare(sc: Scenario) -> dict[str, Any]:
             f"unknown controller {sc.controller!r} (known: {', '.join(controller_names())})"
         )
     track = load_track(sc.track or DEFAULT_TRACK)
+    check_on_track(sc, track)
     racing_line = compute_racing_line(track, vehicle=vehicle, **line_clearance(vehicle))
     reference = racing_line.as_reference()
     t_max = sc.t_max if sc.t_max is not None else max(60.0, 2.5 * racing_line.lap_time * sc.laps)
@@ -158,9 +160,7 @@ def run_scenario(
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     sc = sc.with_overrides(overrides)
     if out_dir is not None:
-        out = Path(out_dir)
-        if out.exists() and not out.is_dir():
-            raise ScenarioError(f"output path {out} exists and is not a folder")
+        out = check_output_dir(out_dir)
     env = prepare(sc)
     if sc.controller in DELAY_UNAWARE:
         log.info("controller %s is delay-unaware: compensation %r is ignored",
@@ -170,12 +170,13 @@ def run_scenario(
               "config": cfg, "rng": env["rng"], "opponents": env["opponents"]}
     if progress is True:
         from rich.console import Console
+        from rich.markup import escape
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
                       TextColumn("{task.percentage:>3.0f}% of the laps, t = {task.fields[t]:.1f} s"),
                       TimeElapsedColumn(), console=Console(stderr=True), transient=True) as bar:
-            task = bar.add_task(f"run {sc.name}", total=1.0, t=0.0)
+            task = bar.add_task(escape(f"run {sc.name}"), total=1.0, t=0.0)
             slog = simulate(env["plant"], env["controller"], env["delay"],
                             progress=lambda t, f: bar.update(task, completed=f, t=t), **kwargs)
     else:

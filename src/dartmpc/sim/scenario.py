@@ -54,6 +54,7 @@ import yaml
 
 from dartmpc.errors import ConfigError, ScenarioError
 from dartmpc.sim.opponents import OpponentSpec, SpeedEvent
+from dartmpc.yamlsafe import load_yaml_file
 
 
 @dataclass(frozen=True)
@@ -129,6 +130,11 @@ def _positive(v: float | None, key: str, where: str, zero_ok: bool = False) -> N
         raise ScenarioError(f"{where}: '{key}' must be {'>= 0' if zero_ok else '> 0'}, got {v!r}")
 
 
+def _at_most(v: float | None, hi: float, key: str, where: str) -> None:
+    if v is not None and v > hi:
+        raise ScenarioError(f"{where}: '{key}' must be <= {hi:g}, got {v!r}")
+
+
 def _unknown(d: Mapping, allowed: set[str], where: str) -> None:
     for k in d:
         if k not in allowed:
@@ -143,6 +149,18 @@ _TOP_TYPES: dict[str, tuple[tuple, bool]] = {
     "seed": ((int,), False), "t_max": (_NUM, True), "low_level_hz": (_NUM, False),
     "plant_dt": (_NUM, False), "cycle_period": (_NUM, True),
 }
+#: Sane ranges (inclusive) of the top-level numbers: beyond them a run would take hours or
+#: mean nothing (a 1e-7 s RK4 step, a 1e308 s horizon).
+RANGES: dict[str, tuple[float, float]] = {
+    "actuation_delay": (0.0, 2.0), "laps": (1, 1000), "seed": (0, 2**63 - 1),
+    "t_max": (1e-3, 1e5), "low_level_hz": (1.0, 10_000.0), "plant_dt": (1e-4, 0.05),
+    "cycle_period": (1e-4, 10.0),
+}
+MAX_SPEED = 150.0
+"""Largest start or opponent speed (m/s)."""
+MAX_NOISE = 1e3
+"""Largest measurement / process noise standard deviation (SI units)."""
+
 _ALLOWED_TOP = set(_TOP_TYPES) | {"measurement_noise", "process_noise", "start",
                                   "controller_config", "opponents"}
 
@@ -171,6 +189,10 @@ def _parse_top(d: dict, where: str) -> dict:
         raise ScenarioError(f"{where}: 'laps' must be >= 1, got {out['laps']!r}")
     if "seed" in out and out["seed"] < 0:
         raise ScenarioError(f"{where}: 'seed' must be >= 0, got {out['seed']!r}")
+    for key, (lo, hi) in RANGES.items():
+        if out.get(key) is not None and not lo <= out[key] <= hi:
+            raise ScenarioError(f"{where}: '{key}' must lie in [{lo:g}, {hi:g}], "
+                                f"got {out[key]!r}")
     if "measurement_noise" in d and d["measurement_noise"] is not None:
         mn = _check(d["measurement_noise"], (list,), "measurement_noise", where)
         if len(mn) != 7:
@@ -178,6 +200,7 @@ def _parse_top(d: dict, where: str) -> dict:
         vals = tuple(float(_check(v, _NUM, "measurement_noise", where)) for v in mn)
         for v in vals:
             _positive(v, "measurement_noise", where, zero_ok=True)
+            _at_most(v, MAX_NOISE, "measurement_noise", where)
         out["measurement_noise"] = vals
     if "process_noise" in d and d["process_noise"] is not None:
         pn = _check(d["process_noise"], (dict,), "process_noise", where)
@@ -186,6 +209,7 @@ def _parse_top(d: dict, where: str) -> dict:
                                 for k, v in pn.items()}
         for k, v in out["process_noise"].items():
             _positive(v, k, f"{where}: process_noise", zero_ok=True)
+            _at_most(v, MAX_NOISE, k, f"{where}: process_noise")
     if "start" in d:
         out["start"] = _parse_start(d["start"], where)
     if "controller_config" in d:
@@ -209,6 +233,7 @@ def _parse_start(d: Any, where: str) -> StartSpec:
     v = _check(d.get("v"), _NUM, "v", w, nullable=True)
     _positive(s, "s", w, zero_ok=True)
     _positive(v, "v", w, zero_ok=True)
+    _at_most(v, MAX_SPEED, "v", w)
     return StartSpec(s, None if e is None else float(e), None if v is None else float(v))
 
 
@@ -240,6 +265,10 @@ def _parse_opponent(d: Any, i: int, where: str) -> OpponentSpec:
         events.append(SpeedEvent(float(_check(ev["t"], _NUM, "t", we)), acc,
                                  float(_check(ev["v"], _NUM, "v", we))))
     kw["events"] = tuple(events)
+    for key, hi in (("v", MAX_SPEED), ("length", 50.0), ("width", 50.0)):
+        _at_most(kw.get(key), hi, key, w)
+    for ev in events:
+        _at_most(ev.v, MAX_SPEED, "v", w)
     try:
         return OpponentSpec(**kw)
     except ScenarioError as exc:
@@ -307,9 +336,27 @@ def load_scenario(spec: str | Path) -> Scenario:
             f"unknown scenario {text!r}: not a built-in ({', '.join(builtin_scenario_names())}) "
             "and no such file"
         )
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ScenarioError(f"cannot read scenario {path}: {first}") from None
+    data = load_yaml_file(path, ScenarioError, "cannot read scenario")
     return parse_scenario(data, name=path.stem, source=str(path), base_dir=path.parent)
+
+
+def check_on_track(sc: Scenario, track: Any) -> None:
+    """Refuse a start or an opponent outside ``track``'s boundaries (ScenarioError naming it).
+
+    A centre of the footprint on or beyond a boundary (``e`` outside ``[-w_right, w_left]``
+    at ``s``), and on an open track an ``s`` beyond its end, are errors.
+    """
+    items = [("start", sc.start.s, sc.start.e)]
+    items += [(f"opponent {o.name!r}", o.s, o.e) for o in sc.opponents]
+    for what, s, e in items:
+        if not track.closed and not 0.0 <= s <= track.length:
+            raise ScenarioError(f"{sc.source}: {what} at s = {s:g} m lies beyond the end of "
+                                f"the open track {track.name} ({track.length:.1f} m)")
+        if e is None:
+            continue
+        sw = float(track.wrap(s))
+        wl = float(track.width_left(sw))
+        wr = float(track.width_right(sw))
+        if not -wr < e < wl:
+            raise ScenarioError(f"{sc.source}: {what} at s = {s:g} m, e = {e:g} m lies off "
+                                f"the track {track.name} (room there: -{wr:.2f} .. {wl:.2f} m)")

@@ -28,12 +28,12 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from dartmpc.errors import TrackError
 from dartmpc.track.builtin import builtin_track, builtin_track_names
 from dartmpc.track.track import Track
 from dartmpc.track.validate import validate_centerline
+from dartmpc.yamlsafe import load_yaml_file
 
 _SPLIT = re.compile(r"[,;\s]+")
 _YAML_KEYS = ("name", "closed", "points", "width_left", "width_right")
@@ -126,13 +126,7 @@ def _yaml_widths(value, n: int, key: str, path: Path) -> np.ndarray:
 def read_yaml(path: str | Path) -> Track:
     """Load a YAML track (keys: name, closed, points, width_left, width_right)."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TrackError(f"{path}: cannot read track file ({exc.__class__.__name__})") from None
-    except yaml.YAMLError as exc:
-        first = str(exc).splitlines()[0] if str(exc) else "syntax error"
-        raise TrackError(f"{path}: invalid YAML ({first})") from None
+    data = load_yaml_file(path, TrackError, "track file")
     if not isinstance(data, dict):
         raise TrackError(f"{path}: a YAML track must be a mapping with keys {', '.join(_YAML_KEYS)}")
     for key in data:

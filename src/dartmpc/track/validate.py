@@ -1,7 +1,9 @@
 """Load-time validation of centre-line data and the boundary self-intersection check.
 
 Hard errors (:class:`~dartmpc.errors.TrackError`, one line naming the problem and the row):
-fewer than 4 points, non-finite numbers, non-positive widths, a point equal to its predecessor.
+fewer than 4 points, non-finite numbers, non-positive widths, a point equal to its predecessor
+or to any other point, coordinates, lengths and widths out of range, a closed track whose
+points are collinear, a centre line shorter than 4 times its widest cross-section.
 A closed track whose last point equals its first is accepted (the repeat is dropped).
 
 Self-intersecting boundaries are a *warning* (:class:`TrackWarning`), not an error: real
@@ -67,7 +69,55 @@ def validate_centerline(xy: NDArray[np.float64], w_right: NDArray[np.float64],
     if same.any():
         i = int(np.argmax(same)) + 1
         raise TrackError(f"{pre}repeated point at {names[i]} (equal to {names[i - 1]})")
+    _check_scale(xy, w_right, w_left, closed, names, pre)
     return xy, w_right, w_left
+
+
+MAX_COORDINATE_M = 1e6
+"""Largest |x|, |y| of a centre-line point (m)."""
+MAX_LENGTH_M = 1e6
+"""Longest centre line (m)."""
+MAX_WIDTH_M = 200.0
+"""Largest distance from the centre line to a boundary (m)."""
+MIN_LENGTH_M = 20.0
+"""Shortest centre line (m); it must also be at least 4 times the widest cross-section."""
+
+
+def _check_scale(xy: NDArray[np.float64], w_right: NDArray[np.float64],
+                 w_left: NDArray[np.float64], closed: bool, names: list[str], pre: str) -> None:
+    """Degenerate geometry: sizes out of range, collinear points, a point visited twice."""
+    big = np.abs(xy).max(axis=1) > MAX_COORDINATE_M
+    if big.any():
+        i = int(np.argmax(big))
+        raise TrackError(f"{pre}coordinate beyond {MAX_COORDINATE_M:g} m at {names[i]}")
+    for label, arr in (("right", w_right), ("left", w_left)):
+        if (arr > MAX_WIDTH_M).any():
+            i = int(np.argmax(arr > MAX_WIDTH_M))
+            raise TrackError(f"{pre}{label} width {arr[i]:g} m at {names[i]} is more than "
+                             f"{MAX_WIDTH_M:g} m")
+    pts = np.vstack([xy, xy[:1]]) if closed else xy
+    length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+    widest = float((w_right + w_left).max())
+    if length > MAX_LENGTH_M:
+        raise TrackError(f"{pre}centre line of {length:.3g} m is longer than {MAX_LENGTH_M:g} m")
+    if length < max(MIN_LENGTH_M, 4.0 * widest):
+        raise TrackError(f"{pre}centre line of {length:.3g} m is too short for its width "
+                         f"({widest:.3g} m; need >= {max(MIN_LENGTH_M, 4.0 * widest):.3g} m)")
+    centred = xy - xy.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    if closed and sv[-1] <= 1e-9 * sv[0]:
+        raise TrackError(f"{pre}all points are collinear: a closed track needs a loop")
+    tol = 1e-6 * max(length, 1.0)
+    pairs = cKDTree(xy).query_pairs(r=tol, output_type="ndarray")
+    if len(pairs):
+        gap = np.abs(pairs[:, 0] - pairs[:, 1])
+        if closed:
+            gap = np.minimum(gap, len(xy) - gap)
+        far = pairs[gap > 1]
+        if len(far):
+            i, j = sorted(map(int, far[0]))
+            raise TrackError(f"{pre}point {names[j]} repeats {names[i]} (the centre line "
+                             "passes the same point twice)")
 
 
 def _segments_cross(p1, p2, q1, q2) -> NDArray[np.bool_]:
