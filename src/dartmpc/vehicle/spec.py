@@ -59,6 +59,7 @@ import yaml
 
 from dartmpc.errors import ConfigError
 from dartmpc.vehicle.params import VehicleParams, get_vehicle, preset_names
+from dartmpc.yamlsafe import load_yaml_file
 
 _DRIVEN_AXLE = {"front": 1.0, "rear": 0.0, "all": 0.5}
 _FIELDS = {f.name: f for f in fields(VehicleParams)}
@@ -81,11 +82,7 @@ def load_vehicle(spec: str | Path | VehicleParams) -> VehicleParams:
                           "or a spec-sheet YAML file)")
     if not path.is_file():
         raise ConfigError(f"vehicle file {text}: no such file")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ConfigError(f"vehicle file {text}: cannot read ({first})") from None
+    data = load_yaml_file(path, ConfigError, "vehicle file")
     return parse_vehicle(data, where=f"vehicle file {text}", default_name=path.stem)
 
 
