@@ -63,3 +63,52 @@ def test_compiled_kernel_leaves_the_structural_zeros_exact():
     AB = np.concatenate([A, B], axis=2)
     assert np.all(AB[:, ~keep] == 0.0)
     assert np.all(AB[:, keep].any(axis=0))   # and the pattern is not looser than needed
+
+
+def _numpy_rollout(*args, **kw):
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(model, "_compiled_rollout", lambda: None)
+        return model.rollout(*args, **kw)
+
+
+@settings(max_examples=30, deadline=None)
+@given(data=st.data(), n=st.integers(1, 8), which=st.sampled_from(["lin", "sat", "comb"]),
+       kind=st.sampled_from(["track", "scalar", "array"]), dt=st.sampled_from([0.05, 0.01, 0.007]))
+def test_compiled_rollout_equals_the_python_rollout(data, n, which, kind, dt):
+    """Same RK4 states to roundoff: the model's branches (speed floor, saturated and combined
+    tyres, ``1 − κ e1`` floor), curvature from the reference's spline across the lap's start
+    and end (unwrapped s), per step or constant, whole and fractional last steps."""
+    from dartmpc.track import load_track
+
+    p = {"lin": LIN_PARAMS, "sat": SAT_PARAMS, "comb": COMB}[which]
+    fl = st.floats
+    track = load_track("dart-short")
+    x0 = np.array([data.draw(fl(-3, 3, **finite)), data.draw(fl(-4, 4, **finite)),
+                   data.draw(fl(-0.5, 0.5, **finite)), data.draw(fl(-1, 1, **finite)),
+                   data.draw(st.one_of(fl(0, 1.5, **finite), fl(1.5, 80, **finite))),
+                   data.draw(fl(-50, track.length + 50, **finite)),
+                   data.draw(fl(-0.3, 0.3, **finite))])
+    U = np.array([[data.draw(fl(-0.4, 0.4, **finite)), data.draw(fl(-1.5, 1.5, **finite))]
+                  for _ in range(n)])
+    kappa = {"track": model.TrackCurvature(track), "scalar": data.draw(fl(-0.05, 0.05)),
+             "array": np.array([data.draw(fl(-0.5, 0.5)) for _ in range(max(1, n - 1))])}[kind]
+    duration = data.draw(st.one_of(st.none(), fl(0.0, n * dt, **finite)))
+    assert model._compiled_rollout() is not None
+    got = model.rollout(x0, U, kappa, p, dt, duration=duration)
+    want = _numpy_rollout(x0, U, kappa, p, dt, duration=duration)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(want).max()))
+
+
+def test_track_curvature_is_the_tracks():
+    """The compiled spline evaluation is ``Track.curvature(Track.wrap(s))`` on a closed and an
+    open reference, beyond both ends."""
+    from dartmpc.control.kernels import spline_curvature
+    from dartmpc.track import load_track
+
+    for name in ("dart-short", "dart-road"):
+        track = load_track(name)
+        kc = model.TrackCurvature(track)
+        for s in np.linspace(-30.0, track.length + 30.0, 301):
+            want = float(track.curvature(track.wrap(s)))
+            assert kc(s) == want
+            assert spline_curvature(s, *kc.tables) == pytest.approx(want, rel=1e-12, abs=1e-15)

@@ -115,7 +115,7 @@ def test_failed_solves_shift_the_last_solved_plan_then_brake():
     first = ctrl.plan(_obs(0.0))
     assert not first.info["fallback"]
 
-    def failing(X_hat, U_hat, u_start, opponents=(), t_offset=0.0):
+    def failing(X_hat, U_hat, u_start, opponents=(), t_offset=0.0, **_):
         return GuardResult(False, None, None,
                            MPCSolution(False, "maximum iterations reached", None, None, 0, 0.0),
                            None)

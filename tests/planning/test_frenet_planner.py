@@ -224,3 +224,37 @@ def test_plan_resamples_on_another_time_grid():
     s, d, v = plan.at([0.0, 0.05, 10.0])
     assert s[0] == 0.0 and d[0] == 1.0 and v[-1] == pytest.approx(plan.s_d[-1])
     assert plan.s[0] < s[1] < plan.s[1]
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), n_opp=st.integers(0, 4), closed=st.booleans(),
+       kappa=st.sampled_from([0.0, 0.01, -0.03, 0.15]))
+def test_compiled_candidates_choose_what_the_numpy_path_chooses(data, n_opp, closed, kappa):
+    """The numba candidate loop (extra ``fast``) and the numpy arrays: same counts, same
+    chosen candidate, cost to roundoff — with opponents ahead, beside, across the lap's end
+    and none; curved lanes where curvature / lateral limits bind."""
+    pytest.importorskip("numba")
+    from dartmpc.planning import frenet
+
+    fl = st.floats
+    L = 400.0 if closed else None
+    planner = FrenetPlanner(UniformLane(left=data.draw(fl(3.0, 8.0)), right=data.draw(fl(3.0, 8.0)),
+                                        kappa=kappa), 30.0, track_length=L)
+    s0 = data.draw(fl(0.0, 399.0)) if closed else 0.0
+    state = FrenetState(s=s0, s_d=data.draw(fl(0.0, 40.0)), d=data.draw(fl(-2.0, 2.0)),
+                        d_d=data.draw(fl(-2.0, 2.0)))
+    opps = [Opp(s=(s0 + data.draw(fl(-20.0, 120.0))) % 400.0 if closed
+                else data.draw(fl(-20.0, 120.0)),
+                e=data.draw(fl(-4.0, 4.0)), vs=data.draw(fl(0.0, 30.0)),
+                ve=data.draw(fl(-1.0, 1.0))) for _ in range(n_opp)]
+    assert frenet._compiled_candidates() is not None
+    got = planner.plan(state, opps)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(frenet, "_compiled_candidates", lambda: None)
+        want = planner.plan(state, opps)
+    assert (got.n_feasible, got.n_free, got.no_free_candidate, got.reason) == (
+        want.n_feasible, want.n_free, want.no_free_candidate, want.reason)
+    assert (got.target_offset, got.target_speed, got.lat_duration, got.lon_duration) == (
+        want.target_offset, want.target_speed, want.lat_duration, want.lon_duration)
+    if not want.no_free_candidate:
+        assert got.cost == pytest.approx(want.cost, rel=1e-12)

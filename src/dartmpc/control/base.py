@@ -7,6 +7,7 @@ Frenet frame of the controller's reference line (the racing line as a Track): ``
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -87,3 +88,43 @@ class Controller(Protocol):
 
     def feedback_state(self, obs: Observation) -> np.ndarray:
         """Controller-model state (7,) of ``obs`` for the low-level feedback K (x - x_bar)."""
+
+
+#: Wall-clock budget (s) of one high-level cycle when the computation delay is the measured
+#: wall-clock time (``--compute-delay measured``): the QP gets what is left of it as its time
+#: limit, and a cycle that runs out is capped (fallback ladder, ``capped_cycles``). Other
+#: delay sources leave it off (iteration caps only), so the same seed gives the same run.
+MEASURED_CYCLE_BUDGET = 0.03
+
+
+def default_cycle_budget(compute_delay: str | None) -> float | None:
+    """:data:`MEASURED_CYCLE_BUDGET` for a ``measured`` compute-delay spec, else None."""
+    return MEASURED_CYCLE_BUDGET if str(compute_delay or "").startswith("measured") else None
+
+
+class StageClock:
+    """Wall-clock and thread-CPU time of a cycle's stages (ms), for ``Plan.info["stages_ms"]``
+    and ``info["stages_cpu_ms"]``.
+
+    ``lap(name)`` adds the time since the previous lap (or the start) to stage ``name``: two
+    clock reads per stage, under a microsecond. The CPU time is the thread's own (it leaves
+    out the time the thread waited for a core on a loaded machine). ``ms`` / ``cpu_ms`` map
+    stage names to milliseconds in the order they first ran.
+    """
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self.cpu_ms: dict[str, float] = {}
+        self.t0 = self._t = time.perf_counter()
+        self._c = time.thread_time()
+
+    def remaining(self, budget: float | None) -> float | None:
+        """Seconds left of ``budget`` (s, wall clock) since the clock started (None: none)."""
+        return None if budget is None else budget - (time.perf_counter() - self.t0)
+
+    def lap(self, name: str) -> None:
+        """Charge the time since the last lap to ``name``."""
+        now, cpu = time.perf_counter(), time.thread_time()
+        self.ms[name] = self.ms.get(name, 0.0) + (now - self._t) * 1e3
+        self.cpu_ms[name] = self.cpu_ms.get(name, 0.0) + (cpu - self._c) * 1e3
+        self._t, self._c = now, cpu

@@ -48,8 +48,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.base import OpponentObs
-from dartmpc.control.model import NU, NX, ControllerParams, StateIdx, rollout
+from dartmpc.control.base import OpponentObs, StageClock
+from dartmpc.control.model import NU, NX, ControllerParams, StateIdx, TrackCurvature, rollout
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.control.plan_a import discretize_batch
 from dartmpc.control.policy import DEFAULT_FEATURES, FeatureConfig, Policy, checked_call, features
@@ -127,17 +127,55 @@ class GuardConfig:
 
 def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: ControllerParams,
                    reference: Any, speed_at: Callable[[NDArray], NDArray],
-                   feature_cfg: FeatureConfig = DEFAULT_FEATURES
+                   feature_cfg: FeatureConfig = DEFAULT_FEATURES, guess: NDArray | None = None
                    ) -> tuple[NDArray, NDArray] | None:
     """Closed-loop rollout of ``policy`` on the controller model from ``x0`` (7,).
 
     Returns ``(X̂ (N+1, 7), Û (N, 2))`` with ``û_k`` clipped to the command limits, or None
     when the policy fails or returns non-finite values, or the rollout diverges.
+
+    Computed in batched sweeps (one policy call and one compiled model rollout for the whole
+    horizon per sweep): the commands ``guess`` (N, 2; None: the policy's at ``x0`` held) are
+    rolled out, the policy is evaluated at all N states, and so on until a sweep returns the
+    commands it was given — the fixed point, which is the step-by-step rollout's (``û_k``
+    depends only on ``x̂_k``, so step k is exact after k + 1 sweeps: at most N + 1). The
+    policy's ``(n, 5)`` batch then gives each row what it gives that row alone, up to its own
+    batch roundoff (float32). A sweep that fails or diverges on the guess, or no fixed point
+    within ``N + 1`` sweeps, falls back to :func:`policy_rollout_stepwise`.
     """
+    kappa = TrackCurvature(reference)
+    lim = np.array([model.delta_max, 1.0])
+    U = None if guess is None else np.clip(np.asarray(guess, dtype=float).reshape(N, NU),
+                                           -lim, lim)
+    X = np.tile(np.asarray(x0, dtype=float).reshape(NX), (N + 1, 1))
+    with np.errstate(all="ignore"):
+        for _ in range(N + 2):
+            if U is not None:
+                X = rollout(x0, U, kappa, model, dt)
+                if not np.all(np.isfinite(X)):
+                    break
+            xi = features(reference.wrap(X[:N, I.S]), X[:N, I.E1], X[:N, I.E2], X[:N, I.VX],
+                          reference, speed_at, feature_cfg)
+            u = checked_call(policy, xi)
+            if u is None:
+                break
+            U_new = np.clip(u, -lim, lim)
+            if U is not None and np.array_equal(U_new, U):
+                return X, U
+            U = U_new
+    return policy_rollout_stepwise(policy, x0, N, dt, model, reference, speed_at, feature_cfg)
+
+
+def policy_rollout_stepwise(policy: Policy, x0: NDArray, N: int, dt: float,
+                            model: ControllerParams, reference: Any,
+                            speed_at: Callable[[NDArray], NDArray],
+                            feature_cfg: FeatureConfig = DEFAULT_FEATURES
+                            ) -> tuple[NDArray, NDArray] | None:
+    """:func:`policy_rollout` one step at a time (one policy call per step)."""
     X = np.empty((N + 1, NX))
     U = np.empty((N, NU))
     X[0] = x0
-    kappa = _kappa_fn(reference)
+    kappa = TrackCurvature(reference)
     lim = np.array([model.delta_max, 1.0])
     for k in range(N):
         x = X[k]
@@ -179,13 +217,6 @@ def speed_cap(v_lim: NDArray, v_brake: NDArray, v0: float, fraction: float,
     v_brake = np.asarray(v_brake, dtype=float)
     brake = np.maximum(v_brake, v0 - fraction * (v0 - v_brake))   # v_brake > v0: pedal ramps
     return np.minimum(v_max, np.maximum(np.asarray(v_lim, dtype=float), brake))
-
-
-def _kappa_fn(reference: Any) -> Callable[[float], float]:
-    def kappa(s: float) -> float:
-        return float(np.asarray(reference.curvature(reference.wrap(s))).reshape(-1)[0])
-
-    return kappa
 
 
 @dataclass(frozen=True)
@@ -295,19 +326,36 @@ class SafetyGuard:
         return packed.A, packed.b
 
     def solve(self, X_hat: NDArray, U_hat: NDArray, u_start: NDArray,
-              opponents: Sequence[OpponentObs] = (), t_offset: float = 0.0) -> GuardResult:
+              opponents: Sequence[OpponentObs] = (), t_offset: float = 0.0,
+              clock: StageClock | None = None, budget: float | None = None) -> GuardResult:
         """Refine the policy's plan ``Û`` (see :meth:`qp_data`); never raises on solver
-        trouble (``ok`` False). A failed solve is retried once on a freshly built QP."""
+        trouble (``ok`` False). A failed solve is retried once on a freshly built QP, unless
+        the cycle's wall-clock ``budget`` (s since ``clock`` started; None: none) is spent:
+        the QPs get what is left of it as their time limit (``MPCSolution.capped``).
+        ``clock`` (optional) receives the stages ``linearise`` (QP data) and ``qp``."""
+        clock = clock or StageClock()
         d = self.qp_data(X_hat, U_hat, u_start, opponents, t_offset)
+        clock.lap("linearise")
         if not _valid(d):
             return GuardResult(False, None, None,
                                MPCSolution(False, "invalid QP data", None, None, 0, 0.0), d)
         X_hat, U_hat = np.asarray(X_hat, dtype=float), np.asarray(U_hat, dtype=float)
-        sol = self.mpc.solve(d, X_hat, U_hat)
-        if not sol.ok:   # once more from a cold start: a stale dual warm start can stall OSQP
+        sol = self._solve_within(d, X_hat, U_hat, clock, budget)
+        left = clock.remaining(budget)
+        if not sol.ok and (left is None or left > 0.0):
+            # once more from a cold start: a stale dual warm start can stall OSQP
             self.mpc = TubeMPC(self.cfg.mpc_config())
-            sol = self.mpc.solve(d, X_hat, U_hat)
+            sol = self._solve_within(d, X_hat, U_hat, clock, budget)
+        clock.lap("qp")
         return GuardResult(sol.ok, sol.u, sol.x, sol, d)
+
+
+    def _solve_within(self, d: QPData, X_hat: NDArray, U_hat: NDArray, clock: StageClock,
+                      budget: float | None) -> MPCSolution:
+        left = clock.remaining(budget)
+        if left is not None and left <= 0.0:
+            return MPCSolution(False, "cycle budget spent", None, None, 0, 0.0, capped=True)
+        return self.mpc.solve(d, X_hat, U_hat, time_limit=left)
 
 
 #: Largest magnitude accepted in the LTV data (beyond it the linearisation is meaningless

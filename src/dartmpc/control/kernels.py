@@ -11,8 +11,13 @@ roundoff (tested).
 
 The packed parameters ``pv`` (float64) are built by ``model._kernel_params``:
 ``[m, Iz, lf, lr, Cf, Cr, Fyf_max, Fyr_max, shape_f, shape_r, load_f, load_r, gain_drive_f,
-gain_drive_r, gain_brake_f, gain_brake_r]`` (tyre and combined-slip entries unused when
-``saturating`` / ``combined`` are False).
+gain_drive_r, gain_brake_f, gain_brake_r, K_p, K_f, K_delta]`` (tyre and combined-slip entries
+unused when ``saturating`` / ``combined`` are False).
+
+:func:`rollout_steps` is ``model.rollout``'s RK4 loop (the model of ``model._f_scalar`` in
+:func:`model_f`), with the reference curvature either given per step or evaluated from the
+reference's spline tables (:func:`spline_curvature`, ``Track.curvature``'s arithmetic) at every
+sub-step: one call instead of four Python model evaluations per sub-step.
 """
 
 from __future__ import annotations
@@ -138,3 +143,102 @@ def augmented_entries(X: np.ndarray, U: np.ndarray, kap: np.ndarray, pv: np.ndar
         for i in range(_NX):
             for j in range(_ONE + 1):
                 Mk[i, j] *= h
+
+
+# --- the nonlinear model and its RK4 rollout (model._f_scalar / model.rollout) ------------------
+
+
+@njit(cache=True)
+def spline_curvature(s: float, dseg: np.ndarray, hs: float, length: float, closed: bool
+                     ) -> float:
+    """κ(s) (1/m) of a reference Track at an unwrapped ``s`` (m): ``Track.wrap`` then
+    ``UniformCubic.curvature`` on the derivative table ``dseg`` (n, 4, 2) with knot step
+    ``hs`` (m) and period / end ``length`` (m)."""
+    if closed:
+        r = np.mod(s, length)
+        s = 0.0 if r >= length else r
+        s = np.mod(s, length)
+    else:
+        s = min(max(s, 0.0), length)
+    n = dseg.shape[0]
+    k = min(max(math.floor(s / hs), 0), n - 1)
+    u = s - k * hs
+    d1x = (dseg[k, 0, 0] * u + dseg[k, 1, 0]) * u + dseg[k, 2, 0]
+    d1y = (dseg[k, 0, 1] * u + dseg[k, 1, 1]) * u + dseg[k, 2, 1]
+    d2x = dseg[k, 3, 0] * u + dseg[k, 1, 0]
+    d2y = dseg[k, 3, 1] * u + dseg[k, 1, 1]
+    return (d1x * d2y - d1y * d2x) / math.pow(math.sqrt(d1x * d1x + d1y * d1y), 3.0)
+
+
+@njit(cache=True)
+def model_f(x: np.ndarray, d: float, ped: float, kp: float, pv: np.ndarray, saturating: bool,
+            combined: bool, consts: np.ndarray, out: np.ndarray) -> None:
+    """``out`` = dx/dt of the controller model at state ``x`` (7,), steering command ``d``
+    (rad), model pedal ``ped`` and curvature ``kp`` (1/m): the arithmetic of ``model._f_scalar``."""
+    m, Iz, lf, lr, Cf, Cr = pv[0], pv[1], pv[2], pv[3], pv[4], pv[5]
+    e1, de1, e2, de2, vx, da = x[_E1], x[_DE1], x[_E2], x[_DE2], x[_VX], x[_DELTA]
+    V = max(consts[0], vx)
+    one = max(1.0 - kp * e1, consts[1])
+    if saturating:
+        Df, Dr, sf, sr = pv[6], pv[7], pv[8], pv[9]
+        Ff = Df * math.sin(sf * math.atan(Cf / (sf * Df) * (da - (de1 + lf * de2) / V + e2
+                                                            - lf * kp)))
+        Fr = Dr * math.sin(sr * math.atan(Cr / (sr * Dr) * (-(de1 - lr * de2) / V + e2
+                                                            + lr * kp)))
+        if combined:
+            lam_f, _ = _scale(ped, pv[10], pv[12], pv[14], consts[3], consts[4], consts[5])
+            lam_r, _ = _scale(ped, pv[11], pv[13], pv[15], consts[3], consts[4], consts[5])
+            Ff, Fr = lam_f * Ff, lam_r * Fr
+        dde1 = (Ff + Fr) / m - V * V * kp
+        dde2 = (lf * Ff - lr * Fr) / Iz
+    else:
+        a, b, c = Cf + Cr, Cf * lf - Cr * lr, Cf * lf**2 + Cr * lr**2
+        dde1 = (-a * de1 / V + a * e2 - b * de2 / V + Cf * da) / m - (b / m + V * V) * kp
+        dde2 = (-b * de1 / V + b * e2 - c * de2 / V + Cf * lf * da) / Iz - c * kp / Iz
+    out[0] = de1
+    out[1] = dde1
+    out[2] = de2
+    out[3] = dde2
+    out[4] = pv[16] * ped - pv[17] * vx
+    out[5] = (vx - de1 * math.sin(e2)) / (math.cos(e2) * one)
+    out[6] = pv[18] * (d - da)
+
+
+@njit(cache=True)
+def rollout_steps(x0: np.ndarray, U: np.ndarray, steps: np.ndarray, max_step: float,
+                  kap: np.ndarray, dseg: np.ndarray, hs: float, length: float, closed: bool,
+                  pv: np.ndarray, saturating: bool, combined: bool, consts: np.ndarray,
+                  X: np.ndarray) -> None:
+    """RK4 rollout of ``model.rollout``: ``X[k + 1]`` after step ``k`` of ``steps[k]`` seconds
+    under ``U[k]``, each split into ``ceil(steps[k] / max_step)`` sub-steps. The curvature of
+    a sub-step is ``kap[min(k, len - 1)]`` when ``kap`` is not empty, else the spline's at the
+    sub-step's start (:func:`spline_curvature`)."""
+    n = steps.shape[0]
+    x = x0.copy()
+    X[0] = x
+    k1, k2, k3, k4 = np.empty(7), np.empty(7), np.empty(7), np.empty(7)
+    xt = np.empty(7)
+    for k in range(n):
+        d, ped = U[k, 0], U[k, 1]
+        m_sub = max(1, math.ceil(steps[k] / max_step - 1e-9))
+        h = steps[k] / m_sub
+        hh = 0.5 * h
+        h6 = h / 6.0
+        for _ in range(m_sub):
+            if kap.shape[0] > 0:
+                kp = kap[min(k, kap.shape[0] - 1)]
+            else:
+                kp = spline_curvature(x[_S], dseg, hs, length, closed)
+            model_f(x, d, ped, kp, pv, saturating, combined, consts, k1)
+            for i in range(7):
+                xt[i] = x[i] + hh * k1[i]
+            model_f(xt, d, ped, kp, pv, saturating, combined, consts, k2)
+            for i in range(7):
+                xt[i] = x[i] + hh * k2[i]
+            model_f(xt, d, ped, kp, pv, saturating, combined, consts, k3)
+            for i in range(7):
+                xt[i] = x[i] + h * k3[i]
+            model_f(xt, d, ped, kp, pv, saturating, combined, consts, k4)
+            for i in range(7):
+                x[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        X[k + 1] = x

@@ -569,15 +569,27 @@ def _augmented_numpy(X: NDArray, U: NDArray, kap: NDArray, p: ControllerParams, 
 def _compiled_kernel() -> Callable[..., None] | None:
     """:func:`dartmpc.control.kernels.augmented_entries`, or None without numba (extra
     ``fast``); ``DARTMPC_NO_NUMBA=1`` forces the numpy path."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.augmented_entries
+
+
+@lru_cache(maxsize=1)
+def _compiled_rollout() -> Callable[..., None] | None:
+    """:func:`dartmpc.control.kernels.rollout_steps`, or None (as :func:`_compiled_kernel`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.rollout_steps
+
+
+def _kernels() -> Any:
     import os
 
     if os.environ.get("DARTMPC_NO_NUMBA"):
         return None
     try:
-        from dartmpc.control.kernels import augmented_entries
+        from dartmpc.control import kernels
     except ImportError:
         return None
-    return augmented_entries
+    return kernels
 
 
 def linearisation_backend() -> str:
@@ -594,7 +606,8 @@ def _kernel_params(p: ControllerParams) -> NDArray:
     """``p`` packed for :func:`dartmpc.control.kernels.augmented_entries` (see its module)."""
     tyre = ((p.Fyf_max, p.Fyr_max, p.shape_f, p.shape_r) if p.saturating else (0.0,) * 4)
     comb = (tuple(np.concatenate(_combined_constants(p))) if p.combined else (0.0,) * 6)
-    pv = np.array((p.m, p.Iz, p.lf, p.lr, p.Cf, p.Cr) + tyre + comb, dtype=float)
+    pv = np.array((p.m, p.Iz, p.lf, p.lr, p.Cf, p.Cr) + tyre + comb + (p.K_p, p.K_f, p.K_delta),
+                  dtype=float)
     pv.setflags(write=False)
     return pv
 
@@ -653,7 +666,28 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1], Ff, Fr
 
 
+class TrackCurvature:
+    """``κ(s)`` (1/m) of a reference Track at an unwrapped arc length ``s`` (m), as a callable
+    (``reference.curvature(reference.wrap(s))``) that :func:`rollout` also evaluates inside
+    its compiled loop (extra ``fast``; the spline tables of ``Track.curvature_tables``;
+    ``tables`` is None for a reference without them, which then runs in Python)."""
+
+    def __init__(self, reference: Any) -> None:
+        self.reference = reference
+        self.tables: tuple[NDArray, float, float, bool] | None = None
+        if hasattr(reference, "curvature_tables"):
+            dseg, h = reference.curvature_tables()
+            self.tables = (np.ascontiguousarray(dseg, dtype=float), float(h),
+                           float(reference.length), bool(reference.closed))
+
+    def __call__(self, s: float) -> float:
+        ref = self.reference
+        return float(np.asarray(ref.curvature(ref.wrap(s))).reshape(-1)[0])
+
+
 KappaSpec = float | ArrayLike | Callable[[float], float]
+_NO_KAPPA = np.empty(0)
+_NO_SPLINE = (np.zeros((1, 4, 2)), 1.0, 1.0, True)
 
 
 def _kappa_at(kappa: KappaSpec, k: int, s: float) -> float:
@@ -672,7 +706,9 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
     ``u_seq`` (N, 2): input ``k`` is held on ``[k dt, (k+1) dt)``; ``kappa``: a scalar, a
     sequence (value ``k`` used on step ``k``, the last one beyond its end) or a callable
     ``κ(s)`` evaluated at the start of each RK4 sub-step. Each step of ``dt`` is split into
-    ``ceil(dt / max_step)`` RK4 sub-steps.
+    ``ceil(dt / max_step)`` RK4 sub-steps. With the ``fast`` extra the loop is compiled
+    (:func:`dartmpc.control.kernels.rollout_steps`) for a scalar or sequence ``kappa`` and for
+    a :class:`TrackCurvature`; other callables run in Python (same arithmetic).
 
     Returns ``X`` with ``X[k]`` the state at ``k dt``: shape (N + 1, 7) when ``duration`` is None;
     otherwise the integration stops at ``duration`` seconds (≤ N dt): ``ceil(duration / dt)``
@@ -692,6 +728,16 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
         rest = duration - full * dt
         steps = [dt] * full + ([rest] if rest > 1e-12 else [])
     X = np.empty((len(steps) + 1, NX))
+    kernel = _compiled_rollout()
+    spline = isinstance(kappa, TrackCurvature) and kappa.tables is not None
+    if kernel is not None and (spline or not callable(kappa)):
+        if spline:
+            kap, spline = _NO_KAPPA, kappa.tables
+        else:
+            kap, spline = np.asarray(kappa, dtype=float).reshape(-1), _NO_SPLINE
+        kernel(x, np.ascontiguousarray(U), np.asarray(steps, dtype=float), float(max_step), kap,
+               *spline, _kernel_params(p), p.saturating, p.combined, _KERNEL_CONSTS, X)
+        return X
     X[0] = x
     for k, h_step in enumerate(steps):
         d, ped = float(U[k, 0]), float(U[k, 1])

@@ -65,6 +65,7 @@ from dartmpc.control.model import NU, NX, StateIdx
 from dartmpc.errors import ConfigError
 
 _INF = np.inf
+_NO_TIME_LIMIT = 1e10  # s, OSQP's own "no limit"
 
 
 _HUGE = 1e20  # beyond this a datum is a diverged state, not a number OSQP can work with
@@ -243,6 +244,7 @@ class MPCSolution:
     slack_max: float = 0.0
     soft_active: int = 0
     objective: float = field(default=float("nan"))
+    capped: bool = False   # the solve hit its iteration cap or time limit (then ok is False)
 
 
 class TubeMPC:
@@ -289,6 +291,7 @@ class TubeMPC:
             ("cbf_left", (N,)), ("cbf_right", (N,)), ("box_lb", (N, self.nb)),
             ("box_ub", (N, self.nb)))
         self._prob = self._setup()
+        self._time_limit = cfg.time_limit
         self._osqp_inf = float(self._prob.constant("OSQP_INFTY"))
         self._y_prev: np.ndarray | None = None
         self._shift_maps: dict[int, np.ndarray] = {}
@@ -601,14 +604,17 @@ class TubeMPC:
         self._y_prev = None
 
     def solve(self, d: QPData, warm_x: np.ndarray | None = None,
-              warm_u: np.ndarray | None = None, warm_shift: int = 0) -> MPCSolution:
+              warm_u: np.ndarray | None = None, warm_shift: int = 0,
+              time_limit: float | None = None) -> MPCSolution:
         """Solve one cycle. ``warm_x`` (N+1, 7) / ``warm_u`` (N, 2) warm-start the primal.
 
         ``warm_shift``: steps of ``dt`` from the grid of the previous successful solve to this
         one; its dual (multipliers) warm-starts this solve moved by that many steps per
-        constraint block (0: as it is). Raises :class:`ConfigError` on mis-shaped data or a
-        negative ``warm_shift``; solver trouble is reported through ``MPCSolution.ok`` /
-        ``status`` (never raised).
+        constraint block (0: as it is). ``time_limit`` (s, > 0): OSQP's wall-clock limit for
+        this solve (None: ``MPCConfig.time_limit``; 0 there = none). A solve stopped by
+        ``max_iter`` or the time limit is not ok and ``capped``. Raises :class:`ConfigError`
+        on mis-shaped data or a negative ``warm_shift``; solver trouble is reported through
+        ``MPCSolution.ok`` / ``status`` (never raised).
         """
         self._check(d)
         if warm_shift < 0:
@@ -625,6 +631,10 @@ class TubeMPC:
             self._y_prev = None
             return MPCSolution(False, "empty bounds", None, None, 0, 0.0)
         t0 = time.perf_counter()
+        limit = self.cfg.time_limit if time_limit is None else float(time_limit)
+        if limit != self._time_limit:
+            self._prob.update_settings(time_limit=limit if limit > 0 else _NO_TIME_LIMIT)
+            self._time_limit = limit
         solver = self._prob._solver
         # what OSQP.update does, without its bookkeeping (infinite bounds clipped)
         big = self._osqp_inf
@@ -653,7 +663,10 @@ class TubeMPC:
             ok = False
         if not ok:
             self._y_prev = None
-            return MPCSolution(False, str(info.status), None, None, int(info.iter), solve_ms)
+            capped = st in (osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+                            osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED)
+            return MPCSolution(False, str(info.status), None, None, int(info.iter), solve_ms,
+                               capped=capped)
         self._y_prev = np.array(solver.solution.y, dtype=float)
         slacks = z[self.ose:]
         z[self.ox + StateIdx.S:self.ou:NX] += s0

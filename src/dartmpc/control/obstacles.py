@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dartmpc.control.base import StageClock
 from dartmpc.control.cbf import (
     StepRows,
     collision_step_rows,
@@ -265,20 +266,26 @@ class ObstacleLayer:
                 if -c.range_behind <= float(signed_gap(o.s, s0, self.L)) <= ahead]
 
     def step(self, opponents: Sequence[Any], t_obs: float, t_start: float, x_init: NDArray,
-             x_nom: NDArray, tube: Any = None) -> ObstacleStep | None:
+             x_nom: NDArray, tube: Any = None, clock: StageClock | None = None
+             ) -> ObstacleStep | None:
         """References and extra rows of one cycle, or None without opponents in range.
 
         ``opponents`` observed at ``t_obs`` (s); the plan starts at ``t_start`` from the
         (shifted) controller state ``x_init`` (7,); ``x_nom`` (N+1, 7) is the linearisation
         trajectory (previous nominal shifted, ``x_nom[0] = x_init``, s unwrapped); ``tube``
-        (``support(dirs)``) tightens the rows, None = no tightening.
+        (``support(dirs)``) tightens the rows, None = no tightening. ``clock`` (optional)
+        receives the stages ``planner`` (Frenet planner), ``region`` (convex free space) and
+        ``traffic`` (prediction and CBF rows).
         """
+        clock = clock or StageClock()
         s0, v0 = float(x_init[S]), float(x_init[VX])
         decel = self._decelerations(opponents, float(t_obs))
         keep = set(map(id, self.in_range(opponents, s0, v0)))
         idx = [i for i, o in enumerate(opponents) if id(o) in keep]
         if not idx:
-            return self._release(x_init, x_nom)
+            released = self._release(x_init, x_nom)
+            clock.lap("planner")
+            return released
         near = [opponents[i] for i in idx]
         self._counts["obstacle_cycles"] += 1
         cfg = self.cfg
@@ -290,10 +297,12 @@ class ObstacleLayer:
         base = self._planner_params
         self.planner.params = replace(base, margin_e=base.margin_e
                                       + cfg.pass_margin_time * max(v0, 0.0))
+        clock.lap("traffic")
         plan = self.planner.plan(state, prediction=pred_plan)
         self._counts["no_free_candidate_cycles"] += int(plan.no_free_candidate)
         if plan.no_free_candidate and cfg.escape_duration > 0:
             plan = self._escape(plan, state, pred_plan)
+        clock.lap("planner")
         s_nom = x_nom[:, S]
         e1_ref = np.asarray(plan.e1_ref(s_nom), dtype=float)
         v_ref = np.asarray(plan.v_ref(s_nom), dtype=float)
@@ -301,11 +310,14 @@ class ObstacleLayer:
         h_s, h_e = (0.0, 0.0) if tube is None else (
             float(v) for v in np.asarray(tube.support(np.eye(7)[[S, E1]]), float).reshape(2))
         parts = [self._collision_rows(pred, x_nom, tube)]
+        clock.lap("traffic")
         region = self._region(pred, plan, x_init, x_nom, (h_s, h_e), t_start)
+        clock.lap("region")
         if region is not None:
             parts.append(self._region_rows(region, pred, x_nom))
         rows = pack_step_rows(parts, self.max_rows, x_nom)
         self._engaged = True
+        clock.lap("traffic")
         return ObstacleStep(e1_ref, v_ref, rows.A, rows.b, plan, region, len(near))
 
     def _release(self, x_init: NDArray, x_nom: NDArray) -> ObstacleStep | None:

@@ -31,7 +31,11 @@ previous plan shifted to the new ``t_start`` (its ``x̄`` too, so the low-level 
 tube feedback); when there is none or it is exhausted, a braking plan (pedal −1, steering the
 curvature feed-forward with the LQR/tube feedback on the lane). The QP after a fallback is
 linearised at the measured state, not along the stale plan. ``info`` counts
-``infeasible_cycles`` (the QP was infeasible or needed its slacks) and ``fallback_cycles``.
+``infeasible_cycles`` (the QP was infeasible or needed its slacks), ``fallback_cycles`` and
+``capped_cycles``: cycles whose QP hit ``MPCConfig.max_iter`` or whose wall-clock time ran out
+of ``PlanAConfig.cycle_budget`` (before or during the QP) — they take the same fallback ladder,
+so no cycle's solve is unbounded. ``info["stages_ms"]`` times the cycle's stages (measure,
+shift, linearise, bounds, planner / region / traffic with opponents, qp, finish).
 
 Controller-state ``s`` inside a plan is continuous (may exceed the lap length ``L``);
 :meth:`feedback_state` unwraps the measured ``s`` to the last plan's range.
@@ -49,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 
-from dartmpc.control.base import Observation, Plan
+from dartmpc.control.base import Observation, Plan, StageClock, default_cycle_budget
 from dartmpc.control.compensation import (
     CompensatedController,
     DelayCompensation,
@@ -62,6 +66,7 @@ from dartmpc.control.model import (
     NX,
     ControllerParams,
     StateIdx,
+    TrackCurvature,
     discretize_batch,
     state_from_observation,
 )
@@ -150,6 +155,10 @@ class PlanAConfig:
     traction_share: float | None = 0.95  # traction limit on the drive pedal: share of each
                                          # driven axle's peak force its predicted lateral plus
                                          # drive force may use (None: off; saturating tyres)
+    cycle_budget: float | None = None  # s: wall-clock budget of a cycle; the QP gets the rest
+                                       # as its time limit; a cycle out of budget is capped
+                                       # (None: only mpc.max_iter; the factory sets
+                                       # base.MEASURED_CYCLE_BUDGET in measured mode)
 
     def __post_init__(self) -> None:
         if self.lane_margin < 0 or self.speed_scale <= 0 or self.e2_max <= 0:
@@ -166,6 +175,8 @@ class PlanAConfig:
                 raise ConfigError(f"PlanAConfig: {name} must lie in (0, 1]")
         if self.traction_share is not None and not 0 < self.traction_share <= 1:
             raise ConfigError("PlanAConfig: traction_share must lie in (0, 1] (or be null)")
+        if self.cycle_budget is not None and not self.cycle_budget > 0:
+            raise ConfigError("PlanAConfig: cycle_budget must be > 0 s (or null)")
 
 
 def cautious_config(cfg: PlanAConfig) -> PlanAConfig:
@@ -264,6 +275,7 @@ class PlanAController(CompensatedController):
         self._opponents: tuple = ()
         self._t_obs = 0.0
         self.reference = reference
+        self._kappa = TrackCurvature(reference)
         self.speed = speed
         self.cautious_speed = cautious_speed
         self._cautious_brake = cautious_config(cfg).brake_limit
@@ -312,12 +324,14 @@ class PlanAController(CompensatedController):
         self._prev: Plan | None = None
         self._infeasible = 0
         self._fallback = 0
+        self._capped = 0
         self._cycles = 0
         self._pending_t: float | None = None
         self._x_start: NDArray | None = None   # this cycle's x̂(t_start) and t_x0 − t_start
         self._lead = 0.0
         self._qp_t: float | None = None         # t_start of the last solved QP (dual warm start)
         self._qp_last: TubeMPC | None = None    # the QP solved then (None: forget its dual)
+        self._clock = StageClock()               # this cycle's stage times (info["stages_ms"])
         self.compensation.history.clear()
         if hasattr(self.estimator, "reset"):
             self.estimator.reset()
@@ -345,14 +359,17 @@ class PlanAController(CompensatedController):
     def plan(self, obs: Observation) -> Plan:
         """One high-level cycle (never raises; see the module docstring)."""
         t0 = time.perf_counter()
+        self._clock = clock = StageClock()
         self._cycles += 1
         self._opponents, self._t_obs = obs.opponents, obs.t
         self._x_start, self._lead = None, 0.0
         try:
             x_meas = state_from_observation(obs, self.reference)
             u_hold = np.array([x_meas[I.DELTA], 0.0])
+            clock.lap("measure")
             shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(),
-                                            self._kappa_fn, u_hold)
+                                            self._kappa, u_hold)
+            clock.lap("shift")
             t_start = obs.t if shift.t_start is None else float(shift.t_start)
             x_init = np.asarray(shift.x_init, dtype=float).copy()
             self._x_start, self._lead = shift.x_start, shift.lead
@@ -368,9 +385,6 @@ class PlanAController(CompensatedController):
         return self._finish(plan, t0, obs.t, info_extra)
 
     # --- internals ------------------------------------------------------------------------
-    def _kappa_fn(self, s: float) -> float:
-        return float(np.asarray(self.reference.curvature(self.reference.wrap(s))).reshape(-1)[0])
-
     def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, _Tightening]:
         if self.tube is None:
             return self._K_lqr, _ZERO_TIGHTENING
@@ -454,6 +468,8 @@ class PlanAController(CompensatedController):
         A, B, c, *forces = discretize_batch(X[:N], U, kap[:N], self.model, dt, cfg.lin_squarings,
                                             cfg.lin_order, forces=traction)
         K, h = self._tube_at(float(x_init[I.VX]), float(kap[0]))
+        clock = self._clock
+        clock.lap("linearise")
         half = 0.5 * self.identified.width + cfg.lane_margin + min(h.e1,
                                                                    cfg.max_lateral_tightening)
         wl = np.asarray(ref.width_left(s), dtype=float) - half
@@ -470,7 +486,9 @@ class PlanAController(CompensatedController):
         if self.obstacles is not None and self._opponents:
             tube = None if self.tube is None else self.tube.at(float(x_init[I.VX]),
                                                                 float(kap[0]))
-            layer = self.obstacles.step(self._opponents, self._t_obs, t_start, x_init, X, tube)
+            clock.lap("bounds")
+            layer = self.obstacles.step(self._opponents, self._t_obs, t_start, x_init, X, tube,
+                                        clock=clock)
             if layer is not None:
                 # the planner slows down for traffic; it never exceeds the speed profile
                 # (its candidates hold a speed target from s_0 into the next corner)
@@ -508,12 +526,17 @@ class PlanAController(CompensatedController):
         if qp is not self._qp_last:   # its multipliers are from another stretch of road
             qp.reset_warm_start()
         shift = 0 if self._qp_t is None else max(0, round((t_start - self._qp_t) / dt))
-        sol = qp.solve(d, X, U, warm_shift=shift)
+        clock.lap("bounds")
+        left = clock.remaining(cfg.cycle_budget)
+        if left is not None and left <= 0.0:
+            return self._fallback_plan(t_start, x_init, "cycle budget spent", capped=True)
+        sol = qp.solve(d, X, U, warm_shift=shift, time_limit=left)
         self._qp_last = qp
+        clock.lap("qp")
         if not sol.ok:
             infeasible = "infeasible" in sol.status
             return self._fallback_plan(t_start, x_init, sol.status, infeasible=infeasible,
-                                       sol=sol)
+                                       sol=sol, capped=sol.capped)
         self._qp_t = t_start
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
@@ -542,10 +565,13 @@ class PlanAController(CompensatedController):
         return cap
 
     def _fallback_plan(self, t_start: float, x_init: NDArray | None, status: str, *,
-                       infeasible: bool = False, sol: MPCSolution | None = None) -> Plan:
+                       infeasible: bool = False, sol: MPCSolution | None = None,
+                       capped: bool = False) -> Plan:
         self._fallback += 1
         self._infeasible += int(infeasible)
+        self._capped += int(capped)
         info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
+                                "capped": capped,
                                 "qp_ms": sol.solve_ms if sol else 0.0,
                                 "iterations": sol.iterations if sol else 0,
                                 "slack": 0.0, "soft_active": 0}
@@ -586,9 +612,9 @@ class PlanAController(CompensatedController):
     def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict) -> Plan:
         info = dict(plan.info)
         info.update(extra)
-        info["solve_ms"] = (time.perf_counter() - t0) * 1e3
         info["infeasible_cycles"] = self._infeasible
         info["fallback_cycles"] = self._fallback
+        info["capped_cycles"] = self._capped
         info["cycles"] = self._cycles
         if self.obstacles is not None:
             info["obstacles"] = self.obstacles.counters
@@ -600,6 +626,9 @@ class PlanAController(CompensatedController):
                                                        final.dt))
         self._pending_t = t_obs
         self.compensation.history.push(final, t_obs + self.compute_bound())
+        self._clock.lap("finish")
+        info["stages_ms"], info["stages_cpu_ms"] = self._clock.ms, self._clock.cpu_ms
+        info["solve_ms"] = (time.perf_counter() - t0) * 1e3
         return final
 
 
@@ -638,7 +667,7 @@ def _tube_schedule(vehicle: Any, params: ControllerParams, dt: float) -> Any:
 
 def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: Mapping,
                 compensation: str, actuation_delay: float, config: Mapping[str, Any],
-                **_: Any) -> PlanAController:
+                compute_delay: str | None = None, **_: Any) -> PlanAController:
     """Registry factory (keyword arguments of :func:`dartmpc.control.registry.make_controller`).
 
     The tube (K, Z) comes from :func:`dartmpc.control.disturbance.identify_disturbance` on
@@ -646,11 +675,15 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     process). ``config``: PlanAConfig / MPCConfig field names, plus ``tube: false`` to run
     without tightening (own LQR gain), ``e1_offset`` (m, constant lateral reference, e.g. the
     right lane of a road) and ``obstacles`` (:class:`~dartmpc.control.obstacles.ObstacleConfig`
-    keys, or false to ignore opponents; default: the layer with default settings).
+    keys, or false to ignore opponents; default: the layer with default settings). With a
+    ``measured`` ``compute_delay`` the cycle has a wall-clock budget
+    (:data:`~dartmpc.control.base.MEASURED_CYCLE_BUDGET`) unless ``config`` sets
+    ``cycle_budget``.
     """
     from dartmpc.control.obstacles import obstacle_layer_for
 
     rest = dict(config)
+    rest.setdefault("cycle_budget", default_cycle_budget(compute_delay))
     obstacles_cfg = rest.pop("obstacles", {})
     offset = float(check_number(rest.pop("e1_offset", 0.0), "plan-a setting 'e1_offset' (m)",
                                 lo=-100.0, hi=100.0))

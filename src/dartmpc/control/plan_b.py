@@ -18,7 +18,8 @@ Fallbacks (counted in ``info``; :meth:`PlanBController.plan` never raises): QP w
 solution → the last refined (QP-solved) plan shifted to ``t_start`` — never a fallback plan
 shifted again, so a stale plan expires N steps after its solve; none left (or the policy
 failed) → braking (pedal −1, steering held at the current angle). ``infeasible_cycles`` counts cycles
-whose QP needed its CBF/lane slacks.
+whose QP needed its CBF/lane slacks, ``capped_cycles`` those whose guard QP hit its iteration cap
+or the cycle's wall-clock budget (``PlanBConfig.cycle_budget``; the same fallbacks).
 """
 
 from __future__ import annotations
@@ -31,14 +32,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.base import Observation, Plan
+from dartmpc.control.base import Observation, Plan, StageClock, default_cycle_budget
 from dartmpc.control.compensation import (
     CompensatedController,
     DelayCompensation,
     model_params_for,
 )
 from dartmpc.control.guard import GuardConfig, SafetyGuard, policy_rollout
-from dartmpc.control.model import NU, ControllerParams, StateIdx, state_from_observation
+from dartmpc.control.model import (
+    NU,
+    ControllerParams,
+    StateIdx,
+    TrackCurvature,
+    state_from_observation,
+)
 from dartmpc.control.mpc import MPCConfig
 from dartmpc.control.plan_a import lqr_terminal
 from dartmpc.control.policy import FeatureConfig, Policy, checked_call, features, load_policy
@@ -128,6 +135,11 @@ class PlanBConfig:
     feature: FeatureConfig = field(default_factory=FeatureConfig)
     feedback: bool = False
     nominal_speed: float = 30.0
+    cycle_budget: float | None = None  # s: wall-clock budget of a cycle (as Plan A's)
+
+    def __post_init__(self) -> None:
+        if self.cycle_budget is not None and not self.cycle_budget > 0:
+            raise ConfigError("PlanBConfig: cycle_budget must be > 0 s (or null)")
 
     @classmethod
     def from_mapping(cls, cfg: Mapping | None) -> PlanBConfig:
@@ -170,6 +182,7 @@ class PlanBController(CompensatedController):
                  config: PlanBConfig | None = None) -> None:
         self.cfg = cfg = config or PlanBConfig()
         self.reference = reference
+        self.guard_kappa = TrackCurvature(reference)   # κ(s) (1/m) at an unwrapped s
         self.speed_at = speed_at
         self.params = params
         self.model = model_params_for(compensation, params)
@@ -195,8 +208,10 @@ class PlanBController(CompensatedController):
         """Forget the previous plan, the counters and the estimator's measurements."""
         self._prev: Plan | None = None
         self._solved: Plan | None = None
-        self._infeasible = self._fallback = self._cycles = 0
+        self._rollout: tuple[float, NDArray] | None = None   # (t_start, Û) of the last rollout
+        self._infeasible = self._fallback = self._cycles = self._capped = 0
         self._pending_t: float | None = None
+        self._clock = StageClock()    # this cycle's stage times (info["stages_ms"])
         self.compensation.history.clear()
         self.estimator.reset()
 
@@ -209,13 +224,16 @@ class PlanBController(CompensatedController):
     def plan(self, obs: Observation) -> Plan:
         """One high-level cycle (never raises; see the module docstring)."""
         t0 = time.perf_counter()
+        self._clock = clock = StageClock()
         self._cycles += 1
         extra: dict[str, Any] = {}
         try:
             x_meas = state_from_observation(obs, self.reference)
             u_hold = np.array([x_meas[I.DELTA], 0.0])
+            clock.lap("measure")
             shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(),
                                             self.guard_kappa, u_hold)
+            clock.lap("shift")
             t_start = obs.t if shift.t_start is None else float(shift.t_start)
             x_init = np.asarray(shift.x_init, dtype=float)
             extra = {"start_on_arrival": shift.t_start is None, "shift_s": float(shift.horizon)}
@@ -226,27 +244,27 @@ class PlanBController(CompensatedController):
         return self._finish(plan, t0, obs.t, extra)
 
     # --- internals ------------------------------------------------------------------------
-    def guard_kappa(self, s: float) -> float:
-        """Reference curvature κ(s) (1/m) at an unwrapped arc length ``s``."""
-        return float(np.asarray(self.reference.curvature(self.reference.wrap(s))).reshape(-1)[0])
-
     def _solve(self, obs: Observation, t_start: float, x_init: NDArray, shift_s: float,
                u_hold: NDArray) -> Plan:
         if not np.all(np.isfinite(x_init)):
             return self._fallback_plan(t_start, None, float(u_hold[0]), "non-finite state")
         ro = policy_rollout(self.policy, x_init, self.N, self.dt, self.model, self.reference,
-                            self.speed_at, self.cfg.feature)
+                            self.speed_at, self.cfg.feature, guess=self._rollout_guess(t_start))
         if ro is None:
+            self._rollout = None
             return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), "policy failed")
         X_hat, U_hat = ro
+        self._rollout = (t_start, U_hat)
         u_start = self.compensation.history.command_at(t_start)
         u_start = u_hold if u_start is None else u_start
-        res = self.guard.solve(X_hat, U_hat, u_start, obs.opponents, shift_s)
+        self._clock.lap("rollout")
+        res = self.guard.solve(X_hat, U_hat, u_start, obs.opponents, shift_s, clock=self._clock,
+                               budget=self.cfg.cycle_budget)
         sol = res.solution
         if not res.ok:
             return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), sol.status,
                                        infeasible="infeasible" in sol.status,
-                                       qp_ms=sol.solve_ms)
+                                       qp_ms=sol.solve_ms, capped=sol.capped)
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
         info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
@@ -256,6 +274,17 @@ class PlanBController(CompensatedController):
         plan = Plan(t_start=t_start, dt=self.dt, u=res.u, x=res.x, K=self.K, info=info)
         self._prev = self._solved = plan
         return plan
+
+    def _rollout_guess(self, t_start: float) -> NDArray | None:
+        """The previous cycle's policy commands shifted to ``t_start`` (the rollout's first
+        sweep; None without one)."""
+        if self._rollout is None:
+            return None
+        t0, U = self._rollout
+        m = round((t_start - t0) / self.dt)
+        if m < 0 or m >= self.N:
+            return None
+        return np.concatenate([U[m:], np.repeat(U[-1:], m, axis=0)])
 
     def _shifted(self, t_start: float) -> Plan | None:
         prev = self._solved
@@ -272,10 +301,13 @@ class PlanBController(CompensatedController):
         return Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=prev.K)
 
     def _fallback_plan(self, t_start: float, x_init: NDArray | None, delta: float, status: str,
-                       *, infeasible: bool = False, qp_ms: float = 0.0) -> Plan:
+                       *, infeasible: bool = False, qp_ms: float = 0.0,
+                       capped: bool = False) -> Plan:
         self._fallback += 1
         self._infeasible += int(infeasible)
+        self._capped += int(capped)
         info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
+                                "capped": capped,
                                 "qp_ms": qp_ms, "slack": 0.0, "soft_active": 0}
         sh = self._shifted(t_start)
         if sh is not None:
@@ -291,8 +323,8 @@ class PlanBController(CompensatedController):
     def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict) -> Plan:
         info = dict(plan.info)
         info.update(extra)
-        info.update(solve_ms=(time.perf_counter() - t0) * 1e3, cycles=self._cycles,
-                    infeasible_cycles=self._infeasible, fallback_cycles=self._fallback)
+        info.update(cycles=self._cycles, infeasible_cycles=self._infeasible,
+                    fallback_cycles=self._fallback, capped_cycles=self._capped)
         final = replace(plan, info=info)
         if self._prev is plan:
             self._prev = final
@@ -300,6 +332,9 @@ class PlanBController(CompensatedController):
             self._solved = final
         self._pending_t = t_obs
         self.compensation.history.push(final, t_obs + self.compute_bound())
+        self._clock.lap("finish")
+        info.update(stages_ms=self._clock.ms, stages_cpu_ms=self._clock.cpu_ms,
+                    solve_ms=(time.perf_counter() - t0) * 1e3)
         return final
 
 
@@ -349,10 +384,12 @@ def make_le_only(*, reference, racing_line, vehicle, config, **_: Any) -> LEOnly
 
 
 def make_plan_b(*, reference, racing_line, vehicle, identified, compensation, actuation_delay,
-                config, **_: Any) -> PlanBController:
+                config, compute_delay: str | None = None, **_: Any) -> PlanBController:
     """Registry factory of ``plan-b`` (``config``: ``policy`` path, ``grip``/``brake_max`` of
-    the speed profile, PlanBConfig/GuardConfig keys)."""
+    the speed profile, PlanBConfig/GuardConfig keys; a ``measured`` ``compute_delay`` sets
+    ``cycle_budget`` to :data:`~dartmpc.control.base.MEASURED_CYCLE_BUDGET` unless given)."""
     cfg = dict(config or {})
+    cfg.setdefault("cycle_budget", default_cycle_budget(compute_delay))
     speed_at = _profile(racing_line, vehicle, cfg)
     return PlanBController(reference, speed_at,
                            _controller_params(identified, vehicle), cfg.get("policy"),

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Protocol
 
 import numpy as np
@@ -44,6 +45,21 @@ from dartmpc.planning.prediction import (
 )
 
 FloatArray = NDArray[np.float64]
+
+
+@lru_cache(maxsize=1)
+def _compiled_candidates() -> Callable[..., tuple] | None:
+    """:func:`dartmpc.planning.kernels.best_candidate`, or None without numba (extra
+    ``fast``; ``DARTMPC_NO_NUMBA=1`` forces the numpy path)."""
+    import os
+
+    if os.environ.get("DARTMPC_NO_NUMBA"):
+        return None
+    try:
+        from dartmpc.planning.kernels import best_candidate
+    except ImportError:
+        return None
+    return best_candidate
 _V_MIN = 1.0  # speed floor (m/s) below which path curvature is not checked (Werling low speed)
 
 
@@ -310,9 +326,47 @@ class FrenetPlanner:
         c_lon = (c_lon + p.k_v * ((sd - v_road) ** 2).sum(1)) * dt
         lon_ok = (np.abs(sdd) <= p.a_lon_max).all(1) & (sd >= -1e-6).all(1)
 
-        # combined candidates: index (lat i, lon j) -> i * n_lon + j, arrays (n_lat, n_lon, K)
-        kap_r = np.asarray(self.road.curvature(wrap_s(s, self.track_length)), float)[None]
+        # combined candidates: index (lat i, lon j)
+        kap_r = np.asarray(self.road.curvature(wrap_s(s, self.track_length)), float)
         wl, wr = self._lane(s)
+        c_lat, c_lon = p.k_lat * c_lat, p.k_lon * c_lon
+        n_lat, n_lon = d.shape[0], s.shape[0]
+        kernel = _compiled_candidates()
+        best = None
+        if kernel is not None:
+            lim = np.array([_V_MIN, p.kappa_max, p.a_lat_max, p.ego_length, p.ego_width,
+                            p.lane_margin, p.margin_s, p.margin_e, p.k_obs])
+            L = -1.0 if self.track_length is None else float(self.track_length)
+            n_feas, n_free, i, j, c = kernel(d, dd, ddd, s, sd, sdd, kap_r, wl, wr, lon_ok,
+                                             c_lat, c_lon, pred.s, pred.e, pred.length,
+                                             pred.width, lim, L)
+            best = None if (n_free and i < 0) else (n_feas, n_free, i, j, c)
+        if best is None:
+            best = self._best_candidate(d, dd, ddd, s, sd, sdd, kap_r, wl, wr, lon_ok, c_lat,
+                                        c_lon, pred)
+        n_feas, n_free, i, j, c = best
+        if n_free == 0:
+            return self._braking_plan(state, n_lat * n_lon, n_feas, lo, hi)
+        return FrenetPlan(
+            t=t.copy(), s=s[j], d=d[i], s_d=sd[j], d_d=dd[i], s_dd=sdd[j], d_dd=ddd[i],
+            cost=float(c), no_free_candidate=False, reason="ok",
+            target_offset=float(dT[i]), target_speed=float(vT[j]),
+            lat_duration=float(TT[i]), lon_duration=float(TS[j]),
+            n_candidates=n_lat * n_lon, n_feasible=n_feas, n_free=n_free,
+            track_length=self.track_length,
+        )
+
+    def _best_candidate(self, d: FloatArray, dd: FloatArray, ddd: FloatArray, s: FloatArray,
+                        sd: FloatArray, sdd: FloatArray, kap_r: FloatArray, wl: FloatArray,
+                        wr: FloatArray, lon_ok: NDArray[np.bool_], c_lat: FloatArray,
+                        c_lon: FloatArray, pred: Prediction
+                        ) -> tuple[int, int, int, int, float]:
+        """``(n_feasible, n_free, i, j, cost)`` of the cheapest feasible collision-free pair
+        (lateral ``i``, longitudinal ``j``), arrays over all pairs (n_lat, n_lon, K): the
+        numpy path of :func:`dartmpc.planning.kernels.best_candidate`."""
+        p = self.params
+        n_lat, n_lon = d.shape[0], s.shape[0]
+        kap_r = kap_r[None]
         D, DD, DDD = d[:, None], dd[:, None], ddd[:, None]
         SD, SDD = sd[None], sdd[None]
         q = 1.0 - kap_r * D
@@ -336,7 +390,6 @@ class FrenetPlanner:
         in_lane = in_lane[:, :, 1:].all(2)  # the start point is where it is
         feasible = kin_ok & in_lane & lon_ok[None, :]
 
-        n_lat, n_lon = d.shape[0], s.shape[0]
         free = np.ones((n_lat, n_lon), bool)
         c_obs = np.zeros((n_lat, n_lon))
         if pred.n:
@@ -347,20 +400,13 @@ class FrenetPlanner:
             free = ~(hit_s & hit_e).any(axis=(0, 3))
             dist = np.sqrt((ds * ds + de * de).min(0))  # to the nearest opponent per step
             c_obs = (1.0 / np.maximum(dist, 1e-3)).sum(2)
-        cost = p.k_lat * c_lat[:, None] + p.k_lon * c_lon[None, :] + p.k_obs * c_obs
+        cost = c_lat[:, None] + c_lon[None, :] + p.k_obs * c_obs
         valid = feasible & free
         n_feas, n_free = int(feasible.sum()), int(valid.sum())
         if n_free == 0:
-            return self._braking_plan(state, n_lat * n_lon, n_feas, lo, hi)
+            return n_feas, 0, -1, -1, float("inf")
         i, j = np.unravel_index(np.argmin(np.where(valid, cost, np.inf)), cost.shape)
-        return FrenetPlan(
-            t=t.copy(), s=s[j], d=d[i], s_d=sd[j], d_d=dd[i], s_dd=sdd[j], d_dd=ddd[i],
-            cost=float(cost[i, j]), no_free_candidate=False, reason="ok",
-            target_offset=float(dT[i]), target_speed=float(vT[j]),
-            lat_duration=float(TT[i]), lon_duration=float(TS[j]),
-            n_candidates=n_lat * n_lon, n_feasible=n_feas, n_free=n_free,
-            track_length=self.track_length,
-        )
+        return n_feas, n_free, int(i), int(j), float(cost[i, j])
 
     def _braking_plan(
         self, state: FrenetState, n_cand: int, n_feas: int, lo: float, hi: float

@@ -7,7 +7,7 @@ centred on its CoG and aligned with its heading psi.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -55,14 +55,37 @@ def ego_corners(x: np.ndarray, y: np.ndarray, psi: np.ndarray, length: float, wi
 
 def percentile_summary_ms(samples_s: Sequence[float]) -> dict[str, float | None]:
     """``{median, p99, max}`` of wall-clock samples given in seconds, reported in ms."""
-    a = np.asarray(samples_s, dtype=float) * 1e3
+    return count_summary(np.asarray(samples_s, dtype=float) * 1e3)
+
+
+def stage_summary(infos: Sequence[Mapping], key: str = "stages_ms"
+                  ) -> dict[str, dict[str, float]]:
+    """Per stage of the controllers' ``info[key]`` (``stages_ms``: wall clock,
+    ``stages_cpu_ms``: thread CPU time): ``{median, p99, share}`` (ms; share = the stage's sum
+    over the sum of all stages' times), in the order the stages first ran. Cycles without a
+    stage count it as 0 ms (e.g. ``region`` in cycles without opponents)."""
+    stages: dict[str, list[float]] = {}
+    rows = [info.get(key) or {} for info in infos]
+    for row in rows:
+        for name in row:
+            stages.setdefault(name, [])
+    if not stages:
+        return {}
+    table = np.array([[float(row.get(name, 0.0)) for name in stages] for row in rows])
+    total = float(table.sum()) or 1.0
+    return {name: {"median": float(np.median(table[:, j])),
+                   "p99": float(np.percentile(table[:, j], 99)),
+                   "share": float(table[:, j].sum()) / total}
+            for j, name in enumerate(stages)}
+
+
+def count_summary(values: Sequence[float]) -> dict[str, float | None]:
+    """``{median, p99, max}`` of per-cycle counts (e.g. solver iterations)."""
+    a = np.asarray(values, dtype=float)
     if a.size == 0:
         return {"median": None, "p99": None, "max": None}
-    return {
-        "median": float(np.median(a)),
-        "p99": float(np.percentile(a, 99)),
-        "max": float(a.max()),
-    }
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max())}
 
 
 def delay_bound_summary(t_c: Sequence[float], bound: Sequence[float]) -> dict[str, float | None]:

@@ -21,9 +21,11 @@ from dartmpc.sim.metrics import (
     boundary_excursion,
     boundary_summary,
     collision_summary,
+    count_summary,
     delay_bound_summary,
     ego_corners,
     percentile_summary_ms,
+    stage_summary,
     tracking_summary,
 )
 from dartmpc.sim.opponents import Opponent
@@ -102,7 +104,15 @@ def evaluate(log: SimLog, derived: Derived) -> dict:
     out.update(boundary_summary(log.t, derived.depth))
     out.update(collision_summary(log.t, derived.gaps))
     out.update(tracking_summary(log.t, derived.e1, speed))
-    out["mpc_ms"] = percentile_summary_ms(log.cycle_wall)
+    out["plan_ms"] = percentile_summary_ms(log.cycle_wall)
+    out["qp_ms"] = count_summary([float(i.get("qp_ms", 0.0)) for i in log.infos])
+    out["mpc_ms"] = out["plan_ms"]   # alias (DESIGN.md)
+    out["cycle_stages_ms"] = stage_summary(log.infos)
+    out["cycle_stages_cpu_ms"] = stage_summary(log.infos, "stages_cpu_ms")
+    out["plan_cpu_ms"] = count_summary([sum((i.get("stages_cpu_ms") or {}).values())
+                                        for i in log.infos])
+    out["solver_iterations"] = count_summary([i.get("iterations", 0) for i in log.infos])
+    out["capped_cycles"] = int(sum(bool(i.get("capped", False)) for i in log.infos))
     out["infeasible_cycles"] = log.counters["infeasible_cycles"]
     out["fallback_cycles"] = log.counters["fallback_cycles"]
     out["delay_bound"] = delay_bound_summary(log.cycle_tc, log.cycle_bound)

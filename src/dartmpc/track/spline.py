@@ -45,6 +45,11 @@ class UniformCubic:
         object.__setattr__(self, "_dseg", dseg)
 
     @property
+    def derivative_table(self) -> NDArray[np.float64]:
+        """(n, 4, 2): per segment ``3 c0, 2 c1, c2, 6 c0`` (read-only)."""
+        return self._dseg
+
+    @property
     def n(self) -> int:
         """Number of segments."""
         return self.coef.shape[1]

@@ -120,6 +120,12 @@ class Track:
         """Signed curvature kappa(s) (1/m, > 0 turning left)."""
         return self._curve.curvature(s)
 
+    def curvature_tables(self) -> tuple[NDArray[np.float64], float]:
+        """``(dseg, h)``: the centre line's derivative table (n, 4, 2) — per segment ``3 c0,
+        2 c1, c2, 6 c0`` of the cubic in ``u = s - k h`` — and its knot step ``h`` (m), for
+        compiled evaluations of :meth:`curvature` (``dartmpc.control.kernels``)."""
+        return self._curve.derivative_table, float(self._curve.h)
+
     def _width_at(self, s: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         """Data interval ``i`` (``s_w[i] <= s < s_w[i + 1]``, ends clipped) and fraction of ``s``."""
         s = self.wrap(s)

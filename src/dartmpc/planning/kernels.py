@@ -1,0 +1,101 @@
+"""Compiled candidate evaluation of the Frenet planner (optional extra ``fast``: numba).
+
+:func:`best_candidate` is the combined-candidate part of
+:meth:`dartmpc.planning.frenet.FrenetPlanner.plan` — kinematic limits, lane bounds and the
+footprint-overlap check against every predicted opponent, the obstacle cost and the argmin —
+as one loop over the (lateral, longitudinal) pairs that stops checking a pair at its first
+violation, instead of arrays over every pair, step and opponent (0.2-0.5 M elements with
+three opponents). Same arithmetic per element as the numpy path in ``frenet`` (used without
+numba); the obstacle cost is summed in step order (numpy sums pairwise), so costs agree to
+roundoff and the chosen candidate is the same (tested).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")   # x / 0 -> inf / nan, as in numpy
+def best_candidate(d: np.ndarray, dd: np.ndarray, ddd: np.ndarray, s: np.ndarray,
+                   sd: np.ndarray, sdd: np.ndarray, kap_r: np.ndarray, wl: np.ndarray,
+                   wr: np.ndarray, lon_ok: np.ndarray, c_lat: np.ndarray, c_lon: np.ndarray,
+                   pred_s: np.ndarray, pred_e: np.ndarray, pred_len: np.ndarray,
+                   pred_wid: np.ndarray, lim: np.ndarray, track_length: float
+                   ) -> tuple[int, int, int, int, float]:
+    """``(n_feasible, n_free, i, j, cost)`` of the best collision-free feasible pair (lateral
+    ``i``, longitudinal ``j``; -1, -1, inf without one). Lateral ``d, dd, ddd`` (n_lat, K),
+    longitudinal ``s, sd, sdd`` and the road's ``kap_r, wl, wr`` at ``s`` (n_lon, K), the
+    separable costs ``c_lat`` (n_lat,) and ``c_lon`` (n_lon,) already weighted; opponents
+    ``pred_s, pred_e`` (n_opp, K) and boxes ``pred_len, pred_wid`` (n_opp,);
+    ``lim = [v_min, kappa_max, a_lat_max, ego_length, ego_width, lane_margin, margin_s,
+    margin_e, k_obs]``; ``track_length`` < 0 on an open road."""
+    v_min, kappa_max, a_lat_max = lim[0], lim[1], lim[2]
+    ego_l, ego_w, lane_m, m_s, m_e, k_obs = lim[3], lim[4], lim[5], lim[6], lim[7], lim[8]
+    n_lat, K = d.shape
+    n_lon = s.shape[0]
+    n_opp = pred_s.shape[0]
+    closed = track_length >= 0.0
+    half_L = 0.5 * track_length
+    n_feas = 0
+    n_free = 0
+    bi, bj, best = -1, -1, np.inf
+    hs = np.empty(K)
+    he = np.empty(K)
+    for i in range(n_lat):
+        for j in range(n_lon):
+            if not lon_ok[j]:
+                continue
+            ok = True
+            for k in range(K):
+                kr = kap_r[j, k]
+                D, DD, DDD, SD, SDD = d[i, k], dd[i, k], ddd[i, k], sd[j, k], sdd[j, k]
+                q = 1.0 - kr * D
+                v_safe = max(SD, v_min)
+                d1 = DD / v_safe
+                d2 = (DDD - d1 * SDD) / v_safe**2
+                tan_t = d1 / q
+                cos_t = 1.0 / math.sqrt(1.0 + tan_t**2)
+                kappa = ((d2 + kr * d1 * tan_t) * cos_t / q + kr) * cos_t / q
+                speed2 = (SD * q) ** 2 + DD**2
+                checked = SD >= v_min
+                if not (q > 0 and (abs(kappa) <= kappa_max or not checked)
+                        and speed2 * abs(kappa) <= a_lat_max):
+                    ok = False
+                    break
+                sin_t = abs(tan_t) * cos_t
+                hs[k] = 0.5 * (ego_l * cos_t + ego_w * sin_t)
+                he[k] = 0.5 * (ego_l * sin_t + ego_w * cos_t)
+                if k > 0 and not (D + he[k] <= wl[j, k] - lane_m
+                                  and D - he[k] >= -wr[j, k] + lane_m):
+                    ok = False
+                    break
+            if not ok:
+                continue
+            n_feas += 1
+            c_obs = 0.0
+            if n_opp:
+                for k in range(K):
+                    dmin = np.inf
+                    for o in range(n_opp):
+                        ds = s[j, k] - pred_s[o, k]
+                        if closed:
+                            ds = np.mod(ds + half_L, track_length) - half_L
+                        de = d[i, k] - pred_e[o, k]
+                        if (abs(ds) < hs[k] + 0.5 * pred_len[o] + m_s
+                                and abs(de) < he[k] + 0.5 * pred_wid[o] + m_e):
+                            ok = False
+                            break
+                        dmin = min(dmin, ds * ds + de * de)
+                    if not ok:
+                        break
+                    c_obs += 1.0 / max(math.sqrt(dmin), 1e-3)
+                if not ok:
+                    continue
+            n_free += 1
+            cost = c_lat[i] + c_lon[j] + k_obs * c_obs
+            if cost < best:
+                bi, bj, best = i, j, cost
+    return n_feas, n_free, bi, bj, best
