@@ -541,7 +541,7 @@ class PlanAController(CompensatedController):
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
         info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
-                "caution": w,
+                "caution": w, "tube_e1": min(h.e1, cfg.max_lateral_tightening),
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False}
         plan = Plan(t_start=t_start, dt=dt, u=self._to_car_pedal(sol.u), x=sol.x, K=K,

@@ -28,7 +28,8 @@ from dartmpc.validate import check_output_dir
 
 log = logging.getLogger("dartmpc.sim")
 
-RESULT_FILES = ("result.json", "trajectory.csv", "trajectory.png", "signals.png", "delay.png")
+RESULT_FILES = ("result.json", "trajectory.csv", "replay.npz", "trajectory.png", "signals.png",
+                "delay.png")
 
 
 def _start_state(sc: Scenario, track, reference, speed_at, wheelbase: float) -> np.ndarray:
@@ -197,21 +198,23 @@ def run_scenario(
     result["racing_line_lap_time_s"] = float(env["racing_line"].lap_time)
     result["config"] = _echo(sc, cfg.t_max)
     if out_dir is not None:
+        from dartmpc.sim.replay import REPLAY_FILE, load_run, write_replay
         from dartmpc.viz.run_plots import plot_run
 
         out.mkdir(parents=True, exist_ok=True)
         write_trajectory_csv(out / "trajectory.csv", slog, derived)
-        plot_run(out, slog, derived, env["track"], env["reference"], env["opponents"],
-                 title=f"{sc.name}: {sc.controller} / {sc.compensation}",
-                 racing_line_speed=env["racing_line"].speed_at)
+        write_replay(out / REPLAY_FILE, slog, env["track"], env["reference"], env["opponents"],
+                     (vehicle.length, vehicle.width), speed_at=env["racing_line"].speed_at)
         result["files"] = [str(out / f) for f in RESULT_FILES]
+        write_result_json(out / "result.json", result)   # a run folder from here on
+        rec = load_run(out)
+        title = f"{sc.name}: {sc.controller} / {sc.compensation}"
+        plot_run(out, rec, title=title)
         if env["opponents"]:
             from dartmpc.viz.scenario_plots import plot_scenario
 
             result["files"] += [str(p) for p in plot_scenario(
-                out, slog, derived, env["track"], env["opponents"],
-                ego_size=(vehicle.length, vehicle.width), controller=env["controller"],
-                title=f"{sc.name}: {sc.controller} / {sc.compensation}")]
-        write_result_json(out / "result.json", result)
+                out, rec, controller=env["controller"], title=title)]
+            write_result_json(out / "result.json", result)
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in result.items()}

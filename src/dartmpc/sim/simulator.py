@@ -107,7 +107,9 @@ class SimConfig:
 class SimLog:
     """Everything a run produced. Per-tick rows (``t``, ``state`` (n, 7) true plant state,
     ``u_cmd`` (n, 2) command issued by the low-level loop, ``cycle_row`` index into the cycle
-    arrays of the cycle that started in (t_k-1, t_k], else -1); per-cycle arrays; counters."""
+    arrays of the cycle that started in (t_k-1, t_k], else -1); per-cycle arrays; counters.
+    ``plans[c]`` = (t_start (s), dt (s), x̄ (N + 1, 7) or None): cycle c's nominal plan in the
+    controller-model state layout, as the controller returned it."""
 
     t: np.ndarray
     state: np.ndarray
@@ -126,6 +128,7 @@ class SimLog:
     wall_time: float
     infos: list[dict] = field(default_factory=list)
     plant_signals: dict[str, np.ndarray] = field(default_factory=dict)
+    plans: list[tuple[float, float, np.ndarray | None]] = field(default_factory=list)
 
 
 def _wrap_angle(a: float) -> float:
@@ -310,6 +313,7 @@ class Simulation:
         self._cyc_b: list[float] = []
         self._cyc_w: list[float] = []
         self._infos: list[dict] = []
+        self._plans: list[tuple[float, float, np.ndarray | None]] = []
         self._pending_cycle = -1
         self._heap: list = [(0.0, _CYCLE, 0, None), (0.0, _TICK, 1, 0)]
         self._seq = 2
@@ -381,6 +385,7 @@ class Simulation:
         self._cyc_b.append(float(bound))
         self._cyc_w.append(float(wall))
         self._infos.append(info)
+        self._plans.append((float(plan.t_start), float(plan.dt), plan.x))
         tick = self._tick
         self._push(_snap(t + t_c, tick), _ARRIVAL, plan)
         finish = t + max(t_c, tick)
@@ -472,6 +477,7 @@ class Simulation:
             infos=list(self._infos),
             plant_signals={k: np.array([row.get(k, math.nan) for row in self._rows_sig])
                            for k in dict.fromkeys(k for row in self._rows_sig for k in row)},
+            plans=list(self._plans),
         )
 
 
