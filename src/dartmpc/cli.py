@@ -222,6 +222,39 @@ def run_cmd(
               f"{res['wall_time_s']:.1f} s" + (f"; files in {out}" if out else ""))
 
 
+@app.command()
+def animate(
+    run_dir: str = typer.Argument(..., help="a run folder written by `dartmpc run --out`"),
+    out: str = typer.Option(None, "--out",
+                            help="animation file, .gif (Pillow) or .mp4 (needs ffmpeg) "
+                                 "[default: RUN_DIR/run.gif]"),
+    max_frames: int = typer.Option(200, "--max-frames", min=1,
+                                   help="at most this many frames, spread over the run"),
+    fps: float = typer.Option(10.0, "--fps", min=0.1, help="frames per second"),
+    dpi: int = typer.Option(80, "--dpi", min=20, help="resolution (a 10 x 6.4 in figure)"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Replay a run: track, racing line, ego footprint with its tube and plan, opponents,
+    and computation time vs bound."""
+    from pathlib import Path
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from dartmpc.viz.animation import animate_run, check_output
+
+    target = check_output(out or str(Path(run_dir) / "run.gif"))
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=err,
+                  transient=True) as bar:
+        task = bar.add_task(f"animate {run_dir}", total=None)
+        res = animate_run(run_dir, target, max_frames=max_frames, fps=fps, dpi=dpi,
+                          progress=lambda k, n: bar.update(task, completed=k, total=n))
+    if as_json:
+        emit_json(res)
+    else:
+        err.print(f"wrote {res['out']} ({res['frames']} frames)")
+
+
 def _progress_rows(total_hint: str):
     """A rich progress bar on stderr fed by ``on_row(row, done, total)`` callbacks."""
     from rich.markup import escape

@@ -59,6 +59,6 @@ def plot_delay_bounds(times: np.ndarray, bounds: Mapping[str, np.ndarray], path:
         ax.set_title(f"{title}: computation time and delay bounds (x = a miss)")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return out

@@ -1,12 +1,14 @@
-"""Figures of the paper report: paths per mode on the track, speeds, computation time vs bound.
+"""Figures of the paper report: paths per mode, speeds, computation time vs bound.
 
-Reads each run's ``trajectory.csv`` and ``result.json`` from ``OUT/runs/<run id>/``.
+Reads each run's folder ``OUT/runs/<run id>/`` (:func:`dartmpc.sim.replay.load_run`).
+Scenarios with opponents are drawn zoomed on the action with the opponents' footprints
+(:func:`dartmpc.viz.scene.plot_paths`); each speed trace ends where its run's action ended
+(a car that stopped and stood to the time limit ends when it stopped), marked by a dot for a
+finished run and a cross for one that did not finish.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 from pathlib import Path
 from typing import Any
 
@@ -16,105 +18,104 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-
-def read_trajectory(run_dir: Path) -> dict[str, np.ndarray] | None:
-    """Columns of ``trajectory.csv`` as float arrays (empty cells → NaN), or None if absent."""
-    path = run_dir / "trajectory.csv"
-    if not path.is_file():
-        return None
-    with path.open() as fh:
-        reader = csv.reader(fh)
-        header = next(reader)
-        rows = [[float(c) if c not in ("", "nan") else np.nan for c in r] for r in reader]
-    data = np.array(rows, dtype=float).reshape(-1, len(header))
-    return {name: data[:, i] for i, name in enumerate(header)}
+from dartmpc.errors import DartError
+from dartmpc.sim.replay import RunRecord, load_run
+from dartmpc.viz.axes import fit_axis, legend_outside
 
 
 def _label(spec: Any) -> str:
     return f"{spec.controller} / {spec.compensation}"
 
 
-def plot_experiment(key: str, rows: list[tuple[Any, dict[str, Any]]], out_root: Path) -> list[Path]:
-    """Write ``figures/<key>_paths.png`` (+ ``_speed``, ``_delay``); return the written paths."""
+def _records(rows: list[tuple[Any, dict[str, Any]]], out_root: Path) -> list[tuple[Any, RunRecord]]:
     runs = []
     for spec, row in rows:
-        run_dir = out_root / "runs" / spec.run_id
-        traj = read_trajectory(run_dir) if row.get("status") == "ok" else None
-        if traj is not None:
-            runs.append((spec, row, traj, run_dir))
+        if row.get("status") != "ok":
+            continue
+        try:
+            runs.append((spec, load_run(out_root / "runs" / spec.run_id)))
+        except DartError:  # a row without its folder (e.g. removed by hand): no figure
+            continue
+    return runs
+
+
+def plot_experiment(key: str, rows: list[tuple[Any, dict[str, Any]]], out_root: Path) -> list[Path]:
+    """Write ``figures/<key>_paths.png`` (+ ``_speed``, ``_delay``); return the written paths."""
+    runs = _records(rows, out_root)
     if not runs:
         return []
     fig_dir = out_root / "figures"
     fig_dir.mkdir(exist_ok=True)
     written = [_paths(key, runs, fig_dir / f"{key}_paths.png"),
-               _speeds(key, runs, fig_dir / f"{key}_speed.png")]
+               speeds([r for _, r in runs], fig_dir / f"{key}_speed.png",
+                      title=f"{key}: speed")]
     delay = _delays(key, runs, fig_dir / f"{key}_delay.png")
     return written + ([delay] if delay else [])
 
 
-def _track_of(run_dir: Path):
-    from dartmpc.errors import DartError
-    from dartmpc.track import load_track
+def _paths(key: str, runs: list[tuple[Any, RunRecord]], path: Path) -> Path:
+    from dartmpc.viz.scene import plot_paths
 
-    try:
-        result = json.loads((run_dir / "result.json").read_text())
-        return load_track(result["track"])
-    except (OSError, KeyError, ValueError, DartError):  # the figure is useful without them
-        return None
+    return plot_paths([r for _, r in runs], path,
+                      title=f"{key}: paths with and without compensation")
 
 
-def _paths(key: str, runs: list, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(7.5, 6))
-    track = _track_of(runs[0][3])
-    if track is not None:
-        left, right = track.boundaries(ds=1.0)
-        for b in (left, right):
-            ax.plot(b[:, 0], b[:, 1], color="0.3", lw=0.8)
-    for spec, row, traj, _ in runs:
-        ax.plot(traj["x"], traj["y"], lw=1.2,
-                label=f"{_label(spec)}: viol {row.get('boundary_violations')}, "
-                      f"coll {row.get('collisions')}")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(fontsize=8, loc="best")
-    ax.set_title(f"{key}: paths with and without compensation")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+def speeds(recs: list[RunRecord], path: Path, *, title: str) -> Path:
+    """Write the speed figure of ``recs`` (:func:`draw_speeds`) to ``path``; return it."""
+    fig, ax = plt.subplots(figsize=(10, 3.8), layout="constrained")
+    draw_speeds(ax, recs)
+    legend_outside(ax)
+    ax.set_title(f"{title} (● finished, ✕ did not finish)", fontsize=10)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
 
 
-def _speeds(key: str, runs: list, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(7.5, 3.5))
-    for spec, _, traj, _ in runs:
-        ax.plot(traj["time"], np.hypot(traj["vx"], traj["vy"]), lw=1.0, label=_label(spec))
+def draw_speeds(ax, recs: list[RunRecord]) -> float:
+    """Speed over time of each run, cut at its :meth:`RunRecord.active_end`; the time axis
+    ends with the longest of them (returned, s)."""
+    t_end = 0.0
+    for k, rec in enumerate(recs):
+        end = rec.active_end()
+        m = rec.t <= end + 1e-9
+        speed = np.hypot(rec.traj["vx"], rec.traj["vy"])[m]
+        finished = bool(rec.result.get("finished", rec.result.get("completed")))
+        why = "" if finished else f" (ended: {rec.result.get('stop_reason', '?')})"
+        line, = ax.plot(rec.t[m], speed, lw=1.1, color=f"C{k}", label=rec.label + why)
+        if m.any():
+            ax.plot(rec.t[m][-1], speed[-1], marker="o" if finished else "X", ms=7,
+                    color=line.get_color(), zorder=4)
+        t_end = max(t_end, end)
+    ax.set_xlim(0.0, max(1.02 * t_end, 1e-3))
+    ax.set_ylim(bottom=0.0)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("speed (m/s)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{key}: speed")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return t_end
 
 
-def _delays(key: str, runs: list, path: Path) -> Path | None:
-    with_bound = [(s, t) for s, _, t, _ in runs if "t_c" in t and "bound" in t]
+def _delays(key: str, runs: list[tuple[Any, RunRecord]], path: Path) -> Path | None:
+    with_bound = [(s, r) for s, r in runs if "t_c" in r.traj and "bound" in r.traj]
     if not with_bound:
         return None
-    spec, traj = next(((s, t) for s, t in with_bound if s.compensation == "full"), with_bound[0])
+    spec, rec = next(((s, r) for s, r in with_bound if s.compensation == "full"), with_bound[0])
+    traj = rec.traj
     m = np.isfinite(traj["t_c"])
-    fig, ax = plt.subplots(figsize=(7.5, 3.5))
-    ax.plot(traj["time"][m], 1e3 * traj["t_c"][m], lw=1.0, label="actual computation time")
-    ax.plot(traj["time"][m], 1e3 * traj["bound"][m], lw=1.0, label="bound in use")
+    fig, ax = plt.subplots(figsize=(10, 3.8), layout="constrained")
+    tc, bound = 1e3 * traj["t_c"][m], 1e3 * traj["bound"][m]
+    ax.plot(traj["time"][m], tc, ".", ms=3, label="actual computation time")
+    ax.step(traj["time"][m], bound, where="post", lw=1.0, label="bound in use")
+    miss = tc > bound
+    if miss.any():
+        ax.plot(traj["time"][m][miss], tc[miss], "x", color="tab:red", ms=4,
+                label=f"above the bound ({int(miss.sum())} of {int(m.sum())})")
+    ax.set_xlim(0.0, max(float(rec.t[-1]) if len(rec.t) else 0.0, 1e-3))
+    fit_axis(ax, [tc], {"bound in use": bound})
     ax.set_xlabel("time (s)")
     ax.set_ylabel("ms")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{key}: computation time vs. bound ({_label(spec)})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    legend_outside(ax)
+    ax.set_title(f"{key}: computation time vs. bound ({_label(spec)})", fontsize=10)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path

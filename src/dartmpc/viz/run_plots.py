@@ -58,7 +58,7 @@ def plot_trajectory(rec: RunRecord, path: Path, title: str) -> Path:
                      aspect=40)
     out = rec.traj["violation_m"] > 0.0
     if out.any():
-        ax.scatter(xy[out, 0], xy[out, 1], s=14, color="red", marker="x", zorder=5,
+        ax.scatter(xy[out, 0], xy[out, 1], s=6, color="red", marker="x", lw=0.8, zorder=5,
                    label=f"footprint outside the track ({int(out.sum())} ticks)")
     if has_opponents(rec):
         poses = rec.replay["opp_pose"].astype(float)
@@ -89,7 +89,7 @@ def plot_trajectory(rec: RunRecord, path: Path, title: str) -> Path:
     ax.set_ylabel("y (m)")
     ax.set_title(title)
     legend_outside(ax)
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -118,7 +118,7 @@ def plot_signals(rec: RunRecord, path: Path, title: str) -> Path:
     if len(s):
         axs[2].set_xlim(float(s.min()), float(s.max()))
     axs[0].set_title(title)
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -143,7 +143,7 @@ def plot_delays(rec: RunRecord, path: Path, title: str) -> Path:
     n = (rec.result.get("counters") or {}).get("cycles", int(m.sum()))
     ax.set_title(f"{title} — {n} cycles{cov_txt}")
     legend_outside(ax)
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
 

@@ -264,7 +264,7 @@ def plot_scene(rec: RunRecord, path: str | Path, *, title: str = "") -> Path:
                  f"{rec.result.get('boundary_violations')} boundary violations", fontsize=10)
     legend_outside(ax)
     out = Path(path)
-    fig.savefig(out)
+    fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return out
 
@@ -288,23 +288,27 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
         res = rec.result
         gap = res.get("min_gap_m")
         extra = f", min gap {gap:.2f} m" if zoom and isinstance(gap, (int, float)) else ""
-        ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.6, zorder=3,
+        line, = ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.6, zorder=3,
                 label=f"{rec.label}: {res.get('boundary_violations')} viol., "
                       f"{res.get('collisions')} coll.{extra}")
-        if len(xy) and len(rec.t) and i1 < len(rec.t):
+        if len(xy) and not zoom:
             ax.plot(*xy[-1], marker="s", ms=5, color=col, zorder=6)
         c = closest_tick(rec) if zoom else None
         if c is not None and rec.has_replay:
-            footprint(ax, *(float(rec.traj[n][c]) for n in ("x", "y", "psi")),
-                      rec.replay["ego_size"], fc="none", ec=col, lw=1.8, zorder=6)
+            pose = [float(rec.traj[n][c]) for n in ("x", "y", "psi")]
+            footprint(ax, *pose, rec.replay["ego_size"], fc="none", ec=col, lw=1.8, zorder=6)
+            line.set_label(f"{line.get_label()} at t = {rec.t[c]:.1f} s")
     if base is not None and zoom:
         ticks = key_ticks(base)
         grey = [plt.get_cmap("Greys")(0.35 + 0.5 * k / max(len(ticks) - 1, 1))
                 for k in range(len(ticks))]
         draw_opponents(ax, base, ticks, grey)
+        poses = base.replay["opp_pose"].astype(float)
         for i in ticks:
-            for j in range(base.replay["opp_pose"].shape[1]):
-                x, y, _ = base.replay["opp_pose"][i, j].astype(float)
+            for j in range(poses.shape[1]):
+                if np.allclose(poses[:, j], poses[0, j]):
+                    continue   # a static obstacle: no times
+                x, y, _ = poses[i, j]
                 ax.annotate(f"{base.t[i]:.1f} s", (x, y), xytext=(0, -12),
                             textcoords="offset points", ha="center", fontsize=7, zorder=8)
     if recs:
@@ -326,6 +330,6 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
                  fontsize=10)
     legend_outside(ax)
     out = Path(path)
-    fig.savefig(out)
+    fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return out

@@ -1,0 +1,119 @@
+"""Figure choices that can be checked on the axes: clipped / log axes, time axes cut at the
+run's end, error bars only where there are several runs, the scene zoomed on the action."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.container import ErrorbarContainer
+
+from dartmpc.experiments.campaign import wilson_interval
+from dartmpc.sim.replay import RunRecord, load_run
+from dartmpc.viz.axes import fit_axis
+from dartmpc.viz.campaign_plots import draw_violation_rates
+from dartmpc.viz.experiment_plots import draw_speeds
+from dartmpc.viz.scene import action_ticks, closest_tick, has_opponents, window
+
+
+def test_a_bound_far_above_the_times_is_drawn_off_scale():
+    rng = np.random.default_rng(0)
+    times = 45.0 + 5.0 * rng.random(500)           # ms
+    near = times + 8.0
+    fig, ax = plt.subplots()
+    ax.plot(times)
+    ax.plot(near)
+    ax.axhline(200.0)
+    info = fit_axis(ax, [times], {"influence": near, "fixed": np.full(500, 200.0)})
+    assert info["scale"] == "linear" and info["off_scale"] == ["fixed"]
+    lo, hi = ax.get_ylim()
+    assert hi < 100.0 and hi > near.max() and lo <= times.min()
+    plt.close(fig)
+
+
+def test_data_spanning_decades_gets_a_log_axis_and_close_series_stay_linear():
+    fig, ax = plt.subplots()
+    spiky = np.r_[np.full(200, 1.0), np.full(5, 80.0)]
+    ax.plot(spiky)
+    assert fit_axis(ax, [spiky])["scale"] == "log" and ax.get_yscale() == "log"
+    fig2, ax2 = plt.subplots()
+    a = np.linspace(40, 60, 100)
+    ax2.plot(a)
+    info = fit_axis(ax2, [a], {"bound": a + 20})
+    assert info == {"scale": "linear", "off_scale": [], "ylim": ax2.get_ylim()}
+    plt.close(fig)
+    plt.close(fig2)
+
+
+def _record(t_stop: float, t_max: float, finished: bool) -> RunRecord:
+    t = np.arange(0.0, t_max + 1e-9, 0.01)
+    v = np.where(t < t_stop, 10.0, 0.0)
+    traj = {"time": t, "vx": v, "vy": np.zeros_like(t)}
+    return RunRecord(path=None, result={"controller": "plan-a", "compensation": "none",
+                                        "finished": finished, "stop_reason": "t_max"},
+                     traj=traj)
+
+
+def test_speed_axis_ends_where_the_runs_end_not_at_the_time_limit():
+    stopped = _record(t_stop=20.0, t_max=89.0, finished=False)   # stood still to t_max
+    lap = _record(t_stop=50.0, t_max=50.0, finished=True)
+    fig, ax = plt.subplots()
+    end = draw_speeds(ax, [stopped, lap])
+    assert end == 50.0 and ax.get_xlim()[1] < 52.0
+    stopped_line = ax.get_lines()[0]
+    assert stopped_line.get_xdata()[-1] < 21.0
+    plt.close(fig)
+
+
+def _summary(n: int) -> list[dict]:
+    rows = []
+    for mode in ("none", "full"):
+        for ta, v in ((0.0, 0), (0.05, n), (0.1, n)):
+            v = v if mode == "none" else 0
+            rows.append({"controller": "plan-a", "compensation": mode, "compute_delay": "paper",
+                         "actuation_delay": ta, "runs": n, "errors": 0,
+                         "violation_rate": v / n,
+                         "violation_rate_ci95": list(wilson_interval(v, n))})
+    return rows
+
+
+def test_error_bars_only_with_several_runs_per_point():
+    fig, ax = plt.subplots()
+    assert draw_violation_rates(ax, _summary(1)) == "single"
+    assert not any(isinstance(c, ErrorbarContainer) for c in ax.containers)
+    fig2, ax2 = plt.subplots()
+    assert draw_violation_rates(ax2, _summary(5)) == "rates"
+    assert any(isinstance(c, ErrorbarContainer) for c in ax2.containers)
+    plt.close(fig)
+    plt.close(fig2)
+
+
+def test_run_folder_keeps_plans_tube_and_opponents_compactly(short_run):
+    rec = load_run(short_run)
+    z = rec.replay
+    assert (short_run / "replay.npz").stat().st_size < 300_000
+    n_cycles = rec.result["counters"]["cycles"]
+    assert z["plan_se"].shape[0] == n_cycles == len(z["tube_e1"])
+    assert np.isfinite(z["plan_se"][:, 0]).all()       # Plan A: every cycle has states
+    assert z["opp_pose"].shape == (len(rec.t), 1, 3)
+    # a plan's first state (at its t_start, after the delay shift) is where the car gets to
+    for c in (0, n_cycles // 2):
+        i = int(np.searchsorted(rec.t, z["plan_t_start"][c]))
+        xy = rec.frenet_to_xy(z["plan_se"][c, 0, 0], z["plan_se"][c, 0, 1])
+        assert np.hypot(*(xy - [rec.traj["x"][i], rec.traj["y"][i]])) < 0.5
+
+
+def test_scene_is_zoomed_on_the_action(short_run):
+    rec = load_run(short_run)
+    assert has_opponents(rec)
+    x0, x1, y0, y1 = window([rec])
+    cone = rec.replay["opp_pose"][0, 0, :2]
+    assert x0 < cone[0] < x1 and y0 < cone[1] < y1
+    c = closest_tick(rec)
+    assert action_ticks(rec)[0] <= c <= action_ticks(rec)[1]
+    track = np.vstack([rec.replay["left"], rec.replay["right"]])
+    assert (x1 - x0) < 0.5 * np.ptp(track[:, 0])       # not the whole circuit
+    for png in ("scene.png", "trajectory.png", "signals.png", "delay.png"):
+        assert (short_run / png).stat().st_size > 0
