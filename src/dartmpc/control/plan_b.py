@@ -223,6 +223,12 @@ class PlanBController(CompensatedController):
 
     def plan(self, obs: Observation) -> Plan:
         """One high-level cycle (never raises; see the module docstring)."""
+        return self.plan_with(obs, self.policy)
+
+    def plan_with(self, obs: Observation, policy: Policy) -> Plan:
+        """One high-level cycle whose rollout (step 3) uses ``policy`` instead of the
+        controller's own: the guard around another agent's proposal (e.g. its command held
+        over the horizon, :class:`dartmpc.gym.guard.HeldCommand`). Never raises."""
         t0 = time.perf_counter()
         self._clock = clock = StageClock()
         self._cycles += 1
@@ -237,18 +243,18 @@ class PlanBController(CompensatedController):
             t_start = obs.t if shift.t_start is None else float(shift.t_start)
             x_init = np.asarray(shift.x_init, dtype=float)
             extra = {"start_on_arrival": shift.t_start is None, "shift_s": float(shift.horizon)}
-            plan = self._solve(obs, t_start, x_init, float(shift.horizon), u_hold)
+            plan = self._solve(obs, policy, t_start, x_init, float(shift.horizon), u_hold)
         except Exception as exc:  # noqa: BLE001 - plan() must not raise
             plan = self._fallback_plan(obs.t, None, float(obs.state[6]),
                                        f"error: {type(exc).__name__}: {exc}")
         return self._finish(plan, t0, obs.t, extra)
 
     # --- internals ------------------------------------------------------------------------
-    def _solve(self, obs: Observation, t_start: float, x_init: NDArray, shift_s: float,
-               u_hold: NDArray) -> Plan:
+    def _solve(self, obs: Observation, policy: Policy, t_start: float, x_init: NDArray,
+               shift_s: float, u_hold: NDArray) -> Plan:
         if not np.all(np.isfinite(x_init)):
             return self._fallback_plan(t_start, None, float(u_hold[0]), "non-finite state")
-        ro = policy_rollout(self.policy, x_init, self.N, self.dt, self.model, self.reference,
+        ro = policy_rollout(policy, x_init, self.N, self.dt, self.model, self.reference,
                             self.speed_at, self.cfg.feature, guess=self._rollout_guess(t_start))
         if ro is None:
             self._rollout = None

@@ -73,30 +73,64 @@ def line_clearance(vehicle) -> dict[str, float]:
     return {"w_veh": max(float(vehicle.width), 2.0 * k), "margin": 0.5 * k}
 
 
-def prepare(sc: Scenario) -> dict[str, Any]:
-    """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
-    from dartmpc.control.registry import (
-        CONTROLLERS,
-        LazyIdentification,
-        controller_names,
-        make_controller,
-    )
+@dataclasses.dataclass(frozen=True)
+class World:
+    """The part of a run that depends neither on its seed nor on its controller: circuit,
+    racing line (``reference`` = ``racing_line.as_reference()``), vehicle, plant spec, the
+    compute-delay source (stateful: :meth:`simulation` resets it), the clock settings,
+    the opponents and the initial plant state ``x0``."""
+
+    scenario: Scenario
+    track: Any
+    racing_line: Any
+    reference: Any
+    vehicle: Any
+    plant_spec: Any
+    delay: Any
+    config: Any
+    opponents: list
+    x0: np.ndarray
+
+    def streams(self, seed: int) -> tuple[np.random.Generator, Any]:
+        """The simulator's generator and the plant (its own process-noise stream) of ``seed``."""
+        from dartmpc.plants import make_plant
+        from dartmpc.vehicle import ProcessNoise
+
+        sc = self.scenario
+        sim_rng, plant_rng = (np.random.default_rng(s)
+                              for s in np.random.SeedSequence(seed).spawn(2))
+        noise = ProcessNoise(**sc.process_noise) if sc.process_noise else None
+        return sim_rng, make_plant(self.plant_spec, self.vehicle, dt=sc.plant_dt, noise=noise,
+                                   rng=plant_rng)
+
+    def simulation(self, seed: int, *, config: Any = None, feedback_state=None, progress=None):
+        """A fresh :class:`~dartmpc.sim.simulator.Simulation` of this world with ``seed``."""
+        from dartmpc.sim.simulator import Simulation
+
+        rng, plant = self.streams(seed)
+        self.delay.reset()
+        return Simulation(plant, self.delay, track=self.track, reference=self.reference,
+                          x0=self.x0, config=config or self.config, rng=rng,
+                          opponents=self.opponents, feedback_state=feedback_state,
+                          progress=progress)
+
+
+def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> World:
+    """Resolve the seed- and controller-independent part of a run; cheap inputs first, then
+    ``check()`` (e.g. the controller name), then the track and the racing line."""
     from dartmpc.delay import parse_compute_delay
     from dartmpc.planning.raceline import compute_racing_line
-    from dartmpc.plants import make_plant, parse_plant
+    from dartmpc.plants import parse_plant
     from dartmpc.sim.opponents import Opponent
     from dartmpc.sim.simulator import SimConfig
     from dartmpc.track import DEFAULT_TRACK, load_track
-    from dartmpc.vehicle import ProcessNoise
     from dartmpc.vehicle.spec import load_vehicle
 
     delay = parse_compute_delay(sc.compute_delay)
     vehicle = load_vehicle(sc.vehicle)
     plant_spec = parse_plant(sc.plant)
-    if sc.controller not in CONTROLLERS:
-        raise ConfigError(
-            f"unknown controller {sc.controller!r} (known: {', '.join(controller_names())})"
-        )
+    if check is not None:
+        check()
     track = load_track(sc.track or DEFAULT_TRACK)
     check_on_track(sc, track)
     racing_line = compute_racing_line(track, vehicle=vehicle, **line_clearance(vehicle))
@@ -106,26 +140,43 @@ def prepare(sc: Scenario) -> dict[str, Any]:
         t_max=t_max, low_level_hz=sc.low_level_hz, actuation_delay=sc.actuation_delay,
         cycle_period=sc.cycle_period, laps=sc.laps, measurement_noise=sc.measurement_noise,
     )
-    seeds = np.random.SeedSequence(sc.seed).spawn(2)
-    sim_rng, plant_rng = (np.random.default_rng(s) for s in seeds)
-    noise = ProcessNoise(**sc.process_noise) if sc.process_noise else None
-    plant = make_plant(plant_spec, vehicle, dt=sc.plant_dt, noise=noise, rng=plant_rng)
+    return World(sc, track, racing_line, reference, vehicle, plant_spec, delay, config,
+                 [Opponent(spec, track) for spec in sc.opponents],
+                 _start_state(sc, track, reference, racing_line.speed_at, vehicle.wheelbase))
+
+
+def prepare(sc: Scenario) -> dict[str, Any]:
+    """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
+    from dartmpc.control.registry import (
+        CONTROLLERS,
+        LazyIdentification,
+        controller_names,
+        make_controller,
+    )
+
+    def known_controller() -> None:
+        if sc.controller not in CONTROLLERS:
+            raise ConfigError(
+                f"unknown controller {sc.controller!r} (known: {', '.join(controller_names())})"
+            )
+
+    w = prepare_world(sc, known_controller)
+    sim_rng, plant = w.streams(sc.seed)
     controller = make_controller(
-        sc.controller, reference=reference, racing_line=racing_line, vehicle=vehicle,
-        identified=LazyIdentification(vehicle), compensation=sc.compensation,
+        sc.controller, reference=w.reference, racing_line=w.racing_line, vehicle=w.vehicle,
+        identified=LazyIdentification(w.vehicle), compensation=sc.compensation,
         compute_delay=sc.compute_delay, actuation_delay=sc.actuation_delay,
         config=sc.controller_config,
     )
     controller.reset(sc.seed)
+    config = w.config
     period = getattr(controller, "cycle_period", None)
     if sc.cycle_period is None and period is not None:  # e.g. the fixed-bound mode's t_h
         config = dataclasses.replace(config, cycle_period=float(period))
-    opponents = [Opponent(spec, track) for spec in sc.opponents]
     return {
-        "track": track, "racing_line": racing_line, "reference": reference,
-        "vehicle": vehicle, "plant": plant, "controller": controller, "delay": delay,
-        "config": config, "rng": sim_rng, "opponents": opponents,
-        "x0": _start_state(sc, track, reference, racing_line.speed_at, vehicle.wheelbase),
+        "track": w.track, "racing_line": w.racing_line, "reference": w.reference,
+        "vehicle": w.vehicle, "plant": plant, "controller": controller, "delay": w.delay,
+        "config": config, "rng": sim_rng, "opponents": w.opponents, "x0": w.x0,
     }
 
 

@@ -447,6 +447,12 @@ class Simulation:
         if self.progress is not None and self._k_tick % max(1, round(cfg.low_level_hz)) == 0:
             self.progress(t, self._laps.fraction())
 
+    def ticks_since(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Time (n,), true plant state (n, 7) and centre-line s (n,) of the ticks from the
+        k-th on (a stepping caller's view of the log without copying all of it)."""
+        return (np.asarray(self._rows_t[k:]), np.asarray(self._rows_x[k:]).reshape(-1, 7),
+                np.asarray(self._rows_s[k:]))
+
     @property
     def lap_fraction(self) -> float:
         """Fraction (0..1) of the requested laps covered so far along the centre line."""

@@ -1,0 +1,99 @@
+"""``DelaySafetyGuard``: Plan B's delay-aware guard around any agent's actions.
+
+Per step, with the agent's action ``a`` (normalised command) for the cycle's measurement,
+the wrapper runs one cycle of :class:`~dartmpc.control.plan_b.PlanBController` with
+:meth:`~dartmpc.control.plan_b.PlanBController.plan_with` and the proposal
+:class:`HeldCommand` (``a`` held over the guard's horizon):
+
+1. the bound t̂_c on the computation time from the delay estimator (INFLUENCE + adaptive
+   conformal margin, updated with every step's t_c, which the env reports in ``info``);
+2. the initial-state shift of the compensation mode (``none`` | ``computation`` | ``full``,
+   and ``fixed``), predicted under the commands already sent;
+3. the guard QP (lane CBFs, collision CBFs with the observed opponents, speed cap, actuator
+   rate and lag) refining the held proposal, and its fallbacks;
+4. the refined, time-stamped plan goes to the env (``env.step(plan)``) in place of ``a``.
+
+The agent needs no retraining and sees the env's own observations. ``info["guard"]``
+reports the cycle: ``status``, ``fallback``, ``infeasible``, the proposed and the issued
+first command (rad, pedal).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+import gymnasium
+import numpy as np
+from numpy.typing import NDArray
+
+from dartmpc.errors import ConfigError
+from dartmpc.gym.observation import action_to_command
+
+
+class HeldCommand:
+    """A Policy (features (n, 5) → commands (n, 2)) proposing one command [δ, p] throughout."""
+
+    def __init__(self, u: NDArray) -> None:
+        self.u = np.asarray(u, dtype=float).reshape(1, 2)
+
+    def __call__(self, xi: NDArray) -> NDArray:
+        return np.repeat(self.u, np.asarray(xi).reshape(-1, 5).shape[0], axis=0)
+
+
+class DelaySafetyGuard(gymnasium.Wrapper):
+    """Wrap a :class:`~dartmpc.gym.env.DartEnv` (directly, or through wrappers that do not
+    change actions or observations, e.g. those of ``gymnasium.make``).
+
+    ``compensation``: the guard's mode (``full`` default); ``config``: the ``plan-b``
+    settings of a scenario's ``controller_config`` (GuardConfig / PlanBConfig keys, ``grip``
+    and ``brake_max`` of the speed profile the guard caps the speed with).
+    """
+
+    def __init__(self, env: gymnasium.Env, compensation: str = "full",
+                 config: Mapping[str, Any] | None = None) -> None:
+        super().__init__(env)
+        from dartmpc.control.registry import LazyIdentification, make_controller
+        from dartmpc.gym.env import DartEnv
+
+        base = env.unwrapped
+        if not isinstance(base, DartEnv):
+            raise ConfigError(f"DelaySafetyGuard wraps a dartmpc environment, got {base!r}")
+        cfg = dict(config or {})
+        if "policy" in cfg:
+            raise ConfigError("DelaySafetyGuard: the agent proposes the commands, no 'policy'")
+        self.base = base
+        self.controller = make_controller(
+            "plan-b", reference=base.reference, racing_line=base.racing_line,
+            vehicle=base.vehicle, identified=LazyIdentification(base.vehicle),
+            compensation=compensation, compute_delay=base.scenario.compute_delay,
+            actuation_delay=base.actuation_delay,
+            config={**cfg, "policy": HeldCommand(np.zeros(2))})
+        base.feedback_state = self.controller.feedback_state if self.controller.K is not None \
+            else None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.controller.reset(self.base.run_seed)
+        return obs, info
+
+    def step(self, action: Any):
+        obs_dm = self.base.cycle_observation
+        if obs_dm is None:
+            return self.env.step(action)   # the env says the episode is over
+        a = np.asarray(action, dtype=float).reshape(-1)
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            return self.env.step(action)   # the env brakes and counts the fallback
+        u = np.array(action_to_command(a, self.base.delta_max))
+        plan = self.controller.plan_with(obs_dm, HeldCommand(u))
+        bound = float(self.controller.compute_bound())
+        plan = replace(plan, info={**plan.info, "compute_bound": bound})
+        obs, reward, terminated, truncated, info = self.env.step(plan)
+        self.controller.observe_compute_time(info["t_c"])
+        pi = plan.info
+        info["guard"] = {"status": str(pi.get("status")), "fallback": bool(pi.get("fallback")),
+                         "infeasible": bool(pi.get("infeasible")),
+                         "proposed": (float(u[0]), float(u[1])),
+                         "issued": (float(plan.u[0, 0]), float(plan.u[0, 1]))}
+        return obs, reward, terminated, truncated, info

@@ -1,0 +1,93 @@
+"""DelaySafetyGuard: Plan B's guard around any agent's actions, at the paper's delays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+
+import dartmpc.gym as dg
+from dartmpc.errors import ConfigError
+
+
+def _episode(env, agent, seed=0, max_steps=None):
+    """Final info (with the run's metrics so far) and the guard's per-step reports."""
+    obs, _ = env.reset(seed=seed)
+    guard = []
+    while True:
+        obs, _, term, trunc, info = env.step(agent(obs))
+        guard.append(info.get("guard"))
+        if term or trunc:
+            return info, guard
+        if max_steps is not None and len(guard) >= max_steps:
+            return {**info, "metrics": env.unwrapped.metrics()}, guard
+
+
+def _short(t_max=5.0):
+    return gym.make("dartmpc/racing-lap-v0", track="dart-short", t_max=t_max)
+
+
+def _left_lock(obs):
+    return np.array([1.0, 1.0], dtype=np.float32)   # full left lock, full drive
+
+
+def test_guard_keeps_a_reckless_agent_on_the_track():
+    """An agent that always steers full left at full drive leaves the track at once; the
+    guarded agent (mode full) stays inside for the whole episode."""
+    alone, _ = _episode(_short(3.0), _left_lock)
+    assert alone["metrics"]["boundary_violations"] >= 1
+    env = dg.DelaySafetyGuard(_short(3.0))
+    guarded, guard = _episode(env, _left_lock)
+    m = guarded["metrics"]
+    assert m["boundary_violations"] == 0 and m["max_violation_m"] == 0.0
+    assert guarded["stop_reason"] == "t_max"
+    assert any(abs(g["issued"][0] - g["proposed"][0]) > 0.1 for g in guard)   # it overrode
+
+
+@pytest.mark.parametrize("mode", ["none", "computation", "full"])
+def test_guard_modes_estimate_and_log_the_delay_bound(mode):
+    env = dg.DelaySafetyGuard(_short(), compensation=mode)
+    agent = dg.PolicyAgent(delta_max=env.unwrapped.delta_max)
+    info, guard = _episode(env, agent, max_steps=25)
+    m = info["metrics"]
+    assert m["boundary_violations"] == 0 and m["fallback_cycles"] == 0
+    assert all(g is not None and not g["fallback"] for g in guard)
+    if mode == "none":
+        assert m["delay_bound"]["coverage"] == 0.0       # mode none assumes t_c = 0
+    else:
+        assert m["delay_bound"]["coverage"] >= 0.8       # the online bound covers t_c
+
+
+def test_guard_refuses_other_envs_and_a_policy_of_its_own():
+    with pytest.raises(ConfigError, match="dartmpc environment"):
+        dg.DelaySafetyGuard(gym.make("CartPole-v1"))
+    with pytest.raises(ConfigError, match="policy"):
+        dg.DelaySafetyGuard(_short(), config={"policy": "x.onnx"})
+
+
+@pytest.mark.slow
+def test_shipped_policy_alone_leaves_the_track_guarded_it_laps_clean():
+    """The issue's bar, at the paper's delays on dart-short (seed 0): the shipped policy as
+    an agent has boundary violations and no lap; wrapped in the guard (full) it laps with
+    0 violations and no fallback cycle."""
+    alone_env = gym.make("dartmpc/racing-lap-v0", track="dart-short")
+    agent = dg.PolicyAgent(delta_max=alone_env.unwrapped.delta_max)
+    alone, _ = _episode(alone_env, agent)
+    assert alone["metrics"]["boundary_violations"] > 0 and not alone["metrics"]["completed"]
+    guarded, _ = _episode(dg.DelaySafetyGuard(gym.make("dartmpc/racing-lap-v0",
+                                                        track="dart-short")), agent)
+    m = guarded["metrics"]
+    assert m["completed"] and m["boundary_violations"] == 0 and m["fallback_cycles"] == 0
+
+
+def test_example_script_prints_the_table(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "examples" / "gym_guard.py"
+    out = subprocess.run([sys.executable, str(script), "--seeds", "0", "--modes", "full",
+                          "--t-max", "2"], capture_output=True, text=True, check=True).stdout
+    rows = [r for r in out.splitlines() if r.startswith(("| policy alone", "| guarded, full"))]
+    assert len(rows) == 2 and "| 0 | no | — | 0 | 0.00 |" in rows[1]   # 2 s: no lap, clean
