@@ -66,3 +66,23 @@ def test_mp4_without_ffmpeg_is_a_clear_error(cli, short_run, tmp_path):
     res = cli("animate", str(short_run), "--out", str(tmp_path / "a.mp4"))
     assert res.code == 2
     assert "ffmpeg" in res.stderr and (tmp_path / "a.mp4").exists() is False
+
+
+def test_report_embeds_one_replay_per_experiment_and_reuses_it(short_run, tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from dartmpc.experiments import paper
+
+    monkeypatch.setattr(paper, "REPORT_ANIMATION", {"max_frames": 4, "dpi": 40, "fps": 4.0})
+    shutil.copytree(short_run, tmp_path / "runs" / "r-full")
+    rows = [(SimpleNamespace(run_id="r-none", controller="plan-a", compensation="none"),
+             {"status": "error"}),
+            (SimpleNamespace(run_id="r-full", controller="plan-a", compensation="full"),
+             {"status": "ok"})]
+    gif, spec = paper.animate_experiment("demo", rows, tmp_path)
+    assert gif == tmp_path / "figures" / "demo.gif" and spec.compensation == "full"
+    with Image.open(gif) as im:
+        assert im.n_frames == 4
+    stamp = gif.stat().st_mtime_ns
+    assert paper.animate_experiment("demo", rows, tmp_path)[0].stat().st_mtime_ns == stamp
+    assert paper.animate_experiment("demo", rows[:1], tmp_path) is None

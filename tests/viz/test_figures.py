@@ -85,6 +85,9 @@ def test_error_bars_only_with_several_runs_per_point():
     assert not any(isinstance(c, ErrorbarContainer) for c in ax.containers)
     fig2, ax2 = plt.subplots()
     assert draw_violation_rates(ax2, _summary(5)) == "rates"
+    fig3, ax3 = plt.subplots()
+    assert draw_violation_rates(ax3, []) == "empty"
+    plt.close(fig3)
     assert any(isinstance(c, ErrorbarContainer) for c in ax2.containers)
     plt.close(fig)
     plt.close(fig2)

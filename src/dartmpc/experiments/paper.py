@@ -127,6 +127,12 @@ def write_report(results: dict[str, list[tuple[RunSpec, dict[str, Any]]]],
         lines += [f"## {exp.title}", "", table_markdown(rows), ""]
         figs = plot_experiment(exp.key, rows, out_root)
         lines += [f"![{f.stem}]({f.relative_to(out_root).as_posix()})" for f in figs] + [""]
+        gif = animate_experiment(exp.key, rows, out_root)
+        if gif is not None:
+            spec = gif[1]
+            cmd = f"dartmpc animate {(out_root / 'runs' / spec.run_id).as_posix()}"
+            lines += [f"Replay of {spec.controller} / {spec.compensation} (`{cmd}`):", "",
+                      f"![{exp.key} replay]({gif[0].relative_to(out_root).as_posix()})", ""]
         summary[exp.key] = [{"controller": s.controller, "compensation": s.compensation,
                              "run_id": s.run_id, **{k: r.get(k) for k, _, _ in TABLE},
                              "status": r.get("status"), "error": r.get("error")}
@@ -135,6 +141,35 @@ def write_report(results: dict[str, list[tuple[RunSpec, dict[str, Any]]]],
     report.write_text("\n".join(lines))
     (out_root / "report.json").write_text(json.dumps(summary, indent=2))
     return report
+
+
+REPORT_ANIMATION = {"max_frames": 80, "dpi": 60, "fps": 8.0}
+"""Size of the report's animations: 80 frames of 600 x 384 px (a few hundred kB each)."""
+
+
+def animate_experiment(key: str, rows: list[tuple[RunSpec, dict[str, Any]]],
+                       out_root: Path) -> tuple[Path, RunSpec] | None:
+    """``figures/<key>.gif``: the replay of the experiment's fully compensated run (else its
+    last run); kept while newer than that run's ``replay.npz``. None when no run can be
+    animated (failed, or a folder from before replays were written)."""
+    from dartmpc.errors import DartError
+    from dartmpc.viz.animation import animate_run
+
+    ok = [(s, r) for s, r in rows if r.get("status") == "ok"]
+    if not ok:
+        return None
+    spec = next((s for s, _ in reversed(ok) if s.compensation == "full"), ok[-1][0])
+    run_dir = out_root / "runs" / spec.run_id
+    gif = out_root / "figures" / f"{key}.gif"
+    replay = run_dir / "replay.npz"
+    if gif.is_file() and replay.is_file() and gif.stat().st_mtime >= replay.stat().st_mtime:
+        return gif, spec
+    try:
+        gif.parent.mkdir(parents=True, exist_ok=True)
+        animate_run(run_dir, gif, **REPORT_ANIMATION)
+    except DartError:
+        return None
+    return gif, spec
 
 
 def table_markdown(rows: list[tuple[RunSpec, dict[str, Any]]]) -> str:

@@ -234,11 +234,14 @@ def _write_gif(scene: _Replay, ticks: np.ndarray, target: Path, fps: float,
     from PIL import Image
 
     bg = scene.background()
-    frames = []
+    frames: list[Any] = []
     for k, i in enumerate(ticks):
-        rgba = scene.blit_frame(int(i), bg)
-        frames.append(Image.fromarray(rgba, "RGBA").convert("RGB").quantize(
-            colors=128, method=Image.Quantize.MEDIANCUT))
+        rgb = Image.fromarray(scene.blit_frame(int(i), bg), "RGBA").convert("RGB")
+        if frames:   # one palette for all: unchanged pixels stay equal, Pillow stores the change
+            frames.append(rgb.quantize(palette=frames[0], dither=Image.Dither.NONE))
+        else:
+            frames.append(rgb.quantize(colors=64, method=Image.Quantize.MEDIANCUT,
+                                       dither=Image.Dither.NONE))
         if progress is not None:
             progress(k + 1, len(ticks))
     frames[0].save(target, save_all=True, append_images=frames[1:],

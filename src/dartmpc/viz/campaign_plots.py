@@ -46,13 +46,17 @@ def plot_campaign(rows: list[dict[str, Any]], summary: list[dict[str, Any]], out
 
 def draw_violation_rates(ax, summary: list[dict[str, Any]]) -> str:
     """The violation-rate panel: rates with intervals (``"rates"``) or, when every setting
-    has a single run, one mark per run (``"single"``); returns which."""
+    has a single run, one mark per run (``"single"``); ``"empty"`` without a finished run.
+    Returns which."""
     series: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for s in summary:
         if s["violation_rate"] is not None:
             series.setdefault((s["controller"], s["compensation"], s["compute_delay"]), []).append(s)
+    if not series:
+        ax.text(0.5, 0.5, "no finished runs", ha="center", va="center", transform=ax.transAxes)
+        return "empty"
     single = all(p["runs"] - p.get("errors", 0) <= 1 for pts in series.values() for p in pts)
-    if single and series:
+    if single:
         _single_runs(ax, series)
         return "single"
     _rates(ax, series)

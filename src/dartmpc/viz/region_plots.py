@@ -17,6 +17,7 @@ from matplotlib.patches import Polygon, Rectangle
 from numpy.typing import ArrayLike
 
 from dartmpc.planning.region import Box, ConvexRegion, LaneBounds
+from dartmpc.viz.axes import legend_outside
 
 _REGION_COLOURS = {"iris": "#f2c200", "halfplane": "#3a8fd9"}
 
@@ -37,7 +38,7 @@ def plot_region(
     inflated boxes, one or more regions (coloured by backend), their seeds, the ego and the
     planned path; write a PNG to ``path`` and return it."""
     regs = [regions] if isinstance(regions, ConvexRegion) else list(regions)
-    fig, ax = plt.subplots(figsize=(10, 4.2))
+    fig, ax = plt.subplots(figsize=(10, 4.2), layout="constrained")
     ax.plot(lane.s, lane.left, "k-", lw=1.5, label="lane bounds")
     ax.plot(lane.s, lane.right, "k-", lw=1.5)
     if inflate[1] > 0:
@@ -70,10 +71,9 @@ def plot_region(
     ax.set_ylabel("e1 (m, + left)")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.9)
-    fig.tight_layout()
+    legend_outside(ax)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return out
