@@ -3,11 +3,16 @@
 
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import replace
 
 import numpy as np
 
+from dartmpc.actuation import ActuationLog
 from dartmpc.control.model import NU, NX, ControllerParams, f
+from dartmpc.vehicle import Plant, initial_state
+from dartmpc.vehicle.params import RACE_CAR
 
 
 class StraightReference:
@@ -55,3 +60,43 @@ def fd_jacobians(x, u, kappa, p: ControllerParams, h: float = 1e-6):
         e[i] = h
         B[:, i] = (f(x, u + e, kappa, p) - f(x, u - e, kappa, p)) / (2 * h)
     return A, B
+
+
+# --- steering logs (dartmpc.actuation tests) ---------------------------------------------
+
+STEER_TICK = 0.01  # low-level tick (s) of the simulated steering logs
+
+
+def steering_command(T: float, seed: int = 0, amp: float = 0.04) -> np.ndarray:
+    """A smooth, band-limited steering command (rad) on the tick grid: a sum of sines."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(round(T / STEER_TICK)) * STEER_TICK
+    u = np.zeros_like(t)
+    for freq, a, p in zip(rng.uniform(0.1, 1.5, 6), rng.uniform(0.3, 1.0, 6),
+                       rng.uniform(0.0, 2 * math.pi, 6)):
+        u += a * np.sin(2 * math.pi * freq * t + p)
+    return amp * u / np.max(np.abs(u))
+
+
+def simulate_steering_log(u: np.ndarray, t_a, K_delta: float, v: float = 20.0) -> ActuationLog:
+    """The race car's plant (K_delta replaced) driven by ``u`` issued at the ticks, each acting
+    ``t_a(t)`` s later (a number or a function of the issue time); the measured angle, yaw
+    rate and speed sampled at the ticks, as the low-level loop records them."""
+    plant = Plant(replace(RACE_CAR, K_delta=K_delta))
+    delay = t_a if callable(t_a) else (lambda _t: t_a)
+    n = u.size
+    t = np.arange(n) * STEER_TICK
+    arrive = np.array([t[k] + delay(t[k]) for k in range(n)])
+    assert np.all(np.diff(arrive) >= 0), "the helper needs non-decreasing arrival times"
+    x = initial_state(v=v)
+    meas = np.empty((n, 3))
+    for k in range(n):
+        meas[k] = (x[6], x[5], x[3])
+        # on [t_k, t_k+1) the newest command that has arrived acts (arrivals split the tick)
+        lo, hi = np.searchsorted(arrive, [t[k] + 1e-12, t[k] + STEER_TICK - 1e-12], side="right")
+        edges = [t[k], *arrive[lo:hi], t[k] + STEER_TICK]
+        for a, b in itertools.pairwise(edges):
+            j = int(np.searchsorted(arrive, a + 1e-12, side="right")) - 1
+            if b - a > 1e-12:
+                x = plant.advance(x, (u[j] if j >= 0 else 0.0, 0.05), b - a)
+    return ActuationLog(t, u.copy(), meas[:, 0], meas[:, 1], meas[:, 2], "simulated")

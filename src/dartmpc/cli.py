@@ -96,6 +96,50 @@ def delay_bound(
     err.print(table)
 
 
+@app.command("identify-delay")
+def identify_delay_cmd(
+    log: str = typer.Argument(..., help="Actuation log CSV: time, delta_cmd, delta_meas "
+                                        "(or delta_actual), optional r and vx; a run's "
+                                        "trajectory.csv is one."),
+    method: str = typer.Option("all", help="lag-fit, xcorr, all"),
+    vehicle: str = typer.Option("race-car", help="vehicle NAME|FILE.yaml: its steering rate "
+                                                 "limit and wheelbase (yaw-rate proxy)"),
+    rate_max: float = typer.Option(None, "--rate-max",
+                                   help="steering rate limit (rad/s; default the vehicle's): "
+                                        "rate-limited ticks are left out"),
+    plot: str = typer.Option(None, "--plot", help="Write a PNG of the estimates over the log."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """Estimate the actuation delay t_a (with an upper bound) and the steering lag K_delta
+    from a log, with the online estimators the controller runs."""
+    from dartmpc.actuation import identify_log, load_actuation_log
+    from dartmpc.vehicle.spec import load_vehicle
+
+    car = load_vehicle(vehicle)
+    data = load_actuation_log(log)
+    params = {"rate_max": car.delta_rate_max if rate_max is None else rate_max,
+              "wheelbase": car.wheelbase}
+    res = identify_log(data, method, params)
+    if plot:
+        from dartmpc.actuation.plots import plot_log_estimates
+
+        plot_log_estimates(data, method, params, plot)
+    if as_json:
+        emit_json({"log": log, "n": int(data.time.size), "tick_s": data.tick,
+                   "signal": "angle" if data.has_angle else "yaw", "methods": res})
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{log} ({data.time.size} ticks of {data.tick * 1e3:.1f} ms)")
+    for col in ("method", "status", "valid", "t_a ms", "bound ms", "K_delta 1/s", "K low 1/s"):
+        table.add_column(col, justify="left" if col in ("method", "status") else "right")
+    for name, r in res.items():
+        table.add_row(name, r["status"], f"{r['valid_fraction']:.0%}", f"{r['t_a_s'] * 1e3:.1f}",
+                      f"{r['t_a_bound_s'] * 1e3:.1f}", f"{r['K_delta_1ps']:.2f}",
+                      f"{r['K_delta_low_1ps']:.2f}")
+    err.print(table)
+
+
 @app.command("identify-steering")
 def identify_steering_cmd(
     vehicle: str = typer.Option("race-car", help=VEHICLE_HELP),
@@ -186,7 +230,16 @@ def run_cmd(
     controller: str = typer.Option(None, "--controller", help="pure-pursuit, plan-a, ..."),
     compensation: str = typer.Option(None, "--compensation", help="none|fixed|computation|full"),
     compute_delay: str = typer.Option(None, "--compute-delay", help="compute-delay SPEC"),
-    actuation_delay: float = typer.Option(None, "--actuation-delay", help="t_a (s, >= 0)"),
+    actuation_delay: float = typer.Option(None, "--actuation-delay",
+                                          help="the plant's true t_a (s, >= 0)"),
+    assumed_actuation_delay: str = typer.Option(
+        None, "--assumed-actuation-delay",
+        help="t_a the controller assumes: S or auto (estimated online); default the true t_a"),
+    steering_lag: float = typer.Option(None, "--steering-lag",
+                                       help="the plant's true K_delta (1/s); default the preset's"),
+    assumed_steering_lag: str = typer.Option(
+        None, "--assumed-steering-lag",
+        help="K_delta the controller assumes: K or auto; default identified on the plant"),
     seed: int = typer.Option(None, "--seed", help="random seed"),
     laps: int = typer.Option(None, "--laps", help="number of laps"),
     vehicle: str = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
@@ -208,6 +261,8 @@ def run_cmd(
     logger.setLevel(logging.INFO)
     overrides = {"track": track, "controller": controller, "compensation": compensation,
                  "compute_delay": compute_delay, "actuation_delay": actuation_delay,
+                 "assumed_actuation_delay": assumed_actuation_delay,
+                 "steering_lag": steering_lag, "assumed_steering_lag": assumed_steering_lag,
                  "seed": seed, "laps": laps, "vehicle": vehicle, "plant": plant,
                  "calibration": calibration}
     res = run_scenario(scenario, overrides, out_dir=out, progress=True)

@@ -157,3 +157,27 @@ def test_a_huge_grid_needs_confirmation(tmp_path):
         run_campaign(cfg, tmp_path / "out", workers=1)
     assert time.perf_counter() - t0 < 5.0
     assert cp.check_campaign(cfg, confirm=True) == 6000
+
+
+def test_actuation_axes_paired_or_crossed_and_old_ids_kept():
+    import hashlib
+    from dataclasses import asdict
+
+    arms = {"assumed_actuation_delays": [None, 0.03, "auto"],
+            "assumed_steering_lags": [None, 11, "auto"], "steering_lags": [5, None]}
+    paired = CampaignConfig.from_dict(SMALL | arms | {"paired_assumptions": True}).runs()
+    crossed = CampaignConfig.from_dict(SMALL | arms).runs()
+    assert len(paired) == 4 * 2 * 3 and len(crossed) == 4 * 2 * 9
+    assert {(r.assumed_actuation_delay, r.assumed_steering_lag) for r in paired} == {
+        (None, None), (0.03, 11.0), ("auto", "auto")}
+    assert len({r.run_id for r in crossed}) == len(crossed)
+    old = CampaignConfig.from_dict(SMALL).runs()[0]
+    blob = {k: v for k, v in asdict(old).items()
+            if k not in ("steering_lag", "assumed_actuation_delay", "assumed_steering_lag")}
+    assert old.run_id == hashlib.sha1(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:12]
+    for bad in ({"assumed_actuation_delays": ["soon"]}, {"steering_lags": [0]},
+                {"steering_lags": ["auto"]}, {"paired_assumptions": "yes"},
+                {"paired_assumptions": True, "assumed_steering_lags": [None]} | {
+                    "assumed_actuation_delays": [None, "auto"]}):
+        with pytest.raises(ConfigError):
+            CampaignConfig.from_dict(SMALL | bad)

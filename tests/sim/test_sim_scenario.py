@@ -84,3 +84,35 @@ def test_relative_trace_path_resolves_against_the_file(tmp_path):
     (tmp_path / "t.csv").write_text("0.01\n0.02\n")
     sc = load_scenario(_write(tmp_path, "compute_delay: trace:t.csv"))
     assert sc.compute_delay == f"trace:{tmp_path / 't.csv'}"
+
+
+def test_true_and_assumed_actuation_fields():
+    from dartmpc.sim.scenario import parse_scenario
+
+    sc = parse_scenario({"actuation_delay": 0.08, "assumed_actuation_delay": 0.03,
+                         "steering_lag": 20, "assumed_steering_lag": "auto",
+                         "actuation_delay_schedule": [{"t": 5, "delay": 0.1}],
+                         "actuation_estimator": {"method": "xcorr"}}, name="x", source="t")
+    assert (sc.actuation_delay, sc.assumed_actuation_delay) == (0.08, 0.03)
+    assert (sc.steering_lag, sc.assumed_steering_lag) == (20.0, "auto")
+    assert sc.actuation_delay_schedule == ((5.0, 0.1),)
+    assert sc.with_overrides({"assumed_actuation_delay": "auto"}).assumed_actuation_delay == "auto"
+    assert sc.with_overrides({"assumed_actuation_delay": "0.05"}).assumed_actuation_delay == 0.05
+
+
+@pytest.mark.parametrize("bad, fragment", [
+    ({"assumed_actuation_delay": "soon"}, "number or 'auto'"),
+    ({"assumed_actuation_delay": -0.1}, ">= 0"),
+    ({"assumed_steering_lag": 0}, "> 0"),
+    ({"steering_lag": "auto"}, "steering_lag"),
+    ({"actuation_delay_schedule": [{"t": 1}]}, "needs 't' and 'delay'"),
+    ({"actuation_delay_schedule": [{"t": 2, "delay": 0.1}, {"t": 1, "delay": 0.0}]},
+     "time order"),
+    ({"actuation_estimator": {"method": "magic"}}, "unknown"),
+])
+def test_bad_actuation_fields(bad, fragment):
+    from dartmpc.errors import ScenarioError
+    from dartmpc.sim.scenario import parse_scenario
+
+    with pytest.raises(ScenarioError, match=fragment):
+        parse_scenario(bad, name="x", source="t")

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -269,6 +270,62 @@ class CompensatedController:
     (the reference Track), ``self._pending_t`` (start time of the last cycle), ``self._prev``
     (the last emitted Plan or None), ``self._closed`` and ``self._length`` (of the reference).
     """
+
+    #: Online estimator of (t_a, K_delta) (:mod:`dartmpc.actuation`), or None: the
+    #: controller uses the values it was told. Set by :meth:`use_actuation_estimator`.
+    actuation_estimator: Any = None
+    _auto_t_a = False
+    _auto_K = False
+
+    def use_actuation_estimator(self, estimator: Any, *, t_a: bool, K_delta: bool) -> None:
+        """Estimate the actuation delay (``t_a``) and / or the steering lag (``K_delta``)
+        online with ``estimator``: every cycle the compensation shifts by its upper bound on
+        t_a and the model takes its K_delta (see :meth:`apply_actuation_estimate`)."""
+        self.actuation_estimator = estimator if (t_a or K_delta) else None
+        self._auto_t_a, self._auto_K = bool(t_a), bool(K_delta)
+        self._actuation_prior = (self.compensation.t_a, self.steering_lag())
+
+    def reset_actuation(self) -> None:
+        """Back to the prior t_a and K_delta; the estimator forgets its samples."""
+        if self.actuation_estimator is None:
+            return
+        self.actuation_estimator.reset()
+        t_a, K = self._actuation_prior
+        self.compensation.t_a = t_a
+        if K != self.steering_lag():
+            self.set_steering_lag(K)
+
+    def observe_actuation(self, t: float, u: tuple[float, float], state: NDArray) -> None:
+        """One low-level tick: the issued command ``u`` = (δ, pedal) and the measured plant
+        state (PlantState layout: δ_a, yaw rate, v_x) for the actuation estimator."""
+        self.actuation_estimator.update(t, float(u[0]), float(state[6]), float(state[5]),
+                                        float(state[3]))
+
+    def apply_actuation_estimate(self) -> dict[str, Any] | None:
+        """Put the estimator's values in use for this cycle: t_a = its upper bound (the shift,
+        the issue-time states and the caution blend follow it), K_delta (rounded to 0.1 1/s
+        so the model's caches keep hitting) into the model via ``set_steering_lag``.
+        Returns the estimate for the plan's ``info`` (None without an estimator)."""
+        est = self.actuation_estimator
+        if est is None:
+            return None
+        e = est.estimate
+        if self._auto_t_a:
+            self.compensation.t_a = float(e.t_a_bound)
+        if self._auto_K:
+            K = round(float(e.K_delta), 1)
+            if K != self.steering_lag():
+                self.set_steering_lag(K)
+        return e.as_dict() | {"t_a_used_s": self.compensation.t_a,
+                              "K_delta_used_1ps": self.steering_lag()}
+
+    def steering_lag(self) -> float:
+        """K_delta (1/s) the controller's model of the real actuator uses."""
+        raise NotImplementedError
+
+    def set_steering_lag(self, K_delta: float) -> None:
+        """Use ``K_delta`` (1/s) for the real actuator from now on."""
+        raise NotImplementedError
 
     def observe_compute_time(self, t_c: float) -> None:
         """Update the bound estimator and the arrival time of the last plan."""

@@ -337,6 +337,19 @@ class PlanAController(CompensatedController):
             self.estimator.reset()
         if self.obstacles is not None:
             self.obstacles.reset()
+        self.reset_actuation()
+
+    def steering_lag(self) -> float:
+        """K_delta (1/s) of the real actuator in the controller's parameters."""
+        return float(self.identified.K_delta)
+
+    def set_steering_lag(self, K_delta: float) -> None:
+        """K_delta (1/s) for the model (``full`` mode), the compensation's prediction and the
+        steering-rate row of the QP. The tube (K, Z) stays the one identified offline with the
+        prior's K_delta."""
+        self.identified = replace(self.identified, K_delta=float(K_delta))
+        self.model = model_params_for(self.compensation.mode, self.identified)
+        self.compensation.model = self.model
 
     @property
     def cycle_period(self) -> float | None:
@@ -363,6 +376,7 @@ class PlanAController(CompensatedController):
         self._cycles += 1
         self._opponents, self._t_obs = obs.opponents, obs.t
         self._x_start, self._lead = None, 0.0
+        actuation = self.apply_actuation_estimate()
         try:
             x_meas = state_from_observation(obs, self.reference)
             u_hold = np.array([x_meas[I.DELTA], 0.0])
@@ -375,6 +389,8 @@ class PlanAController(CompensatedController):
             self._x_start, self._lead = shift.x_start, shift.lead
             info_extra = {"start_on_arrival": shift.t_start is None,
                           "shift_s": float(shift.horizon)}
+            if actuation is not None:
+                info_extra["actuation"] = actuation
         except Exception as exc:  # noqa: BLE001 - plan() must not raise
             return self._finish(self._fallback_plan(obs.t, None, f"state error: {exc}"), t0,
                                 obs.t, {})

@@ -214,6 +214,18 @@ class PlanBController(CompensatedController):
         self._clock = StageClock()    # this cycle's stage times (info["stages_ms"])
         self.compensation.history.clear()
         self.estimator.reset()
+        self.reset_actuation()
+
+    def steering_lag(self) -> float:
+        """K_delta (1/s) of the real actuator in the controller's parameters."""
+        return float(self.params.K_delta)
+
+    def set_steering_lag(self, K_delta: float) -> None:
+        """K_delta (1/s) for the model, the guard and the compensation's prediction."""
+        self.params = replace(self.params, K_delta=float(K_delta))
+        self.model = model_params_for(self.compensation.mode, self.params)
+        self.compensation.model = self.model
+        self.guard.params, self.guard.model = self.params, self.model
 
     def compute_bound(self) -> float:
         """Bound on the computation time in use this cycle (s); 0 in mode ``none``."""
@@ -233,6 +245,7 @@ class PlanBController(CompensatedController):
         self._clock = clock = StageClock()
         self._cycles += 1
         extra: dict[str, Any] = {}
+        actuation = self.apply_actuation_estimate()
         try:
             x_meas = state_from_observation(obs, self.reference)
             u_hold = np.array([x_meas[I.DELTA], 0.0])
@@ -243,6 +256,8 @@ class PlanBController(CompensatedController):
             t_start = obs.t if shift.t_start is None else float(shift.t_start)
             x_init = np.asarray(shift.x_init, dtype=float)
             extra = {"start_on_arrival": shift.t_start is None, "shift_s": float(shift.horizon)}
+            if actuation is not None:
+                extra["actuation"] = actuation
             plan = self._solve(obs, policy, t_start, x_init, float(shift.horizon), u_hold)
         except Exception as exc:  # noqa: BLE001 - plan() must not raise
             plan = self._fallback_plan(obs.t, None, float(obs.state[6]),

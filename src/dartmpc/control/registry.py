@@ -10,8 +10,16 @@ Every factory takes the same keyword arguments:
 - ``compensation``: ``none`` | ``fixed`` | ``computation`` | ``full``;
 - ``compute_delay``: the compute-delay spec string of the run (for information only: the
   simulator samples t_c, controllers learn it through ``observe_compute_time``);
-- ``actuation_delay``: t_a (s);
+- ``actuation_delay``: t_a (s) the controller assumes (with ``auto`` in
+  :func:`make_controller`: the estimator's prior, updated online);
 - ``config``: Mapping of controller-specific settings (the scenario's ``controller_config``).
+
+:func:`make_controller` also takes ``actuation_delay="auto"`` and / or
+``steering_lag="auto"`` (the steering lag K_delta otherwise comes from ``identified``): the
+controller then estimates them online (:mod:`dartmpc.actuation`) with the estimator
+``actuation_estimator`` describes (``{method: lag-fit, ...parameters}``; its prior: t_a
+:data:`~dartmpc.actuation.estimators.PRIOR_T_A_S` unless given, K_delta the identified one,
+the spec sheet's steering rate limit, the low-level ``tick``).
 """
 
 from __future__ import annotations
@@ -69,13 +77,17 @@ def make_controller(
     identified: Mapping,
     compensation: str,
     compute_delay: str,
-    actuation_delay: float,
+    actuation_delay: float | str,
     config: Mapping | None = None,
+    steering_lag: str | None = None,
+    actuation_estimator: Mapping | None = None,
+    tick: float = 0.01,
 ) -> Controller:
     """Build the controller ``name`` (see the module docstring for the arguments).
 
     Raises:
-        ConfigError: unknown controller or compensation mode (the message lists the known).
+        ConfigError: unknown controller or compensation mode (the message lists the known),
+        a bad ``auto`` value or estimator setting.
     """
     if name not in CONTROLLERS:
         raise ConfigError(f"unknown controller {name!r} (known: {', '.join(controller_names())})")
@@ -83,7 +95,24 @@ def make_controller(
         raise ConfigError(
             f"unknown compensation {compensation!r} (known: {', '.join(COMPENSATION_MODES)})"
         )
-    return CONTROLLERS[name](
+    auto_t_a, auto_K = actuation_delay == "auto", steering_lag == "auto"
+    if steering_lag not in (None, "auto"):
+        raise ConfigError(f"steering_lag must be 'auto' or None, got {steering_lag!r}")
+    est = None
+    if auto_t_a or auto_K:
+        from dartmpc.actuation import make_actuation_estimator
+
+        spec = dict(actuation_estimator or {})
+        method = spec.pop("method", "lag-fit")
+        spec.setdefault("prior_K_delta", float(identified["K_delta"]))
+        spec.setdefault("rate_max", float(vehicle.delta_rate_max))
+        spec.setdefault("wheelbase", float(vehicle.wheelbase))
+        spec.setdefault("tick", float(tick))
+        if not auto_t_a:
+            spec.setdefault("prior_t_a", float(actuation_delay))
+        est = make_actuation_estimator(method, **spec)
+        actuation_delay = est.estimate.t_a_bound
+    ctrl = CONTROLLERS[name](
         reference=reference,
         racing_line=racing_line,
         vehicle=vehicle,
@@ -93,14 +122,19 @@ def make_controller(
         actuation_delay=float(actuation_delay),
         config=dict(config or {}),
     )
+    if est is not None and hasattr(ctrl, "use_actuation_estimator"):
+        ctrl.use_actuation_estimator(est, t_a=auto_t_a, K_delta=auto_K)
+    return ctrl
 
 
 class LazyIdentification(Mapping):
     """Mapping view of ``dartmpc.vehicle.identify_all(vehicle)``, computed on first access
-    (field names of ``IdentifiedParams``: K_delta, K_p, K_f, Cf, Cr, m, Iz, lf, lr, ...)."""
+    (field names of ``IdentifiedParams``: K_delta, K_p, K_f, Cf, Cr, m, Iz, lf, lr, ...);
+    ``overrides`` replace identified values (e.g. an assumed K_delta)."""
 
-    def __init__(self, vehicle) -> None:
+    def __init__(self, vehicle, overrides: Mapping[str, Any] | None = None) -> None:
         self._vehicle = vehicle
+        self._overrides = dict(overrides or {})
         self._values: dict[str, Any] | None = None
 
     def _load(self) -> dict[str, Any]:
@@ -109,7 +143,7 @@ class LazyIdentification(Mapping):
 
             from dartmpc.vehicle import identify_all
 
-            self._values = asdict(identify_all(self._vehicle))
+            self._values = asdict(identify_all(self._vehicle)) | self._overrides
         return self._values
 
     def __getitem__(self, key: str) -> Any:

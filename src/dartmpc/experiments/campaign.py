@@ -35,6 +35,9 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "boundary_violations", "max_violation_m", "collisions", "min_gap_m", "rms_e1_m",
     "max_abs_e1_m", "mean_speed_mps", "mpc_ms_median", "mpc_ms_p99", "infeasible_cycles",
     "fallback_cycles", "delay_bound_coverage", "sim_time_s", "wall_time_s",
+    "steering_lag", "assumed_actuation_delay", "assumed_steering_lag", "t_a_used_median_s",
+    "t_a_abs_error_ms", "K_delta_rel_error", "bound_coverage", "used_coverage",
+    "valid_fraction",
 )
 
 
@@ -54,15 +57,23 @@ class RunSpec:
     vehicle: str | None = None
     plant: str | None = None
     calibration: str | None = None
+    steering_lag: float | None = None              # the plant's K_delta (None: preset)
+    assumed_actuation_delay: float | str | None = None   # s, "auto", None: the truth
+    assumed_steering_lag: float | str | None = None      # 1/s, "auto", None: identified
 
     @property
     def run_id(self) -> str:
-        """Stable 12-hex-digit id derived from every field (vehicle, plant and calibration
-        only when set, so the ids of campaigns without them are unchanged)."""
+        """Stable 12-hex-digit id derived from every field (vehicle, plant, calibration and
+        the actuation fields only when set, so the ids of campaigns without them are
+        unchanged)."""
         fields_ = {k: v for k, v in asdict(self).items()
-                   if v is not None or k not in ("vehicle", "plant", "calibration")}
+                   if v is not None or k not in _OPTIONAL_FIELDS}
         blob = json.dumps(fields_, sort_keys=True).encode()
         return hashlib.sha1(blob).hexdigest()[:12]
+
+
+_ACTUATION_FIELDS = ("steering_lag", "assumed_actuation_delay", "assumed_steering_lag")
+_OPTIONAL_FIELDS = ("vehicle", "plant", "calibration", *_ACTUATION_FIELDS)
 
 
 @dataclass(frozen=True)
@@ -83,6 +94,13 @@ class CampaignConfig:
         vehicles: [race-car, ../my-car.yaml]   # optional; default: the scenario's vehicle
         plants: [dartmpc, commonroad-std]      # optional; default: the scenario's plant
         calibration: null                      # optional calibration YAML for every run
+
+    The actuation axes (each entry a number or null; the assumptions also ``auto``):
+    ``steering_lags`` (the plant's K_delta, 1/s; null: the preset's),
+    ``assumed_actuation_delays`` (s; null: told the truth) and ``assumed_steering_lags``
+    (1/s; null: identified on the plant). With ``paired_assumptions: true`` the two
+    assumption lists are zipped (one arm per position, e.g. [null, 0.03, auto] with
+    [null, 11, auto]: truth, preset, estimated) instead of crossed.
     """
 
     name: str = "campaign"
@@ -98,6 +116,10 @@ class CampaignConfig:
     vehicles: tuple[str | None, ...] = (None,)
     plants: tuple[str | None, ...] = (None,)
     calibration: str | None = None
+    steering_lags: tuple[float | None, ...] = (None,)
+    assumed_actuation_delays: tuple[float | str | None, ...] = (None,)
+    assumed_steering_lags: tuple[float | str | None, ...] = (None,)
+    paired_assumptions: bool = False
     base_dir: Path = field(default=Path("."), compare=False)
 
     @classmethod
@@ -123,6 +145,15 @@ class CampaignConfig:
                 kw[key] = None if value is None else float(_typed(key, value, (int, float)))
                 if kw[key] is not None and not kw[key] > 0:
                     raise ConfigError(f"campaign config: 't_max' must be > 0, got {value!r}")
+            elif key == "paired_assumptions":
+                if not isinstance(value, bool):
+                    raise ConfigError(f"campaign config: '{key}' must be true or false")
+                kw[key] = value
+            elif key in ("steering_lags", "assumed_actuation_delays", "assumed_steering_lags"):
+                items = value if isinstance(value, list) else [value]
+                if not items:
+                    raise ConfigError(f"campaign config: '{key}' must not be empty")
+                kw[key] = tuple(_actuation_value(key, v) for v in items)
             else:
                 items = value if isinstance(value, list) else [value]
                 if not items:
@@ -142,7 +173,12 @@ class CampaignConfig:
                     kw[key] = tuple(parse_plant(_typed(key, v, str)).text for v in items)
                 else:
                     kw[key] = tuple(str(_typed(key, v, (str, int, float))) for v in items)
-        return cls(base_dir=base_dir, **kw)
+        cfg = cls(base_dir=base_dir, **kw)
+        if cfg.paired_assumptions and (len(cfg.assumed_actuation_delays)
+                                       != len(cfg.assumed_steering_lags)):
+            raise ConfigError("campaign config: paired_assumptions needs assumed_actuation_delays"
+                              " and assumed_steering_lags of one length")
+        return cfg
 
     @classmethod
     def load(cls, path: str | Path) -> CampaignConfig:
@@ -158,10 +194,15 @@ class CampaignConfig:
         tracks = [self._resolve_track(t) for t in self.tracks]
         vehicles = [None if v is None else self._resolve_track(v) for v in self.vehicles]
         calib = None if self.calibration is None else self._resolve_track(self.calibration)
+        arms = (list(zip(self.assumed_actuation_delays, self.assumed_steering_lags))
+                if self.paired_assumptions
+                else list(product(self.assumed_actuation_delays, self.assumed_steering_lags)))
         grid = product(tracks, self.controllers, self.compensations, self.compute_delays,
-                       self.actuation_delays, self.seeds, vehicles, self.plants)
-        return [RunSpec(self.scenario, tr, c, m, d, a, s, self.laps, self.t_max, v, p, calib)
-                for tr, c, m, d, a, s, v, p in grid]
+                       self.actuation_delays, self.seeds, vehicles, self.plants,
+                       self.steering_lags, arms)
+        return [RunSpec(self.scenario, tr, c, m, d, a, s, self.laps, self.t_max, v, p, calib,
+                        k, at, ak)
+                for tr, c, m, d, a, s, v, p, k, (at, ak) in grid]
 
     def _resolve_track(self, spec: str) -> str:
         """A file path relative to the config file (tracks, vehicles, calibrations)."""
@@ -169,6 +210,19 @@ class CampaignConfig:
             p = Path(spec)
             return str(p if p.is_absolute() else (self.base_dir / p).resolve())
         return spec
+
+
+def _actuation_value(key: str, value: Any) -> float | str | None:
+    """An actuation axis entry: None, a number (>= 0; K_delta > 0) or, for the assumptions,
+    ``auto``."""
+    if value is None:
+        return None
+    if value == "auto" and key.startswith("assumed_"):
+        return "auto"
+    v = float(_typed(key, value, (int, float)))
+    if v < 0 or (v == 0 and key != "assumed_actuation_delays"):
+        raise ConfigError(f"campaign config: '{key}' has invalid value {value!r}")
+    return v
 
 
 def _typed(key: str, value: Any, types: type | tuple[type, ...]) -> Any:
@@ -199,9 +253,12 @@ def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
     from dartmpc.track import load_track
     from dartmpc.vehicle.spec import load_vehicle
 
-    n = math.prod(len(a) for a in (config.tracks, config.controllers, config.compensations,
-                                   config.compute_delays, config.actuation_delays,
-                                   config.seeds, config.vehicles, config.plants))
+    arms = (len(config.assumed_actuation_delays) if config.paired_assumptions
+            else len(config.assumed_actuation_delays) * len(config.assumed_steering_lags))
+    n = arms * math.prod(len(a) for a in (
+        config.tracks, config.controllers, config.compensations, config.compute_delays,
+        config.actuation_delays, config.seeds, config.vehicles, config.plants,
+        config.steering_lags))
     if n > CONFIRM_ABOVE_RUNS and not confirm:
         raise ConfigError(f"campaign {config.name!r}: {n} runs is more than "
                           f"{CONFIRM_ABOVE_RUNS}; confirm with --yes")
@@ -224,6 +281,11 @@ def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
         sc.with_overrides({"actuation_delay": a})
     for seed in config.seeds:
         sc.with_overrides({"seed": seed})
+    for key, values in (("steering_lag", config.steering_lags),
+                        ("assumed_actuation_delay", config.assumed_actuation_delays),
+                        ("assumed_steering_lag", config.assumed_steering_lags)):
+        for v in values:
+            sc.with_overrides({key: v})
     sc.with_overrides({"laps": config.laps, "t_max": config.t_max})
     return n
 
@@ -251,6 +313,8 @@ def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
         for key in ("vehicle", "plant", "calibration"):
             if getattr(spec, key) is not None:
                 overrides[key] = getattr(spec, key)
+        for key in _ACTUATION_FIELDS:
+            overrides[key] = getattr(spec, key)
         run_dir = None if out_root is None else str(Path(out_root) / "runs" / spec.run_id)
         result = run_scenario(spec.scenario, overrides, out_dir=run_dir, progress=False)
         row.update(_flatten(result))
@@ -269,6 +333,10 @@ def _flatten(result: dict[str, Any]) -> dict[str, Any]:
     mpc = result.get("mpc_ms") or {}
     flat["mpc_ms_median"], flat["mpc_ms_p99"] = mpc.get("median"), mpc.get("p99")
     flat["delay_bound_coverage"] = (result.get("delay_bound") or {}).get("coverage")
+    act = result.get("actuation") or {}
+    for key in ("t_a_used_median_s", "t_a_abs_error_ms", "K_delta_rel_error", "bound_coverage",
+                "used_coverage", "valid_fraction"):
+        flat[key] = act.get(key)
     for key in ("scenario", "track", "controller", "compensation"):
         flat.pop(key, None)  # keep the spec's own (exact) values
     return flat
@@ -382,13 +450,17 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One summary row per (controller, compensation, compute_delay, actuation_delay)."""
+    """One summary row per (controller, compensation, compute_delay, actuation_delay,
+    steering_lag, assumed_actuation_delay, assumed_steering_lag)."""
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for row in rows:
-        key = (row["controller"], row["compensation"], row["compute_delay"], row["actuation_delay"])
+        key = (row["controller"], row["compensation"], row["compute_delay"], row["actuation_delay"],
+               row.get("steering_lag"), row.get("assumed_actuation_delay"),
+               row.get("assumed_steering_lag"))
         groups.setdefault(key, []).append(row)
     summary = []
-    for (ctrl, comp, cdel, adel), members in sorted(groups.items(), key=lambda kv: str(kv[0])):
+    for (ctrl, comp, cdel, adel, lag, a_ta, a_lag), members in sorted(
+            groups.items(), key=lambda kv: str(kv[0])):
         ok = [r for r in members if r["status"] == "ok"]
         n = len(ok)
         viol = sum(1 for r in ok if (r["boundary_violations"] or 0) > 0)
@@ -405,6 +477,11 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "lap_time_median_s": _quantile(laps, 0.5),
             "lap_time_p10_s": _quantile(laps, 0.1),
             "lap_time_p90_s": _quantile(laps, 0.9),
+            "steering_lag": lag, "assumed_actuation_delay": a_ta, "assumed_steering_lag": a_lag,
+            "t_a_abs_error_ms_median": _quantile(
+                [r["t_a_abs_error_ms"] for r in ok if r.get("t_a_abs_error_ms") is not None], 0.5),
+            "bound_coverage_min": min((r["bound_coverage"] for r in ok
+                                       if r.get("bound_coverage") is not None), default=None),
         })
     return summary
 
@@ -445,9 +522,11 @@ def write_outputs(rows: list[dict[str, Any]], out_root: Path) -> None:
 
 def summary_markdown(summary: list[dict[str, Any]]) -> str:
     """The summary as a Markdown table."""
-    head = ("| controller | compensation | compute delay | t_a (s) | runs | errors | completed "
-            "| violation rate [95 % CI] | collision rate [95 % CI] | lap time median (s) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|\n")
+    head = ("| controller | compensation | compute delay | t_a (s) | K_δ (1/s) | assumed t_a / K_δ "
+            "| runs | errors | completed "
+            "| violation rate [95 % CI] | collision rate [95 % CI] | lap time median (s) "
+            "| t_a error median (ms) | bound coverage (min) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for s in summary:
         vr, vci = s["violation_rate"], s["violation_rate_ci95"]
@@ -455,9 +534,20 @@ def summary_markdown(summary: list[dict[str, Any]]) -> str:
         lt = s["lap_time_median_s"]
         lines.append(
             f"| {s['controller']} | {s['compensation']} | {s['compute_delay']} "
-            f"| {s['actuation_delay']:g} | {s['runs']} | {s['errors']} | {s['completed']} "
-            f"| {_rate(vr, vci)} | {_rate(cr, cci)} | {'—' if lt is None else f'{lt:.2f}'} |")
+            f"| {s['actuation_delay']:g} | {_opt(s.get('steering_lag'))} "
+            f"| {_opt(s.get('assumed_actuation_delay'))} / {_opt(s.get('assumed_steering_lag'))} "
+            f"| {s['runs']} | {s['errors']} | {s['completed']} "
+            f"| {_rate(vr, vci)} | {_rate(cr, cci)} | {'—' if lt is None else f'{lt:.2f}'} "
+            f"| {_opt(s.get('t_a_abs_error_ms_median'), '.1f')} "
+            f"| {_opt(s.get('bound_coverage_min'), '.2f')} |")
     return head + "\n".join(lines) + "\n"
+
+
+def _opt(value: Any, fmt: str = "g") -> str:
+    """A summary cell: ``—`` for None (truth / preset), else the value."""
+    if value is None:
+        return "—"
+    return value if isinstance(value, str) else format(value, fmt)
 
 
 def _rate(rate: float | None, ci: list[float]) -> str:

@@ -90,6 +90,8 @@ class World:
     config: Any
     opponents: list
     x0: np.ndarray
+    plant_car: Any = None   # the car the plant simulates (``vehicle`` with the scenario's
+                            # true steering_lag); None: ``vehicle``. Controllers never see it.
 
     def streams(self, seed: int) -> tuple[np.random.Generator, Any]:
         """The simulator's generator and the plant (its own process-noise stream) of ``seed``."""
@@ -100,10 +102,12 @@ class World:
         sim_rng, plant_rng = (np.random.default_rng(s)
                               for s in np.random.SeedSequence(seed).spawn(2))
         noise = ProcessNoise(**sc.process_noise) if sc.process_noise else None
-        return sim_rng, make_plant(self.plant_spec, self.vehicle, dt=sc.plant_dt, noise=noise,
+        car = self.vehicle if self.plant_car is None else self.plant_car
+        return sim_rng, make_plant(self.plant_spec, car, dt=sc.plant_dt, noise=noise,
                                    rng=plant_rng)
 
-    def simulation(self, seed: int, *, config: Any = None, feedback_state=None, progress=None):
+    def simulation(self, seed: int, *, config: Any = None, feedback_state=None, progress=None,
+                   watch_actuation=None):
         """A fresh :class:`~dartmpc.sim.simulator.Simulation` of this world with ``seed``."""
         from dartmpc.sim.simulator import Simulation
 
@@ -112,7 +116,7 @@ class World:
         return Simulation(plant, self.delay, track=self.track, reference=self.reference,
                           x0=self.x0, config=config or self.config, rng=rng,
                           opponents=self.opponents, feedback_state=feedback_state,
-                          progress=progress)
+                          progress=progress, watch_actuation=watch_actuation)
 
 
 def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> World:
@@ -139,20 +143,19 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
     config = SimConfig(
         t_max=t_max, low_level_hz=sc.low_level_hz, actuation_delay=sc.actuation_delay,
         cycle_period=sc.cycle_period, laps=sc.laps, measurement_noise=sc.measurement_noise,
+        actuation_schedule=sc.actuation_delay_schedule or (),
     )
+    plant_car = (None if sc.steering_lag is None
+                 else dataclasses.replace(vehicle, K_delta=float(sc.steering_lag)))
     return World(sc, track, racing_line, reference, vehicle, plant_spec, delay, config,
                  [Opponent(spec, track) for spec in sc.opponents],
-                 _start_state(sc, track, reference, racing_line.speed_at, vehicle.wheelbase))
+                 _start_state(sc, track, reference, racing_line.speed_at, vehicle.wheelbase),
+                 plant_car)
 
 
 def prepare(sc: Scenario) -> dict[str, Any]:
     """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
-    from dartmpc.control.registry import (
-        CONTROLLERS,
-        LazyIdentification,
-        controller_names,
-        make_controller,
-    )
+    from dartmpc.control.registry import CONTROLLERS, controller_names, make_controller
 
     def known_controller() -> None:
         if sc.controller not in CONTROLLERS:
@@ -162,11 +165,16 @@ def prepare(sc: Scenario) -> dict[str, Any]:
 
     w = prepare_world(sc, known_controller)
     sim_rng, plant = w.streams(sc.seed)
+    true_car = w.vehicle if w.plant_car is None else w.plant_car
+    ctrl_car, identified, lag = controller_beliefs(sc, w.vehicle, true_car)
+    assumed_t_a = (sc.actuation_delay if sc.assumed_actuation_delay is None
+                   else sc.assumed_actuation_delay)
     controller = make_controller(
-        sc.controller, reference=w.reference, racing_line=w.racing_line, vehicle=w.vehicle,
-        identified=LazyIdentification(w.vehicle), compensation=sc.compensation,
-        compute_delay=sc.compute_delay, actuation_delay=sc.actuation_delay,
-        config=sc.controller_config,
+        sc.controller, reference=w.reference, racing_line=w.racing_line, vehicle=ctrl_car,
+        identified=identified, compensation=sc.compensation,
+        compute_delay=sc.compute_delay, actuation_delay=assumed_t_a,
+        config=sc.controller_config, steering_lag=lag,
+        actuation_estimator=sc.actuation_estimator, tick=1.0 / sc.low_level_hz,
     )
     controller.reset(sc.seed)
     config = w.config
@@ -175,15 +183,39 @@ def prepare(sc: Scenario) -> dict[str, Any]:
         config = dataclasses.replace(config, cycle_period=float(period))
     return {
         "track": w.track, "racing_line": w.racing_line, "reference": w.reference,
-        "vehicle": w.vehicle, "plant": plant, "controller": controller, "delay": w.delay,
+        "vehicle": w.vehicle, "true_car": true_car, "plant": plant, "controller": controller,
+        "delay": w.delay,
         "config": config, "rng": sim_rng, "opponents": w.opponents, "x0": w.x0,
     }
+
+
+def controller_beliefs(sc: Scenario, vehicle, true_car) -> tuple[Any, Any, str | None]:
+    """(the car the controller is built for, its identified parameters, ``"auto"`` or None
+    for the steering lag). Told the truth (``assumed_steering_lag`` null): identified on the
+    real car offline, as the paper does; a number: the preset's identification with that
+    K_delta; ``auto``: the preset's identification as the prior, estimated online. The
+    controller never sees ``true_car`` otherwise."""
+    from dartmpc.control.registry import LazyIdentification
+
+    assumed = sc.assumed_steering_lag
+    if assumed is None:
+        return true_car, LazyIdentification(true_car), None
+    if assumed == "auto":
+        return vehicle, LazyIdentification(vehicle), "auto"
+    return vehicle, LazyIdentification(vehicle, {"K_delta": float(assumed)}), None
 
 
 def _echo(sc: Scenario, t_max: float) -> dict[str, Any]:
     return {
         "vehicle": sc.vehicle, "plant": sc.plant, "compute_delay": sc.compute_delay,
-        "actuation_delay_s": sc.actuation_delay, "laps": sc.laps, "seed": sc.seed,
+        "actuation_delay_s": sc.actuation_delay,
+        "assumed_actuation_delay": sc.assumed_actuation_delay,
+        "actuation_delay_schedule": ([list(st) for st in sc.actuation_delay_schedule]
+                                     if sc.actuation_delay_schedule else None),
+        "steering_lag_1ps": sc.steering_lag, "assumed_steering_lag": sc.assumed_steering_lag,
+        "actuation_estimator": (dict(sc.actuation_estimator) if sc.actuation_estimator
+                                else None),
+        "laps": sc.laps, "seed": sc.seed,
         "t_max_s": t_max, "low_level_hz": sc.low_level_hz, "plant_dt_s": sc.plant_dt,
         "cycle_period_s": sc.cycle_period, "measurement_noise": sc.measurement_noise,
         "process_noise": dict(sc.process_noise) if sc.process_noise else None,
@@ -247,6 +279,11 @@ def run_scenario(
     }
     result.update(evaluate(slog, derived))
     result["racing_line_lap_time_s"] = float(env["racing_line"].lap_time)
+    from dartmpc.sim.actuation_report import actuation_trace, score_run
+
+    trace = actuation_trace(slog, cfg, float(env["true_car"].K_delta))
+    if trace is not None:
+        result["actuation"] = score_run(trace)
     result["config"] = _echo(sc, cfg.t_max)
     if out_dir is not None:
         from dartmpc.sim.replay import REPLAY_FILE, load_run, write_replay
@@ -266,6 +303,13 @@ def run_scenario(
 
             result["files"] += [str(p) for p in plot_scenario(
                 out, rec, controller=env["controller"], title=title)]
-            write_result_json(out / "result.json", result)
+        if trace is not None:
+            from dartmpc.sim.actuation_report import plot_actuation, write_actuation_csv
+
+            write_actuation_csv(out / "actuation.csv", trace)
+            plot_actuation(out / "actuation.png", trace, title=f"{title}, estimated actuation")
+            result["files"] += [str(out / "actuation.csv"), str(out / "actuation.png")]
+        if env["opponents"] or trace is not None:
+            write_result_json(out / "result.json", result)   # with the files added above
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in result.items()}

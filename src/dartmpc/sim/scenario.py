@@ -16,7 +16,14 @@ controller: pure-pursuit   # a name registered in dartmpc.control.registry
 compensation: full         # none | fixed | computation | full
 compute_delay: paper       # compute-delay SPEC (measured, measured*K, const:S, normal:M,S, paper,
                            #   trace:PATH[:COLUMN])
-actuation_delay: 0.0       # t_a (s, >= 0)
+actuation_delay: 0.0       # t_a (s, >= 0): the plant's true actuation delay
+assumed_actuation_delay: null  # what the controller assumes: s, auto (estimated online by
+                           #   dartmpc.actuation) or null (= actuation_delay, told the truth)
+actuation_delay_schedule: null  # steps of the true t_a during the run: [{t: 20.0, delay: 0.1}]
+steering_lag: null         # the plant's true K_delta (1/s, > 0); null = the vehicle preset's
+assumed_steering_lag: null # what the controller assumes: 1/s, auto, or null (= identified
+                           #   on the plant offline, as the paper does)
+actuation_estimator: null  # {method: lag-fit|xcorr|prior, ...parameters} for auto
 laps: 1
 seed: 0
 t_max: null                # s; null = max(60, 2.5 x racing-line lap time x laps)
@@ -80,6 +87,11 @@ class Scenario:
     compensation: str = "full"
     compute_delay: str = "paper"
     actuation_delay: float = 0.0
+    assumed_actuation_delay: float | str | None = None
+    actuation_delay_schedule: tuple[tuple[float, float], ...] | None = None
+    steering_lag: float | None = None
+    assumed_steering_lag: float | str | None = None
+    actuation_estimator: Mapping[str, Any] | None = None
     laps: int = 1
     seed: int = 0
     t_max: float | None = None
@@ -147,14 +159,14 @@ _TOP_TYPES: dict[str, tuple[tuple, bool]] = {
     "controller": ((str,), False), "compensation": ((str,), False),
     "compute_delay": ((str,), False), "actuation_delay": (_NUM, False), "laps": ((int,), False),
     "seed": ((int,), False), "t_max": (_NUM, True), "low_level_hz": (_NUM, False),
-    "plant_dt": (_NUM, False), "cycle_period": (_NUM, True),
+    "plant_dt": (_NUM, False), "cycle_period": (_NUM, True), "steering_lag": (_NUM, True),
 }
 #: Sane ranges (inclusive) of the top-level numbers: beyond them a run would take hours or
 #: mean nothing (a 1e-7 s RK4 step, a 1e308 s horizon).
 RANGES: dict[str, tuple[float, float]] = {
     "actuation_delay": (0.0, 2.0), "laps": (1, 1000), "seed": (0, 2**63 - 1),
     "t_max": (1e-3, 1e5), "low_level_hz": (1.0, 10_000.0), "plant_dt": (1e-4, 0.05),
-    "cycle_period": (1e-4, 10.0),
+    "cycle_period": (1e-4, 10.0), "steering_lag": (0.1, 1000.0),
 }
 MAX_SPEED = 150.0
 """Largest start or opponent speed (m/s)."""
@@ -162,7 +174,63 @@ MAX_NOISE = 1e3
 """Largest measurement / process noise standard deviation (SI units)."""
 
 _ALLOWED_TOP = set(_TOP_TYPES) | {"measurement_noise", "process_noise", "start",
-                                  "controller_config", "opponents"}
+                                  "controller_config", "opponents", "assumed_actuation_delay",
+                                  "assumed_steering_lag", "actuation_delay_schedule",
+                                  "actuation_estimator"}
+
+
+def _number_or_auto(d: Mapping, key: str, where: str, zero_ok: bool) -> float | str | None:
+    """A number (>= 0 or > 0), the string ``auto`` or None."""
+    v = d.get(key)
+    if v is None or v == "auto":
+        return v
+    if isinstance(v, str):
+        try:
+            v = float(v)
+        except ValueError:
+            raise ScenarioError(f"{where}: '{key}' must be a number or 'auto', got {v!r}") from None
+    v = float(_check(v, _NUM, key, where))
+    _positive(v, key, where, zero_ok=zero_ok)
+    lo, hi = RANGES["actuation_delay" if zero_ok else "steering_lag"]
+    if not lo <= v <= hi:
+        raise ScenarioError(f"{where}: '{key}' must lie in [{lo:g}, {hi:g}], got {v!r}")
+    return v
+
+
+def _parse_actuation(d: Mapping, where: str, out: dict) -> None:
+    for key, zero_ok in (("assumed_actuation_delay", True), ("assumed_steering_lag", False)):
+        if key in d:
+            out[key] = _number_or_auto(d, key, where, zero_ok)
+    _positive(out.get("steering_lag"), "steering_lag", where)
+    if d.get("actuation_delay_schedule") is not None:
+        w = f"{where}: actuation_delay_schedule"
+        steps = _check(d["actuation_delay_schedule"], (list,), "actuation_delay_schedule", where)
+        parsed = []
+        for i, st in enumerate(steps):
+            st = _check(st, (dict,), f"actuation_delay_schedule[{i}]", where)
+            _unknown(st, {"t", "delay"}, f"{w}[{i}]")
+            if "t" not in st or "delay" not in st:
+                raise ScenarioError(f"{w}[{i}]: needs 't' and 'delay'")
+            t = float(_check(st["t"], _NUM, "t", f"{w}[{i}]"))
+            dl = float(_check(st["delay"], _NUM, "delay", f"{w}[{i}]"))
+            _positive(t, "t", f"{w}[{i}]", zero_ok=True)
+            _positive(dl, "delay", f"{w}[{i}]", zero_ok=True)
+            if dl > RANGES["actuation_delay"][1]:
+                raise ScenarioError(f"{w}[{i}]: 'delay' must be <= "
+                                    f"{RANGES['actuation_delay'][1]:g}, got {dl!r}")
+            parsed.append((t, dl))
+        if [p[0] for p in parsed] != sorted(p[0] for p in parsed):
+            raise ScenarioError(f"{w}: steps must be in time order")
+        out["actuation_delay_schedule"] = tuple(parsed)
+    if d.get("actuation_estimator") is not None:
+        est = dict(_check(d["actuation_estimator"], (dict,), "actuation_estimator", where))
+        method = est.get("method", "lag-fit")
+        from dartmpc.actuation import METHODS
+
+        if method not in METHODS:
+            raise ScenarioError(f"{where}: actuation_estimator method {method!r} unknown "
+                                f"(known: {', '.join(METHODS)})")
+        out["actuation_estimator"] = est
 
 
 def _parse_top(d: dict, where: str) -> dict:
@@ -176,6 +244,7 @@ def _parse_top(d: dict, where: str) -> dict:
         raise ScenarioError(f"{where}: 'compensation' must be none|fixed|computation|full, "
                             f"got {out['compensation']!r}")
     _positive(out.get("actuation_delay"), "actuation_delay", where, zero_ok=True)
+    _parse_actuation(d, where, out)
     for key in ("t_max", "low_level_hz", "plant_dt", "cycle_period"):
         _positive(out.get(key), key, where)
     if "plant" in out:

@@ -15,8 +15,9 @@ step, so event times are exact).
   tick); with ``cycle_period`` set, on the first multiple of the period at or after the finish.
 - The tick at tau takes u from the buffer (see :mod:`dartmpc.sim.buffer`), adds the tube
   feedback K (feedback_state(obs(tau)) - x_bar(tau)) when the plan carries K and x, clips to
-  the actuator limits and sends it into the actuation FIFO: it reaches the plant at
-  tau + t_a (t_a = 0: immediately). Before the first plan arrives the low-level loop holds
+  the actuator limits and sends it into the actuation queue: it reaches the plant at
+  tau + t_a (t_a = 0: immediately; ``actuation_schedule`` steps t_a during the run, and a
+  command overtaken by a newer one under a shorter delay is dropped). Before the first plan arrives the low-level loop holds
   the initial steering angle with zero pedal (not an underrun); after the plan in use has run
   out it brakes (pedal = -underrun_brake, steering held) and counts a buffer underrun.
 - Opponents are analytic functions of time (:mod:`dartmpc.sim.opponents`), their speed events
@@ -37,7 +38,6 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -71,6 +71,17 @@ class SimConfig:
     measurement_noise: tuple[float, ...] | None = None
     underrun_brake: float = 1.0
     abort_off_track_m: float = 20.0
+    actuation_schedule: tuple[tuple[float, float], ...] = ()
+
+    def actuation_delay_at(self, t: float) -> float:
+        """The plant's true actuation delay (s) for a command issued at ``t`` (s): the last
+        ``(time, delay)`` step of ``actuation_schedule`` at or before ``t``, else
+        ``actuation_delay``."""
+        d = self.actuation_delay
+        for t_k, d_k in self.actuation_schedule:
+            if t + TIME_EPS >= t_k:
+                d = d_k
+        return d
 
     def __post_init__(self) -> None:
         def bad(what: str) -> ConfigError:
@@ -96,6 +107,10 @@ class SimConfig:
             raise bad(f"underrun_brake must be in [0, 1], got {self.underrun_brake!r}")
         if not self.abort_off_track_m > 0:
             raise bad(f"abort_off_track_m must be > 0, got {self.abort_off_track_m!r}")
+        for t_k, d_k in self.actuation_schedule:
+            if not (math.isfinite(t_k) and t_k >= 0 and math.isfinite(d_k) and d_k >= 0):
+                raise bad(f"actuation_schedule entries must be (t >= 0, delay >= 0), "
+                          f"got {(t_k, d_k)!r}")
 
     @property
     def tick(self) -> float:
@@ -262,6 +277,9 @@ class Simulation:
       x = ``feedback_state(observation)`` (a controller's :meth:`Controller.feedback_state`);
       a Simulation without ``feedback_state`` refuses such plans.
     - ``log()`` returns the :class:`SimLog` of the ticks so far (complete once ``done``).
+    - ``watch_actuation(t, u, measured_state)``, when given, is called at every tick with the
+      command ``u`` = (δ, pedal) just issued and the measured plant state (the input of a
+      controller's online actuation estimator, :mod:`dartmpc.actuation`).
 
     The random stream ``rng`` is drawn in event order (observation noise, then t_c of that
     cycle, ...), so a caller that submits the same plans gets the same trajectory.
@@ -280,8 +298,11 @@ class Simulation:
         opponents: Sequence[Opponent] = (),
         feedback_state: Callable[[Observation], np.ndarray] | None = None,
         progress: Callable[[float, float], None] | None = None,
+        watch_actuation: Callable[[float, tuple[float, float], np.ndarray], None] | None = None,
     ) -> None:
         self.plant = plant
+        self.watch_actuation = watch_actuation
+        self._applied_issue = -math.inf   # issue time of the command acting on the plant
         self.compute_delay = compute_delay
         self.config = config
         self.rng = rng
@@ -295,7 +316,6 @@ class Simulation:
         s0 = self._proj.project(float(x0[0]), float(x0[1]))[0]
         self._laps = _LapCounter(track, s0, config.laps)
         self._buffer = CommandBuffer()
-        self._fifo: deque = deque()
         self.state = plant.reset(np.array(x0, dtype=float))
         self.t = 0.0
         self._u_plant = (float(x0[6]), 0.0)
@@ -341,7 +361,9 @@ class Simulation:
                     self.stop_reason, self.done = "non-finite state", True
                     break
             if kind == _ACTUATION:
-                self._u_plant = self._fifo.popleft()
+                t_issue, u = payload
+                if t_issue >= self._applied_issue:   # never replace a newer command
+                    self._applied_issue, self._u_plant = t_issue, u
             elif kind == _TICK:
                 self._low_level_tick()
             elif kind == _CYCLE:
@@ -399,6 +421,7 @@ class Simulation:
     def _low_level_tick(self) -> None:
         t, state, cfg = self.t, self.state, self.config
         looked = self._buffer.lookup(t)
+        meas = None
         if looked is None:
             u = (self._last_delta, 0.0)
             self.counters["no_plan_ticks"] += 1
@@ -411,6 +434,7 @@ class Simulation:
                 u = entry.u[k]
                 if entry.K is not None:
                     obs = self.observer.observe(t, state)
+                    meas = obs.state
                     dx = self.feedback_state(obs) - nominal_state(entry, k, frac)
                     fb = entry.K @ dx
                     u = (u[0] + float(fb[0]), u[1] + float(fb[1]))
@@ -420,11 +444,15 @@ class Simulation:
         if not (math.isfinite(d) and math.isfinite(p)):
             d, p = self._last_delta, self._brake
         self._last_delta = d
-        if cfg.actuation_delay == 0.0:
-            self._u_plant = (d, p)
+        t_a = cfg.actuation_delay_at(t) if cfg.actuation_schedule else cfg.actuation_delay
+        if t_a == 0.0:
+            self._u_plant, self._applied_issue = (d, p), t
         else:
-            self._fifo.append((d, p))
-            self._push(_snap(t + cfg.actuation_delay, self._tick), _ACTUATION, None)
+            self._push(_snap(t + t_a, self._tick), _ACTUATION, (t, (d, p)))
+        if self.watch_actuation is not None:
+            if meas is None:
+                meas = self.observer.observe(t, state).state
+            self.watch_actuation(t, (d, p), meas)
         st = state.tolist()
         s_c, e_c, wl, wr = self._proj.project(st[0], st[1])
         self._rows_t.append(t)
@@ -506,11 +534,16 @@ def simulate(
     controller's reference line as a Track (observations), ``x0`` the initial plant state.
     ``progress(sim_time, lap_fraction)`` is called about once per simulated second. A
     :class:`Simulation` stepped with ``controller``: per cycle ``plan``, then the sampled
-    t_c, ``compute_bound`` (the bound that cycle used), ``observe_compute_time(t_c)``.
+    t_c, ``compute_bound`` (the bound that cycle used), ``observe_compute_time(t_c)``; a
+    controller whose ``actuation_estimator`` is not None gets every tick's
+    ``observe_actuation(t, u, measured_state)``.
     """
+    watch = (controller.observe_actuation
+             if getattr(controller, "actuation_estimator", None) is not None else None)
     sim = Simulation(plant, compute_delay, track=track, reference=reference, x0=x0,
                      config=config, rng=rng, opponents=opponents,
-                     feedback_state=controller.feedback_state, progress=progress)
+                     feedback_state=controller.feedback_state, progress=progress,
+                     watch_actuation=watch)
     while (obs := sim.next_cycle()) is not None:
         w0 = time.perf_counter()
         plan = controller.plan(obs)

@@ -1,0 +1,116 @@
+"""Actuation-delay / steering-lag estimators on logs simulated with the plant's steering."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from fakes import STEER_TICK as H
+from fakes import simulate_steering_log as simulate_log
+from fakes import steering_command
+
+from dartmpc.actuation import (
+    METHODS,
+    STATUSES,
+    ActuationEstimator,
+    ActuationLog,
+    make_actuation_estimator,
+    run_on_log,
+    score_actuation,
+)
+from dartmpc.errors import ConfigError
+from dartmpc.vehicle.params import RACE_CAR
+
+
+@pytest.mark.parametrize("t_a, K", [(0.0, 11.0), (0.045, 11.0), (0.1, 5.0), (0.137, 20.0),
+                                    (0.2, 30.0)])
+def test_lag_fit_recovers_known_delay_and_lag(t_a, K):
+    log = simulate_log(steering_command(12.0), t_a, K)
+    tr = run_on_log(log, "lag-fit", rate_max=RACE_CAR.delta_rate_max)
+    assert tr["status"][-1] == "valid"
+    assert abs(tr["t_a"][-1] - t_a) <= 0.010
+    assert abs(tr["K_delta"][-1] / K - 1.0) <= 0.10
+    # the bound covers the truth on every valid window and is not loose
+    valid = tr["status"] == "valid"
+    assert np.all(tr["t_a_bound"][valid] >= t_a - 1e-9)
+    assert np.median(tr["t_a_bound"][valid] - t_a) <= 0.02
+
+
+def test_step_change_is_tracked_within_two_seconds():
+    def t_a(t):
+        return 0.03 if t < 10.0 else 0.1
+
+    log = simulate_log(steering_command(20.0, seed=3), t_a, 11.0)
+    tr = run_on_log(log, "lag-fit", rate_max=RACE_CAR.delta_rate_max)
+    res = score_actuation(tr["t"], tr["status"], tr["t_a"], tr["t_a_bound"], tr["K_delta"],
+                          [t_a(x) for x in tr["t"]], 11.0)
+    (step,) = res["tracking"]
+    assert step["to_s"] == pytest.approx(0.1)
+    assert step["settle_s"] is not None and step["settle_s"] <= 2.0
+    assert step["bound_covers_s"] is not None and step["bound_covers_s"] <= 2.0
+    assert res["t_a_abs_error_ms"] <= 10.0
+
+
+@pytest.mark.parametrize("method", [m for m in METHODS if m != "prior"])
+def test_no_steering_excitation_is_invalid_never_confident(method):
+    rng = np.random.default_rng(1)
+    u = 0.01 + 1e-4 * rng.standard_normal(1500)      # holding the wheel on a straight
+    log = simulate_log(u, 0.12, 11.0)
+    tr = run_on_log(log, method, rate_max=RACE_CAR.delta_rate_max, prior_t_a=0.03)
+    assert not np.any(tr["status"] == "valid")
+    assert tr["status"][-1] == "invalid"
+    assert np.all(tr["t_a"] == 0.03) and np.all(tr["K_delta"] == 11.0)
+
+
+def test_unresponsive_actuator_is_invalid():
+    """An excited command whose measured angle does not follow it identifies nothing."""
+    rng = np.random.default_rng(2)
+    u = steering_command(10.0)
+    y = 0.02 * np.cumsum(rng.standard_normal(u.size)) * 0.05
+    log = ActuationLog(np.arange(u.size) * H, u, y, np.zeros(u.size), np.full(u.size, 20.0))
+    tr = run_on_log(log, "lag-fit")
+    assert not np.any(tr["status"] == "valid")
+
+
+def test_yaw_rate_proxy_bounds_the_delay_from_above():
+    """Without steering measurement the kinematic proxy adds the yaw response's lag: the bound
+    still covers the truth (it errs long)."""
+    log = simulate_log(steering_command(12.0, amp=0.02), 0.05, 11.0)
+    log = replace(log, delta_meas=np.full(log.time.size, np.nan))
+    tr = run_on_log(log, "lag-fit", wheelbase=RACE_CAR.lf + RACE_CAR.lr)
+    valid = tr["status"] == "valid"
+    assert valid.any()
+    assert np.all(tr["t_a_bound"][valid] >= 0.05)
+
+
+# --- the protocol, over the registry ---------------------------------------------------------
+
+@pytest.mark.parametrize("method", METHODS)
+def test_protocol(method):
+    est = make_actuation_estimator(method, prior_t_a=0.04, prior_K_delta=9.0)
+    assert isinstance(est, ActuationEstimator) and est.name == method
+    e0 = est.estimate
+    assert e0.status in STATUSES and e0.t_a == 0.04 and e0.K_delta == 9.0
+    log = simulate_log(steering_command(6.0), 0.08, 9.0)
+    for i in range(log.time.size):
+        est.update(log.time[i], log.delta_cmd[i], log.delta_meas[i], log.r[i], log.vx[i])
+        e = est.estimate
+        assert e.status in STATUSES
+        assert e.t_a_bound >= e.t_a and e.K_delta_low <= e.K_delta
+        assert all(math.isfinite(v) for v in (e.t_a, e.t_a_bound, e.K_delta, e.K_delta_low))
+    est.reset()
+    assert est.estimate.t_a == 0.04 and est.estimate.K_delta == 9.0
+
+
+@pytest.mark.parametrize("bad", [{"window": 0}, {"t_a_range": [0.3, 0.1]}, {"alpha": 2},
+                                 {"signal": "yaw"}, {"nope": 1}, {"refit_every": 0.5}])
+def test_bad_parameters_are_config_errors(bad):
+    with pytest.raises(ConfigError):
+        make_actuation_estimator("lag-fit", **bad)
+
+
+def test_unknown_method():
+    with pytest.raises(ConfigError, match="known"):
+        make_actuation_estimator("magic")

@@ -1,0 +1,97 @@
+"""The plant's true actuation delay: schedules, overtaken commands, the estimator's feed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dartmpc.control.base import Observation, Plan
+from dartmpc.delay import parse_compute_delay
+from dartmpc.errors import ConfigError
+from dartmpc.sim.simulator import SimConfig, simulate
+from dartmpc.track import load_track
+from dartmpc.vehicle import RACE_CAR, Plant, initial_state
+
+
+@pytest.fixture(scope="module")
+def track():
+    return load_track("dart-short")
+
+
+class OnePlan:
+    """Sends one open-loop plan at t = 0; records what an actuation estimator would see."""
+
+    name = "one-plan"
+    actuation_estimator = None
+
+    def __init__(self, u: np.ndarray, dt: float, watch: bool = False) -> None:
+        self.u, self.dt = u, dt
+        self.seen: list[tuple[float, float, float]] = []
+        if watch:
+            self.actuation_estimator = object()
+
+    def reset(self, seed):
+        self.seen.clear()
+
+    def plan(self, obs: Observation) -> Plan:
+        return Plan(0.0, self.dt, self.u)
+
+    def observe_compute_time(self, t_c):
+        pass
+
+    def compute_bound(self):
+        return 0.0
+
+    def feedback_state(self, obs):
+        return np.asarray(obs.state, dtype=float)
+
+    def observe_actuation(self, t, u, state):
+        self.seen.append((t, u[0], state[6]))
+
+
+def _run(track, ctrl, schedule, t_a, t_max=1.0):
+    x, y = track.position(0.0)
+    x0 = initial_state(float(x), float(y), float(track.heading(0.0)), 15.0)
+    cfg = SimConfig(t_max=t_max, actuation_delay=t_a, actuation_schedule=schedule,
+                    cycle_period=10.0)
+    return simulate(Plant(RACE_CAR), ctrl, parse_compute_delay("const:0"), track=track,
+                    reference=track, x0=x0, rng=np.random.default_rng(0), config=cfg)
+
+
+def test_schedule_steps_the_true_delay(track):
+    ctrl = OnePlan(np.array([[0.0, 0.0], [0.1, 0.0]]), 0.6)
+    log = _run(track, ctrl, ((0.5, 0.1),), 0.03)
+    da = log.state[:, 6]
+    assert np.all(da[log.t <= 0.7 + 1e-9] == 0.0)      # issued at 0.6, acts at 0.7
+    assert da[np.searchsorted(log.t, 0.71)] > 0.0
+    assert SimConfig(actuation_delay=0.03, actuation_schedule=((0.5, 0.1),)
+                     ).actuation_delay_at(0.49) == 0.03
+
+
+def test_commands_overtaken_by_a_shorter_delay_are_dropped(track):
+    ctrl = OnePlan(np.array([[0.1, 0.0], [0.0, 0.0]]), 0.45)
+    log = _run(track, ctrl, ((0.5, 0.0),), 0.1, t_max=0.8)
+    da = log.state[:, 6]
+    seg = (log.t >= 0.51 - 1e-9) & (log.t <= 0.65)
+    # from 0.5 on the 0.0 command acts at once; the 0.1 ones issued before 0.45 that arrive
+    # at 0.51-0.54 are older and never act again
+    assert np.all(np.diff(da[seg]) <= 1e-12)
+
+
+def test_estimator_feed_is_the_issued_command_and_measured_angle(track):
+    ctrl = OnePlan(np.array([[0.05, 0.0]]), 1.0, watch=True)
+    log = _run(track, ctrl, (), 0.03, t_max=0.3)
+    seen = np.array(ctrl.seen)
+    assert seen.shape[0] == log.t.size
+    np.testing.assert_array_equal(seen[:, 0], log.t)
+    np.testing.assert_array_equal(seen[:, 1], log.u_cmd[:, 0])
+    np.testing.assert_array_equal(seen[:, 2], log.state[:, 6])
+    # a controller without an estimator is not fed
+    quiet = OnePlan(np.array([[0.05, 0.0]]), 1.0)
+    _run(track, quiet, (), 0.03, t_max=0.1)
+    assert quiet.seen == []
+
+
+def test_bad_schedule_raises():
+    with pytest.raises(ConfigError, match="actuation_schedule"):
+        SimConfig(actuation_schedule=((0.0, -0.1),))
