@@ -9,7 +9,8 @@ it (``info["solve_ms"]``, its stages in ``info["stages_ms"]``), and in the threa
 (``time.thread_time``: the controller's own work, without the time the thread waited for a
 core — on a machine shared by many processes the wall clock is mostly that wait).
 
-Cases: Plan A on a lap of ``dart-short``; Plan A in ``static-obstacle``, ``sudden-braking``,
+Cases: Plan A on a lap of ``dart-short`` (and ``a-lap-nodelay``: the same without delays or
+compensation, what ``bench_mpc.py`` measures, to see what the delayed mode adds); Plan A in ``static-obstacle``, ``sudden-braking``,
 ``overtake-turn`` (one opponent each) and ``benchmarks/scenarios/overtake-three.yaml``
 (three); Plan B on a lap of ``dart-short`` and in ``overtake-turn``. Per case: median, p99 and
 max of the cycle (ms, wall and CPU), OSQP iterations (median / p99 / max), each stage's CPU
@@ -24,6 +25,12 @@ each case's median / p99 against the baseline's (the machine is shared; read rat
 Construction: Plan A and Plan B built as ``dartmpc run`` builds them (identification of the
 car, disturbance set / tube schedule, QPs), timed per part in a fresh process state, then once
 more with the process's caches warm (what each further run of a campaign pays).
+
+Against the paper's own implementation: its logged computation times of the same kind of run
+(``../shared/data/reference-traces/``, or ``DARTMPC_SHARED_DATA``: Plan A racing lap and
+overtaking with compensation, Plan B with compensation, the road experiment) — means of
+wall-clock times clipped at 100 ms and quantised to the simulator's 20 ms tick — against the
+mean wall-clock cycle of the matching case here (``speedup`` = theirs / ours).
 
 Prints ONE JSON line. Run: ``.venv/bin/python benchmarks/bench_cycle.py [--cases a-lap,...]``.
 """
@@ -42,6 +49,9 @@ HERE = Path(__file__).resolve().parent
 PAPER = {"compensation": "full", "compute_delay": "paper", "actuation_delay": 0.03}
 CASES: dict[str, tuple[str, dict[str, Any]]] = {
     "a-lap": ("lap", {"track": "dart-short", "controller": "plan-a"}),
+    "a-lap-nodelay": ("lap", {"track": "dart-short", "controller": "plan-a",
+                              "compensation": "none", "compute_delay": "const:0",
+                              "actuation_delay": 0.0}),
     "a-static-obstacle": ("static-obstacle", {"controller": "plan-a"}),
     "a-sudden-braking": ("sudden-braking", {"controller": "plan-a"}),
     "a-overtake-turn": ("overtake-turn", {"controller": "plan-a"}),
@@ -141,7 +151,8 @@ def run_case(name: str, baseline: _Baseline) -> dict[str, Any]:
     base, base_cpu = np.array(rec.base).T
     stages = res["cycle_stages_cpu_ms"]
     return {
-        "cycles": int(cyc.size), "cycle_ms": _stats(cyc), "cycle_cpu_ms": _stats(cpu),
+        "cycles": int(cyc.size), "cycle_ms": {**_stats(cyc), "mean": round(float(cyc.mean()), 3)},
+        "cycle_cpu_ms": _stats(cpu),
         "baseline_ms": _stats(base), "baseline_cpu_ms": _stats(base_cpu),
         "median_over_baseline": round(float(np.median(cyc) / np.median(base)), 2),
         "p99_over_baseline": round(float(np.percentile(cyc, 99) / np.percentile(base, 99)), 2),
@@ -157,14 +168,47 @@ def run_case(name: str, baseline: _Baseline) -> dict[str, Any]:
     }
 
 
+#: case -> (reference-trace file, column of the measured computation time)
+REFERENCE = {"a-lap": ("racingA_lap_with_comp.csv", 1),
+             "a-overtake-turn": ("racingA_overtaking_with_comp.csv", 1),
+             "b-lap": ("racingB_standalone_with_comp.csv", 1),
+             "a-static-obstacle": ("roadA_computation_times.csv", 1)}
+
+
+def _shared_data() -> Path:
+    import os
+
+    env = os.environ.get("DARTMPC_SHARED_DATA")
+    return Path(env) if env else HERE.parent.parent / "shared" / "data"
+
+
+def reference_speedup(case: str, ours_mean_ms: float) -> dict[str, Any] | None:
+    """The paper implementation's mean computation time for ``case`` and ours against it."""
+    if case not in REFERENCE:
+        return None
+    name, col = REFERENCE[case]
+    path = _shared_data() / "reference-traces" / name
+    if not path.is_file():
+        return None
+    text = path.read_text().replace(",", " ")
+    theirs = float(np.mean(np.loadtxt(text.splitlines(), ndmin=2)[:, col])) * 1e3
+    return {"trace": name, "their_mean_ms": round(theirs, 1),
+            "our_mean_ms": round(ours_mean_ms, 3), "speedup": round(theirs / ours_mean_ms, 1)}
+
+
 def construction() -> dict[str, Any]:
-    """Seconds to build Plan A / Plan B as ``dartmpc run`` does, per part, cold then warm."""
-    from dartmpc.control import plan_a
+    """Seconds to build Plan A / Plan B as ``dartmpc run`` does, per part: the car's
+    identification (``identify_s``), the disturbance set W on the plant (``disturbance_s``)
+    and the tube schedule from it (``tube_s``) — the calibration — and the controllers
+    themselves, cold (first in the process: everything) and warm (identification, W and tube
+    cached in the process). From a cached calibration (identification and W loaded) a build
+    costs ``*_warm_s + tube_s`` (``plan-a_from_calibration_s``)."""
+    from dartmpc.control.disturbance import identify_disturbance
     from dartmpc.control.registry import LazyIdentification, make_controller
+    from dartmpc.control.tube import TubeSchedule
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.track import load_track
     from dartmpc.vehicle import get_vehicle
-    from dartmpc.vehicle.identify import identify_all
 
     veh = get_vehicle("race-car")
     line = compute_racing_line(load_track("dart-short"), vehicle=veh)
@@ -173,18 +217,24 @@ def construction() -> dict[str, Any]:
     idn = LazyIdentification(veh)
     len(idn)
     out["identify_s"] = time.perf_counter() - t0
+    built = {}
     for ctrl in ("plan-a", "plan-b"):
         for when in ("cold", "warm"):
             t0 = time.perf_counter()
-            make_controller(ctrl, reference=line.as_reference(), racing_line=line, vehicle=veh,
-                            identified=idn, compensation="full", compute_delay="paper",
-                            actuation_delay=0.03)
+            built[ctrl] = make_controller(
+                ctrl, reference=line.as_reference(), racing_line=line, vehicle=veh,
+                identified=idn, compensation="full", compute_delay="paper",
+                actuation_delay=0.03)
             out[f"{ctrl}_{when}_s"] = time.perf_counter() - t0
+    model, dt = built["plan-a"].model, built["plan-a"].dt
     t0 = time.perf_counter()
-    identify_all(veh)
-    out["identify_again_s"] = time.perf_counter() - t0
-    out["tube_schedule_cache"] = plan_a._tube_schedule.cache_info().currsize
-    return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in out.items()}
+    fit = identify_disturbance(veh, model, dt, np.random.default_rng(0))
+    out["disturbance_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    TubeSchedule.build(model, dt, fit.W_bins)
+    out["tube_s"] = time.perf_counter() - t0
+    out["plan-a_from_calibration_s"] = out["plan-a_warm_s"] + out["tube_s"]
+    return {k: round(v, 3) for k, v in out.items()}
 
 
 def main() -> None:
@@ -201,8 +251,11 @@ def main() -> None:
     baseline = _Baseline()
     for _ in range(20):
         baseline()   # warm-up (first solves, caches)
-    for name in args.cases.split(","):
-        out[name] = run_case(name.strip(), baseline)
+    for name in (c.strip() for c in args.cases.split(",")):
+        out[name] = run_case(name, baseline)
+        ref = reference_speedup(name, out[name]["cycle_ms"]["mean"])
+        if ref is not None:
+            out[name]["paper_implementation"] = ref
     print(json.dumps(out))
 
 

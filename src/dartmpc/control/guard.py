@@ -138,10 +138,12 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
     horizon per sweep): the commands ``guess`` (N, 2; None: the policy's at ``x0`` held) are
     rolled out, the policy is evaluated at all N states, and so on until a sweep returns the
     commands it was given — the fixed point, which is the step-by-step rollout's (``û_k``
-    depends only on ``x̂_k``, so step k is exact after k + 1 sweeps: at most N + 1). The
-    policy's ``(n, 5)`` batch then gives each row what it gives that row alone, up to its own
-    batch roundoff (float32). A sweep that fails or diverges on the guess, or no fixed point
-    within ``N + 1`` sweeps, falls back to :func:`policy_rollout_stepwise`.
+    depends only on ``x̂_k``, so step k is exact after k + 1 sweeps: at most N + 1; from the
+    previous cycle's commands typically 3-5). It equals the step-by-step rollout up to the
+    roundoff of features and policy evaluated on a batch instead of one row (float32 policy
+    inputs: mostly bit-equal; on the paper's-delay lap of dart-short the positions of the two
+    runs differ by at most 5 mm). A sweep that fails or diverges on the guess, or no fixed
+    point within ``N + 1`` sweeps, falls back to :func:`policy_rollout_stepwise`.
     """
     kappa = TrackCurvature(reference)
     lim = np.array([model.delta_max, 1.0])
