@@ -112,3 +112,23 @@ def test_track_curvature_is_the_tracks():
             want = float(track.curvature(track.wrap(s)))
             assert kc(s) == want
             assert spline_curvature(s, *kc.tables) == pytest.approx(want, rel=1e-12, abs=1e-15)
+
+
+def test_building_a_controller_compiles_its_cycle_kernels():
+    """With ``--compute-delay measured`` the first cycle's wall-clock time is its delay: the
+    kernels it calls must be compiled (or loaded) when the controller is built."""
+    from fakes import StraightReference
+
+    from dartmpc.control import kernels
+    from dartmpc.control.plan_a import PlanAController
+    from dartmpc.planning import kernels as planning_kernels
+    from dartmpc.planning.frenet import FrenetPlanner, UniformLane
+    from dartmpc.track import load_track
+
+    track = load_track("dart-short")
+    PlanAController(track, lambda s: np.full(np.shape(s), 20.0), COMB, compensation="full",
+                    t_a=0.03)
+    PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), LIN_PARAMS)
+    assert kernels.rollout_steps.signatures and kernels.augmented_entries.signatures
+    FrenetPlanner(UniformLane(4.0, 4.0), 20.0)
+    assert planning_kernels.best_candidate.signatures

@@ -592,6 +592,23 @@ def _kernels() -> Any:
     return kernels
 
 
+def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
+    """Compile (or load from numba's cache) the kernels a cycle calls, for the argument types
+    it calls them with: a controller does this when it is built, because with
+    ``--compute-delay measured`` the first cycle's wall-clock time is its computation delay
+    (a compile there, seconds, left the car without a plan long enough to leave the road).
+    A no-op without the ``fast`` extra."""
+    if _kernels() is None:
+        return
+    x = np.zeros(NX)
+    x[StateIdx.VX] = 10.0
+    u = np.zeros((1, NU))
+    rollout(x, u, 0.0, p, 0.01)
+    if kappa is not None and kappa.tables is not None:
+        rollout(x, u, kappa, p, 0.01)
+    discretize_batch(x[None], u, np.zeros(1), p, 0.05, forces=True)
+
+
 def linearisation_backend() -> str:
     """``"numba"`` when :func:`discretize_batch` runs the compiled kernel, else ``"numpy"``."""
     return "numpy" if _compiled_kernel() is None else "numba"

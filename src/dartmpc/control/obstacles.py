@@ -62,7 +62,14 @@ from dartmpc.control.cbf import (
 from dartmpc.errors import ConfigError, SolverError
 from dartmpc.planning.frenet import FrenetPlan, FrenetPlanner, FrenetPlannerParams, FrenetState
 from dartmpc.planning.prediction import Prediction, predict_constant_velocity, signed_gap
-from dartmpc.planning.region import Box, ConvexRegion, LaneBounds, convex_region, opponent_boxes
+from dartmpc.planning.region import (
+    Box,
+    ConvexRegion,
+    LaneBounds,
+    convex_region,
+    opponent_boxes,
+    preload_iris,
+)
 from dartmpc.validate import build_settings
 
 E1, DE1, E2, VX, S = 0, 1, 2, 4, 5  # controller-state indices (dartmpc.control.model)
@@ -223,6 +230,8 @@ class ObstacleLayer:
         self.ego_length, self.ego_width = float(ego_length), float(ego_width)
         self.N, self.dt, self.max_rows = int(N), float(dt), int(max_rows)
         self.backend = cfg.backend or default_backend()
+        if self.backend == "iris":
+            preload_iris()   # the import (seconds) at construction, not in the first cycle
         self.gamma = gamma_from_lambda(cfg.cbf_lambda, dt)
         # the covering ellipse exceeds the box sum by (sqrt 2 - 1) of it (+ margin) on the axes;
         # longitudinally half of that keeps the planner's paths near the ellipse without a dead

@@ -69,6 +69,7 @@ from dartmpc.control.model import (
     TrackCurvature,
     discretize_batch,
     state_from_observation,
+    warm_up,
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.errors import ConfigError
@@ -276,6 +277,7 @@ class PlanAController(CompensatedController):
         self._t_obs = 0.0
         self.reference = reference
         self._kappa = TrackCurvature(reference)
+        warm_up(model_params_for(compensation, params), self._kappa)
         self.speed = speed
         self.cautious_speed = cautious_speed
         self._cautious_brake = cautious_config(cfg).brake_limit

@@ -45,6 +45,7 @@ from dartmpc.control.model import (
     StateIdx,
     TrackCurvature,
     state_from_observation,
+    warm_up,
 )
 from dartmpc.control.mpc import MPCConfig
 from dartmpc.control.plan_a import lqr_terminal
@@ -183,6 +184,7 @@ class PlanBController(CompensatedController):
         self.cfg = cfg = config or PlanBConfig()
         self.reference = reference
         self.guard_kappa = TrackCurvature(reference)   # κ(s) (1/m) at an unwrapped s
+        warm_up(model_params_for(compensation, params), self.guard_kappa)
         self.speed_at = speed_at
         self.params = params
         self.model = model_params_for(compensation, params)

@@ -60,6 +60,17 @@ def _compiled_candidates() -> Callable[..., tuple] | None:
     except ImportError:
         return None
     return best_candidate
+
+
+@lru_cache(maxsize=1)
+def _warm_up_candidates() -> None:
+    """Compile (or load from numba's cache) the candidate kernel when a planner is built, not
+    in the first planning cycle (whose wall-clock time may be its computation delay)."""
+    kernel = _compiled_candidates()
+    if kernel is not None:
+        a, b = np.zeros((1, 2)), np.ones((1, 2))
+        kernel(a, a, a, a, b, a, a, b, b, np.ones(1, dtype=bool), np.zeros(1), np.zeros(1),
+               np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(9), -1.0)
 _V_MIN = 1.0  # speed floor (m/s) below which path curvature is not checked (Werling low speed)
 
 
@@ -263,6 +274,7 @@ class FrenetPlanner:
         self._v_ref = v_ref
         p = self.params
         self.t = np.arange(round(p.horizon / p.dt) + 1) * p.dt
+        _warm_up_candidates()
 
     def reference_speed(self, s: ArrayLike) -> FloatArray:
         """Reference speed (m/s) at arc length(s) s."""
@@ -337,9 +349,9 @@ class FrenetPlanner:
             lim = np.array([_V_MIN, p.kappa_max, p.a_lat_max, p.ego_length, p.ego_width,
                             p.lane_margin, p.margin_s, p.margin_e, p.k_obs])
             L = -1.0 if self.track_length is None else float(self.track_length)
-            n_feas, n_free, i, j, c = kernel(d, dd, ddd, s, sd, sdd, kap_r, wl, wr, lon_ok,
-                                             c_lat, c_lon, pred.s, pred.e, pred.length,
-                                             pred.width, lim, L)
+            args = (d, dd, ddd, s, sd, sdd, kap_r, wl, wr, lon_ok, c_lat, c_lon, pred.s,
+                    pred.e, pred.length, pred.width, lim)
+            n_feas, n_free, i, j, c = kernel(*map(np.ascontiguousarray, args), L)
             best = None if (n_free and i < 0) else (n_feas, n_free, i, j, c)
         if best is None:
             best = self._best_candidate(d, dd, ddd, s, sd, sdd, kap_r, wl, wr, lon_ok, c_lat,

@@ -293,6 +293,12 @@ def _halfplane_rows(
     return np.array(A), np.array(b)
 
 
+def preload_iris() -> None:
+    """Import pydrake's IRIS now (seconds on first use; no-op when unavailable): for callers
+    whose first region's wall-clock time is a computation delay."""
+    _import_iris()
+
+
 def _import_iris():
     """pydrake's IRIS pieces, or None (with one warning per process) when unavailable."""
     global _warned_no_pydrake
