@@ -268,6 +268,11 @@ def run_cmd(
     res = run_scenario(scenario, overrides, out_dir=out, progress=True)
     if as_json:
         emit_json(res)
+    if res.get("partial"):
+        err.print(f"interrupted at t = {res['sim_time_s']:.1f} s: partial result"
+                  + (f" in {out}" if out else ""), style="yellow")
+        raise typer.Exit(130)
+    if as_json:
         return
     lap = "not completed" if res["lap_time_s"] is None else f"lap {res['lap_time_s']:.2f} s"
     err.print(f"{res['scenario']} on {res['track']} ({res['controller']}, {res['compensation']}):"
@@ -514,6 +519,9 @@ def main() -> None:
         err.print(f"error: {type(exc).__name__}: {msg}", style="bold red", highlight=False,
                   soft_wrap=True)
         sys.exit(2)
+    except KeyboardInterrupt:
+        err.print("interrupted", style="yellow")
+        sys.exit(130)
 
 
 if __name__ == "__main__":

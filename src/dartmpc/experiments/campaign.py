@@ -325,7 +325,8 @@ def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
         row["traceback"] = traceback.format_exc(limit=8)
     row.setdefault("wall_time_s", time.perf_counter() - t0)
     return {k: row.get(k) for k in TABLE_COLUMNS} | (
-        {"traceback": row["traceback"]} if "traceback" in row else {})
+        {"traceback": row["traceback"]} if "traceback" in row else {}) | (
+        {"partial": True} if row.get("partial") else {})
 
 
 def _flatten(result: dict[str, Any]) -> dict[str, Any]:
@@ -366,12 +367,37 @@ def load_rows(out_root: str | Path) -> dict[str, dict[str, Any]]:
     return rows
 
 
+def die_with_parent(parent_pid: int) -> None:
+    """Make this (worker) process end when ``parent_pid`` dies, even by SIGKILL: on Linux
+    the kernel sends it SIGTERM (``prctl(PR_SET_PDEATHSIG)``), elsewhere a daemon thread
+    polls the parent id every second. A worker whose parent is already gone exits at once."""
+    import signal
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)   # PR_SET_PDEATHSIG = 1
+    else:  # pragma: no cover - not Linux
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True).start()
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
 def _local_results(specs: list[RunSpec], out: str, workers: int) -> Iterator[dict[str, Any]]:
     if workers <= 1:
         for spec in specs:
             yield execute_run(spec, out)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent,
+                             initargs=(os.getpid(),)) as pool:
         pending = {pool.submit(execute_run, spec, out) for spec in specs}
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -425,12 +451,14 @@ def run_campaign(
         results = _dask_results(todo, str(out_root), executor[5:])
     done = len(specs) - len(todo)
     for row in results:
+        if row.get("partial"):   # interrupted (SIGINT / SIGTERM): run again on resume
+            continue
         _store(out_root, row)
         finished[row["run_id"]] = row
         done += 1
         if on_row is not None:
             on_row(row, done, len(specs))
-    rows = [finished[s.run_id] for s in specs]
+    rows = [finished[s.run_id] for s in specs if s.run_id in finished]
     write_outputs(rows, out_root)
     return rows
 

@@ -29,6 +29,7 @@ from dartmpc.sim.metrics import (
     tracking_summary,
 )
 from dartmpc.sim.opponents import Opponent
+from dartmpc.sim.output import atomic_write_text
 from dartmpc.sim.simulator import SimLog
 
 TRAJECTORY_COLUMNS = (
@@ -146,11 +147,11 @@ def write_trajectory_csv(path: Path, log: SimLog, derived: Derived) -> None:
             *(_fmt(log.plant_signals[k][i]) for k in extra),
         ]
         lines.append(",".join(row))
-    Path(path).write_text("\n".join(lines) + "\n")
+    atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def write_result_json(path: Path, result: dict) -> None:
     """Write result.json (NaN/inf as null, numpy values as Python)."""
-    Path(path).write_text(json.dumps(json_safe(result), indent=2, sort_keys=False) + "\n")
+    atomic_write_text(path, json.dumps(json_safe(result), indent=2, sort_keys=False) + "\n")
 
 

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from dartmpc.errors import ConfigError
+from dartmpc.sim.output import clear_run_folder, stop_on_signals
 from dartmpc.sim.scenario import Scenario, check_on_track, load_scenario
 from dartmpc.validate import check_output_dir
 
@@ -225,33 +226,11 @@ def _echo(sc: Scenario, t_max: float) -> dict[str, Any]:
     }
 
 
-def run_scenario(
-    scenario: Scenario | str | Path,
-    overrides: Mapping[str, Any] | None = None,
-    out_dir: str | Path | None = None,
-    progress: bool | Callable[[float, float], None] = True,
-) -> dict[str, Any]:
-    """Run ``scenario`` (a Scenario, built-in name or YAML path) with ``overrides`` (top-level
-    scenario fields, None values ignored) and return the result dict of the CLI contract.
-
-    With ``out_dir`` writes ``result.json``, ``trajectory.csv`` and the plots there.
-    ``progress``: True = rich progress bar on stderr, or a callback(sim_time, fraction).
-    """
-    from dartmpc.control.registry import DELAY_UNAWARE
-    from dartmpc.sim.results import derive, evaluate, write_result_json, write_trajectory_csv
+def _simulate(sc: Scenario, env: dict[str, Any], kwargs: dict[str, Any],
+              progress: bool | Callable[[float, float], None]) -> Any:
+    """The closed loop of a prepared run, with a rich progress bar when ``progress`` is True."""
     from dartmpc.sim.simulator import simulate
 
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    sc = sc.with_overrides(overrides)
-    if out_dir is not None:
-        out = check_output_dir(out_dir)
-    env = prepare(sc)
-    if sc.controller in DELAY_UNAWARE:
-        log.info("controller %s is delay-unaware: compensation %r is ignored",
-                 sc.controller, sc.compensation)
-    cfg = env["config"]
-    kwargs = {"track": env["track"], "reference": env["reference"], "x0": env["x0"],
-              "config": cfg, "rng": env["rng"], "opponents": env["opponents"]}
     if progress is True:
         from rich.console import Console
         from rich.markup import escape
@@ -266,6 +245,41 @@ def run_scenario(
     else:
         slog = simulate(env["plant"], env["controller"], env["delay"],
                         progress=progress or None, **kwargs)
+    return slog
+
+
+def run_scenario(
+    scenario: Scenario | str | Path,
+    overrides: Mapping[str, Any] | None = None,
+    out_dir: str | Path | None = None,
+    progress: bool | Callable[[float, float], None] = True,
+) -> dict[str, Any]:
+    """Run ``scenario`` (a Scenario, built-in name or YAML path) with ``overrides`` (top-level
+    scenario fields, None values ignored) and return the result dict of the CLI contract.
+
+    With ``out_dir`` writes ``result.json``, ``trajectory.csv`` and the plots there (the
+    previous run's files removed first, ``result.json`` last: :mod:`dartmpc.sim.output`).
+    SIGINT / SIGTERM during the simulation end it early: the result has ``"partial": true``.
+    ``progress``: True = rich progress bar on stderr, or a callback(sim_time, fraction).
+    """
+    from dartmpc.control.registry import DELAY_UNAWARE
+    from dartmpc.sim.results import derive, evaluate, write_result_json, write_trajectory_csv
+
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    sc = sc.with_overrides(overrides)
+    if out_dir is not None:
+        out = check_output_dir(out_dir)
+    env = prepare(sc)
+    if out_dir is not None:
+        clear_run_folder(out, RESULT_FILES)
+    if sc.controller in DELAY_UNAWARE:
+        log.info("controller %s is delay-unaware: compensation %r is ignored",
+                 sc.controller, sc.compensation)
+    cfg = env["config"]
+    kwargs = {"track": env["track"], "reference": env["reference"], "x0": env["x0"],
+              "config": cfg, "rng": env["rng"], "opponents": env["opponents"]}
+    with stop_on_signals() as stop:
+        slog = _simulate(sc, env, kwargs | {"stop": stop}, progress)
     vehicle = env["vehicle"]
     derived = derive(slog, env["track"], env["reference"], vehicle.length, vehicle.width,
                      env["opponents"])
@@ -278,6 +292,7 @@ def run_scenario(
         "plant": env["plant"].name,
     }
     result.update(evaluate(slog, derived))
+    result["partial"] = slog.stop_reason == "interrupted"
     result["racing_line_lap_time_s"] = float(env["racing_line"].lap_time)
     from dartmpc.sim.actuation_report import actuation_trace, score_run
 

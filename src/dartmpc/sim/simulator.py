@@ -527,12 +527,14 @@ def simulate(
     rng: np.random.Generator,
     opponents: Sequence[Opponent] = (),
     progress: Callable[[float, float], None] | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> SimLog:
     """Run one closed loop (see module docstring) and return its :class:`SimLog`.
 
     ``track`` is the circuit (centre line, widths: lap progress and abort), ``reference`` the
     controller's reference line as a Track (observations), ``x0`` the initial plant state.
-    ``progress(sim_time, lap_fraction)`` is called about once per simulated second. A
+    ``progress(sim_time, lap_fraction)`` is called about once per simulated second; once
+    ``stop()`` is true the run ends before the next cycle (``stop_reason`` "interrupted"). A
     :class:`Simulation` stepped with ``controller``: per cycle ``plan``, then the sampled
     t_c, ``compute_bound`` (the bound that cycle used), ``observe_compute_time(t_c)``; a
     controller whose ``actuation_estimator`` is not None gets every tick's
@@ -545,6 +547,9 @@ def simulate(
                      feedback_state=controller.feedback_state, progress=progress,
                      watch_actuation=watch)
     while (obs := sim.next_cycle()) is not None:
+        if stop is not None and stop():
+            sim.stop_reason, sim.done = "interrupted", True
+            break
         w0 = time.perf_counter()
         plan = controller.plan(obs)
         wall = time.perf_counter() - w0
