@@ -31,15 +31,14 @@ def test_a_folder_never_mixes_two_runs(tmp_path):
     box.write_text("opponents: [{name: box, kind: obstacle, s: 300.0, e: 0.0}]\n")
     run_scenario(str(box), QUICK | {"seed": 1}, out_dir=out, progress=False)
     first = json.loads((out / "result.json").read_text())
-    scenario_plots = [f for f in first["files"] if "obstacle" in Path(f).name
-                      or Path(f).name not in {"result.json", "trajectory.csv", "trajectory.png",
-                                              "signals.png", "delay.png"}]
-    assert scenario_plots, "the obstacle scenario writes its own plots"
     (out / "notes.txt").write_text("mine")
     res = run_scenario("lap", QUICK | {"seed": 2}, out_dir=out, progress=False)
     second = json.loads((out / "result.json").read_text())
     assert second["scenario"] == "lap" and second["config"]["seed"] == 2
-    assert not any(Path(f).exists() for f in scenario_plots), "files of the older run are gone"
+    only_first = {Path(f).name for f in first["files"]} - {Path(f).name for f in second["files"]}
+    assert only_first, "the obstacle run writes files a lap does not"
+    kept = {p.name for p in out.iterdir()} - {"notes.txt", "result.json"}
+    assert kept <= {Path(f).name for f in second["files"]}, "files of the older run are gone"
     assert (out / "notes.txt").read_text() == "mine", "files that are not a run's are kept"
     assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
     assert len(_rows(out / "trajectory.csv")) == round(res["sim_time_s"] * 100) + 1
