@@ -95,3 +95,21 @@ def test_estimator_feed_is_the_issued_command_and_measured_angle(track):
 def test_bad_schedule_raises():
     with pytest.raises(ConfigError, match="actuation_schedule"):
         SimConfig(actuation_schedule=((0.0, -0.1),))
+
+
+@pytest.mark.slow
+def test_closed_loop_tracks_a_delay_step_and_stays_clean():
+    """examples/actuation_step.yaml: t_a steps 0.03 -> 0.1 s at 18 s on dart-short (on a
+    straight: the estimator holds its value until the next corner excites the steering)."""
+    from pathlib import Path
+
+    from dartmpc.sim.run import run_scenario
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "actuation_step.yaml"
+    res = run_scenario(path, progress=False)
+    assert res["completed"] and res["boundary_violations"] == 0
+    act = res["actuation"]
+    (step,) = act["tracking"]
+    assert step["to_s"] == pytest.approx(0.1)
+    assert step["settle_s"] is not None and step["settle_s"] <= 6.0
+    assert act["t_a_abs_error_ms"] <= 10.0 and act["K_delta_rel_error"] <= 0.1

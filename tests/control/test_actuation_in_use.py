@@ -1,0 +1,66 @@
+"""The controller side of online actuation estimation: the bound and K_delta put in use per
+cycle, the prior restored on reset, the estimator fed from the low-level ticks."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from dartmpc.actuation import make_actuation_estimator
+from dartmpc.control.compensation import CompensatedController, DelayCompensation
+from dartmpc.control.model import ControllerParams
+from fakes import simulate_steering_log, steering_command
+
+P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
+                     K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,
+                     length=4.6)
+
+
+class Minimal(CompensatedController):
+    """Only the actuation bookkeeping of a compensated controller."""
+
+    def __init__(self, t_a: float) -> None:
+        self.params = P
+        self.compensation = DelayCompensation("full", t_a=t_a, t_h=1.5, model=P)
+
+    def steering_lag(self) -> float:
+        return float(self.params.K_delta)
+
+    def set_steering_lag(self, K_delta: float) -> None:
+        self.params = replace(self.params, K_delta=K_delta)
+        self.compensation.model = self.params
+
+
+def _feed(ctrl, log):
+    for i in range(log.time.size):
+        state = np.zeros(7)
+        state[3], state[5], state[6] = log.vx[i], log.r[i], log.delta_meas[i]
+        ctrl.observe_actuation(log.time[i], (log.delta_cmd[i], 0.0), state)
+
+
+def test_bound_and_lag_are_used_and_reset_restores_the_prior():
+    ctrl = Minimal(0.03)
+    ctrl.use_actuation_estimator(make_actuation_estimator(rate_max=1.2), t_a=True, K_delta=True)
+    info = ctrl.apply_actuation_estimate()
+    assert info["status"] == "warming-up" and ctrl.compensation.t_a == 0.03
+    _feed(ctrl, simulate_steering_log(steering_command(6.0), 0.09, 16.0))
+    info = ctrl.apply_actuation_estimate()
+    assert info["status"] == "valid"
+    assert 0.09 <= ctrl.compensation.t_a <= 0.11 and ctrl.compensation.t_a == info["t_a_bound_s"]
+    assert abs(ctrl.steering_lag() / 16.0 - 1.0) <= 0.1
+    assert ctrl.compensation.model.K_delta == ctrl.steering_lag()
+    ctrl.reset_actuation()
+    assert ctrl.compensation.t_a == 0.03 and ctrl.steering_lag() == 11.0
+
+
+def test_only_the_auto_parts_are_estimated():
+    ctrl = Minimal(0.05)
+    ctrl.use_actuation_estimator(make_actuation_estimator(rate_max=1.2), t_a=False, K_delta=True)
+    _feed(ctrl, simulate_steering_log(steering_command(6.0), 0.09, 16.0))
+    ctrl.apply_actuation_estimate()
+    assert ctrl.compensation.t_a == 0.05          # told t_a stays
+    assert ctrl.steering_lag() != 11.0
+    told = Minimal(0.05)
+    told.use_actuation_estimator(make_actuation_estimator(), t_a=False, K_delta=False)
+    assert told.actuation_estimator is None and told.apply_actuation_estimate() is None
