@@ -50,6 +50,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from scipy.stats import f as f_dist
 
+from dartmpc.delay.estimators import build_registered
 from dartmpc.errors import ConfigError
 
 STATUSES: tuple[str, ...] = ("warming-up", "valid", "invalid")
@@ -423,10 +424,4 @@ def make_actuation_estimator(method: str = DEFAULT_METHOD, **params: Any) -> Act
 
     Raises :class:`ConfigError` for an unknown method or an invalid / unknown parameter.
     """
-    cls = _REGISTRY.get(method)
-    if cls is None:
-        raise ConfigError(f"unknown actuation estimator {method!r} (known: {', '.join(METHODS)})")
-    try:
-        return cls(**params)
-    except TypeError as exc:
-        raise ConfigError(f"bad parameters for actuation estimator {method!r}: {exc}") from None
+    return build_registered(_REGISTRY, method, "actuation estimator", params)

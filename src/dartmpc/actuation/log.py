@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from dartmpc.actuation.estimators import METHODS, make_actuation_estimator
+from dartmpc.delay.traces import read_text
 from dartmpc.errors import TraceError
 
 _ALIASES = {"delta_actual": "delta_meas", "t": "time", "yaw_rate": "r", "speed": "vx"}
@@ -69,14 +70,8 @@ def _float(name: str, row: int, col: str, text: str | None) -> float:
 
 def load_actuation_log(path: str | Path) -> ActuationLog:
     """Read an actuation log (see the module docstring)."""
-    p = Path(path)
-    name = p.name
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise TraceError(f"log {path}: no such file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
-        raise TraceError(f"log {path}: cannot read ({type(exc).__name__})") from None
+    name = Path(path).name
+    text = read_text(path, "log")
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
         raise TraceError(f"log {name}: empty")

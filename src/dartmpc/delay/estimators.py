@@ -337,18 +337,25 @@ _REGISTRY: dict[str, type] = {
 METHODS: tuple[str, ...] = tuple(_REGISTRY)
 
 
+def build_registered(registry: dict[str, type], method: str, what: str,
+                     params: dict[str, Any]) -> Any:
+    """``registry[method](**params)``; ConfigError naming ``what`` (e.g. "delay-bound method")
+    for an unknown method (listing the known) or invalid / unknown parameters."""
+    cls = registry.get(method)
+    if cls is None:
+        raise ConfigError(f"unknown {what} {method!r} (known: {', '.join(registry)})")
+    try:
+        return cls(**params)
+    except TypeError as exc:
+        raise ConfigError(f"bad parameters for {what} {method!r}: {exc}") from None
+
+
 def make_estimator(method: str, **params: Any) -> BoundEstimator:
     """Build the estimator registered as ``method`` with keyword ``params``.
 
     Raises :class:`ConfigError` for an unknown method or an invalid / unknown parameter.
     """
-    cls = _REGISTRY.get(method)
-    if cls is None:
-        raise ConfigError(f"unknown delay-bound method {method!r} (known: {', '.join(METHODS)})")
-    try:
-        return cls(**params)
-    except TypeError as exc:
-        raise ConfigError(f"bad parameters for delay-bound method {method!r}: {exc}") from None
+    return build_registered(_REGISTRY, method, "delay-bound method", params)
 
 
 @dataclass(frozen=True)

@@ -53,20 +53,24 @@ def _value(name: str, row: int, field: str, entry: int | None = None) -> float:
     return v
 
 
+def read_text(path: str | Path, what: str) -> str:
+    """The text of ``path``; TraceError "``what`` PATH: no such file / cannot read (...)"."""
+    try:
+        return Path(path).read_text()
+    except FileNotFoundError:
+        raise TraceError(f"{what} {path}: no such file") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
+        raise TraceError(f"{what} {path}: cannot read ({type(exc).__name__})") from None
+
+
 def load_trace(path: str | Path, column: int | str | None = None) -> np.ndarray:
     """Read a computation-time trace (s) from ``path``; returns a 1-D float array.
 
     ``column``: 0-based column index or header name; ``None`` picks the only column, the
     measured column 1 of the 4-column reference layout, or the whole single-row sequence.
     """
-    p = Path(path)
-    name = p.name
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise TraceError(f"trace {path}: no such file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
-        raise TraceError(f"trace {path}: cannot read ({type(exc).__name__})") from None
+    name = Path(path).name
+    text = read_text(path, "trace")
     rows = [(i, _split(line)) for i, line in enumerate(text.splitlines(), start=1)
             if line.strip() and not line.lstrip().startswith("#")]
     rows = [(i, [f for f in fields if f != ""]) for i, fields in rows]
