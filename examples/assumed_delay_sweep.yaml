@@ -1,5 +1,5 @@
 # Told the truth vs told the preset (t_a 0.03 s, K_delta 11 1/s) vs estimating both online
-# (`auto`), over the true actuation delay t_a and the true steering lag K_delta. Plan A, full
+# (`auto`), as the true actuation delay t_a grows (the preset's K_delta). Plan A, full
 # compensation, the paper's computation delays, on dart-short.
 # Run: dartmpc sweep examples/assumed_delay_sweep.yaml --workers 1
 name: assumed-delay-sweep
@@ -8,8 +8,7 @@ tracks: [dart-short]
 controllers: [plan-a]
 compensations: [full]
 compute_delays: [paper]
-actuation_delays: [0.0, 0.05, 0.1, 0.125, 0.15, 0.2]
-steering_lags: [5, 11, 30]
+actuation_delays: [0.0, 0.05, 0.1, 0.15, 0.2]
 assumed_actuation_delays: [null, 0.03, auto]
 assumed_steering_lags: [null, 11, auto]
 paired_assumptions: true
