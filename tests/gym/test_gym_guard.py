@@ -90,4 +90,18 @@ def test_example_script_prints_the_table(tmp_path):
     out = subprocess.run([sys.executable, str(script), "--seeds", "0", "--modes", "full",
                           "--t-max", "2"], capture_output=True, text=True, check=True).stdout
     rows = [r for r in out.splitlines() if r.startswith(("| policy alone", "| guarded, full"))]
-    assert len(rows) == 2 and "| 0 | no | — | 0 | 0.00 |" in rows[1]   # 2 s: no lap, clean
+    assert len(rows) == 2 and "| 0 | no | — | 0 | 0.00 | 0 | — | 0 |" in rows[1]   # 2 s, clean
+
+
+@pytest.mark.slow
+def test_guard_in_sudden_braking_keeps_the_policy_on_the_road_and_clear():
+    """sudden-braking at the paper's delays (seed 0): the shipped policy ignores the
+    opponent and leaves the road; guarded (full) it brakes and swerves with 0 violations and
+    0 collisions (measured min gap 3.05 m)."""
+    alone_env = gym.make("dartmpc/sudden-braking-v0")
+    agent = dg.PolicyAgent(delta_max=alone_env.unwrapped.delta_max)
+    alone, _ = _episode(alone_env, agent)
+    assert alone["metrics"]["boundary_violations"] > 0
+    guarded, _ = _episode(dg.DelaySafetyGuard(gym.make("dartmpc/sudden-braking-v0")), agent)
+    m = guarded["metrics"]
+    assert m["boundary_violations"] == 0 and m["collisions"] == 0 and m["min_gap_m"] > 1.0
