@@ -203,8 +203,9 @@ def construction() -> dict[str, Any]:
     themselves, cold (first in the process: everything) and warm (identification, W and tube
     cached in the process). From a cached calibration (identification and W loaded) a build
     costs ``*_warm_s + tube_s`` (``plan-a_from_calibration_s``)."""
-    from dartmpc.control.disturbance import identify_disturbance
-    from dartmpc.control.registry import LazyIdentification, make_controller
+    from dartmpc.calibration import calibrate_on_plant
+    from dartmpc.calibration.disturbance import identify_disturbance
+    from dartmpc.control.registry import make_controller
     from dartmpc.control.tube import TubeSchedule
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.track import load_track
@@ -214,8 +215,7 @@ def construction() -> dict[str, Any]:
     line = compute_racing_line(load_track("dart-short"), vehicle=veh)
     out: dict[str, Any] = {}
     t0 = time.perf_counter()
-    idn = LazyIdentification(veh)
-    len(idn)
+    idn = calibrate_on_plant(veh, all_models=False)   # identification now, W on demand
     out["identify_s"] = time.perf_counter() - t0
     built = {}
     for ctrl in ("plan-a", "plan-b"):

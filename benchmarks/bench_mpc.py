@@ -29,6 +29,7 @@ import numpy as np
 
 
 def _closed_loop(cycles: int):
+    from dartmpc.calibration import calibration_for
     from dartmpc.control.model import ControllerParams
     from dartmpc.control.model import StateIdx as I
     from dartmpc.control.plan_a import make_plan_a
@@ -36,12 +37,11 @@ def _closed_loop(cycles: int):
     from dartmpc.sim.simulator import Observer
     from dartmpc.track import load_track
     from dartmpc.vehicle import Plant
-    from dartmpc.vehicle.identify import identify_all
     from dartmpc.vehicle.params import RACE_CAR
 
     line = compute_racing_line(load_track("dart-short"), vehicle=RACE_CAR)
     track = line.as_reference()
-    idn = identify_all(RACE_CAR)
+    idn = calibration_for(RACE_CAR)
     p = ControllerParams.from_identification(idn)
     ctrl, twin = (make_plan_a(reference=track, racing_line=line, vehicle=RACE_CAR,
                               identified=idn, compensation="none", actuation_delay=0.0,

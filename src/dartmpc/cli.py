@@ -143,18 +143,22 @@ def identify_delay_cmd(
 @app.command("identify-steering")
 def identify_steering_cmd(
     vehicle: str = typer.Option("race-car", help=VEHICLE_HELP),
+    plant: str = typer.Option("dartmpc", "--plant", help=PLANT_HELP),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
     plot: str = typer.Option(None, "--plot", help="write the step-response figure here"),
 ) -> None:
     """Identify the steering actuator bandwidth K_delta from a steering step on the plant."""
+    from dartmpc.plants import make_plant
     from dartmpc.validate import check_image_file
-    from dartmpc.vehicle.identify import identify_steering
+    from dartmpc.vehicle.identify import identify_steering, identify_steering_rate
     from dartmpc.vehicle.spec import load_vehicle
 
     params = load_vehicle(vehicle)
     if plot:
         check_image_file(plot)
-    res = identify_steering(params)
+    car = make_plant(plant, params)
+    res = identify_steering(params, plant=car,
+                            rate=identify_steering_rate(params, plant=car)["rate_radps"])
     out = {"vehicle": params.name, "K_delta_1ps": res["K_delta_1ps"],
            "preset_K_delta_1ps": params.K_delta,
            "rel_error": res["K_delta_1ps"] / params.K_delta - 1.0, "rmse_rad": res["rmse_rad"],
@@ -174,10 +178,12 @@ def identify_steering_cmd(
 @app.command("identify-pedal")
 def identify_pedal_cmd(
     vehicle: str = typer.Option("race-car", help=VEHICLE_HELP),
+    plant: str = typer.Option("dartmpc", "--plant", help=PLANT_HELP),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
     plot: str = typer.Option(None, "--plot", help="write the pedal-map figure here"),
 ) -> None:
     """Identify the pedal map a = K_p p - K_f v (and drag) from pedal steps on the plant."""
+    from dartmpc.plants import make_plant
     from dartmpc.validate import check_image_file
     from dartmpc.vehicle.identify import identify_pedal
     from dartmpc.vehicle.spec import load_vehicle
@@ -185,7 +191,7 @@ def identify_pedal_cmd(
     params = load_vehicle(vehicle)
     if plot:
         check_image_file(plot)
-    res = identify_pedal(params)
+    res = identify_pedal(params, plant=make_plant(plant, params))
     keys = ("K_p", "K_f", "rmse_mps2", "r2", "K_p_drive", "K_p_brake", "c_drag", "c_roll",
             "samples")
     out = {"vehicle": params.name, **{k: res[k] for k in keys},
@@ -200,6 +206,55 @@ def identify_pedal_cmd(
         err.print(f"{params.name}: K_p = {out['K_p']:.3f} m/s^2, K_f = {out['K_f']:.4f} 1/s "
                   f"(R^2 {out['r2']:.3f}); c_drag = {out['c_drag']:.3f} N/(m/s)^2, "
                   f"c_roll = {out['c_roll']:.1f} N")
+
+
+@app.command()
+def calibrate(
+    vehicle: str = typer.Option("race-car", "--vehicle", help=VEHICLE_HELP),
+    plant: str = typer.Option("dartmpc", "--plant", help=PLANT_HELP),
+    log: str = typer.Option(None, "--log", help="calibrate from this logged drive (CSV columns "
+                            "time,x,y,psi,vx,vy,r,delta_cmd,delta_actual,pedal) instead"),
+    out: str = typer.Option(..., "--out", help="calibration YAML to write"),
+    holdout: float = typer.Option(0.0, "--holdout", help="with --log: share of the log kept "
+                                  "out of the W fit (its coverage is reported)"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Calibrate the controllers on the car: K_delta, pedal map, tyres, W per speed bin."""
+    import logging
+    import time
+
+    from rich.logging import RichHandler
+
+    from dartmpc.calibration import calibrate_from_log, calibrate_on_plant
+    from dartmpc.calibration.onplant import save_path
+    from dartmpc.plants import parse_plant
+    from dartmpc.vehicle.spec import load_vehicle
+
+    logger = logging.getLogger("dartmpc")
+    if not logger.handlers:
+        logger.addHandler(RichHandler(console=err, show_path=False))
+    logger.setLevel(logging.INFO)
+    target = save_path(out)
+    car = load_vehicle(vehicle)
+    t0 = time.perf_counter()
+    if log:
+        cal = calibrate_from_log(log, car, holdout=holdout)
+    else:
+        cal = calibrate_on_plant(car, parse_plant(plant).text)
+    cal.save(target)
+    idn = cal.identified
+    res = {"vehicle": car.name, "plant": cal.plant, "K_delta": idn["K_delta"],
+           "identified": dict(idn),
+           "W": {k: d["W_bins"] for k, d in cal.disturbance.items()},
+           "provenance": cal.provenance, "out": str(target),
+           "runtime_s": time.perf_counter() - t0}
+    if json_out:
+        emit_json(res)
+        return
+    err.print(f"{car.name} on {cal.plant}: K_delta {idn['K_delta']:.3f} 1/s, steering rate "
+              f"{idn['delta_rate_max']:.3f} rad/s, K_p {idn['K_p']:.3f} m/s^2, Cf/Cr "
+              f"{idn['Cf']:.0f}/{idn['Cr']:.0f} N/rad, {len(cal.disturbance)} W sets; "
+              f"wrote {target} ({res['runtime_s']:.0f} s)")
 
 
 @app.command()

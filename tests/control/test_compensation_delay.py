@@ -122,13 +122,15 @@ def test_shifted_state_matches_the_plants_true_future_state_with_known_delays():
 
 
 def _zero_delay_states(mode, env):
+    from dartmpc.calibration import calibration_for
     from dartmpc.control.plan_a import make_plan_a
-    from dartmpc.control.registry import LazyIdentification
     from dartmpc.delay import make_estimator
     from dartmpc.sim.simulator import simulate
 
-    identified = dict(LazyIdentification(env["vehicle"]))
-    identified["K_delta"] = FAST_K_DELTA          # an instantaneous actuator
+    cal = calibration_for(replace(env["vehicle"], K_delta=FAST_K_DELTA))
+    # an instantaneous actuator, known exactly
+    identified = replace(cal, identified={**cal.identified, "K_delta": FAST_K_DELTA},
+                         on_change=None)
     c = make_plan_a(reference=env["reference"], racing_line=env["racing_line"],
                     vehicle=replace(env["vehicle"], K_delta=FAST_K_DELTA),
                     identified=identified, compensation=mode, actuation_delay=0.0,

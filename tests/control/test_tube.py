@@ -178,7 +178,7 @@ def _step(x, u, kappa):
 
 @pytest.mark.slow
 def test_identified_disturbance_box_on_the_race_car():
-    from dartmpc.control.disturbance import identify_disturbance
+    from dartmpc.calibration.disturbance import identify_disturbance
     from dartmpc.vehicle import RACE_CAR, identify_all
 
     p = ControllerParams.from_identification(identify_all(RACE_CAR))
@@ -191,7 +191,7 @@ def test_identified_disturbance_box_on_the_race_car():
 
 
 def test_identify_disturbance_quick_and_reproducible():
-    from dartmpc.control.disturbance import identify_disturbance
+    from dartmpc.calibration.disturbance import identify_disturbance
     from dartmpc.vehicle import RACE_CAR
 
     kw = {"speed_edges": (15.0, 25.0), "seconds_per_bin": 3.0, "segment_s": 3.0}

@@ -46,7 +46,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -674,13 +673,21 @@ def _split_config(config: Mapping[str, Any]) -> tuple[PlanAConfig, bool]:
     return build_settings(PlanAConfig, plan_kw | {"mpc": mpc}, "plan-a"), use_tube
 
 
-@lru_cache(maxsize=8)
-def _tube_schedule(vehicle: Any, params: ControllerParams, dt: float) -> Any:
-    from dartmpc.control.disturbance import identify_disturbance
-    from dartmpc.control.tube import TubeSchedule
+def _tube_schedule(calibration: Any, params: ControllerParams, dt: float) -> Any:
+    """The calibration's tube sets for the model ``params`` at MPC step ``dt`` (s)."""
+    if not hasattr(calibration, "tube_schedule"):
+        raise ConfigError("Plan A's tube needs a calibration (dartmpc.calibration) with its "
+                          "disturbance sets, not a plain mapping; or set tube: false")
+    return calibration.tube_schedule(params, dt)
 
-    fit = identify_disturbance(vehicle, params, dt, np.random.default_rng(0))
-    return TubeSchedule.build(params, dt, fit.W_bins)
+
+def profile_vehicle(vehicle: Any, calibration: Any) -> tuple[Any, float]:
+    """The spec sheet for the speed profile and the steering rate (rad/s) it may ask for:
+    the calibration's (friction capped by the calibrated grip, share of the calibrated
+    steering-rate limit) when it has them, else ``vehicle`` without a rate cap."""
+    if hasattr(calibration, "controller_vehicle"):
+        return calibration.controller_vehicle(), float(calibration.steer_rate_limit())
+    return vehicle, float("inf")
 
 
 def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: Mapping,
@@ -688,9 +695,9 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
                 compute_delay: str | None = None, **_: Any) -> PlanAController:
     """Registry factory (keyword arguments of :func:`dartmpc.control.registry.make_controller`).
 
-    The tube (K, Z) comes from :func:`dartmpc.control.disturbance.identify_disturbance` on
-    the run's vehicle with the mode's model (offline identification, fixed seed 0, cached per
-    process). ``config``: PlanAConfig / MPCConfig field names, plus ``tube: false`` to run
+    ``identified`` is the calibration (:class:`dartmpc.calibration.Calibration`): the model,
+    and the tube (K, Z) from its disturbance set W for the mode's model; the speed profile
+    from its limits (:func:`profile_vehicle`). ``config``: PlanAConfig / MPCConfig field names, plus ``tube: false`` to run
     without tightening (own LQR gain), ``e1_offset`` (m, constant lateral reference, e.g. the
     right lane of a road) and ``obstacles`` (:class:`~dartmpc.control.obstacles.ObstacleConfig`
     keys, or false to ignore opponents; default: the layer with default settings). With a
@@ -712,10 +719,12 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     params = ControllerParams.from_identification(identified,
                                                   saturating=cfg.saturating_tyres, **spec)
     model = model_params_for(compensation, params)
-    tube = _tube_schedule(vehicle, model, cfg.mpc.dt) if use_tube else None
-    speed = _speed_reference(racing_line, vehicle, cfg)
+    tube = _tube_schedule(identified, model, cfg.mpc.dt) if use_tube else None
+    car, steer_rate = profile_vehicle(vehicle, identified)
+    speed = _speed_reference(racing_line, car, cfg, steer_rate)
     careful = cautious_config(cfg)
-    cautious = speed if careful == cfg else _speed_reference(racing_line, vehicle, careful)
+    cautious = speed if careful == cfg else _speed_reference(racing_line, car, careful,
+                                                             steer_rate)
     layer = None if obstacles_cfg is False else obstacle_layer_for(
         reference, lambda s: cfg.speed_scale * np.asarray(cautious(s), dtype=float), params,
         cfg.mpc, obstacles_cfg, d_ref=offset)
@@ -728,16 +737,17 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
                            cautious_speed=None if cautious is speed else cautious)
 
 
-def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig) -> Callable[[NDArray], NDArray]:
+def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig,
+                     steer_rate: float = float("inf")) -> Callable[[NDArray], NDArray]:
     """The racing line's velocity profile recomputed with the braking the controller uses
-    (``profile_brake``, default ``brake_limit``) and ``grip_scale`` · μ; ``v(s)`` periodic on
-    the line's arc length."""
+    (``profile_brake``, default ``brake_limit``), ``grip_scale`` · μ and the steering rate
+    ``steer_rate`` (rad/s); ``v(s)`` periodic on the line's arc length."""
     from dartmpc.planning.velocity import AccelLimits, velocity_profile
 
     brake = cfg.brake_limit if cfg.profile_brake is None else cfg.profile_brake
     lim = AccelLimits.from_vehicle(vehicle, axles=cfg.profile_axles,
                                    F_brake_max=brake * vehicle.F_brake_max,
-                                   mu=cfg.grip_scale * vehicle.mu)
+                                   mu=cfg.grip_scale * vehicle.mu, steer_rate_max=steer_rate)
     L = float(line.as_reference().length)
     prof = velocity_profile(line.s, line.kappa, lim, closed=True, length=L)
     s_p = np.append(line.s, L)

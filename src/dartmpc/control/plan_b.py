@@ -411,9 +411,11 @@ def make_plan_b(*, reference, racing_line, vehicle, identified, compensation, ac
     """Registry factory of ``plan-b`` (``config``: ``policy`` path, ``grip``/``brake_max`` of
     the speed profile, PlanBConfig/GuardConfig keys; a ``measured`` ``compute_delay`` sets
     ``cycle_budget`` to :data:`~dartmpc.control.base.MEASURED_CYCLE_BUDGET` unless given)."""
+    from dartmpc.control.plan_a import profile_vehicle
+
     cfg = dict(config or {})
     cfg.setdefault("cycle_budget", default_cycle_budget(compute_delay))
-    speed_at = _profile(racing_line, vehicle, cfg)
+    speed_at = _profile(racing_line, profile_vehicle(vehicle, identified)[0], cfg)
     return PlanBController(reference, speed_at,
                            _controller_params(identified, vehicle), cfg.get("policy"),
                            compensation=compensation, t_a=actuation_delay,

@@ -5,7 +5,10 @@ Every factory takes the same keyword arguments:
 - ``reference``: the controller's reference line as a Track (``RacingLine.as_reference()``);
 - ``racing_line``: the RacingLine (velocity profile ``speed_at(s)``, ``lap_time``);
 - ``vehicle``: the nominal VehicleParams preset of the car (geometry, limits);
-- ``identified``: Mapping of identified model parameters (``K_delta``, ``K_p``, ... — lazily
+- ``identified``: the calibration (:class:`dartmpc.calibration.Calibration`, or a lazy one made
+  on first access): a Mapping of the identified model (``K_delta``, ``K_p``, ...) plus the
+  spec-sheet geometry, and the tube sets / profile limits (``tube_schedule``,
+  ``controller_vehicle``, ``steer_rate_limit``) — lazily
   computed by the caller on first access, so controllers that do not read it cost nothing);
 - ``compensation``: ``none`` | ``fixed`` | ``computation`` | ``full``;
 - ``compute_delay``: the compute-delay spec string of the run (for information only: the
@@ -125,32 +128,3 @@ def make_controller(
     if est is not None and hasattr(ctrl, "use_actuation_estimator"):
         ctrl.use_actuation_estimator(est, t_a=auto_t_a, K_delta=auto_K)
     return ctrl
-
-
-class LazyIdentification(Mapping):
-    """Mapping view of ``dartmpc.vehicle.identify_all(vehicle)``, computed on first access
-    (field names of ``IdentifiedParams``: K_delta, K_p, K_f, Cf, Cr, m, Iz, lf, lr, ...);
-    ``overrides`` replace identified values (e.g. an assumed K_delta)."""
-
-    def __init__(self, vehicle, overrides: Mapping[str, Any] | None = None) -> None:
-        self._vehicle = vehicle
-        self._overrides = dict(overrides or {})
-        self._values: dict[str, Any] | None = None
-
-    def _load(self) -> dict[str, Any]:
-        if self._values is None:
-            from dataclasses import asdict
-
-            from dartmpc.vehicle import identify_all
-
-            self._values = asdict(identify_all(self._vehicle)) | self._overrides
-        return self._values
-
-    def __getitem__(self, key: str) -> Any:
-        return self._load()[key]
-
-    def __iter__(self):
-        return iter(self._load())
-
-    def __len__(self) -> int:
-        return len(self._load())

@@ -54,8 +54,9 @@ class DelaySafetyGuard(gymnasium.Wrapper):
     def __init__(self, env: gymnasium.Env, compensation: str = "full",
                  config: Mapping[str, Any] | None = None) -> None:
         super().__init__(env)
-        from dartmpc.control.registry import LazyIdentification, make_controller
+        from dartmpc.control.registry import make_controller
         from dartmpc.gym.env import DartEnv
+        from dartmpc.sim.run import world_calibration
 
         base = env.unwrapped
         if not isinstance(base, DartEnv):
@@ -66,7 +67,7 @@ class DelaySafetyGuard(gymnasium.Wrapper):
         self.base = base
         self.controller = make_controller(
             "plan-b", reference=base.reference, racing_line=base.racing_line,
-            vehicle=base.vehicle, identified=LazyIdentification(base.vehicle),
+            vehicle=base.vehicle, identified=world_calibration(base.world),
             compensation=compensation, compute_delay=base.scenario.compute_delay,
             actuation_delay=base.actuation_delay,
             config={**cfg, "policy": HeldCommand(np.zeros(2))})

@@ -23,6 +23,7 @@ and end speeds agree without iterating laps.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,11 +50,15 @@ class AccelLimits:
     c_down: float = 0.0  # aerodynamic downforce, N/(m/s)^2
     v_max: float = 80.0  # speed cap, m/s
     axles: TractionLimits | None = None  # per-axle friction ellipses (None: point mass)
+    steer_rate_max: float = math.inf  # steering rate the profile may ask for, rad/s
+    wheelbase: float = 2.7  # m, for the steering-rate cap
 
     def __post_init__(self) -> None:
         for name in ("m", "mu", "F_drive_max", "P_max", "F_brake_max", "v_max"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"AccelLimits.{name} must be > 0, got {getattr(self, name)}")
+        if not (self.steer_rate_max > 0 and self.wheelbase > 0):
+            raise ConfigError("AccelLimits.steer_rate_max and wheelbase must be > 0")
         for name in ("c_drag", "c_roll", "c_down"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"AccelLimits.{name} must be >= 0, got {getattr(self, name)}")
@@ -157,6 +162,20 @@ def _passes(
     return v
 
 
+def _steer_rate_cap(s: NDArray, kappa: NDArray, lim: AccelLimits, closed: bool,
+                    length: float | None) -> NDArray:
+    """Speed cap (m/s) from the steering rate: steer_rate_max / (wheelbase |dκ/ds|)."""
+    if closed and length is not None:
+        ss = np.r_[s[-1] - length, s, s[0] + length]
+        kk = np.r_[kappa[-1], kappa, kappa[0]]
+        dk = np.gradient(kk, ss)[1:-1]
+        dk = np.convolve(np.r_[dk[-2:], dk, dk[:2]], np.ones(5) / 5, mode="valid")
+    else:
+        dk = np.convolve(np.gradient(kappa, s), np.ones(5) / 5, mode="same")
+    with np.errstate(divide="ignore"):
+        return lim.steer_rate_max / (lim.wheelbase * np.abs(dk))
+
+
 def velocity_profile(
     s: ArrayLike,
     kappa: ArrayLike,
@@ -171,7 +190,9 @@ def velocity_profile(
 
     Closed paths need ``length`` (the lap length, > s[-1]); the profile is periodic.
     Open paths start at ``v_start`` and end at ``v_end`` (None: free, i.e. flying start / no
-    stop).
+    stop). With a finite ``limits.steer_rate_max`` the speed is also capped where following
+    the curvature changes would need more steering rate: ``v wheelbase |dκ/ds| ≤
+    steer_rate_max`` (dκ/ds by central differences, averaged over 5 samples).
     """
     lim = limits or AccelLimits()
     s = np.asarray(s, dtype=float)
@@ -182,6 +203,8 @@ def velocity_profile(
     if np.any(ds <= 0):
         raise ConfigError("velocity_profile needs strictly increasing s")
     v_lim = lim.corner_speed(kappa)
+    if math.isfinite(lim.steer_rate_max):
+        v_lim = np.minimum(v_lim, _steer_rate_cap(s, kappa, lim, closed, length))
     if closed:
         if length is None or length <= s[-1]:
             raise ConfigError("a closed velocity profile needs length > s[-1]")

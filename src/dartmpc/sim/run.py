@@ -156,18 +156,23 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
 
 def prepare(sc: Scenario) -> dict[str, Any]:
     """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
+    from dartmpc.calibration import load_calibration
     from dartmpc.control.registry import CONTROLLERS, controller_names, make_controller
+
+    loaded: dict[str, Any] = {}
 
     def known_controller() -> None:
         if sc.controller not in CONTROLLERS:
             raise ConfigError(
                 f"unknown controller {sc.controller!r} (known: {', '.join(controller_names())})"
             )
+        if sc.calibration:
+            loaded["cal"] = load_calibration(sc.calibration)
 
     w = prepare_world(sc, known_controller)
     sim_rng, plant = w.streams(sc.seed)
     true_car = w.vehicle if w.plant_car is None else w.plant_car
-    ctrl_car, identified, lag = controller_beliefs(sc, w.vehicle, true_car)
+    ctrl_car, identified, lag = controller_beliefs(sc, w, true_car, loaded.get("cal"))
     assumed_t_a = (sc.actuation_delay if sc.assumed_actuation_delay is None
                    else sc.assumed_actuation_delay)
     controller = make_controller(
@@ -185,25 +190,44 @@ def prepare(sc: Scenario) -> dict[str, Any]:
     return {
         "track": w.track, "racing_line": w.racing_line, "reference": w.reference,
         "vehicle": w.vehicle, "true_car": true_car, "plant": plant, "controller": controller,
-        "delay": w.delay,
+        "delay": w.delay, "calibration": identified,
         "config": config, "rng": sim_rng, "opponents": w.opponents, "x0": w.x0,
     }
 
 
-def controller_beliefs(sc: Scenario, vehicle, true_car) -> tuple[Any, Any, str | None]:
-    """(the car the controller is built for, its identified parameters, ``"auto"`` or None
-    for the steering lag). Told the truth (``assumed_steering_lag`` null): identified on the
-    real car offline, as the paper does; a number: the preset's identification with that
-    K_delta; ``auto``: the preset's identification as the prior, estimated online. The
-    controller never sees ``true_car`` otherwise."""
-    from dartmpc.control.registry import LazyIdentification
+def world_calibration(w: World, loaded: Any = None) -> Any:
+    """The controllers' calibration of world ``w``: the scenario's ``calibration`` file
+    (``loaded``: already read), or a :class:`~dartmpc.calibration.LazyCalibration` on the
+    world's plant (made, or read from the content-hash cache, on first access)."""
+    from dartmpc.calibration import LazyCalibration, load_calibration
+
+    sc = w.scenario
+    if not sc.calibration:
+        car = w.vehicle if w.plant_car is None else w.plant_car
+        return LazyCalibration(car, w.plant_spec.text, sc.plant_dt)
+    cal = loaded if loaded is not None else load_calibration(sc.calibration)
+    if cal.vehicle != w.vehicle:
+        log.warning("calibration %s was made for vehicle %s, the run's is %s",
+                    sc.calibration, cal.vehicle.name, w.vehicle.name)
+    return cal
+
+
+def controller_beliefs(sc: Scenario, w: World, true_car, loaded: Any = None,
+                       ) -> tuple[Any, Any, str | None]:
+    """(the car the controller is built for, its calibration, ``"auto"`` or None for the
+    steering lag). Told the truth (``assumed_steering_lag`` null): calibrated on the run's
+    plant (or the scenario's calibration file), as the paper does; a number: the preset's
+    calibration on the dartmpc plant with that K_delta; ``auto``: the preset's calibration as
+    the prior, estimated online. The controller never sees ``true_car`` otherwise."""
+    from dartmpc.calibration import LazyCalibration
 
     assumed = sc.assumed_steering_lag
     if assumed is None:
-        return true_car, LazyIdentification(true_car), None
+        return true_car, world_calibration(w, loaded), None
     if assumed == "auto":
-        return vehicle, LazyIdentification(vehicle), "auto"
-    return vehicle, LazyIdentification(vehicle, {"K_delta": float(assumed)}), None
+        return w.vehicle, LazyCalibration(w.vehicle, "dartmpc", sc.plant_dt), "auto"
+    return w.vehicle, LazyCalibration(w.vehicle, "dartmpc", sc.plant_dt,
+                                      overrides={"K_delta": float(assumed)}), None
 
 
 def _echo(sc: Scenario, t_max: float) -> dict[str, Any]:

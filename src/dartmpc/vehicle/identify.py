@@ -1,8 +1,12 @@
 """System identification on the plant, as the paper does in CARLA / Gazebo.
 
-The controller never reads :class:`VehicleParams`: it gets an :class:`IdentifiedParams` built
-from experiments on the plant (steering step, pedal steps and coast-downs, small-amplitude
-steady-state cornering) plus the spec-sheet geometry (m, Iz, lf, lr, length, width, limits).
+The controller never reads the plant: it gets an :class:`IdentifiedParams` built from
+experiments on the plant (steering step, pedal steps and coast-downs, small-amplitude
+steady-state cornering, a coasting ramp-steer) plus the spec-sheet geometry (m, Iz, lf, lr,
+length, width, limits). Every manoeuvre drives the plant through the plant protocol
+(:mod:`dartmpc.plants.base`: ``reset`` then ``advance``): ``plant`` (default: the ``dartmpc``
+plant of the spec sheet ``params``); ``params`` is read only as the spec sheet (geometry,
+mass, steering and speed limits, and the rated friction that sizes the manoeuvres).
 
 Fitted models (controller-side, body frame, SI units):
 - steering actuator  delta_a' = K_delta (delta - delta_a)            K_delta in 1/s
@@ -83,15 +87,16 @@ class IdentifiedParams:
 def identify_steering(params: VehicleParams, *, step_rad: float = 0.02, speed: float = 10.0,
                       duration: float = 1.0, t_step: float = 0.1, sample_dt: float = 0.002,
                       noise_rad: float = 0.0, rng: np.random.Generator | None = None,
-                      ) -> dict[str, Any]:
+                      plant: Any = None, rate: float | None = None) -> dict[str, Any]:
     """Fit K_delta of the first-order steering model to a steering step on the plant.
 
     The car coasts straight from ``speed`` m/s; at ``t_step`` s the steering command jumps from 0
     to ``step_rad`` rad and delta_a(t) is sampled every ``sample_dt`` s (optionally with
     Gaussian measurement noise of std ``noise_rad`` rad from ``rng``). K_delta and a dead time
     are fitted by nonlinear least squares of the first-order step response over everything
-    after the step; the model includes the spec-sheet rate limit (a ramp at delta_rate_max
-    until K_delta (step - delta_a) falls below it), so a large step does not bias the fit.
+    after the step; the model includes the rate limit (``rate``, default the spec sheet's
+    delta_rate_max: a ramp at the limit until K_delta (step - delta_a) falls below it), so a
+    large step does not bias the fit.
 
     Returns:
         dict with ``K_delta_1ps`` (1/s), ``t_offset_s`` (fitted dead time, s), ``rmse_rad``
@@ -106,10 +111,10 @@ def identify_steering(params: VehicleParams, *, step_rad: float = 0.02, speed: f
         raise ConfigError(f"steering step must be in (0, delta_max={params.delta_max}] rad")
     if noise_rad > 0.0 and rng is None:
         raise ConfigError("measurement noise needs an rng")
-    plant = Plant(params)
+    plant = Plant(params) if plant is None else plant
     n = round(duration / sample_dt)
     t = np.arange(n + 1) * sample_dt
-    x = initial_state(v=speed)
+    x = plant.reset(initial_state(v=speed))
     d_a = np.empty(n + 1)
     d_cmd = np.where(t >= t_step - 1e-12, step_rad, 0.0)
     d_a[0] = x[PlantState.DELTA]
@@ -123,7 +128,7 @@ def identify_steering(params: VehicleParams, *, step_rad: float = 0.02, speed: f
     reached = np.nonzero(meas / step_rad >= 1.0 - math.exp(-1.0))[0]
     if reached.size == 0 or reached[0] == 0:
         raise ConfigError("steering response does not reach 63 % of the step; cannot fit")
-    rate = params.delta_rate_max
+    rate = params.delta_rate_max if rate is None else rate
 
     def resid(z: np.ndarray) -> np.ndarray:
         return _step_response(tau - z[1], step_rad, z[0], rate) - meas
@@ -136,6 +141,33 @@ def identify_steering(params: VehicleParams, *, step_rad: float = 0.02, speed: f
     return {"K_delta_1ps": float(k_delta), "t_offset_s": float(t_off), "rmse_rad": rmse,
             "fit_points": int(tau.size), "step_rad": float(step_rad), "t_step_s": t_step,
             "speed_mps": speed, "t": t, "delta_cmd": d_cmd, "delta_a": d_a, "delta_fit": d_fit}
+
+
+def identify_steering_rate(params: VehicleParams, *, plant: Any = None, speed: float = 10.0,
+                           duration: float = 0.5, sample_dt: float = 0.002,
+                           tolerance: float = 0.02) -> dict[str, Any]:
+    """Measure the steering-rate limit from a large steering step (``min(0.3, delta_max / 2)``
+    rad from straight coasting at ``speed`` m/s): the largest slope of delta_a (rad/s).
+
+    Returns:
+        dict with ``measured_radps``, ``spec_radps`` (the spec sheet's delta_rate_max),
+        ``rate_radps`` (the value to use: the spec sheet's when the measurement agrees within
+        ``tolerance``, else the measurement) and ``step_rad``.
+    """
+    plant = Plant(params) if plant is None else plant
+    step = min(0.3, 0.5 * params.delta_max)
+    x = plant.reset(initial_state(v=speed))
+    d = [x[PlantState.DELTA]]
+    for _ in range(round(duration / sample_dt)):
+        x = plant.advance(x, (step, 0.0), sample_dt)
+        d.append(x[PlantState.DELTA])
+    measured = float(np.max(np.abs(np.diff(d))) / sample_dt)
+    if not (math.isfinite(measured) and measured > 0):
+        raise ConfigError("steering-rate identification: the steering angle did not move")
+    spec = float(params.delta_rate_max)
+    use = spec if abs(measured / spec - 1.0) <= tolerance else measured
+    return {"measured_radps": measured, "spec_radps": spec, "rate_radps": use,
+            "step_rad": step}
 
 
 def _step_response(tau: np.ndarray, step: float, k: float, rate: float) -> np.ndarray:
@@ -154,7 +186,7 @@ def _step_response(tau: np.ndarray, step: float, k: float, rate: float) -> np.nd
 def identify_pedal(params: VehicleParams, *, pedals: tuple[float, ...] = (
         -0.6, -0.3, -0.1, 0.0, 0.25, 0.5, 0.75, 1.0), speed_fractions: tuple[float, ...] = (
         0.15, 0.3, 0.45, 0.6, 0.75), step_duration: float = 0.5, sample_dt: float = 0.05,
-                   ) -> dict[str, Any]:
+                   plant: Any = None) -> dict[str, Any]:
     """Fit the pedal map a = K_p p - K_f v from pedal steps and coast-downs on the plant.
 
     For every pedal level and start speed (fraction of v_max) the car drives straight and the
@@ -167,12 +199,12 @@ def identify_pedal(params: VehicleParams, *, pedals: tuple[float, ...] = (
         ``K_p_drive`` / ``K_p_brake`` (separate fits), ``c_drag`` (N/(m/s)^2), ``c_roll`` (N),
         ``samples`` and the arrays ``p``, ``v``, ``a`` of all samples.
     """
-    plant = Plant(params)
+    plant = Plant(params) if plant is None else plant
     n = round(step_duration / sample_dt)
     ps, vs, acc = [], [], []
     for frac in speed_fractions:
         for ped in pedals:
-            x = initial_state(v=frac * params.v_max)
+            x = plant.reset(initial_state(v=frac * params.v_max))
             v = [x[PlantState.VX]]
             for _ in range(n):
                 x = plant.advance(x, (0.0, ped), sample_dt)
@@ -200,15 +232,16 @@ def identify_pedal(params: VehicleParams, *, pedals: tuple[float, ...] = (
 
 
 def steady_cornering(params: VehicleParams, speed: float, delta: float, *,
-                     settle: float = 6.0, average: float = 1.0) -> np.ndarray:
+                     settle: float = 6.0, average: float = 1.0, plant: Any = None) -> np.ndarray:
     """Drive a constant steering angle ``delta`` (rad) at ``speed`` (m/s) until steady.
 
     A PI speed loop on the pedal (updated every 20 ms) holds the speed; the returned plant
     state is averaged over the last ``average`` s of ``settle`` s.
     """
-    plant = Plant(params)
+    plant = Plant(params) if plant is None else plant
     x = initial_state(v=speed, delta=delta)
     x[PlantState.R] = speed * delta / params.wheelbase
+    x = plant.reset(x)
     step = 0.02
     n, n_avg = round(settle / step), round(average / step)
     integ, acc = 0.0, np.zeros(PlantState.SIZE)
@@ -222,12 +255,14 @@ def steady_cornering(params: VehicleParams, speed: float, delta: float, *,
     return acc / n_avg
 
 
-def identify_lateral(params: VehicleParams, *, speed: float = 15.0,
+def identify_lateral(params: VehicleParams, *, speed: float | None = None,
                      deltas: tuple[float, ...] = (-0.012, -0.006, 0.006, 0.012),
-                     ) -> dict[str, Any]:
+                     plant: Any = None) -> dict[str, Any]:
     """Fit linear axle cornering stiffnesses (Cf, Cr) from small-amplitude steady cornering.
 
-    For each steering angle the car settles on a circle at ``speed``; with the measured
+    For each steering angle the car settles on a circle at ``speed`` (default
+    ``min(15, 0.75 v_max)`` m/s; the angles are scaled by ``min(1, L / 2.5 m)`` so a small
+    car corners as gently); with the measured
     (vx, vy, r), steady-state equilibrium and the spec-sheet geometry give the axle forces
     Fy_f cos(delta) = m vx r lr / L and Fy_r = m vx r lf / L, and the slip angles
     a_f = delta - atan((vy + lf r) / vx), a_r = -atan((vy - lr r) / vx). Cf and Cr are
@@ -239,9 +274,11 @@ def identify_lateral(params: VehicleParams, *, speed: float = 15.0,
     """
     m, lf, lr = params.m, params.lf, params.lr
     L = lf + lr
+    speed = min(15.0, 0.75 * params.v_max) if speed is None else speed
+    scale = min(1.0, L / 2.5)
     af, ar, fyf, fyr, ays = [], [], [], [], []
-    for d in deltas:
-        xs = steady_cornering(params, speed, d)
+    for d in (scale * d for d in deltas):
+        xs = steady_cornering(params, speed, d, plant=plant)
         vx, vy, r = xs[PlantState.VX], xs[PlantState.VY], xs[PlantState.R]
         ay = vx * r
         af.append(d - math.atan((vy + lf * r) / vx))
@@ -256,15 +293,16 @@ def identify_lateral(params: VehicleParams, *, speed: float = 15.0,
             "Fy_f": fyf, "Fy_r": fyr}
 
 
-def identify_grip(params: VehicleParams, Cf: float, Cr: float, *, speed: float = 30.0,
+def identify_grip(params: VehicleParams, Cf: float, Cr: float, *, speed: float | None = None,
                   steer_rate: float = 0.02, sample_dt: float = 0.01,
-                  max_sideslip: float = 0.12) -> dict[str, Any]:
+                  max_sideslip: float = 0.12, plant: Any = None) -> dict[str, Any]:
     """Fit each axle's peak lateral force from a coasting ramp-steer to the friction limit.
 
-    The car coasts (pedal 0, so no longitudinal tyre force) from ``speed`` m/s while the
-    steering command ramps up at ``steer_rate`` rad/s; the plant state is sampled every
-    ``sample_dt`` s until the sideslip exceeds ``max_sideslip`` rad (the car has passed the
-    limit and starts to spin) or the speed has halved. With the lateral acceleration
+    The car coasts (pedal 0, so no longitudinal tyre force) from ``speed`` m/s (default
+    ``min(30, 0.75 v_max)``) while the steering command ramps up at ``steer_rate`` rad/s
+    (scaled by ``min(1, L / 2.5 m)``); the plant state is sampled every ``sample_dt`` s until
+    the sideslip exceeds ``max_sideslip`` rad (the car has passed the limit and starts to
+    spin), the speed has halved or the ramp has reached the steering limit. With the lateral acceleration
     ``a_y = v̇y + v_x r`` and the yaw acceleration ``ṙ`` (central differences), the spec-sheet
     geometry gives the axle forces ``Fy_f cos δ = (m a_y lr + Iz ṙ) / L`` and
     ``Fy_r = (m a_y lf − Iz ṙ) / L``; each axle's ``(α, Fy)`` points are fitted by the
@@ -279,15 +317,20 @@ def identify_grip(params: VehicleParams, Cf: float, Cr: float, *, speed: float =
     """
     m, iz, lf, lr = params.m, params.Iz, params.lf, params.lr
     L = lf + lr
-    plant = Plant(params)
-    x = initial_state(v=speed)
+    plant = Plant(params) if plant is None else plant
+    speed = min(30.0, 0.75 * params.v_max) if speed is None else speed
+    steer_rate = steer_rate * min(1.0, L / 2.5)
+    x = plant.reset(initial_state(v=speed))
     rows, t = [x.copy()], 0.0
+    t_end = params.delta_max / steer_rate + 1.0
     while True:
         t += sample_dt
         x = plant.advance(x, (min(steer_rate * t, params.delta_max), 0.0), sample_dt)
+        if not np.isfinite(x).all():
+            break
         rows.append(x.copy())
         vx, vy = x[PlantState.VX], x[PlantState.VY]
-        if abs(math.atan2(vy, vx)) > max_sideslip or vx < 0.5 * speed or not np.isfinite(x).all():
+        if abs(math.atan2(vy, vx)) > max_sideslip or vx < 0.5 * speed or t > t_end:
             break
     X = np.asarray(rows)
     vx, vy, r, d = (X[:, k] for k in (PlantState.VX, PlantState.VY, PlantState.R,
@@ -320,15 +363,29 @@ def identify_grip(params: VehicleParams, Cf: float, Cr: float, *, speed: float =
 
 @lru_cache(maxsize=16)
 def identify_all(params: VehicleParams) -> IdentifiedParams:
-    """Run all identification experiments on ``params`` (cached per parameter set)."""
-    st = identify_steering(params)
-    pe = identify_pedal(params)
-    la = identify_lateral(params)
-    gr = identify_grip(params, la["Cf"], la["Cr"])
+    """Run all identification experiments on the ``dartmpc`` plant of ``params`` (cached per
+    parameter set)."""
+    return identify_on(params, Plant(params))
+
+
+def identify_on(params: VehicleParams, plant: Any,
+                progress: Any = None) -> IdentifiedParams:
+    """Run all identification experiments on ``plant`` (plant protocol) with the spec sheet
+    ``params``; ``progress(message)`` is called before each manoeuvre."""
+    say = progress or (lambda _msg: None)
+    say("steering steps (rate limit, K_delta)")
+    rate = identify_steering_rate(params, plant=plant)["rate_radps"]
+    st = identify_steering(params, plant=plant, rate=rate)
+    say("pedal steps and coast-downs")
+    pe = identify_pedal(params, plant=plant)
+    say("steady cornering (cornering stiffness)")
+    la = identify_lateral(params, plant=plant)
+    say("coasting ramp-steer (tyre peak forces)")
+    gr = identify_grip(params, la["Cf"], la["Cr"], plant=plant)
     return IdentifiedParams(
         name=params.name, m=params.m, Iz=params.Iz, lf=params.lf, lr=params.lr,
         length=params.length, width=params.width, delta_max=params.delta_max,
-        delta_rate_max=params.delta_rate_max, v_max=params.v_max,
+        delta_rate_max=rate, v_max=params.v_max,
         K_delta=st["K_delta_1ps"], K_p=pe["K_p"], K_p_drive=pe["K_p_drive"],
         K_p_brake=pe["K_p_brake"], K_f=pe["K_f"], c_drag=pe["c_drag"],
         c_roll=pe["c_roll"], Cf=la["Cf"], Cr=la["Cr"],

@@ -1,7 +1,7 @@
 """Identification of the tube's disturbance box W from plant-vs-model residuals.
 
-Procedure (:func:`identify_disturbance`): for every speed bin, the plant (the "real" car,
-:mod:`dartmpc.vehicle`) drives segments of ``segment_s`` seconds on a constant-curvature
+Procedure (:func:`identify_disturbance`): for every speed bin, the plant (the "real" car, through
+the plant protocol :mod:`dartmpc.plants.base`) drives segments of ``segment_s`` seconds on a constant-curvature
 reference (a straight line or a circular arc; speed drawn uniformly in the bin, curvature
 uniformly with lateral acceleration ``|v² κ| ≤ lat_accel_frac · g``). The command is held for
 one MPC step ``dt`` and equals a tracking law (the bin's discrete LQR on the controller model,
@@ -88,21 +88,22 @@ class DisturbanceFit:
 
 
 def identify_disturbance(vehicle, params: ControllerParams, dt: float,
-                         rng: np.random.Generator, *,
+                         rng: np.random.Generator, *, plant=None,
                          speed_edges: tuple[float, ...] = TubeConfig().speed_edges,
                          seconds_per_bin: float = 24.0, segment_s: float = 6.0,
                          lat_accel_frac: float = 0.35, steer_amp: float = 0.01,
                          pedal_amp: float = 0.15, quantile: float = 0.999, margin: float = 1.2,
                          floor: float = 1e-4, plant_dt: float = 0.002) -> DisturbanceFit:
-    """Identify the disturbance box W (see the module docstring). ``vehicle``: the plant's
-    :class:`dartmpc.vehicle.VehicleParams`; ``params``: the controller's identified model;
-    ``dt``: MPC step (s). Speeds above ``vehicle.v_max`` are not driven (that bin reuses the
-    previous bin's box)."""
+    """Identify the disturbance box W (see the module docstring). ``vehicle``: the spec sheet
+    (:class:`dartmpc.vehicle.VehicleParams`: v_max, rated friction mu sizing the curvatures);
+    ``plant``: the car (plant protocol; default the ``dartmpc`` plant of ``vehicle`` with step
+    ``plant_dt``); ``params``: the controller's identified model; ``dt``: MPC step (s). Speeds
+    above ``vehicle.v_max`` are not driven (that bin reuses the previous bin's box)."""
     from dartmpc.vehicle import Plant, PlantState
 
     if not (0 < quantile <= 1 and margin >= 1 and dt > 0 and floor > 0):
         raise ConfigError("identify_disturbance: need 0 < quantile <= 1, margin >= 1, dt > 0")
-    plant = Plant(vehicle, dt=plant_dt)
+    plant = Plant(vehicle, dt=plant_dt) if plant is None else plant
     cfg = TubeConfig(speed_edges=tuple(speed_edges))
     Q, R = np.diag(cfg.q_diag), np.diag(cfg.r_diag)
     n_seg = max(1, round(seconds_per_bin / segment_s))
@@ -127,7 +128,7 @@ def identify_disturbance(vehicle, params: ControllerParams, dt: float,
             freq = rng.uniform(0.15, 1.2, 3)
             phase = rng.uniform(0, 2 * np.pi, 3)
             px, py, psi = ref.plant_pose(0.0, 0.0)
-            ps = np.array([px, py, psi, v_t, 0.0, v_t * kappa, 0.0])
+            ps = plant.reset(np.array([px, py, psi, v_t, 0.0, v_t * kappa, 0.0]))
             ped_off = 0.0
             for k in range(steps):
                 t = k * dt
@@ -151,6 +152,10 @@ def identify_disturbance(vehicle, params: ControllerParams, dt: float,
         Ad, Bd, cd = discretize(X, U, Kap, params, dt)
         r = Xn - (np.einsum("kij,kj->ki", Ad, X) + np.einsum("kij,kj->ki", Bd, U) + cd)
         a = np.abs(r)
+        a = a[np.isfinite(a).all(axis=1)]       # a plant that blew up mid-segment
+        if len(a) == 0:
+            raise ConfigError(f"disturbance identification: no finite sample in the "
+                              f"{lo:g}-{hi:g} m/s bin (the plant blew up)")
         qa = np.quantile(a, quantile, axis=0)
         q_abs.append(qa), m_abs.append(a.max(axis=0)), counts.append(len(X))
         W_bins.append(np.maximum(margin * qa, floor))

@@ -1,0 +1,69 @@
+"""Building Plan A from a cached calibration (target: <= 2 s) vs calibrating on the plant.
+
+Prints one JSON line: the wall time of ``make_controller("plan-a", ...)`` in a fresh process
+whose calibration (W) and tube sets come from the cache (``calibration_for``; the first,
+warm-up call of this script fills it if needed), the time of the on-plant calibration of
+the same car for comparison (the warm-up; 0 when it was already cached), and the identified
+K_delta. ``build_without_numba_s``: the same with ``DARTMPC_NO_NUMBA=1`` (the first
+linearisation otherwise loads the ``fast`` extra's compiled kernel, numba's import and cache
+load, which is most of the build time on a loaded machine). Car: ``--vehicle`` (default race-car), plant ``--plant`` (default dartmpc), on
+dart-short, mode full.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+CHILD = """
+import time, sys
+from dartmpc.calibration import LazyCalibration
+from dartmpc.control.registry import make_controller
+from dartmpc.planning.raceline import compute_racing_line
+from dartmpc.sim.run import line_clearance
+from dartmpc.track import load_track
+from dartmpc.vehicle.spec import load_vehicle
+car = load_vehicle(sys.argv[1])
+line = compute_racing_line(load_track("dart-short"), vehicle=car, **line_clearance(car))
+t0 = time.perf_counter()
+make_controller("plan-a", reference=line.as_reference(), racing_line=line, vehicle=car,
+                identified=LazyCalibration(car, sys.argv[2]), compensation="full",
+                compute_delay="paper", actuation_delay=0.03)
+print(time.perf_counter() - t0)
+"""
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--vehicle", default="race-car")
+    ap.add_argument("--plant", default="dartmpc")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    warm = subprocess.run([sys.executable, "-c", CHILD, args.vehicle, args.plant], check=True,
+                          capture_output=True, text=True)
+    first = time.perf_counter() - t0
+    runs = [float(subprocess.run([sys.executable, "-c", CHILD, args.vehicle, args.plant],
+                                 check=True, capture_output=True, text=True).stdout)
+            for _ in range(3)]
+    env = {**os.environ, "DARTMPC_NO_NUMBA": "1"}
+    plain = [float(subprocess.run([sys.executable, "-c", CHILD, args.vehicle, args.plant],
+                                  check=True, capture_output=True, text=True, env=env).stdout)
+             for _ in range(3)]
+    from dartmpc.calibration import calibration_for
+    from dartmpc.vehicle.spec import load_vehicle
+
+    cal = calibration_for(load_vehicle(args.vehicle), args.plant)
+    print(json.dumps({"bench": "plan_a_build_from_cached_calibration", "vehicle": args.vehicle,
+                      "plant": cal.plant, "build_s": sorted(runs),
+                      "build_median_s": sorted(runs)[1], "target_s": 2.0,
+                      "build_without_numba_s": sorted(plain),
+                      "first_process_s": first, "first_build_s": float(warm.stdout),
+                      "K_delta": cal.identified["K_delta"]}))
+
+
+if __name__ == "__main__":
+    main()
