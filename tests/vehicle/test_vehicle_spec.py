@@ -35,7 +35,7 @@ def test_full_spec_round_trips(tmp_path):
     ("base: bus\n", "'base' must be a preset"),
     ("m: 1000\n", "missing key"),
     ("- 1\n- 2\n", "mapping"),
-    ("base: [race-car\n", "cannot read"),
+    ("base: [race-car\n", "invalid YAML"),
 ])
 def test_bad_files_are_one_line_config_errors(tmp_path, text, match):
     f = tmp_path / "bad.yaml"
