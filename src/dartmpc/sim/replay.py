@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,22 +61,29 @@ def write_replay(path: str | Path, log: Any, track: Any, reference: Any,
     opp_pose = np.zeros((n, len(opponents), 3), dtype=np.float32)
     for j, opp in enumerate(opponents):
         opp_pose[:, j] = [opp.pose(float(t))[:3] for t in log.t]
-    extra = {} if speed_at is None else {
-        "ref_v": np.asarray(speed_at(ref_s), dtype=np.float32).reshape(-1)}
+    arrays = {
+        "left": left.astype(np.float32), "right": right.astype(np.float32),
+        "closed": bool(track.closed), "ref_s": ref_s.astype(np.float32),
+        "ref_xy": ref_xy.astype(np.float32), "ref_psi": ref_psi.astype(np.float32),
+        "ego_size": np.asarray(ego_size, dtype=float),
+        "plan_t": np.asarray(log.cycle_t, dtype=float),
+        "plan_t_start": np.array([p[0] for p in plans], dtype=float),
+        "plan_dt": np.array([p[1] for p in plans], dtype=float),
+        "plan_se": plan_se, "tube_e1": np.asarray(tube, dtype=np.float32).reshape(-1),
+        "opp_pose": opp_pose,
+        "opp_size": np.array([(o.spec.length, o.spec.width) for o in opponents],
+                             dtype=float).reshape(-1, 2),
+        "opp_names": np.array([o.spec.name for o in opponents], dtype=str),
+    }
+    if speed_at is not None:
+        arrays["ref_v"] = np.asarray(speed_at(ref_s), dtype=np.float32).reshape(-1)
     out = Path(path)
-    np.savez_compressed(
-        out, **extra, left=left.astype(np.float32), right=right.astype(np.float32),
-        closed=bool(track.closed), ref_s=ref_s.astype(np.float32),
-        ref_xy=ref_xy.astype(np.float32), ref_psi=ref_psi.astype(np.float32),
-        ego_size=np.asarray(ego_size, dtype=float),
-        plan_t=np.asarray(log.cycle_t, dtype=float),
-        plan_t_start=np.array([p[0] for p in plans], dtype=float),
-        plan_dt=np.array([p[1] for p in plans], dtype=float),
-        plan_se=plan_se, tube_e1=np.asarray(tube, dtype=np.float32).reshape(-1),
-        opp_pose=opp_pose,
-        opp_size=np.array([(o.spec.length, o.spec.width) for o in opponents],
-                          dtype=float).reshape(-1, 2),
-        opp_names=np.array([o.spec.name for o in opponents], dtype=str))
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}.npz")   # written whole, then renamed
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
 
 
@@ -139,6 +147,15 @@ class RunRecord:
         if not len(moving):
             return float(t[-1])
         return float(min(t[-1], t[moving[-1]] + pad))
+
+
+def record_of(run_dir: str | Path, result: dict[str, Any]) -> RunRecord:
+    """The record of a run folder whose ``result.json`` is still to be written (``result``
+    in memory; trajectory.csv and replay.npz already there)."""
+    p = Path(run_dir)
+    with np.load(p / REPLAY_FILE) as z:
+        replay = {k: z[k] for k in z.files}
+    return RunRecord(p, result, read_trajectory(p) or {}, replay)
 
 
 def is_run_dir(path: str | Path) -> bool:

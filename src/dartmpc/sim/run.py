@@ -325,7 +325,7 @@ def run_scenario(
         result["actuation"] = score_run(trace)
     result["config"] = _echo(sc, cfg.t_max)
     if out_dir is not None:
-        from dartmpc.sim.replay import REPLAY_FILE, load_run, write_replay
+        from dartmpc.sim.replay import REPLAY_FILE, record_of, write_replay
         from dartmpc.viz.run_plots import plot_run
 
         out.mkdir(parents=True, exist_ok=True)
@@ -333,8 +333,7 @@ def run_scenario(
         write_replay(out / REPLAY_FILE, slog, env["track"], env["reference"], env["opponents"],
                      (vehicle.length, vehicle.width), speed_at=env["racing_line"].speed_at)
         result["files"] = [str(out / f) for f in RESULT_FILES]
-        write_result_json(out / "result.json", result)   # a run folder from here on
-        rec = load_run(out)
+        rec = record_of(out, result)
         title = f"{sc.name}: {sc.controller} / {sc.compensation}"
         plot_run(out, rec, title=title)
         if env["opponents"]:
@@ -348,7 +347,6 @@ def run_scenario(
             write_actuation_csv(out / "actuation.csv", trace)
             plot_actuation(out / "actuation.png", trace, title=f"{title}, estimated actuation")
             result["files"] += [str(out / "actuation.csv"), str(out / "actuation.png")]
-        if env["opponents"] or trace is not None:
-            write_result_json(out / "result.json", result)   # with the files added above
+        write_result_json(out / "result.json", result)   # last: the folder is complete
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in result.items()}

@@ -68,8 +68,6 @@ def _rates(ax, series: dict[tuple[str, str, str], list[dict[str, Any]]]) -> None
     runs (a single run is drawn as a hollow diamond without one). Series are shifted apart
     by a fraction of the delay range so that equal rates do not hide each other."""
     allx = [p["actuation_delay"] for pts in series.values() for p in pts]
-    if not allx:   # every run failed: nothing to draw
-        return
     dodge = 0.012 * (max(allx) - min(allx) or 1.0)
     for k, ((ctrl, comp, cdel), pts) in enumerate(sorted(series.items())):
         pts = sorted(pts, key=lambda p: p["actuation_delay"])
