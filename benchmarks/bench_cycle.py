@@ -5,7 +5,7 @@ full compensation, the paper's computation delay (``paper``) and t_a = 30 ms. A 
 controller's ``plan(obs)`` from the observation to the emitted plan — measurement (controller
 state), delay shift (the prediction over t̂_c + t_a), the planner and convex region with
 opponents, linearisation, bounds, the QP and the plan's bookkeeping — as the controller times
-it (``info["solve_ms"]``, its stages in ``info["stages_ms"]``), and in the thread's CPU time
+it (``info["plan_ms"]``, its stages in ``info["stages_ms"]``), and in the thread's CPU time
 (``time.thread_time``: the controller's own work, without the time the thread waited for a
 core — on a machine shared by many processes the wall clock is mostly that wait).
 
@@ -146,7 +146,7 @@ def run_case(name: str, baseline: _Baseline) -> dict[str, Any]:
     veh = env["vehicle"]
     res = evaluate(slog, derive(slog, env["track"], env["reference"], veh.length, veh.width,
                                 env["opponents"]))
-    cyc = np.array([i.get("solve_ms", 0.0) for i in rec.infos])
+    cyc = np.array([i.get("plan_ms", 0.0) for i in rec.infos])
     cpu = np.array(rec.cpu_ms)
     base, base_cpu = np.array(rec.base).T
     stages = res["cycle_stages_cpu_ms"]

@@ -65,7 +65,7 @@ def main() -> None:
         plan = pb.plan(obs)
         t_cycle.append((time.perf_counter() - w) * 1e3)
         pb.observe_compute_time(0.02)
-        t_qp.append(float(plan.info.get("qp_ms", 0.0)))
+        t_qp.append(float(plan.info.get("qp_ms") or 0.0))
     out = {"bench": "guard", "cycles": args.cycles, "horizon": pb.N,
            "rollout_ms": _stats(t_roll), "qp_ms": _stats(t_qp), "cycle_ms": _stats(t_cycle),
            "baseline_le_only_ms": _stats(t_le),

@@ -64,7 +64,7 @@ def _closed_loop(cycles: int):
         plan = ctrl._solve(t, x_init)
         times.append((time.perf_counter() - t0) * 1e3)
         cpu_ms.append((time.thread_time() - c0) * 1e3)
-        osqp_ms.append(plan.info.get("qp_ms", 0.0))
+        osqp_ms.append(plan.info.get("qp_ms") or 0.0)
         iters.append(plan.info.get("iterations", 0))
         states.append((x_init.copy(), plan.u[0].copy()))
         twin.reset(0)

@@ -25,10 +25,20 @@ app = typer.Typer(
 )
 err = Console(stderr=True, markup=False)  # file names may contain "[...]": never markup
 
+# Choice lists shown in --help (literal so that the CLI starts without importing the library;
+# tests/test_cli_help.py checks them against the registries).
+SCENARIOS = ("lap", "static-obstacle", "sudden-braking", "overtake-turn")
+CONTROLLERS = ("plan-a", "plan-b", "le-only", "pure-pursuit")
+DELAY_UNAWARE = ("pure-pursuit", "le-only")
+COMPENSATIONS = ("none", "fixed", "computation", "full")
+COMPUTE_DELAY_SPECS = "measured, measured*K, const:S, normal:MEAN,STD, paper, trace:PATH[:COLUMN]"
+DELAY_BOUND_METHODS = ("influence", "fixed", "last", "ewma", "window-max", "aci")
+VEHICLES = ("race-car", "passenger-car", "sedan", "f1tenth")
 
-VEHICLE_HELP = "vehicle preset (race-car, passenger-car, sedan, f1tenth) or spec-sheet YAML"
+
+VEHICLE_HELP = f"vehicle preset ({', '.join(VEHICLES)}) or spec-sheet YAML"
 PLANT_HELP = "plant: dartmpc | commonroad-MODEL[:SET][,servo=K][,steer_rate=R] (MODEL ks|st|std|mb)"
-CALIB_HELP = "calibration YAML (dartmpc calibrate); default: calibrate on the plant (cached)"
+CALIB_HELP = "calibration YAML (dartmpc calibrate)"
 
 
 @app.callback()
@@ -63,10 +73,13 @@ def version() -> None:
 @app.command("delay-bound")
 def delay_bound(
     trace: str = typer.Argument(..., help="Computation-time trace file (s): CSV/TXT."),
-    method: str = typer.Option("all", help="influence, fixed, last, ewma, window-max, aci, all"),
-    beta: float = typer.Option(None, help="INFLUENCE confidence factor (default 2)."),
-    column: str = typer.Option(None, help="Column (0-based index or header name)."),
-    plot: str = typer.Option(None, help="Write a PNG of actual times vs. bounds."),
+    method: str = typer.Option("all", help=f"One of {', '.join(DELAY_BOUND_METHODS)}, or all."),
+    beta: float = typer.Option(None, show_default="2, the paper's",
+                               help="INFLUENCE confidence factor."),
+    column: str = typer.Option(None, show_default="the first column",
+                               help="Column (0-based index or header name)."),
+    plot: str = typer.Option(None, show_default="no plot",
+                             help="Write a PNG of actual times vs. bounds."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """Score delay-bound estimators on a measured computation-time trace."""
@@ -145,7 +158,8 @@ def identify_steering_cmd(
     vehicle: str = typer.Option("race-car", help=VEHICLE_HELP),
     plant: str = typer.Option("dartmpc", "--plant", help=PLANT_HELP),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
-    plot: str = typer.Option(None, "--plot", help="write the step-response figure here"),
+    plot: str = typer.Option(None, "--plot", show_default="no plot",
+                             help="write the step-response figure here"),
 ) -> None:
     """Identify the steering actuator bandwidth K_delta from a steering step on the plant."""
     from dartmpc.plants import make_plant
@@ -180,7 +194,8 @@ def identify_pedal_cmd(
     vehicle: str = typer.Option("race-car", help=VEHICLE_HELP),
     plant: str = typer.Option("dartmpc", "--plant", help=PLANT_HELP),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
-    plot: str = typer.Option(None, "--plot", help="write the pedal-map figure here"),
+    plot: str = typer.Option(None, "--plot", show_default="no plot",
+                             help="write the pedal-map figure here"),
 ) -> None:
     """Identify the pedal map a = K_p p - K_f v (and drag) from pedal steps on the plant."""
     from dartmpc.plants import make_plant
@@ -280,30 +295,52 @@ def tracks(json_out: bool = typer.Option(False, "--json", help="Print one JSON o
 
 @app.command("run")
 def run_cmd(
-    scenario: str = typer.Argument(..., help="built-in scenario name (lap, ...) or YAML path"),
-    track: str = typer.Option(None, "--track", help="built-in track name or track file"),
-    controller: str = typer.Option(None, "--controller", help="pure-pursuit, plan-a, ..."),
-    compensation: str = typer.Option(None, "--compensation", help="none|fixed|computation|full"),
-    compute_delay: str = typer.Option(None, "--compute-delay", help="compute-delay SPEC"),
-    actuation_delay: float = typer.Option(None, "--actuation-delay",
-                                          help="the plant's true t_a (s, >= 0)"),
+    scenario: str = typer.Argument(
+        ..., help=f"Built-in scenario ({', '.join(SCENARIOS)}) or a scenario YAML path."),
+    track: str = typer.Option(
+        None, "--track", show_default="the scenario's: dart-gp; static-obstacle: dart-road",
+        help="Built-in track name or track file."),
+    controller: str = typer.Option(
+        None, "--controller", show_default="plan-a; a scenario YAML may set its own",
+        help=f"One of {', '.join(CONTROLLERS)}."),
+    compensation: str = typer.Option(
+        None, "--compensation", show_default="full; a scenario YAML may set its own",
+        help=f"One of {', '.join(COMPENSATIONS)}. Ignored, with a warning, by the "
+        f"delay-unaware controllers ({', '.join(DELAY_UNAWARE)})."),
+    compute_delay: str = typer.Option(
+        None, "--compute-delay", show_default="paper", help=f"SPEC: {COMPUTE_DELAY_SPECS}."),
+    actuation_delay: float = typer.Option(
+        None, "--actuation-delay", show_default="0.03 s, the paper's",
+        help="The plant's true actuation processing delay t_a (s, >= 0)."),
     assumed_actuation_delay: str = typer.Option(
-        None, "--assumed-actuation-delay",
-        help="t_a the controller assumes: S or auto (estimated online); default the true t_a"),
-    steering_lag: float = typer.Option(None, "--steering-lag",
-                                       help="the plant's true K_delta (1/s); default the preset's"),
+        None, "--assumed-actuation-delay", show_default="the true t_a",
+        help="t_a the controller assumes: S or auto (estimated online)."),
+    steering_lag: float = typer.Option(None, "--steering-lag", show_default="the preset's",
+                                       help="The plant's true K_delta (1/s)."),
     assumed_steering_lag: str = typer.Option(
-        None, "--assumed-steering-lag",
-        help="K_delta the controller assumes: K or auto; default identified on the plant"),
-    seed: int = typer.Option(None, "--seed", help="random seed"),
-    laps: int = typer.Option(None, "--laps", help="number of laps"),
-    vehicle: str = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
-    plant: str = typer.Option(None, "--plant", help=PLANT_HELP),
-    calibration: str = typer.Option(None, "--calibration", help=CALIB_HELP),
-    out: str = typer.Option(None, "--out", help="folder for result.json, trajectory.csv, plots"),
-    as_json: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+        None, "--assumed-steering-lag", show_default="identified on the plant",
+        help="K_delta the controller assumes: K or auto."),
+    seed: int = typer.Option(None, "--seed", show_default="0", help="Random seed."),
+    laps: int = typer.Option(
+        None, "--laps", show_default="1", help="Number of laps. Ignored, with a warning, by "
+        "scenarios that end at a goal (static-obstacle, sudden-braking, overtake-turn)."),
+    vehicle: str = typer.Option(None, "--vehicle", show_default="the scenario's: race-car; "
+                                "static-obstacle: passenger-car", help=VEHICLE_HELP),
+    plant: str = typer.Option(None, "--plant", show_default="dartmpc", help=PLANT_HELP),
+    calibration: str = typer.Option(None, "--calibration",
+                                    show_default="calibrate on the plant, cached",
+                                    help=CALIB_HELP),
+    out: str = typer.Option(None, "--out", show_default="no files",
+                            help="Folder for result.json, trajectory.csv and plots."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
-    """One closed-loop run of SCENARIO; writes result.json, trajectory.csv and plots to --out."""
+    """One closed-loop run of SCENARIO; writes result.json, trajectory.csv and plots to --out.
+
+    Every built-in scenario runs the paper's controller and delays unless told otherwise:
+    Plan A, full compensation, compute delay `paper`, t_a = 0.03 s. The resolved
+    configuration is printed on stderr and stored in result.json ("config"); options that
+    have no effect are reported as warnings (and in result.json "warnings").
+    """
     import logging
 
     from rich.logging import RichHandler
@@ -329,12 +366,29 @@ def run_cmd(
         raise typer.Exit(130)
     if as_json:
         return
-    lap = "not completed" if res["lap_time_s"] is None else f"lap {res['lap_time_s']:.2f} s"
-    err.print(f"{res['scenario']} on {res['track']} ({res['controller']}, {res['compensation']}):"
-              f" {lap}, {res['boundary_violations']} boundary violations "
-              f"(max {res['max_violation_m']:.2f} m), {res['collisions']} collisions, "
-              f"rms e1 {res['rms_e1_m']:.2f} m, sim {res['sim_time_s']:.1f} s in "
-              f"{res['wall_time_s']:.1f} s" + (f"; files in {out}" if out else ""))
+    err.print(run_summary(res) + (f"; files in {out}" if out else ""))
+
+
+def run_summary(res: dict[str, Any]) -> str:
+    """One line: outcome fields first (finished / off track / clean), then the counts."""
+    if res["lap_time_s"] is not None:
+        how = f"finished, lap {res['lap_time_s']:.2f} s"
+    elif res.get("goal_time_s") is not None:
+        how = f"finished (goal reached at {res['goal_time_s']:.2f} s)"
+    else:
+        how = f"not finished ({res.get('stop_reason')})"
+    gap = "" if res["min_gap_m"] is None else f", min gap {res['min_gap_m']:.2f} m"
+    return (f"{res['scenario']} on {res['track']} ({res['controller']}, {res['compensation']}):"
+            f" {how}; off track: {'yes' if res['off_track'] else 'no'}; clean: "
+            f"{'yes' if res['clean'] else 'no'}; {res['boundary_violations']} boundary "
+            f"violations (max {res['max_violation_m']:.2f} m), {res['collisions']} collisions"
+            f"{gap}, rms e1 {res['rms_e1_m']:.2f} m; plan median "
+            f"{_ms(res['plan_ms']['median'])}, QP median {_ms(res['qp_ms']['median'])}; sim "
+            f"{res['sim_time_s']:.1f} s in {res['wall_time_s']:.1f} s")
+
+
+def _ms(v: float | None) -> str:
+    return "—" if v is None else f"{v:.2f} ms"
 
 
 @app.command()
@@ -393,7 +447,7 @@ def sweep(
     config: str = typer.Argument(..., help="Campaign YAML (tracks, controllers, modes, delays, seeds)."),
     executor: str = typer.Option("local", help="'local' (process pool) or 'dask:ADDRESS'."),
     workers: int = typer.Option(2, min=1, help="Local worker processes."),
-    out: str = typer.Option("", help="Output folder (default: sweep-<config name>)."),
+    out: str = typer.Option("", show_default="out/sweep-<config name>", help="Output folder."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
     yes: bool = typer.Option(False, "--yes", help="Run a grid of more than 1000 runs."),
 ) -> None:
@@ -401,7 +455,7 @@ def sweep(
     from dartmpc.experiments.campaign import CampaignConfig, run_campaign, summarize
 
     cfg = CampaignConfig.load(config)
-    out_dir = out or f"sweep-{cfg.name}"
+    out_dir = out or f"out/sweep-{cfg.name}"
     progress, on_row = _progress_rows(f"campaign {cfg.name}")
     with progress:
         rows = run_campaign(cfg, out_dir, executor=executor, workers=workers, on_row=on_row,
@@ -419,10 +473,16 @@ def experiment(
     out: str = typer.Option("out/paper", help="Output folder for report.md, figures and runs."),
     quick: bool = typer.Option(False, "--quick", help="Short variant: a few minutes on 2 cores."),
     workers: int = typer.Option(2, min=1, help="Worker processes."),
-    only: list[str] = typer.Option(None, help="Run only these experiment keys (repeatable)."),
-    vehicle: str = typer.Option(None, "--vehicle", help=VEHICLE_HELP),
-    plant: str = typer.Option(None, "--plant", help=PLANT_HELP),
-    calibration: str = typer.Option(None, "--calibration", help=CALIB_HELP),
+    only: list[str] = typer.Option(
+        None, show_default="every experiment", help="Run only these experiment keys "
+        "(repeatable): static-obstacle, racing-lap, sudden-braking, overtake-turn-a, "
+        "plan-b-lap, overtake-turn-b."),
+    vehicle: str = typer.Option(None, "--vehicle", show_default="each scenario's",
+                                help=VEHICLE_HELP),
+    plant: str = typer.Option(None, "--plant", show_default="dartmpc", help=PLANT_HELP),
+    calibration: str = typer.Option(None, "--calibration",
+                                    show_default="calibrate on the plant, cached",
+                                    help=CALIB_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Reproduce the paper's experiments: Markdown tables and figures in OUT/report.md."""
@@ -441,7 +501,8 @@ def experiment(
         raise ConfigError(f"unknown experiment {bad[0]!r} (known: {', '.join(sorted(keys))})")
     check_output_dir(out)
     err.print("expected time: " + ("a few minutes" if quick else "about 15-25 minutes") +
-              f" on {workers} workers; finished runs are kept and reused in {out}/runs")
+              f" on {workers} workers; finished runs are kept in {out}/runs and reused while "
+              "the code and install that made them are unchanged")
     progress, on_row = _progress_rows("paper experiments")
     with progress:
         report = run_paper(out, quick=quick, workers=workers, only=tuple(only), on_row=on_row,
@@ -453,14 +514,17 @@ def experiment(
 
 @app.command()
 def raceline(
-    track: str = typer.Argument(None, help="Built-in track name or track file (default circuit)."),
-    out: str = typer.Option(None, "--out", help="Write the line to this CSV file."),
-    plot: str = typer.Option(None, "--plot", help="Write a PNG (map coloured by speed + v(s))."),
+    track: str = typer.Argument(None, show_default="dart-gp",
+                                help="Built-in track name or track file."),
+    out: str = typer.Option(None, "--out", show_default="no file",
+                            help="Write the line to this CSV file."),
+    plot: str = typer.Option(None, "--plot", show_default="no plot",
+                             help="Write a PNG (map coloured by speed + v(s))."),
     vehicle: str = typer.Option("race-car", "--vehicle", help=VEHICLE_HELP),
-    w_veh: float = typer.Option(None, "--w-veh", help="Vehicle width for the optimisation (m; "
-                                "default max(width, 2 k), k = min(1, width / 1.6 m))."),
-    margin: float = typer.Option(None, "--margin", help="Extra clearance to each boundary (m; "
-                                 "default 0.5 k)."),
+    w_veh: float = typer.Option(None, "--w-veh", show_default="max(width, 2 k), k = min(1, "
+                                "width / 1.6 m)", help="Vehicle width for the optimisation (m)."),
+    margin: float = typer.Option(None, "--margin", show_default="0.5 k",
+                                 help="Extra clearance to each boundary (m)."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Minimum-curvature racing line and velocity profile of TRACK (the vehicle's axles'

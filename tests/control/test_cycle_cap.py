@@ -49,7 +49,7 @@ def test_plan_a_cycle_budget_caps_before_the_qp_and_after_a_good_plan_shifts_it(
     assert capped.info["capped"] and capped.info["status"] == "cycle budget spent"
     assert capped.info["fallback_kind"] == "shifted"           # the trusted plan, shifted
     np.testing.assert_allclose(capped.u[0], good.u[2])
-    assert capped.info["capped_cycles"] == 1 and capped.info["qp_ms"] == 0.0
+    assert capped.info["capped_cycles"] == 1 and capped.info["qp_ms"] is None  # no QP solved
 
 
 def test_stage_times_cover_the_cycle():
@@ -57,7 +57,7 @@ def test_stage_times_cover_the_cycle():
     st = plan.info["stages_ms"]
     assert list(st)[:2] == ["measure", "shift"] and {"linearise", "qp", "finish"} <= set(st)
     assert all(v >= 0.0 for v in st.values())
-    assert sum(st.values()) <= plan.info["solve_ms"] + 1e-6
+    assert sum(st.values()) <= plan.info["plan_ms"] + 1e-6
 
 
 def test_plan_b_budget_caps_the_guard_qp_and_brakes_without_a_trusted_plan():

@@ -60,7 +60,7 @@ def test_plan_has_protocol_shapes_and_steers_back_to_the_line():
     assert plan.u.shape == (c.N, 2) and plan.x.shape == (c.N + 1, 7) and plan.K.shape == (2, 7)
     assert plan.t_start == 0.0 and plan.dt == c.dt
     assert not plan.info["fallback"] and plan.info["fallback_cycles"] == 0
-    assert plan.info["solve_ms"] > 0
+    assert plan.info["plan_ms"] > plan.info["qp_ms"] > 0
     assert plan.u[:5, 0].mean() < 0                  # offset to the left -> steer right
     assert plan.x[-1, I.E1] < 0.5
 

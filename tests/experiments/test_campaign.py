@@ -26,7 +26,8 @@ SMALL = {
     "seeds": [0], "t_max": 4.0,
 }
 #: Columns that depend on the wall clock, not on the simulated run.
-WALL = {"wall_time_s", "mpc_ms_median", "mpc_ms_p99"}
+WALL = {"wall_time_s", "mpc_ms_median", "mpc_ms_p99", "plan_ms_median", "plan_ms_p99",
+        "qp_ms_median", "qp_ms_p99"}
 
 
 def _table(path: Path) -> list[dict[str, str]]:
@@ -127,8 +128,10 @@ def test_report_numbers_are_the_runs_numbers(tmp_path):
         value = result.get(key)
         if key == "delay_bound_coverage":
             value = result["delay_bound"]["coverage"]
-        elif key == "mpc_ms_median":
-            value = result["mpc_ms"]["median"]
+        elif key.endswith("_ms_median"):
+            value = result[key[: -len("_median")]]["median"]
+        elif key == "collisions" and result["min_gap_m"] is None:
+            value = None  # not applicable without opponents
         assert cell == format_cell(value, fmt), key
 
 
@@ -182,3 +185,48 @@ def test_actuation_axes_paired_or_crossed_and_old_ids_kept():
                     "assumed_actuation_delays": [None, "auto"]}):
         with pytest.raises(ConfigError):
             CampaignConfig.from_dict(SMALL | bad)
+
+
+def test_stale_cached_runs_are_recomputed_never_reused(tmp_path, monkeypatch):
+    import dartmpc.provenance as prov
+
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("track: dart-short\ncontroller: pure-pursuit\nt_max: 1.0\n")
+    cfg = CampaignConfig.from_dict({"name": "c", "scenario": str(scenario),
+                                    "compensations": ["none"], "compute_delays": ["const:0.02"],
+                                    "actuation_delays": [0.0], "tracks": [""]})
+    executed = []
+    real = cp.execute_run
+    monkeypatch.setattr(cp, "execute_run",
+                        lambda spec, o=None: executed.append(spec) or real(spec, o))
+    out = tmp_path / "out"
+
+    def runs() -> int:
+        executed.clear()
+        rows = run_campaign(cfg, out, workers=1)
+        assert [r["status"] for r in rows] == ["ok"]
+        return len(executed)
+
+    assert runs() == 1
+    assert runs() == 0                                    # same code, install and inputs
+    monkeypatch.setattr(prov, "fingerprint_id", lambda: "other-code-or-extras")
+    assert runs() == 1                                    # another code / install: recomputed
+    assert runs() == 0
+    scenario.write_text("track: dart-short\ncontroller: pure-pursuit\nt_max: 1.5\n")
+    assert runs() == 1                                    # the scenario file changed
+    stored = json.loads(next((out / "runs").glob("*.json")).read_text())
+    assert stored["sim_time_s"] == pytest.approx(1.5)
+
+
+def test_cache_key_covers_code_backends_and_versions(monkeypatch):
+    import dartmpc.provenance as prov
+
+    spec = cp.RunSpec("lap", "dart-short", "plan-a", "full", "paper", 0.03, 0)
+    key = cp.cache_key(spec)
+    assert key == cp.cache_key(spec)
+    info = prov.provenance()
+    assert set(info) == {"dartmpc", "code", "backends", "versions"}
+    assert set(info["backends"]) == {"numba", "pydrake"} and len(info["code"]) == 64
+    monkeypatch.setattr(prov, "_provenance", lambda: json.dumps(info | {"backends": {
+        "numba": not info["backends"]["numba"], "pydrake": info["backends"]["pydrake"]}}))
+    assert cp.cache_key(spec) != key                      # numba present / absent differs

@@ -9,14 +9,15 @@ import pytest
 from dartmpc.sim.run import run_scenario
 
 CONTRACT_KEYS = {
-    "scenario", "track", "controller", "compensation", "completed", "lap_time_s",
-    "boundary_violations", "max_violation_m", "collisions", "min_gap_m", "rms_e1_m",
-    "max_abs_e1_m", "mean_speed_mps", "mpc_ms", "infeasible_cycles", "fallback_cycles",
-    "delay_bound", "sim_time_s", "wall_time_s",
+    "scenario", "track", "controller", "compensation", "finished", "clean", "off_track",
+    "completed", "lap_time_s", "boundary_violations", "max_violation_m", "collisions",
+    "min_gap_m", "rms_e1_m", "max_abs_e1_m", "mean_speed_mps", "plan_ms", "qp_ms", "mpc_ms",
+    "infeasible_cycles", "fallback_cycles", "delay_bound", "sim_time_s", "wall_time_s",
 }
 
 SHORT = """
 track: dart-short
+controller: pure-pursuit
 compute_delay: normal:0.03,0.01
 actuation_delay: 0.02
 t_max: 4.0
@@ -36,10 +37,14 @@ def short_yaml(tmp_path_factory):
 def test_run_writes_results_and_is_reproducible(short_yaml, tmp_path):
     a = run_scenario(short_yaml, {"seed": 5}, out_dir=tmp_path / "a", progress=False)
     assert CONTRACT_KEYS <= set(a)
-    assert a["completed"] is False and a["lap_time_s"] is None
+    assert a["finished"] is a["completed"] is False and a["lap_time_s"] is None
+    assert a["off_track"] is False and a["clean"] is False and a["stop_reason"] == "t_max"
     assert a["sim_time_s"] == pytest.approx(4.0)
     assert a["min_gap_m"] is not None and a["min_gap_m"] > 0
-    assert set(a["mpc_ms"]) == {"median", "p99", "max"}
+    assert set(a["plan_ms"]) == {"median", "p99", "max"} and a["mpc_ms"] == a["plan_ms"]
+    assert a["qp_ms"]["median"] is None  # pure pursuit solves no QP
+    assert a["config"]["controller"] == "pure-pursuit" and a["config"]["seed"] == 5
+    assert a["provenance"]["code"] and set(a["provenance"]["backends"]) == {"numba", "pydrake"}
     assert a["delay_bound"]["coverage"] == 0.0  # pure pursuit's bound is 0
     for f in ("result.json", "trajectory.csv", "trajectory.png", "signals.png", "delay.png"):
         assert (tmp_path / "a" / f).stat().st_size > 0
@@ -56,12 +61,15 @@ def test_run_writes_results_and_is_reproducible(short_yaml, tmp_path):
 
 def test_cli_run_json(cli, short_yaml, tmp_path):
     res = cli("run", str(short_yaml), "--compute-delay", "const:0.02", "--seed", "1",
-              "--compensation", "none", "--json", "--out", str(tmp_path / "o"))
+              "--json", "--out", str(tmp_path / "o"))
     assert res.code == 0, res.stderr
     out = res.json()
     assert CONTRACT_KEYS <= set(out)
-    assert out["compensation"] == "none" and out["config"]["compute_delay"] == "const:0.02"
-    assert "ignored" in res.stderr  # pure pursuit ignores --compensation
+    assert out["compensation"] == "full" and out["config"]["compute_delay"] == "const:0.02"
+    assert "configuration:" in res.stderr and "controller=pure-pursuit" in res.stderr
+    assert "ignored" in res.stderr  # pure pursuit ignores the default compensation 'full'
+    assert out["warnings"] == [
+        "controller pure-pursuit is delay-unaware: compensation 'full' is ignored"]
     assert (tmp_path / "o" / "result.json").is_file()
 
 
@@ -86,4 +94,4 @@ def test_cli_bad_input_exits_2_with_one_line(cli, args, needle):
 def test_lap_with_paper_delays_completes(tmp_path):
     res = run_scenario("lap", {"compute_delay": "paper", "actuation_delay": 0.03},
                        out_dir=tmp_path, progress=False)
-    assert res["completed"] and res["lap_time_s"] > res["racing_line_lap_time_s"]
+    assert res["finished"] and res["lap_time_s"] > res["racing_line_lap_time_s"]

@@ -54,7 +54,8 @@ class Plan:
     ``u[k]`` = [delta_cmd (rad), pedal (-1..1)] holds on [t_start + k dt, t_start + (k+1) dt).
     ``x`` (N + 1, 7) are the nominal controller-model states at t_start + k dt and ``K`` (2, 7)
     the tube feedback gain; the low-level loop applies u = u_bar + K (x - x_bar) when both set.
-    ``info`` carries diagnostics: ``status``, ``solve_ms``, ``infeasible`` (bool),
+    ``info`` carries diagnostics: ``status``, ``plan_ms`` (the controller's own wall clock of
+    the cycle), ``qp_ms`` (its QP solve alone, when it solves one), ``infeasible`` (bool),
     ``fallback`` (bool), ... and ``start_on_arrival`` (bool): a delay-unaware plan whose
     ``t_start`` the simulator replaces by its arrival time (u[0] applies as soon as it arrives).
     """

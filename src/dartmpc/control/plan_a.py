@@ -589,7 +589,7 @@ class PlanAController(CompensatedController):
         self._capped += int(capped)
         info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
                                 "capped": capped,
-                                "qp_ms": sol.solve_ms if sol else 0.0,
+                                "qp_ms": sol.solve_ms if sol else None,  # None: no QP solved
                                 "iterations": sol.iterations if sol else 0,
                                 "slack": 0.0, "soft_active": 0}
         sh = self._shifted(t_start)
@@ -645,7 +645,7 @@ class PlanAController(CompensatedController):
         self.compensation.history.push(final, t_obs + self.compute_bound())
         self._clock.lap("finish")
         info["stages_ms"], info["stages_cpu_ms"] = self._clock.ms, self._clock.cpu_ms
-        info["solve_ms"] = (time.perf_counter() - t0) * 1e3
+        info["plan_ms"] = (time.perf_counter() - t0) * 1e3
         return final
 
 

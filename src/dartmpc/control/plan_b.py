@@ -109,7 +109,7 @@ class LEOnlyController:
         info = {"status": "policy failed" if fallback else "ok", "fallback": fallback,
                 "infeasible": False, "fallback_cycles": self._fallback,
                 "cycles": self._cycles, "start_on_arrival": True,
-                "solve_ms": (time.perf_counter() - t0) * 1e3}
+                "plan_ms": (time.perf_counter() - t0) * 1e3}
         return Plan(t_start=obs.t, dt=self.cfg.hold_s, u=u.reshape(1, NU), info=info)
 
     def observe_compute_time(self, t_c: float) -> None:
@@ -324,7 +324,7 @@ class PlanBController(CompensatedController):
         return Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=prev.K)
 
     def _fallback_plan(self, t_start: float, x_init: NDArray | None, delta: float, status: str,
-                       *, infeasible: bool = False, qp_ms: float = 0.0,
+                       *, infeasible: bool = False, qp_ms: float | None = None,
                        capped: bool = False) -> Plan:
         self._fallback += 1
         self._infeasible += int(infeasible)
@@ -357,7 +357,7 @@ class PlanBController(CompensatedController):
         self.compensation.history.push(final, t_obs + self.compute_bound())
         self._clock.lap("finish")
         info.update(stages_ms=self._clock.ms, stages_cpu_ms=self._clock.cpu_ms,
-                    solve_ms=(time.perf_counter() - t0) * 1e3)
+                    plan_ms=(time.perf_counter() - t0) * 1e3)
         return final
 
 

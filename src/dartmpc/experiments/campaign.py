@@ -3,7 +3,9 @@
 A campaign is described by a YAML file (strictly validated, see :class:`CampaignConfig`). Every
 combination becomes one :class:`RunSpec` with a stable id (a hash of its fields); a finished run
 is stored atomically as ``OUT/runs/<id>.json``, so a campaign that is killed half-way resumes
-without redoing finished runs. A run that raises is recorded with its error and never aborts the
+without redoing finished runs. A stored run is reused only when its :func:`cache_key` matches:
+the spec, the code and install that change numerics (:mod:`dartmpc.provenance`) and the bytes
+of the input files the spec names (scenario, track, delay trace); a stale run is recomputed. A run that raises is recorded with its error and never aborts the
 campaign. Executors: ``local`` (a process pool) or ``dask:ADDRESS`` (an existing Dask cluster;
 extra ``cluster``). Results: one tidy table (``results.csv``, plus ``results.parquet`` when
 pyarrow is installed), ``summary.json``/``summary.md`` and plots.
@@ -31,14 +33,18 @@ from dartmpc.yamlsafe import load_yaml_file
 #: Columns of the tidy result table, in order (one row per run).
 TABLE_COLUMNS: tuple[str, ...] = (
     "run_id", "scenario", "track", "controller", "compensation", "compute_delay",
-    "actuation_delay", "seed", "laps", "vehicle", "plant", "status", "error", "completed", "lap_time_s",
+    "actuation_delay", "seed", "laps", "vehicle", "plant", "status", "error", "finished",
+    "off_track", "clean", "completed", "stop_reason", "lap_time_s", "goal_time_s",
     "boundary_violations", "max_violation_m", "collisions", "min_gap_m", "rms_e1_m",
-    "max_abs_e1_m", "mean_speed_mps", "mpc_ms_median", "mpc_ms_p99", "infeasible_cycles",
+    "max_abs_e1_m", "mean_speed_mps", "plan_ms_median", "plan_ms_p99", "qp_ms_median",
+    "qp_ms_p99", "mpc_ms_median", "mpc_ms_p99", "infeasible_cycles",
     "fallback_cycles", "delay_bound_coverage", "sim_time_s", "wall_time_s",
     "steering_lag", "assumed_actuation_delay", "assumed_steering_lag", "t_a_used_median_s",
     "t_a_abs_error_ms", "K_delta_rel_error", "bound_coverage", "used_coverage",
-    "valid_fraction",
+    "valid_fraction", "cache_key",
 )
+"""``completed`` is an alias of ``finished`` and ``mpc_ms_*`` of ``plan_ms_*`` (old readers);
+``cache_key`` says which code and install made the row (:func:`cache_key`)."""
 
 
 @dataclass(frozen=True)
@@ -293,11 +299,44 @@ def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
 # --- running ----------------------------------------------------------------------------------
 
 
+def _spec_files(spec: RunSpec) -> list[str]:
+    """Input files a spec names (scenario, track, vehicle or calibration file, a ``trace:``
+    delay source)."""
+    files = [p for p in (spec.scenario, spec.track, spec.vehicle, spec.calibration)
+             if p and Path(p).is_file()]
+    if spec.compute_delay.startswith("trace:"):
+        rest = spec.compute_delay[len("trace:"):]
+        head = rest.rsplit(":", 1)[0] if ":" in rest and not Path(rest).is_file() else rest
+        files.append(head)
+    return files
+
+
+def cache_key(spec: RunSpec) -> str:
+    """What a stored run must match to be reused: the spec's id, the code and install
+    fingerprint (:func:`dartmpc.provenance.fingerprint_id`) and the input files' digests."""
+    from dartmpc.provenance import file_digest, fingerprint_id
+
+    blob = json.dumps({"run": spec.run_id, "code": fingerprint_id(),
+                       "files": {f: file_digest(f) for f in _spec_files(spec)}}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def fresh_rows(out_root: str | Path, specs: Iterable[RunSpec]) -> dict[str, dict[str, Any]]:
+    """The stored runs of ``specs`` that may be reused (cache key matches), by run id."""
+    stored = load_rows(out_root)
+    out = {}
+    for spec in specs:
+        row = stored.get(spec.run_id)
+        if row is not None and row.get("cache_key") == cache_key(spec):
+            out[spec.run_id] = row
+    return out
+
+
 def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
     """Run one spec; never raises. Returns a table row (status 'ok' or 'error')."""
     from dartmpc.sim.run import run_scenario
 
-    row: dict[str, Any] = {"run_id": spec.run_id, **asdict(spec)}
+    row: dict[str, Any] = {"run_id": spec.run_id, **asdict(spec), "cache_key": cache_key(spec)}
     row.pop("t_max", None)
     t0 = time.perf_counter()
     try:
@@ -331,8 +370,9 @@ def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
 
 def _flatten(result: dict[str, Any]) -> dict[str, Any]:
     flat = {k: v for k, v in result.items() if not isinstance(v, dict)}
-    mpc = result.get("mpc_ms") or {}
-    flat["mpc_ms_median"], flat["mpc_ms_p99"] = mpc.get("median"), mpc.get("p99")
+    for name in ("plan_ms", "qp_ms", "mpc_ms"):
+        stats = result.get(name) or {}
+        flat[f"{name}_median"], flat[f"{name}_p99"] = stats.get("median"), stats.get("p99")
     flat["delay_bound_coverage"] = (result.get("delay_bound") or {}).get("coverage")
     act = result.get("actuation") or {}
     for key in ("t_a_used_median_s", "t_a_abs_error_ms", "K_delta_rel_error", "bound_coverage",
@@ -443,7 +483,7 @@ def run_campaign(
     out_root = check_output_dir(out)
     out_root.mkdir(parents=True, exist_ok=True)
     specs = config.runs()
-    finished = load_rows(out_root)
+    finished = fresh_rows(out_root, specs)
     todo = [s for s in specs if s.run_id not in finished]
     if executor == "local":
         results: Iterable[dict[str, Any]] = _local_results(todo, str(out_root), workers)
@@ -497,7 +537,10 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         summary.append({
             "controller": ctrl, "compensation": comp, "compute_delay": cdel,
             "actuation_delay": adel, "runs": len(members), "errors": len(members) - n,
-            "completed": sum(1 for r in ok if r.get("completed")),
+            "finished": sum(1 for r in ok if r.get("finished")),
+            "off_track": sum(1 for r in ok if r.get("off_track")),
+            "clean": sum(1 for r in ok if r.get("clean")),
+            "completed": sum(1 for r in ok if r.get("finished")),  # alias of finished
             "violation_rate": viol / n if n else None,
             "violation_rate_ci95": list(wilson_interval(viol, n)),
             "collision_rate": coll / n if n else None,
@@ -551,10 +594,10 @@ def write_outputs(rows: list[dict[str, Any]], out_root: Path) -> None:
 def summary_markdown(summary: list[dict[str, Any]]) -> str:
     """The summary as a Markdown table."""
     head = ("| controller | compensation | compute delay | t_a (s) | K_δ (1/s) | assumed t_a / K_δ "
-            "| runs | errors | completed "
+            "| runs | errors | finished | off track | clean "
             "| violation rate [95 % CI] | collision rate [95 % CI] | lap time median (s) "
             "| t_a error median (ms) | bound coverage (min) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for s in summary:
         vr, vci = s["violation_rate"], s["violation_rate_ci95"]
@@ -564,7 +607,7 @@ def summary_markdown(summary: list[dict[str, Any]]) -> str:
             f"| {s['controller']} | {s['compensation']} | {s['compute_delay']} "
             f"| {s['actuation_delay']:g} | {_opt(s.get('steering_lag'))} "
             f"| {_opt(s.get('assumed_actuation_delay'))} / {_opt(s.get('assumed_steering_lag'))} "
-            f"| {s['runs']} | {s['errors']} | {s['completed']} "
+            f"| {s['runs']} | {s['errors']} | {s['finished']} | {s['off_track']} | {s['clean']} "
             f"| {_rate(vr, vci)} | {_rate(cr, cci)} | {'—' if lt is None else f'{lt:.2f}'} "
             f"| {_opt(s.get('t_a_abs_error_ms_median'), '.1f')} "
             f"| {_opt(s.get('bound_coverage_min'), '.2f')} |")

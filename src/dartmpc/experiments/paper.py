@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dartmpc.experiments.campaign import RunSpec, _store, execute_run, load_rows
+from dartmpc.experiments.campaign import RunSpec, _store, execute_run, fresh_rows
 
 PAPER_COMPUTE_DELAY = "paper"
 PAPER_ACTUATION_DELAY = 0.03
@@ -60,9 +60,14 @@ EXPERIMENTS: tuple[Experiment, ...] = (
 QUICK_TRACK = "dart-short"
 FULL_TRACK = "dart-gp"
 
-#: Columns of the report tables: (result key, header, format).
+#: Columns of the report tables: (result key, header, format). Outcomes as DESIGN.md defines
+#: them (``finished``: laps done or the scenario's goal reached; ``off_track``: footprint wholly
+#: outside, which ends the run; ``clean``: finished, 0 violations, 0 collisions); timing:
+#: ``plan_ms`` the whole high-level cycle, ``qp_ms`` its QP solve alone (medians, wall clock).
 TABLE: tuple[tuple[str, str, str], ...] = (
-    ("completed", "completed", "{}"),
+    ("finished", "finished", "{}"),
+    ("off_track", "off track", "{}"),
+    ("clean", "clean", "{}"),
     ("lap_time_s", "lap time (s)", "{:.2f}"),
     ("boundary_violations", "boundary violations", "{}"),
     ("max_violation_m", "max violation (m)", "{:.2f}"),
@@ -71,8 +76,20 @@ TABLE: tuple[tuple[str, str, str], ...] = (
     ("rms_e1_m", "RMS e1 (m)", "{:.3f}"),
     ("max_abs_e1_m", "max abs e1 (m)", "{:.2f}"),
     ("delay_bound_coverage", "delay-bound coverage", "{:.3f}"),
-    ("mpc_ms_median", "solve median (ms)", "{:.2f}"),
+    ("plan_ms_median", "plan median (ms)", "{:.2f}"),
+    ("qp_ms_median", "QP median (ms)", "{:.2f}"),
 )
+
+#: Cells that do not apply to a run print as an em dash: collisions without opponents.
+NOT_APPLICABLE = {"collisions": "min_gap_m"}
+
+
+TERMS = ("*finished*: the laps done or the scenario's goal reached (past the obstacle or "
+         "opponent and a distance on); *off track*: the footprint wholly outside the track (this "
+         "ends the run); *clean*: finished with 0 boundary violations and 0 collisions; — : not "
+         "applicable. *plan*: wall clock of one whole high-level cycle (prediction, planner, "
+         "region, linearisation, QP); *QP*: the solve alone (medians, ms, on the machine that "
+         "ran the report).")
 
 
 def specs_for(exp: Experiment, quick: bool, seed: int = 0,
@@ -94,7 +111,7 @@ def run_paper(out: str | Path, *, quick: bool = False, workers: int = 2,
     out_root.mkdir(parents=True, exist_ok=True)
     exps = [e for e in EXPERIMENTS if not only or e.key in only]
     plan = [(e, s) for e in exps for s in specs_for(e, quick, car=car)]
-    finished = load_rows(out_root)
+    finished = fresh_rows(out_root, [s for _, s in plan])
     todo = [s for _, s in plan if s.run_id not in finished]
     done = len(plan) - len(todo)
     with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
@@ -120,7 +137,7 @@ def write_report(results: dict[str, list[tuple[RunSpec, dict[str, Any]]]],
     delays = (f"Delays: compute `{PAPER_COMPUTE_DELAY}` (built-in model of the paper's measured "
               f"computation times), actuation {PAPER_ACTUATION_DELAY * 1000:.0f} ms; seed 0; "
               f"{mode}.")
-    lines = ["# dartmpc — the paper's experiments", "", delays, ""]
+    lines = ["# dartmpc — the paper's experiments", "", delays, "", TERMS, ""]
     summary: dict[str, list[dict[str, Any]]] = {}
     for exp in exps:
         rows = results[exp.key]
@@ -181,15 +198,18 @@ def table_markdown(rows: list[tuple[RunSpec, dict[str, Any]]]) -> str:
         if row.get("status") != "ok":
             cells = [f"error: {row.get('error', '')}"] + [""] * (len(TABLE) - 1)
         else:
-            cells = [format_cell(row.get(k), fmt) for k, _, fmt in TABLE]
+            cells = [format_cell(None if row.get(NOT_APPLICABLE.get(k, k)) is None
+                                 else row.get(k), fmt) for k, _, fmt in TABLE]
         body.append(f"| {spec.controller} | {spec.compensation} | " + " | ".join(cells) + " |")
     return "\n".join([head, sep, *body])
 
 
 def format_cell(value: Any, fmt: str) -> str:
-    """Format one table cell; missing values print as an em dash."""
+    """Format one table cell; missing values print as an em dash, booleans as yes / no."""
     if value is None or value == "":
         return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
     try:
         return fmt.format(value)
     except (ValueError, TypeError):

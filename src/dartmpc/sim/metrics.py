@@ -33,8 +33,8 @@ def count_events(t: np.ndarray, flag: np.ndarray, min_separation: float = EVENT_
     return 1 + int(np.count_nonzero(gaps >= min_separation - 1e-9))
 
 
-def boundary_excursion(track, corners: np.ndarray) -> np.ndarray:
-    """Deepest excursion beyond the track boundary per pose (m; <= 0 means fully inside).
+def corner_excursions(track, corners: np.ndarray) -> np.ndarray:
+    """Excursion of each footprint corner beyond the track boundary (n, 4), m (<= 0 inside).
 
     ``corners`` (n, 4, 2) world-frame footprint corners; each corner is located in the track's
     Frenet frame and compared with ``width_left`` / ``width_right`` at its own ``s``.
@@ -44,8 +44,12 @@ def boundary_excursion(track, corners: np.ndarray) -> np.ndarray:
     s, e = np.asarray(s, dtype=float), np.asarray(e, dtype=float)
     wl = np.asarray(track.width_left(s), dtype=float)
     wr = np.asarray(track.width_right(s), dtype=float)
-    depth = np.maximum(e - wl, -wr - e)
-    return depth.reshape(n, 4).max(axis=1)
+    return np.maximum(e - wl, -wr - e).reshape(n, 4)
+
+
+def boundary_excursion(track, corners: np.ndarray) -> np.ndarray:
+    """Deepest excursion beyond the track boundary per pose (m; <= 0 means fully inside)."""
+    return corner_excursions(track, corners).max(axis=1)
 
 
 def ego_corners(x: np.ndarray, y: np.ndarray, psi: np.ndarray, length: float, width: float):

@@ -18,9 +18,9 @@ import numpy as np
 from dartmpc.jsonsafe import json_safe
 from dartmpc.sim.geometry import box_corners, box_distance
 from dartmpc.sim.metrics import (
-    boundary_excursion,
     boundary_summary,
     collision_summary,
+    corner_excursions,
     count_summary,
     delay_bound_summary,
     ego_corners,
@@ -29,6 +29,7 @@ from dartmpc.sim.metrics import (
     tracking_summary,
 )
 from dartmpc.sim.opponents import Opponent
+from dartmpc.sim.outcome import STOP_OFF_TRACK, outcome_fields
 from dartmpc.sim.output import atomic_write_text
 from dartmpc.sim.simulator import SimLog
 
@@ -50,8 +51,9 @@ class Derived:
     s_ref: np.ndarray
     e1: np.ndarray
     e2: np.ndarray
-    depth: np.ndarray
+    depth: np.ndarray  # deepest corner excursion (m, > 0: a corner outside)
     gaps: np.ndarray  # (n, n_opponents)
+    depth_min: np.ndarray | None = None  # shallowest corner excursion (> 0: wholly outside)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -88,26 +90,37 @@ def derive(log: SimLog, track, reference, ego_length: float, ego_width: float,
         e2 = _wrap(log.state[:, 2] - np.asarray(reference.heading(s_ref), dtype=float))
         corners = ego_corners(log.state[:, 0], log.state[:, 1], log.state[:, 2],
                               ego_length, ego_width)
-        depth = boundary_excursion(track, corners)
+        exc = corner_excursions(track, corners)
+        depth, depth_min = exc.max(axis=1), exc.min(axis=1)
     else:
-        s_ref = e1 = e2 = depth = np.empty(0)
-    return Derived(s_ref, e1, e2, depth, opponent_gaps(log, ego_length, ego_width, opponents))
+        s_ref = e1 = e2 = depth = depth_min = np.empty(0)
+    return Derived(s_ref, e1, e2, depth, opponent_gaps(log, ego_length, ego_width, opponents),
+                   depth_min)
+
+
+def qp_times_s(log: SimLog) -> list[float]:
+    """The QP solve time of every cycle whose plan info reports one (``qp_ms``), in s."""
+    return [float(i["qp_ms"]) * 1e-3 for i in log.infos if i.get("qp_ms") is not None]
 
 
 def evaluate(log: SimLog, derived: Derived) -> dict:
     """The metric part of the result dict (CLI-contract keys plus counters)."""
     speed = np.hypot(log.state[:, 3], log.state[:, 4])
-    out: dict = {
-        "completed": log.completed,
-        "lap_time_s": log.lap_times[0] if log.completed and log.lap_times else None,
-        "lap_times_s": list(log.lap_times),
-    }
-    out.update(boundary_summary(log.t, derived.depth))
-    out.update(collision_summary(log.t, derived.gaps))
+    bounds = boundary_summary(log.t, derived.depth)
+    coll = collision_summary(log.t, derived.gaps)
+    wholly_out = derived.depth_min is not None and bool(np.any(derived.depth_min > 0.0))
+    out: dict = outcome_fields(log.stop_reason, log.stop_reason == STOP_OFF_TRACK or wholly_out,
+                               bounds["boundary_violations"], coll["collisions"])
+    laps_done = log.completed and bool(log.lap_times)
+    out["lap_time_s"] = log.lap_times[0] if laps_done else None
+    out["lap_times_s"] = list(log.lap_times)
+    out["goal_time_s"] = float(log.sim_time) if log.stop_reason == "goal" else None
+    out.update(bounds)
+    out.update(coll)
     out.update(tracking_summary(log.t, derived.e1, speed))
     out["plan_ms"] = percentile_summary_ms(log.cycle_wall)
-    out["qp_ms"] = count_summary([float(i.get("qp_ms", 0.0)) for i in log.infos])
-    out["mpc_ms"] = out["plan_ms"]   # alias (DESIGN.md)
+    out["qp_ms"] = percentile_summary_ms(qp_times_s(log))
+    out["mpc_ms"] = out["plan_ms"]  # alias of plan_ms (kept for old readers)
     out["cycle_stages_ms"] = stage_summary(log.infos)
     out["cycle_stages_cpu_ms"] = stage_summary(log.infos, "stages_cpu_ms")
     out["plan_cpu_ms"] = count_summary([sum((i.get("stages_cpu_ms") or {}).values())

@@ -145,6 +145,7 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
         t_max=t_max, low_level_hz=sc.low_level_hz, actuation_delay=sc.actuation_delay,
         cycle_period=sc.cycle_period, laps=sc.laps, measurement_noise=sc.measurement_noise,
         actuation_schedule=sc.actuation_delay_schedule or (),
+        goal=sc.goal, footprint=(float(vehicle.length), float(vehicle.width)),
     )
     plant_car = (None if sc.steering_lag is None
                  else dataclasses.replace(vehicle, K_delta=float(sc.steering_lag)))
@@ -230,9 +231,26 @@ def controller_beliefs(sc: Scenario, w: World, true_car, loaded: Any = None,
                                       overrides={"K_delta": float(assumed)}), None
 
 
-def _echo(sc: Scenario, t_max: float) -> dict[str, Any]:
+def ignored_options(sc: Scenario) -> list[str]:
+    """Warnings for settings of ``sc`` that have no effect on this run (logged, stored)."""
+    from dartmpc.control.registry import DELAY_UNAWARE
+
+    out = []
+    if sc.controller in DELAY_UNAWARE and sc.compensation != "none":
+        out.append(f"controller {sc.controller} is delay-unaware: compensation "
+                   f"{sc.compensation!r} is ignored")
+    if sc.goal is not None and sc.laps != 1:
+        out.append(f"scenario {sc.name} ends at its goal: laps={sc.laps} is ignored")
+    return out
+
+
+def resolved_config(sc: Scenario, track_name: str, t_max: float) -> dict[str, Any]:
+    """Every setting the run used (defaults filled in): printed to stderr, in result.json."""
     return {
-        "vehicle": sc.vehicle, "plant": sc.plant, "compute_delay": sc.compute_delay,
+        "scenario": sc.name, "track": track_name, "controller": sc.controller,
+        "compensation": sc.compensation,
+        "vehicle": sc.vehicle, "plant": sc.plant, "calibration": sc.calibration,
+        "compute_delay": sc.compute_delay,
         "actuation_delay_s": sc.actuation_delay,
         "assumed_actuation_delay": sc.assumed_actuation_delay,
         "actuation_delay_schedule": ([list(st) for st in sc.actuation_delay_schedule]
@@ -246,7 +264,10 @@ def _echo(sc: Scenario, t_max: float) -> dict[str, Any]:
         "process_noise": dict(sc.process_noise) if sc.process_noise else None,
         "start": {"s": sc.start.s, "e": sc.start.e, "v": sc.start.v},
         "controller_config": dict(sc.controller_config),
-        "opponents": [o.name for o in sc.opponents], "source": sc.source,
+        "opponents": [o.name for o in sc.opponents],
+        "goal": None if sc.goal is None else {"past": sc.goal.past,
+                                              "distance_m": sc.goal.distance},
+        "source": sc.source,
     }
 
 
@@ -286,7 +307,7 @@ def run_scenario(
     SIGINT / SIGTERM during the simulation end it early: the result has ``"partial": true``.
     ``progress``: True = rich progress bar on stderr, or a callback(sim_time, fraction).
     """
-    from dartmpc.control.registry import DELAY_UNAWARE
+    from dartmpc.provenance import provenance
     from dartmpc.sim.results import derive, evaluate, write_result_json, write_trajectory_csv
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -296,10 +317,15 @@ def run_scenario(
     env = prepare(sc)
     if out_dir is not None:
         clear_run_folder(out, RESULT_FILES)
-    if sc.controller in DELAY_UNAWARE:
-        log.info("controller %s is delay-unaware: compensation %r is ignored",
-                 sc.controller, sc.compensation)
     cfg = env["config"]
+    config = resolved_config(sc, env["track"].name, cfg.t_max)
+    log.info("configuration: %s", ", ".join(
+        f"{k}={v}" for k, v in config.items()
+        if k in ("scenario", "track", "vehicle", "plant", "controller", "compensation",
+                 "compute_delay", "actuation_delay_s", "seed", "laps", "t_max_s", "goal")))
+    warnings = ignored_options(sc)
+    for w in warnings:
+        log.warning("%s", w)
     kwargs = {"track": env["track"], "reference": env["reference"], "x0": env["x0"],
               "config": cfg, "rng": env["rng"], "opponents": env["opponents"]}
     with stop_on_signals() as stop:
@@ -323,7 +349,9 @@ def run_scenario(
     trace = actuation_trace(slog, cfg, float(env["true_car"].K_delta))
     if trace is not None:
         result["actuation"] = score_run(trace)
-    result["config"] = _echo(sc, cfg.t_max)
+    result["config"] = config
+    result["warnings"] = warnings
+    result["provenance"] = provenance()
     if out_dir is not None:
         from dartmpc.sim.replay import REPLAY_FILE, record_of, write_replay
         from dartmpc.viz.run_plots import plot_run

@@ -12,11 +12,11 @@ plant: dartmpc             # plant SPEC: dartmpc | commonroad-MODEL[:SET][,servo
                            #   (dartmpc.plants)
 calibration: null          # calibration YAML (dartmpc calibrate); null = calibrate on the plant
                            #   (cached by content hash)
-controller: pure-pursuit   # a name registered in dartmpc.control.registry
+controller: plan-a         # a name registered in dartmpc.control.registry
 compensation: full         # none | fixed | computation | full
 compute_delay: paper       # compute-delay SPEC (measured, measured*K, const:S, normal:M,S, paper,
                            #   trace:PATH[:COLUMN])
-actuation_delay: 0.0       # t_a (s, >= 0): the plant's true actuation delay
+actuation_delay: 0.03      # t_a (s, >= 0): the plant's true actuation delay
 assumed_actuation_delay: null  # what the controller assumes: s, auto (estimated online by
                            #   dartmpc.actuation) or null (= actuation_delay, told the truth)
 actuation_delay_schedule: null  # steps of the true t_a during the run: [{t: 20.0, delay: 0.1}]
@@ -41,10 +41,17 @@ opponents:                 # scripted opponents (dartmpc.sim.opponents)
   - {name: car1, kind: vehicle, s: 200.0, e: 0.0, v: 30.0, length: 4.6, width: 2.0,
      events: [{t: 5.0, accel: 8.0, v: 0.0}]}
   - {name: box, kind: obstacle, s: 400.0, e: -2.0, length: 2.0, width: 2.0}
+goal: null                 # {past: NAME, distance: M}: finished (and stopped) once the ego's
+                           #   centre-line progress is M m past opponent NAME's centre
 ```
 
-Relative ``trace:`` paths and track, vehicle and calibration paths in a scenario file are resolved against the file's
-folder. Built-in scenarios live in ``dartmpc/data/scenarios/*.yaml`` and are named by stem.
+The defaults of controller, compensation, compute_delay and actuation_delay are the paper's
+setting (Plan A, full compensation, the paper's computation delays, t_a = 30 ms); every
+built-in scenario uses them (:data:`RUN_DEFAULTS`), so ``dartmpc run SCENARIO`` runs the same
+controller everywhere unless told otherwise.
+
+Relative ``trace:`` paths and track, vehicle and calibration paths in a scenario file are
+resolved against the file's folder. Built-in scenarios live in ``dartmpc/data/scenarios/*.yaml`` and are named by stem.
 """
 
 from __future__ import annotations
@@ -61,6 +68,7 @@ import yaml
 
 from dartmpc.errors import ConfigError, ScenarioError
 from dartmpc.sim.opponents import OpponentSpec, SpeedEvent
+from dartmpc.sim.outcome import Goal
 from dartmpc.yamlsafe import load_yaml_file
 
 
@@ -83,10 +91,10 @@ class Scenario:
     vehicle: str = "race-car"
     plant: str = "dartmpc"
     calibration: str | None = None
-    controller: str = "pure-pursuit"
+    controller: str = "plan-a"
     compensation: str = "full"
     compute_delay: str = "paper"
-    actuation_delay: float = 0.0
+    actuation_delay: float = 0.03
     assumed_actuation_delay: float | str | None = None
     actuation_delay_schedule: tuple[tuple[float, float], ...] | None = None
     steering_lag: float | None = None
@@ -103,6 +111,7 @@ class Scenario:
     start: StartSpec = field(default_factory=StartSpec)
     controller_config: Mapping[str, Any] = field(default_factory=dict)
     opponents: tuple[OpponentSpec, ...] = ()
+    goal: Goal | None = None
     source: str = "builtin"
 
     def with_overrides(self, overrides: Mapping[str, Any] | None) -> Scenario:
@@ -112,6 +121,13 @@ class Scenario:
             return self
         checked = _parse_top({**clean}, where="override")
         return dataclasses.replace(self, **checked)
+
+
+RUN_DEFAULTS: dict[str, Any] = {
+    k: getattr(Scenario, k) for k in ("controller", "compensation", "compute_delay",
+                                      "actuation_delay", "seed", "laps")
+}
+"""The defaults every built-in scenario runs with (the paper's controller and delays)."""
 
 
 # --- validation ------------------------------------------------------------------------------
@@ -176,7 +192,7 @@ MAX_NOISE = 1e3
 _ALLOWED_TOP = set(_TOP_TYPES) | {"measurement_noise", "process_noise", "start",
                                   "controller_config", "opponents", "assumed_actuation_delay",
                                   "assumed_steering_lag", "actuation_delay_schedule",
-                                  "actuation_estimator"}
+                                  "actuation_estimator", "goal"}
 
 
 def _number_or_auto(d: Mapping, key: str, where: str, zero_ok: bool) -> float | str | None:
@@ -290,7 +306,24 @@ def _parse_top(d: dict, where: str) -> dict:
         names = [o.name for o in out["opponents"]]
         if len(set(names)) != len(names):
             raise ScenarioError(f"{where}: opponent names must be unique, got {names}")
+    if d.get("goal") is not None:
+        out["goal"] = _parse_goal(d["goal"], out.get("opponents", ()), where)
     return out
+
+
+def _parse_goal(d: Any, opponents: tuple[OpponentSpec, ...], where: str) -> Goal:
+    w = f"{where}: goal"
+    d = _check(d, (dict,), "goal", where)
+    _unknown(d, {"past", "distance"}, w)
+    if "past" not in d:
+        raise ScenarioError(f"{w}: 'past' (an opponent name) is required")
+    past = _check(d["past"], (str,), "past", w)
+    names = [o.name for o in opponents]
+    if past not in names:
+        raise ScenarioError(f"{w}: no opponent named {past!r} (opponents: {names})")
+    dist = float(_check(d.get("distance", 20.0), _NUM, "distance", w))
+    _positive(dist, "distance", w, zero_ok=True)
+    return Goal(past, dist)
 
 
 def _parse_start(d: Any, where: str) -> StartSpec:

@@ -25,10 +25,11 @@ step, so event times are exact).
 - :class:`Simulation` is this loop steppable from outside (the caller is the high-level
   controller: ``next_cycle`` → Observation, ``submit`` ← Plan); :func:`simulate` steps it
   with a :class:`~dartmpc.control.base.Controller`.
-- The run stops after ``laps`` laps along the centre line, at ``t_max``, when the state
-  becomes non-finite (the plant blew up: checked right after every integration, before
-  anything observes the state; the log keeps every finite tick), or when the CoG is more than
-  ``abort_off_track_m`` outside the track.
+- The run stops after ``laps`` laps along the centre line, when the scenario's goal is
+  reached (``config.goal``), at ``t_max``, when the state becomes non-finite (the plant blew
+  up: checked right after every integration, before anything observes the state; the log
+  keeps every finite tick), or when the ego's footprint (``config.footprint``) is wholly
+  outside the track (:mod:`dartmpc.sim.outcome`).
 - The plant is driven through the plant protocol (:mod:`dartmpc.plants.base`): ``reset(x0)``
   once, then ``advance``; its ``signals()`` (hidden states) are logged per tick.
 """
@@ -48,6 +49,7 @@ from dartmpc.errors import ConfigError
 from dartmpc.sim.buffer import TIME_EPS, CommandBuffer, nominal_state
 from dartmpc.sim.frenet import LocalProjector
 from dartmpc.sim.opponents import Opponent
+from dartmpc.sim.outcome import STOP_GOAL, STOP_OFF_TRACK, Goal, StopRules
 
 _CYCLE, _ARRIVAL, _TICK, _ACTUATION = range(4)
 
@@ -70,7 +72,8 @@ class SimConfig:
     laps: int = 1
     measurement_noise: tuple[float, ...] | None = None
     underrun_brake: float = 1.0
-    abort_off_track_m: float = 20.0
+    goal: Goal | None = None
+    footprint: tuple[float, float] | None = None
     actuation_schedule: tuple[tuple[float, float], ...] = ()
 
     def actuation_delay_at(self, t: float) -> float:
@@ -105,8 +108,8 @@ class SimConfig:
             raise bad("measurement_noise must be 7 standard deviations >= 0")
         if not 0.0 <= self.underrun_brake <= 1.0:
             raise bad(f"underrun_brake must be in [0, 1], got {self.underrun_brake!r}")
-        if not self.abort_off_track_m > 0:
-            raise bad(f"abort_off_track_m must be > 0, got {self.abort_off_track_m!r}")
+        if self.footprint is not None and not min(self.footprint) > 0:
+            raise bad(f"footprint (length, width) must be > 0, got {self.footprint!r}")
         for t_k, d_k in self.actuation_schedule:
             if not (math.isfinite(t_k) and t_k >= 0 and math.isfinite(d_k) and d_k >= 0):
                 raise bad(f"actuation_schedule entries must be (t >= 0, delay >= 0), "
@@ -315,6 +318,8 @@ class Simulation:
         self._proj = LocalProjector(track)
         s0 = self._proj.project(float(x0[0]), float(x0[1]))[0]
         self._laps = _LapCounter(track, s0, config.laps)
+        self._stops = StopRules(LocalProjector(track), *(config.footprint or (0.0, 0.0)),
+                                goal=config.goal, opponents=opponents)
         self._buffer = CommandBuffer()
         self.state = plant.reset(np.array(x0, dtype=float))
         self.t = 0.0
@@ -464,8 +469,10 @@ class Simulation:
         self._pending_cycle = -1
         if self._laps.update(t, s_c):
             self.stop_reason, self.done = "completed", True
-        elif max(e_c - wl, -wr - e_c) > cfg.abort_off_track_m:
-            self.stop_reason, self.done = "off track", True
+        elif self._stops.footprint_outside(st[0], st[1], st[2], max(e_c - wl, -wr - e_c)):
+            self.stop_reason, self.done = STOP_OFF_TRACK, True
+        elif self._stops.goal_reached(t, self._laps.s_unw):
+            self.stop_reason, self.done = STOP_GOAL, True
         self._k_tick += 1
         t_next = self._k_tick * self._tick
         if self.done or t_next > cfg.t_max + TIME_EPS:

@@ -6,10 +6,8 @@ name: lap
 description: one flying lap of the default circuit (race car, racing line as reference)
 track: null            # DEFAULT_TRACK
 vehicle: race-car
-controller: pure-pursuit
-compensation: full
-compute_delay: paper
-actuation_delay: 0.0
+# controller, compensation, compute_delay, actuation_delay: the defaults of every
+# scenario (plan-a, full, paper, 0.03 s: the paper's setting; dartmpc.sim.scenario)
 laps: 1
 seed: 0
 t_max: null            # 2.5 x racing-line lap time (at least 60 s)

@@ -10,10 +10,8 @@ name: overtake-turn
 description: race car overtakes a slower opponent inside a corner (Plan A)
 track: null            # DEFAULT_TRACK (dart-gp)
 vehicle: race-car
-controller: plan-a
-compensation: full
-compute_delay: paper
-actuation_delay: 0.03
+# controller, compensation, compute_delay, actuation_delay: the defaults of every
+# scenario (plan-a, full, paper, 0.03 s: the paper's setting; dartmpc.sim.scenario)
 laps: 1
 seed: 0
 t_max: 12.0
@@ -26,3 +24,4 @@ start: {s: 1400.0, e: null, v: 45.0}   # on the racing line, at Plan A's referen
 controller_config: {}
 opponents:
   - {name: slow-car, kind: vehicle, s: 1470.0, e: 0.0, v: 17.0, length: 4.6, width: 2.0}
+goal: {past: slow-car, distance: 20.0}     # overtaken: 20 m ahead of the slow car

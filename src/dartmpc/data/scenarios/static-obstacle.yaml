@@ -2,15 +2,13 @@
 # the right lane of the two-lane road `dart-road` (reference = road centre, lanes 3.5 m, the
 # right lane's centre at e = -1.75 m) at about 12 m/s through a left bend (s ~ 130-215 m);
 # a parked car (4.5 x 1.8 m) stands in the right lane just after the bend. Plan A's obstacle
-# layer plans around it (left lane) and returns. Ends at t_max (an open road has no lap).
+# layer plans around it (left lane) and returns. Finished 40 m past the parked car (goal).
 name: static-obstacle
 description: passenger car on dart-road, parked car in its lane after a bend (Plan A)
 track: dart-road
 vehicle: passenger-car
-controller: plan-a
-compensation: full
-compute_delay: paper
-actuation_delay: 0.03
+# controller, compensation, compute_delay, actuation_delay: the defaults of every
+# scenario (plan-a, full, paper, 0.03 s: the paper's setting; dartmpc.sim.scenario)
 laps: 1
 seed: 0
 t_max: 25.0
@@ -27,3 +25,4 @@ controller_config:
                        # obstacle): mode none 1 violation (2.06 m), 131 fallback cycles; without: 0
 opponents:
   - {name: parked-car, kind: obstacle, s: 250.0, e: -1.75, length: 4.5, width: 1.8}
+goal: {past: parked-car, distance: 40.0}   # back in its lane 40 m past the parked car

@@ -10,10 +10,8 @@ name: sudden-braking
 description: race car follows an opponent that brakes at mu g at t = 2 s (Plan A)
 track: null            # DEFAULT_TRACK (dart-gp)
 vehicle: race-car
-controller: plan-a
-compensation: full
-compute_delay: paper
-actuation_delay: 0.03
+# controller, compensation, compute_delay, actuation_delay: the defaults of every
+# scenario (plan-a, full, paper, 0.03 s: the paper's setting; dartmpc.sim.scenario)
 laps: 1
 seed: 0
 t_max: 10.0
@@ -33,3 +31,4 @@ opponents:
     length: 4.6
     width: 2.0
     events: [{t: 2.0, accel: 13.7, v: 0.0}]
+goal: {past: opponent, distance: 20.0}     # past the stopped opponent and 20 m on
