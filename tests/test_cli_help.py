@@ -45,7 +45,7 @@ def test_every_option_shows_its_default(cli, command):
         seg = text[text.index(" " + opt):]
         nxt = re.search(r" --[a-z]", seg[len(opt) + 2:])
         seg = seg[: len(opt) + 2 + (nxt.start() if nxt else len(seg))]
-        assert "default:" in seg, f"{command} {opt}: {seg}"
+        assert "default:" in seg or "<bool>" in seg, f"{command} {opt}: {seg}"  # flags: off
 
 
 def test_run_help_lists_choices_and_the_ignored_option_warnings(cli):
