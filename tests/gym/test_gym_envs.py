@@ -73,11 +73,13 @@ def test_env_with_the_shipped_policy_is_the_cli_le_only_run(short_lap):
         obs, _, term, trunc, info = short_lap.step(agent(obs))
         if term or trunc:
             break
-    assert trunc and not term and info["stop_reason"] == "t_max"
+    # the policy alone leaves the track within the 5 s (the footprint wholly outside ends it)
+    assert info["stop_reason"] in ("t_max", "off track") and (term or trunc)
     env_m = info["metrics"]
     cli = run_scenario("lap", overrides={"track": "dart-short", "controller": "le-only",
                                          "compute_delay": "paper", "actuation_delay": 0.03,
                                          "seed": 1, "t_max": 5.0}, progress=False)
+    assert info["stop_reason"] == cli["stop_reason"]
     assert env_m["counters"]["cycles"] == cli["counters"]["cycles"]
     assert env_m["sim_time_s"] == cli["sim_time_s"]
     for key in ("rms_e1_m", "max_abs_e1_m", "mean_speed_mps"):
