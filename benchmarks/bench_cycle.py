@@ -138,11 +138,11 @@ def run_case(name: str, baseline: _Baseline) -> dict[str, Any]:
     sc = load_scenario(spec).with_overrides({**PAPER, **over})
     env = prepare(sc)
     rec = _Recorder(env["controller"], baseline)
-    w0 = time.perf_counter()
+    w0, p0 = time.perf_counter(), time.process_time()
     slog = simulate(env["plant"], rec, env["delay"], track=env["track"],
                     reference=env["reference"], x0=env["x0"], config=env["config"],
                     rng=env["rng"], opponents=env["opponents"])
-    wall = time.perf_counter() - w0
+    wall, proc = time.perf_counter() - w0, time.process_time() - p0
     veh = env["vehicle"]
     res = evaluate(slog, derive(slog, env["track"], env["reference"], veh.length, veh.width,
                                 env["opponents"]))
@@ -165,6 +165,11 @@ def run_case(name: str, baseline: _Baseline) -> dict[str, Any]:
         "completed": res["completed"], "boundary_violations": res["boundary_violations"],
         "collisions": res["collisions"], "sim_time_s": round(res["sim_time_s"], 2),
         "wall_s": round(wall, 2),
+        # the whole simulated run (plant, low level, controller) per simulated second, in the
+        # process's CPU time without the baseline's: what the wall clock is on an idle core
+        "cpu_s": round(proc - float(base_cpu.sum()) / 1e3, 2),
+        "sim_over_cpu": round(res["sim_time_s"] / max(proc - float(base_cpu.sum()) / 1e3, 1e-9),
+                              2),
     }
 
 
