@@ -277,7 +277,7 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
     view = window(recs) if zoom else None
     fig, ax = plt.subplots(figsize=_figsize(view) if zoom else (11, 7.5), dpi=110,
                            layout="constrained")
-    base = next((r for r in recs if r.has_replay), None)
+    base = next((r for r in reversed(recs) if r.has_replay), None)   # e.g. the compensated
     if base is not None:
         draw_road(ax, base)
     colours = plt.get_cmap("tab10")
@@ -298,17 +298,25 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
             pose = [float(rec.traj[n][c]) for n in ("x", "y", "psi")]
             footprint(ax, *pose, rec.replay["ego_size"], fc="none", ec=col, lw=1.8, zorder=6)
             line.set_label(f"{line.get_label()} at t = {rec.t[c]:.1f} s")
+            for j in range(rec.replay["opp_pose"].shape[1]):   # the opponent at that time
+                footprint(ax, *rec.replay["opp_pose"][c, j].astype(float),
+                          rec.replay["opp_size"][j], fc=col, ec="k", lw=0.6, alpha=0.45,
+                          hatch="///", zorder=5.5)
     if base is not None and zoom:
         ticks = key_ticks(base)
         grey = [plt.get_cmap("Greys")(0.35 + 0.5 * k / max(len(ticks) - 1, 1))
                 for k in range(len(ticks))]
         draw_opponents(ax, base, ticks, grey)
         poses = base.replay["opp_pose"].astype(float)
-        for i in ticks:
-            for j in range(poses.shape[1]):
-                if np.allclose(poses[:, j], poses[0, j]):
-                    continue   # a static obstacle: no times
+        for j in range(poses.shape[1]):
+            if np.allclose(poses[:, j], poses[0, j]):
+                continue   # a static obstacle: no times
+            last = None
+            for i in ticks:
                 x, y, _ = poses[i, j]
+                if last is not None and np.hypot(x - last[0], y - last[1]) < 6.0:
+                    continue   # (nearly) standing: one label
+                last = (x, y)
                 ax.annotate(f"{base.t[i]:.1f} s", (x, y), xytext=(0, -12),
                             textcoords="offset points", ha="center", fontsize=7, zorder=8)
     if recs:
@@ -325,8 +333,9 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(title + ("\nego footprint at its closest approach (outline), opponent at "
-                          "the times shown" if zoom else "\n■ = where the run ended"),
+    ax.set_title(title + ("\nego footprint at its closest approach (outline) with the opponent "
+                          "then (hatched, same colour); grey: opponent at the times shown"
+                          if zoom else "\n■ = where the run ended"),
                  fontsize=10)
     legend_outside(ax)
     out = Path(path)
