@@ -328,10 +328,16 @@ class CompensatedController:
         raise NotImplementedError
 
     def observe_compute_time(self, t_c: float) -> None:
-        """Update the bound estimator and the arrival time of the last plan."""
-        self.estimator.update(float(t_c))
+        """Update the bound estimator and the arrival time of the last plan (a time that is
+        not a computation time — NaN, negative — is rejected by the estimator and the plan
+        is assumed to arrive at the bound)."""
+        bound = float(self.estimator.bound)
+        self.estimator.update(t_c)
+        t = float(t_c)
+        if not (math.isfinite(t) and t >= 0.0):
+            t = bound
         if self._pending_t is not None:
-            self.compensation.history.set_arrival(self._pending_t + float(t_c))
+            self.compensation.history.set_arrival(self._pending_t + t)
 
     def feedback_state(self, obs: Observation) -> NDArray:
         """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""

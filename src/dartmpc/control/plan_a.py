@@ -43,6 +43,7 @@ Controller-state ``s`` inside a plan is continuous (may exceed the lap length ``
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -71,6 +72,7 @@ from dartmpc.control.model import (
     warm_up,
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
+from dartmpc.delay.health import monitored
 from dartmpc.errors import ConfigError
 from dartmpc.validate import build_settings, check_number
 
@@ -147,6 +149,10 @@ class PlanAConfig:
     profile_axles: bool = False   # speed reference from the axles' friction ellipses (else
                                   # the point mass at grip_scale · μ)
     max_tightening: float = 0.75
+    fallback_shift_cycles: int = 3   # consecutive fallback cycles that may replay the last
+                                     # plan; from the next one on the fallback brakes
+    fallback_tube_m: float = 0.5     # m: a measured e1 this far from the replayed plan's
+                                     # (beyond its tube margin) brakes at once
     max_lateral_tightening: float = 1.0
     saturating_tyres: bool = True  # magic-formula tyres identified to the limit (False:
                                    # the paper's linear tyres)
@@ -173,6 +179,8 @@ class PlanAConfig:
             v = getattr(self, name)
             if v is not None and not 0 < v <= 1:
                 raise ConfigError(f"PlanAConfig: {name} must lie in (0, 1]")
+        if self.fallback_shift_cycles < 0 or not self.fallback_tube_m >= 0:
+            raise ConfigError("PlanAConfig: fallback_shift_cycles >= 0, fallback_tube_m >= 0")
         if self.traction_share is not None and not 0 < self.traction_share <= 1:
             raise ConfigError("PlanAConfig: traction_share must lie in (0, 1] (or be null)")
         if self.cycle_budget is not None and not self.cycle_budget > 0:
@@ -306,7 +314,7 @@ class PlanAController(CompensatedController):
             from dartmpc.delay import DEFAULT_ESTIMATOR
 
             estimator = DEFAULT_ESTIMATOR.build()
-        self.estimator = estimator
+        self.estimator = monitored(estimator)
         self._length = float(reference.length)
         self._closed = bool(getattr(reference, "closed", True))
         self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=self.N * self.dt,
@@ -326,6 +334,8 @@ class PlanAController(CompensatedController):
         self._infeasible = 0
         self._fallback = 0
         self._capped = 0
+        self._streak = 0                        # consecutive fallback cycles
+        self._t_last = 0.0                      # last finite observation time (s)
         self._cycles = 0
         self._pending_t: float | None = None
         self._x_start: NDArray | None = None   # this cycle's x̂(t_start) and t_x0 − t_start
@@ -377,6 +387,12 @@ class PlanAController(CompensatedController):
         self._cycles += 1
         self._opponents, self._t_obs = obs.opponents, obs.t
         self._x_start, self._lead = None, 0.0
+        if not math.isfinite(obs.t):   # no time stamp: nothing can be scheduled, brake
+            self._opponents, self._t_obs = obs.opponents, self._t_last
+            plan = self._fallback_plan(self._t_last, None, "non-finite time",
+                                       reason="non_finite_time")
+            return self._finish(plan, t0, self._t_last, {})
+        self._t_last = float(obs.t)
         actuation = self.apply_actuation_estimate()
         try:
             x_meas = state_from_observation(obs, self.reference)
@@ -393,12 +409,13 @@ class PlanAController(CompensatedController):
             if actuation is not None:
                 info_extra["actuation"] = actuation
         except Exception as exc:  # noqa: BLE001 - plan() must not raise
-            return self._finish(self._fallback_plan(obs.t, None, f"state error: {exc}"), t0,
-                                obs.t, {})
+            return self._finish(self._fallback_plan(obs.t, None, f"state error: {exc}",
+                                                    reason="state_error"), t0, obs.t, {})
         try:
             plan = self._solve(t_start, x_init)
         except Exception as exc:  # noqa: BLE001
-            plan = self._fallback_plan(t_start, x_init, f"error: {type(exc).__name__}: {exc}")
+            plan = self._fallback_plan(t_start, x_init, f"error: {type(exc).__name__}: {exc}",
+                                       reason="error")
         return self._finish(plan, t0, obs.t, info_extra)
 
     # --- internals ------------------------------------------------------------------------
@@ -419,8 +436,9 @@ class PlanAController(CompensatedController):
     def _shifted(self, t_start: float) -> tuple[NDArray, NDArray] | None:
         """Previous plan's (x̄, ū) shifted to ``t_start`` and padded to N, or None."""
         prev = self._prev
-        if prev is None or prev.x is None:
-            return None
+        if (prev is None or prev.x is None or not math.isfinite(t_start)
+                or not (np.all(np.isfinite(prev.x)) and np.all(np.isfinite(prev.u)))):
+            return None   # never replay a plan built on non-finite data
         m = round((t_start - prev.t_start) / prev.dt)
         N = self.N
         if m < 0 or m >= N or abs(prev.dt - self.dt) > 1e-12:
@@ -477,7 +495,8 @@ class PlanAController(CompensatedController):
         cfg, N, dt = self.cfg, self.N, self.dt
         ref = self.reference
         if not np.all(np.isfinite(x_init)):
-            return self._fallback_plan(t_start, None, "non-finite state")
+            return self._fallback_plan(t_start, None, "non-finite state",
+                                       reason="non_finite_state")
         X, U, u_prev = self._guess(t_start, x_init)
         s = ref.wrap(X[:, I.S])
         kap = np.asarray(ref.curvature(s), dtype=float)
@@ -546,15 +565,18 @@ class PlanAController(CompensatedController):
         clock.lap("bounds")
         left = clock.remaining(cfg.cycle_budget)
         if left is not None and left <= 0.0:
-            return self._fallback_plan(t_start, x_init, "cycle budget spent", capped=True)
+            return self._fallback_plan(t_start, x_init, "cycle budget spent", capped=True,
+                                       reason="capped")
         sol = qp.solve(d, X, U, warm_shift=shift, time_limit=left)
         self._qp_last = qp
         clock.lap("qp")
         if not sol.ok:
             infeasible = "infeasible" in sol.status
             return self._fallback_plan(t_start, x_init, sol.status, infeasible=infeasible,
-                                       sol=sol, capped=sol.capped)
+                                       sol=sol, capped=sol.capped,
+                                       reason="capped" if sol.capped else "qp_failed")
         self._qp_t = t_start
+        self._streak = 0
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
         info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
@@ -583,31 +605,50 @@ class PlanAController(CompensatedController):
 
     def _fallback_plan(self, t_start: float, x_init: NDArray | None, status: str, *,
                        infeasible: bool = False, sol: MPCSolution | None = None,
-                       capped: bool = False) -> Plan:
+                       capped: bool = False, reason: str = "qp_failed") -> Plan:
+        """The fallback ladder (``reason`` names why, ``fallback_kind`` what it did):
+
+        1. ``shifted``: the last plan shifted to ``t_start`` — only while at most
+           ``fallback_shift_cycles`` fallbacks ran in a row, the state is known (finite) and
+           lies within the replayed plan's tube (``|Δe1|`` ≤ its tube margin +
+           ``fallback_tube_m``), and the plan is finite;
+        2. ``brake``: full braking along the line from the measured state, or — the state
+           unknown — from the last plan's state at ``t_start``; with neither, the pedal at
+           −1 and the steering at 0 (no nominal states: the low level adds no feedback).
+        """
         self._fallback += 1
+        self._streak += 1
         self._infeasible += int(infeasible)
         self._capped += int(capped)
         info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
-                                "capped": capped,
+                                "capped": capped, "fallback_reason": reason,
+                                "fallback_streak": self._streak,
                                 "qp_ms": sol.solve_ms if sol else None,  # None: no QP solved
                                 "iterations": sol.iterations if sol else 0,
                                 "slack": 0.0, "soft_active": 0}
         sh = self._shifted(t_start)
-        if sh is not None:
+        known = x_init is not None and bool(np.all(np.isfinite(x_init)))
+        if (sh is not None and known and self._streak <= self.cfg.fallback_shift_cycles
+                and self._inside_tube(x_init, sh[0][0])):
             X, U = sh
             info["fallback_kind"] = "shifted"
-            K = self._prev.K
-            plan = Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=K, info=info)
+            plan = Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=self._prev.K, info=info)
             self._prev = plan
             return plan
         info["fallback_kind"] = "brake"
-        if x_init is None:
+        start = x_init if known else (sh[0][0] if sh is not None else None)
+        if start is None or not math.isfinite(t_start):
             self._prev = None
-            return Plan(t_start=t_start, dt=self.dt, u=np.tile([0.0, -1.0], (self.N, 1)),
-                        info=info)
-        plan = self._braking_plan(t_start, x_init, info)
+            return Plan(t_start=t_start if math.isfinite(t_start) else self._t_last,
+                        dt=self.dt, u=np.tile([0.0, -1.0], (self.N, 1)), info=info)
+        plan = self._braking_plan(t_start, start, info)
         self._prev = plan
         return plan
+
+    def _inside_tube(self, x: NDArray, x_nom: NDArray) -> bool:
+        """Whether state ``x`` lies laterally within the tube of a replayed nominal ``x_nom``."""
+        _, h = self._tube_at(float(x_nom[I.VX]), 0.0)
+        return abs(float(x[I.E1] - x_nom[I.E1])) <= h.e1 + self.cfg.fallback_tube_m
 
     def _braking_plan(self, t_start: float, x_init: NDArray, info: dict) -> Plan:
         """Full braking along the line; steering = curvature feed-forward + lane feedback."""
@@ -638,11 +679,14 @@ class PlanAController(CompensatedController):
         final = replace(plan, info=info)
         if self._prev is plan:
             self._prev = final   # kept with x̄ on the optimisation grid (t_x0 + k dt)
-        if final.x is not None and self._lead > 0.0 and self._x_start is not None:
+        if (final.x is not None and self._lead > 0.0 and self._x_start is not None
+                and np.all(np.isfinite(self._x_start))):
             final = replace(final, x=issue_time_states(final.x, self._x_start, self._lead,
                                                        final.dt))
-        self._pending_t = t_obs
-        self.compensation.history.push(final, t_obs + self.compute_bound())
+        if final.x is not None and not np.all(np.isfinite(final.x)):
+            final = replace(final, x=None, K=None)   # no NaN nominal reaches the history
+        self._pending_t = t_obs if math.isfinite(t_obs) else self._t_last
+        self.compensation.history.push(final, self._pending_t + self.compute_bound())
         self._clock.lap("finish")
         info["stages_ms"], info["stages_cpu_ms"] = self._clock.ms, self._clock.cpu_ms
         info["plan_ms"] = (time.perf_counter() - t0) * 1e3

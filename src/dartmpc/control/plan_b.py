@@ -24,6 +24,7 @@ or the cycle's wall-clock budget (``PlanBConfig.cycle_budget``; the same fallbac
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
@@ -50,6 +51,7 @@ from dartmpc.control.model import (
 from dartmpc.control.mpc import MPCConfig
 from dartmpc.control.plan_a import lqr_terminal
 from dartmpc.control.policy import FeatureConfig, Policy, checked_call, features, load_policy
+from dartmpc.delay.health import monitored
 from dartmpc.errors import ConfigError
 from dartmpc.validate import build_settings
 
@@ -198,7 +200,7 @@ class PlanBController(CompensatedController):
             from dartmpc.delay import DEFAULT_ESTIMATOR
 
             estimator = DEFAULT_ESTIMATOR.build()
-        self.estimator = estimator
+        self.estimator = monitored(estimator)
         self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=g.N * g.dt,
                                               model=self.model)
         self._length = float(reference.length)
@@ -213,6 +215,7 @@ class PlanBController(CompensatedController):
         self._rollout: tuple[float, NDArray] | None = None   # (t_start, Û) of the last rollout
         self._infeasible = self._fallback = self._cycles = self._capped = 0
         self._pending_t: float | None = None
+        self._t_last = 0.0            # last finite observation time (s)
         self._clock = StageClock()    # this cycle's stage times (info["stages_ms"])
         self.compensation.history.clear()
         self.estimator.reset()
@@ -247,6 +250,12 @@ class PlanBController(CompensatedController):
         self._clock = clock = StageClock()
         self._cycles += 1
         extra: dict[str, Any] = {}
+        if not math.isfinite(obs.t):   # no time stamp: brake, steering held
+            obs = replace(obs, t=self._t_last)
+            plan = self._fallback_plan(obs.t, None, float(np.nan_to_num(obs.state[6])),
+                                       "non-finite state (time)")
+            return self._finish(plan, t0, obs.t, extra)
+        self._t_last = float(obs.t)
         actuation = self.apply_actuation_estimate()
         try:
             x_meas = state_from_observation(obs, self.reference)
@@ -311,8 +320,9 @@ class PlanBController(CompensatedController):
 
     def _shifted(self, t_start: float) -> Plan | None:
         prev = self._solved
-        if prev is None or prev.x is None:
-            return None
+        if (prev is None or prev.x is None or not math.isfinite(t_start)
+                or not np.all(np.isfinite(prev.x))):
+            return None   # never replay a plan built on non-finite data
         m = round((t_start - prev.t_start) / prev.dt)
         if m < 0 or m >= self.N:
             return None
@@ -329,8 +339,11 @@ class PlanBController(CompensatedController):
         self._fallback += 1
         self._infeasible += int(infeasible)
         self._capped += int(capped)
+        reason = ("capped" if capped else "non_finite_state" if "non-finite" in status
+                  else "policy_failed" if "policy" in status
+                  else "state_error" if "state" in status else "qp_failed")
         info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
-                                "capped": capped,
+                                "capped": capped, "fallback_reason": reason,
                                 "qp_ms": qp_ms, "slack": 0.0, "soft_active": 0}
         sh = self._shifted(t_start)
         if sh is not None:

@@ -103,6 +103,18 @@ def qp_times_s(log: SimLog) -> list[float]:
     return [float(i["qp_ms"]) * 1e-3 for i in log.infos if i.get("qp_ms") is not None]
 
 
+def fallback_counts(infos: Sequence[dict]) -> dict[str, int]:
+    """Fallback cycles by reason (``fallback_reason``: qp_failed, capped, non_finite_state,
+    non_finite_time, state_error, error, ...) and by action (``brake``, ``shifted``)."""
+    counts: dict[str, int] = {}
+    for info in infos:
+        if info.get("fallback"):
+            for key in (info.get("fallback_reason", "unspecified"),
+                        info.get("fallback_kind", "unspecified")):
+                counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
 def evaluate(log: SimLog, derived: Derived) -> dict:
     """The metric part of the result dict (CLI-contract keys plus counters)."""
     speed = np.hypot(log.state[:, 3], log.state[:, 4])
@@ -129,6 +141,7 @@ def evaluate(log: SimLog, derived: Derived) -> dict:
     out["capped_cycles"] = int(sum(bool(i.get("capped", False)) for i in log.infos))
     out["infeasible_cycles"] = log.counters["infeasible_cycles"]
     out["fallback_cycles"] = log.counters["fallback_cycles"]
+    out["fallbacks"] = fallback_counts(log.infos)
     out["delay_bound"] = delay_bound_summary(log.cycle_tc, log.cycle_bound)
     out["sim_time_s"] = float(log.sim_time)
     out["wall_time_s"] = float(log.wall_time)

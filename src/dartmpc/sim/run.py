@@ -343,6 +343,9 @@ def run_scenario(
     }
     result.update(evaluate(slog, derived))
     result["partial"] = slog.stop_reason == "interrupted"
+    health = getattr(getattr(env["controller"], "estimator", None), "health", None)
+    if callable(health):   # the delay-bound estimator's status and rejected samples
+        result["estimator"] = health()
     result["racing_line_lap_time_s"] = float(env["racing_line"].lap_time)
     from dartmpc.sim.actuation_report import actuation_trace, score_run
 
