@@ -69,7 +69,7 @@ def test_solver_failure_falls_back_to_shifted_plan_then_brakes():
     c = ctrl()
     first = c.plan(obs(0.0))
     c.mpc._prob.update_settings(max_iter=1)
-    second = c.plan(obs(0.1, y=2.0))                 # 2 steps later
+    second = c.plan(obs(0.1, y=0.2))                 # 2 steps later, inside the plan's tube
     assert second.info["fallback"] and second.info["fallback_kind"] == "shifted"
     assert np.allclose(second.u[0], first.u[2])
     assert second.info["fallback_cycles"] == 1
