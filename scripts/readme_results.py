@@ -1,0 +1,282 @@
+"""Regenerate every number of README.md from one run of the current code.
+
+    python scripts/readme_results.py              # run every block, write the results file,
+                                                  # the README's result tables and the gallery
+    python scripts/readme_results.py --only racing --only delay-bounds   # some blocks only
+    python scripts/readme_results.py --check      # README == results file (no runs; exit 1)
+    python scripts/readme_results.py --render     # rewrite the README's tables from the file
+    python scripts/readme_results.py --list       # the registered blocks
+
+Budget: about 10 minutes on 2 cores with all extras (the quick paper report dominates).
+Outputs: ``docs/results/readme_results.json`` (machine-readable: per block its data, the
+command that reproduces it, the rendered Markdown, and the provenance of the code and
+install that made it), the README's tables between markers and ``docs/gallery/*.png``.
+Runs go to ``out/readme/`` (gitignored); stored runs are reused only while their cache key
+(code, install, inputs) matches, so a re-run after a code change recomputes everything.
+
+Result blocks (how to hook in your numbers)
+-------------------------------------------
+A block is one table (or figure gallery) of the README. Blocks live in
+``scripts/readme_blocks/*.py``: each module there defines ``BLOCKS``, a list of dicts
+
+    {"key": "my-table",                       # the README marker name
+     "title": "What it shows",
+     "command": "dartmpc run ... --json",      # how a reader reproduces the numbers
+     "run": run_fn,                            # run_fn(ctx) -> data (JSON-able)
+     "render": render_fn}                      # render_fn(data) -> Markdown (pure)
+
+``ctx`` (:class:`Context`) offers ``ctx.run_scenario(name, overrides)`` (a result dict),
+``ctx.paper()`` (the quick paper report's stored rows per experiment, run once and shared),
+``ctx.cli(*args)`` (a ``dartmpc ... --json`` call in a subprocess, its JSON),
+``ctx.shared_data`` (the real data folder), ``ctx.root`` (the repository) and ``ctx.out``
+(a scratch folder under ``out/readme``). Helpers for rendering: :func:`md_table`, :func:`fmt`.
+Then put the markers in README.md where the table goes:
+
+    <!-- results:my-table -->
+    <!-- /results:my-table -->
+
+and run ``python scripts/readme_results.py --only my-table``. ``--check`` (and the quick test
+``tests/test_readme_results.py``) verifies that every marker's content equals its block's
+rendering of the stored data, so a number typed by hand into a table fails the tests. Numbers
+belong in blocks; the README's prose quotes none.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+# this checkout's package, also for the worker processes (not another installed copy)
+sys.path.insert(0, str(ROOT / "src"))
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    [str(ROOT / "src"), *filter(None, [os.environ.get("PYTHONPATH")])])
+README = ROOT / "README.md"
+RESULTS = ROOT / "docs" / "results" / "readme_results.json"
+BLOCK_DIR = Path(__file__).resolve().parent / "readme_blocks"
+COMMAND = "python scripts/readme_results.py"
+MARKER = re.compile(r"<!-- results:(?P<key>[\w.-]+) -->\n(?P<body>.*?)<!-- /results:(?P=key) -->",
+                    re.DOTALL)
+
+
+@dataclass(frozen=True)
+class Block:
+    """One README result block (see the module docstring)."""
+
+    key: str
+    title: str
+    command: str
+    run: Callable[[Context], Any]
+    render: Callable[[Any], str]
+    module: str = ""
+
+
+def load_blocks(folder: Path = BLOCK_DIR) -> dict[str, Block]:
+    """Every block of ``folder/*.py`` (``BLOCKS`` lists), by key, in file then list order."""
+    blocks: dict[str, Block] = {}
+    for path in sorted(folder.glob("*.py")):
+        if path.name.startswith("_"):
+            continue
+        spec = importlib.util.spec_from_file_location(f"readme_blocks.{path.stem}", path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        for b in getattr(mod, "BLOCKS", []):
+            if b["key"] in blocks:
+                raise SystemExit(f"readme block {b['key']!r} defined twice ({path.name})")
+            blocks[b["key"]] = Block(b["key"], b["title"], b["command"], b["run"], b["render"],
+                                     path.name)
+    return blocks
+
+
+# --- rendering helpers ------------------------------------------------------------------------
+
+def fmt(value: Any, spec: str = "{}") -> str:
+    """A table cell: None as an em dash, booleans as yes / no, numbers by ``spec``."""
+    from dartmpc.experiments.paper import format_cell
+
+    return format_cell(value, spec)
+
+
+def md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A Markdown table (cells already formatted)."""
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+# --- running ----------------------------------------------------------------------------------
+
+@dataclass
+class Context:
+    """What a block's ``run`` gets (see the module docstring)."""
+
+    root: Path = ROOT
+    out: Path = ROOT / "out" / "readme"
+    workers: int = 2
+    _paper: dict[str, list[dict[str, Any]]] | None = field(default=None, repr=False)
+
+    @property
+    def shared_data(self) -> Path:
+        env = os.environ.get("DARTMPC_SHARED_DATA")
+        return Path(env) if env else self.root.parent / "shared" / "data"
+
+    def run_scenario(self, scenario: str, overrides: dict[str, Any]) -> dict[str, Any]:
+        """One closed-loop run (``dartmpc run SCENARIO`` with these options), its result."""
+        from dartmpc.sim.run import run_scenario
+
+        return run_scenario(scenario, overrides, progress=False)
+
+    def cli(self, *args: str) -> dict[str, Any]:
+        """``dartmpc ARGS --json`` in a subprocess of this interpreter; its JSON object."""
+        cmd = [sys.executable, "-c", "from dartmpc.cli import main; main()", *args, "--json"]
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=self.root)
+        if res.returncode != 0:
+            raise SystemExit(f"`dartmpc {' '.join(args)}` failed: {res.stderr.strip()[-500:]}")
+        return json.loads(res.stdout)
+
+    def paper(self) -> dict[str, list[dict[str, Any]]]:
+        """The quick paper report (``dartmpc experiment paper --quick``): every run's stored
+        row per experiment key, in the report's order; run once per script invocation."""
+        if self._paper is None:
+            from dartmpc.experiments.campaign import load_rows
+            from dartmpc.experiments.paper import run_paper
+
+            out = self.out / "paper"
+            report = run_paper(out, quick=True, workers=self.workers)
+            summary = json.loads((report.parent / "report.json").read_text())
+            rows = load_rows(out)
+            self._paper = {k: [rows[r["run_id"]] for r in v] for k, v in summary.items()}
+        return self._paper
+
+
+def _provenance() -> dict[str, Any]:
+    from dartmpc.provenance import provenance
+
+    return provenance()
+
+
+def run_blocks(blocks: dict[str, Block], keys: Sequence[str], ctx: Context,
+               stored: dict[str, Any]) -> dict[str, Any]:
+    """Run ``keys`` and merge them into the ``stored`` results (other blocks kept)."""
+    out = dict(stored.get("blocks", {}))
+    prov = _provenance()
+    for key in keys:
+        b = blocks[key]
+        t0 = time.perf_counter()
+        print(f"[readme] {key}: {b.title} ...", file=sys.stderr, flush=True)
+        data = b.run(ctx)
+        out[key] = {"title": b.title, "command": b.command, "data": data,
+                    "markdown": b.render(data), "wall_time_s": round(time.perf_counter() - t0, 1),
+                    "code": prov["code"][:12]}
+    return {"generated_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "generator": COMMAND, "provenance": prov,
+            "blocks": {k: out[k] for k in blocks if k in out}}
+
+
+def readme_segments(text: str) -> dict[str, str]:
+    """Marker key -> the README's content between its markers."""
+    return {m["key"]: m["body"] for m in MARKER.finditer(text)}
+
+
+def write_readme(text: str, results: dict[str, Any]) -> str:
+    """``text`` with every marker's content replaced by its block's Markdown."""
+    blocks = results["blocks"]
+
+    def sub(m: re.Match) -> str:
+        key = m["key"]
+        if key not in blocks:
+            return m[0]
+        return f"<!-- results:{key} -->\n{blocks[key]['markdown']}<!-- /results:{key} -->"
+
+    return MARKER.sub(sub, text)
+
+
+def check(readme_text: str, results: dict[str, Any], blocks: dict[str, Block],
+          require_all: bool = True) -> list[str]:
+    """Mismatches between README, results file and block renderings (empty = consistent).
+
+    Every README marker must hold exactly its stored block's Markdown, and every stored block's
+    Markdown must be the rendering of its data. A marker whose block was never run must be
+    empty; with ``require_all`` a registered block that was never run is a problem too.
+    """
+    problems = []
+    stored = results.get("blocks", {})
+    segments = readme_segments(readme_text)
+    for key, seg in segments.items():
+        if key not in stored:
+            if seg.strip() or require_all:
+                problems.append(f"README marker {key!r} has no block in {RESULTS.name} "
+                                f"(run: {COMMAND} --only {key})")
+        elif seg != stored[key]["markdown"]:
+            problems.append(f"README block {key!r} differs from {RESULTS.name} "
+                            f"(regenerate: {COMMAND} --only {key})")
+    for key, entry in stored.items():
+        if key in blocks and blocks[key].render(entry["data"]) != entry["markdown"]:
+            problems.append(f"block {key!r}: the stored Markdown is not the rendering of its data")
+    if require_all:
+        problems += [f"block {key!r} was never run (run: {COMMAND} --only {key})"
+                     for key in blocks if key not in stored]
+    return problems
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point (see the module docstring)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="compare only; exit 1 on a mismatch")
+    ap.add_argument("--only", action="append", default=[], help="run only this block")
+    ap.add_argument("--list", action="store_true", help="list the registered blocks")
+    ap.add_argument("--render", action="store_true",
+                    help="rewrite the README's tables from the results file (no runs)")
+    ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    args = ap.parse_args(argv)
+    blocks = load_blocks()
+    stored = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
+    if args.list:
+        for b in blocks.values():
+            print(f"{b.key:18s} {b.module:16s} {b.title}  [{b.command}]")
+        return 0
+    if args.check:
+        problems = check(README.read_text(), stored, blocks)
+        from dartmpc.provenance import code_hash
+
+        gen = stored.get("provenance", {}).get("code", "")
+        if gen and gen != code_hash():
+            print(f"note: {RESULTS.name} was made by code {gen[:12]}, this is "
+                  f"{code_hash()[:12]} (rerun {COMMAND} before quoting it)", file=sys.stderr)
+        for p in problems:
+            print(p, file=sys.stderr)
+        return 1 if problems else 0
+    if args.render:
+        README.write_text(write_readme(README.read_text(), stored))
+        return 0
+    unknown = [k for k in args.only if k not in blocks]
+    if unknown:
+        ap.error(f"unknown block {unknown[0]!r} (known: {', '.join(blocks)})")
+    t0 = time.perf_counter()
+    results = run_blocks(blocks, args.only or list(blocks), Context(workers=args.workers),
+                         stored)
+    results["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
+    README.write_text(write_readme(README.read_text(), results))
+    missing = [k for k in blocks if k not in readme_segments(README.read_text())]
+    for k in missing:
+        print(f"note: block {k!r} has no marker in README.md", file=sys.stderr)
+    print(f"[readme] wrote {RESULTS.relative_to(ROOT)} and README.md in "
+          f"{results['wall_time_s']:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
