@@ -85,7 +85,7 @@ def check_output_file(path: str | os.PathLike, what: str = "--out",
     try:
         if p.is_dir() or str(path).endswith(("/", os.sep)):
             raise ConfigError(f"{what} {p}: is a folder, expected a file name")
-        _check_path(p, what)
+        _check_path(p.parent if p.is_file() else p, what)   # an existing file is rewritten
         if p.exists() and not os.access(p, os.W_OK):
             raise ConfigError(f"{what} {p}: the file is not writable")
     except OSError as exc:

@@ -120,3 +120,12 @@ def test_scene_is_zoomed_on_the_action(short_run):
     assert (x1 - x0) < 0.5 * np.ptp(track[:, 0])       # not the whole circuit
     for png in ("scene.png", "trajectory.png", "signals.png", "delay.png"):
         assert (short_run / png).stat().st_size > 0
+
+
+def test_a_figure_can_be_written_again_over_the_last_one(cli, shared_data, tmp_path):
+    trace = shared_data / "reference-traces" / "times_500.txt"
+    png = tmp_path / "bounds.png"
+    for _ in range(2):   # the second run rewrites the file
+        res = cli("delay-bound", str(trace), "--method", "influence", "--plot", str(png))
+        assert res.code == 0, res.stderr
+    assert png.stat().st_size > 0
