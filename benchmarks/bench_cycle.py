@@ -137,15 +137,15 @@ def run_case(name: str, baseline: _Baseline) -> dict[str, Any]:
     spec, over = CASES[name]
     sc = load_scenario(spec).with_overrides({**PAPER, **over})
     env = prepare(sc)
-    rec = _Recorder(env["controller"], baseline)
+    rec = _Recorder(env.controller, baseline)
     w0, p0 = time.perf_counter(), time.process_time()
-    slog = simulate(env["plant"], rec, env["delay"], track=env["track"],
-                    reference=env["reference"], x0=env["x0"], config=env["config"],
-                    rng=env["rng"], opponents=env["opponents"])
+    slog = simulate(env.plant, rec, env.delay, track=env.track,
+                    reference=env.reference, x0=env.x0, config=env.config,
+                    rng=env.rng, opponents=env.opponents)
     wall, proc = time.perf_counter() - w0, time.process_time() - p0
-    veh = env["vehicle"]
-    res = evaluate(slog, derive(slog, env["track"], env["reference"], veh.length, veh.width,
-                                env["opponents"]))
+    veh = env.vehicle
+    res = evaluate(slog, derive(slog, env.track, env.reference, veh.length, veh.width,
+                                env.opponents))
     cyc = np.array([i.get("plan_ms", 0.0) for i in rec.infos])
     cpu = np.array(rec.cpu_ms)
     base, base_cpu = np.array(rec.base).T

@@ -38,17 +38,17 @@ def main() -> None:
         with contextlib.redirect_stdout(io.StringIO()):
             env = prepare(sc)
         t0 = time.perf_counter()
-        log = simulate(env["plant"], env["controller"], env["delay"], track=env["track"],
-                       reference=env["reference"], x0=env["x0"], config=env["config"],
-                       rng=env["rng"], opponents=env["opponents"])
+        log = simulate(env.plant, env.controller, env.delay, track=env.track,
+                       reference=env.reference, x0=env.x0, config=env.config,
+                       rng=env.rng, opponents=env.opponents)
         wall = time.perf_counter() - t0
         sim_rates.append(log.sim_time / wall)
         sim_times.append(log.sim_time)
         completed.append(log.completed)
         cycle_wall.extend(log.cycle_wall.tolist())
         # baseline: the plant alone over the same simulated time, 10 ms chunks
-        plant = Plant(env0["vehicle"], dt=sc.plant_dt)
-        x = np.array(env0["x0"], dtype=float)
+        plant = Plant(env0.vehicle, dt=sc.plant_dt)
+        x = np.array(env0.x0, dtype=float)
         n = round(log.sim_time / 0.01)
         t0 = time.perf_counter()
         for k in range(n):
@@ -59,7 +59,7 @@ def main() -> None:
     cw = np.asarray(cycle_wall) * 1e3
     print(json.dumps({
         "bench": "sim_lap_pure_pursuit",
-        "track": env0["track"].name,
+        "track": env0.track.name,
         "repeats": args.repeats,
         "sim_time_s": float(np.median(sim_times)),
         "completed": all(completed),

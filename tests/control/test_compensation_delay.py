@@ -72,7 +72,7 @@ def _recording_run(overrides):
 
     sc = load_scenario("lap").with_overrides(overrides)
     env = prepare(sc)
-    c = env["controller"]
+    c = env.controller
     shifts = []
     orig = c.compensation.shift
 
@@ -82,9 +82,9 @@ def _recording_run(overrides):
         return out
 
     c.compensation.shift = shift
-    log = simulate(env["plant"], c, env["delay"], track=env["track"],
-                   reference=env["reference"], x0=env["x0"], config=env["config"],
-                   rng=env["rng"])
+    log = simulate(env.plant, c, env.delay, track=env.track,
+                   reference=env.reference, x0=env.x0, config=env.config,
+                   rng=env.rng)
     return env, log, shifts
 
 
@@ -100,7 +100,7 @@ def test_shifted_state_matches_the_plants_true_future_state_with_known_delays():
     env, log, shifts = _recording_run({
         "track": "dart-short", "controller": "plan-a", "compensation": "full",
         "compute_delay": "const:0.06", "actuation_delay": 0.03, "t_max": 6.0})
-    ref, L = env["reference"], env["reference"].length
+    ref, L = env.reference, env.reference.length
     errs, times = [], []
     for t, sh in shifts:
         if t < 0.5 or sh.t_x0 > log.t[-1]:
@@ -127,19 +127,19 @@ def _zero_delay_states(mode, env):
     from dartmpc.delay import make_estimator
     from dartmpc.sim.simulator import simulate
 
-    cal = calibration_for(replace(env["vehicle"], K_delta=FAST_K_DELTA))
+    cal = calibration_for(replace(env.vehicle, K_delta=FAST_K_DELTA))
     # an instantaneous actuator, known exactly
     identified = replace(cal, identified={**cal.identified, "K_delta": FAST_K_DELTA},
                          on_change=None)
-    c = make_plan_a(reference=env["reference"], racing_line=env["racing_line"],
-                    vehicle=replace(env["vehicle"], K_delta=FAST_K_DELTA),
+    c = make_plan_a(reference=env.reference, racing_line=env.racing_line,
+                    vehicle=replace(env.vehicle, K_delta=FAST_K_DELTA),
                     identified=identified, compensation=mode, actuation_delay=0.0,
                     config={})
     c.estimator = make_estimator("last", initial=0.0)   # the delay (0) is known exactly
     c.reset(0)
-    plant = type(env["plant"])(replace(env["vehicle"], K_delta=FAST_K_DELTA), dt=0.002)
-    log = simulate(plant, c, env["delay"], track=env["track"], reference=env["reference"],
-                   x0=env["x0"], config=env["config"], rng=np.random.default_rng(0))
+    plant = type(env.plant)(replace(env.vehicle, K_delta=FAST_K_DELTA), dt=0.002)
+    log = simulate(plant, c, env.delay, track=env.track, reference=env.reference,
+                   x0=env.x0, config=env.config, rng=np.random.default_rng(0))
     return log.state
 
 

@@ -164,7 +164,7 @@ def test_plan_b_controller_plans_in_every_mode(mode):
         assert not plan.info["fallback"], plan.info
         assert plan.u.shape == (20, 2) and plan.x.shape == (21, 7) and plan.K.shape == (2, 7)
         assert abs(plan.u[0, 1] - 0.2) < 0.05       # the safe policy passes (pedal)
-    assert plan.info["start_on_arrival"] == (mode == "none")
+    assert plan.start_on_arrival == (mode == "none")
     if mode != "none":
         assert plan.t_start > 0.1
 

@@ -278,12 +278,12 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
     over = {"controller": "plan-a", "compensation": "none", "compute_delay": "const:0",
             "track": "dart-short", "actuation_delay": 0.0}
     env = prepare(load_scenario("lap").with_overrides(over))
-    ctrl = env["controller"]
+    ctrl = env.controller
     s = np.linspace(0.0, ctrl.reference.length, 1500, endpoint=False)
     v_race, v_careful = ctrl.speed(s), ctrl.cautious_speed(s)
     assert np.all(v_careful <= v_race + 1e-9) and np.max(v_race - v_careful) > 1.0
     np.testing.assert_allclose(v_careful, _speed_reference(
-        env["racing_line"], RACE_CAR, PlanAConfig(grip_scale=0.85, brake_limit=0.5))(s))
+        env.racing_line, RACE_CAR, PlanAConfig(grip_scale=0.85, brake_limit=0.5))(s))
     assert ctrl._cautious_brake == 0.5 < ctrl.cfg.brake_limit
     for _ in range(200):              # zero computation times: the bound decays to ~0
         ctrl.observe_compute_time(0.0)
@@ -297,12 +297,12 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
     assert w == pytest.approx(ctrl.compute_bound() / 0.05) and 0.1 < w < 1.0
     for mode, t_a in (("none", 0.03), ("full", 0.03)):   # t_a alone: same w in every mode
         c = prepare(load_scenario("lap").with_overrides(
-            {**over, "compensation": mode, "actuation_delay": t_a}))["controller"]
+            {**over, "compensation": mode, "actuation_delay": t_a})).controller
         for _ in range(200):
             c.observe_compute_time(0.0)
         assert c.caution() == pytest.approx((0.03 + c.compute_bound()) / 0.05)
     same = prepare(load_scenario("lap").with_overrides({**over, "controller_config": {
-        "grip_scale": 0.85, "brake_limit": 0.5}}))["controller"]
+        "grip_scale": 0.85, "brake_limit": 0.5}})).controller
     assert same.cautious_speed is None and same._cautious_brake == 0.5
     lowered = cautious_config(PlanAConfig(grip_scale=0.6, brake_limit=0.5))
     assert (lowered.grip_scale, lowered.brake_limit) == (0.6, 0.5)   # never raised
@@ -319,7 +319,7 @@ def _static_obstacle_controller():
 
     env = prepare(load_scenario("static-obstacle").with_overrides(
         {"compensation": "none", "compute_delay": "const:0", "actuation_delay": 0.0}))
-    return env["controller"], Observer(env["reference"]), env["x0"]
+    return env.controller, Observer(env.reference), env.x0
 
 
 def test_cycles_without_traffic_solve_the_qp_without_extra_rows(monkeypatch):

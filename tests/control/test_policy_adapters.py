@@ -133,7 +133,7 @@ def test_le_only_counts_a_fallback_instead_of_raising(tmp_path):
     np.testing.assert_allclose(plans[-1].u, [[0.02, -1.0]])     # steering held, braking
     good = LEOnlyController(ref, speed, lambda xi: np.tile([0.5, 0.3], (len(xi), 1)))
     p = good.plan(_obs())
-    assert not p.info["fallback"] and p.info["start_on_arrival"]
+    assert not p.info["fallback"] and p.start_on_arrival
     np.testing.assert_allclose(p.u, [[0.4, 0.3]])                # clipped to delta_max
 
 

@@ -209,8 +209,8 @@ def test_overspeed_start_is_on_the_line_above_the_profile():
     from dartmpc.learn.dagger import _env, overspeed_start
 
     env = _env("dart-short", "pure-pursuit", {})
-    speed_at = policy_speed_profile(env["racing_line"], env["vehicle"])
-    ref = env["reference"]
+    speed_at = policy_speed_profile(env.racing_line, env.vehicle)
+    ref = env.reference
     rng = np.random.default_rng(4)
     for _ in range(20):
         x0 = overspeed_start(env, speed_at, rng, (0.1, 0.3))

@@ -1,4 +1,5 @@
-"""The event-driven clock: zero-delay bit-exactness, delays, buffer semantics, counters."""
+"""The event-driven clock: zero-delay bit-exactness, delays reaching the plant, cycle
+schedule, counters (the buffer and the low-level law: tests/runtime)."""
 
 from __future__ import annotations
 
@@ -132,19 +133,6 @@ def test_fixed_cycle_period(track):
     assert np.allclose(log2.cycle_t[:3], [0.0, 0.10, 0.20])
 
 
-def test_a_plan_starting_in_the_future_waits_and_the_old_one_continues(track):
-    # plan i carries steering 0.01 * (i + 1) from t_start = obs.t + 0.1 ("wait" mode)
-    def make(obs, i):
-        return Plan(obs.t + 0.1, 0.01, np.full((40, 2), [0.01 * (i + 1), 0.0]))
-
-    log = _run(track, Scripted(make), delay="const:0.02", t_max=0.5)
-    u = dict(zip(np.round(log.t, 6), log.u_cmd[:, 0]))
-    assert log.counters["late_plans"] == 0
-    assert u[0.09] == 0.0 and u[0.1] == pytest.approx(0.01)  # plan 0 from its t_start
-    # plan 1 (cycle at 0.02) starts at 0.12: plan 0 is used until then
-    assert u[0.11] == pytest.approx(0.01) and u[0.12] == pytest.approx(0.02)
-
-
 def test_late_part_of_a_plan_is_dropped(track):
     def make(obs, i):
         return Plan(obs.t, 0.01, np.array([[0.01 * k, 0.0] for k in range(50)]))
@@ -156,26 +144,6 @@ def test_late_part_of_a_plan_is_dropped(track):
     assert u[0.05] == pytest.approx(0.05)
     assert u[0.06] == pytest.approx(0.03)  # plan 1 (t_start 0.03) arrived at 0.06
     assert log.counters["late_plans"] == log.counters["plans_arrived"]
-
-
-def test_buffer_underrun_brakes_and_holds_steering(track):
-    def make(obs, i):
-        return Plan(obs.t, 0.05, np.array([[0.05, 0.5], [0.05, 0.5], [0.05, 0.5]]))
-
-    # each plan covers [t, t + 0.15) and arrives at t + 0.1: used 0.05 s, then runs dry
-    log = _run(track, Scripted(make), delay="const:0.1", t_max=0.5)
-    under = log.u_cmd[:, 1] == -1.0
-    t_under = np.round(log.t[under], 6)
-    assert log.counters["buffer_underruns"] == int(under.sum()) == 20
-    assert list(t_under[:5]) == [0.15, 0.16, 0.17, 0.18, 0.19]
-    assert np.all(log.u_cmd[under, 0] == 0.05)
-
-
-def test_commands_are_clipped_to_actuator_limits(track):
-    log = _run(track, Scripted(lambda obs, i: Plan(obs.t, 1.0, np.array([[3.0, 7.0]]))),
-               t_max=0.1)
-    assert np.all(log.u_cmd[:, 0] == RACE_CAR.delta_max)
-    assert np.all(log.u_cmd[:, 1] == 1.0)
 
 
 def test_one_cycle_per_tick_at_most_and_bounds_recorded(track):

@@ -54,10 +54,11 @@ class Plan:
     ``u[k]`` = [delta_cmd (rad), pedal (-1..1)] holds on [t_start + k dt, t_start + (k+1) dt).
     ``x`` (N + 1, 7) are the nominal controller-model states at t_start + k dt and ``K`` (2, 7)
     the tube feedback gain; the low-level loop applies u = u_bar + K (x - x_bar) when both set.
+    ``start_on_arrival``: a delay-unaware plan, re-stamped ``t_start`` = its arrival time by
+    the buffer (u[0] applies as soon as it arrives; :mod:`dartmpc.runtime.buffer`).
     ``info`` carries diagnostics: ``status``, ``plan_ms`` (the controller's own wall clock of
     the cycle), ``qp_ms`` (its QP solve alone, when it solves one), ``infeasible`` (bool),
-    ``fallback`` (bool), ... and ``start_on_arrival`` (bool): a delay-unaware plan whose
-    ``t_start`` the simulator replaces by its arrival time (u[0] applies as soon as it arrives).
+    ``fallback`` (bool), ...
     """
 
     t_start: float
@@ -66,6 +67,7 @@ class Plan:
     x: np.ndarray | None = None
     K: np.ndarray | None = None
     info: Mapping = field(default_factory=dict)
+    start_on_arrival: bool = False
 
 
 @runtime_checkable

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.base import Observation, Plan
+from dartmpc.control.base import Observation
 from dartmpc.control.model import (
     NX,
     ControllerParams,
@@ -41,6 +41,8 @@ from dartmpc.control.model import (
     state_from_observation,
 )
 from dartmpc.errors import ConfigError
+from dartmpc.runtime.buffer import TIME_EPS, PlanBuffer, nominal_state
+from dartmpc.runtime.law import issue
 
 MODES: tuple[str, ...] = ("none", "fixed", "computation", "full")
 
@@ -59,61 +61,6 @@ def check_mode(mode: str) -> str:
     if mode not in MODES:
         raise ConfigError(f"unknown compensation mode {mode!r} (use one of {', '.join(MODES)})")
     return mode
-
-
-class CommandHistory:
-    """The nominal commands this controller has sent, as the low-level buffer executes them.
-
-    The selection rule equals the simulator's buffer: at ``τ`` the newest plan that has arrived
-    (``arrival ≤ τ``) and whose ``t_start ≤ τ`` is used; ``u[k]`` holds on
-    ``[t_start + k dt, t_start + (k + 1) dt)``, and the last command is held beyond the end.
-    """
-
-    def __init__(self, keep: int = 8) -> None:
-        self._plans: list[tuple[float, Plan]] = []  # (arrival time, plan), in send order
-        self._keep = keep
-
-    def clear(self) -> None:
-        self._plans.clear()
-
-    def push(self, plan: Plan, arrival: float) -> None:
-        """Record a plan expected to reach the buffer at ``arrival`` (s)."""
-        if plan.info.get("start_on_arrival"):
-            plan = replace(plan, t_start=arrival)
-        self._plans.append((arrival, plan))
-        del self._plans[: -self._keep]
-
-    def set_arrival(self, arrival: float) -> None:
-        """Correct the arrival time of the newest plan (once its t_c is known)."""
-        if self._plans:
-            _, plan = self._plans[-1]
-            if plan.info.get("start_on_arrival"):
-                plan = replace(plan, t_start=arrival)
-            self._plans[-1] = (arrival, plan)
-
-    def plan_at(self, tau: float) -> Plan | None:
-        """The plan the buffer uses at time ``tau`` or None if it is empty."""
-        for arrival, plan in reversed(self._plans):
-            if arrival <= tau + 1e-12 and plan.t_start <= tau + 1e-12:
-                return plan
-        return None
-
-    def command_at(self, tau: float) -> NDArray | None:
-        """Nominal command [δ, p] in force at time ``tau`` or None if the buffer is empty."""
-        plan = self.plan_at(tau)
-        if plan is None:
-            return None
-        k = math.floor((tau - plan.t_start) / plan.dt + 1e-9)
-        return plan.u[min(max(k, 0), len(plan.u) - 1)]
-
-
-def nominal_at(plan: Plan, tau: float) -> NDArray:
-    """x̄(τ) of ``plan``: linear interpolation of ``plan.x`` (the simulator's rule)."""
-    q = max((tau - plan.t_start) / plan.dt, 0.0)
-    k = math.floor(q + 1e-9)
-    if k + 1 >= plan.x.shape[0]:
-        return plan.x[-1]
-    return plan.x[k] + (q - k) * (plan.x[k + 1] - plan.x[k])
 
 
 @dataclass(frozen=True)
@@ -143,10 +90,12 @@ class DelayCompensation:
     pedal per unit of the car's pedal (drive, brake) — plans carry the car's pedal, the model
     integrates ``K_p`` times its own (Plan A maps with the identified drive / brake gains).
 
-    The prediction replays what the low-level loop sends: ``ū(τ) + K (x(τ) − x̄(τ))`` for
-    plans that carry ``K`` and ``x`` (clipped to ±δ_max and the pedal range), with ``x(τ)`` the
-    predicted state for ``τ ≥ t`` and the measured error ``x(t) − x̄(t)`` for the commands
-    already in flight (issued before ``t``). Ignoring that feedback makes the predicted
+    The prediction replays what the low-level loop sends (:func:`dartmpc.runtime.law.issue`
+    on ``history``, a :class:`~dartmpc.runtime.buffer.PlanBuffer` of the plans this
+    controller sent, at their expected arrival): ``ū(τ) + K (x(τ) − x̄(τ))`` for plans that
+    carry ``K`` and ``x``, clipped to ±δ_max of the model and the pedal range, braking past
+    the end of a plan, with ``x(τ)`` the predicted state for ``τ ≥ t`` and the measured error
+    ``x(t) − x̄(t)`` for the commands already in flight (issued before ``t``). Ignoring that feedback makes the predicted
     ``x_init`` miss exactly the correction the tube applies, and each new plan then restarts
     from a state the car is not in (a cycle-to-cycle oscillation of the ancillary loop).
     """
@@ -160,7 +109,7 @@ class DelayCompensation:
         self.t_a, self.t_h, self.model, self.step = float(t_a), float(t_h), model, step
         self.s_period = s_period
         self.pedal_gains = (float(pedal_gains[0]), float(pedal_gains[1]))
-        self.history = CommandHistory()
+        self.history = PlanBuffer()
 
     @property
     def cycle_period(self) -> float | None:
@@ -173,8 +122,10 @@ class DelayCompensation:
 
         ``bound_c``: the computation-time bound t̂_c in use (s); ``kappa``: curvature of the
         reference as a callable κ(s) (or constant); ``u_hold``: command assumed where the
-        buffer has none (e.g. the current steering and zero pedal at start-up).
+        buffer has none (its steering is held, zero pedal as the low-level loop; e.g. the
+        current steering at start-up).
         """
+        self.history.lookup(t - self.t_a, prune=True)   # no query of this cycle goes earlier
         if self.mode == "none":
             return Shift(np.asarray(x_meas, dtype=float), None, None, 0.0)
         if self.mode == "fixed":
@@ -200,47 +151,49 @@ class DelayCompensation:
         n = max(1, math.ceil(d / h - 1e-9))
         X = [x]
         e_now = self._error(x, t)
+        hold = float(u_hold[0])
         for i in range(n):
             tau = t + i * h - lag
-            u = self._sent(tau, e_now if tau < t - 1e-9 else None, t, X, u_hold)
+            u = self._sent(tau, e_now if tau < t - TIME_EPS else None, t, X, hold)
+            hold = float(u[0])
             u[1] *= self.pedal_gains[0] if u[1] >= 0 else self.pedal_gains[1]
             dur = min(h, d - i * h)
             X.append(rollout(X[-1], u[None], kappa, self.model, dur)[-1])
         return X[-1]
 
+    def nominal_command(self, tau: float, u_hold: NDArray) -> NDArray:
+        """The nominal command [δ, car pedal] the low-level loop issues at ``tau`` without the
+        tube feedback (``u_hold``'s steering held where the buffer has none or runs out)."""
+        d, p, _ = issue(self.history.lookup(tau), None, float(u_hold[0]),
+                        delta_max=self.model.delta_max)
+        return np.array([d, p])
+
     def _error(self, x: NDArray, tau: float) -> NDArray | None:
         """x − x̄(τ) of the plan in force at τ (None without tube feedback)."""
-        plan = self.history.plan_at(tau)
-        if plan is None or plan.K is None or plan.x is None:
+        slot = self.history.lookup(tau)
+        if slot is None or slot[0].K is None:
             return None
-        e = x - nominal_at(plan, tau)
+        e = x - nominal_state(*slot)
         if self.s_period is not None:
             L = self.s_period
             e[StateIdx.S] = (e[StateIdx.S] + 0.5 * L) % L - 0.5 * L
         return e
 
     def _sent(self, tau: float, e_flight: NDArray | None, t: float, X: list[NDArray],
-              u_hold: NDArray) -> NDArray:
+              hold: float) -> NDArray:
         """Command [δ, car pedal] the low-level loop issues at ``tau`` (predicted)."""
-        plan = self.history.plan_at(tau)
-        if plan is None:
-            return np.array(u_hold, dtype=float)
-        k = math.floor((tau - plan.t_start) / plan.dt + 1e-9)
-        u = np.array(plan.u[min(max(k, 0), len(plan.u) - 1)], dtype=float)
-        if plan.K is None or plan.x is None:
-            return u
-        if tau < t - 1e-9:
-            e = e_flight
-        else:  # the predicted state at tau (X[j] is at t + j step), interpolated
+
+        def error(entry, k, frac):
+            if tau < t - TIME_EPS:
+                return e_flight
+            # the predicted state at tau (X[j] is at t + j step), interpolated
             q = (tau - t) / self.step
-            j = min(math.floor(q + 1e-9), len(X) - 1)
+            j = min(math.floor(q + TIME_EPS / self.step), len(X) - 1)
             xq = X[j] if j + 1 >= len(X) else X[j] + (q - j) * (X[j + 1] - X[j])
-            e = self._error(xq, tau)
-        if e is None:
-            return u
-        u = u + np.asarray(plan.K, dtype=float) @ e
-        dmax = self.model.delta_max
-        return np.array([min(max(u[0], -dmax), dmax), min(max(u[1], -1.0), 1.0)])
+            return self._error(xq, tau)
+
+        d, p, _ = issue(self.history.lookup(tau), error, hold, delta_max=self.model.delta_max)
+        return np.array([d, p])
 
 
 def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> NDArray:

@@ -6,7 +6,7 @@ One cycle (:meth:`PlanAController.plan`):
 2. the compensation strategy (:class:`~dartmpc.control.compensation.DelayCompensation`) gives
    the initial state ``x_init`` and the plan's ``t_start``. In mode ``none`` the plan is
    stamped ``t_start = obs.t`` (commands computed for "now", the loop applies them late: the
-   simulator drops what lies before the arrival) and ``info["start_on_arrival"] = True`` for a
+   simulator drops what lies before the arrival) and ``Plan.start_on_arrival = True`` for a
    simulator that re-stamps such plans at their arrival;
 3. the LTV model is linearised (vectorised over the horizon) along the previous plan shifted to
    ``t_start`` (first cycle: constant speed along the line from ``x_init``), at the reference
@@ -404,8 +404,8 @@ class PlanAController(CompensatedController):
             t_start = obs.t if shift.t_start is None else float(shift.t_start)
             x_init = np.asarray(shift.x_init, dtype=float).copy()
             self._x_start, self._lead = shift.x_start, shift.lead
-            info_extra = {"start_on_arrival": shift.t_start is None,
-                          "shift_s": float(shift.horizon)}
+            info_extra = {"shift_s": float(shift.horizon)}
+            on_arrival = shift.t_start is None
             if actuation is not None:
                 info_extra["actuation"] = actuation
         except Exception as exc:  # noqa: BLE001 - plan() must not raise
@@ -416,7 +416,7 @@ class PlanAController(CompensatedController):
         except Exception as exc:  # noqa: BLE001
             plan = self._fallback_plan(t_start, x_init, f"error: {type(exc).__name__}: {exc}",
                                        reason="error")
-        return self._finish(plan, t0, obs.t, info_extra)
+        return self._finish(plan, t0, obs.t, info_extra, on_arrival)
 
     # --- internals ------------------------------------------------------------------------
     def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, _Tightening]:
@@ -667,7 +667,8 @@ class PlanAController(CompensatedController):
         K, _ = self._tube_at(float(v[0]), float(kap[0]))
         return Plan(t_start=t_start, dt=dt, u=U, x=X, K=K, info=info)
 
-    def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict) -> Plan:
+    def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict,
+                on_arrival: bool = False) -> Plan:
         info = dict(plan.info)
         info.update(extra)
         info["infeasible_cycles"] = self._infeasible
@@ -676,7 +677,7 @@ class PlanAController(CompensatedController):
         info["cycles"] = self._cycles
         if self.obstacles is not None:
             info["obstacles"] = self.obstacles.counters
-        final = replace(plan, info=info)
+        final = replace(plan, info=info, start_on_arrival=on_arrival)
         if self._prev is plan:
             self._prev = final   # kept with x̄ on the optimisation grid (t_x0 + k dt)
         if (final.x is not None and self._lead > 0.0 and self._x_start is not None

@@ -2,7 +2,7 @@
 
 ``le-only`` (:class:`LEOnlyController`) is the delay-unaware black box as trained: each cycle
 ξ from the observation (the racing line's Frenet pose, speed ``v_x``) → ``u = [δ, p]``, a plan
-of one command held from its arrival (``info["start_on_arrival"]``; ``compute_bound() = 0``).
+of one command held from its arrival (``Plan.start_on_arrival``; ``compute_bound() = 0``).
 
 ``plan-b`` (:class:`PlanBController`) is the paper's Plan B: per cycle
 
@@ -110,9 +110,9 @@ class LEOnlyController:
             u = np.array([float(obs.state[6]), -1.0])
         info = {"status": "policy failed" if fallback else "ok", "fallback": fallback,
                 "infeasible": False, "fallback_cycles": self._fallback,
-                "cycles": self._cycles, "start_on_arrival": True,
-                "plan_ms": (time.perf_counter() - t0) * 1e3}
-        return Plan(t_start=obs.t, dt=self.cfg.hold_s, u=u.reshape(1, NU), info=info)
+                "cycles": self._cycles, "plan_ms": (time.perf_counter() - t0) * 1e3}
+        return Plan(t_start=obs.t, dt=self.cfg.hold_s, u=u.reshape(1, NU), info=info,
+                    start_on_arrival=True)
 
     def observe_compute_time(self, t_c: float) -> None:
         """Ignored: the policy is delay-unaware."""
@@ -257,6 +257,7 @@ class PlanBController(CompensatedController):
             return self._finish(plan, t0, obs.t, extra)
         self._t_last = float(obs.t)
         actuation = self.apply_actuation_estimate()
+        on_arrival = False
         try:
             x_meas = state_from_observation(obs, self.reference)
             u_hold = np.array([x_meas[I.DELTA], 0.0])
@@ -266,14 +267,15 @@ class PlanBController(CompensatedController):
             clock.lap("shift")
             t_start = obs.t if shift.t_start is None else float(shift.t_start)
             x_init = np.asarray(shift.x_init, dtype=float)
-            extra = {"start_on_arrival": shift.t_start is None, "shift_s": float(shift.horizon)}
+            extra = {"shift_s": float(shift.horizon)}
+            on_arrival = shift.t_start is None
             if actuation is not None:
                 extra["actuation"] = actuation
             plan = self._solve(obs, policy, t_start, x_init, float(shift.horizon), u_hold)
         except Exception as exc:  # noqa: BLE001 - plan() must not raise
             plan = self._fallback_plan(obs.t, None, float(obs.state[6]),
                                        f"error: {type(exc).__name__}: {exc}")
-        return self._finish(plan, t0, obs.t, extra)
+        return self._finish(plan, t0, obs.t, extra, on_arrival)
 
     # --- internals ------------------------------------------------------------------------
     def _solve(self, obs: Observation, policy: Policy, t_start: float, x_init: NDArray,
@@ -287,8 +289,7 @@ class PlanBController(CompensatedController):
             return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), "policy failed")
         X_hat, U_hat = ro
         self._rollout = (t_start, U_hat)
-        u_start = self.compensation.history.command_at(t_start)
-        u_start = u_hold if u_start is None else u_start
+        u_start = self.compensation.nominal_command(t_start, u_hold)
         self._clock.lap("rollout")
         res = self.guard.solve(X_hat, U_hat, u_start, obs.opponents, shift_s, clock=self._clock,
                                budget=self.cfg.cycle_budget)
@@ -356,12 +357,13 @@ class PlanBController(CompensatedController):
         self._prev = plan
         return plan
 
-    def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict) -> Plan:
+    def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict,
+                on_arrival: bool = False) -> Plan:
         info = dict(plan.info)
         info.update(extra)
         info.update(cycles=self._cycles, infeasible_cycles=self._infeasible,
                     fallback_cycles=self._fallback, capped_cycles=self._capped)
-        final = replace(plan, info=info)
+        final = replace(plan, info=info, start_on_arrival=on_arrival)
         if self._prev is plan:
             self._prev = final
         if self._solved is plan:

@@ -147,8 +147,8 @@ class PurePursuit:
         pedal = min(max(c.kp * err + c.ki * self._integral, -c.brake_max), share)
         return Plan(
             t_start=obs.t, dt=c.hold_s, u=np.array([[delta, pedal]]),
-            info=MappingProxyType({"status": "ok", "v_ref": v_ref, "lookahead_m": ld,
-                                   "start_on_arrival": True}),
+            info=MappingProxyType({"status": "ok", "v_ref": v_ref, "lookahead_m": ld}),
+            start_on_arrival=True,
         )
 
     def observe_compute_time(self, t_c: float) -> None:

@@ -166,7 +166,7 @@ class DartEnv(gymnasium.Env):
         else:
             u, fallback = action_to_command(a, self.delta_max), False
         return Plan(t_start=t, dt=self.hold_s, u=np.array([u]),
-                    info={"start_on_arrival": True, "fallback": fallback})
+                    info={"fallback": fallback}, start_on_arrival=True)
 
     def _observe(self):
         obs = self._obs

@@ -41,7 +41,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +55,9 @@ from dartmpc.control.policy import (
     load_policy,
 )
 from dartmpc.errors import ConfigError
+
+if TYPE_CHECKING:
+    from dartmpc.sim.run import RunSetup
 
 Log = Callable[[str], None]
 
@@ -118,7 +121,7 @@ class DemoController:
         self.policy_cycles += 1
         u = np.clip(u[0], [-self.delta_max, -1.0], [self.delta_max, 1.0])
         return Plan(t_start=obs.t, dt=self.hold_s, u=u.reshape(1, 2),
-                    info={"status": "policy", "start_on_arrival": True})
+                    info={"status": "policy"}, start_on_arrival=True)
 
     def observe_compute_time(self, t_c: float) -> None:
         self.expert.observe_compute_time(t_c)
@@ -194,7 +197,7 @@ class DemoConfig:
 
 
 @lru_cache(maxsize=6)
-def _prepared(track: str | None, controller: str, config_items: tuple) -> dict[str, Any]:
+def _prepared(track: str | None, controller: str, config_items: tuple) -> RunSetup:
     """The delay-free ``lap`` environment of ``track`` (racing line, plant, controller, ...),
     cached: the racing line and Plan A's tube cost ~20 s to build. Runs reset the controller
     and take their own start state and random generator."""
@@ -211,7 +214,7 @@ def _prepared(track: str | None, controller: str, config_items: tuple) -> dict[s
     return prepare(sc)
 
 
-def _env(track: str | None, controller: str, controller_config: Mapping) -> dict[str, Any]:
+def _env(track: str | None, controller: str, controller_config: Mapping) -> RunSetup:
     return _prepared(track, controller, tuple(sorted(controller_config.items())))
 
 
@@ -225,34 +228,34 @@ def perturbed_start(x0: NDArray, offset: float, heading: float) -> NDArray:
     return x
 
 
-def _simulate(env: dict[str, Any], controller: Any, seed: int, x0: NDArray,
+def _simulate(env: RunSetup, controller: Any, seed: int, x0: NDArray,
               t_max: float | None, cycle_period: float | None) -> dict[str, Any]:
     from dartmpc.delay import parse_compute_delay
     from dartmpc.sim.results import derive, evaluate
     from dartmpc.sim.simulator import simulate
 
-    config = dataclasses.replace(env["config"], cycle_period=cycle_period,
+    config = dataclasses.replace(env.config, cycle_period=cycle_period,
                                  **({} if t_max is None else {"t_max": float(t_max)}))
     controller.reset(seed)
-    slog = simulate(env["plant"], controller, parse_compute_delay("const:0"),
-                    track=env["track"], reference=env["reference"], x0=x0, config=config,
+    slog = simulate(env.plant, controller, parse_compute_delay("const:0"),
+                    track=env.track, reference=env.reference, x0=x0, config=config,
                     rng=np.random.default_rng(seed), opponents=[])
-    v = env["vehicle"]
-    return evaluate(slog, derive(slog, env["track"], env["reference"], v.length, v.width, []))
+    v = env.vehicle
+    return evaluate(slog, derive(slog, env.track, env.reference, v.length, v.width, []))
 
 
-def overspeed_start(env: dict[str, Any], speed_at: Callable[[NDArray], NDArray],
+def overspeed_start(env: RunSetup, speed_at: Callable[[NDArray], NDArray],
                     rng: np.random.Generator, factor: tuple[float, float]) -> NDArray:
     """Plant state on a uniformly drawn point of the racing line, heading along it, at
     ``1 + U(factor)`` times ``speed_at`` there, in steady cornering."""
     from dartmpc.sim.run import cornering_state
 
-    ref = env["reference"]
+    ref = env.reference
     s = float(rng.uniform(0.0, float(ref.length)))
     v = (1.0 + rng.uniform(*factor)) * float(np.asarray(speed_at(np.array([s]))).reshape(-1)[0])
     x, y = np.asarray(ref.position(s)).reshape(2)
     return cornering_state(float(x), float(y), float(ref.heading(s)), v,
-                           float(ref.curvature(s)), float(env["vehicle"].wheelbase))
+                           float(ref.curvature(s)), float(env.vehicle.wheelbase))
 
 
 def collect(track: str | None, policy: Any = None, beta: float = 1.0, seed: int = 0,
@@ -266,16 +269,16 @@ def collect(track: str | None, policy: Any = None, beta: float = 1.0, seed: int 
 
     env = _env(track, cfg.expert, cfg.controller_config())
     rng = np.random.default_rng(seed)
-    speed_at = policy_speed_profile(env["racing_line"], env["vehicle"])
+    speed_at = policy_speed_profile(env.racing_line, env.vehicle)
     if overspeed:
         x0, t_max = overspeed_start(env, speed_at, rng, cfg.overspeed), cfg.overspeed_t
     else:
         offset = rng.uniform(-cfg.start_offset, cfg.start_offset)
         heading = rng.uniform(-cfg.start_heading, cfg.start_heading)
-        x0, t_max = perturbed_start(env["x0"], offset, heading), cfg.t_max
-    demo = DemoController(env["controller"], env["reference"], speed_at,
+        x0, t_max = perturbed_start(env.x0, offset, heading), cfg.t_max
+    demo = DemoController(env.controller, env.reference, speed_at,
                           policy=policy, beta=beta, rng=rng,
-                          delta_max=float(env["vehicle"].delta_max))
+                          delta_max=float(env.vehicle.delta_max))
     metrics = _simulate(env, demo, seed, x0, t_max, cfg.cycle_period)
     xi, u = demo.dataset()
     metrics["policy_cycles"] = demo.policy_cycles
@@ -290,10 +293,10 @@ def evaluate_policy(policy: Any, track: str | None = None, seed: int = 0,
     from dartmpc.control.plan_b import LEOnlyController, policy_speed_profile
 
     env = _env(track, "pure-pursuit", {})
-    speed_at = policy_speed_profile(env["racing_line"], env["vehicle"])
-    ctrl = LEOnlyController(env["reference"], speed_at, policy,
-                            delta_max=float(env["vehicle"].delta_max))
-    return _simulate(env, ctrl, seed, env["x0"], t_max, None)
+    speed_at = policy_speed_profile(env.racing_line, env.vehicle)
+    ctrl = LEOnlyController(env.reference, speed_at, policy,
+                            delta_max=float(env.vehicle.delta_max))
+    return _simulate(env, ctrl, seed, env.x0, t_max, None)
 
 
 @dataclass(frozen=True)

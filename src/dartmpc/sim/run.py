@@ -17,6 +17,7 @@ import dataclasses
 import logging
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,13 +34,17 @@ RESULT_FILES = ("result.json", "trajectory.csv", "replay.npz", "trajectory.png",
                 "delay.png")
 
 
-def _start_state(sc: Scenario, track, reference, speed_at, wheelbase: float) -> np.ndarray:
-    """Initial plant state (PlantState layout) from the scenario's start spec: on the given
-    pose at speed v, in steady cornering on the reference's curvature (r = v kappa, steering
-    angle atan(wheelbase kappa))."""
-    s0 = float(track.wrap(sc.start.s))
-    if sc.start.e is not None:
-        x, y = np.asarray(track.to_cartesian(s0, sc.start.e)).reshape(2)
+def start_state(track, racing_line, vehicle, *, s: float = 0.0, e: float | None = None,
+                v: float | None = None) -> np.ndarray:
+    """Initial plant state (PlantState layout) of a scenario start: at centre-line arc length
+    ``s`` (m) with lateral offset ``e`` (m, + left; None: on the racing line) and speed ``v``
+    (m/s; None: the racing line's speed there), heading along the line, in steady cornering
+    on the racing line's curvature (r = v kappa, steering angle atan(wheelbase kappa)).
+    The ``lap`` scenario is ``s = 0``, ``e = v = None``: a flying start on the racing line."""
+    reference, speed_at = racing_line.as_reference(), racing_line.speed_at
+    s0 = float(track.wrap(s))
+    if e is not None:
+        x, y = np.asarray(track.to_cartesian(s0, e)).reshape(2)
         psi = float(track.heading(s0))
         s_r = float(np.asarray(reference.to_frenet(np.array([[x, y]]))[0]).reshape(-1)[0])
     else:
@@ -51,8 +56,9 @@ def _start_state(sc: Scenario, track, reference, speed_at, wheelbase: float) -> 
         s_r = float(cand[int(np.argmin(np.abs(d)))])
         x, y = np.asarray(reference.position(s_r)).reshape(2)
         psi = float(reference.heading(s_r))
-    v = sc.start.v if sc.start.v is not None else float(np.asarray(speed_at(s_r)).reshape(-1)[0])
-    return cornering_state(float(x), float(y), psi, v, float(reference.curvature(s_r)), wheelbase)
+    v = v if v is not None else float(np.asarray(speed_at(s_r)).reshape(-1)[0])
+    return cornering_state(float(x), float(y), psi, v, float(reference.curvature(s_r)),
+                           vehicle.wheelbase)
 
 
 def cornering_state(x: float, y: float, psi: float, v: float, kappa: float,
@@ -66,12 +72,32 @@ def cornering_state(x: float, y: float, psi: float, v: float, kappa: float,
     return x0
 
 
-def line_clearance(vehicle) -> dict[str, float]:
-    """Racing-line clearance for ``vehicle``: ``w_veh = max(width, 2 k)`` and ``margin = 0.5 k``
-    (m), with ``k = min(1, width / 1.6 m)`` the car's size relative to a full-size car (every
-    full-size preset: w_veh 2 m, margin 0.5 m; the 1:10 f1tenth car: 0.39 m, 0.10 m)."""
-    k = min(1.0, float(vehicle.width) / 1.6)
-    return {"w_veh": max(float(vehicle.width), 2.0 * k), "margin": 0.5 * k}
+@dataclass
+class RunSetup:
+    """Everything one run needs, resolved from a scenario by :func:`prepare`.
+
+    ``track`` (circuit), ``racing_line`` and ``reference`` (its ``as_reference()``, the
+    controller's Frenet frame), ``vehicle`` (VehicleParams of the spec sheet), ``true_car``
+    (the plant's car: ``vehicle`` with the scenario's ``steering_lag``), ``plant`` (seeded),
+    ``calibration`` (the identified parameters the controller was built with),
+    ``controller`` (reset with the scenario's seed), ``delay`` (computation-delay source),
+    ``config`` (SimConfig, with the controller's fixed cycle period if it has one), ``rng``
+    (the simulator's generator), ``opponents``, ``x0`` (initial plant state, (7,)).
+    """
+
+    track: Any
+    racing_line: Any
+    reference: Any
+    vehicle: Any
+    true_car: Any
+    plant: Any
+    controller: Any
+    delay: Any
+    calibration: Any
+    config: Any
+    rng: np.random.Generator
+    opponents: list
+    x0: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,8 +149,8 @@ class World:
 def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> World:
     """Resolve the seed- and controller-independent part of a run; cheap inputs first, then
     ``check()`` (e.g. the controller name), then the track and the racing line."""
+    from dartmpc.control.setup import plan_racing_line
     from dartmpc.delay import parse_compute_delay
-    from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.plants import parse_plant
     from dartmpc.sim.opponents import Opponent
     from dartmpc.sim.simulator import SimConfig
@@ -138,7 +164,7 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
         check()
     track = load_track(sc.track or DEFAULT_TRACK)
     check_on_track(sc, track)
-    racing_line = compute_racing_line(track, vehicle=vehicle, **line_clearance(vehicle))
+    racing_line = plan_racing_line(track, vehicle)
     reference = racing_line.as_reference()
     t_max = sc.t_max if sc.t_max is not None else max(60.0, 2.5 * racing_line.lap_time * sc.laps)
     config = SimConfig(
@@ -151,14 +177,16 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
                  else dataclasses.replace(vehicle, K_delta=float(sc.steering_lag)))
     return World(sc, track, racing_line, reference, vehicle, plant_spec, delay, config,
                  [Opponent(spec, track) for spec in sc.opponents],
-                 _start_state(sc, track, reference, racing_line.speed_at, vehicle.wheelbase),
+                 start_state(track, racing_line, vehicle, s=sc.start.s, e=sc.start.e,
+                             v=sc.start.v),
                  plant_car)
 
 
-def prepare(sc: Scenario) -> dict[str, Any]:
+def prepare(sc: Scenario) -> RunSetup:
     """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
     from dartmpc.calibration import load_calibration
-    from dartmpc.control.registry import CONTROLLERS, controller_names, make_controller
+    from dartmpc.control.registry import CONTROLLERS, controller_names
+    from dartmpc.control.setup import make_controller
 
     loaded: dict[str, Any] = {}
 
@@ -177,23 +205,20 @@ def prepare(sc: Scenario) -> dict[str, Any]:
     assumed_t_a = (sc.actuation_delay if sc.assumed_actuation_delay is None
                    else sc.assumed_actuation_delay)
     controller = make_controller(
-        sc.controller, reference=w.reference, racing_line=w.racing_line, vehicle=ctrl_car,
-        identified=identified, compensation=sc.compensation,
-        compute_delay=sc.compute_delay, actuation_delay=assumed_t_a,
-        config=sc.controller_config, steering_lag=lag,
+        sc.controller, track=w.track, vehicle=ctrl_car, calibration=identified,
+        compensation=sc.compensation, actuation_delay=assumed_t_a,
+        compute_delay=sc.compute_delay, config=sc.controller_config,
+        racing_line=w.racing_line, seed=sc.seed, steering_lag=lag,
         actuation_estimator=sc.actuation_estimator, tick=1.0 / sc.low_level_hz,
     )
-    controller.reset(sc.seed)
     config = w.config
     period = getattr(controller, "cycle_period", None)
     if sc.cycle_period is None and period is not None:  # e.g. the fixed-bound mode's t_h
         config = dataclasses.replace(config, cycle_period=float(period))
-    return {
-        "track": w.track, "racing_line": w.racing_line, "reference": w.reference,
-        "vehicle": w.vehicle, "true_car": true_car, "plant": plant, "controller": controller,
-        "delay": w.delay, "calibration": identified,
-        "config": config, "rng": sim_rng, "opponents": w.opponents, "x0": w.x0,
-    }
+    return RunSetup(track=w.track, racing_line=w.racing_line, reference=w.reference,
+                    vehicle=w.vehicle, true_car=true_car, plant=plant, controller=controller,
+                    delay=w.delay, calibration=identified, config=config, rng=sim_rng,
+                    opponents=w.opponents, x0=w.x0)
 
 
 def world_calibration(w: World, loaded: Any = None) -> Any:
@@ -285,10 +310,10 @@ def _simulate(sc: Scenario, env: dict[str, Any], kwargs: dict[str, Any],
                       TextColumn("{task.percentage:>3.0f}% of the laps, t = {task.fields[t]:.1f} s"),
                       TimeElapsedColumn(), console=Console(stderr=True), transient=True) as bar:
             task = bar.add_task(escape(f"run {sc.name}"), total=1.0, t=0.0)
-            slog = simulate(env["plant"], env["controller"], env["delay"],
+            slog = simulate(env.plant, env.controller, env.delay,
                             progress=lambda t, f: bar.update(task, completed=f, t=t), **kwargs)
     else:
-        slog = simulate(env["plant"], env["controller"], env["delay"],
+        slog = simulate(env.plant, env.controller, env.delay,
                         progress=progress or None, **kwargs)
     return slog
 
@@ -317,8 +342,8 @@ def run_scenario(
     env = prepare(sc)
     if out_dir is not None:
         clear_run_folder(out, RESULT_FILES)
-    cfg = env["config"]
-    config = resolved_config(sc, env["track"].name, cfg.t_max)
+    cfg = env.config
+    config = resolved_config(sc, env.track.name, cfg.t_max)
     log.info("configuration: %s", ", ".join(
         f"{k}={v}" for k, v in config.items()
         if k in ("scenario", "track", "vehicle", "plant", "controller", "compensation",
@@ -326,30 +351,30 @@ def run_scenario(
     warnings = ignored_options(sc)
     for w in warnings:
         log.warning("%s", w)
-    kwargs = {"track": env["track"], "reference": env["reference"], "x0": env["x0"],
-              "config": cfg, "rng": env["rng"], "opponents": env["opponents"]}
+    kwargs = {"track": env.track, "reference": env.reference, "x0": env.x0,
+              "config": cfg, "rng": env.rng, "opponents": env.opponents}
     with stop_on_signals() as stop:
         slog = _simulate(sc, env, kwargs | {"stop": stop}, progress)
-    vehicle = env["vehicle"]
-    derived = derive(slog, env["track"], env["reference"], vehicle.length, vehicle.width,
-                     env["opponents"])
+    vehicle = env.vehicle
+    derived = derive(slog, env.track, env.reference, vehicle.length, vehicle.width,
+                     env.opponents)
     result: dict[str, Any] = {
         "scenario": sc.name,
-        "track": env["track"].name,
+        "track": env.track.name,
         "controller": sc.controller,
         "compensation": sc.compensation,
         "vehicle": vehicle.name,
-        "plant": env["plant"].name,
+        "plant": env.plant.name,
     }
     result.update(evaluate(slog, derived))
     result["partial"] = slog.stop_reason == "interrupted"
-    health = getattr(getattr(env["controller"], "estimator", None), "health", None)
+    health = getattr(getattr(env.controller, "estimator", None), "health", None)
     if callable(health):   # the delay-bound estimator's status and rejected samples
         result["estimator"] = health()
-    result["racing_line_lap_time_s"] = float(env["racing_line"].lap_time)
+    result["racing_line_lap_time_s"] = float(env.racing_line.lap_time)
     from dartmpc.sim.actuation_report import actuation_trace, score_run
 
-    trace = actuation_trace(slog, cfg, float(env["true_car"].K_delta))
+    trace = actuation_trace(slog, cfg, float(env.true_car.K_delta))
     if trace is not None:
         result["actuation"] = score_run(trace)
     result["config"] = config
@@ -361,17 +386,17 @@ def run_scenario(
 
         out.mkdir(parents=True, exist_ok=True)
         write_trajectory_csv(out / "trajectory.csv", slog, derived)
-        write_replay(out / REPLAY_FILE, slog, env["track"], env["reference"], env["opponents"],
-                     (vehicle.length, vehicle.width), speed_at=env["racing_line"].speed_at)
+        write_replay(out / REPLAY_FILE, slog, env.track, env.reference, env.opponents,
+                     (vehicle.length, vehicle.width), speed_at=env.racing_line.speed_at)
         result["files"] = [str(out / f) for f in RESULT_FILES]
         rec = record_of(out, result)
         title = f"{sc.name}: {sc.controller} / {sc.compensation}"
         plot_run(out, rec, title=title)
-        if env["opponents"]:
+        if env.opponents:
             from dartmpc.viz.scenario_plots import plot_scenario
 
             result["files"] += [str(p) for p in plot_scenario(
-                out, rec, controller=env["controller"], title=title)]
+                out, rec, controller=env.controller, title=title)]
         if trace is not None:
             from dartmpc.sim.actuation_report import plot_actuation, write_actuation_csv
 

@@ -13,7 +13,7 @@ step, so event times are exact).
   t_c = ``compute_delay.sample(wall-clock of plan, rng)``. The next cycle starts when the
   previous one finishes, but at least one low-level tick later (so t_c = 0 gives one cycle per
   tick); with ``cycle_period`` set, on the first multiple of the period at or after the finish.
-- The tick at tau takes u from the buffer (see :mod:`dartmpc.sim.buffer`), adds the tube
+- The tick at tau takes u from the buffer (see :mod:`dartmpc.runtime.buffer`), adds the tube
   feedback K (feedback_state(obs(tau)) - x_bar(tau)) when the plan carries K and x, clips to
   the actuator limits and sends it into the actuation queue: it reaches the plant at
   tau + t_a (t_a = 0: immediately; ``actuation_schedule`` steps t_a during the run, and a
@@ -40,13 +40,16 @@ import heapq
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from dartmpc.control.base import Controller, Observation, OpponentObs, Plan
+from dartmpc.control.base import Controller, Observation, Plan
 from dartmpc.errors import ConfigError
-from dartmpc.sim.buffer import TIME_EPS, CommandBuffer, nominal_state
+from dartmpc.runtime.buffer import TIME_EPS
+from dartmpc.runtime.cycle import checked_compute_time, next_cycle_start, run_cycle
+from dartmpc.runtime.law import LowLevelLoop
+from dartmpc.runtime.observe import Observer
 from dartmpc.sim.frenet import LocalProjector
 from dartmpc.sim.opponents import Opponent
 from dartmpc.sim.outcome import STOP_GOAL, STOP_OFF_TRACK, Goal, StopRules
@@ -149,56 +152,11 @@ class SimLog:
     plans: list[tuple[float, float, np.ndarray | None]] = field(default_factory=list)
 
 
-def _wrap_angle(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
-
-
 def _snap(t: float, tick: float) -> float:
     """Snap an event time onto the low-level grid when within TIME_EPS of a tick."""
     k = round(t / tick)
     g = k * tick
     return g if abs(t - g) < TIME_EPS else t
-
-
-class Observer:
-    """Builds :class:`Observation` s: measured state (+ noise) and reference-Frenet pose."""
-
-    def __init__(
-        self,
-        reference,
-        opponents: Sequence[Opponent] = (),
-        noise: Sequence[float] | None = None,
-        rng: np.random.Generator | None = None,
-    ) -> None:
-        self.reference = reference
-        self.opponents = tuple(opponents)
-        self.noise = None if noise is None or not any(noise) else np.asarray(noise, dtype=float)
-        if self.noise is not None and rng is None:
-            raise ConfigError("measurement noise needs an rng")
-        self.rng = rng
-
-    def _frenet(self, x: float, y: float, psi: float) -> tuple[float, float, float]:
-        s, e = self.reference.to_frenet(np.array([[x, y]]))
-        s, e = float(np.asarray(s).reshape(-1)[0]), float(np.asarray(e).reshape(-1)[0])
-        return s, e, _wrap_angle(psi - float(self.reference.heading(s)))
-
-    def observe(self, t: float, state: np.ndarray) -> Observation:
-        """Observation of the true plant ``state`` at time ``t`` (s)."""
-        meas = np.array(state, dtype=float)
-        if self.noise is not None:
-            meas = meas + self.noise * self.rng.standard_normal(7)
-        s, e1, e2 = self._frenet(meas[0], meas[1], meas[2])
-        opps = []
-        for opp in self.opponents:
-            x, y, psi, v = opp.pose(t)
-            so, eo, dpsi = self._frenet(x, y, psi)
-            opps.append(OpponentObs(so, eo, v * math.cos(dpsi), v * math.sin(dpsi),
-                                    opp.spec.length, opp.spec.width))
-        return Observation(t=t, state=meas, s=s, e1=e1, e2=e2, opponents=tuple(opps))
 
 
 class _LapCounter:
@@ -312,21 +270,18 @@ class Simulation:
         self.feedback_state = feedback_state
         self.progress = progress
         self._tick = config.tick
-        self._dmax = float(plant.delta_max)
-        self._brake = -config.underrun_brake
         self.observer = Observer(reference, opponents, config.measurement_noise, rng)
         self._proj = LocalProjector(track)
         s0 = self._proj.project(float(x0[0]), float(x0[1]))[0]
         self._laps = _LapCounter(track, s0, config.laps)
         self._stops = StopRules(LocalProjector(track), *(config.footprint or (0.0, 0.0)),
                                 goal=config.goal, opponents=opponents)
-        self._buffer = CommandBuffer()
+        self._loop = LowLevelLoop(float(plant.delta_max),
+                                  underrun_brake=config.underrun_brake, hold_delta=float(x0[6]))
         self.state = plant.reset(np.array(x0, dtype=float))
         self.t = 0.0
         self._u_plant = (float(x0[6]), 0.0)
-        self._last_delta = float(x0[6])
-        self.counters = {"cycles": 0, "buffer_underruns": 0, "no_plan_ticks": 0,
-                         "infeasible_cycles": 0, "fallback_cycles": 0}
+        self._cycles = {"cycles": 0, "infeasible_cycles": 0, "fallback_cycles": 0}
         self._rows_t: list[float] = []
         self._rows_x: list[np.ndarray] = []
         self._rows_u: list[tuple[float, float]] = []
@@ -375,10 +330,7 @@ class Simulation:
                 self._cycle_t = self.t
                 return self.observer.observe(self.t, self.state)
             else:  # _ARRIVAL
-                if payload.info.get("start_on_arrival"):
-                    # a delay-unaware plan: its first command applies when it arrives
-                    payload = replace(payload, t_start=self.t)
-                self._buffer.push(payload, self.t)
+                self._loop.receive(payload, self.t)
         if self._wall_end is None:
             self._wall_end = time.perf_counter()
         return None
@@ -389,20 +341,14 @@ class Simulation:
         t = self._cycle_t
         if t is None:
             raise ConfigError("Simulation.submit: no cycle is waiting for a plan")
-        if compute_time is None:
-            if self.compute_delay is None:
-                raise ConfigError("Simulation.submit: no compute-delay source, pass compute_time")
-            t_c = float(self.compute_delay.sample(wall, self.rng))
-        else:
-            t_c = float(compute_time)
-        if not (math.isfinite(t_c) and t_c >= 0.0):
-            raise ConfigError(f"computation-delay source returned t_c = {t_c!r}")
+        t_c = checked_compute_time(self.sample_compute_time(wall) if compute_time is None
+                                   else compute_time)
         if plan.K is not None and plan.x is not None and self.feedback_state is None:
             raise ConfigError("Simulation.submit: a plan with tube feedback (K, x) needs "
                               "feedback_state")
         self._cycle_t = None
         info = dict(plan.info) if plan.info else {}
-        c = self.counters
+        c = self._cycles
         c["cycles"] += 1
         c["infeasible_cycles"] += bool(info.get("infeasible", False))
         c["fallback_cycles"] += bool(info.get("fallback", False))
@@ -415,40 +361,27 @@ class Simulation:
         self._plans.append((float(plan.t_start), float(plan.dt), plan.x))
         tick = self._tick
         self._push(_snap(t + t_c, tick), _ARRIVAL, plan)
-        finish = t + max(t_c, tick)
-        per = self.config.cycle_period
-        if per is not None:
-            finish = max(finish, t + per)
-            finish = per * math.ceil(finish / per - TIME_EPS / per)
+        finish = next_cycle_start(t, t_c, tick, self.config.cycle_period)
         self._push(_snap(finish, tick), _CYCLE, None)
         return t_c
 
+    def sample_compute_time(self, wall: float) -> float:
+        """t_c (s) from the compute-delay source for a cycle of ``wall`` s (draws ``rng``)."""
+        if self.compute_delay is None:
+            raise ConfigError("Simulation: no compute-delay source, pass compute_time")
+        return float(self.compute_delay.sample(wall, self.rng))
+
     def _low_level_tick(self) -> None:
         t, state, cfg = self.t, self.state, self.config
-        looked = self._buffer.lookup(t)
-        meas = None
-        if looked is None:
-            u = (self._last_delta, 0.0)
-            self.counters["no_plan_ticks"] += 1
-        else:
-            entry, k, frac = looked
-            if k >= entry.n:
-                u = (self._last_delta, self._brake)
-                self.counters["buffer_underruns"] += 1
-            else:
-                u = entry.u[k]
-                if entry.K is not None:
-                    obs = self.observer.observe(t, state)
-                    meas = obs.state
-                    dx = self.feedback_state(obs) - nominal_state(entry, k, frac)
-                    fb = entry.K @ dx
-                    u = (u[0] + float(fb[0]), u[1] + float(fb[1]))
-        dmax = self._dmax
-        d = min(max(u[0], -dmax), dmax)
-        p = min(max(u[1], -1.0), 1.0)
-        if not (math.isfinite(d) and math.isfinite(p)):
-            d, p = self._last_delta, self._brake
-        self._last_delta = d
+        fb, seen = self.feedback_state, []
+
+        def feedback() -> np.ndarray:   # only for plans with tube feedback
+            obs = self.observer.observe(t, state)
+            seen.append(obs.state)
+            return fb(obs)
+
+        d, p = self._loop.command(t, None if fb is None else feedback)
+        meas = seen[0] if seen else None
         t_a = cfg.actuation_delay_at(t) if cfg.actuation_schedule else cfg.actuation_delay
         if t_a == 0.0:
             self._u_plant, self._applied_issue = (d, p), t
@@ -489,15 +422,24 @@ class Simulation:
                 np.asarray(self._rows_s[k:]))
 
     @property
+    def counters(self) -> dict[str, int]:
+        """cycles, buffer_underruns, no_plan_ticks, infeasible_cycles, fallback_cycles,
+        late_plans, plans_arrived (so far)."""
+        loop, c = self._loop.counters(), self._cycles
+        return {"cycles": c["cycles"], "buffer_underruns": loop["buffer_underruns"],
+                "no_plan_ticks": loop["no_plan_ticks"],
+                "infeasible_cycles": c["infeasible_cycles"],
+                "fallback_cycles": c["fallback_cycles"],
+                "late_plans": loop["late_plans"], "plans_arrived": loop["plans_arrived"]}
+
+    @property
     def lap_fraction(self) -> float:
         """Fraction (0..1) of the requested laps covered so far along the centre line."""
         return self._laps.fraction()
 
     def log(self) -> SimLog:
         """The :class:`SimLog` of the run so far (complete once ``done``)."""
-        counters = dict(self.counters)
-        counters["late_plans"] = self._buffer.late_plans
-        counters["plans_arrived"] = self._buffer.plans
+        counters = self.counters
         end = self._wall_end if self._wall_end is not None else time.perf_counter()
         return SimLog(
             t=np.asarray(self._rows_t),
@@ -543,7 +485,8 @@ def simulate(
     ``progress(sim_time, lap_fraction)`` is called about once per simulated second; once
     ``stop()`` is true the run ends before the next cycle (``stop_reason`` "interrupted"). A
     :class:`Simulation` stepped with ``controller``: per cycle ``plan``, then the sampled
-    t_c, ``compute_bound`` (the bound that cycle used), ``observe_compute_time(t_c)``; a
+    t_c, ``compute_bound`` (the bound that cycle used), ``observe_compute_time(t_c)``
+    (:func:`dartmpc.runtime.cycle.run_cycle`); a
     controller whose ``actuation_estimator`` is not None gets every tick's
     ``observe_actuation(t, u, measured_state)``.
     """
@@ -557,9 +500,6 @@ def simulate(
         if stop is not None and stop():
             sim.stop_reason, sim.done = "interrupted", True
             break
-        w0 = time.perf_counter()
-        plan = controller.plan(obs)
-        wall = time.perf_counter() - w0
-        bound = float(controller.compute_bound())
-        controller.observe_compute_time(sim.submit(plan, wall=wall, bound=bound))
+        c = run_cycle(controller, obs, sim.sample_compute_time)
+        sim.submit(c.plan, wall=c.wall, bound=c.bound, compute_time=c.t_c)
     return sim.log()

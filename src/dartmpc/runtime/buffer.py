@@ -1,0 +1,123 @@
+"""The time-stamped plan buffer between the high-level cycle and the low-level loop.
+
+A plan enters with its *arrival* time (cycle start + t_c). At a low-level tick τ the buffer
+uses the newest plan that has arrived (``arrival ≤ τ``) and whose ``t_start ≤ τ`` — a plan
+starting in the future (the "wait" compensation modes) takes over only from its t_start, the
+previous plan continues until then. Within a plan, ``u[k]`` holds on
+``[t_start + k dt, t_start + (k+1) dt)`` and the nominal state x̄(τ) is interpolated linearly
+between ``x[k]`` and ``x[k+1]`` (held at ``x[-1]`` beyond the end). A plan that arrives after
+its own t_start is *late*: its late part is never used. A plan with ``start_on_arrival``
+(delay-unaware controllers) is re-stamped ``t_start = arrival``. Past the end of the plan in
+use the step index is ``k ≥ n`` (a buffer underrun: see :mod:`dartmpc.runtime.law`).
+
+One tolerance, :data:`TIME_EPS` (1e-9 s), absorbs the float error of sums like t + k dt in
+every time comparison (selection and step index).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from dartmpc.control.base import Plan
+
+TIME_EPS = 1e-9
+"""Tolerance (s) for comparing event times (absorbs float error of sums like t + k dt)."""
+
+
+class BufferedPlan:
+    """A plan in the buffer, converted once to plain floats for the per-tick look-ups.
+
+    ``plan`` (re-stamped if ``start_on_arrival``), ``arrival`` (s), ``t_start``, ``dt`` (s),
+    ``u`` (list of (δ, pedal)), ``n`` (number of commands), ``K`` (2, 7) and ``x`` (N + 1, 7)
+    or None (no tube feedback unless both are set).
+    """
+
+    __slots__ = ("K", "arrival", "dt", "n", "plan", "t_start", "u", "x")
+
+    def __init__(self, plan: Plan, arrival: float) -> None:
+        u = np.asarray(plan.u, dtype=float).reshape(-1, 2)
+        if u.shape[0] == 0 or not (plan.dt > 0 and math.isfinite(plan.dt)):
+            raise ValueError("a Plan needs at least one command and dt > 0")
+        if plan.start_on_arrival:
+            plan = replace(plan, t_start=arrival)
+        self.plan = plan
+        self.arrival = float(arrival)
+        self.t_start = float(plan.t_start)
+        self.dt = float(plan.dt)
+        self.u = [(float(a), float(b)) for a, b in u]
+        self.n = len(self.u)
+        self.K = None if plan.K is None or plan.x is None else np.asarray(plan.K, dtype=float)
+        self.x = None if self.K is None else np.asarray(plan.x, dtype=float)
+
+    @property
+    def late(self) -> bool:
+        """True if the plan arrived after its own t_start (its late part is dropped)."""
+        return self.arrival > self.t_start + TIME_EPS
+
+
+Slot = tuple[BufferedPlan, int, float]
+"""(plan in use, step index k, fraction in [0, 1] within step k); k ≥ plan.n: run out."""
+
+
+class PlanBuffer:
+    """Time-stamped plans in arrival order; counts arrived and late plans."""
+
+    def __init__(self) -> None:
+        self._entries: list[BufferedPlan] = []
+        self.late_plans = 0
+        self.plans = 0
+
+    def clear(self) -> None:
+        """Forget every plan (counters too)."""
+        self._entries.clear()
+        self.late_plans = self.plans = 0
+
+    @property
+    def empty(self) -> bool:
+        """True before the first plan has been pushed."""
+        return not self._entries
+
+    def push(self, plan: Plan, arrival: float) -> BufferedPlan:
+        """Insert ``plan``, available from ``arrival`` (s); arrivals must not decrease."""
+        entry = BufferedPlan(plan, arrival)
+        self.plans += 1
+        self.late_plans += entry.late
+        self._entries.append(entry)
+        return entry
+
+    def set_arrival(self, arrival: float) -> None:
+        """Correct the arrival time (s) of the newest plan (e.g. once its t_c is known)."""
+        if self._entries:
+            old = self._entries[-1]
+            self.late_plans -= old.late
+            new = BufferedPlan(old.plan, arrival)
+            self.late_plans += new.late
+            self._entries[-1] = new
+
+    def lookup(self, tau: float, *, prune: bool = False) -> Slot | None:
+        """The plan in use at ``tau`` (s) with its step index and fraction, or None when no
+        arrived plan has started yet. ``prune``: forget the plans older than the one in use
+        (for callers whose look-up times never decrease)."""
+        entries = self._entries
+        for j in range(len(entries) - 1, -1, -1):
+            e = entries[j]
+            if e.t_start <= tau + TIME_EPS and e.arrival <= tau + TIME_EPS:
+                if prune and j > 0:
+                    del entries[:j]
+                q = (tau - e.t_start) / e.dt
+                k = max(math.floor(q + TIME_EPS / e.dt), 0)
+                return e, k, min(max(q - k, 0.0), 1.0)
+        return None
+
+
+def nominal_state(entry: BufferedPlan, k: int, frac: float) -> np.ndarray:
+    """x̄(τ) at step ``k`` and fraction ``frac`` of ``entry`` (needs ``entry.x``)."""
+    x = entry.x
+    if k + 1 >= x.shape[0]:
+        return x[-1]
+    if frac == 0.0:
+        return x[k]
+    return x[k] + frac * (x[k + 1] - x[k])
