@@ -39,3 +39,18 @@ def test_the_hand_wired_loop_gives_the_cli_trajectory(tmp_path, capsys):
     np.testing.assert_allclose(api["u_cmd"], np.column_stack([cli["delta_cmd"], cli["pedal"]]),
                                rtol=0, atol=1e-9)
     assert float(np.ptp(cli["x"])) > 100.0                   # it drove, not stood
+
+
+def test_plan_a_drives_a_foreign_plant_in_real_time(capsys):
+    """The kinematic-bicycle car of the example, 10 s on the wall clock with a planning
+    thread: it drives along the circuit without leaving it, the plans keep coming."""
+    import json
+
+    capsys.readouterr()
+    _run_script("foreign_plant_realtime.py", "--duration", "10")
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["boundary_violations"] == 0, out
+    assert out["lap_progress"] > 0.15, out               # ~40 m/s on a 1.4 km circuit
+    assert out["cycles"] > 50 and out["counters"]["plans_arrived"] == out["cycles"]
+    assert out["counters"]["buffer_underruns"] == 0, out
+    assert out["compute_ms"]["median"] > 0 and out["delay_bound"]["coverage"] > 0.5
