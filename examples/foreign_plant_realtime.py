@@ -71,7 +71,7 @@ def measured(x: np.ndarray) -> np.ndarray:
 def run(duration: float = 20.0, track: str = "dart-short") -> dict:
     vehicle = get_vehicle("race-car")           # the controller's calibration source only
     circuit = dartmpc.load_track(track)
-    line = dartmpc.compute_racing_line(circuit, vehicle=vehicle)
+    line = dartmpc.plan_racing_line(circuit, vehicle)       # the CLI's racing line
     controller = dartmpc.make_controller("plan-a", track=circuit, vehicle=vehicle,
                                          racing_line=line, compensation="full",
                                          actuation_delay=T_A)

@@ -29,7 +29,7 @@ def run(track: str = "dart-short", t_max: float = 6.0, seed: int = 0,
     """Closed loop for ``t_max`` s; returns the per-tick times, states and commands."""
     vehicle = get_vehicle("race-car")
     circuit = dartmpc.load_track(track)
-    line = dartmpc.compute_racing_line(circuit, vehicle=vehicle)
+    line = dartmpc.plan_racing_line(circuit, vehicle)       # the CLI's racing line
     controller = dartmpc.make_controller(
         "plan-a", track=circuit, vehicle=vehicle, racing_line=line, compensation="full",
         actuation_delay=actuation_delay, seed=seed)
@@ -39,7 +39,7 @@ def run(track: str = "dart-short", t_max: float = 6.0, seed: int = 0,
     sim_rng, plant_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     source = dartmpc.parse_compute_delay(compute_delay)
     plant = Plant(vehicle, dt=0.002, rng=plant_rng)
-    x = dartmpc.start_state(circuit, line, vehicle)       # flying start on the racing line
+    x = plant.reset(dartmpc.start_state(circuit, line, vehicle))   # flying start on the line
 
     in_flight: deque = deque()                            # commands on their way (t_a)
     lag = round(actuation_delay / TICK)
