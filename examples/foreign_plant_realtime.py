@@ -74,7 +74,7 @@ def run(duration: float = 20.0, track: str = "dart-short") -> dict:
     line = dartmpc.plan_racing_line(circuit, vehicle)       # the CLI's racing line
     controller = dartmpc.make_controller("plan-a", track=circuit, vehicle=vehicle,
                                          racing_line=line, compensation="full",
-                                         actuation_delay=T_A)
+                                         actuation_delay=T_A, compute_delay="measured")
     runtime = dartmpc.ControllerRuntime(controller, delta_max=vehicle.delta_max)
 
     x0 = dartmpc.start_state(circuit, line, vehicle)
