@@ -6,10 +6,11 @@ The "car" is a plain function ``f(x, u)`` written here: a kinematic bicycle with
 first-order steering lag, a drive/brake map and drag, integrated by this script (RK4, 2 ms)
 — the controller knows nothing of it (it identified its model on dartmpc's race car, as a
 controller on a real car uses a calibration). Its actuation delay (30 ms) is a FIFO here.
-Two threads, at real-time pace on the wall clock: the 100 Hz low-level loop
-(``ControllerRuntime.command``) in the main thread, the high-level cycle
-(``ControllerRuntime.replan``, computation time measured by the wall clock) in a background
-thread. At the end it prints one JSON line with the metrics ``dartmpc run`` reports: lap
+Two threads on the wall clock: the 100 Hz low-level loop (``ControllerRuntime.command``)
+in the main thread, which also integrates the car up to the current time (the car runs in
+real time whether the loop keeps up or not; ``late_ticks`` counts ticks more than half a
+period late), and the high-level cycle (``ControllerRuntime.replan``, computation time
+measured by the wall clock, ``compute_delay="measured"``) in a background thread. At the end it prints one JSON line with the metrics ``dartmpc run`` reports: lap
 progress, boundary violations (``dartmpc.sim.metrics``), computation times and the
 delay-bound coverage.
 """
@@ -94,27 +95,32 @@ def run(duration: float = 20.0, track: str = "dart-short") -> dict:
 
     thread = threading.Thread(target=planner, daemon=True)
     thread.start()
-    in_flight: deque = deque([(float(x0[6]), 0.0)] * round(T_A / TICK))
-    poses, late_ticks = [], 0
+    in_flight: deque = deque()                   # (issue time, command) on their way (T_A)
+    u_car = (float(x0[6]), 0.0)                  # the command acting on the car
+    t_car = 0.0                                  # the car's physics is integrated up to here
+    times, poses, late_ticks = [], [], 0
     try:
         for k in range(round(duration / TICK)):
-            while clock() < k * TICK:           # real-time pace
+            while clock() < k * TICK:           # 100 Hz on the wall clock
                 time.sleep(0.0005)
-            late_ticks += clock() > (k + 0.5) * TICK
-            with lock:
+            now = clock()
+            late_ticks += now > (k + 0.5) * TICK
+            with lock:                           # the car runs in real time, up to now
+                while t_car < now:
+                    while in_flight and in_flight[0][0] + T_A <= t_car:
+                        u_car = in_flight.popleft()[1]
+                    h = min(STEP, now - t_car)
+                    x = rk4(x, u_car, h)
+                    t_car += h
                 state = measured(x)
-            in_flight.append(runtime.command(clock(), state))
-            u = in_flight.popleft()              # issued T_A ago
+            in_flight.append((now, runtime.command(now, state)))
+            times.append(now)
             poses.append(state[:3].copy())
-            with lock:
-                for _ in range(round(TICK / STEP)):
-                    x = rk4(x, u, STEP)
     finally:
         stop.set()
         thread.join()
 
-    P = np.array(poses)
-    t = TICK * np.arange(len(P))
+    P, t = np.array(poses), np.array(times)
     s_c = np.asarray(circuit.to_frenet(P[:, :2])[0], dtype=float)
     progress = np.unwrap(s_c, period=circuit.length)
     depth = boundary_excursion(circuit, ego_corners(P[:, 0], P[:, 1], P[:, 2], LENGTH, WIDTH))
