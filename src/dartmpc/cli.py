@@ -533,9 +533,9 @@ def raceline(
 
     import numpy as np
 
-    from dartmpc.control.setup import line_clearance
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.planning.velocity import AccelLimits, velocity_profile
+    from dartmpc.runtime.build import line_clearance
     from dartmpc.track import DEFAULT_TRACK, load_track
     from dartmpc.validate import check_image_file, check_output_file
     from dartmpc.vehicle.spec import load_vehicle

@@ -149,9 +149,9 @@ class World:
 def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> World:
     """Resolve the seed- and controller-independent part of a run; cheap inputs first, then
     ``check()`` (e.g. the controller name), then the track and the racing line."""
-    from dartmpc.control.setup import plan_racing_line
     from dartmpc.delay import parse_compute_delay
     from dartmpc.plants import parse_plant
+    from dartmpc.runtime.build import plan_racing_line
     from dartmpc.sim.opponents import Opponent
     from dartmpc.sim.simulator import SimConfig
     from dartmpc.track import DEFAULT_TRACK, load_track
@@ -186,7 +186,7 @@ def prepare(sc: Scenario) -> RunSetup:
     """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
     from dartmpc.calibration import load_calibration
     from dartmpc.control.registry import CONTROLLERS, controller_names
-    from dartmpc.control.setup import make_controller
+    from dartmpc.runtime.build import make_controller
 
     loaded: dict[str, Any] = {}
 
