@@ -164,6 +164,9 @@ def _cases() -> list[tuple[str, list[str], dict[str, bytes]]]:
         "--seed": ["-1", "abc", "1e40", "99999999999999999999999"],
         "--laps": ["0", "-1", "1000000", "abc"],
         "--out": _out_values(),
+        "--vehicle": ["bogus", "{d}/s_bomb.yaml", "{d}/s_latin1.yaml", "{d}/s_notmap.yaml"],
+        "--plant": ["bogus", "commonroad-zz", ""],
+        "--calibration": ["{d}/nope.yaml", "{d}/s_bomb.yaml", "{d}/s_deep.yaml"],
     }
     extras = [[], ["--json"], ["--controller", "plan-a"], ["--compensation", "none", "--json"]]
     for (opt, values), extra in itertools.product(bad_opts.items(), extras):

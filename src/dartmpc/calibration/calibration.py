@@ -45,6 +45,7 @@ import numpy as np
 import yaml
 
 from dartmpc.errors import ConfigError
+from dartmpc.yamlsafe import load_yaml_file
 
 log = logging.getLogger("dartmpc.calibration")
 
@@ -200,11 +201,7 @@ def load_calibration(path: str | Path) -> Calibration:
     where = f"calibration {p}"
     if not p.is_file():
         raise ConfigError(f"{where}: no such file")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ConfigError(f"{where}: cannot read ({first})") from None
+    data = load_yaml_file(p, ConfigError, "calibration")
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ConfigError(f"{where}: not a {FORMAT} file")
     allowed = {"format", "vehicle", "plant", "identified", "disturbance", "provenance"}
