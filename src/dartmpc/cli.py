@@ -549,9 +549,8 @@ def raceline(
     tk = load_track(track or DEFAULT_TRACK)
     err.print(f"racing line on {tk.name} ({tk.length:.0f} m) ...")
     t0 = time.perf_counter()
-    line = compute_racing_line(tk, vehicle=car,
-                               w_veh=clear["w_veh"] if w_veh is None else w_veh,
-                               margin=clear["margin"] if margin is None else margin)
+    clear |= {k: v for k, v in (("w_veh", w_veh), ("margin", margin)) if v is not None}
+    line = compute_racing_line(tk, vehicle=car, **clear)
     runtime = time.perf_counter() - t0
     if out:
         cols = np.column_stack([line.s, line.x, line.y, line.psi, line.kappa, line.vx, line.ax])

@@ -30,9 +30,13 @@ from dartmpc.control.base import Controller
 def line_clearance(vehicle) -> dict[str, float]:
     """Racing-line clearance for ``vehicle``: ``w_veh = max(width, 2 k)`` and ``margin = 0.5 k``
     (m), with ``k = min(1, width / 1.6 m)`` the car's size relative to a full-size car (every
-    full-size preset: w_veh 2 m, margin 0.5 m; the 1:10 f1tenth car: 0.39 m, 0.10 m)."""
+    full-size preset: w_veh 2 m, margin 0.5 m; the 1:10 f1tenth car: 0.39 m, 0.10 m); below
+    full size also the sampling ``ds = 2.5 k`` and smoothing ``5 k`` (m)."""
     k = min(1.0, float(vehicle.width) / 1.6)
-    return {"w_veh": max(float(vehicle.width), 2.0 * k), "margin": 0.5 * k}
+    out = {"w_veh": max(float(vehicle.width), 2.0 * k), "margin": 0.5 * k}
+    if k < 1.0:   # a small car on a small circuit: the line's sampling and smoothing scale too
+        out |= {"ds": 2.5 * k, "smoothing": 5.0 * k}
+    return out
 
 
 def plan_racing_line(track: Any, vehicle: Any) -> Any:
