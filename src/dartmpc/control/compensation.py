@@ -37,12 +37,15 @@ from dartmpc.control.model import (
     ControllerParams,
     KappaSpec,
     StateIdx,
+    TrackCurvature,
+    compiled_model_args,
+    compiled_replay,
     rollout,
     state_from_observation,
 )
 from dartmpc.errors import ConfigError
 from dartmpc.runtime.buffer import TIME_EPS, PlanBuffer, nominal_state
-from dartmpc.runtime.law import issue
+from dartmpc.runtime.law import UNDERRUN_BRAKE, issue
 
 MODES: tuple[str, ...] = ("none", "fixed", "computation", "full")
 
@@ -149,9 +152,12 @@ class DelayCompensation:
             return x
         h = self.step
         n = max(1, math.ceil(d / h - 1e-9))
-        X = [x]
         e_now = self._error(x, t)
         hold = float(u_hold[0])
+        kernel = compiled_replay()
+        if kernel is not None and isinstance(kappa, TrackCurvature) and kappa.tables is not None:
+            return self._predict_compiled(kernel, t, x, d, kappa, hold, lag, n, e_now)
+        X = [x]
         for i in range(n):
             tau = t + i * h - lag
             u = self._sent(tau, e_now if tau < t - TIME_EPS else None, t, X, hold)
@@ -159,6 +165,45 @@ class DelayCompensation:
             u[1] *= self.pedal_gains[0] if u[1] >= 0 else self.pedal_gains[1]
             dur = min(h, d - i * h)
             X.append(rollout(X[-1], u[None], kappa, self.model, dur)[-1])
+        return X[-1]
+
+    def _predict_compiled(self, kernel, t: float, x: NDArray, d: float, kappa: TrackCurvature,
+                          hold: float, lag: float, n: int, e_now: NDArray | None) -> NDArray:
+        """:meth:`predict` with the replay compiled (extra ``fast``,
+        :func:`dartmpc.control.kernels.replay_steps`): the plans in force at the n ticks
+        looked up here (the buffer's rules), the law and the RK4 steps in one call."""
+        from dartmpc.control import kernels as kn
+
+        h = self.step
+        kind = np.full(n, kn.NO_PLAN, dtype=np.int64)
+        ubar = np.zeros((n, 2))
+        K = np.zeros((n, 2, NX))
+        xbar = np.zeros((n, NX))
+        for i in range(n):
+            tau = t + i * h - lag
+            slot = self.history.lookup(tau)
+            if slot is None:
+                continue
+            entry, k, frac = slot
+            if k >= entry.n:
+                kind[i] = kn.UNDERRUN
+                continue
+            ubar[i] = entry.u[k]
+            if entry.K is None:
+                kind[i] = kn.OPEN
+            elif tau < t - TIME_EPS:
+                kind[i] = kn.OPEN if e_now is None else kn.FLIGHT
+                K[i] = entry.K
+            else:
+                kind[i] = kn.PREDICTED
+                K[i] = entry.K
+                xbar[i] = nominal_state(entry, k, frac)
+        X = np.empty((n + 1, NX))
+        pv, sat, comb, consts = compiled_model_args(self.model)
+        kernel(x, t, h, d, lag, kind, ubar, K, xbar,
+               np.zeros(NX) if e_now is None else e_now, hold, self.model.delta_max,
+               -UNDERRUN_BRAKE, np.array(self.pedal_gains), self.s_period or -1.0, TIME_EPS,
+               *kappa.tables, pv, sat, comb, consts, X)
         return X[-1]
 
     def nominal_command(self, tau: float, u_hold: NDArray) -> NDArray:

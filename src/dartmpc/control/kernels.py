@@ -242,3 +242,79 @@ def rollout_steps(x0: np.ndarray, U: np.ndarray, steps: np.ndarray, max_step: fl
             for i in range(7):
                 x[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         X[k + 1] = x
+
+
+# --- the delay shift's replay of the low-level law (compensation.DelayCompensation.predict) ----
+#: kinds of a replayed tick (dartmpc.runtime.law: no plan, plan run out, plan without / with
+#: tube feedback on the error in flight, with feedback on the predicted state)
+NO_PLAN, UNDERRUN, OPEN, FLIGHT, PREDICTED = 0, 1, 2, 3, 4
+
+
+@njit(cache=True)
+def replay_steps(x0: np.ndarray, t: float, h: float, d: float, lag: float, kind: np.ndarray,
+                 ubar: np.ndarray, K: np.ndarray, xbar: np.ndarray, e_flight: np.ndarray,
+                 hold: float, delta_max: float, brake: float, gains: np.ndarray,
+                 s_period: float, time_eps: float, dseg: np.ndarray, hs: float,
+                 length: float, closed: bool, pv: np.ndarray, saturating: bool,
+                 combined: bool, consts: np.ndarray, X: np.ndarray) -> None:
+    """``X[i + 1]``: the controller state after replaying tick ``i`` of the low-level law
+    (``runtime.law.issue``) from ``x0`` at ``t``: tick ``i`` issues at ``τ = t + i h − lag``
+    and acts for ``min(h, d − i h)`` seconds (one RK4 step, curvature from the spline at its
+    start). Per tick the caller looked up the plan in force (``kind``, ``ubar`` (n, 2),
+    ``K`` (n, 2, 7), ``xbar`` (n, 7) = x̄(τ)); ``e_flight`` the measured error of the
+    commands in flight; the predicted error is ``x(τ) − x̄(τ)`` with x(τ) interpolated in
+    ``X`` and ``s`` wrapped to ±``s_period``/2 (``s_period`` ≤ 0: open)."""
+    n = kind.shape[0]
+    X[0] = x0
+    x = x0.copy()
+    e = np.empty(7)
+    k1, k2, k3, k4, xt = np.empty(7), np.empty(7), np.empty(7), np.empty(7), np.empty(7)
+    for i in range(n):
+        kd = kind[i]
+        if kd == 0:
+            dl, p = hold, 0.0
+        elif kd == 1:
+            dl, p = hold, brake
+        else:
+            dl, p = ubar[i, 0], ubar[i, 1]
+            if kd >= 3:
+                if kd == 3:
+                    for c in range(7):
+                        e[c] = e_flight[c]
+                else:
+                    tau = t + i * h - lag
+                    q = (tau - t) / h
+                    j = min(math.floor(q + time_eps / h), i)
+                    for c in range(7):
+                        xq = X[j, c] if j + 1 >= i + 1 else X[j, c] + (q - j) * (X[j + 1, c]
+                                                                                 - X[j, c])
+                        e[c] = xq - xbar[i, c]
+                    if s_period > 0.0:
+                        e[_S] = (e[_S] + 0.5 * s_period) % s_period - 0.5 * s_period
+                fb0 = 0.0
+                fb1 = 0.0
+                for c in range(7):
+                    fb0 += K[i, 0, c] * e[c]
+                    fb1 += K[i, 1, c] * e[c]
+                dl, p = dl + fb0, p + fb1
+        dl = min(max(dl, -delta_max), delta_max)
+        p = min(max(p, -1.0), 1.0)
+        if not (math.isfinite(dl) and math.isfinite(p)):
+            dl, p = hold, brake
+        hold = dl
+        p *= gains[0] if p >= 0 else gains[1]
+        dur = min(h, d - i * h)
+        kp = spline_curvature(x[_S], dseg, hs, length, closed)
+        model_f(x, dl, p, kp, pv, saturating, combined, consts, k1)
+        for c in range(7):
+            xt[c] = x[c] + 0.5 * dur * k1[c]
+        model_f(xt, dl, p, kp, pv, saturating, combined, consts, k2)
+        for c in range(7):
+            xt[c] = x[c] + 0.5 * dur * k2[c]
+        model_f(xt, dl, p, kp, pv, saturating, combined, consts, k3)
+        for c in range(7):
+            xt[c] = x[c] + dur * k3[c]
+        model_f(xt, dl, p, kp, pv, saturating, combined, consts, k4)
+        for c in range(7):
+            x[c] = x[c] + dur / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
+        X[i + 1] = x

@@ -592,6 +592,19 @@ def _kernels() -> Any:
     return kernels
 
 
+@lru_cache(maxsize=1)
+def compiled_replay() -> Callable[..., None] | None:
+    """:func:`dartmpc.control.kernels.replay_steps` (the delay shift's replay of the low-level
+    law), or None (as :func:`_compiled_kernel`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.replay_steps
+
+
+def compiled_model_args(p: ControllerParams) -> tuple[NDArray, bool, bool, NDArray]:
+    """``(pv, saturating, combined, consts)``: ``p`` as the compiled kernels take it."""
+    return _kernel_params(p), p.saturating, p.combined, _KERNEL_CONSTS
+
+
 def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
     """Compile (or load from numba's cache) the kernels a cycle calls, for the argument types
     it calls them with: a controller does this when it is built, because with
@@ -607,6 +620,12 @@ def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
     if kappa is not None and kappa.tables is not None:
         rollout(x, u, kappa, p, 0.01)
     discretize_batch(x[None], u, np.zeros(1), p, 0.05, forces=True)
+    if kappa is not None and kappa.tables is not None:
+        X = np.empty((2, NX))
+        compiled_replay()(x, 0.0, 0.01, 0.01, 0.0, np.zeros(1, dtype=np.int64), u,
+                          np.zeros((1, 2, NX)), np.zeros((1, NX)), np.zeros(NX), 0.0,
+                          p.delta_max, -1.0, np.ones(2), -1.0, 1e-9, *kappa.tables,
+                          *compiled_model_args(p), X)
 
 
 def linearisation_backend() -> str:
