@@ -248,10 +248,13 @@ def test_fast_batched_discretisation_is_the_taylor_zoh_including_the_floors(data
     got = discretize_batch(X, U, kap, P, dt)
     for a, b in zip(got, _taylor_zoh(X, U, kap, dt), strict=True):
         assert np.abs(a - b).max() <= 1e-11 * max(1.0, np.abs(b).max())
+    # The truncated series departs from expm most at the slowest "fast" speed and the longest
+    # step: 1.13e-5 (relative 1.03e-5) at v_x = 10 m/s, dt = 0.05 s, straight and centred
+    # (found by hypothesis); 3e-5 bounds that with room, 1e-4 would hide a wrong term.
     fast = X[:, StateIdx.VX] >= 10.0
     if fast.any():
         for a, b in zip(got, discretize(X[fast], U[fast], kap[fast], P, dt), strict=True):
-            assert np.abs(a[fast] - b).max() <= 1e-5 * max(1.0, np.abs(b).max())
+            assert np.abs(a[fast] - b).max() <= 3e-5 * max(1.0, np.abs(b).max())
 
 
 def test_fast_batched_discretisation_rejects_bad_dt():
