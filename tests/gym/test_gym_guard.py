@@ -59,6 +59,23 @@ def test_guard_modes_estimate_and_log_the_delay_bound(mode):
         assert m["delay_bound"]["coverage"] >= 0.8       # the online bound covers t_c
 
 
+def test_guarded_env_same_seed_same_rollout_whatever_ran_before():
+    env = dg.DelaySafetyGuard(_short())
+    agent = dg.PolicyAgent(delta_max=env.unwrapped.delta_max)
+
+    def obs_of(seed, n):
+        obs, _ = env.reset(seed=seed)
+        rows = [obs]
+        for _ in range(n):
+            obs = env.step(agent(obs))[0]
+            rows.append(obs)
+        return np.array(rows)
+
+    first = obs_of(0, 20)
+    obs_of(5, 10)
+    assert np.array_equal(obs_of(0, 20), first)
+
+
 def test_guard_refuses_other_envs_and_a_policy_of_its_own():
     with pytest.raises(ConfigError, match="dartmpc environment"):
         dg.DelaySafetyGuard(gym.make("CartPole-v1"))

@@ -65,16 +65,24 @@ class DelaySafetyGuard(gymnasium.Wrapper):
         if "policy" in cfg:
             raise ConfigError("DelaySafetyGuard: the agent proposes the commands, no 'policy'")
         self.base = base
-        self.controller = make_controller(
-            "plan-b", reference=base.reference, racing_line=base.racing_line,
-            vehicle=base.vehicle, identified=world_calibration(base.world),
-            compensation=compensation, compute_delay=base.scenario.compute_delay,
-            actuation_delay=base.actuation_delay,
-            config={**cfg, "policy": HeldCommand(np.zeros(2))})
-        base.feedback_state = self.controller.feedback_state if self.controller.K is not None \
-            else None
+
+        def build():
+            return make_controller(
+                "plan-b", reference=base.reference, racing_line=base.racing_line,
+                vehicle=base.vehicle, identified=world_calibration(base.world),
+                compensation=compensation, compute_delay=base.scenario.compute_delay,
+                actuation_delay=base.actuation_delay,
+                config={**cfg, "policy": HeldCommand(np.zeros(2))})
+
+        self._build = build
+        self.controller = build()   # validates the settings now
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        # a fresh guard per episode: its QP's warm start and rollout guess would otherwise
+        # carry over from the last episode (same seed, same rollout)
+        self.controller = self._build()
+        self.base.feedback_state = (self.controller.feedback_state
+                                    if self.controller.K is not None else None)
         obs, info = self.env.reset(seed=seed, options=options)
         self.controller.reset(self.base.run_seed)
         return obs, info
