@@ -230,3 +230,21 @@ def test_cache_key_covers_code_backends_and_versions(monkeypatch):
     monkeypatch.setattr(prov, "_provenance", lambda: json.dumps(info | {"backends": {
         "numba": not info["backends"]["numba"], "pydrake": info["backends"]["pydrake"]}}))
     assert cp.cache_key(spec) != key                      # numba present / absent differs
+
+
+def test_outputs_with_auto_assumptions(tmp_path):
+    """The tidy table and its parquet copy take the mixed number / "auto" columns."""
+    rows = [{k: None for k in cp.TABLE_COLUMNS} | {
+        "run_id": f"r{i}", "controller": "plan-a", "compensation": "full",
+        "compute_delay": "paper", "actuation_delay": 0.1, "status": "ok", "completed": True,
+        "lap_time_s": 38.4, "boundary_violations": 0, "collisions": 0,
+        "assumed_actuation_delay": a, "assumed_steering_lag": a}
+        for i, a in enumerate([None, 0.03, "auto"])]
+    cp.write_outputs(rows, tmp_path)
+    md = (tmp_path / "summary.md").read_text()
+    assert "auto / auto" in md and "0.03 / 0.03" in md and "— / —" in md
+    pytest.importorskip("pyarrow")
+    import pandas as pd
+
+    df = pd.read_parquet(tmp_path / "results.parquet")
+    assert list(df["assumed_actuation_delay"].fillna("-")) == ["-", "0.03", "auto"]

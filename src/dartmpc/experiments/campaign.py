@@ -578,8 +578,11 @@ def write_outputs(rows: list[dict[str, Any]], out_root: Path) -> None:
     try:
         import pandas as pd
 
-        pd.DataFrame([{k: r.get(k) for k in TABLE_COLUMNS} for r in rows]).to_parquet(
-            out_root / "results.parquet", index=False)
+        table_rows = [{k: r.get(k) for k in TABLE_COLUMNS} for r in rows]
+        for r in table_rows:   # numbers or "auto": one string column in parquet
+            for k in ("assumed_actuation_delay", "assumed_steering_lag"):
+                r[k] = None if r[k] is None else str(r[k])
+        pd.DataFrame(table_rows).to_parquet(out_root / "results.parquet", index=False)
     except ImportError:
         pass
     summary = summarize(rows)

@@ -73,7 +73,8 @@ def plot_actuation(path: Path, trace: dict[str, np.ndarray], title: str = "") ->
     for ax in (ax1, ax2):
         ax.fill_between(t, 0, 1, where=~valid, transform=ax.get_xaxis_transform(),
                         color="0.9", step="post", label="not valid (held)")
-    ax1.step(t, trace["true_t_a_s"] * 1e3, where="post", color="k", lw=2, label="true t_a")
+    ax1.step(t, trace["true_t_a_s"] * 1e3, where="post", color="k", lw=3, alpha=0.5,
+             label="true t_a")
     ax1.step(t, trace["t_a_s"] * 1e3, where="post", color="tab:blue", lw=1, label="estimate")
     ax1.step(t, trace["t_a_bound_s"] * 1e3, where="post", color="tab:red", lw=1,
              label="upper bound")
@@ -81,12 +82,16 @@ def plot_actuation(path: Path, trace: dict[str, np.ndarray], title: str = "") ->
              label="used by the compensation")
     ax1.set_ylabel("actuation delay (ms)")
     ax1.legend(loc="upper left", fontsize=8, ncol=3)
-    ax2.step(t, trace["true_K_delta_1ps"], where="post", color="k", lw=2, label="true K_delta")
+    ax2.step(t, trace["true_K_delta_1ps"], where="post", color="k", lw=3, alpha=0.5,
+             label="true K_delta")
     ax2.step(t, trace["K_delta_1ps"], where="post", color="tab:blue", lw=1, label="estimate")
     ax2.step(t, trace["K_delta_low_1ps"], where="post", color="tab:red", lw=1,
              label="lower bound")
     ax2.step(t, trace["K_delta_used_1ps"], where="post", color="tab:orange", lw=1, ls="--",
              label="used by the model")
+    ks = np.concatenate([trace[k] for k in ("true_K_delta_1ps", "K_delta_1ps", "K_delta_low_1ps",
+                                              "K_delta_used_1ps")])
+    ax2.set_ylim(0.8 * float(ks.min()), 1.2 * float(ks.max()))   # no offset axis on a flat line
     ax2.set_ylabel("steering lag K_delta (1/s)")
     ax2.set_xlabel("time (s)")
     ax2.legend(loc="upper left", fontsize=8, ncol=3)
