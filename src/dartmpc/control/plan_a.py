@@ -354,13 +354,19 @@ class PlanAController(CompensatedController):
         """K_delta (1/s) of the real actuator in the controller's parameters."""
         return float(self.identified.K_delta)
 
+    #: ``tube_for(model) -> TubeSchedule`` of the calibration (set by :func:`make_plan_a`):
+    #: the tube (K, Z) for a new steering lag; None: the tube stays the prior's.
+    tube_for: Callable[[ControllerParams], Any] | None = None
+
     def set_steering_lag(self, K_delta: float) -> None:
-        """K_delta (1/s) for the model (``full`` mode), the compensation's prediction and the
-        steering-rate row of the QP. The tube (K, Z) stays the one identified offline with the
-        prior's K_delta."""
+        """K_delta (1/s) for the model (``full`` mode), the compensation's prediction, the
+        steering-rate row of the QP and, with ``tube_for``, the tube (K, Z): a model whose
+        lag differs from the one the tube was built for is not the tube's model."""
         self.identified = replace(self.identified, K_delta=float(K_delta))
         self.model = model_params_for(self.compensation.mode, self.identified)
         self.compensation.model = self.model
+        if self.tube is not None and self.tube_for is not None:
+            self.tube = self.tube_for(self.model)
 
     @property
     def cycle_period(self) -> float | None:
@@ -775,11 +781,14 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
         cfg.mpc, obstacles_cfg, d_ref=offset)
     e1_offset = None if offset == 0.0 else (lambda s: np.full(np.shape(s), offset))
     gains = _get(identified, "K_p_drive"), _get(identified, "K_p_brake")
-    return PlanAController(reference, speed, params, compensation=compensation,
+    ctrl = PlanAController(reference, speed, params, compensation=compensation,
                            t_a=actuation_delay, tube=tube, config=cfg, e1_offset=e1_offset,
                            obstacles=layer, pedal_gains=None if None in gains else gains,
                            drive_rear_share=1.0 - float(vehicle.drive_front_share),
                            cautious_speed=None if cautious is speed else cautious)
+    if tube is not None:
+        ctrl.tube_for = lambda m: _tube_schedule(identified, m, cfg.mpc.dt)
+    return ctrl
 
 
 def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig,
