@@ -155,7 +155,9 @@ class _WindowEstimator:
     """Sliding-window bookkeeping shared by the fitting estimators.
 
     ``tick``: sample period h (s; the log's / low-level loop's); ``window``: seconds of samples
-    per fit; ``refit_every``: ticks between fits; ``min_excitation``: minimum standard
+    per fit (the first fits, from ``min_window`` s of samples on, use what there is: the
+    warm-up on the prior lasts ``min_window``, not ``window``); ``refit_every``: ticks between
+    fits; ``min_excitation``: minimum standard
     deviation of the command over the window (rad) — below it the window is ``invalid``;
     ``rate_max``: actuator rate limit (rad/s; ticks within 90 % of it are left out; None: no
     limit); ``signal``: ``angle`` (measured steering angle) or ``yaw`` (kinematic proxy from
@@ -171,7 +173,7 @@ class _WindowEstimator:
                  min_speed: float = 3.0,
                  prior_t_a: float = PRIOR_T_A_S, t_a_range: Any = T_A_RANGE_S,
                  prior_K_delta: float = PRIOR_K_DELTA, K_delta_range: Any = K_DELTA_RANGE,
-                 resolution: float = 0.005) -> None:
+                 resolution: float = 0.005, min_window: float = 1.0) -> None:
         self.tick = _positive("tick", tick)
         self.window = _positive("window", window)
         if int(refit_every) != refit_every or refit_every < 1:
@@ -192,10 +194,12 @@ class _WindowEstimator:
         self.prior_t_a = _positive("prior_t_a", prior_t_a, True)
         self.prior_K = _positive("prior_K_delta", prior_K_delta)
         self.resolution = _positive("resolution", resolution)
+        self.min_window = _positive("min_window", min_window)
         lo, hi = self.t_a_range
         self.candidates = lo + self.resolution * np.arange(round((hi - lo) / self.resolution) + 1)
         self._lag_max = math.ceil(self.candidates[-1] / self.tick) + 1
         self._n = round(self.window / self.tick)
+        self._n_min = min(self._n, round(self.min_window / self.tick))
         self.reset()
 
     def reset(self) -> None:
@@ -219,7 +223,7 @@ class _WindowEstimator:
         self._u.append(float(delta_cmd))
         self._y.append(y)
         self._since += 1
-        if len(self._u) >= self._n + self._lag_max + 1 and self._since >= self.refit_every:
+        if len(self._u) >= self._n_min + self._lag_max + 1 and self._since >= self.refit_every:
             self._since = 0
             self._refit()
 
@@ -227,12 +231,13 @@ class _WindowEstimator:
         u = np.fromiter(self._u, float)
         y = np.fromiter(self._y, float)
         fit = self.fit(u, y)
+        n = min(self._n, y.size - self._lag_max - 1)
         prev = self._est
         if fit is None:
             self._est = ActuationEstimate("invalid", prev.t_a, prev.t_a_bound, prev.K_delta,
-                                          prev.K_delta_low, self._n, False)
+                                          prev.K_delta_low, n, False)
         else:
-            self._est = ActuationEstimate("valid", *fit, n=self._n, fresh=True)
+            self._est = ActuationEstimate("valid", *fit, n=n, fresh=True)
 
     def fit(self, u: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float] | None:
         """(t_a, t_a_bound, K_delta, K_delta_low) from commands ``u`` and angles ``y`` on the
@@ -244,8 +249,8 @@ class _WindowEstimator:
                                                                   np.ndarray] | None:
         """(X (M, n): u(t_k - d_i) - y_k per candidate, target y_{k+1} - y_k (n,), mask (n,))
         over the last window, or None when the command is not excited."""
-        n = self._n
-        if y.size < n + self._lag_max + 1:
+        n = min(self._n, y.size - self._lag_max - 1)   # the window grows to ``window``
+        if n < self._n_min:
             return None
         end = y.size - 1                      # y[k+1] needed
         k = np.arange(end - n, end)           # fitted ticks
@@ -385,7 +390,7 @@ class CrossCorrelation(_WindowEstimator):
         if reg is None:
             return None
         X, dy, ok = reg
-        ud = X + (y[-self._n - 1:-1])[None, :]      # the delayed command u(t_k - d_i)
+        ud = X + (y[-X.shape[1] - 1:-1])[None, :]   # the delayed command u(t_k - d_i)
         du = np.diff(ud, axis=1)
         both = ok[1:] & ok[:-1]
         corr = du[:, both] @ dy[1:][both]
