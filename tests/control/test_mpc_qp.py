@@ -164,8 +164,9 @@ def test_random_cycles_satisfy_dynamics_and_input_bounds(e1, e2, v, ay, dmax):
     assert sol.ok, sol.status
     assert dyn_residual(d, sol.x, sol.u) < 2e-2
     # OSQP stops at eps_abs + eps_rel * max|Ax| (1e-4 each; s at the horizon's end the
-    # largest): bounds hold to about 1e-3 rad
-    assert np.all(np.abs(sol.u[:, 0]) <= dmax + 2e-3)
+    # largest): bounds hold to a few 1e-3 rad (2.35e-3 at v = 47 m/s, e1 = 1.69 m, found by
+    # hypothesis; the same at 77d344a)
+    assert np.all(np.abs(sol.u[:, 0]) <= dmax + 3e-3)
     assert np.all(np.abs(sol.u[:, 1]) <= 1.0 + 1e-3)
 
 

@@ -71,7 +71,7 @@ def test_one_nan_measurement_does_not_poison_the_history():
     c.observe_compute_time(0.05)
     assert plan.info["fallback"] and plan.info["fallback_reason"] == "non_finite_state"
     assert plan.info["fallback_kind"] == "brake" and _finite(plan)
-    assert all(_finite(p) for _, p in c.compensation.history._plans)
+    assert all(_finite(p) for p in c.compensation.history.buffered())
     for k in range(5, 10):
         plan = c.plan(obs(0.05 * k))
         c.observe_compute_time(0.05)

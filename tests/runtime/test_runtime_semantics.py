@@ -171,8 +171,8 @@ def test_concurrent_replan_and_command_are_consistent():
 
     th = threading.Thread(target=planner)
     th.start()
-    try:
-        while len(commands) < 3000:
+    try:   # at least 3000 commands and 11 plans: a loaded machine may starve the planner
+        while (len(commands) < 3000 or ctrl.k <= 10) and now() < 60.0:
             commands.append(rt.command(now(), x_now))
     except Exception as exc:  # noqa: BLE001
         errors.append(exc)

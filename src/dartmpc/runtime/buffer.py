@@ -80,6 +80,10 @@ class PlanBuffer:
         """True before the first plan has been pushed."""
         return not self._entries
 
+    def buffered(self) -> tuple[Plan, ...]:
+        """The plans held now (re-stamped where ``start_on_arrival``), oldest first."""
+        return tuple(e.plan for e in self._entries)
+
     def push(self, plan: Plan, arrival: float) -> BufferedPlan:
         """Insert ``plan``, available from ``arrival`` (s); arrivals must not decrease."""
         entry = BufferedPlan(plan, arrival)
