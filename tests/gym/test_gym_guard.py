@@ -113,3 +113,15 @@ def test_guard_in_sudden_braking_keeps_the_policy_on_the_road_and_clear():
     guarded, _ = _episode(dg.DelaySafetyGuard(gym.make("dartmpc/sudden-braking-v0")), agent)
     m = guarded["metrics"]
     assert m["boundary_violations"] == 0 and m["collisions"] == 0 and m["min_gap_m"] > 1.0
+
+
+def test_example_script_prints_the_table(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "examples" / "gym_guard.py"
+    out = subprocess.run([sys.executable, str(script), "--seeds", "0", "--modes", "full",
+                          "--t-max", "2"], capture_output=True, text=True, check=True).stdout
+    rows = [r for r in out.splitlines() if r.startswith(("| policy alone", "| guarded, full"))]
+    assert len(rows) == 2 and "| 0 | no | — | 0 | 0.00 | 0 | — | 0 |" in rows[1]   # 2 s, clean
