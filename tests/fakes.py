@@ -38,6 +38,26 @@ class StraightReference:
     width_right = width_left
 
 
+class ScriptedController:
+    """Base of the scripted test controllers: subclasses define ``plan(obs)``; the rest of the
+    controller protocol is inert (no-op reset and t_c, a constant ``bound`` (s), the measured
+    state as the feedback state)."""
+
+    bound = 0.0
+
+    def reset(self, seed):
+        pass
+
+    def observe_compute_time(self, t_c):
+        pass
+
+    def compute_bound(self):
+        return self.bound
+
+    def feedback_state(self, obs):
+        return np.asarray(obs.state, dtype=float)
+
+
 # Identified race-car model parameters (linear tyres) and the same with magic-formula tyres,
 # shared by the controller-model tests.
 LIN_PARAMS = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=260800.0,

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from fakes import StraightReference
+from fakes import ScriptedController, StraightReference
 
 from dartmpc import ConfigError, ControllerRuntime, Plan
 from dartmpc.control.compensation import DelayCompensation
@@ -96,11 +96,12 @@ def test_the_predictor_replays_the_same_law():
     assert tuple(sent) == (0.1, -1.0)                          # underrun in both
 
 
-class _Slow:
+class _Slow(ScriptedController):
     """Scripted controller: plan k steers 0.01 k for 40 ticks (+ a tube feedback that is
     zero on the nominal); sleeps ``pause`` s per plan."""
 
     name = "slow"
+    bound = 0.02
 
     def __init__(self, pause=0.0):
         self.reference = StraightReference()
@@ -117,15 +118,6 @@ class _Slow:
         K[0, 1] = -0.1
         x = np.tile(np.asarray(obs.state, dtype=float), (41, 1))
         return Plan(obs.t, 0.01, np.full((40, 2), [0.01 * self.k, 0.5]), x=x, K=K)
-
-    def observe_compute_time(self, t_c):
-        pass
-
-    def compute_bound(self):
-        return 0.02
-
-    def feedback_state(self, obs):
-        return np.asarray(obs.state, dtype=float)
 
 
 def test_runtime_times_cycles_by_wall_clock_or_as_told():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fakes import ScriptedController
 
 from dartmpc.control.base import Observation, Plan
 from dartmpc.delay import parse_compute_delay
@@ -18,7 +19,7 @@ def track():
     return load_track("dart-short")
 
 
-class OnePlan:
+class OnePlan(ScriptedController):
     """Sends one open-loop plan at t = 0; records what an actuation estimator would see."""
 
     name = "one-plan"
@@ -35,15 +36,6 @@ class OnePlan:
 
     def plan(self, obs: Observation) -> Plan:
         return Plan(0.0, self.dt, self.u)
-
-    def observe_compute_time(self, t_c):
-        pass
-
-    def compute_bound(self):
-        return 0.0
-
-    def feedback_state(self, obs):
-        return np.asarray(obs.state, dtype=float)
 
     def observe_actuation(self, t, u, state):
         self.seen.append((t, u[0], state[6]))

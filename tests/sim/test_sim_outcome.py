@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fakes import ScriptedController
 
 from dartmpc.control.base import Plan
 from dartmpc.delay import parse_compute_delay
@@ -17,7 +18,7 @@ from dartmpc.track import load_track
 from dartmpc.vehicle import RACE_CAR, Plant, initial_state
 
 
-class Constant:
+class Constant(ScriptedController):
     """Test double: the same command every cycle (a hard left turn leaves the track)."""
 
     name = "constant"
@@ -25,20 +26,8 @@ class Constant:
     def __init__(self, delta, pedal):
         self.u = np.array([[delta, pedal]])
 
-    def reset(self, seed):
-        pass
-
     def plan(self, obs):
         return Plan(t_start=obs.t, dt=0.01, u=np.repeat(self.u, 50, axis=0), info={})
-
-    def observe_compute_time(self, t_c):
-        pass
-
-    def compute_bound(self):
-        return 0.0
-
-    def feedback_state(self, obs):
-        return np.asarray(obs.state, dtype=float)
 
 
 @pytest.fixture(scope="module")
