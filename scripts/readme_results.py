@@ -3,11 +3,12 @@
     python scripts/readme_results.py              # run every block, write the results file,
                                                   # the README's result tables and the gallery
     python scripts/readme_results.py --only racing --only delay-bounds   # some blocks only
-    python scripts/readme_results.py --check      # README == results file (no runs; exit 1)
+    python scripts/readme_results.py --check      # README == results file, made by this code,
+                                                  # no number in the prose (no runs; exit 1)
     python scripts/readme_results.py --render     # rewrite the README's tables from the file
     python scripts/readme_results.py --list       # the registered blocks
 
-Budget: about 10 minutes on 2 cores with all extras (the quick paper report dominates).
+Budget: about 15 minutes on 2 cores with all extras (the quick paper report dominates).
 Outputs: ``docs/results/readme_results.json`` (machine-readable: per block its data, the
 command that reproduces it, the rendered Markdown, and the provenance of the code and
 install that made it), the README's tables between markers and ``docs/gallery/*.png``.
@@ -28,6 +29,7 @@ A block is one table (or figure gallery) of the README. Blocks live in
 ``ctx`` (:class:`Context`) offers ``ctx.run_scenario(name, overrides)`` (a result dict),
 ``ctx.paper()`` (the quick paper report's stored rows per experiment, run once and shared),
 ``ctx.cli(*args)`` (a ``dartmpc ... --json`` call in a subprocess, its JSON),
+``ctx.sweep(config)`` (a campaign's rows; reuses ``out/sweep-NAME`` runs of this code),
 ``ctx.shared_data`` (the real data folder), ``ctx.root`` (the repository) and ``ctx.out``
 (a scratch folder under ``out/readme``). Helpers for rendering: :func:`md_table`, :func:`fmt`.
 Then put the markers in README.md where the table goes:
@@ -37,8 +39,20 @@ Then put the markers in README.md where the table goes:
 
 and run ``python scripts/readme_results.py --only my-table``. ``--check`` (and the quick test
 ``tests/test_readme_results.py``) verifies that every marker's content equals its block's
-rendering of the stored data, so a number typed by hand into a table fails the tests. Numbers
-belong in blocks; the README's prose quotes none.
+rendering of the stored data, so a number typed by hand into a table fails the tests.
+
+Numbers belong in blocks; the README's prose quotes none. ``--check`` and the quick test scan
+the README outside the markers (code spans, code blocks and link targets excepted) and flag
+every number that is not in ``ALLOWED_PHRASES`` (settings, defaults, input limits, test
+tolerances, versions: each allowed as the phrase it appears in, nowhere else). Sections still
+being converted are listed in ``PENDING_SECTIONS`` (reported, not failed).
+
+Provenance: every stored block records the fingerprint of the code and install that made it
+(``dartmpc.provenance.fingerprint_id``); ``--check`` fails on a block made by other code or
+another install (rerun it), the quick test does not (every commit would turn it red). A block
+marked ``"expensive": True`` (a campaign) is not rerun by a plain run while its stored entry
+has this code's fingerprint (the same code and install give the same numbers); ``--force``
+reruns it anyway.
 """
 
 from __future__ import annotations
@@ -80,6 +94,7 @@ class Block:
     run: Callable[[Context], Any]
     render: Callable[[Any], str]
     module: str = ""
+    expensive: bool = False
 
 
 def load_blocks(folder: Path = BLOCK_DIR) -> dict[str, Block]:
@@ -95,7 +110,7 @@ def load_blocks(folder: Path = BLOCK_DIR) -> dict[str, Block]:
             if b["key"] in blocks:
                 raise SystemExit(f"readme block {b['key']!r} defined twice ({path.name})")
             blocks[b["key"]] = Block(b["key"], b["title"], b["command"], b["run"], b["render"],
-                                     path.name)
+                                     path.name, bool(b.get("expensive", False)))
     return blocks
 
 
@@ -145,6 +160,22 @@ class Context:
             raise SystemExit(f"`dartmpc {' '.join(args)}` failed: {res.stderr.strip()[-500:]}")
         return json.loads(res.stdout)
 
+    def sweep(self, config: str | Path, out: str | Path | None = None) -> list[dict[str, Any]]:
+        """``dartmpc sweep CONFIG --out OUT`` (default ``out/sweep-NAME``, the CLI's folder):
+        every run's row in grid order. Runs stored there by this code and install are reused
+        (the campaign cache is keyed by the provenance fingerprint), others are (re)run, so a
+        campaign a reader ran with the documented command is not paid for twice."""
+        from dartmpc.experiments.campaign import CampaignConfig, run_campaign
+
+        cfg = CampaignConfig.load(self.root / config)
+        dest = self.root / (out or f"out/sweep-{cfg.name}")
+
+        def progress(row: dict[str, Any], done: int, total: int) -> None:
+            print(f"[readme]   {cfg.name}: {done}/{total} {row.get('run_id', '')}",
+                  file=sys.stderr, flush=True)
+
+        return run_campaign(cfg, dest, workers=self.workers, on_row=progress, confirm=True)
+
     def paper(self) -> dict[str, list[dict[str, Any]]]:
         """The quick paper report (``dartmpc experiment paper --quick``): every run's stored
         row per experiment key, in the report's order; run once per script invocation."""
@@ -161,27 +192,43 @@ class Context:
 
 
 def _provenance() -> dict[str, Any]:
-    from dartmpc.provenance import provenance
+    from dartmpc.provenance import fingerprint_id, provenance
 
-    return provenance()
+    return {**provenance(), "fingerprint": fingerprint_id()}
 
 
 def run_blocks(blocks: dict[str, Block], keys: Sequence[str], ctx: Context,
-               stored: dict[str, Any]) -> dict[str, Any]:
-    """Run ``keys`` and merge them into the ``stored`` results (other blocks kept)."""
+               stored: dict[str, Any], force: bool = False) -> dict[str, Any]:
+    """Run ``keys`` and merge them into the ``stored`` results (other blocks kept).
+
+    An ``expensive`` block whose stored entry was made by this code and install (the same
+    provenance fingerprint) is reused, not rerun, unless ``force``.
+    """
     out = dict(stored.get("blocks", {}))
     prov = _provenance()
     for key in keys:
         b = blocks[key]
+        old = out.get(key)
+        if (b.expensive and not force and old is not None
+                and old.get("fingerprint") == prov["fingerprint"]):
+            print(f"[readme] {key}: reused (made by this code and install; --force reruns)",
+                  file=sys.stderr, flush=True)
+            out[key] = {**old, "markdown": b.render(old["data"])}
+            continue
         t0 = time.perf_counter()
         print(f"[readme] {key}: {b.title} ...", file=sys.stderr, flush=True)
         data = b.run(ctx)
         out[key] = {"title": b.title, "command": b.command, "data": data,
                     "markdown": b.render(data), "wall_time_s": round(time.perf_counter() - t0, 1),
-                    "code": prov["code"][:12]}
+                    "code": prov["code"][:12], "fingerprint": prov["fingerprint"]}
     return {"generated_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "generator": COMMAND, "provenance": prov,
             "blocks": {k: out[k] for k in blocks if k in out}}
+
+
+def stale_blocks(results: dict[str, Any], fingerprint: str) -> list[str]:
+    """Blocks of ``results`` not made by the code and install of ``fingerprint``."""
+    return [k for k, v in results.get("blocks", {}).items() if v.get("fingerprint") != fingerprint]
 
 
 def readme_segments(text: str) -> dict[str, str]:
@@ -230,6 +277,111 @@ def check(readme_text: str, results: dict[str, Any], blocks: dict[str, Block],
     return problems
 
 
+# --- numbers outside the blocks ---------------------------------------------------------------
+
+#: README sections (by heading) whose hand-typed numbers another change is turning into blocks:
+#: ``--check`` reports their numbers as pending, not as problems. Empty when every section is
+#: converted; a section listed here that holds no number any more is reported so it is removed.
+PENDING_SECTIONS: tuple[str, ...] = (
+    "Cycle time",                              # scripts/readme_blocks/cycle.py
+    "Actuation delays nobody measured",        # scripts/readme_blocks/actuation.py
+    "Measured on cars nobody here tuned",      # scripts/readme_blocks/vehicles.py
+    "Gymnasium",                               # scripts/readme_blocks/gym.py
+)
+
+#: Numbers the README's prose may quote because they are not results: settings and defaults,
+#: definitions, input limits, test tolerances, versions. Each entry is a phrase as it appears in
+#: the prose (outside code); its numbers are allowed there and nowhere else. A measured value
+#: belongs in a block's table, never here.
+ALLOWED_PHRASES: tuple[str, ...] = (
+    # versions, names, data sets
+    "Python 3.11", "parameter set 2", "SET default 2", "1:10", "25 real circuits",
+    # the paper's setting (the defaults of `dartmpc run`) and the delays' definitions
+    "20 ms ticks", "clipped at 100 ms", "a 30 ms actuation delay", "K_δ = 11 1/s",
+    "t_a = 0.03 s", "t_a = 0", "seed 0", "0.03 s, seed 0, 1 lap", "β = 2", "mean 50-200 ms",
+    "20 m beyond the edge", "every third 5 s block",
+    # definitions of the outcome columns
+    "finished with 0 boundary violations and 0 collisions",
+    # the simulator's clocks, the runtime's and the speed profile's rules
+    "fixed-step RK4 (2 ms)", "100 Hz", "at most 3 cycles in a row", "1.03 × calibrated grip",
+    # input limits of dartmpc.validate / dartmpc.yamlsafe, exit codes
+    "16 MiB", "64 levels deep", "256 aliases", "2·10⁶ nodes", "1e-4-0.05 s", "≤ 400",
+    "≤ 10 s", "4 times their width", "10⁶ m", "200 m", "1000 runs", "exit code 130",
+    "code 0 on success, 2 on bad input", "exit 0 or 2", "slower than 90 s",
+    # test tolerances (what a test asserts, not what it measured)
+    "to 1e-9", "to 1e-12",
+)
+
+_FENCE = re.compile(r"^```.*?^```[^\n]*$", re.DOTALL | re.MULTILINE)
+_CODE = re.compile(r"`[^`]+`")
+_LINK = re.compile(r"\]\([^)]*\)")
+_COMMENT = re.compile(r"<!--.*?-->", re.DOTALL)
+_NUMBER = re.compile(r"(?<![\w.·/^-])[-+−]?\d+(?:[.,]\d+)*(?![\w·])")
+_UNIT_ONE = re.compile(r"\b1/s\b")
+
+
+def _sections(text: str) -> list[tuple[str, str]]:
+    """(heading, body) pairs of the README, split at every Markdown heading."""
+    parts = re.split(r"^(#{1,6} .*)$", text, flags=re.MULTILINE)
+    out = [("", parts[0])]
+    out += [(parts[i].lstrip("#").strip(), parts[i] + "\n" + parts[i + 1])
+            for i in range(1, len(parts) - 1, 2)]
+    return out
+
+
+def _prose(text: str) -> str:
+    """``text`` without the blocks' content, code, links' targets and comments (blanked with
+    spaces so line numbers stay), and without the allowed phrases."""
+    def blank(m: re.Match) -> str:
+        return re.sub(r"[^\n]", " ", m[0])
+
+    text = MARKER.sub(blank, text)
+    for pattern in (_FENCE, _COMMENT, _CODE, _LINK):
+        text = pattern.sub(blank, text)
+    for phrase in sorted(ALLOWED_PHRASES, key=len, reverse=True):
+        text = re.sub(r"\s+".join(map(re.escape, phrase.split())), blank, text)
+    return _UNIT_ONE.sub("   ", text)
+
+
+def prose_numbers(readme_text: str) -> list[tuple[str, int, str]]:
+    """Numbers in the README outside the result blocks: (section heading, line number, line)
+    for every line of prose or hand-typed table that quotes one (code, commands and the
+    allowed phrases excepted)."""
+    found = []
+    clean = _prose(readme_text)
+    lines, raw = clean.split("\n"), readme_text.split("\n")
+    heading = ""
+    for i, (line, orig) in enumerate(zip(lines, raw, strict=True)):
+        if re.match(r"#{1,6} ", orig):
+            heading = orig.lstrip("#").strip()
+        if _NUMBER.search(line):
+            found.append((heading, i + 1, orig))
+    return found
+
+
+def _pending(heading: str) -> str | None:
+    return next((p for p in PENDING_SECTIONS if heading.startswith(p)), None)
+
+
+def check_prose(readme_text: str) -> tuple[list[str], list[str]]:
+    """(problems, pending notes): a number in the prose of a section not in PENDING_SECTIONS is
+    a problem; in a pending section a note; a pending section without numbers a problem (remove
+    it from the list)."""
+    problems, notes = [], []
+    hits = prose_numbers(readme_text)
+    for heading, line, text in hits:
+        nums = ", ".join(m[0] for m in _NUMBER.finditer(_prose(text)))
+        msg = f"README.md:{line} ({heading or 'top'}): number(s) {nums} outside a results block"
+        (notes if _pending(heading) else problems).append(msg)
+    headings = [h for h, _ in _sections(readme_text)]
+    for p in PENDING_SECTIONS:
+        if any(h.startswith(p) for h in headings) and not any(
+                _pending(h) == p for h, _, _ in hits):
+            problems.append(f"section {p!r} holds no hand-typed number any more: remove it from "
+                            "PENDING_SECTIONS in scripts/readme_results.py")
+    return problems, notes
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -239,23 +391,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--render", action="store_true",
                     help="rewrite the README's tables from the results file (no runs)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--force", action="store_true",
+                    help="rerun expensive blocks even when made by this code and install")
     args = ap.parse_args(argv)
     blocks = load_blocks()
     stored = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
     if args.list:
         for b in blocks.values():
-            print(f"{b.key:18s} {b.module:16s} {b.title}  [{b.command}]")
+            print(f"{b.key:18s} {b.module:16s} {'expensive ' if b.expensive else ''}"
+                  f"{b.title}  [{b.command}]")
         return 0
     if args.check:
-        problems = check(README.read_text(), stored, blocks)
-        from dartmpc.provenance import code_hash
+        from dartmpc.provenance import fingerprint_id
 
-        gen = stored.get("provenance", {}).get("code", "")
-        if gen and gen != code_hash():
-            print(f"note: {RESULTS.name} was made by code {gen[:12]}, this is "
-                  f"{code_hash()[:12]} (rerun {COMMAND} before quoting it)", file=sys.stderr)
+        problems = check(README.read_text(), stored, blocks)
+        prose, pending = check_prose(README.read_text())
+        problems += prose
+        problems += [f"block {k!r} was made by other code or another install (fingerprint "
+                     f"{stored['blocks'][k].get('fingerprint') or 'none'}, this is "
+                     f"{fingerprint_id()}; rerun: {COMMAND} --only {k})"
+                     for k in stale_blocks(stored, fingerprint_id()) if k in blocks]
+        if pending:
+            print(f"pending ({len(pending)} lines in sections being converted to blocks: "
+                  f"PENDING_SECTIONS):", file=sys.stderr)
+            for n in pending:
+                print("  " + n, file=sys.stderr)
         for p in problems:
             print(p, file=sys.stderr)
+        print(f"[readme] {len(problems)} problem(s)" if problems else "[readme] consistent",
+              file=sys.stderr)
         return 1 if problems else 0
     if args.render:
         README.write_text(write_readme(README.read_text(), stored))
@@ -265,8 +429,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(f"unknown block {unknown[0]!r} (known: {', '.join(blocks)})")
     t0 = time.perf_counter()
     results = run_blocks(blocks, args.only or list(blocks), Context(workers=args.workers),
-                         stored)
+                         stored, force=args.force)
     results["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    results["blocks_wall_time_s"] = round(sum(v.get("wall_time_s", 0.0)
+                                              for v in results["blocks"].values()), 1)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
     README.write_text(write_readme(README.read_text(), results))

@@ -53,3 +53,65 @@ def test_write_readme_replaces_only_marked_content(rr):
     text = "intro 1.0\n<!-- results:a -->\nold 2\n<!-- /results:a -->\ntail 3\n"
     out = rr.write_readme(text, {"blocks": {"a": {"markdown": "| x |\n|---|\n| 7 |\n"}}})
     assert out == "intro 1.0\n<!-- results:a -->\n| x |\n|---|\n| 7 |\n<!-- /results:a -->\ntail 3\n"
+
+
+def test_readme_prose_quotes_no_measured_number(rr):
+    """Outside the result blocks the README quotes only allowed numbers (settings, limits,
+    versions); the sections in PENDING_SECTIONS are still being converted."""
+    problems, _ = rr.check_prose(rr.README.read_text())
+    assert problems == []
+
+
+def test_prose_check_flags_a_hand_typed_number(rr):
+    text = ("# T\n\nIntro with `--seed 3` and `dartmpc run lap --actuation-delay 0.05`, "
+            "[a link](docs/x_2.png), seed 0 and t_a = 0.03 s.\n\n"
+            "```bash\ndartmpc run lap --laps 2\n```\n"
+            "<!-- results:a -->\n| 1.5 |\n<!-- /results:a -->\n")
+    assert rr.check_prose(text) == ([], [])
+    problems, _ = rr.check_prose(text + "\nThe lap took 38.4 s with 0 violations.\n")
+    assert len(problems) == 1 and "38.4, 0" in problems[0] and "README.md:12" in problems[0]
+    # a table typed by hand outside the markers is flagged as well
+    problems, _ = rr.check_prose(text + "\n| mode | lap |\n|---|---|\n| full | 38.36 |\n")
+    assert len(problems) == 1 and "38.36" in problems[0]
+    # numbers that are parts of names are not numbers
+    assert rr.check_prose("max |e1|, UTF-8, K_δ in 1/s, 2·10⁶ nodes, Plan B\n") == ([], [])
+
+
+def test_prose_check_reports_pending_sections_as_notes(rr, monkeypatch):
+    monkeypatch.setattr(rr, "PENDING_SECTIONS", ("Speed",))
+    text = "# A\n\nok\n\n## Speed (bench)\n\n2.87 ms median\n"
+    problems, notes = rr.check_prose(text)
+    assert problems == [] and len(notes) == 1 and "2.87" in notes[0]
+    # a pending section that has been converted must leave the list
+    problems, _ = rr.check_prose("# A\n\n## Speed (bench)\n\nno numbers\n")
+    assert len(problems) == 1 and "PENDING_SECTIONS" in problems[0]
+
+
+def test_stale_blocks_are_those_of_another_fingerprint(rr):
+    results = {"blocks": {"a": {"fingerprint": "f1"}, "b": {"fingerprint": "f2"}, "c": {}}}
+    assert rr.stale_blocks(results, "f1") == ["b", "c"]
+
+
+def test_expensive_block_is_reused_while_its_fingerprint_matches(rr, tmp_path):
+    calls = []
+
+    def run(ctx):
+        calls.append(1)
+        return {"n": len(calls)}
+
+    def render(data):
+        return f"| {data['n']} |\n"
+
+    blocks = {"e": rr.Block("e", "t", "cmd", run, render, "x.py", expensive=True)}
+    ctx = rr.Context(out=tmp_path)
+    first = rr.run_blocks(blocks, ["e"], ctx, {})
+    assert calls == [1] and first["blocks"]["e"]["fingerprint"] == first["provenance"][
+        "fingerprint"]
+    again = rr.run_blocks(blocks, ["e"], ctx, first)
+    assert calls == [1] and again["blocks"]["e"]["data"] == {"n": 1}
+    stale = json.loads(json.dumps(first))
+    stale["blocks"]["e"]["fingerprint"] = "0" * 16
+    rr.run_blocks(blocks, ["e"], ctx, stale)
+    assert calls == [1, 1]
+    rr.run_blocks(blocks, ["e"], ctx, first, force=True)
+    assert calls == [1, 1, 1]

@@ -179,15 +179,32 @@ def run_vs_paper(ctx) -> list[dict[str, Any]]:
     return out
 
 
+#: Why a run is worse than the paper (looked at in its figures and replay); shown under the
+#: table for the experiments the data says are worse, "not examined" for one not listed here.
+WHY_WORSE = {
+    "static-obstacle": "Plan A brakes to a stop beside the parked car instead of passing it",
+    "overtake-turn-a": "Plan A follows the slower car through the corner instead of overtaking",
+}
+
+
 def render_vs_paper(data: list[dict[str, Any]]) -> str:
-    rows = []
+    rows, notes = [], []
     for r in data:
         ours = (f"{'finished' if r['finished'] else 'not finished (' + str(r['stop_reason']) + ')'}"
                 f", {r['boundary_violations']} violations, {r['collisions']} collisions")
         rows.append([r["experiment"], r["controller"], r["paper"], ours,
                      "no" if r["clean"] else "**yes**"])
-    return md_table(["experiment", "controller", "paper (full compensation)", "here",
-                     "worse than the paper"], rows)
+        if not r["clean"]:
+            why = WHY_WORSE.get(r["experiment"], "not examined")
+            safe = ("safe" if not r["boundary_violations"] and not r["collisions"]
+                    else "**not safe**")
+            notes.append(f"- `{r['experiment']}` ({r['controller']}): {why}; {safe} "
+                         f"({ours}).")
+    table = md_table(["experiment", "controller", "paper (full compensation)", "here",
+                      "worse than the paper"], rows)
+    if notes:
+        table += "\nWhere it is worse:\n\n" + "\n".join(notes) + "\n"
+    return table
 
 
 # --- gallery -------------------------------------------------------------------------------------
