@@ -7,12 +7,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from osqp import SolverStatus
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dartmpc.control.model import ControllerParams, discretize
 from dartmpc.control.model import StateIdx as I
-from dartmpc.control.mpc import MPCConfig, QPData, TubeMPC
+from dartmpc.control.mpc import MPCConfig, QPData, QPRefusal, TubeMPC
 from dartmpc.errors import ConfigError
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
@@ -51,7 +52,7 @@ def test_regulates_lateral_offset_and_respects_hard_constraints():
     mpc = TubeMPC(CFG)
     d = make_data(CFG, x0(e1=1.0))
     sol = mpc.solve(d)
-    assert sol.ok and sol.status == "solved"
+    assert sol.ok and sol.status is SolverStatus.OSQP_SOLVED and sol.message == "solved"
     X, U = sol.x, sol.u
     assert np.allclose(X[0], d.x_init, atol=1e-3)
     assert dyn_residual(d, X, U) < 1e-2
@@ -86,7 +87,7 @@ def test_primal_infeasible_hard_box_is_reported_not_raised():
     d.box_ub[:, 0] = 0.05
     d.box_lb[:, 0] = -0.05
     sol = mpc.solve(d)
-    assert not sol.ok and "infeasible" in sol.status
+    assert not sol.ok and sol.infeasible and sol.status is SolverStatus.OSQP_PRIMAL_INFEASIBLE
     assert sol.x is None and sol.u is None
 
 
@@ -96,16 +97,16 @@ def test_iteration_limit_and_bad_data_fail_cleanly():
     mpc = TubeMPC(CFG)
     d = make_data(CFG, x0())
     d.c[3, 1] = np.nan
-    assert mpc.solve(d).status == "non-finite data"
+    assert mpc.solve(d).status is QPRefusal.NON_FINITE_DATA
     d = make_data(CFG, x0())
     d.u_lb[0, 0] = 1.0
-    assert mpc.solve(d).status == "empty bounds"
+    assert mpc.solve(d).status is QPRefusal.EMPTY_BOUNDS
     d = make_data(CFG, x0())
     d.e1_left[2] = -np.inf  # an upper bound of -inf: OSQP would reject the update silently
-    assert mpc.solve(d).status == "empty bounds"
+    assert mpc.solve(d).status is QPRefusal.EMPTY_BOUNDS
     d = make_data(CFG, x0())
     d.x_init[5] = 3e30  # a diverged state (e.g. s after a spin): refused, not sent to OSQP
-    assert mpc.solve(d).status == "non-finite data"
+    assert mpc.solve(d).status is QPRefusal.NON_FINITE_DATA
     with pytest.raises(ConfigError):
         mpc.solve(replace(make_data(CFG, x0()), A=np.zeros((3, 7, 7))))
 
@@ -337,18 +338,18 @@ def test_bound_checks_tell_infinite_from_non_finite():
     d.extra_b = np.full((CFG.N, CFG.max_extra_rows), np.inf)   # unused rows: fine
     assert mpc.solve(d).ok
     d.extra_b[3, 1] = np.nan
-    assert mpc.solve(d).status == "non-finite data"
+    assert mpc.solve(d).status is QPRefusal.NON_FINITE_DATA
     d = make_data(CFG, x0())
     d.box_lb[:, 1] = -np.inf                                  # one-sided box: fine
     assert mpc.solve(d).ok
     d.box_lb[4, 1] = np.inf
-    assert mpc.solve(d).status == "empty bounds"
+    assert mpc.solve(d).status is QPRefusal.EMPTY_BOUNDS
     d = make_data(CFG, x0())
     d.x_ref[7, 4] = 2e20                                      # huge cost term
-    assert mpc.solve(d).status == "non-finite data"
+    assert mpc.solve(d).status is QPRefusal.NON_FINITE_DATA
     d = make_data(CFG, x0())
     d.B[2, 1, 0] = -np.inf
-    assert mpc.solve(d).status == "non-finite data"
+    assert mpc.solve(d).status is QPRefusal.NON_FINITE_DATA
 
 
 def test_dynamics_pattern_leaves_the_structural_zeros_out_with_the_same_solution():
@@ -372,7 +373,29 @@ def test_dynamics_pattern_leaves_the_structural_zeros_out_with_the_same_solution
     with pytest.raises(ConfigError, match="dynamics_pattern"):
         sparse.solve(d)
     d.A[3, I.VX, I.E2] = np.nan
-    assert sparse.solve(d).status == "non-finite data"
+    assert sparse.solve(d).status is QPRefusal.NON_FINITE_DATA
     with pytest.raises(ConfigError, match="dynamics_pattern"):
         MPCConfig(dynamics_pattern=((1,) * 9,) * 6)
 
+
+
+def test_public_osqp_path_gives_the_fast_paths_solves():
+    """The guarded fast path (OSQP's compiled solver object) and OSQP's public update /
+    warm_start / solve pass the solver the same numbers: equal solutions and statuses over a
+    warm-started sequence of cycles, an infeasible one included."""
+    fast, public = TubeMPC(CFG), TubeMPC(CFG, fast_path=False)
+    assert not public._osqp.fast
+    assert fast._osqp.fast                 # the osqp of the pinned range
+    warm = (None, None)
+    for k, e1 in enumerate((1.0, 0.6, 0.3, 0.1)):
+        d = make_data(CFG, x0(e1=e1), kappa=0.005 * k)
+        a, b = fast.solve(d, *warm, warm_shift=1), public.solve(d, *warm, warm_shift=1)
+        assert a.status is b.status is SolverStatus.OSQP_SOLVED
+        assert a.iterations == b.iterations
+        np.testing.assert_array_equal(a.u, b.u)
+        np.testing.assert_array_equal(a.x, b.x)
+        warm = (a.x, a.u)
+    d = make_data(CFG, x0(e2=0.6))
+    d.box_ub[:, 0], d.box_lb[:, 0] = 0.05, -0.05
+    a, b = fast.solve(d), public.solve(d)
+    assert a.infeasible and b.infeasible and a.status is b.status and a.message == b.message

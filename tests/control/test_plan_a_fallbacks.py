@@ -11,6 +11,7 @@ from dartmpc.control.base import Observation
 from dartmpc.control.model import ControllerParams
 from dartmpc.control.model import StateIdx as I
 from dartmpc.control.mpc import MPCSolution
+from osqp import SolverStatus
 from dartmpc.control.plan_a import PlanAConfig, PlanAController
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
@@ -29,7 +30,7 @@ def obs(t, y=0.0, v=20.0, x=None):
 
 
 def _fail(*_a, **_k):
-    return MPCSolution(ok=False, status="max_iter_reached", x=None, u=None, iterations=4000,
+    return MPCSolution(ok=False, status=SolverStatus.OSQP_MAX_ITER_REACHED, x=None, u=None, iterations=4000,
                        solve_ms=1.0)
 
 

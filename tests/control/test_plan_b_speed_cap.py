@@ -21,6 +21,7 @@ from dartmpc.control.guard import (
 )
 from dartmpc.control.model import ControllerParams, StateIdx
 from dartmpc.control.mpc import MPCSolution
+from osqp import SolverStatus
 from dartmpc.control.plan_b import PlanBController
 from dartmpc.track import Track
 
@@ -117,7 +118,7 @@ def test_failed_solves_shift_the_last_solved_plan_then_brake():
 
     def failing(X_hat, U_hat, u_start, opponents=(), t_offset=0.0, **_):
         return GuardResult(False, None, None,
-                           MPCSolution(False, "maximum iterations reached", None, None, 0, 0.0),
+                           MPCSolution(False, SolverStatus.OSQP_MAX_ITER_REACHED, None, None, 0, 0.0),
                            None)
 
     ctrl.guard.solve = failing

@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 
 from dartmpc.control.base import OpponentObs, StageClock
 from dartmpc.control.model import NU, NX, ControllerParams, StateIdx, TrackCurvature, rollout
-from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
+from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
 from dartmpc.control.plan_a import discretize_batch
 from dartmpc.control.policy import DEFAULT_FEATURES, FeatureConfig, Policy, checked_call, features
 from dartmpc.errors import ConfigError
@@ -340,7 +340,7 @@ class SafetyGuard:
         clock.lap("linearise")
         if not _valid(d):
             return GuardResult(False, None, None,
-                               MPCSolution(False, "invalid QP data", None, None, 0, 0.0), d)
+                               MPCSolution.refused(QPRefusal.INVALID_DATA), d)
         X_hat, U_hat = np.asarray(X_hat, dtype=float), np.asarray(U_hat, dtype=float)
         sol = self._solve_within(d, X_hat, U_hat, clock, budget)
         left = clock.remaining(budget)
@@ -356,7 +356,7 @@ class SafetyGuard:
                       budget: float | None) -> MPCSolution:
         left = clock.remaining(budget)
         if left is not None and left <= 0.0:
-            return MPCSolution(False, "cycle budget spent", None, None, 0, 0.0, capped=True)
+            return MPCSolution.refused(QPRefusal.BUDGET_SPENT, capped=True)
         return self.mpc.solve(d, X_hat, U_hat, time_limit=left)
 
 

@@ -53,13 +53,17 @@ how exactly a cycle's QP is solved would depend on where the car is on the circu
 
 from __future__ import annotations
 
+import enum
 import math
+import re
 import time
 from dataclasses import dataclass, field, replace
+from importlib.metadata import version as _dist_version
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from osqp import SolverStatus
 
 from dartmpc.control.model import NU, NX, StateIdx
 from dartmpc.errors import ConfigError
@@ -226,17 +230,40 @@ class QPData:
     extra_b: np.ndarray | None = None
 
 
+class QPRefusal(enum.Enum):
+    """Why a QP was not handed to OSQP (the :attr:`MPCSolution.status` of such a cycle);
+    the value is the message."""
+
+    NON_FINITE_DATA = "non-finite data"   # NaN, or a finite value beyond 1e20
+    EMPTY_BOUNDS = "empty bounds"         # l > u somewhere, or a bound at +inf / -inf
+    INVALID_DATA = "invalid QP data"      # refused by the caller's own check (guard)
+    BUDGET_SPENT = "cycle budget spent"   # no wall-clock time left for the solve
+
+
+#: OSQP's statuses of a QP it proved infeasible (primal: no point meets the constraints;
+#: dual: the cost is unbounded below on them), accurate or not.
+INFEASIBLE_STATUSES = frozenset({
+    SolverStatus.OSQP_PRIMAL_INFEASIBLE, SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+    SolverStatus.OSQP_DUAL_INFEASIBLE, SolverStatus.OSQP_DUAL_INFEASIBLE_INACCURATE})
+_CAPPED_STATUSES = frozenset({SolverStatus.OSQP_MAX_ITER_REACHED,
+                              SolverStatus.OSQP_TIME_LIMIT_REACHED})
+
+
 @dataclass(frozen=True)
 class MPCSolution:
     """Result of :meth:`TubeMPC.solve`.
 
     ``ok`` is False when the solver did not deliver a usable solution (then ``x``/``u`` are
-    None). ``slack_max`` (m or row units) and ``soft_active`` (number of softened rows whose
-    slack exceeds ``MPCConfig.soft_tol``) describe how much the soft constraints had to give.
+    None). ``status`` is OSQP's :class:`osqp.SolverStatus` of the solve, or a
+    :class:`QPRefusal` when OSQP was not run; compare it by value (``is`` / ``in``), never by
+    its text. ``message`` is the human-readable text (OSQP's ``info.status``, or the
+    refusal's value) for logs and ``Plan.info``. ``slack_max`` (m or row units) and
+    ``soft_active`` (number of softened rows whose slack exceeds ``MPCConfig.soft_tol``)
+    describe how much the soft constraints had to give.
     """
 
     ok: bool
-    status: str
+    status: SolverStatus | QPRefusal
     x: np.ndarray | None
     u: np.ndarray | None
     iterations: int
@@ -245,6 +272,88 @@ class MPCSolution:
     soft_active: int = 0
     objective: float = field(default=float("nan"))
     capped: bool = False   # the solve hit its iteration cap or time limit (then ok is False)
+    message: str = ""
+
+    @classmethod
+    def refused(cls, why: QPRefusal, *, capped: bool = False) -> MPCSolution:
+        """The result of a QP that was not solved (no iterations, no time)."""
+        return cls(False, why, None, None, 0, 0.0, capped=capped, message=why.value)
+
+    @property
+    def infeasible(self) -> bool:
+        """OSQP proved the QP infeasible (:data:`INFEASIBLE_STATUSES`)."""
+        return self.status in INFEASIBLE_STATUSES
+
+
+def _version_tuple(text: str) -> tuple[int, int, int]:
+    """(major, minor, patch) of a release string such as ``1.1.3`` or ``1.2.0rc1``."""
+    m = re.match(r"(\d+)\.(\d+)(?:\.(\d+))?", text)
+    return (0, 0, 0) if m is None else (int(m[1]), int(m[2]), int(m[3] or 0))
+
+
+#: osqp releases whose wrapper keeps its compiled solver at ``OSQP._solver`` with the methods
+#: below (read in osqp-python 1.0.3 to 1.1.x's ``interface.py``; the pin in pyproject.toml).
+#: Outside this range, or without those methods, :class:`_OSQPSession` uses the public API.
+_FAST_PATH_OSQP = ((1, 0, 3), (2, 0, 0))
+_FAST_PATH_METHODS = ("update_data_vec", "update_data_mat", "warm_start", "solve")
+
+
+def _fast_path_supported() -> bool:
+    try:
+        v = _version_tuple(_dist_version("osqp"))
+    except Exception:  # noqa: BLE001 - no metadata: take the public path
+        return False
+    return _FAST_PATH_OSQP[0] <= v < _FAST_PATH_OSQP[1]
+
+
+class _OSQPSession:
+    """One set-up :class:`osqp.OSQP` problem, updated and solved once per cycle.
+
+    Public path: ``OSQP.update`` / ``warm_start`` / ``solve(raise_error=False)``. Fast path
+    (``fast``, only on the osqp range :data:`_FAST_PATH_OSQP` and when the wrapper's compiled
+    solver object has the methods it uses): the same calls on that object directly, which
+    skips ~0.1 ms of the wrapper's per-cycle Python bookkeeping (a derivative cache and the
+    copy of every info field into a namespace, for derivatives this class never uses). Both
+    paths pass the solver the same numbers (tested: equal solutions).
+    """
+
+    def __init__(self, prob: osqp.OSQP, fast: bool = True) -> None:
+        self.prob = prob
+        self.infty = float(prob.constant("OSQP_INFTY"))
+        raw = getattr(prob, "_solver", None) if fast and _fast_path_supported() else None
+        ok = raw is not None and all(callable(getattr(raw, m, None))
+                                     for m in _FAST_PATH_METHODS)
+        self._raw = raw if ok else None
+
+    @property
+    def fast(self) -> bool:
+        """Whether the per-cycle calls go to the compiled solver object directly."""
+        return self._raw is not None
+
+    def update(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, Ax: np.ndarray) -> None:
+        """New ``q``, bounds and constraint values (``lo`` / ``hi`` may be clipped in place
+        to OSQP's infinity, as ``OSQP.update`` does)."""
+        raw = self._raw
+        if raw is None:
+            self.prob.update(q=q, l=lo, u=hi, Ax=Ax)
+            return
+        big = self.infty
+        raw.update_data_vec(q=q, l=np.maximum(lo, -big, out=lo), u=np.minimum(hi, big, out=hi))
+        raw.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+
+    def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
+        (self._raw or self.prob).warm_start(x, y)
+
+    def solve(self) -> tuple[object, np.ndarray, np.ndarray]:
+        """Solve; returns (info with ``status_val``, ``status``, ``iter``, ``prim_res``,
+        ``dual_res``, ``obj_val``; x copied; y copied)."""
+        raw = self._raw
+        if raw is None:
+            res = self.prob.solve(raise_error=False)
+            return res.info, np.array(res.x, dtype=float), np.array(res.y, dtype=float)
+        raw.solve()
+        sol = raw.solution
+        return raw.info, np.array(sol.x, dtype=float), np.array(sol.y, dtype=float)
 
 
 class TubeMPC:
@@ -254,12 +363,12 @@ class TubeMPC:
     The OSQP setup happens at construction, on the pattern with placeholder data (the
     symbolic factorisation, once); every :meth:`solve` only ``update``s the vectors and ``Ax``
     in place, which redoes the scaling, the constraint types and the numeric factorisation on
-    that cycle's data (the first solve equals a fresh setup's). The per-cycle path talks to OSQP's
-    compiled solver object directly (``OSQP._solver``: the wrapper's ``update`` / ``solve``
-    add ~0.1 ms of Python bookkeeping per cycle, for derivatives this class never uses).
+    that cycle's data (the first solve equals a fresh setup's). The per-cycle calls go
+    through :class:`_OSQPSession`: OSQP's public API, or on the pinned osqp range its
+    compiled solver object directly (``fast_path``; False forces the public API).
     """
 
-    def __init__(self, cfg: MPCConfig | None = None) -> None:
+    def __init__(self, cfg: MPCConfig | None = None, *, fast_path: bool = True) -> None:
         self.cfg = cfg = cfg or MPCConfig()
         N, M = cfg.N, cfg.max_extra_rows
         self.nb = len(cfg.box_states)
@@ -291,8 +400,8 @@ class TubeMPC:
             ("cbf_left", (N,)), ("cbf_right", (N,)), ("box_lb", (N, self.nb)),
             ("box_ub", (N, self.nb)))
         self._prob = self._setup()
+        self._osqp = _OSQPSession(self._prob, fast=fast_path)
         self._time_limit = cfg.time_limit
-        self._osqp_inf = float(self._prob.constant("OSQP_INFTY"))
         self._y_prev: np.ndarray | None = None
         self._shift_maps: dict[int, np.ndarray] = {}
 
@@ -625,21 +734,18 @@ class TubeMPC:
         if not (_sane(Ax) and _sane(q) and _sane(lh, allow_inf=True)
                 and self._left_out_finite(d)):
             self._y_prev = None
-            return MPCSolution(False, "non-finite data", None, None, 0, 0.0)
+            return MPCSolution.refused(QPRefusal.NON_FINITE_DATA)
         if lo.max() == _INF or hi.min() == -_INF or (lo > hi).any():
             # OSQP rejects such data (printing to stdout) and would solve the stale problem
             self._y_prev = None
-            return MPCSolution(False, "empty bounds", None, None, 0, 0.0)
+            return MPCSolution.refused(QPRefusal.EMPTY_BOUNDS)
         t0 = time.perf_counter()
         limit = self.cfg.time_limit if time_limit is None else float(time_limit)
         if limit != self._time_limit:
             self._prob.update_settings(time_limit=limit if limit > 0 else _NO_TIME_LIMIT)
             self._time_limit = limit
-        solver = self._prob._solver
-        # what OSQP.update does, without its bookkeeping (infinite bounds clipped)
-        big = self._osqp_inf
-        solver.update_data_vec(q=q, l=np.maximum(lo, -big, out=lo), u=np.minimum(hi, big, out=hi))
-        solver.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+        session = self._osqp
+        session.update(q, lo, hi, Ax)
         if warm_x is not None and warm_u is not None:
             z = np.zeros(self.n)
             z[self.ox:self.ou] = np.asarray(warm_x).reshape(-1)
@@ -650,32 +756,29 @@ class TubeMPC:
                 y = np.zeros(self.m)
             elif warm_shift:
                 y = y.take(self._dual_shift_map(warm_shift))
-            solver.warm_start(z, y)
-        solver.solve()
+            session.warm_start(z, y)
+        info, z, y = session.solve()
         solve_ms = (time.perf_counter() - t0) * 1e3
-        info = solver.info
-        st = info.status_val
-        ok = st == osqp.SolverStatus.OSQP_SOLVED or (
-            st == osqp.SolverStatus.OSQP_SOLVED_INACCURATE
+        st = SolverStatus(int(info.status_val))
+        ok = st is SolverStatus.OSQP_SOLVED or (
+            st is SolverStatus.OSQP_SOLVED_INACCURATE
             and max(info.prim_res, info.dual_res) < self.cfg.inaccurate_ok)
-        z = np.array(solver.solution.x, dtype=float)
         if ok and not np.isfinite(z).all():
             ok = False
         if not ok:
             self._y_prev = None
-            capped = st in (osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
-                            osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED)
-            return MPCSolution(False, str(info.status), None, None, int(info.iter), solve_ms,
-                               capped=capped)
-        self._y_prev = np.array(solver.solution.y, dtype=float)
+            return MPCSolution(False, st, None, None, int(info.iter), solve_ms,
+                               capped=st in _CAPPED_STATUSES, message=str(info.status))
+        self._y_prev = y
         slacks = z[self.ose:]
         z[self.ox + StateIdx.S:self.ou:NX] += s0
         return MPCSolution(
-            True, str(info.status),
+            True, st,
             z[self.ox:self.ou].reshape(self.cfg.N + 1, NX),
             z[self.ou:self.ose].reshape(self.cfg.N, NU),
             int(info.iter), solve_ms,
             slack_max=float(max(0.0, slacks.max(initial=0.0))),
             soft_active=int(np.count_nonzero(slacks > self.cfg.soft_tol)),
             objective=float(info.obj_val),
+            message=str(info.status),
         )

@@ -577,15 +577,14 @@ class PlanAController(CompensatedController):
         self._qp_last = qp
         clock.lap("qp")
         if not sol.ok:
-            infeasible = "infeasible" in sol.status
-            return self._fallback_plan(t_start, x_init, sol.status, infeasible=infeasible,
+            return self._fallback_plan(t_start, x_init, sol.message, infeasible=sol.infeasible,
                                        sol=sol, capped=sol.capped,
                                        reason="capped" if sol.capped else "qp_failed")
         self._qp_t = t_start
         self._streak = 0
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
-        info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
+        info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
                 "caution": w, "tube_e1": min(h.e1, cfg.max_lateral_tightening),
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False}

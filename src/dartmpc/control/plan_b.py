@@ -253,7 +253,7 @@ class PlanBController(CompensatedController):
         if not math.isfinite(obs.t):   # no time stamp: brake, steering held
             obs = replace(obs, t=self._t_last)
             plan = self._fallback_plan(obs.t, None, float(np.nan_to_num(obs.state[6])),
-                                       "non-finite state (time)")
+                                       "non-finite time", reason="non_finite_time")
             return self._finish(plan, t0, obs.t, extra)
         self._t_last = float(obs.t)
         actuation = self.apply_actuation_estimate()
@@ -274,19 +274,21 @@ class PlanBController(CompensatedController):
             plan = self._solve(obs, policy, t_start, x_init, float(shift.horizon), u_hold)
         except Exception as exc:  # noqa: BLE001 - plan() must not raise
             plan = self._fallback_plan(obs.t, None, float(obs.state[6]),
-                                       f"error: {type(exc).__name__}: {exc}")
+                                       f"error: {type(exc).__name__}: {exc}", reason="error")
         return self._finish(plan, t0, obs.t, extra, on_arrival)
 
     # --- internals ------------------------------------------------------------------------
     def _solve(self, obs: Observation, policy: Policy, t_start: float, x_init: NDArray,
                shift_s: float, u_hold: NDArray) -> Plan:
         if not np.all(np.isfinite(x_init)):
-            return self._fallback_plan(t_start, None, float(u_hold[0]), "non-finite state")
+            return self._fallback_plan(t_start, None, float(u_hold[0]), "non-finite state",
+                                       reason="non_finite_state")
         ro = policy_rollout(policy, x_init, self.N, self.dt, self.model, self.reference,
                             self.speed_at, self.cfg.feature, guess=self._rollout_guess(t_start))
         if ro is None:
             self._rollout = None
-            return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), "policy failed")
+            return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), "policy failed",
+                                       reason="policy_failed")
         X_hat, U_hat = ro
         self._rollout = (t_start, U_hat)
         u_start = self.compensation.nominal_command(t_start, u_hold)
@@ -295,12 +297,13 @@ class PlanBController(CompensatedController):
                                budget=self.cfg.cycle_budget)
         sol = res.solution
         if not res.ok:
-            return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), sol.status,
-                                       infeasible="infeasible" in sol.status,
-                                       qp_ms=sol.solve_ms, capped=sol.capped)
+            return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), sol.message,
+                                       infeasible=sol.infeasible, qp_ms=sol.solve_ms,
+                                       capped=sol.capped,
+                                       reason="capped" if sol.capped else "qp_failed")
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
-        info = {"status": sol.status, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
+        info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False,
                 "policy_delta0": float(U_hat[0, 0]), "policy_pedal0": float(U_hat[0, 1])}
@@ -335,14 +338,13 @@ class PlanBController(CompensatedController):
         return Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=prev.K)
 
     def _fallback_plan(self, t_start: float, x_init: NDArray | None, delta: float, status: str,
-                       *, infeasible: bool = False, qp_ms: float | None = None,
+                       *, reason: str, infeasible: bool = False, qp_ms: float | None = None,
                        capped: bool = False) -> Plan:
+        """The last refined plan shifted, else braking; ``status`` the text for ``info``,
+        ``reason`` the ``fallback_reason`` (as Plan A's: qp_failed, capped, ...)."""
         self._fallback += 1
         self._infeasible += int(infeasible)
         self._capped += int(capped)
-        reason = ("capped" if capped else "non_finite_state" if "non-finite" in status
-                  else "policy_failed" if "policy" in status
-                  else "state_error" if "state" in status else "qp_failed")
         info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
                                 "capped": capped, "fallback_reason": reason,
                                 "qp_ms": qp_ms, "slack": 0.0, "soft_active": 0}
