@@ -88,3 +88,52 @@ def test_a_policy_failing_later_in_the_horizon_fails_the_rollout_as_stepwise():
     np.testing.assert_array_equal(
         policy_rollout(fails_fast, slow, 20, 0.05, p, track, _speed)[1],
         policy_rollout_stepwise(fails_fast, slow, 20, 0.05, p, track, _speed)[1])
+
+
+def _profile(track):
+    from dartmpc.control.pure_pursuit import InterpProfile
+
+    s = np.linspace(0.0, track.length, 200, endpoint=False)
+    s_k, v_k = np.r_[s, track.length], np.r_[_speed(s), _speed(0.0)]
+    return InterpProfile(s_k, v_k, track.length, track.closed)
+
+
+def test_shipped_policy_reads_as_an_mlp_equal_to_onnx_runtime():
+    pol = load_policy(None)
+    assert pol.mlp is not None and list(pol.mlp.dims[[0, -1]]) == [5, 2]
+    rng = np.random.default_rng(3)
+    xi = (rng.normal(size=(64, 5)) * [5, 2, 0.3, 20, 20] + [10, 0, 0, 40, 40]).astype(np.float32)
+    np.testing.assert_allclose(pol.mlp(xi), pol(xi), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_shipped_policy_rollout_with_a_knot_profile_is_the_stepwise_one(compiled, monkeypatch):
+    """The compiled rollout (features, float32 MLP, RK4 in one kernel) and its fallback
+    without numba (the batched sweeps) both equal the step-by-step ONNX Runtime rollout to
+    float32 roundoff, across the lap's end too."""
+    from dartmpc.control import guard
+    from dartmpc.control.model import compiled_policy_rollout
+
+    if compiled and compiled_policy_rollout() is None:
+        pytest.skip("the fast extra (numba) is not installed")
+    if not compiled:
+        monkeypatch.setattr(guard, "compiled_policy_rollout", lambda: None)
+    track, p = _setup()
+    pol, prof = load_policy(None), _profile(track)
+    assert (guard._compiled_rollout_args(pol, track, prof) is not None) == compiled
+    for s0, v, e1 in ((50.0, 35.0, -0.3), (track.length - 15.0, 28.0, 0.5), (700.0, 25.0, 0.0)):
+        x0 = _x0(s0, v, e1=e1)
+        want = policy_rollout_stepwise(pol, x0, 20, 0.05, p, track, prof)
+        got = policy_rollout(pol, x0, 20, 0.05, p, track, prof)
+        assert want is not None and got is not None
+        np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-5)
+        np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-4)
+
+
+def test_compiled_rollout_fails_as_the_stepwise_one_on_a_diverging_state():
+    track, p = _setup()
+    pol, prof = load_policy(None), _profile(track)
+    x0 = _x0(100.0, 30.0)
+    x0[I.VX] = np.nan
+    assert policy_rollout_stepwise(pol, x0, 20, 0.05, p, track, prof) is None
+    assert policy_rollout(pol, x0, 20, 0.05, p, track, prof) is None

@@ -49,7 +49,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.base import OpponentObs, StageClock
-from dartmpc.control.model import NU, NX, ControllerParams, StateIdx, TrackCurvature, rollout
+from dartmpc.control.model import (
+    NU,
+    NX,
+    ControllerParams,
+    StateIdx,
+    TrackCurvature,
+    compiled_model_args,
+    compiled_policy_rollout,
+    rollout,
+)
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
 from dartmpc.control.plan_a import discretize_batch
 from dartmpc.control.policy import DEFAULT_FEATURES, FeatureConfig, Policy, checked_call, features
@@ -144,7 +153,19 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
     inputs: mostly bit-equal; on the paper's-delay lap of dart-short the positions of the two
     runs differ by at most 5 mm). A sweep that fails or diverges on the guess, or no fixed
     point within ``N + 1`` sweeps, falls back to :func:`policy_rollout_stepwise`.
+
+    With the ``fast`` extra, an ONNX policy that is a tanh MLP (``OnnxPolicy.mlp``, what
+    ``dartmpc train-policy`` exports), a reference with spline tables and a knot-table speed
+    profile (``InterpProfile``), the step-by-step rollout runs compiled instead
+    (:func:`dartmpc.control.kernels.policy_rollout_mlp`: features, the MLP in float32 and the
+    RK4 step in one call; ``guess`` unused; 0.27 ms instead of the sweeps' 4.7 ms median on the
+    paper's-delay lap of dart-short). It equals the step-by-step ONNX Runtime rollout to float32
+    roundoff (sample states: commands within 1e-6, states 2e-6; over that lap positions within
+    0.2 mm, lap time within 1e-6 s).
     """
+    compiled = _compiled_rollout_args(policy, reference, speed_at)
+    if compiled is not None:
+        return _policy_rollout_compiled(compiled, x0, N, dt, model, feature_cfg)
     kappa = TrackCurvature(reference)
     lim = np.array([model.delta_max, 1.0])
     U = None if guess is None else np.clip(np.asarray(guess, dtype=float).reshape(N, NU),
@@ -166,6 +187,33 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
                 return X, U
             U = U_new
     return policy_rollout_stepwise(policy, x0, N, dt, model, reference, speed_at, feature_cfg)
+
+
+def _compiled_rollout_args(policy: Policy, reference: Any, speed_at: Any) -> tuple | None:
+    """The tables :func:`kernels.policy_rollout_mlp` takes for this policy, reference and
+    speed profile, or None when one of them has none (or without the ``fast`` extra)."""
+    mlp = getattr(policy, "mlp", None)
+    if (mlp is None or not hasattr(reference, "spline_tables")
+            or not hasattr(speed_at, "s_knots") or compiled_policy_rollout() is None):
+        return None
+    seg, dseg, h = reference.spline_tables()
+    return (seg, dseg, h, float(reference.length), bool(reference.closed), speed_at.s_knots,
+            speed_at.v_knots, mlp)
+
+
+def _policy_rollout_compiled(args: tuple, x0: NDArray, N: int, dt: float,
+                             model: ControllerParams, feature_cfg: FeatureConfig
+                             ) -> tuple[NDArray, NDArray] | None:
+    seg, dseg, h, length, closed, s_knots, v_knots, mlp = args
+    X = np.empty((N + 1, NX))
+    U = np.empty((N, NU))
+    lim = np.array([model.delta_max, 1.0])
+    ok = compiled_policy_rollout()(
+        np.asarray(x0, dtype=float).reshape(NX), float(dt), 0.01, seg, dseg, h, length, closed,
+        s_knots, v_knots, float(feature_cfg.lookahead_time), float(feature_cfg.min_lookahead),
+        mlp.dims, mlp.wflat, mlp.mean, mlp.std, mlp.spread, mlp.centre, lim,
+        *compiled_model_args(model), X, U)
+    return (X, U) if ok else None
 
 
 def policy_rollout_stepwise(policy: Policy, x0: NDArray, N: int, dt: float,

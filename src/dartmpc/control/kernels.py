@@ -318,3 +318,118 @@ def replay_steps(x0: np.ndarray, t: float, h: float, d: float, lag: float, kind:
         for c in range(7):
             x[c] = x[c] + dur / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
         X[i + 1] = x
+
+
+# --- Plan B's policy rollout (guard.policy_rollout) with a compiled MLP policy ---------------
+@njit(cache=True)
+def _spline_point(s: float, seg: np.ndarray, dseg: np.ndarray, hs: float, length: float,
+                  closed: bool) -> tuple[float, float, float, float]:
+    """``(x, y, x', y')`` of ``UniformCubic.eval(s, 1)`` (``s`` as ``_locate`` takes it)."""
+    if closed:
+        s = np.mod(s, length)
+    n = seg.shape[0]
+    k = min(max(math.floor(s / hs), 0), n - 1)
+    u = s - k * hs
+    px = ((seg[k, 0, 0] * u + seg[k, 1, 0]) * u + seg[k, 2, 0]) * u + seg[k, 3, 0]
+    py = ((seg[k, 0, 1] * u + seg[k, 1, 1]) * u + seg[k, 2, 1]) * u + seg[k, 3, 1]
+    dx = (dseg[k, 0, 0] * u + dseg[k, 1, 0]) * u + dseg[k, 2, 0]
+    dy = (dseg[k, 0, 1] * u + dseg[k, 1, 1]) * u + dseg[k, 2, 1]
+    return px, py, dx, dy
+
+
+@njit(cache=True)
+def _track_wrap(s: float, length: float, closed: bool) -> float:
+    """``Track.wrap`` of one arc length."""
+    if not closed:
+        return min(max(s, 0.0), length)
+    r = np.mod(s, length)
+    return 0.0 if r >= length else r
+
+
+@njit(cache=True)
+def mlp_forward(xi: np.ndarray, dims: np.ndarray, wflat: np.ndarray, mean: np.ndarray,
+                std: np.ndarray, spread: np.ndarray, centre: np.ndarray, out: np.ndarray) -> None:
+    """``centre + spread · tanh(W_L … tanh(W_1 (xi − mean) / std + b_1) … + b_L)`` in float32
+    (the ONNX graph ``policy.OnnxPolicy.mlp`` recognises: Sub, Div, (Gemm, Tanh)+, Mul, Add).
+    ``wflat`` holds per layer ``W`` (n_out, n_in) row-major then ``b``; ``dims`` the widths
+    ``[n_0, …, n_L]``; ``xi`` (n_0,) float32, ``out`` (n_L,) float64."""
+    width = 0
+    for i in range(dims.shape[0]):
+        width = max(width, dims[i])
+    h = np.empty(width, dtype=np.float32)
+    g = np.empty(width, dtype=np.float32)
+    for i in range(dims[0]):
+        h[i] = (xi[i] - mean[i]) / std[i]
+    off = 0
+    for layer in range(dims.shape[0] - 1):
+        n_in, n_out = dims[layer], dims[layer + 1]
+        b0 = off + n_in * n_out
+        for o in range(n_out):
+            acc = wflat[b0 + o]
+            for i in range(n_in):
+                acc += wflat[off + o * n_in + i] * h[i]
+            g[o] = np.tanh(acc)
+        for o in range(n_out):
+            h[o] = g[o]
+        off = b0 + n_out
+    for o in range(dims[dims.shape[0] - 1]):
+        out[o] = float(centre[o] + spread[o] * h[o])
+
+
+@njit(cache=True)
+def policy_rollout_mlp(x0: np.ndarray, dt: float, max_step: float, seg: np.ndarray,
+                       dseg: np.ndarray, hs: float, length: float, closed: bool,
+                       s_knots: np.ndarray, v_knots: np.ndarray, lookahead_time: float,
+                       min_lookahead: float, dims: np.ndarray, wflat: np.ndarray,
+                       mean: np.ndarray, std: np.ndarray, spread: np.ndarray,
+                       centre: np.ndarray, lim: np.ndarray, pv: np.ndarray, saturating: bool,
+                       combined: bool, consts: np.ndarray, X: np.ndarray, U: np.ndarray
+                       ) -> bool:
+    """``guard.policy_rollout_stepwise`` in one call: per step the features of
+    ``policy.features`` (the reference's spline tables ``seg`` / ``dseg``, its speed profile
+    ``np.interp`` on ``s_knots`` / ``v_knots``), the MLP (:func:`mlp_forward`), the command
+    clipped to ``±lim`` and one RK4 step of :func:`rollout_steps` (curvature from the spline).
+    Fills ``X`` (N+1, 7), ``U`` (N, 2); False when features leave float32's range, the policy's
+    output is not finite or the state diverges (the stepwise rollout's None)."""
+    N = U.shape[0]
+    for i in range(7):
+        if not math.isfinite(x0[i]):
+            return False   # (a NaN arc length would index the spline tables out of bounds)
+    X[0] = x0
+    xi = np.empty(5, dtype=np.float32)
+    u = np.empty(2)
+    steps = np.full(1, dt)
+    no_kap = np.empty(0)
+    Xs = np.empty((2, 7))
+    for k in range(N):
+        s = _track_wrap(X[k, _S], length, closed)
+        e1, e2, v = X[k, _E1], X[k, _E2], X[k, _VX]
+        px, py, dx, dy = _spline_point(s, seg, dseg, hs, length, closed)
+        nrm = math.sqrt(dx * dx + dy * dy)
+        ex, ey = px + e1 * (-(dy / nrm)), py + e1 * (dx / nrm)
+        psi = math.atan2(dy, dx) + e2
+        s_wp = _track_wrap(s + max(min_lookahead, lookahead_time * v), length, closed)
+        wx, wy, wdx, wdy = _spline_point(s_wp, seg, dseg, hs, length, closed)
+        ddx, ddy = wx - ex, wy - ey
+        c, sn = math.cos(psi), math.sin(psi)
+        dth = math.atan2(wdy, wdx) - psi
+        dth = math.atan2(math.sin(dth), math.cos(dth))
+        s_q = np.mod(s_wp, length) if closed else s_wp
+        feats = (c * ddx + sn * ddy, -sn * ddx + c * ddy, dth, v, np.interp(s_q, s_knots,
+                                                                              v_knots))
+        for i in range(5):
+            if not abs(feats[i]) < 1e30:
+                return False
+            xi[i] = feats[i]
+        mlp_forward(xi, dims, wflat, mean, std, spread, centre, u)
+        for j in range(2):
+            if not math.isfinite(u[j]):
+                return False
+            U[k, j] = min(max(u[j], -lim[j]), lim[j])
+        rollout_steps(X[k], U[k:k + 1], steps, max_step, no_kap, dseg, hs, length, closed, pv,
+                      saturating, combined, consts, Xs)
+        for i in range(7):
+            if not math.isfinite(Xs[1, i]):
+                return False
+            X[k + 1, i] = Xs[1, i]
+    return True

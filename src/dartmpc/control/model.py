@@ -600,6 +600,14 @@ def compiled_replay() -> Callable[..., None] | None:
     return None if kernels is None else kernels.replay_steps
 
 
+@lru_cache(maxsize=1)
+def compiled_policy_rollout() -> Callable[..., bool] | None:
+    """:func:`dartmpc.control.kernels.policy_rollout_mlp` (Plan B's policy rollout with an MLP
+    policy), or None (as :func:`_compiled_kernel`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.policy_rollout_mlp
+
+
 def compiled_model_args(p: ControllerParams) -> tuple[NDArray, bool, bool, NDArray]:
     """``(pv, saturating, combined, consts)``: ``p`` as the compiled kernels take it."""
     return _kernel_params(p), p.saturating, p.combined, _KERNEL_CONSTS

@@ -42,6 +42,7 @@ from dartmpc.control.compensation import (
 from dartmpc.control.guard import GuardConfig, SafetyGuard, policy_rollout
 from dartmpc.control.model import (
     NU,
+    NX,
     ControllerParams,
     StateIdx,
     TrackCurvature,
@@ -194,6 +195,10 @@ class PlanBController(CompensatedController):
         g = cfg.guard
         self.N, self.dt = g.N, g.dt
         self.guard = SafetyGuard(reference, params, self.model, g, speed_limit=speed_at)
+        x_probe = np.zeros(NX)
+        x_probe[I.VX] = 10.0   # compiles the policy rollout now, not in the first cycle
+        policy_rollout(self.policy, x_probe, self.N, self.dt, self.model, reference, speed_at,
+                       cfg.feature)
         self.K = (lqr_terminal(self.model, MPCConfig(N=g.N, dt=g.dt), cfg.nominal_speed)[1]
                   if cfg.feedback else None)
         if estimator is None:

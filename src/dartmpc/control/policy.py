@@ -117,6 +117,7 @@ class OnnxPolicy:
         self.input_name = inputs[0].name
         self.path = p
         self(np.zeros((1, N_FEATURES)))  # shape check of the output on a probe input
+        self.mlp = _read_mlp(p)
 
     def __call__(self, xi: NDArray) -> NDArray:
         x = _as_float32(xi)
@@ -125,6 +126,89 @@ class OnnxPolicy:
         except Exception as exc:
             raise PolicyError(f"policy {self.path}: inference failed ({type(exc).__name__})") from exc
         return _check_shape(np.asarray(out, dtype=float), x.shape[0], f"policy {self.path}")
+
+
+@dataclass(frozen=True)
+class MLPWeights:
+    """A tanh MLP read from an ONNX graph, float32, for a compiled evaluation
+    (:func:`dartmpc.control.kernels.mlp_forward`): ``u = centre + spread · tanh(… tanh(W_1 (ξ −
+    mean) / std + b_1) …)``. ``dims`` the layer widths ``[5, …, 2]``, ``wflat`` per layer its
+    ``W`` (n_out, n_in) row-major, then ``b``."""
+
+    dims: NDArray
+    wflat: NDArray
+    mean: NDArray
+    std: NDArray
+    spread: NDArray
+    centre: NDArray
+
+    def __call__(self, xi: NDArray) -> NDArray:
+        """The same function in numpy (float32), rows of ``xi`` (n, 5) -> (n, 2)."""
+        h = (np.asarray(xi, dtype=np.float32) - self.mean) / self.std
+        off = 0
+        for n_in, n_out in zip(self.dims[:-1], self.dims[1:]):
+            W = self.wflat[off:off + n_in * n_out].reshape(n_out, n_in)
+            b = self.wflat[off + n_in * n_out:off + n_in * n_out + n_out]
+            h = np.tanh(h @ W.T + b)
+            off += n_in * n_out + n_out
+        return (self.centre + self.spread * h).astype(float)
+
+
+def _read_mlp(path: Path) -> MLPWeights | None:
+    """The graph ``Sub(ξ, mean), Div(·, std), (Gemm(transB=1), Tanh)+, Mul(spread, ·),
+    Add(centre, ·)`` of an ONNX file as :class:`MLPWeights` (what ``dartmpc train-policy``
+    exports); None for any other graph or without the ``onnx`` package (then only ONNX Runtime
+    evaluates the policy)."""
+    try:
+        import onnx
+        from onnx import numpy_helper
+    except ImportError:
+        return None
+    try:
+        model = onnx.load(str(path))
+    except Exception:  # noqa: BLE001 - unreadable here: ONNX Runtime still runs it
+        return None
+    g = model.graph
+    init = {t.name: numpy_helper.to_array(t).astype(np.float32) for t in g.initializer}
+    nodes = list(g.node)
+    ops = [n.op_type for n in nodes]
+    if (len(nodes) < 6 or ops[:2] != ["Sub", "Div"] or ops[-2:] != ["Mul", "Add"]
+            or ops[2:-2] != ["Gemm", "Tanh"] * ((len(ops) - 4) // 2) or len(ops) % 2):
+        return None
+
+    def const(node, other: str) -> NDArray | None:
+        names = [i for i in node.input if i != other]
+        return init.get(names[0]) if len(names) == 1 else None
+
+    x = g.input[0].name
+    mean, prev = const(nodes[0], x), nodes[0].output[0]
+    if nodes[0].input[0] != x or nodes[1].input[0] != prev:
+        return None
+    std, prev = const(nodes[1], prev), nodes[1].output[0]
+    dims, flat = [N_FEATURES], []
+    for gemm, tanh in zip(nodes[2:-2:2], nodes[3:-2:2]):
+        attrs = {a.name: onnx.helper.get_attribute_value(a) for a in gemm.attribute}
+        if (gemm.input[0] != prev or len(gemm.input) != 3 or attrs.get("transB") != 1
+                or attrs.get("transA", 0) != 0 or attrs.get("alpha", 1.0) != 1.0
+                or attrs.get("beta", 1.0) != 1.0 or tanh.input[0] != gemm.output[0]):
+            return None
+        W, b = init.get(gemm.input[1]), init.get(gemm.input[2])
+        if W is None or b is None or W.ndim != 2 or W.shape[1] != dims[-1] or b.shape != W.shape[:1]:
+            return None
+        dims.append(W.shape[0])
+        flat += [W.reshape(-1), b]
+        prev = tanh.output[0]
+    spread, prev2 = const(nodes[-2], prev), nodes[-2].output[0]
+    centre = const(nodes[-1], prev2)
+    if nodes[-1].output[0] != g.output[0].name or prev not in nodes[-2].input:
+        return None
+    parts = (mean, std, spread, centre)
+    if any(a is None for a in parts) or dims[-1] != N_OUTPUTS:
+        return None
+    mean, std, spread, centre = (np.broadcast_to(a, (n,)).astype(np.float32)
+                                 for a, n in zip(parts, (N_FEATURES,) * 2 + (N_OUTPUTS,) * 2))
+    return MLPWeights(np.asarray(dims, dtype=np.int64), np.concatenate(flat), mean, std, spread,
+                      centre)
 
 
 class TorchPolicy:

@@ -83,13 +83,24 @@ def margin_speed_profile(racing_line, vehicle, grip: float, brake_max: float):
                             length=racing_line.length if closed else None)
     s_knots = np.r_[racing_line.s, racing_line.length] if closed else racing_line.s
     v_knots = np.r_[prof.vx, prof.vx[0]] if closed else prof.vx
-    length = float(racing_line.length)
+    return InterpProfile(s_knots, v_knots, float(racing_line.length), closed)
 
-    def speed_at(s):
+
+class InterpProfile:
+    """``v(s)``: ``np.interp`` on knots ``s_knots`` / ``v_knots`` (m, m/s), ``s`` taken modulo
+    ``length`` when ``closed``. The knots are public for compiled evaluations
+    (:func:`dartmpc.control.kernels.policy_rollout_mlp`)."""
+
+    def __init__(self, s_knots: np.ndarray, v_knots: np.ndarray, length: float,
+                 closed: bool) -> None:
+        self.s_knots = np.ascontiguousarray(s_knots, dtype=float)
+        self.v_knots = np.ascontiguousarray(v_knots, dtype=float)
+        self.length, self.closed = float(length), bool(closed)
+
+    def __call__(self, s):
         s = np.asarray(s, dtype=float)
-        return np.interp(np.mod(s, length) if closed else s, s_knots, v_knots)
-
-    return speed_at
+        return np.interp(np.mod(s, self.length) if self.closed else s, self.s_knots,
+                         self.v_knots)
 
 
 class PurePursuit:

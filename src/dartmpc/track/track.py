@@ -126,6 +126,13 @@ class Track:
         compiled evaluations of :meth:`curvature` (``dartmpc.control.kernels``)."""
         return self._curve.derivative_table, float(self._curve.h)
 
+    def spline_tables(self) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """``(seg, dseg, h)``: the centre line's coefficient table (n, 4, 2) — per segment
+        ``c0..c3`` of the cubic in ``u = s - k h`` — its derivative table (as
+        :meth:`curvature_tables`) and knot step ``h`` (m), for compiled evaluations of
+        :meth:`position` and :meth:`heading`."""
+        return self._curve._seg, self._curve.derivative_table, float(self._curve.h)
+
     def _width_at(self, s: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         """Data interval ``i`` (``s_w[i] <= s < s_w[i + 1]``, ends clipped) and fraction of ``s``."""
         s = self.wrap(s)
