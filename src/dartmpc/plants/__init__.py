@@ -1,12 +1,13 @@
 """dartmpc.plants — the plant protocol and the plants behind it (``--plant SPEC``).
 
 SPEC is ``dartmpc`` (the default: our nonlinear single track with the vehicle's spec sheet,
-:class:`dartmpc.vehicle.plant.Plant`) or ``commonroad-MODEL[:SET][,servo=K][,steer_rate=R]``
+:class:`dartmpc.vehicle.plant.Plant`) or ``commonroad-MODEL[:SET][,servo=K][,steer_rate=R][,slip_control=0]``
 with MODEL ``ks`` | ``st`` | ``std`` | ``mb`` (:mod:`dartmpc.plants.commonroad`, extra
 ``commonroad``), SET the CommonRoad parameter set (default 2, the BMW 320i), ``servo`` the
 steering servo bandwidth (1/s, default 20) and ``steer_rate`` a steering-rate limit (rad/s)
-replacing the parameter set's. Examples: ``commonroad-std``, ``commonroad-mb:1``,
-``commonroad-st:2,steer_rate=0.8``.
+replacing the parameter set's; ``slip_control=0`` (MB only) removes the adapter's ABS and
+traction control (:class:`dartmpc.plants.commonroad.WheelSlipControl`). Examples:
+``commonroad-std``, ``commonroad-mb:1``, ``commonroad-st:2,steer_rate=0.8``.
 """
 
 from __future__ import annotations
@@ -24,13 +25,15 @@ DEFAULT_PLANT = "dartmpc"
 @dataclass(frozen=True)
 class PlantSpec:
     """A parsed plant spec: ``kind`` (``dartmpc`` | ``commonroad``), CommonRoad ``model``,
-    ``set_id``, ``servo`` (1/s) and ``steer_rate`` (rad/s, None = the set's)."""
+    ``set_id``, ``servo`` (1/s), ``steer_rate`` (rad/s, None = the set's) and ``slip_control``
+    (MB's ABS and traction control, on unless False)."""
 
     kind: str
     model: str | None = None
     set_id: int | None = None
     servo: float | None = None
     steer_rate: float | None = None
+    slip_control: bool = True
 
     @property
     def text(self) -> str:
@@ -42,6 +45,8 @@ class PlantSpec:
             out += f",servo={self.servo:g}"
         if self.steer_rate is not None:
             out += f",steer_rate={self.steer_rate:g}"
+        if not self.slip_control:
+            out += ",slip_control=0"
         return out
 
 
@@ -71,17 +76,27 @@ def parse_plant(spec: str) -> PlantSpec:
     if set_id not in PARAMETER_SETS:
         raise ConfigError(f"plant {text!r}: parameter set must be one of {PARAMETER_SETS}")
     kw: dict[str, float] = {}
+    slip_control = True
     for opt in opts:
         key, _, val = opt.partition("=")
+        if key == "slip_control":
+            if val not in ("0", "1"):
+                raise ConfigError(f"plant {text!r}: option slip_control must be 0 or 1")
+            if model != "mb":
+                raise ConfigError(f"plant {text!r}: slip_control is an option of the MB model")
+            slip_control = val == "1"
+            continue
         if key not in ("servo", "steer_rate"):
-            raise ConfigError(f"plant {text!r}: unknown option {key!r} (servo, steer_rate)")
+            raise ConfigError(f"plant {text!r}: unknown option {key!r} "
+                              "(servo, steer_rate, slip_control)")
         try:
             kw[key] = float(val)
         except ValueError:
             raise ConfigError(f"plant {text!r}: option {key} needs a number") from None
         if not kw[key] > 0:
             raise ConfigError(f"plant {text!r}: option {key} must be > 0")
-    return PlantSpec("commonroad", model, set_id, kw.get("servo"), kw.get("steer_rate"))
+    return PlantSpec("commonroad", model, set_id, kw.get("servo"), kw.get("steer_rate"),
+                     slip_control)
 
 
 def make_plant(spec: str | PlantSpec, vehicle, *, dt: float = 0.002, noise=None,
@@ -104,7 +119,7 @@ def make_plant(spec: str | PlantSpec, vehicle, *, dt: float = 0.002, noise=None,
 
     return CommonRoadPlant(ps.model, ps.set_id, dt=dt,
                            servo=DEFAULT_SERVO if ps.servo is None else ps.servo,
-                           steer_rate=ps.steer_rate)
+                           steer_rate=ps.steer_rate, slip_control=ps.slip_control)
 
 
 __all__ = ["DEFAULT_PLANT", "Plant", "PlantSpec", "make_plant", "parse_plant"]

@@ -13,6 +13,20 @@ Inputs (the plant protocol, :mod:`dartmpc.plants.base`):
 - pedal: ``a = pedal a_max`` when braking and ``pedal min(a_max, a_max v_switch / v)`` when
   driving (the model's own acceleration limit), into the model's acceleration input; braking
   fades out below 0.05 m/s (no reverse gear).
+MB's driveline (four wheels, open differentials: the model splits the brake torque
+``T_sb`` / ``1 - T_sb`` and the engine torque ``T_se`` / ``1 - T_se`` front / rear, then equally
+left / right, as torque sources whatever the wheel does). Under trail braking into a corner the
+load transfer unloads the inside wheels, their half of the axle's brake torque exceeds what
+their tyre can hold and they lock (slip 1); at the exit the unloaded inside rear wheel takes
+the same drive torque as the loaded one and spins up (500+ rad/s against 60 free rolling); the
+car spins and the model returns NaN. A production car has ABS and traction control for exactly
+this, so the adapter adds them (:class:`WheelSlipControl`): each wheel's brake torque fades out
+linearly between 2/3 and 4/3 of the tyre's peak longitudinal slip (the parameter set's
+magic-formula peak, 0.15 for the BMW 320i), each wheel's drive torque likewise for wheel spin;
+the rest of the model is untouched (its wheel equations get the difference between the
+limited torques and the model's own). Wheel speeds start free rolling per wheel (each
+wheel's own ground speed from the yaw rate and steering, not the CoG's). ``slip_control=0``
+gives the raw model.
 State mapping (theirs → ours): CoG position (KS: rear axle + lr along the heading), heading,
 body-frame velocity (ST/STD: v cos β, v sin β; MB: its x4, x11; KS: v, v lr tan δ / L),
 yaw rate, steering angle. Hidden states (wheel speeds, suspension, slip angle) stay in the
@@ -99,6 +113,69 @@ def spec_sheet(set_id: int = DEFAULT_SET, *, name: str | None = None,
         brake_front_share=float(p.T_sb))
 
 
+def peak_slip(tire: Any) -> float:
+    """Longitudinal slip (-) of the magic formula's force peak (pure slip, no camber) of a
+    CommonRoad tyre parameter set: the first maximum of sin(C atan(B k - E (B k - atan B k)))
+    with B = p_kx1 / (p_cx1 p_dx1), on a 1e-4 grid up to slip 1."""
+    C, E = float(tire.p_cx1), float(tire.p_ex1)
+    B = float(tire.p_kx1) / (C * float(tire.p_dx1))
+    k = np.linspace(0.0, 1.0, 10001)
+    F = np.sin(C * np.arctan(B * k - E * (B * k - np.arctan(B * k))))
+    return float(k[int(np.argmax(F))])
+
+
+class WheelSlipControl:
+    """ABS and traction control of the MB adapter (module docstring): per wheel, the brake
+    torque (and the drive torque) is scaled by a factor that falls linearly from 1 at slip
+    ``lo`` to 0 at slip ``hi`` (braking slip for the brake, wheel-spin slip for the drive);
+    ``lo``, ``hi`` = 2/3 and 4/3 of the tyre's :func:`peak_slip`.
+
+    The slips and wheel ground speeds are the MB model's own formulas
+    (``vehicle_dynamics_mb``: slip 1 - R_w omega / u_w, u_w the wheel's ground speed along its
+    heading, kinematic below 0.1 m/s where the model sets the slips to 0)."""
+
+    def __init__(self, p: Any) -> None:
+        from vehiclemodels.utils.acceleration_constraints import acceleration_constraints
+
+        self.p = p
+        self._accel = acceleration_constraints
+        k = peak_slip(p.tire)
+        self.lo, self.hi = 2.0 * k / 3.0, 4.0 * k / 3.0
+        fb, fe = float(p.T_sb), float(p.T_se)
+        self._brake = (0.5 * fb, 0.5 * fb, 0.5 * (1 - fb), 0.5 * (1 - fb))
+        self._drive = (0.5 * fe, 0.5 * fe, 0.5 * (1 - fe), 0.5 * (1 - fe))
+
+    def ground_speeds(self, x: list[float]) -> tuple[float, float, float, float]:
+        """Each wheel's ground speed along its heading (m/s, >= 0): lf, rf, lr, rr."""
+        p = self.p
+        d, vx, r, vy = x[2], x[3], x[5], x[10]
+        c, s = math.cos(d), math.sin(d)
+        lat = (vy + p.a * r) * s
+        return (max((vx + 0.5 * p.T_f * r) * c + lat, 0.0),
+                max((vx - 0.5 * p.T_f * r) * c + lat, 0.0),
+                max(vx + 0.5 * p.T_r * r, 0.0), max(vx - 0.5 * p.T_r * r, 0.0))
+
+    def _fade(self, slip: float) -> float:
+        return min(max((self.hi - slip) / (self.hi - self.lo), 0.0), 1.0)
+
+    def correct(self, x: list[float], f: list[float], a: float) -> None:
+        """Add to the wheel equations of ``f`` (the model's right-hand side at ``x`` under
+        acceleration input ``a``) the difference between the limited and the model's torques."""
+        p = self.p
+        if abs(x[3]) < 0.1:
+            return
+        a = self._accel(x[3], a, p.longitudinal)
+        T = p.m * p.R_w * a
+        shares = self._brake if a <= 0.0 else self._drive
+        for i, u_w in enumerate(self.ground_speeds(x)):
+            j = 23 + i
+            if x[j] < 0.0 or u_w <= 0.0:
+                continue
+            slip = 1.0 - p.R_w * x[j] / u_w
+            fade = self._fade(slip if a <= 0.0 else -slip)
+            f[j] += (fade - 1.0) * shares[i] * T / p.I_y_w
+
+
 class CommonRoadPlant:
     """A CommonRoad model behind the plant protocol (module docstring: inputs, mapping).
 
@@ -108,10 +185,13 @@ class CommonRoadPlant:
         dt: RK4 step, s.
         servo: steering servo bandwidth, 1/s.
         steer_rate: steering-rate limit override, rad/s (None: the parameter set's).
+        slip_control: MB only: ABS and traction control (:class:`WheelSlipControl`); False
+            runs the raw model.
     """
 
     def __init__(self, model: str, set_id: int = DEFAULT_SET, *, dt: float = 0.002,
-                 servo: float = DEFAULT_SERVO, steer_rate: float | None = None) -> None:
+                 servo: float = DEFAULT_SERVO, steer_rate: float | None = None,
+                 slip_control: bool = True) -> None:
         if model not in MODELS:
             raise ConfigError(f"unknown CommonRoad model {model!r} (known: {', '.join(MODELS)})")
         if not (math.isfinite(dt) and dt > 0):
@@ -122,6 +202,7 @@ class CommonRoadPlant:
         self.p = parameters(set_id, steer_rate)
         opts = "" if servo == DEFAULT_SERVO else f",servo={servo:g}"
         opts += "" if steer_rate is None else f",steer_rate={steer_rate:g}"
+        opts += "" if slip_control or model != "mb" else ",slip_control=0"
         self.name = f"commonroad-{model}:{set_id}{opts}"
         self.dt = float(dt)
         self.delta_max = float(self.p.steering.max)
@@ -129,6 +210,7 @@ class CommonRoadPlant:
         self._a_max = float(self.p.longitudinal.a_max)
         self._v_switch = float(self.p.longitudinal.v_switch)
         self._L = float(self.p.a + self.p.b)
+        self._slip = WheelSlipControl(self.p) if model == "mb" and slip_control else None
         self._last: NDArray | None = None
         self._full: list[float] | None = None
 
@@ -147,7 +229,10 @@ class CommonRoadPlant:
             return list(init_std(st, p))
         from vehiclemodels.init_mb import init_mb
 
-        return list(init_mb(st, p))
+        full = list(init_mb(st, p))
+        if self._slip is not None:   # free rolling per wheel, not at the CoG's speed
+            full[23:27] = [u / p.R_w for u in self._slip.ground_speeds(full)]
+        return full
 
     def _ours(self, x: list[float]) -> NDArray:
         p = self.p
@@ -219,15 +304,22 @@ class CommonRoadPlant:
             a = ped * self._a_max * math.tanh(max(v, 0.0) / V_STOP)
         return [self.servo * (dcmd - x[2]), a]
 
+    def _rhs(self, x: list[float], dcmd: float, ped: float) -> list[float]:
+        u = self._inputs(x, dcmd, ped)
+        f = self._f(list(x), u, self.p)
+        if self._slip is not None:
+            self._slip.correct(x, f, u[1])
+        return f
+
     def _rk4(self, x: list[float], dcmd: float, ped: float, h: float) -> list[float]:
-        f, p = self._f, self.p
-        k1 = f(list(x), self._inputs(x, dcmd, ped), p)
+        f = self._rhs
+        k1 = f(x, dcmd, ped)
         x2 = [a + 0.5 * h * b for a, b in zip(x, k1)]
-        k2 = f(list(x2), self._inputs(x2, dcmd, ped), p)
+        k2 = f(x2, dcmd, ped)
         x3 = [a + 0.5 * h * b for a, b in zip(x, k2)]
-        k3 = f(list(x3), self._inputs(x3, dcmd, ped), p)
+        k3 = f(x3, dcmd, ped)
         x4 = [a + h * b for a, b in zip(x, k3)]
-        k4 = f(list(x4), self._inputs(x4, dcmd, ped), p)
+        k4 = f(x4, dcmd, ped)
         out = [a + h / 6.0 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
         if self.model == "std":
             out[7], out[8] = max(out[7], 0.0), max(out[8], 0.0)
