@@ -217,11 +217,14 @@ class ObstacleLayer:
         N, dt: MPC horizon steps and step (s); max_rows: the QP's extra rows per step.
         config: :class:`ObstacleConfig`; d_ref: lateral offset the planner prefers (m), unless
             ``config.planner`` sets ``d_ref``.
+        warm_up: load the planner's compiled kernel and the region backend (``iris``) now,
+            not at the first cycle with an opponent (which may then take seconds longer).
     """
 
     def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray], *,
                  ego_length: float, ego_width: float, N: int, dt: float, max_rows: int,
-                 config: ObstacleConfig | None = None, d_ref: float = 0.0) -> None:
+                 config: ObstacleConfig | None = None, d_ref: float = 0.0,
+                 warm_up: bool = True) -> None:
         if max_rows < 1:
             raise ConfigError("the obstacle layer needs max_extra_rows >= 1 in the MPC")
         self.cfg = cfg = config or ObstacleConfig()
@@ -230,7 +233,7 @@ class ObstacleLayer:
         self.ego_length, self.ego_width = float(ego_length), float(ego_width)
         self.N, self.dt, self.max_rows = int(N), float(dt), int(max_rows)
         self.backend = cfg.backend or default_backend()
-        if self.backend == "iris":
+        if self.backend == "iris" and warm_up:
             preload_iris()   # the import (seconds) at construction, not in the first cycle
         self.gamma = gamma_from_lambda(cfg.cbf_lambda, dt)
         # the covering ellipse exceeds the box sum by (sqrt 2 - 1) of it (+ margin) on the axes;
@@ -249,7 +252,8 @@ class ObstacleLayer:
         params = FrenetPlannerParams(**{"d_ref": float(d_ref), **clear, **dict(cfg.planner),
                                         "ego_length": self.ego_length,
                                         "ego_width": self.ego_width})
-        self.planner = FrenetPlanner(reference, speed, params, track_length=self.L)
+        self.planner = FrenetPlanner(reference, speed, params, track_length=self.L,
+                                     warm_up=warm_up)
         self._planner_params = params
         self._t_mpc = dt * np.arange(self.N + 1)
         self.reset()
@@ -518,10 +522,11 @@ def _quintic_held(d0: float, v0: float, a0: float, d_T: float, T: float,
 
 def obstacle_layer_for(reference: Any, speed: Callable[[NDArray], NDArray], params: Any,
                        mpc: Any, config: Mapping[str, Any] | None,
-                       d_ref: float = 0.0) -> ObstacleLayer:
+                       d_ref: float = 0.0, warm_up: bool = True) -> ObstacleLayer:
     """The layer for a Plan A controller: footprint from ``params`` (ControllerParams),
-    horizon and rows from ``mpc`` (MPCConfig), settings from a mapping (ConfigError on bad keys)."""
+    horizon and rows from ``mpc`` (MPCConfig), settings from a mapping (ConfigError on bad keys);
+    ``warm_up``: load the planner's kernel and the region backend now (:class:`ObstacleLayer`)."""
     return ObstacleLayer(reference, speed, ego_length=float(params.length),
                          ego_width=float(params.width), N=mpc.N, dt=mpc.dt,
                          max_rows=mpc.max_extra_rows, config=ObstacleConfig.from_mapping(config),
-                         d_ref=d_ref)
+                         d_ref=d_ref, warm_up=warm_up)

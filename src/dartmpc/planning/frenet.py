@@ -256,7 +256,10 @@ class FrenetPlanner:
 
     ``road`` gives the reference curvature and lane widths (a Track works), ``v_ref`` the
     reference speed profile (m/s, constant or a function of s), ``track_length`` (m) makes s
-    periodic on closed tracks, ``predictor`` forecasts opponents (default constant velocity)."""
+    periodic on closed tracks, ``predictor`` forecasts opponents (default constant velocity),
+    ``warm_up`` compiles (or loads from numba's cache) the candidate kernel now rather than in
+    the first :meth:`plan` (seconds of import and cache load: worth it where a cycle's
+    wall-clock time is its computation delay, wasted on a car that never meets an opponent)."""
 
     def __init__(
         self,
@@ -266,6 +269,7 @@ class FrenetPlanner:
         *,
         track_length: float | None = None,
         predictor: Predictor | None = None,
+        warm_up: bool = True,
     ) -> None:
         self.road = road
         self.params = params or FrenetPlannerParams()
@@ -274,7 +278,8 @@ class FrenetPlanner:
         self._v_ref = v_ref
         p = self.params
         self.t = np.arange(round(p.horizon / p.dt) + 1) * p.dt
-        _warm_up_candidates()
+        if warm_up:
+            _warm_up_candidates()
 
     def reference_speed(self, s: ArrayLike) -> FloatArray:
         """Reference speed (m/s) at arc length(s) s."""
