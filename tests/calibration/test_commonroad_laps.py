@@ -1,11 +1,13 @@
 """Slow tier: calibrated on a foreign plant (CommonRoad, BMW 320i), the controllers lap."""
 
+import json
+
 import pytest
 
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("plant", ["commonroad-st", "commonroad-std"])
+@pytest.mark.parametrize("plant", ["commonroad-st", "commonroad-std", "commonroad-mb"])
 @pytest.mark.parametrize("controller", ["plan-a", "plan-b"])
 def test_calibrated_controllers_lap_dart_short_on_commonroad_with_zero_violations(plant,
                                                                                   controller):
@@ -20,15 +22,20 @@ def test_calibrated_controllers_lap_dart_short_on_commonroad_with_zero_violation
     assert res["plant"] == f"{plant}:2" and res["vehicle"] == "sedan"
 
 
-def test_mb_blow_up_ends_cleanly():
-    """The multi-body model spins and returns a non-finite state under Plan A on dart-short
-    (inside wheels lock under trail braking, the inside rear spins at the exit): the run ends
-    with its partial log, never a traceback."""
+def test_raw_mb_blow_up_ends_cleanly_with_its_partial_log(tmp_path):
+    """The multi-body model without the adapter's ABS and traction control
+    (``slip_control=0``) spins under Plan A on dart-short and returns a non-finite state: the
+    run stops with stop_reason "non-finite state", its partial log and result.json, never a
+    traceback."""
     pytest.importorskip("vehiclemodels")
     from dartmpc.sim.run import run_scenario
 
     res = run_scenario("lap", {"track": "dart-short", "vehicle": "sedan",
-                               "plant": "commonroad-mb", "controller": "plan-a",
+                               "plant": "commonroad-mb:2,slip_control=0", "controller": "plan-a",
                                "compute_delay": "paper", "actuation_delay": 0.03},
-                       progress=False)
-    assert res["stop_reason"] in ("completed", "non-finite state", "off track")
+                       out_dir=tmp_path, progress=False)
+    assert res["stop_reason"] == "non-finite state" and not res["completed"]
+    assert json.loads((tmp_path / "result.json").read_text())["stop_reason"] == "non-finite state"
+    rows = (tmp_path / "trajectory.csv").read_text().splitlines()
+    assert len(rows) > 100 and "nan" not in "".join(rows[1:]).lower()
+    assert "plant_omega" in rows[0]     # the hidden wheel speeds are logged

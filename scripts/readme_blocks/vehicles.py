@@ -1,0 +1,86 @@
+"""The README's block of laps on cars nobody here tuned: the CommonRoad models of the BMW 320i
+(ST, STD, MB; steering rate as shipped, 0.4 rad/s, and 0.8 rad/s), each calibrated on itself,
+Plan A and Plan B with and without compensation at the paper's delays.
+(Block protocol: ``scripts/readme_results.py``.)
+
+The grid of ``examples/commonroad.yaml`` is run in tiers (``examples/commonroad_tiers/*.yaml``,
+one ``dartmpc sweep`` each, in priority order on 2 shared cores); :data:`TIERS` lists the tiers
+this block reports, so a cell of the full grid outside them reads "not run".
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from readme_results import md_table
+
+#: the tiers of the grid this block runs (``examples/commonroad_tiers/NAME.yaml``), in order
+TIERS = ("cr_mb_short", "cr_short_08", "cr_real_std_b", "cr_short", "cr_short_none")
+KEYS = ("track", "plant", "controller", "compensation", "status", "error", "completed",
+        "off_track", "stop_reason", "lap_time_s", "sim_time_s", "boundary_violations",
+        "max_abs_e1_m", "fallback_cycles")
+COLUMNS = (("plan-a", "full"), ("plan-a", "none"), ("plan-b", "full"), ("plan-b", "none"))
+TRACKS = ("dart-short", "Spielberg", "Monza")
+PLANTS = ("commonroad-st:2", "commonroad-st:2,steer_rate=0.8", "commonroad-std:2",
+          "commonroad-std:2,steer_rate=0.8", "commonroad-mb:2", "commonroad-mb:2,steer_rate=0.8",
+          "commonroad-mb:2,slip_control=0")
+
+
+def run_commonroad(ctx) -> list[dict[str, Any]]:
+    rows = []
+    for tier in TIERS:
+        for r in ctx.sweep(f"examples/commonroad_tiers/{tier}.yaml"):
+            rows.append({k: r.get(k) for k in KEYS} | {"track": Path(str(r["track"])).stem})
+    return rows
+
+
+def _cell(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return "not run"
+    if r["status"] != "ok":
+        return f"error: {r['error']}"
+    v, e1 = r["boundary_violations"], r["max_abs_e1_m"]
+    if r["completed"]:
+        text = f"{r['lap_time_s']:.2f} s, {v} violations, max \\|e1\\| {e1:.2f} m"
+        if r["fallback_cycles"]:
+            text += f", {r['fallback_cycles']} fallback cycles"
+        return f"**{text}**" if v else text
+    return f"**{r['stop_reason']}** at {r['sim_time_s']:.1f} s ({v} violations)"
+
+
+def _plant_label(plant: str) -> str:
+    model, _, opts = plant.removeprefix("commonroad-").partition(",")
+    name = model.split(":")[0].upper()
+    rate = "0.8 rad/s" if "steer_rate=0.8" in opts else "0.4 rad/s"
+    return f"{name}, {rate}" + (", raw (no ABS / TC)" if "slip_control=0" in opts else "")
+
+
+def render_commonroad(data: list[dict[str, Any]]) -> str:
+    by = {(r["track"], r["plant"], r["controller"], r["compensation"]): r for r in data}
+    rows = []
+    for track in TRACKS:
+        for plant in PLANTS:
+            cells = [by.get((track, plant, c, m)) for c, m in COLUMNS]
+            if any(c is not None for c in cells):
+                rows.append([track, _plant_label(plant), *[_cell(c) for c in cells]])
+    n = len(data)
+    clean = sum(1 for r in data if r["status"] == "ok" and r["completed"]
+                and not r["boundary_violations"] and r["compensation"] == "full"
+                and "slip_control=0" not in r["plant"])
+    full = sum(1 for r in data if r["compensation"] == "full" and "slip_control=0" not in r["plant"])
+    return (md_table(["track", "plant (BMW 320i, steering rate)", "Plan A full", "Plan A none",
+                      "Plan B full", "Plan B none"], rows)
+            + f"\n{n} runs; with full compensation {clean} of {full} completed the lap with "
+              "0 violations. Bold: a violation or a lap not completed.\n")
+
+
+BLOCKS = [
+    {"key": "commonroad", "expensive": True,
+     "title": "Laps on the CommonRoad models of the BMW 320i, calibrated on each plant",
+     "command": "dartmpc sweep examples/commonroad_tiers/TIER.yaml (TIER: "
+                + ", ".join(TIERS) + ")",
+     "run": run_commonroad, "render": render_commonroad},
+]
