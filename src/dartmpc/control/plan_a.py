@@ -149,6 +149,9 @@ class PlanAConfig:
     profile_axles: bool = False   # speed reference from the axles' friction ellipses (else
                                   # the point mass at grip_scale · μ)
     max_tightening: float = 0.75
+    delay_gain_share: bool = True    # full mode: the tube gain scaled down to the share its
+                                     # loop stays damped with behind the known t_a
+                                     # (dartmpc.control.delay_margin)
     fallback_shift_cycles: int = 3   # consecutive fallback cycles that may replay the last
                                      # plan; from the next one on the fallback brakes
     fallback_tube_m: float = 0.5     # m: a measured e1 this far from the replayed plan's
@@ -322,6 +325,7 @@ class PlanAController(CompensatedController):
                                               s_period=self._length if self._closed else None,
                                               pedal_gains=(self._ped_hi, self._ped_lo))
         self._tight_cache: dict[int, tuple[NDArray, _Tightening]] = {}
+        self._share_cache: dict[tuple[int, int, float], float] = {}
         for row in getattr(tube, "tubes", ()):   # a TubeSchedule's tubes: no cycle computes one
             for t in row:
                 self._tube_entry(t)
@@ -427,8 +431,34 @@ class PlanAController(CompensatedController):
     # --- internals ------------------------------------------------------------------------
     def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, _Tightening]:
         if self.tube is None:
-            return self._K_lqr, _ZERO_TIGHTENING
-        return self._tube_entry(self.tube.at(vx, kappa))
+            return self._K_lqr * self._gain_share(None, self.cfg.nominal_speed, 0.0), \
+                _ZERO_TIGHTENING
+        tube = self.tube.at(vx, kappa)
+        K, h = self._tube_entry(tube)
+        return K * self._gain_share(tube, tube.vx, tube.kappa), h
+
+    def _gain_share(self, tube: Any, vx: float, kappa: float) -> float:
+        """Share of the tube gain the low-level loop may apply behind the actuation delay the
+        controller knows (``full`` mode only; :mod:`dartmpc.control.delay_margin`), cached
+        per (tube, delay in low-level ticks)."""
+        comp = self.compensation
+        if comp.mode != "full" or not self.cfg.delay_gain_share:
+            return 1.0
+        m = round(comp.t_a / comp.step)
+        if m <= 0:
+            return 1.0
+        key = (id(tube), m, float(self.model.K_delta))
+        share = self._share_cache.get(key)
+        if share is None:
+            from dartmpc.control.delay_margin import delayed_gain_share
+            from dartmpc.control.model import discretize
+            from dartmpc.control.tube import operating_point
+
+            K = self._K_lqr if tube is None else self._tube_entry(tube)[0]
+            x, u = operating_point(float(vx), self.model)
+            A, B, _ = discretize(x, u, float(kappa), self.model, comp.step)
+            share = self._share_cache[key] = delayed_gain_share(A, B, K, m)
+        return share
 
     def _tube_entry(self, tube: Any) -> tuple[NDArray, _Tightening]:
         """Feedback gain and support-function margins of ``tube`` (computed once per tube)."""

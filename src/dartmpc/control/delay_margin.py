@@ -1,0 +1,62 @@
+"""What a known actuation delay does to the tube feedback, and how much of it stays usable.
+
+The low-level law ``u(τ) = ū(τ) + K (x(τ) − x̄(τ))`` corrects an error measured at ``τ`` only
+at ``τ + t_a`` (the actuation processing delay). The tube gain ``K`` is the LQR gain of the
+delay-free model (:mod:`dartmpc.control.tube`); behind a large ``t_a`` the same gain
+destabilises the error loop. Measured (race car, dart-short, ``full``): at ``t_a`` = 0.15 s the
+steering oscillated with growing amplitude (period ≈ 0.8 s) until the car left the track; the
+same run with half the gain lapped clean.
+
+:func:`delayed_gain_share` finds the share ``α ∈ [0, 1]`` of ``K`` for a delay of ``m``
+low-level ticks from the error dynamics at the low-level step ``h``,
+
+    e_{k+1} = A_h e_k + B_h α K e_{k−m}
+
+(the state augmented with the ``m`` commands in flight; ``s`` left out: no row of ``K`` uses
+it): the spectral radius ``ρ(α)`` of the augmented matrix on a grid of α, and the largest α
+that keeps at least half of the best decay, ``1 − ρ(α) ≥ ½ (1 − min ρ)``. Without a delay
+(and at the paper's 0.03 s) that is ``α = 1``: the calibrated tube unchanged. Where no α
+stabilises the loop (``min ρ ≥ 1``, e.g. the race car above ~35 m/s at ``t_a`` = 0.3 s) the
+share is the α of the smallest radius — the least unstable loop, ~0: the MPC's re-planning
+from the delay-compensated state does the correcting.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dartmpc.control.model import NU, NX, StateIdx
+
+#: Gain shares tried (0, 0.05, ..., 1).
+GAIN_GRID = np.linspace(0.0, 1.0, 21)
+
+
+def delayed_radius(A: NDArray, B: NDArray, K: NDArray, m: int, share: float) -> float:
+    """Spectral radius of ``e⁺ = A e + B (share K) e_{−m}`` (``m`` ticks of input delay;
+    ``s`` removed from the state)."""
+    keep = [i for i in range(NX) if i != StateIdx.S]
+    n = len(keep)
+    Ar, Br, Kr = A[np.ix_(keep, keep)], B[keep], share * np.asarray(K)[:, keep]
+    if m <= 0:
+        return float(np.max(np.abs(np.linalg.eigvals(Ar + Br @ Kr))))
+    M = np.zeros((n + NU * m, n + NU * m))
+    M[:n, :n] = Ar
+    M[:n, n + NU * (m - 1):] = Br        # the oldest command in flight acts now
+    M[n:n + NU, :n] = Kr                 # the newest one is computed from the state
+    for j in range(1, m):                # the others move one tick down the pipeline
+        M[n + NU * j:n + NU * (j + 1), n + NU * (j - 1):n + NU * j] = np.eye(NU)
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def delayed_gain_share(A: NDArray, B: NDArray, K: NDArray, m: int) -> float:
+    """Share of the gain ``K`` to apply behind ``m`` ticks of actuation delay (see the module
+    docstring); ``A``, ``B`` the model discretised at the low-level step."""
+    if m <= 0:
+        return 1.0
+    rho = np.array([delayed_radius(A, B, K, m, a) for a in GAIN_GRID])
+    best = float(rho.min())
+    if best >= 1.0:
+        return float(GAIN_GRID[int(np.argmin(rho))])
+    ok = np.flatnonzero(1.0 - rho >= 0.5 * (1.0 - best))
+    return float(GAIN_GRID[ok[-1]])

@@ -1,0 +1,51 @@
+"""The tube gain behind a known actuation delay (dartmpc.control.delay_margin)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dartmpc.control.delay_margin import GAIN_GRID, delayed_gain_share, delayed_radius
+from dartmpc.control.model import ControllerParams, discretize
+from dartmpc.control.tube import TubeSchedule, operating_point
+
+P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=195600.0,
+                     K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4, delta_rate_max=1.2,
+                     width=2.0, length=4.6)
+W = np.array([9.5e-4, 3.5e-2, 9.3e-4, 2.0e-2, 0.10, 2.5e-3, 1e-4])
+STEP = 0.01   # the low-level period
+
+
+def _loop(v: float):
+    tube = TubeSchedule.build(P, 0.05, W).at(v)
+    x, u = operating_point(v, P)
+    A, B, _ = discretize(x, u, 0.0, P, STEP)
+    return A, B, tube.K
+
+
+def test_no_delay_and_the_papers_delay_keep_the_whole_gain():
+    A, B, K = _loop(30.0)
+    assert delayed_gain_share(A, B, K, 0) == 1.0
+    assert delayed_gain_share(A, B, K, 3) == 1.0          # t_a = 0.03 s
+    # the augmented matrix with m = 0 is the plain closed loop
+    assert delayed_radius(A, B, K, 0, 1.0) < 1.0
+
+
+@pytest.mark.parametrize("v", [15.0, 30.0])
+def test_a_large_delay_lowers_the_gain_to_a_damped_loop(v):
+    A, B, K = _loop(v)
+    m = 15                                                # t_a = 0.15 s
+    share = delayed_gain_share(A, B, K, m)
+    assert 0.0 <= share < 1.0
+    rho = np.array([delayed_radius(A, B, K, m, a) for a in GAIN_GRID])
+    # the full gain is (nearly) undamped or unstable behind the delay; the share keeps at
+    # least half of the best decay the gain family reaches
+    assert delayed_radius(A, B, K, m, 1.0) > delayed_radius(A, B, K, m, share)
+    assert 1.0 - delayed_radius(A, B, K, m, share) >= 0.5 * (1.0 - rho.min()) - 1e-12
+
+
+def test_the_share_shrinks_as_the_delay_grows():
+    A, B, K = _loop(30.0)
+    shares = [delayed_gain_share(A, B, K, m) for m in (3, 6, 10, 15, 20)]
+    assert all(a >= b for a, b in zip(shares, shares[1:]))
+    assert shares[0] > shares[-1]
