@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from readme_results import fmt, md_table
+from readme_results import md_table
 
 #: the log the calibration is fitted to: a pure-pursuit lap of the race car without delays
 LOG_RUN = {"track": "dart-short", "controller": "pure-pursuit", "compute_delay": "const:0",

@@ -14,6 +14,7 @@ from typing import Any
 import typer
 from rich.console import Console
 
+from dartmpc.control.modes import COMPENSATION_MODES
 from dartmpc.errors import DartError
 
 app = typer.Typer(
@@ -30,7 +31,7 @@ err = Console(stderr=True, markup=False)  # file names may contain "[...]": neve
 SCENARIOS = ("lap", "static-obstacle", "sudden-braking", "overtake-turn")
 CONTROLLERS = ("plan-a", "plan-b", "le-only", "pure-pursuit")
 DELAY_UNAWARE = ("pure-pursuit", "le-only")
-COMPENSATIONS = ("none", "fixed", "computation", "full")
+COMPENSATIONS = COMPENSATION_MODES
 COMPUTE_DELAY_SPECS = "measured, measured*K, const:S, normal:MEAN,STD, paper, trace:PATH[:COLUMN]"
 DELAY_BOUND_METHODS = ("influence", "fixed", "last", "ewma", "window-max", "aci")
 VEHICLES = ("race-car", "passenger-car", "sedan", "f1tenth")

@@ -7,9 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from osqp import SolverStatus
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from osqp import SolverStatus
 
 from dartmpc.control.model import ControllerParams, discretize
 from dartmpc.control.model import StateIdx as I

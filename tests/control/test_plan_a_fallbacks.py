@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 from fakes import StraightReference
+from osqp import SolverStatus
 
 from dartmpc.control.base import Observation
 from dartmpc.control.model import ControllerParams
 from dartmpc.control.model import StateIdx as I
 from dartmpc.control.mpc import MPCSolution
-from osqp import SolverStatus
 from dartmpc.control.plan_a import PlanAConfig, PlanAController
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,

@@ -8,6 +8,7 @@ from functools import lru_cache
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from osqp import SolverStatus
 
 from dartmpc.control.base import Observation
 from dartmpc.control.compensation import model_params_for
@@ -21,7 +22,6 @@ from dartmpc.control.guard import (
 )
 from dartmpc.control.model import ControllerParams, StateIdx
 from dartmpc.control.mpc import MPCSolution
-from osqp import SolverStatus
 from dartmpc.control.plan_b import PlanBController
 from dartmpc.track import Track
 

@@ -91,7 +91,7 @@ def test_a_policy_failing_later_in_the_horizon_fails_the_rollout_as_stepwise():
 
 
 def _profile(track):
-    from dartmpc.control.pure_pursuit import InterpProfile
+    from dartmpc.planning.velocity import InterpProfile
 
     s = np.linspace(0.0, track.length, 200, endpoint=False)
     s_k, v_k = np.r_[s, track.length], np.r_[_speed(s), _speed(0.0)]

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from dartmpc.control.base import Controller, Observation
-from dartmpc.control.pure_pursuit import PurePursuit, PurePursuitConfig, margin_speed_profile
+from dartmpc.control.pure_pursuit import PurePursuit, PurePursuitConfig
 from dartmpc.control.registry import CONTROLLERS, make_controller
 from dartmpc.errors import ConfigError
+from dartmpc.planning.velocity import line_speed_profile
 from dartmpc.track import Track
 from dartmpc.vehicle import RACE_CAR
 
@@ -122,7 +123,7 @@ def test_margin_profile_on_a_circle(circle):
     R = 100.0
     line = SimpleNamespace(track=circle, s=np.linspace(0.0, 2 * np.pi * R, 200, endpoint=False),
                            kappa=np.full(200, 1.0 / R), length=2 * np.pi * R)
-    speed = margin_speed_profile(line, RACE_CAR, grip=0.6, brake_max=0.3)
+    speed = line_speed_profile(line, RACE_CAR, grip=0.6, brake=0.3)
     v = speed(np.array([10.0, 300.0]))
     # at the (scaled) lateral limit: v^2 / R = grip mu g
     assert v == pytest.approx(math.sqrt(0.6 * RACE_CAR.mu * 9.81 * R), rel=0.03)

@@ -77,3 +77,33 @@ def test_bad_inputs_raise():
         velocity_profile([0.0, 1.0], [0.0, 0.0], closed=True)
     with pytest.raises(ConfigError):
         velocity_profile([0.0, 0.0, 1.0], [0.0, 0.0, 0.0], closed=False)
+
+
+def test_line_speed_profile_is_open_on_dart_road_and_periodic_on_a_circuit():
+    """One speed-profile helper for every controller: on the open dart-road it is the open
+    profile (not tied to the start, held at the end values) — Plan A's reference included —
+    and on a closed circuit periodic in the arc length it is given."""
+    from dartmpc.control.plan_a import PlanAConfig, _speed_reference
+    from dartmpc.planning.velocity import line_speed_profile
+
+    road = compute_racing_line(load_track("dart-road"), vehicle=RACE_CAR)
+    assert not road.track.closed
+    lim = AccelLimits.from_vehicle(RACE_CAR, mu=0.8 * RACE_CAR.mu,
+                                   F_brake_max=0.5 * RACE_CAR.F_brake_max)
+    v_open = velocity_profile(road.s, road.kappa, lim, closed=False).vx
+    speed = line_speed_profile(road, RACE_CAR, grip=0.8, brake=0.5)
+    np.testing.assert_array_equal(speed(road.s), v_open)
+    end = road.s[-1]
+    assert speed(end + 5.0) == v_open[-1] and speed(-3.0) == v_open[0]   # no wrap-around
+    # a closed profile on the road would brake for the start at the end: this one does not
+    v_closed = velocity_profile(road.s, road.kappa, lim, closed=True, length=end + 1.0).vx
+    assert np.max(np.abs(v_closed - v_open)) > 1.0
+    plan_a = _speed_reference(road, RACE_CAR, PlanAConfig(grip_scale=0.8, brake_limit=0.5))
+    np.testing.assert_array_equal(plan_a(road.s), v_open)
+
+    gp = compute_racing_line(load_track("dart-short"), vehicle=RACE_CAR)
+    ring = line_speed_profile(gp, RACE_CAR, grip=0.8, brake=0.5)
+    s = np.linspace(0.0, gp.length, 50, endpoint=False)
+    np.testing.assert_allclose(ring(s + gp.length), ring(s), rtol=1e-12)
+    v_ring = velocity_profile(gp.s, gp.kappa, lim, closed=True, length=gp.length).vx
+    np.testing.assert_array_equal(ring(gp.s), v_ring)

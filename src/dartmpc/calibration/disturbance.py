@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from dartmpc.control.lqr import dlqr
 from dartmpc.control.model import (
     ControllerParams,
     InputIdx,
@@ -32,7 +33,7 @@ from dartmpc.control.model import (
     discretize,
     state_from_plant,
 )
-from dartmpc.control.tube import TubeConfig, lqr_gain, operating_point
+from dartmpc.control.tube import TubeConfig, operating_point
 from dartmpc.errors import ConfigError
 
 G_ACC = 9.81
@@ -123,7 +124,7 @@ def identify_disturbance(vehicle, params: ControllerParams, dt: float,
             ref = ArcReference(kappa)
             x_op, u_op = operating_point(v_t, params)
             A, B, _ = discretize(x_op, u_op, kappa, params, dt)
-            K = lqr_gain(A, B, Q, R)
+            K = dlqr(A, B, Q, R)[0]
             K[:, StateIdx.S] = 0.0
             freq = rng.uniform(0.15, 1.2, 3)
             phase = rng.uniform(0, 2 * np.pi, 3)

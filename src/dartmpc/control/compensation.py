@@ -43,11 +43,12 @@ from dartmpc.control.model import (
     rollout,
     state_from_observation,
 )
+from dartmpc.control.modes import COMPENSATION_MODES
 from dartmpc.errors import ConfigError
 from dartmpc.runtime.buffer import TIME_EPS, PlanBuffer, nominal_state
 from dartmpc.runtime.law import UNDERRUN_BRAKE, issue
 
-MODES: tuple[str, ...] = ("none", "fixed", "computation", "full")
+MODES = COMPENSATION_MODES
 
 #: Steering bandwidth (1/s) of the controller model when the actuator lag is not modelled.
 FAST_K_DELTA = 100.0

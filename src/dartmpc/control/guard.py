@@ -57,10 +57,10 @@ from dartmpc.control.model import (
     TrackCurvature,
     compiled_model_args,
     compiled_policy_rollout,
+    discretize_batch,
     rollout,
 )
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
-from dartmpc.control.plan_a import discretize_batch
 from dartmpc.control.policy import DEFAULT_FEATURES, FeatureConfig, Policy, checked_call, features
 from dartmpc.errors import ConfigError
 

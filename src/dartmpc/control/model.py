@@ -73,6 +73,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
+from dartmpc.angles import wrap_angle
 from dartmpc.errors import ConfigError
 from dartmpc.vehicle.params import G
 from dartmpc.vehicle.tyre import magic_formula
@@ -848,7 +849,7 @@ def state_from_plant(plant_state: ArrayLike, reference_track: Any,
     s = float(np.asarray(s_arr).reshape(-1)[0])
     e1 = float(np.asarray(e_arr).reshape(-1)[0])
     psi_ref = float(np.asarray(reference_track.heading(s)).reshape(-1)[0])
-    e2 = math.pi - (math.pi - (st[2] - psi_ref)) % (2.0 * math.pi)  # in (-pi, pi]
+    e2 = wrap_angle(st[2] - psi_ref)
     return _state_from_frenet(st, s, e1, e2, reference_track, kappa)
 
 

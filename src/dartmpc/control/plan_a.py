@@ -51,7 +51,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve_discrete_are
 
 from dartmpc.control.base import Observation, Plan, StageClock, default_cycle_budget
 from dartmpc.control.compensation import (
@@ -60,6 +59,7 @@ from dartmpc.control.compensation import (
     issue_time_states,
     model_params_for,
 )
+from dartmpc.control.lqr import lqr_terminal
 from dartmpc.control.model import (
     DYNAMICS_PATTERN,
     NU,
@@ -74,6 +74,7 @@ from dartmpc.control.model import (
 from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.delay.health import monitored
 from dartmpc.errors import ConfigError
+from dartmpc.planning.velocity import profile_vehicle
 from dartmpc.validate import build_settings, check_number
 
 I = StateIdx
@@ -196,28 +197,6 @@ def cautious_config(cfg: PlanAConfig) -> PlanAConfig:
     (never raised)."""
     return replace(cfg, grip_scale=min(cfg.grip_scale, cfg.cautious_grip_scale or 1.0),
                    brake_limit=min(cfg.brake_limit, cfg.cautious_brake_limit or 1.0))
-
-
-def lqr_terminal(p: ControllerParams, cfg: MPCConfig, v: float) -> tuple[NDArray, NDArray]:
-    """(Q_N, K): DARE solution and LQR gain on a straight line at speed ``v`` (m/s).
-
-    ``s`` is left out (unweighted integrator; its row/column of Q_N and column of K are 0).
-    ``K`` follows the tube convention ``u = ū + K (x − x̄)``.
-    """
-    x = np.zeros(NX)
-    x[I.VX] = v
-    Ad, Bd, _ = discretize_batch(x[None], np.zeros((1, NU)), np.zeros(1), p, cfg.dt)
-    keep = [i for i in range(NX) if i != I.S]
-    A, B = Ad[0][np.ix_(keep, keep)], Bd[0][keep]
-    Q = np.diag(np.asarray(cfg.Q)[keep]) + 1e-6 * np.eye(len(keep))
-    R = np.diag(np.asarray(cfg.R) + np.asarray(cfg.R_rate) * 0.1) + 1e-6 * np.eye(NU)
-    P = solve_discrete_are(A, B, Q, R)
-    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-    QN = np.zeros((NX, NX))
-    QN[np.ix_(keep, keep)] = 0.5 * (P + P.T)
-    Kf = np.zeros((NU, NX))
-    Kf[:, keep] = K
-    return QN, Kf
 
 
 @dataclass(frozen=True)
@@ -761,15 +740,6 @@ def _tube_schedule(calibration: Any, params: ControllerParams, dt: float) -> Any
     return calibration.tube_schedule(params, dt)
 
 
-def profile_vehicle(vehicle: Any, calibration: Any) -> tuple[Any, float]:
-    """The spec sheet for the speed profile and the steering rate (rad/s) it may ask for:
-    the calibration's (friction capped by the calibrated grip, share of the calibrated
-    steering-rate limit) when it has them, else ``vehicle`` without a rate cap."""
-    if hasattr(calibration, "controller_vehicle"):
-        return calibration.controller_vehicle(), float(calibration.steer_rate_limit())
-    return vehicle, float("inf")
-
-
 def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: Mapping,
                 compensation: str, actuation_delay: float, config: Mapping[str, Any],
                 compute_delay: str | None = None, **_: Any) -> PlanAController:
@@ -828,18 +798,13 @@ def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig,
                      steer_rate: float = float("inf")) -> Callable[[NDArray], NDArray]:
     """The racing line's velocity profile recomputed with the braking the controller uses
     (``profile_brake``, default ``brake_limit``), ``grip_scale`` · μ and the steering rate
-    ``steer_rate`` (rad/s); ``v(s)`` periodic on the line's arc length."""
-    from dartmpc.planning.velocity import AccelLimits, velocity_profile
+    ``steer_rate`` (rad/s); on a closed line periodic on the reference's arc length."""
+    from dartmpc.planning.velocity import line_speed_profile
 
     brake = cfg.brake_limit if cfg.profile_brake is None else cfg.profile_brake
-    lim = AccelLimits.from_vehicle(vehicle, axles=cfg.profile_axles,
-                                   F_brake_max=brake * vehicle.F_brake_max,
-                                   mu=cfg.grip_scale * vehicle.mu, steer_rate_max=steer_rate)
-    L = float(line.as_reference().length)
-    prof = velocity_profile(line.s, line.kappa, lim, closed=True, length=L)
-    s_p = np.append(line.s, L)
-    v_p = np.append(prof.vx, prof.vx[0])
-    return lambda s: np.interp(np.mod(s, L), s_p, v_p)
+    return line_speed_profile(line, vehicle, grip=cfg.grip_scale, brake=brake,
+                              axles=cfg.profile_axles, steer_rate=steer_rate,
+                              length=float(line.as_reference().length))
 
 
 def _get(obj: Any, name: str) -> Any:

@@ -40,6 +40,7 @@ from dartmpc.control.compensation import (
     model_params_for,
 )
 from dartmpc.control.guard import GuardConfig, SafetyGuard, policy_rollout
+from dartmpc.control.lqr import lqr_terminal
 from dartmpc.control.model import (
     NU,
     NX,
@@ -50,7 +51,6 @@ from dartmpc.control.model import (
     warm_up,
 )
 from dartmpc.control.mpc import MPCConfig
-from dartmpc.control.plan_a import lqr_terminal
 from dartmpc.control.policy import FeatureConfig, Policy, checked_call, features, load_policy
 from dartmpc.delay.health import monitored
 from dartmpc.errors import ConfigError
@@ -398,9 +398,9 @@ def policy_speed_profile(racing_line: Any, vehicle: Any, grip: float = PROFILE_G
                           f"{grip}, {brake_max}")
     if grip == 1.0 and brake_max == 1.0:
         return racing_line.speed_at
-    from dartmpc.control.pure_pursuit import margin_speed_profile
+    from dartmpc.planning.velocity import line_speed_profile
 
-    return margin_speed_profile(racing_line, vehicle, grip, brake_max)
+    return line_speed_profile(racing_line, vehicle, grip=grip, brake=brake_max)
 
 
 def _profile(racing_line: Any, vehicle: Any, cfg: dict) -> Callable[[NDArray], NDArray]:
@@ -433,7 +433,7 @@ def make_plan_b(*, reference, racing_line, vehicle, identified, compensation, ac
     """Registry factory of ``plan-b`` (``config``: ``policy`` path, ``grip``/``brake_max`` of
     the speed profile, PlanBConfig/GuardConfig keys; a ``measured`` ``compute_delay`` sets
     ``cycle_budget`` to :data:`~dartmpc.control.base.MEASURED_CYCLE_BUDGET` unless given)."""
-    from dartmpc.control.plan_a import profile_vehicle
+    from dartmpc.planning.velocity import profile_vehicle
 
     cfg = dict(config or {})
     cfg.setdefault("cycle_budget", default_cycle_budget(compute_delay))

@@ -9,7 +9,7 @@ damping term k_yaw (v kappa - r) (k_yaw in s; 0 = plain pure pursuit).
 Speed: PI control of the pedal to a velocity profile read ``speed_preview`` seconds ahead, times
 ``speed_scale``, with integrator clamping. The profile is the racing line's, re-solved with the
 friction scaled by ``grip`` and the brake force by ``brake_max`` when either is < 1
-(:func:`margin_speed_profile`). Braking is limited to pedal >= -brake_max; with
+(:func:`dartmpc.planning.velocity.line_speed_profile`). Braking is limited to pedal >= -brake_max; with
 ``traction_cap`` the drive pedal is capped at sqrt(1 - (|v_x r| / (grip mu g))^2)
 (friction circle, from the measured yaw rate and the nominal mu).
 
@@ -65,42 +65,6 @@ class PurePursuitConfig:
     def from_mapping(cls, cfg) -> PurePursuitConfig:
         """Build from a mapping; unknown keys raise ConfigError naming the key."""
         return build_settings(cls, dict(cfg or {}), "pure-pursuit")
-
-
-def margin_speed_profile(racing_line, vehicle, grip: float, brake_max: float):
-    """Velocity profile (callable s -> m/s) on the racing line's path with a grip margin.
-
-    Re-solves the racing line's quasi-steady-state profile on its own curvature with the tyre
-    friction scaled by ``grip`` and the brake force by ``brake_max`` (so the controller plans
-    decelerations it will actually command).
-    """
-    from dartmpc.planning.velocity import AccelLimits, velocity_profile
-
-    lim = AccelLimits.from_vehicle(vehicle, mu=vehicle.mu * grip,
-                                   F_brake_max=vehicle.F_brake_max * max(brake_max, 1e-3))
-    closed = bool(racing_line.track.closed)
-    prof = velocity_profile(racing_line.s, racing_line.kappa, lim, closed=closed,
-                            length=racing_line.length if closed else None)
-    s_knots = np.r_[racing_line.s, racing_line.length] if closed else racing_line.s
-    v_knots = np.r_[prof.vx, prof.vx[0]] if closed else prof.vx
-    return InterpProfile(s_knots, v_knots, float(racing_line.length), closed)
-
-
-class InterpProfile:
-    """``v(s)``: ``np.interp`` on knots ``s_knots`` / ``v_knots`` (m, m/s), ``s`` taken modulo
-    ``length`` when ``closed``. The knots are public for compiled evaluations
-    (:func:`dartmpc.control.kernels.policy_rollout_mlp`)."""
-
-    def __init__(self, s_knots: np.ndarray, v_knots: np.ndarray, length: float,
-                 closed: bool) -> None:
-        self.s_knots = np.ascontiguousarray(s_knots, dtype=float)
-        self.v_knots = np.ascontiguousarray(v_knots, dtype=float)
-        self.length, self.closed = float(length), bool(closed)
-
-    def __call__(self, s):
-        s = np.asarray(s, dtype=float)
-        return np.interp(np.mod(s, self.length) if self.closed else s, self.s_knots,
-                         self.v_knots)
 
 
 class PurePursuit:

@@ -31,20 +31,21 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from dartmpc.control.base import Controller
+from dartmpc.control.modes import COMPENSATION_MODES
 from dartmpc.errors import ConfigError
-
-COMPENSATION_MODES = ("none", "fixed", "computation", "full")
 
 Factory = Callable[..., Controller]
 
 
 def _pure_pursuit(*, reference, racing_line, vehicle, config, **_: Any) -> Controller:
-    from dartmpc.control.pure_pursuit import PurePursuit, PurePursuitConfig, margin_speed_profile
+    from dartmpc.control.pure_pursuit import PurePursuit, PurePursuitConfig
+    from dartmpc.planning.velocity import line_speed_profile
 
     cfg = PurePursuitConfig.from_mapping(config)
     speed_at = racing_line.speed_at
     if cfg.grip < 1.0 or cfg.brake_max < 1.0:
-        speed_at = margin_speed_profile(racing_line, vehicle, cfg.grip, cfg.brake_max)
+        speed_at = line_speed_profile(racing_line, vehicle, grip=cfg.grip,
+                                      brake=max(cfg.brake_max, 1e-3))
     return PurePursuit(reference, speed_at, vehicle, cfg)
 
 

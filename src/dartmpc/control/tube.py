@@ -4,7 +4,7 @@ Per operating point (speed bin centre ``v``, curvature class ``κ``; state ``x_o
 v, 0, 0]``, steady pedal ``u_op = [0, K_f v / K_p]``) the controller model
 (:mod:`dartmpc.control.model`) is discretised with the MPC step ``dt`` (ZOH) to ``(A, B)``:
 
-- ``K`` from the discrete LQR (``scipy.linalg.solve_discrete_are``) with diagonal ``Q``, ``R``
+- ``K`` from the discrete LQR (:func:`dartmpc.control.lqr.dlqr`) with diagonal ``Q``, ``R``
   (:class:`TubeConfig`); the low-level law is ``u = ū + K (x − x̄)``, ``A_K = A + B K``.
 - ``W`` an axis-aligned box (half widths per state component, per MPC step) bounding the
   one-step residual between plant and model, see :func:`identify_disturbance`.
@@ -36,8 +36,8 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import solve_discrete_are
 
+from dartmpc.control.lqr import dlqr
 from dartmpc.control.model import NU, NX, ControllerParams, InputIdx, StateIdx, discretize
 from dartmpc.control.zonotope import reduce_generators, support
 from dartmpc.errors import ConfigError, SolverError
@@ -187,15 +187,6 @@ def _disturbance_sum(A_K: NDArray, W: NDArray, n: int) -> NDArray:
     return np.hstack(cols) if cols else np.zeros((NX, 0))
 
 
-def lqr_gain(A: NDArray, B: NDArray, Q: NDArray, R: NDArray) -> NDArray:
-    """Discrete LQR gain ``K`` (u = K x, sign included) for ``x⁺ = A x + B u``."""
-    try:
-        P = solve_discrete_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise SolverError(f"discrete Riccati equation failed: {exc}") from None
-    return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-
-
 def mrpi_outer(A_K: NDArray, W: NDArray, alpha_target: float,
                max_steps: int) -> tuple[NDArray, int, float]:
     """Raković et al. (2005) outer approximation of the mRPI set of ``x⁺ = A_K x + w``, w ∈ box W.
@@ -231,7 +222,7 @@ def build_tube(p: ControllerParams, dt: float, W: ArrayLike, vx: float, kappa: f
     """(K, Z) of one operating point (speed ``vx`` m/s, curvature ``kappa`` 1/m, step ``dt`` s)."""
     x, u = operating_point(vx, p)
     A, B, _ = discretize(x, u, kappa, p, dt)
-    K = lqr_gain(A, B, np.diag(config.q_diag), np.diag(config.r_diag))
+    K = dlqr(A, B, np.diag(config.q_diag), np.diag(config.r_diag))[0]
     Wv = np.asarray(W, dtype=float).reshape(NX)
     G_full, s, alpha = mrpi_outer(A + B @ K, Wv, config.alpha_target, config.max_steps)
     return Tube(K=K, G=reduce_generators(G_full, config.max_generators), W=Wv, s=s,

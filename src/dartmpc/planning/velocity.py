@@ -227,3 +227,53 @@ def velocity_profile(
     if not closed:
         ax[-1] = ax[-2]
     return VelocityProfile(vx=vx, ax=ax, lap_time=lap_time)
+
+
+def line_speed_profile(line: Any, vehicle: Any, *, grip: float = 1.0, brake: float = 1.0,
+                       axles: bool = False, steer_rate: float = math.inf,
+                       length: float | None = None) -> InterpProfile:
+    """``v(s)`` (m/s) on a racing line (``RacingLine``: ``s``, ``kappa``, ``length``,
+    ``track.closed``) re-solved with the friction of ``vehicle`` times ``grip``, its brake force
+    times ``brake``, the axles' friction ellipses (``axles``) and the steering rate
+    ``steer_rate`` (rad/s) — the speed reference of every controller (a grip margin below the
+    racing line's own profile).
+
+    Closed lines: periodic with period ``length`` (default ``line.length``; a controller that
+    measures ``s`` on ``line.as_reference()`` passes that track's length). Open lines: solved
+    open (flying start, no stop) and held at the end values outside ``[0, s[-1]]``.
+    """
+    lim = AccelLimits.from_vehicle(vehicle, axles=axles, F_brake_max=brake * vehicle.F_brake_max,
+                                   mu=grip * vehicle.mu, steer_rate_max=steer_rate)
+    s_line = np.asarray(line.s, dtype=float)
+    if not bool(line.track.closed):
+        v_open = velocity_profile(s_line, line.kappa, lim, closed=False).vx
+        return InterpProfile(s_line, v_open, float(line.length), closed=False)
+    L = float(line.length if length is None else length)
+    prof = velocity_profile(s_line, line.kappa, lim, closed=True, length=L)
+    return InterpProfile(np.append(s_line, L), np.append(prof.vx, prof.vx[0]), L, closed=True)
+
+
+class InterpProfile:
+    """``v(s)``: ``np.interp`` on knots ``s_knots`` / ``v_knots`` (m, m/s), ``s`` taken modulo
+    ``length`` when ``closed`` (else held at the end values). The knots are public for
+    compiled evaluations (:func:`dartmpc.control.kernels.policy_rollout_mlp`)."""
+
+    def __init__(self, s_knots: ArrayLike, v_knots: ArrayLike, length: float,
+                 closed: bool) -> None:
+        self.s_knots = np.ascontiguousarray(s_knots, dtype=float)
+        self.v_knots = np.ascontiguousarray(v_knots, dtype=float)
+        self.length, self.closed = float(length), bool(closed)
+
+    def __call__(self, s: ArrayLike) -> NDArray:
+        s = np.asarray(s, dtype=float)
+        return np.interp(np.mod(s, self.length) if self.closed else s, self.s_knots,
+                         self.v_knots)
+
+
+def profile_vehicle(vehicle: Any, calibration: Any) -> tuple[Any, float]:
+    """The spec sheet for the speed profile and the steering rate (rad/s) it may ask for:
+    the calibration's (friction capped by the calibrated grip, share of the calibrated
+    steering-rate limit) when it has them, else ``vehicle`` without a rate cap."""
+    if hasattr(calibration, "controller_vehicle"):
+        return calibration.controller_vehicle(), float(calibration.steer_rate_limit())
+    return vehicle, float("inf")

@@ -13,16 +13,9 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from dartmpc.angles import wrap_angle
 from dartmpc.control.base import Observation, OpponentObs
 from dartmpc.errors import ConfigError
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 class Observer:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dartmpc.angles import wrap_angle
 from dartmpc.jsonsafe import json_safe
 from dartmpc.sim.geometry import box_corners, box_distance
 from dartmpc.sim.metrics import (
@@ -56,10 +57,6 @@ class Derived:
     depth_min: np.ndarray | None = None  # shallowest corner excursion (> 0: wholly outside)
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def opponent_gaps(log: SimLog, ego_length: float, ego_width: float,
                   opponents: Sequence[Opponent]) -> np.ndarray:
     """Exact footprint-to-footprint distance (m, 0 = overlap) per tick and opponent (n, n_opp)."""
@@ -87,7 +84,7 @@ def derive(log: SimLog, track, reference, ego_length: float, ego_width: float,
     xy = log.state[:, :2]
     if len(xy):
         s_ref, e1 = (np.asarray(v, dtype=float) for v in reference.to_frenet(xy))
-        e2 = _wrap(log.state[:, 2] - np.asarray(reference.heading(s_ref), dtype=float))
+        e2 = wrap_angle(log.state[:, 2] - np.asarray(reference.heading(s_ref), dtype=float))
         corners = ego_corners(log.state[:, 0], log.state[:, 1], log.state[:, 2],
                               ego_length, ego_width)
         exc = corner_excursions(track, corners)

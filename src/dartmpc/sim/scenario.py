@@ -66,6 +66,7 @@ from typing import Any
 
 import yaml
 
+from dartmpc.control.modes import COMPENSATION_MODES
 from dartmpc.errors import ConfigError, ScenarioError
 from dartmpc.sim.opponents import OpponentSpec, SpeedEvent
 from dartmpc.sim.outcome import Goal
@@ -256,8 +257,8 @@ def _parse_top(d: dict, where: str) -> dict:
         if key in d:
             v = _check(d[key], types, key, where, nullable)
             out[key] = float(v) if v is not None and types is _NUM else v
-    if "compensation" in out and out["compensation"] not in ("none", "fixed", "computation", "full"):
-        raise ScenarioError(f"{where}: 'compensation' must be none|fixed|computation|full, "
+    if "compensation" in out and out["compensation"] not in COMPENSATION_MODES:
+        raise ScenarioError(f"{where}: 'compensation' must be {'|'.join(COMPENSATION_MODES)}, "
                             f"got {out['compensation']!r}")
     _positive(out.get("actuation_delay"), "actuation_delay", where, zero_ok=True)
     _parse_actuation(d, where, out)

@@ -1,0 +1,19 @@
+"""The one angle wrap, shared by the observer, the controller model and the run metrics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+TAU = 2.0 * math.pi
+
+
+def wrap_angle(a: float | ArrayLike) -> float | NDArray:
+    """Angle(s) ``a`` (rad) wrapped to (−π, π]: a float for a number, an array otherwise."""
+    if isinstance(a, (float, int)):
+        w = math.fmod(a + math.pi, TAU)
+        return (w + TAU if w <= 0.0 else w) - math.pi
+    w = np.fmod(np.asarray(a, dtype=float) + np.pi, TAU)
+    return np.where(w <= 0.0, w + TAU, w) - np.pi

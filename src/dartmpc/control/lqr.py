@@ -1,0 +1,51 @@
+"""The discrete LQR of the controller model: one Riccati solve for the tube's feedback gain
+(:mod:`dartmpc.control.tube`), Plan A's terminal weight and the LQR gains of Plan A and Plan B.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import solve_discrete_are
+
+from dartmpc.control.model import NU, NX, ControllerParams, StateIdx, discretize_batch
+from dartmpc.errors import SolverError
+
+if TYPE_CHECKING:  # the weights' container only: the LQR sits below the QP
+    from dartmpc.control.mpc import MPCConfig
+
+
+def dlqr(A: NDArray, B: NDArray, Q: NDArray, R: NDArray) -> tuple[NDArray, NDArray]:
+    """(K, P): the discrete LQR gain (``u = K x``, sign included) of ``x⁺ = A x + B u`` with
+    stage cost ``xᵀ Q x + uᵀ R u``, and the Riccati solution ``P``. Raises
+    :class:`SolverError` when the Riccati equation has no stabilising solution."""
+    try:
+        P = solve_discrete_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise SolverError(f"discrete Riccati equation failed: {exc}") from None
+    return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), P
+
+
+def lqr_terminal(p: ControllerParams, cfg: MPCConfig, v: float) -> tuple[NDArray, NDArray]:
+    """(Q_N, K): DARE solution and LQR gain on a straight line at speed ``v`` (m/s), with the
+    MPC's weights (``R + R_rate / 10`` on the inputs) and step ``cfg.dt``.
+
+    ``s`` is left out (unweighted integrator; its row/column of Q_N and column of K are 0).
+    ``K`` follows the tube convention ``u = ū + K (x − x̄)``.
+    """
+    I = StateIdx
+    x = np.zeros(NX)
+    x[I.VX] = v
+    Ad, Bd, _ = discretize_batch(x[None], np.zeros((1, NU)), np.zeros(1), p, cfg.dt)
+    keep = [i for i in range(NX) if i != I.S]
+    A, B = Ad[0][np.ix_(keep, keep)], Bd[0][keep]
+    Q = np.diag(np.asarray(cfg.Q)[keep]) + 1e-6 * np.eye(len(keep))
+    R = np.diag(np.asarray(cfg.R) + np.asarray(cfg.R_rate) * 0.1) + 1e-6 * np.eye(NU)
+    K, P = dlqr(A, B, Q, R)
+    QN = np.zeros((NX, NX))
+    QN[np.ix_(keep, keep)] = 0.5 * (P + P.T)
+    Kf = np.zeros((NU, NX))
+    Kf[:, keep] = K
+    return QN, Kf
