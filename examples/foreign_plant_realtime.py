@@ -8,11 +8,20 @@ first-order steering lag, a drive/brake map and drag, integrated by this script 
 controller on a real car uses a calibration). Its actuation delay (30 ms) is a FIFO here.
 Two threads on the wall clock: the 100 Hz low-level loop (``ControllerRuntime.command``)
 in the main thread, which also integrates the car up to the current time (the car runs in
-real time whether the loop keeps up or not; ``late_ticks`` counts ticks more than half a
-period late), and the high-level cycle (``ControllerRuntime.replan``, computation time
-measured by the wall clock, ``compute_delay="measured"``) in a background thread. At the end it prints one JSON line with the metrics ``dartmpc run`` reports: lap
-progress, boundary violations (``dartmpc.sim.metrics``), computation times and the
-delay-bound coverage.
+real time whether the loop keeps up or not), and the high-level cycle
+(``ControllerRuntime.replan``, computation time measured by the wall clock,
+``compute_delay="measured"``) in a background thread.
+
+The low-level loop keeps a fixed 10 ms grid: a tick issues one command; a grid slot the loop
+could not serve at all (the planning thread or the machine held it past the next slot) is
+*missed* and skipped, not caught up in a burst. Python threads share one interpreter lock,
+so the script lowers the lock's switch interval for the run (``sys.setswitchinterval``:
+the planner yields it within 0.5 ms instead of 5 ms). It reports what it achieved, measured
+on the same clock: ``low_level`` = ticks issued and missed, the achieved rate, ticks more
+than half a period late, the intervals between ticks; on a loaded machine the rate falls
+below 100 Hz and the report says so. At the end it prints one JSON line with the metrics
+``dartmpc run`` reports: lap progress, boundary violations (``dartmpc.sim.metrics``),
+computation times and the delay-bound coverage.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -44,6 +54,7 @@ DRAG = 0.05          # 1/s
 LENGTH, WIDTH = 4.6, 2.0   # m, footprint for the boundary metric
 TICK, STEP = 0.01, 0.002   # s: low-level period, integration step
 T_A = 0.03           # s, actuation delay of this car
+SWITCH_INTERVAL = 0.0005   # s, the interpreter-lock switch interval during the run
 
 
 def f(x: np.ndarray, u: tuple[float, float]) -> np.ndarray:
@@ -93,17 +104,27 @@ def run(duration: float = 20.0, track: str = "dart-short") -> dict:
                 state = measured(x)
             runtime.replan(clock(), state)      # t_c measured by the wall clock
 
-    thread = threading.Thread(target=planner, daemon=True)
-    thread.start()
     in_flight: deque = deque()                   # (issue time, command) on their way (T_A)
     u_car = (float(x0[6]), 0.0)                  # the command acting on the car
     t_car = 0.0                                  # the car's physics is integrated up to here
-    times, poses, late_ticks = [], [], 0
+    times, poses, late_ticks, missed = [], [], 0, 0
+    n_slots = round(duration / TICK)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    thread = threading.Thread(target=planner, daemon=True)
+    thread.start()
     try:
-        for k in range(round(duration / TICK)):
+        k = 0
+        while k < n_slots:
             while clock() < k * TICK:           # 100 Hz on the wall clock
                 time.sleep(0.0005)
             now = clock()
+            behind = min(math.floor(now / TICK), n_slots) - k
+            if behind >= 1:                      # slots k .. k + behind - 1 are gone
+                missed += behind
+                k += behind
+                if k >= n_slots:
+                    break
             late_ticks += now > (k + 0.5) * TICK
             with lock:                           # the car runs in real time, up to now
                 while t_car < now:
@@ -116,15 +137,18 @@ def run(duration: float = 20.0, track: str = "dart-short") -> dict:
             in_flight.append((now, runtime.command(now, state)))
             times.append(now)
             poses.append(state[:3].copy())
+            k += 1
     finally:
         stop.set()
         thread.join()
+        sys.setswitchinterval(switch)
 
     P, t = np.array(poses), np.array(times)
     s_c = np.asarray(circuit.to_frenet(P[:, :2])[0], dtype=float)
     progress = np.unwrap(s_c, period=circuit.length)
     depth = boundary_excursion(circuit, ego_corners(P[:, 0], P[:, 1], P[:, 2], LENGTH, WIDTH))
     tim = runtime.timings()
+    gaps = np.diff(t)
     return {
         "duration_s": duration,
         "lap_progress": float((progress[-1] - progress[0]) / circuit.length),
@@ -134,7 +158,10 @@ def run(duration: float = 20.0, track: str = "dart-short") -> dict:
         "compute_ms": percentile_summary_ms(tim["t_c"]),
         "delay_bound": delay_bound_summary(tim["t_c"], tim["bound"]),
         "counters": runtime.counters(),
-        "late_ticks": int(late_ticks),
+        "low_level": {"target_hz": 1.0 / TICK, "achieved_hz": len(t) / duration,
+                      "ticks_issued": len(t), "ticks_missed": int(missed),
+                      "late_ticks": int(late_ticks),
+                      "tick_interval_ms": percentile_summary_ms(gaps)},
     }
 
 
