@@ -105,6 +105,7 @@ def load_blocks(folder: Path = BLOCK_DIR) -> dict[str, Block]:
             continue
         spec = importlib.util.spec_from_file_location(f"readme_blocks.{path.stem}", path)
         mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod   # so a block's functions pickle (worker processes)
         spec.loader.exec_module(mod)
         for b in getattr(mod, "BLOCKS", []):
             if b["key"] in blocks:
@@ -198,14 +199,25 @@ def _provenance() -> dict[str, Any]:
 
 
 def run_blocks(blocks: dict[str, Block], keys: Sequence[str], ctx: Context,
-               stored: dict[str, Any], force: bool = False) -> dict[str, Any]:
+               stored: dict[str, Any], force: bool = False,
+               on_block: Callable[[dict[str, Any]], None] | None = None,
+               failed: list[str] | None = None) -> dict[str, Any]:
     """Run ``keys`` and merge them into the ``stored`` results (other blocks kept).
 
     An ``expensive`` block whose stored entry was made by this code and install (the same
-    provenance fingerprint) is reused, not rerun, unless ``force``.
+    provenance fingerprint) is reused, not rerun, unless ``force``. ``on_block(results)`` is
+    called after every block (the script saves there, so a later failure loses nothing). With
+    a ``failed`` list a block that raises is reported, appended to it and left as stored (its
+    old entry keeps its old fingerprint, so ``--check`` still flags it); without one it raises.
     """
     out = dict(stored.get("blocks", {}))
     prov = _provenance()
+
+    def results() -> dict[str, Any]:
+        return {"generated_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+                "generator": COMMAND, "provenance": prov,
+                "blocks": {k: out[k] for k in blocks if k in out}}
+
     for key in keys:
         b = blocks[key]
         old = out.get(key)
@@ -217,13 +229,29 @@ def run_blocks(blocks: dict[str, Block], keys: Sequence[str], ctx: Context,
             continue
         t0 = time.perf_counter()
         print(f"[readme] {key}: {b.title} ...", file=sys.stderr, flush=True)
-        data = b.run(ctx)
+        try:
+            data = b.run(ctx)
+            markdown = b.render(data)
+        except (Exception, SystemExit) as exc:
+            if failed is None:
+                raise
+            print(f"[readme] {key}: FAILED ({type(exc).__name__}: {exc})", file=sys.stderr,
+                  flush=True)
+            failed.append(key)
+            continue
         out[key] = {"title": b.title, "command": b.command, "data": data,
-                    "markdown": b.render(data), "wall_time_s": round(time.perf_counter() - t0, 1),
+                    "markdown": markdown, "wall_time_s": round(time.perf_counter() - t0, 1),
                     "code": prov["code"][:12], "fingerprint": prov["fingerprint"]}
-    return {"generated_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "generator": COMMAND, "provenance": prov,
-            "blocks": {k: out[k] for k in blocks if k in out}}
+        if on_block is not None:
+            on_block(results())
+    return results()
+
+
+def save(results: dict[str, Any]) -> None:
+    """Write the results file and the README's tables from ``results``."""
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
+    README.write_text(write_readme(README.read_text(), results))
 
 
 def stale_blocks(results: dict[str, Any], fingerprint: str) -> list[str]:
@@ -283,10 +311,7 @@ def check(readme_text: str, results: dict[str, Any], blocks: dict[str, Block],
 #: ``--check`` reports their numbers as pending, not as problems. Empty when every section is
 #: converted; a section listed here that holds no number any more is reported so it is removed.
 PENDING_SECTIONS: tuple[str, ...] = (
-    "Cycle time",                              # scripts/readme_blocks/cycle.py
-    "Actuation delays nobody measured",        # scripts/readme_blocks/actuation.py
     "Measured on cars nobody here tuned",      # scripts/readme_blocks/vehicles.py
-    "Gymnasium",                               # scripts/readme_blocks/gym.py
 )
 
 #: Numbers the README's prose may quote because they are not results: settings and defaults,
@@ -300,6 +325,10 @@ ALLOWED_PHRASES: tuple[str, ...] = (
     "20 ms ticks", "clipped at 100 ms", "a 30 ms actuation delay", "K_δ = 11 1/s",
     "t_a = 0.03 s", "t_a = 0", "seed 0", "0.03 s, seed 0, 1 lap", "β = 2", "mean 50-200 ms",
     "20 m beyond the edge", "every third 5 s block",
+    # the Gymnasium envs' interface (action range, observation size, defaults, horizon)
+    "in [-1, 1]²", "(default 0.03 s)", "25 floats", "the guard's 1 s horizon",
+    # targets (issue 19), not measurements
+    "at least 3x faster than real time with 0 violations",
     # definitions of the outcome columns
     "finished with 0 boundary violations and 0 collisions",
     # the simulator's clocks, the runtime's and the speed profile's rules
@@ -431,19 +460,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown block {unknown[0]!r} (known: {', '.join(blocks)})")
     t0 = time.perf_counter()
+    failed: list[str] = []
     results = run_blocks(blocks, args.only or list(blocks), Context(workers=args.workers),
-                         stored, force=args.force)
+                         stored, force=args.force, on_block=save, failed=failed)
     results["wall_time_s"] = round(time.perf_counter() - t0, 1)
     results["blocks_wall_time_s"] = round(sum(v.get("wall_time_s", 0.0)
                                               for v in results["blocks"].values()), 1)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
-    README.write_text(write_readme(README.read_text(), results))
+    save(results)
     missing = [k for k in blocks if k not in readme_segments(README.read_text())]
     for k in missing:
         print(f"note: block {k!r} has no marker in README.md", file=sys.stderr)
     print(f"[readme] wrote {RESULTS.relative_to(ROOT)} and README.md in "
           f"{results['wall_time_s']:.0f} s", file=sys.stderr)
+    if failed:
+        print(f"[readme] {len(failed)} block(s) failed (kept as stored): {', '.join(failed)}",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -115,3 +115,22 @@ def test_expensive_block_is_reused_while_its_fingerprint_matches(rr, tmp_path):
     assert calls == [1, 1]
     rr.run_blocks(blocks, ["e"], ctx, first, force=True)
     assert calls == [1, 1, 1]
+
+
+def test_a_failing_block_keeps_the_others_and_its_stored_entry(rr, tmp_path):
+    """One block that raises does not lose the blocks run before it: each is handed to
+    ``on_block`` as it finishes, the failing one is reported and keeps its stored entry."""
+    def boom(ctx):
+        raise RuntimeError("bench broke")
+
+    blocks = {"a": rr.Block("a", "t", "cmd", lambda ctx: {"n": 1}, lambda d: f"| {d['n']} |\n"),
+              "b": rr.Block("b", "t", "cmd", boom, lambda d: "| x |\n")}
+    stored = {"blocks": {"b": {"data": {}, "markdown": "| old |\n", "fingerprint": "f0"}}}
+    saved, failed = [], []
+    out = rr.run_blocks(blocks, ["a", "b"], rr.Context(out=tmp_path), stored,
+                        on_block=saved.append, failed=failed)
+    assert failed == ["b"] and len(saved) == 1 and saved[0]["blocks"]["a"]["markdown"] == "| 1 |\n"
+    assert out["blocks"]["b"]["markdown"] == "| old |\n"
+    assert rr.stale_blocks(out, out["provenance"]["fingerprint"]) == ["b"]
+    with pytest.raises(RuntimeError, match="bench broke"):
+        rr.run_blocks(blocks, ["b"], rr.Context(out=tmp_path), stored)

@@ -38,7 +38,8 @@ VEHICLES = ("race-car", "passenger-car", "sedan", "f1tenth")
 
 
 VEHICLE_HELP = f"vehicle preset ({', '.join(VEHICLES)}) or spec-sheet YAML"
-PLANT_HELP = "plant: dartmpc | commonroad-MODEL[:SET][,servo=K][,steer_rate=R] (MODEL ks|st|std|mb)"
+PLANT_HELP = ("plant: dartmpc, or commonroad-MODEL (MODEL one of ks, st, std, mb) with optional "
+              "suffixes :SET ,servo=K ,steer_rate=R (e.g. commonroad-std:2,servo=20)")
 CALIB_HELP = "calibration YAML (dartmpc calibrate)"
 
 
@@ -395,9 +396,8 @@ def _ms(v: float | None) -> str:
 @app.command()
 def animate(
     run_dir: str = typer.Argument(..., help="a run folder written by `dartmpc run --out`"),
-    out: str = typer.Option(None, "--out",
-                            help="animation file, .gif (Pillow) or .mp4 (needs ffmpeg) "
-                                 "[default: RUN_DIR/run.gif]"),
+    out: str = typer.Option(None, "--out", show_default="RUN_DIR/run.gif",
+                            help="animation file, .gif (Pillow) or .mp4 (needs ffmpeg)"),
     max_frames: int = typer.Option(200, "--max-frames", min=1,
                                    help="at most this many frames, spread over the run"),
     fps: float = typer.Option(10.0, "--fps", min=0.1, help="frames per second"),

@@ -129,3 +129,31 @@ def test_a_figure_can_be_written_again_over_the_last_one(cli, shared_data, tmp_p
         res = cli("delay-bound", str(trace), "--method", "influence", "--plot", str(png))
         assert res.code == 0, res.stderr
     assert png.stat().st_size > 0
+
+
+def test_a_lap_map_zooms_an_inset_on_where_an_unfinished_run_ended(tmp_path):
+    """Without opponents the map shows the whole circuit; a run that did not finish gets an
+    inset zoomed on its end (its path, footprint there), none when every run finished."""
+    from dartmpc.sim.run import run_scenario
+    from dartmpc.viz.scene import _inset_of_ends
+
+    run_scenario("lap", {"track": "dart-short", "controller": "pure-pursuit", "t_max": 2.0,
+                         "compute_delay": "const:0", "actuation_delay": 0.0},
+                 out_dir=tmp_path / "run", progress=False)
+    rec = load_run(tmp_path / "run")
+    assert not rec.result["finished"] and not has_opponents(rec)
+    fig, ax = plt.subplots()
+    _inset_of_ends(ax, [rec], rec)
+    assert len(ax.child_axes) == 1
+    ins = ax.child_axes[0]
+    end = np.array([rec.traj["x"][-1], rec.traj["y"][-1]])
+    (x0, x1), (y0, y1) = ins.get_xlim(), ins.get_ylim()
+    assert x0 < end[0] < x1 and y0 < end[1] < y1
+    track = np.vstack([rec.replay["left"], rec.replay["right"]])
+    assert (x1 - x0) < 0.5 * np.ptp(track[:, 0])       # zoomed, not the circuit
+    plt.close(fig)
+    rec.result["finished"] = True
+    fig, ax = plt.subplots()
+    _inset_of_ends(ax, [rec], rec)
+    assert not ax.child_axes
+    plt.close(fig)

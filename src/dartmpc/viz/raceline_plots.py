@@ -15,6 +15,7 @@ import numpy as np
 from matplotlib.collections import LineCollection
 
 from dartmpc.planning.raceline import RacingLine
+from dartmpc.viz.axes import legend_below, start_and_direction
 
 
 def plot_racing_line(line: RacingLine, path: str | Path, *, dpi: int = 150) -> Path:
@@ -43,13 +44,14 @@ def plot_racing_line(line: RacingLine, path: str | Path, *, dpi: int = 150) -> P
     lc.set_array(0.5 * (v[:-1] + v[1:]))
     ax_map.add_collection(lc)
     fig.colorbar(lc, ax=ax_map, label="speed (m/s)", shrink=0.8)
-    ax_map.plot(*line.xy[0], "o", color="r", ms=5, label="start (s = 0)")
+    start_and_direction(ax_map, line.xy, color="r", arrow_m=0.03 * line.length,
+                        label="start (s = 0) and direction")
     ax_map.set_aspect("equal")
     ax_map.autoscale_view()
     ax_map.set_xlabel("x (m)")
     ax_map.set_ylabel("y (m)")
     ax_map.set_title(f"{track.name}: racing line, lap time {line.lap_time:.2f} s")
-    ax_map.legend(loc="best", fontsize=8)
+    legend_below(ax_map, ncol=2)
     ax_v.plot(line.s, line.vx, color="C0")
     ax_v.set_xlabel("s along the racing line (m)")
     ax_v.set_ylabel("speed (m/s)")

@@ -303,6 +303,9 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
                           rec.replay["opp_size"][j], fc=col, ec="k", lw=0.6, alpha=0.45,
                           hatch="///", zorder=5.5)
     if base is not None and zoom:
+        c = closest_tick(base)
+        if c is not None:   # the compensated run's plan and tube at its closest approach
+            draw_plan(ax, base, cycle_at(base, float(base.t[c])))
         ticks = key_ticks(base)
         grey = [plt.get_cmap("Greys")(0.35 + 0.5 * k / max(len(ticks) - 1, 1))
                 for k in range(len(ticks))]
@@ -322,8 +325,10 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
     if recs:
         first = recs[0]
         i0 = action_ticks(first)[0] if zoom else 0
-        start_and_direction(ax, _ego_xy(first)[i0:], label="start" if not i0 else
-                            "ego entering the view")
+        xy0 = _ego_xy(first)
+        span = float(np.ptp(xy0, axis=0).max()) if len(xy0) else 0.0
+        start_and_direction(ax, xy0[i0:], label="start" if not i0 else
+                            "ego entering the view", arrow_m=max(8.0, 0.05 * span))
     if view is not None:
         x0, x1, y0, y1 = view
         ax.set_xlim(x0, x1)
@@ -331,6 +336,8 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
     else:
         ax.autoscale_view()
     ax.set_aspect("equal")
+    if not zoom and base is not None:
+        _inset_of_ends(ax, recs, base)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title + ("\nego footprint at its closest approach (outline) with the opponent "
@@ -342,3 +349,48 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
     fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return out
+
+
+#: how much of a run's path before its end (m) the inset of :func:`_inset_of_ends` shows
+END_PATH_M = 60.0
+
+
+def _inset_of_ends(ax, recs: Sequence[RunRecord], base: RunRecord) -> None:
+    """An inset (right of the map, under the legend) zoomed on where the runs that did not
+    finish ended: their last :data:`END_PATH_M` m, the footprint at the end, the footprint
+    outside the track marked, the last plan and its tube; the zoomed area outlined on the map.
+    Nothing when every run finished."""
+    ends = [(k, r) for k, r in enumerate(recs)
+            if len(r.t) and not r.result.get("finished", r.result.get("completed", True))]
+    if not ends:
+        return
+    colours = plt.get_cmap("tab10")
+    pts = []
+    for _, r in ends:
+        d = _path_length(r)
+        pts.append(_ego_xy(r)[d >= d[-1] - END_PATH_M])
+    allp = np.vstack(pts)
+    c = 0.5 * (allp.min(0) + allp.max(0))
+    half = max(0.5 * float(np.ptp(allp, axis=0).max()) + 8.0, 20.0)
+    ins = ax.inset_axes([1.04, 0.0, 0.5, 0.5])
+    draw_road(ins, base, racing_line=True)
+    for (k, r), seg in zip(ends, pts):
+        col = colours(k)
+        ins.plot(seg[:, 0], seg[:, 1], color=col, lw=1.6, zorder=3)
+        x, y, psi = (float(r.traj[n][-1]) for n in ("x", "y", "psi"))
+        if r.has_replay:
+            footprint(ins, x, y, psi, r.replay["ego_size"], fc="none", ec=col, lw=1.8,
+                      zorder=6)
+            draw_plan(ins, r, cycle_at(r, float(r.t[-1])), label=False, alpha=0.8)
+        viol = r.traj.get("violation_m")
+        if viol is not None:
+            xy = _ego_xy(r)
+            out = viol > 0.0
+            ins.scatter(xy[out, 0], xy[out, 1], s=8, c="red", marker="x", zorder=6)
+    ins.set_xlim(c[0] - half, c[0] + half)
+    ins.set_ylim(c[1] - half, c[1] + half)
+    ins.set_aspect("equal")
+    ins.tick_params(labelsize=7)
+    ins.set_title("where the unfinished runs ended (footprint at the end, last plan and "
+                  "tube; x: footprint outside the track)", fontsize=7, wrap=True)
+    ax.indicate_inset_zoom(ins, edgecolor="0.3")
