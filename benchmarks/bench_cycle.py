@@ -66,8 +66,8 @@ class _Baseline:
     """A fixed cold-start QP solve + linearisation (identical work on every call)."""
 
     def __init__(self) -> None:
-        from dartmpc.control.model import ControllerParams, discretize_batch
-        from dartmpc.control.mpc import MPCConfig, QPData, TubeMPC
+        from dartmpc.control.model.dynamics import ControllerParams, discretize_batch
+        from dartmpc.control.qp.tube_mpc import MPCConfig, QPData, TubeMPC
         from dartmpc.vehicle.identify import identify_all
         from dartmpc.vehicle.params import RACE_CAR
 
@@ -211,7 +211,7 @@ def construction() -> dict[str, Any]:
     from dartmpc.calibration import calibrate_on_plant
     from dartmpc.calibration.disturbance import identify_disturbance
     from dartmpc.control.registry import make_controller
-    from dartmpc.control.tube import TubeSchedule
+    from dartmpc.control.tube.robust import TubeSchedule
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.track import load_track
     from dartmpc.vehicle import get_vehicle
@@ -248,7 +248,7 @@ def main() -> None:
                     help=f"comma-separated subset of {', '.join(CASES)}")
     ap.add_argument("--no-construction", action="store_true")
     args = ap.parse_args()
-    from dartmpc.control.model import linearisation_backend
+    from dartmpc.control.model.dynamics import linearisation_backend
 
     out: dict[str, Any] = {"bench": "cycle", "linearisation": linearisation_backend()}
     if not args.no_construction:

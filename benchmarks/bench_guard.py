@@ -1,8 +1,8 @@
 """Plan B guard per-cycle time: policy rollout + guard QP, vs the policy alone (le-only).
 
 States along the default circuit's racing line (perturbed laterally, seeded) are fed to
-:class:`~dartmpc.control.plan_b.PlanBController` (compensation ``full``, the shipped ONNX
-policy) and to :class:`~dartmpc.control.plan_b.LEOnlyController` in the same process.
+:class:`~dartmpc.control.controllers.plan_b.PlanBController` (compensation ``full``, the shipped ONNX
+policy) and to :class:`~dartmpc.control.controllers.plan_b.LEOnlyController` in the same process.
 Prints ONE JSON line: medians / p99s (ms) of the rollout, the QP, the whole cycle, the
 baseline (le-only cycle) and the ratio of the medians.
 
@@ -30,9 +30,13 @@ def main() -> None:
     args = ap.parse_args()
 
     from dartmpc.control.base import Observation
-    from dartmpc.control.guard import policy_rollout
-    from dartmpc.control.model import ControllerParams, state_from_plant
-    from dartmpc.control.plan_b import LEOnlyController, PlanBController, policy_speed_profile
+    from dartmpc.control.controllers.plan_b import (
+        LEOnlyController,
+        PlanBController,
+        policy_speed_profile,
+    )
+    from dartmpc.control.learned.guard import policy_rollout
+    from dartmpc.control.model.dynamics import ControllerParams, state_from_plant
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.track import DEFAULT_TRACK, load_track
     from dartmpc.vehicle import RACE_CAR, identify_all, initial_state

@@ -30,9 +30,9 @@ import numpy as np
 
 def _closed_loop(cycles: int):
     from dartmpc.calibration import calibration_for
-    from dartmpc.control.model import ControllerParams
-    from dartmpc.control.model import StateIdx as I
-    from dartmpc.control.plan_a import make_plan_a
+    from dartmpc.control.controllers.plan_a import make_plan_a
+    from dartmpc.control.model.dynamics import ControllerParams
+    from dartmpc.control.model.dynamics import StateIdx as I
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.sim.simulator import Observer
     from dartmpc.track import load_track
@@ -89,7 +89,7 @@ def _closed_loop(cycles: int):
 def _nlp(ctrl, track, p, states, n_solves: int):
     import casadi as ca
 
-    from dartmpc.control.model import StateIdx as I
+    from dartmpc.control.model.dynamics import StateIdx as I
 
     cfg, mc = ctrl.cfg, ctrl.mpc_cfg
     N, dt = mc.N, mc.dt
@@ -168,7 +168,7 @@ def _nlp(ctrl, track, p, states, n_solves: int):
 
 
 def main() -> None:
-    from dartmpc.control.model import linearisation_backend
+    from dartmpc.control.model.dynamics import linearisation_backend
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--cycles", type=int, default=400)

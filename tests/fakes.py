@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 
 from dartmpc.actuation import ActuationLog
-from dartmpc.control.model import NU, NX, ControllerParams, f
+from dartmpc.control.model.dynamics import NU, NX, ControllerParams, f
 from dartmpc.vehicle import Plant, initial_state
 from dartmpc.vehicle.params import RACE_CAR
 

@@ -25,7 +25,7 @@ FORBIDDEN = ("dartmpc.vehicle.plant", "dartmpc.vehicle.identify", "dartmpc.plant
 
 def test_no_controller_module_imports_the_plant_or_its_identification():
     root = Path(dartmpc.__file__).parent / "control"
-    for path in sorted(root.glob("*.py")):
+    for path in sorted(root.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
             names = []
             if isinstance(node, ast.Import):

@@ -10,7 +10,7 @@ from fakes import simulate_steering_log, steering_command
 
 from dartmpc.actuation import make_actuation_estimator
 from dartmpc.control.compensation import CompensatedController, DelayCompensation
-from dartmpc.control.model import ControllerParams
+from dartmpc.control.model.dynamics import ControllerParams
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from dartmpc.control.cbf import (
+from dartmpc.control.traffic.cbf import (
     E1,
     NX,
     S,
@@ -230,8 +230,8 @@ def test_step_rows_make_the_tube_mpc_avoid_an_obstacle():
     """The packed rows plug into TubeMPC's extra-row hook: its nominal then keeps h >= 0."""
     from dataclasses import replace
 
-    from dartmpc.control.model import ControllerParams, discretize
-    from dartmpc.control.mpc import MPCConfig, QPData, TubeMPC
+    from dartmpc.control.model.dynamics import ControllerParams, discretize
+    from dartmpc.control.qp.tube_mpc import MPCConfig, QPData, TubeMPC
 
     p = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3,
                          K_delta=11.0, K_p=7.0, K_f=0.02, delta_max=0.4, delta_rate_max=1.2,

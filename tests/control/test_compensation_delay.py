@@ -17,8 +17,8 @@ from dartmpc.control.compensation import (
     DelayCompensation,
     issue_time_states,
 )
-from dartmpc.control.model import NX, ControllerParams, state_from_plant
-from dartmpc.control.model import StateIdx as I
+from dartmpc.control.model.dynamics import NX, ControllerParams, state_from_plant
+from dartmpc.control.model.dynamics import StateIdx as I
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,
@@ -123,7 +123,7 @@ def test_shifted_state_matches_the_plants_true_future_state_with_known_delays():
 
 def _zero_delay_states(mode, env):
     from dartmpc.calibration import calibration_for
-    from dartmpc.control.plan_a import make_plan_a
+    from dartmpc.control.controllers.plan_a import make_plan_a
     from dartmpc.delay import make_estimator
     from dartmpc.sim.simulator import simulate
 
@@ -165,7 +165,7 @@ def test_zero_delay_full_run_equals_the_none_run():
 @pytest.mark.parametrize("mode, period", [("fixed", 1.5), ("full", None), ("none", None),
                                           ("computation", None)])
 def test_plan_a_exposes_the_fixed_mode_cycle_period(mode, period):
-    from dartmpc.control.plan_a import PlanAController
+    from dartmpc.control.controllers.plan_a import PlanAController
 
     c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), P,
                         compensation=mode, t_a=0.03)

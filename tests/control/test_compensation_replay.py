@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from dartmpc.control import compensation
 from dartmpc.control.base import Plan
 from dartmpc.control.compensation import DelayCompensation
-from dartmpc.control.model import NX, StateIdx, TrackCurvature
+from dartmpc.control.model.dynamics import NX, StateIdx, TrackCurvature
 from dartmpc.track import load_track
 
 pytest.importorskip("numba", reason="the compiled replay needs the 'fast' extra (numba)")

@@ -7,10 +7,10 @@ import numpy as np
 from fakes import StraightReference
 
 from dartmpc.control.base import MEASURED_CYCLE_BUDGET, Observation, default_cycle_budget
-from dartmpc.control.model import ControllerParams
-from dartmpc.control.mpc import MPCConfig
-from dartmpc.control.plan_a import PlanAConfig, PlanAController
-from dartmpc.control.plan_b import PlanBConfig, PlanBController
+from dartmpc.control.controllers.plan_a import PlanAConfig, PlanAController
+from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
+from dartmpc.control.model.dynamics import ControllerParams
+from dartmpc.control.qp.tube_mpc import MPCConfig
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,

@@ -1,13 +1,13 @@
-"""The tube gain behind a known actuation delay (dartmpc.control.delay_margin)."""
+"""The tube gain behind a known actuation delay (dartmpc.control.tube.delay_margin)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from dartmpc.control.delay_margin import GAIN_GRID, delayed_gain_share, delayed_radius
-from dartmpc.control.model import ControllerParams, discretize
-from dartmpc.control.tube import TubeSchedule, operating_point
+from dartmpc.control.model.dynamics import ControllerParams, discretize
+from dartmpc.control.tube.delay_margin import GAIN_GRID, delayed_gain_share, delayed_radius
+from dartmpc.control.tube.robust import TubeSchedule, operating_point
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=195600.0,
                      K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4, delta_rate_max=1.2,

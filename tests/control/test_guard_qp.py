@@ -14,9 +14,9 @@ from scipy.optimize import linprog
 
 from dartmpc.control.base import Observation, OpponentObs
 from dartmpc.control.compensation import model_params_for
-from dartmpc.control.guard import GuardConfig, SafetyGuard, lane_cbf_values, policy_rollout
-from dartmpc.control.model import ControllerParams, StateIdx
-from dartmpc.control.plan_b import PlanBConfig, PlanBController
+from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
+from dartmpc.control.learned.guard import GuardConfig, SafetyGuard, lane_cbf_values, policy_rollout
+from dartmpc.control.model.dynamics import ControllerParams, StateIdx
 from dartmpc.track import Track
 
 I = StateIdx
@@ -140,7 +140,7 @@ def test_collision_rows_keep_the_ellipse_free():
     res = g.solve(X_hat, U_hat, U_hat[0], [opp])
     assert res.ok
     t = g.cfg.dt * np.arange(g.cfg.N + 1)
-    from dartmpc.control.cbf import safe_distances
+    from dartmpc.control.traffic.cbf import safe_distances
 
     ds, de = safe_distances(4.6, 2.0, 4.6, 2.0, g.cfg.collision_margin)
     h = ((res.x[:, I.S] - (118.0 + 18.0 * t)) / ds) ** 2 + ((res.x[:, I.E1]) / de) ** 2 - 1

@@ -10,8 +10,8 @@ from fakes import LIN_PARAMS, SAT_PARAMS
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dartmpc.control import model
-from dartmpc.control.model import KINK_BAND, NU, NX, StateIdx, discretize_batch
+from dartmpc.control.model import dynamics as model
+from dartmpc.control.model.dynamics import KINK_BAND, NU, NX, StateIdx, discretize_batch
 
 pytest.importorskip("numba", reason="the compiled kernel needs the 'fast' extra (numba)")
 
@@ -102,7 +102,7 @@ def test_compiled_rollout_equals_the_python_rollout(data, n, which, kind, dt):
 def test_track_curvature_is_the_tracks():
     """The compiled spline evaluation is ``Track.curvature(Track.wrap(s))`` on a closed and an
     open reference, beyond both ends."""
-    from dartmpc.control.kernels import spline_curvature
+    from dartmpc.control.model.kernels import spline_curvature
     from dartmpc.track import load_track
 
     for name in ("dart-short", "dart-road"):
@@ -119,8 +119,8 @@ def test_building_a_controller_compiles_its_cycle_kernels():
     kernels it calls must be compiled (or loaded) when the controller is built."""
     from fakes import StraightReference
 
-    from dartmpc.control import kernels
-    from dartmpc.control.plan_a import PlanAController
+    from dartmpc.control.controllers.plan_a import PlanAController
+    from dartmpc.control.model import kernels
     from dartmpc.planning import kernels as planning_kernels
     from dartmpc.planning.frenet import FrenetPlanner, UniformLane
     from dartmpc.track import load_track

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from dartmpc.control.model import (
+from dartmpc.control.model.dynamics import (
     NU,
     NX,
     ControllerParams,
@@ -195,7 +195,7 @@ def test_linear_model_predicts_the_plant_half_second_response():
     Tolerance: 5 mm in e1 and 0.5 mrad in e2 (response ~10 cm / ~10 mrad at 0.5 s: < 5 %).
     """
     pytest.importorskip("dartmpc.vehicle.plant")
-    from dartmpc.control.model import ControllerParams as CP
+    from dartmpc.control.model.dynamics import ControllerParams as CP
     from dartmpc.vehicle import RACE_CAR, Plant, identify_all, initial_state
 
     p = CP.from_identification(identify_all(RACE_CAR))

@@ -11,7 +11,7 @@ from fakes import LIN_PARAMS, SAT_PARAMS, fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dartmpc.control.model import (
+from dartmpc.control.model.dynamics import (
     KINK_BAND,
     G,
     InputIdx,

@@ -10,7 +10,7 @@ from fakes import LIN_PARAMS, SAT_PARAMS, fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dartmpc.control.model import (
+from dartmpc.control.model.dynamics import (
     TANGENT_FLOOR,
     ControllerParams,
     StateIdx,
@@ -117,7 +117,7 @@ def test_linearised_step_predicts_the_saturating_model_near_the_limit():
     # to second order in the perturbation
     from scipy.optimize import brentq
 
-    from dartmpc.control.model import rollout
+    from dartmpc.control.model.dynamics import rollout
 
     V, p = 45.0, SAT
     L = p.lf + p.lr
@@ -157,7 +157,7 @@ def test_tyre_parameters_come_together_and_positive():
 def test_batched_discretisation_is_zero_exactly_outside_the_dynamics_pattern(p):
     """DYNAMICS_PATTERN (the MPCs' sparsity of [A_k | B_k]) covers every entry discretize_batch
     can make nonzero — low speeds and a floored 1 − κ e1 included — and no more."""
-    from dartmpc.control.model import DYNAMICS_PATTERN
+    from dartmpc.control.model.dynamics import DYNAMICS_PATTERN
 
     rng = np.random.default_rng(7)
     X = rng.normal(size=(200, 7)) * [1.0, 2.0, 0.2, 0.5, 1.0, 50.0, 0.2]

@@ -9,15 +9,15 @@ import pytest
 from fakes import StraightReference
 
 from dartmpc.control.base import Observation
-from dartmpc.control.model import ControllerParams, discretize, slip_angles
-from dartmpc.control.model import StateIdx as I
-from dartmpc.control.mpc import MPCConfig
-from dartmpc.control.plan_a import (
+from dartmpc.control.controllers.plan_a import (
     PlanAConfig,
     PlanAController,
     cautious_config,
     discretize_batch,
 )
+from dartmpc.control.model.dynamics import ControllerParams, discretize, slip_angles
+from dartmpc.control.model.dynamics import StateIdx as I
+from dartmpc.control.qp.tube_mpc import MPCConfig
 from dartmpc.errors import ConfigError
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
@@ -149,7 +149,7 @@ def test_short_closed_loop_with_the_plant_keeps_the_lane():
 def test_traction_limit_leaves_the_rear_axle_what_its_lateral_force_does_not_use():
     from dataclasses import replace
 
-    from dartmpc.control.model import axle_force, slip_angles
+    from dartmpc.control.model.dynamics import axle_force, slip_angles
 
     sat = replace(P, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3)
     c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), sat,
@@ -232,7 +232,7 @@ def test_saturating_tyres_hold_the_line_where_linear_tyres_weave_off():
 
 
 def test_a_tube_schedule_gets_its_margins_at_construction_not_in_a_cycle():
-    from dartmpc.control.tube import TubeSchedule
+    from dartmpc.control.tube.robust import TubeSchedule
 
     W = np.array([9.5e-4, 3.5e-2, 9.3e-4, 2.0e-2, 0.10, 2.5e-3, 1e-4])
     sch = TubeSchedule.build(P, 0.05, W)
@@ -249,7 +249,7 @@ def test_a_tube_schedule_gets_its_margins_at_construction_not_in_a_cycle():
 def test_speed_reference_from_the_axles_is_the_drivable_one():
     """profile_axles: the reference never asks more than the point mass at the same grip and
     is slower at the exits, where the rear-driven car's rear axle limits the drive force."""
-    from dartmpc.control.plan_a import _speed_reference
+    from dartmpc.control.controllers.plan_a import _speed_reference
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.track.builtin import builtin_track
     from dartmpc.vehicle.params import RACE_CAR
@@ -270,7 +270,7 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
     bound) / cautious_delay, capped at 1, the same in every compensation mode. Measured with
     the racing settings under the paper's delays: 2 of 25 real circuits with violations,
     overtake-turn off the road, static-obstacle collided."""
-    from dartmpc.control.plan_a import _speed_reference
+    from dartmpc.control.controllers.plan_a import _speed_reference
     from dartmpc.sim.run import prepare
     from dartmpc.sim.scenario import load_scenario
     from dartmpc.vehicle.params import RACE_CAR
@@ -328,7 +328,7 @@ def test_cycles_without_traffic_solve_the_qp_without_extra_rows(monkeypatch):
     the lean QP gives the traffic QP's solution when no row is active, and after a stretch of
     traffic its multipliers (from another stretch of road) are not reused."""
     from dartmpc.control.base import OpponentObs
-    from dartmpc.control.mpc import TubeMPC
+    from dartmpc.control.qp.tube_mpc import TubeMPC
 
     c, observer, x0 = _static_obstacle_controller()
     lean, traffic = c.mpc, c.mpc_traffic

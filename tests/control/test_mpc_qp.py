@@ -11,9 +11,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from osqp import SolverStatus
 
-from dartmpc.control.model import ControllerParams, discretize
-from dartmpc.control.model import StateIdx as I
-from dartmpc.control.mpc import MPCConfig, QPData, QPRefusal, TubeMPC
+from dartmpc.control.model.dynamics import ControllerParams, discretize
+from dartmpc.control.model.dynamics import StateIdx as I
+from dartmpc.control.qp.tube_mpc import MPCConfig, QPData, QPRefusal, TubeMPC
 from dartmpc.errors import ConfigError
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
@@ -353,7 +353,7 @@ def test_bound_checks_tell_infinite_from_non_finite():
 
 
 def test_dynamics_pattern_leaves_the_structural_zeros_out_with_the_same_solution():
-    from dartmpc.control.model import DYNAMICS_PATTERN, discretize_batch
+    from dartmpc.control.model.dynamics import DYNAMICS_PATTERN, discretize_batch
 
     cfg = replace(CFG, eps_abs=1e-8, eps_rel=1e-8, max_iter=20000)
     N = cfg.N

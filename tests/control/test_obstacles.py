@@ -1,4 +1,4 @@
-"""ObstacleLayer (dartmpc.control.obstacles): the convex region of a static scene."""
+"""ObstacleLayer (dartmpc.control.traffic.obstacles): the convex region of a static scene."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dartmpc.control.base import OpponentObs
-from dartmpc.control.obstacles import ObstacleConfig, ObstacleLayer
+from dartmpc.control.traffic.obstacles import ObstacleConfig, ObstacleLayer
 from dartmpc.track import load_track
 
 N, DT, M = 30, 0.05, 8

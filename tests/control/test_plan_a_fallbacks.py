@@ -9,10 +9,10 @@ from fakes import StraightReference
 from osqp import SolverStatus
 
 from dartmpc.control.base import Observation
-from dartmpc.control.model import ControllerParams
-from dartmpc.control.model import StateIdx as I
-from dartmpc.control.mpc import MPCSolution
-from dartmpc.control.plan_a import PlanAConfig, PlanAController
+from dartmpc.control.controllers.plan_a import PlanAConfig, PlanAController
+from dartmpc.control.model.dynamics import ControllerParams
+from dartmpc.control.model.dynamics import StateIdx as I
+from dartmpc.control.qp.tube_mpc import MPCSolution
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,

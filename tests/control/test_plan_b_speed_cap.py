@@ -12,7 +12,8 @@ from osqp import SolverStatus
 
 from dartmpc.control.base import Observation
 from dartmpc.control.compensation import model_params_for
-from dartmpc.control.guard import (
+from dartmpc.control.controllers.plan_b import PlanBController
+from dartmpc.control.learned.guard import (
     GuardConfig,
     GuardResult,
     SafetyGuard,
@@ -20,9 +21,8 @@ from dartmpc.control.guard import (
     policy_rollout,
     speed_cap,
 )
-from dartmpc.control.model import ControllerParams, StateIdx
-from dartmpc.control.mpc import MPCSolution
-from dartmpc.control.plan_b import PlanBController
+from dartmpc.control.model.dynamics import ControllerParams, StateIdx
+from dartmpc.control.qp.tube_mpc import MPCSolution
 from dartmpc.track import Track
 
 I = StateIdx

@@ -8,8 +8,8 @@ import pytest
 from onnx import TensorProto, helper
 
 from dartmpc.control.base import Observation
-from dartmpc.control.plan_b import LEOnlyController
-from dartmpc.control.policy import (
+from dartmpc.control.controllers.plan_b import LEOnlyController
+from dartmpc.control.learned.policy import (
     SHIPPED_POLICY,
     CallablePolicy,
     OnnxPolicy,

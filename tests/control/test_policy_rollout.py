@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from dartmpc.control.compensation import model_params_for
-from dartmpc.control.guard import policy_rollout, policy_rollout_stepwise
-from dartmpc.control.model import ControllerParams
-from dartmpc.control.model import StateIdx as I
-from dartmpc.control.policy import load_policy
+from dartmpc.control.learned.guard import policy_rollout, policy_rollout_stepwise
+from dartmpc.control.learned.policy import load_policy
+from dartmpc.control.model.dynamics import ControllerParams
+from dartmpc.control.model.dynamics import StateIdx as I
 from dartmpc.track import load_track
 
 
@@ -111,8 +111,8 @@ def test_shipped_policy_rollout_with_a_knot_profile_is_the_stepwise_one(compiled
     """The compiled rollout (features, float32 MLP, RK4 in one kernel) and its fallback
     without numba (the batched sweeps) both equal the step-by-step ONNX Runtime rollout to
     float32 roundoff, across the lap's end too."""
-    from dartmpc.control import guard
-    from dartmpc.control.model import compiled_policy_rollout
+    from dartmpc.control.learned import guard
+    from dartmpc.control.model.dynamics import compiled_policy_rollout
 
     if compiled and compiled_policy_rollout() is None:
         pytest.skip("the fast extra (numba) is not installed")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dartmpc.control.base import Controller, Observation
-from dartmpc.control.pure_pursuit import PurePursuit, PurePursuitConfig
+from dartmpc.control.controllers.pure_pursuit import PurePursuit, PurePursuitConfig
 from dartmpc.control.registry import CONTROLLERS, make_controller
 from dartmpc.errors import ConfigError
 from dartmpc.planning.velocity import line_speed_profile

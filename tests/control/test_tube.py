@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from dartmpc.control.model import NX, ControllerParams, StateIdx, rollout
-from dartmpc.control.tube import (
+from dartmpc.control.model.dynamics import NX, ControllerParams, StateIdx, rollout
+from dartmpc.control.tube.robust import (
     TubeConfig,
     TubeSchedule,
     operating_point,
@@ -19,7 +19,7 @@ from dartmpc.control.tube import (
     tighten_input,
     tighten_state,
 )
-from dartmpc.control.zonotope import Zonotope, reduce_generators, support
+from dartmpc.control.tube.zonotope import Zonotope, reduce_generators, support
 from dartmpc.errors import ConfigError
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=195600.0,

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dartmpc.control.tube import TubeConfig, TubeSchedule
+from dartmpc.control.tube.robust import TubeConfig, TubeSchedule
 
 CONFIGS = [TubeConfig(), TubeConfig(kappa_edges=(0.01, 0.03, 0.08)),
            TubeConfig(speed_edges=(2.0, 7.5), kappa_edges=(0.02,))]

@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from dartmpc.control.base import Observation, Plan
-from dartmpc.control.policy import OnnxPolicy, TorchPolicy
+from dartmpc.control.learned.policy import OnnxPolicy, TorchPolicy
 from dartmpc.errors import ConfigError
 from dartmpc.learn.dagger import DemoConfig, DemoController, _score, collect, perturbed_start
 from dartmpc.learn.imitation import TrainConfig, export_onnx, train_policy
@@ -129,7 +129,7 @@ def test_perturbed_start_moves_left_of_the_heading(psi, off, dpsi):
 
 
 def test_mpc_demonstrator_tracks_the_policy_speed_profile():
-    from dartmpc.control.plan_b import PROFILE_BRAKE, PROFILE_GRIP
+    from dartmpc.control.controllers.plan_b import PROFILE_BRAKE, PROFILE_GRIP
     from dartmpc.learn.dagger import EXPERT_BRAKE
 
     cfg = DemoConfig()
@@ -156,7 +156,7 @@ def test_round_selection_prefers_clean_completed_laps():
 
 
 def test_shipped_policy_runs_with_onnx_runtime():
-    from dartmpc.control.policy import SHIPPED_POLICY, load_policy
+    from dartmpc.control.learned.policy import SHIPPED_POLICY, load_policy
 
     assert SHIPPED_POLICY.stat().st_size < 100_000
     pol = load_policy()
@@ -205,7 +205,7 @@ def test_shipped_policy_alone_laps_the_default_circuit_delay_free():
 
 
 def test_overspeed_start_is_on_the_line_above_the_profile():
-    from dartmpc.control.plan_b import policy_speed_profile
+    from dartmpc.control.controllers.plan_b import policy_speed_profile
     from dartmpc.learn.dagger import _env, overspeed_start
 
     env = _env("dart-short", "pure-pursuit", {})

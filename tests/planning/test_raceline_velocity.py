@@ -83,7 +83,7 @@ def test_line_speed_profile_is_open_on_dart_road_and_periodic_on_a_circuit():
     """One speed-profile helper for every controller: on the open dart-road it is the open
     profile (not tied to the start, held at the end values) — Plan A's reference included —
     and on a closed circuit periodic in the arc length it is given."""
-    from dartmpc.control.plan_a import PlanAConfig, _speed_reference
+    from dartmpc.control.controllers.plan_a import PlanAConfig, _speed_reference
     from dartmpc.planning.velocity import line_speed_profile
 
     road = compute_racing_line(load_track("dart-road"), vehicle=RACE_CAR)

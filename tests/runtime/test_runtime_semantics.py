@@ -13,7 +13,7 @@ from fakes import ScriptedController, StraightReference
 
 from dartmpc import ConfigError, ControllerRuntime, Plan
 from dartmpc.control.compensation import DelayCompensation
-from dartmpc.control.model import ControllerParams
+from dartmpc.control.model.dynamics import ControllerParams
 from dartmpc.runtime import TIME_EPS, LowLevelLoop, PlanBuffer, run_cycle
 
 DMAX = 0.4

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dartmpc.control.base import Observation, OpponentObs
-from dartmpc.control.obstacles import ObstacleConfig, ObstacleLayer, default_backend
+from dartmpc.control.traffic.obstacles import ObstacleConfig, ObstacleLayer, default_backend
 from dartmpc.errors import ConfigError
 from dartmpc.planning.prediction import predict_constant_velocity
 from dartmpc.track import load_track
@@ -134,8 +134,8 @@ def test_config_validation():
 
 
 def test_plan_a_without_opponents_never_calls_the_layer(monkeypatch):
-    from dartmpc.control.model import ControllerParams
-    from dartmpc.control.plan_a import PlanAController
+    from dartmpc.control.controllers.plan_a import PlanAController
+    from dartmpc.control.model.dynamics import ControllerParams
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.vehicle import get_vehicle, initial_state
     from dartmpc.vehicle.identify import identify_all

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dartmpc.control.base import Observation, Plan
-from dartmpc.control.pure_pursuit import PurePursuit
+from dartmpc.control.controllers.pure_pursuit import PurePursuit
 from dartmpc.delay import parse_compute_delay
 from dartmpc.errors import ConfigError
 from dartmpc.sim.simulator import Observer, SimConfig, simulate

@@ -59,7 +59,7 @@ def test_footprint_wholly_outside_ends_the_run_and_counts_as_off_track(track):
 def test_goal_past_an_obstacle_finishes_and_stops_the_run(track):
     box = Opponent(OpponentSpec("box", s=60.0, e=5.0, length=1.0, width=1.0, kind="obstacle"),
                    track)
-    from dartmpc.control.pure_pursuit import PurePursuit
+    from dartmpc.control.controllers.pure_pursuit import PurePursuit
 
     ctrl = PurePursuit(track, lambda s: np.full(np.shape(s), 15.0), RACE_CAR)
     log = _run(track, ctrl, goal=Goal("box", 20.0), opponents=[box])
@@ -73,7 +73,7 @@ def test_goal_past_an_obstacle_finishes_and_stops_the_run(track):
 
 def test_time_limit_before_the_goal_is_not_finished(track):
     box = Opponent(OpponentSpec("box", s=500.0, e=5.0, kind="obstacle"), track)
-    from dartmpc.control.pure_pursuit import PurePursuit
+    from dartmpc.control.controllers.pure_pursuit import PurePursuit
 
     ctrl = PurePursuit(track, lambda s: np.full(np.shape(s), 15.0), RACE_CAR)
     log = _run(track, ctrl, t_max=2.0, goal=Goal("box", 0.0), opponents=[box])

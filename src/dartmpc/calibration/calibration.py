@@ -138,7 +138,7 @@ class Calibration(Mapping):
         return np.asarray(self.disturbance[key]["W_bins"], dtype=float)
 
     def tube_schedule(self, params: Any, dt: float) -> Any:
-        """The tube sets (:class:`dartmpc.control.tube.TubeSchedule`) of ``params`` at ``dt``
+        """The tube sets (:class:`dartmpc.control.tube.robust.TubeSchedule`) of ``params`` at ``dt``
         from this calibration's W (kept on disk next to the calibration cache, so a second
         process builds Plan A without the mRPI computation)."""
         from dartmpc.calibration.tubes import cached_tube_schedule

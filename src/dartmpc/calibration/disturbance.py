@@ -8,7 +8,7 @@ one MPC step ``dt`` and equals a tracking law (the bin's discrete LQR on the con
 no feedback on s) plus excitation: a sum of three steering sinusoids (0.15–1.2 Hz, total
 amplitude ``steer_amp`` rad, random phases) and a pedal offset redrawn every 1 s (uniform in
 ±``pedal_amp``). Each step gives one residual ``r_k = x_{k+1} − (A_k x_k + B_k u_k + c_k)``
-with x from :func:`dartmpc.control.model.state_from_plant` and ``(A_k, B_k, c_k)`` the ZOH
+with x from :func:`dartmpc.control.model.dynamics.state_from_plant` and ``(A_k, B_k, c_k)`` the ZOH
 linearisation at ``(x_k, u_k, κ)`` — the disturbance the tube MPC sees per step.
 ``W_bin = margin × quantile(|r|, q)`` per component over the bin's samples (defaults q = 0.999,
 margin 1.2), floored at ``floor`` = 1e-4 (so that every side of the box is proper: the fitted
@@ -25,15 +25,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.lqr import dlqr
-from dartmpc.control.model import (
+from dartmpc.control.model.dynamics import (
     ControllerParams,
     InputIdx,
     StateIdx,
     discretize,
     state_from_plant,
 )
-from dartmpc.control.tube import TubeConfig, operating_point
+from dartmpc.control.model.lqr import dlqr
+from dartmpc.control.tube.robust import TubeConfig, operating_point
 from dartmpc.errors import ConfigError
 
 G_ACC = 9.81

@@ -246,7 +246,7 @@ class _Line:
 
 
 def _step_pairs(L: dict[str, np.ndarray], n: int):
-    from dartmpc.control.model import state_from_plant
+    from dartmpc.control.model.dynamics import state_from_plant
 
     st = np.column_stack([L[k] for k in ("x", "y", "psi", "vx", "vy", "r", "delta_actual")])
     U = np.column_stack([L["delta_cmd"], L["pedal"]])
@@ -261,7 +261,7 @@ def _step_pairs(L: dict[str, np.ndarray], n: int):
 
 
 def _residuals(X, U, Xn, params, dt) -> np.ndarray:
-    from dartmpc.control.model import discretize
+    from dartmpc.control.model.dynamics import discretize
 
     Ad, Bd, cd = discretize(X, U, np.zeros(len(X)), params, dt)
     return Xn - (np.einsum("kij,kj->ki", Ad, X) + np.einsum("kij,kj->ki", Bd, U) + cd)
@@ -269,7 +269,7 @@ def _residuals(X, U, Xn, params, dt) -> np.ndarray:
 
 def _w_bins(r: np.ndarray, v: np.ndarray, quantile: float = 0.999, margin: float = 1.2,
             floor: float = 1e-4):
-    from dartmpc.control.tube import TubeConfig
+    from dartmpc.control.tube.robust import TubeConfig
 
     edges = TubeConfig().speed_edges
     b = np.clip(np.searchsorted(edges, v, side="right") - 1, 0, len(edges) - 2)

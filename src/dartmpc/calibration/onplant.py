@@ -44,8 +44,8 @@ log = logging.getLogger("dartmpc.calibration")
 
 CODE_MODULES = ("dartmpc.vehicle.identify", "dartmpc.vehicle.plant", "dartmpc.plants.commonroad",
                 "dartmpc.calibration.disturbance", "dartmpc.calibration.onplant",
-                "dartmpc.calibration.calibration", "dartmpc.control.model",
-                "dartmpc.control.tube", "dartmpc.control.compensation")
+                "dartmpc.calibration.calibration", "dartmpc.control.model.dynamics",
+                "dartmpc.control.tube.robust", "dartmpc.control.compensation")
 """Modules whose source is part of the cache key."""
 
 
@@ -54,8 +54,8 @@ def default_models(cal: Calibration) -> list[tuple[Any, float]]:
     combined slip, with the calibrated K_δ (mode ``full``) and lag-free (the other modes), at
     the default MPC step."""
     from dartmpc.control.compensation import FAST_K_DELTA
-    from dartmpc.control.model import ControllerParams
-    from dartmpc.control.mpc import MPCConfig
+    from dartmpc.control.model.dynamics import ControllerParams
+    from dartmpc.control.qp.tube_mpc import MPCConfig
 
     v = cal.vehicle
     params = ControllerParams.from_identification(

@@ -26,14 +26,14 @@ def cache_dir() -> Path:
 def cached_tube_schedule(params: Any, dt: float, W_bins: np.ndarray) -> Any:
     """``TubeSchedule.build(params, dt, W_bins)``, from the disk cache when it is there."""
     from dartmpc.calibration.calibration import code_hash
-    from dartmpc.control.tube import TubeConfig, TubeSchedule
+    from dartmpc.control.tube.robust import TubeConfig, TubeSchedule
 
     W = np.asarray(W_bins, dtype=float)
     h = hashlib.sha256()
     h.update(repr((params, float(dt), TubeConfig())).encode())
     h.update(W.tobytes())
-    h.update(code_hash(("dartmpc.control.tube", "dartmpc.control.zonotope",
-                        "dartmpc.control.model")).encode())
+    h.update(code_hash(("dartmpc.control.tube.robust", "dartmpc.control.tube.zonotope",
+                        "dartmpc.control.model.dynamics")).encode())
     path = cache_dir() / "tubes" / f"{h.hexdigest()[:32]}.pkl"
     if path.is_file():
         try:

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.base import Observation
-from dartmpc.control.model import (
+from dartmpc.control.model.dynamics import (
     NX,
     ControllerParams,
     KappaSpec,
@@ -171,9 +171,9 @@ class DelayCompensation:
     def _predict_compiled(self, kernel, t: float, x: NDArray, d: float, kappa: TrackCurvature,
                           hold: float, lag: float, n: int, e_now: NDArray | None) -> NDArray:
         """:meth:`predict` with the replay compiled (extra ``fast``,
-        :func:`dartmpc.control.kernels.replay_steps`): the plans in force at the n ticks
+        :func:`dartmpc.control.model.kernels.replay_steps`): the plans in force at the n ticks
         looked up here (the buffer's rules), the law and the RK4 steps in one call."""
-        from dartmpc.control import kernels as kn
+        from dartmpc.control.model import kernels as kn
 
         h = self.step
         kind = np.full(n, kn.NO_PLAN, dtype=np.int64)

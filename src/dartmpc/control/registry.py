@@ -38,7 +38,7 @@ Factory = Callable[..., Controller]
 
 
 def _pure_pursuit(*, reference, racing_line, vehicle, config, **_: Any) -> Controller:
-    from dartmpc.control.pure_pursuit import PurePursuit, PurePursuitConfig
+    from dartmpc.control.controllers.pure_pursuit import PurePursuit, PurePursuitConfig
     from dartmpc.planning.velocity import line_speed_profile
 
     cfg = PurePursuitConfig.from_mapping(config)
@@ -50,7 +50,7 @@ def _pure_pursuit(*, reference, racing_line, vehicle, config, **_: Any) -> Contr
 
 
 def _plan_a(**kw: Any) -> Controller:
-    from dartmpc.control.plan_a import make_plan_a
+    from dartmpc.control.controllers.plan_a import make_plan_a
 
     return make_plan_a(**kw)
 
@@ -58,8 +58,8 @@ def _plan_a(**kw: Any) -> Controller:
 CONTROLLERS: dict[str, Factory] = {
     "pure-pursuit": _pure_pursuit,
     "plan-a": _plan_a,
-    "le-only": lambda **kw: __import__("dartmpc.control.plan_b", fromlist=["_"]).make_le_only(**kw),
-    "plan-b": lambda **kw: __import__("dartmpc.control.plan_b", fromlist=["_"]).make_plan_b(**kw),
+    "le-only": lambda **kw: __import__("dartmpc.control.controllers.plan_b", fromlist=["_"]).make_le_only(**kw),
+    "plan-b": lambda **kw: __import__("dartmpc.control.controllers.plan_b", fromlist=["_"]).make_plan_b(**kw),
 }
 """name -> factory(**kwargs) -> Controller; factories import their modules lazily."""
 

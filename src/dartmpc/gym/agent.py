@@ -7,14 +7,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.policy import checked_call, load_policy
+from dartmpc.control.learned.policy import checked_call, load_policy
 from dartmpc.gym.observation import FEATURES, command_to_action
 
 
 class PolicyAgent:
     """Maps an env observation to the env's action with a feature policy.
 
-    ``policy``: anything :func:`~dartmpc.control.policy.load_policy` accepts (None: the
+    ``policy``: anything :func:`~dartmpc.control.learned.policy.load_policy` accepts (None: the
     shipped ONNX policy); ``delta_max`` (rad): the env's steering limit
     (``env.unwrapped.delta_max``). The policy reads the observation's first five entries
     (ξ); a failing policy gives a non-finite action (the env brakes and counts it).

@@ -74,7 +74,7 @@ class DartEnv(gymnasium.Env):
         self.hold_s = float(hold_s)
         self.terminate_on_collision = bool(terminate_on_collision)
         self.reward_cfg = reward or RewardConfig()
-        from dartmpc.control.plan_b import policy_speed_profile
+        from dartmpc.control.controllers.plan_b import policy_speed_profile
 
         self.speed_at = policy_speed_profile(self.racing_line, self.vehicle)
         self._builder = ObservationBuilder(self.reference, self.track, self.speed_at,

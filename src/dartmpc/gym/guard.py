@@ -1,8 +1,8 @@
 """``DelaySafetyGuard``: Plan B's delay-aware guard around any agent's actions.
 
 Per step, with the agent's action ``a`` (normalised command) for the cycle's measurement,
-the wrapper runs one cycle of :class:`~dartmpc.control.plan_b.PlanBController` with
-:meth:`~dartmpc.control.plan_b.PlanBController.plan_with` and the proposal
+the wrapper runs one cycle of :class:`~dartmpc.control.controllers.plan_b.PlanBController` with
+:meth:`~dartmpc.control.controllers.plan_b.PlanBController.plan_with` and the proposal
 :class:`HeldCommand` (``a`` held over the guard's horizon):
 
 1. the bound t̂_c on the computation time from the delay estimator (INFLUENCE + adaptive

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.base import Observation
-from dartmpc.control.policy import DEFAULT_FEATURES, FeatureConfig, features
+from dartmpc.control.learned.policy import DEFAULT_FEATURES, FeatureConfig, features
 
 #: Opponents in the observation: the ``MAX_OPPONENTS`` nearest along the line within
 #: ``OPPONENT_RANGE_M`` (m) ahead or behind; empty slots are zeros with ``present`` 0.

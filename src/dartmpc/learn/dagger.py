@@ -11,7 +11,7 @@ plan (probability β) or the policy's command (1 − β) — DAgger's mixture (R
 round 0 is behaviour cloning (β = 1), round i drives with β_i = 0.5^i.
 
 Consistency with run time: ``v_target`` comes from
-:func:`~dartmpc.control.plan_b.policy_speed_profile` (grip 0.6, brake 0.3), the profile
+:func:`~dartmpc.control.controllers.plan_b.policy_speed_profile` (grip 0.6, brake 0.3), the profile
 ``le-only`` / ``plan-b`` feed the policy, and the MPC demonstrator tracks the *same* profile
 (its ``grip_scale`` / ``brake_limit`` are set to those shares), so the label's speed intent is
 a function of the features. The MPC is queried every cycle (also when the policy drives), so
@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.base import Observation, Plan
-from dartmpc.control.policy import (
+from dartmpc.control.learned.policy import (
     DEFAULT_FEATURES,
     FeatureConfig,
     checked_call,
@@ -141,10 +141,10 @@ class DemoController:
 def default_expert_config(expert: str) -> dict[str, Any]:
     """The demonstrator's ``controller_config`` used when :class:`DemoConfig` gives none:
     for ``plan-a`` the speed reference of ``v_target`` (friction and brake shares of
-    :func:`~dartmpc.control.plan_b.policy_speed_profile`) and the paper's linear tyres (the
+    :func:`~dartmpc.control.controllers.plan_b.policy_speed_profile`) and the paper's linear tyres (the
     shipped policy was trained so), else ``{}``."""
     if expert == "plan-a":
-        from dartmpc.control.plan_b import PROFILE_BRAKE, PROFILE_GRIP
+        from dartmpc.control.controllers.plan_b import PROFILE_BRAKE, PROFILE_GRIP
 
         return {"grip_scale": PROFILE_GRIP, "profile_brake": PROFILE_BRAKE,
                 "brake_limit": EXPERT_BRAKE, "saturating_tyres": False}
@@ -265,7 +265,7 @@ def collect(track: str | None, policy: Any = None, beta: float = 1.0, seed: int 
     from a perturbed start, or (``overspeed``) ``cfg.overspeed_t`` s from
     :func:`overspeed_start` (both drawn from ``seed``). Returns ``(ξ (n, 5), u (n, 2),
     metrics)`` (metrics: the run's result dict plus ``policy_cycles``)."""
-    from dartmpc.control.plan_b import policy_speed_profile
+    from dartmpc.control.controllers.plan_b import policy_speed_profile
 
     env = _env(track, cfg.expert, cfg.controller_config())
     rng = np.random.default_rng(seed)
@@ -290,7 +290,7 @@ def evaluate_policy(policy: Any, track: str | None = None, seed: int = 0,
                     t_max: float | None = None) -> dict[str, Any]:
     """The policy alone (``le-only``) on a delay-free lap of ``track`` from 3 m before the
     start line (unperturbed): the result dict."""
-    from dartmpc.control.plan_b import LEOnlyController, policy_speed_profile
+    from dartmpc.control.controllers.plan_b import LEOnlyController, policy_speed_profile
 
     env = _env(track, "pure-pursuit", {})
     speed_at = policy_speed_profile(env.racing_line, env.vehicle)
@@ -329,7 +329,7 @@ def train_dagger(seed: int = 0, rounds: int = 3, demo: DemoConfig = DemoConfig()
     """
     import copy
 
-    from dartmpc.control.policy import TorchPolicy
+    from dartmpc.control.learned.policy import TorchPolicy
     from dartmpc.learn.imitation import TrainConfig, train_policy
     from dartmpc.vehicle import get_vehicle
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.policy import N_FEATURES, N_OUTPUTS
+from dartmpc.control.learned.policy import N_FEATURES, N_OUTPUTS
 from dartmpc.errors import ConfigError
 
 

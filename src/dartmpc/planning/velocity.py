@@ -256,7 +256,7 @@ def line_speed_profile(line: Any, vehicle: Any, *, grip: float = 1.0, brake: flo
 class InterpProfile:
     """``v(s)``: ``np.interp`` on knots ``s_knots`` / ``v_knots`` (m, m/s), ``s`` taken modulo
     ``length`` when ``closed`` (else held at the end values). The knots are public for
-    compiled evaluations (:func:`dartmpc.control.kernels.policy_rollout_mlp`)."""
+    compiled evaluations (:func:`dartmpc.control.model.kernels.policy_rollout_mlp`)."""
 
     def __init__(self, s_knots: ArrayLike, v_knots: ArrayLike, length: float,
                  closed: bool) -> None:

@@ -35,7 +35,7 @@ import numpy as np
 from dartmpc.errors import ConfigError
 
 REPLAY_FILE = "replay.npz"
-_S, _E1 = 5, 0  # indices of s and e1 in the controller-model state (dartmpc.control.model)
+_S, _E1 = 5, 0  # indices of s and e1 in the controller-model state (dartmpc.control.model.dynamics)
 
 
 def write_replay(path: str | Path, log: Any, track: Any, reference: Any,

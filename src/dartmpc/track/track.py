@@ -123,7 +123,7 @@ class Track:
     def curvature_tables(self) -> tuple[NDArray[np.float64], float]:
         """``(dseg, h)``: the centre line's derivative table (n, 4, 2) — per segment ``3 c0,
         2 c1, c2, 6 c0`` of the cubic in ``u = s - k h`` — and its knot step ``h`` (m), for
-        compiled evaluations of :meth:`curvature` (``dartmpc.control.kernels``)."""
+        compiled evaluations of :meth:`curvature` (``dartmpc.control.model.kernels``)."""
         return self._curve.derivative_table, float(self._curve.h)
 
     def spline_tables(self) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:

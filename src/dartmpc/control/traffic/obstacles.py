@@ -1,6 +1,6 @@
 """Obstacles and traffic in Plan A: Frenet planner reference, convex region and collision CBFs.
 
-:class:`ObstacleLayer` runs inside :class:`~dartmpc.control.plan_a.PlanAController` once per
+:class:`ObstacleLayer` runs inside :class:`~dartmpc.control.controllers.plan_a.PlanAController` once per
 cycle when the observation carries opponents (``Observation.opponents``, reference Frenet
 frame: ``s`` arc length (m), ``e`` lateral offset (m, + left), ``vs``/``ve`` (m/s)). Without
 opponents in range it returns None and Plan A runs exactly as without the layer. One step:
@@ -33,7 +33,7 @@ opponents in range it returns None and Plan A runs exactly as without the layer.
    (no free seed, solver error) is counted; the cycle then uses the collision rows only;
 4. per opponent in range, the linearised collision CBF around the nominal trajectory (the
    previous plan shifted to this cycle), ``h = ((s − s_o)/d_s)² + ((e1 − e_o)/d_e)² − 1`` with
-   the footprint-covering ellipse (:func:`dartmpc.control.cbf.safe_distances`), unrolled onto
+   the footprint-covering ellipse (:func:`dartmpc.control.traffic.cbf.safe_distances`), unrolled onto
    single steps; each row ``a ᵀ x̄_k ≤ b`` is tightened by the tube, ``b − h_Z(a)``;
 5. all rows packed into the QP's fixed ``(N, M, 7)`` extra-row layout (tightest first).
 
@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.base import StageClock
-from dartmpc.control.cbf import (
+from dartmpc.control.traffic.cbf import (
     StepRows,
     collision_step_rows,
     gamma_from_lambda,
@@ -72,7 +72,7 @@ from dartmpc.planning.region import (
 )
 from dartmpc.validate import build_settings
 
-E1, DE1, E2, VX, S = 0, 1, 2, 4, 5  # controller-state indices (dartmpc.control.model)
+E1, DE1, E2, VX, S = 0, 1, 2, 4, 5  # controller-state indices (dartmpc.control.model.dynamics)
 
 
 def default_backend() -> str:

@@ -4,7 +4,7 @@ Generic polytope libraries do not scale to the 7-D tubes of the controller; ever
 MPC needs is a support function ``h(a) = aᵀc + Σ_j |aᵀ g_j|``, linear maps and Minkowski sums
 (generator concatenation), plus an outer generator-count reduction (Girard 2005, box method).
 Units are those of the space the zonotope lives in (here the controller state, see
-:mod:`dartmpc.control.model`).
+:mod:`dartmpc.control.model.dynamics`).
 """
 
 from __future__ import annotations

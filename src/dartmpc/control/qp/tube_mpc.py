@@ -6,7 +6,7 @@ OSQP is warm-started from the shifted previous solution.
 
 Decision vector ``z = [x̄_0 … x̄_N, ū_0 … ū_{N−1}, σ_e, σ_c, σ_x]``:
 
-- ``x̄_k`` nominal controller states (layout of :mod:`dartmpc.control.model`, 7 each),
+- ``x̄_k`` nominal controller states (layout of :mod:`dartmpc.control.model.dynamics`, 7 each),
   at times ``k dt`` after the plan's start;
 - ``ū_k = [δ (rad), p (−1..1)]`` nominal commands, held on ``[k dt, (k+1) dt)``;
 - slacks (≥ 0): ``σ_e[k−1]`` softens the lateral bounds on ``e1`` of ``x̄_k`` (k = 1..N),
@@ -18,7 +18,7 @@ Cost: Σ_{k<N} (x̄_k − x_ref,k)ᵀ Q (x̄_k − x_ref,k) + ū_kᵀ R ū_k + �
 + (x̄_N − x_ref,N)ᵀ Q_N (x̄_N − x_ref,N) + slack penalties, with Δū_0 = ū_0 − u_prev.
 
 Constraints (all per-cycle data are already tightened by the caller, see
-:mod:`dartmpc.control.plan_a`):
+:mod:`dartmpc.control.controllers.plan_a`):
 
 - LTV dynamics ``x̄_{k+1} = A_k x̄_k + B_k ū_k + c_k`` (the 7×7 / 7×2 blocks' entries of
   ``cfg.dynamics_pattern`` in the pattern: dense by default, the model's structural nonzeros
@@ -65,7 +65,7 @@ import osqp
 import scipy.sparse as sp
 from osqp import SolverStatus
 
-from dartmpc.control.model import NU, NX, StateIdx
+from dartmpc.control.model.dynamics import NU, NX, StateIdx
 from dartmpc.errors import ConfigError
 
 _INF = np.inf
@@ -113,7 +113,7 @@ class MPCConfig:
     extra_slack_l2: float = 100.0
     max_extra_rows: int = 8
     # states an extra row may weigh (the pattern's columns; other entries of extra_A must be
-    # 0): the CBF / region rows of dartmpc.control.cbf use e1 and s only
+    # 0): the CBF / region rows of dartmpc.control.traffic.cbf use e1 and s only
     extra_states: tuple[int, ...] = (StateIdx.E1, StateIdx.S)
     box_states: tuple[int, ...] = (StateIdx.E2, StateIdx.VX)
     # OSQP's stopping tolerances: eps_abs + eps_rel * max(|Ax|, |z|, ...); with progress

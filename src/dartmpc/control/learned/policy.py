@@ -29,7 +29,7 @@ from dartmpc.errors import PolicyError
 N_FEATURES, N_OUTPUTS = 5, 2
 
 #: The policy shipped with dartmpc (trained by ``dartmpc train-policy``).
-SHIPPED_POLICY = Path(__file__).resolve().parents[1] / "data" / "policy.onnx"
+SHIPPED_POLICY = Path(__file__).resolve().parents[2] / "data" / "policy.onnx"
 
 
 class Policy(Protocol):
@@ -131,7 +131,7 @@ class OnnxPolicy:
 @dataclass(frozen=True)
 class MLPWeights:
     """A tanh MLP read from an ONNX graph, float32, for a compiled evaluation
-    (:func:`dartmpc.control.kernels.mlp_forward`): ``u = centre + spread · tanh(… tanh(W_1 (ξ −
+    (:func:`dartmpc.control.model.kernels.mlp_forward`): ``u = centre + spread · tanh(… tanh(W_1 (ξ −
     mean) / std + b_1) …)``. ``dims`` the layer widths ``[5, …, 2]``, ``wflat`` per layer its
     ``W`` (n_out, n_in) row-major, then ``b``."""
 

@@ -2,9 +2,9 @@
 
 Per operating point (speed bin centre ``v``, curvature class ``κ``; state ``x_op = [0, 0, 0, 0,
 v, 0, 0]``, steady pedal ``u_op = [0, K_f v / K_p]``) the controller model
-(:mod:`dartmpc.control.model`) is discretised with the MPC step ``dt`` (ZOH) to ``(A, B)``:
+(:mod:`dartmpc.control.model.dynamics`) is discretised with the MPC step ``dt`` (ZOH) to ``(A, B)``:
 
-- ``K`` from the discrete LQR (:func:`dartmpc.control.lqr.dlqr`) with diagonal ``Q``, ``R``
+- ``K`` from the discrete LQR (:func:`dartmpc.control.model.lqr.dlqr`) with diagonal ``Q``, ``R``
   (:class:`TubeConfig`); the low-level law is ``u = ū + K (x − x̄)``, ``A_K = A + B K``.
 - ``W`` an axis-aligned box (half widths per state component, per MPC step) bounding the
   one-step residual between plant and model, see :func:`identify_disturbance`.
@@ -37,9 +37,9 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dartmpc.control.lqr import dlqr
-from dartmpc.control.model import NU, NX, ControllerParams, InputIdx, StateIdx, discretize
-from dartmpc.control.zonotope import reduce_generators, support
+from dartmpc.control.model.dynamics import NU, NX, ControllerParams, InputIdx, StateIdx, discretize
+from dartmpc.control.model.lqr import dlqr
+from dartmpc.control.tube.zonotope import reduce_generators, support
 from dartmpc.errors import ConfigError, SolverError
 
 GeneratorSets = ArrayLike | tuple[ArrayLike, ...] | list[ArrayLike]

@@ -17,7 +17,7 @@ One cycle (:meth:`PlanAController.plan`):
    function (inputs by ``h_Z(Kᵀc)``, states by ``h_Z(a)``; the lane-CBF rows by
    ``h_Z(e_e1)`` like the e1 rows: the robust lane guarantee is the tightened e1 bound, the
    CBF shapes the approach to it);
-5. the QP (:class:`~dartmpc.control.mpc.TubeMPC`, built once; a second one with the obstacle
+5. the QP (:class:`~dartmpc.control.qp.tube_mpc.TubeMPC`, built once; a second one with the obstacle
    layer's extra rows for cycles with opponents in range) → :class:`Plan` with ``K`` from
    the tube schedule (or the controller's own LQR gain when no schedule is given). The QP's
    x̄_0 is the state at ``t_x0 = t_start + t_a`` in mode ``full``; the emitted ``plan.x`` is
@@ -59,8 +59,7 @@ from dartmpc.control.compensation import (
     issue_time_states,
     model_params_for,
 )
-from dartmpc.control.lqr import lqr_terminal
-from dartmpc.control.model import (
+from dartmpc.control.model.dynamics import (
     DYNAMICS_PATTERN,
     NU,
     NX,
@@ -71,7 +70,8 @@ from dartmpc.control.model import (
     state_from_observation,
     warm_up,
 )
-from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, TubeMPC
+from dartmpc.control.model.lqr import lqr_terminal
+from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.delay.health import monitored
 from dartmpc.errors import ConfigError
 from dartmpc.planning.velocity import profile_vehicle
@@ -152,7 +152,7 @@ class PlanAConfig:
     max_tightening: float = 0.75
     delay_gain_share: bool = True    # full mode: the tube gain scaled down to the share its
                                      # loop stays damped with behind the known t_a
-                                     # (dartmpc.control.delay_margin)
+                                     # (dartmpc.control.tube.delay_margin)
     fallback_shift_cycles: int = 3   # consecutive fallback cycles that may replay the last
                                      # plan; from the next one on the fallback brakes
     fallback_tube_m: float = 0.5     # m: a measured e1 this far from the replayed plan's
@@ -235,7 +235,7 @@ class PlanAController(CompensatedController):
         tube: a ``TubeSchedule`` (``at(vx, kappa) -> Tube``) or None (no tightening, LQR K).
         config: :class:`PlanAConfig`.
         e1_offset: optional ``e1_ref(s)`` (m), e.g. a planner's lateral offset.
-        obstacles: optional :class:`~dartmpc.control.obstacles.ObstacleLayer`; used only in
+        obstacles: optional :class:`~dartmpc.control.traffic.obstacles.ObstacleLayer`; used only in
             cycles whose observation has opponents in its range (planner reference + rows).
         pedal_gains: identified ``(K_p_drive, K_p_brake)`` (m/s² per unit pedal). The QP's
             pedal is the model's (acceleration / K_p); the plan's pedal is mapped to the car's
@@ -418,7 +418,7 @@ class PlanAController(CompensatedController):
 
     def _gain_share(self, tube: Any, vx: float, kappa: float) -> float:
         """Share of the tube gain the low-level loop may apply behind the actuation delay the
-        controller knows (``full`` mode only; :mod:`dartmpc.control.delay_margin`), cached
+        controller knows (``full`` mode only; :mod:`dartmpc.control.tube.delay_margin`), cached
         per (tube, delay in low-level ticks)."""
         comp = self.compensation
         if comp.mode != "full" or not self.cfg.delay_gain_share:
@@ -429,9 +429,9 @@ class PlanAController(CompensatedController):
         key = (id(tube), m, float(self.model.K_delta))
         share = self._share_cache.get(key)
         if share is None:
-            from dartmpc.control.delay_margin import delayed_gain_share
-            from dartmpc.control.model import discretize
-            from dartmpc.control.tube import operating_point
+            from dartmpc.control.model.dynamics import discretize
+            from dartmpc.control.tube.delay_margin import delayed_gain_share
+            from dartmpc.control.tube.robust import operating_point
 
             K = self._K_lqr if tube is None else self._tube_entry(tube)[0]
             x, u = operating_point(float(vx), self.model)
@@ -749,13 +749,13 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     and the tube (K, Z) from its disturbance set W for the mode's model; the speed profile
     from its limits (:func:`profile_vehicle`). ``config``: PlanAConfig / MPCConfig field names, plus ``tube: false`` to run
     without tightening (own LQR gain), ``e1_offset`` (m, constant lateral reference, e.g. the
-    right lane of a road) and ``obstacles`` (:class:`~dartmpc.control.obstacles.ObstacleConfig`
+    right lane of a road) and ``obstacles`` (:class:`~dartmpc.control.traffic.obstacles.ObstacleConfig`
     keys, or false to ignore opponents; default: the layer with default settings). With a
     ``measured`` ``compute_delay`` the cycle has a wall-clock budget
     (:data:`~dartmpc.control.base.MEASURED_CYCLE_BUDGET`) unless ``config`` sets
     ``cycle_budget``.
     """
-    from dartmpc.control.obstacles import obstacle_layer_for
+    from dartmpc.control.traffic.obstacles import obstacle_layer_for
 
     rest = dict(config)
     rest.setdefault("cycle_budget", default_cycle_budget(compute_delay))

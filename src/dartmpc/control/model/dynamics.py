@@ -503,7 +503,7 @@ def _augmented_numpy(X: NDArray, U: NDArray, kap: NDArray, p: ControllerParams, 
                      ) -> tuple[NDArray, NDArray, NDArray]:
     """``[[A, B, r], [0, 0, 0]] h`` (n, 10, 10) at each ``(X[k], U[k], κ_k)`` and the lateral
     axle forces ``F_f``, ``F_r`` (n,) (N) there: numpy over the horizon (the arithmetic of
-    :func:`dartmpc.control.kernels.augmented_entries`, used when numba is not installed)."""
+    :func:`dartmpc.control.model.kernels.augmented_entries`, used when numba is not installed)."""
     I = StateIdx
     n = U.shape[0]
     e1, de1, e2, vx = X[:, I.E1], X[:, I.DE1], X[:, I.E2], X[:, I.VX]
@@ -568,7 +568,7 @@ def _augmented_numpy(X: NDArray, U: NDArray, kap: NDArray, p: ControllerParams, 
 
 @lru_cache(maxsize=1)
 def _compiled_kernel() -> Callable[..., None] | None:
-    """:func:`dartmpc.control.kernels.augmented_entries`, or None without numba (extra
+    """:func:`dartmpc.control.model.kernels.augmented_entries`, or None without numba (extra
     ``fast``); ``DARTMPC_NO_NUMBA=1`` forces the numpy path."""
     kernels = _kernels()
     return None if kernels is None else kernels.augmented_entries
@@ -576,7 +576,7 @@ def _compiled_kernel() -> Callable[..., None] | None:
 
 @lru_cache(maxsize=1)
 def _compiled_rollout() -> Callable[..., None] | None:
-    """:func:`dartmpc.control.kernels.rollout_steps`, or None (as :func:`_compiled_kernel`)."""
+    """:func:`dartmpc.control.model.kernels.rollout_steps`, or None (as :func:`_compiled_kernel`)."""
     kernels = _kernels()
     return None if kernels is None else kernels.rollout_steps
 
@@ -587,7 +587,7 @@ def _kernels() -> Any:
     if os.environ.get("DARTMPC_NO_NUMBA"):
         return None
     try:
-        from dartmpc.control import kernels
+        from dartmpc.control.model import kernels
     except ImportError:
         return None
     return kernels
@@ -595,7 +595,7 @@ def _kernels() -> Any:
 
 @lru_cache(maxsize=1)
 def compiled_replay() -> Callable[..., None] | None:
-    """:func:`dartmpc.control.kernels.replay_steps` (the delay shift's replay of the low-level
+    """:func:`dartmpc.control.model.kernels.replay_steps` (the delay shift's replay of the low-level
     law), or None (as :func:`_compiled_kernel`)."""
     kernels = _kernels()
     return None if kernels is None else kernels.replay_steps
@@ -603,7 +603,7 @@ def compiled_replay() -> Callable[..., None] | None:
 
 @lru_cache(maxsize=1)
 def compiled_policy_rollout() -> Callable[..., bool] | None:
-    """:func:`dartmpc.control.kernels.policy_rollout_mlp` (Plan B's policy rollout with an MLP
+    """:func:`dartmpc.control.model.kernels.policy_rollout_mlp` (Plan B's policy rollout with an MLP
     policy), or None (as :func:`_compiled_kernel`)."""
     kernels = _kernels()
     return None if kernels is None else kernels.policy_rollout_mlp
@@ -648,7 +648,7 @@ _KERNEL_CONSTS = np.array([V_MIN, _ONE_MINUS_KE_MIN, TANGENT_FLOOR, LOAD_FLOOR, 
 
 @lru_cache(maxsize=16)
 def _kernel_params(p: ControllerParams) -> NDArray:
-    """``p`` packed for :func:`dartmpc.control.kernels.augmented_entries` (see its module)."""
+    """``p`` packed for :func:`dartmpc.control.model.kernels.augmented_entries` (see its module)."""
     tyre = ((p.Fyf_max, p.Fyr_max, p.shape_f, p.shape_r) if p.saturating else (0.0,) * 4)
     comb = (tuple(np.concatenate(_combined_constants(p))) if p.combined else (0.0,) * 6)
     pv = np.array((p.m, p.Iz, p.lf, p.lr, p.Cf, p.Cr) + tyre + comb + (p.K_p, p.K_f, p.K_delta),
@@ -666,7 +666,7 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     the analytic Jacobians of :func:`jacobians` and ``r = f − A x − B u``), evaluated by
     scaling and squaring (``dt / 2^squarings``) with a Taylor series of degree ``order``
     (Horner form) — batched over the horizon, the state-dependent entries from the compiled
-    loop of :mod:`dartmpc.control.kernels` (extra ``fast``; numpy without it: 0.05 instead of
+    loop of :mod:`dartmpc.control.model.kernels` (extra ``fast``; numpy without it: 0.05 instead of
     0.15 ms for 30 steps); relative error ~1e-6 at dt = 0.05 s, 10-30× faster than
     :func:`discretize` (``scipy.linalg.expm``). ``r`` is used in closed form: only the ë1, ë2
     and ṡ rows of ``f − A x − B u`` are nonzero (the other rows of ``f`` are linear in
@@ -752,7 +752,7 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
     sequence (value ``k`` used on step ``k``, the last one beyond its end) or a callable
     ``κ(s)`` evaluated at the start of each RK4 sub-step. Each step of ``dt`` is split into
     ``ceil(dt / max_step)`` RK4 sub-steps. With the ``fast`` extra the loop is compiled
-    (:func:`dartmpc.control.kernels.rollout_steps`) for a scalar or sequence ``kappa`` and for
+    (:func:`dartmpc.control.model.kernels.rollout_steps`) for a scalar or sequence ``kappa`` and for
     a :class:`TrackCurvature`; other callables run in Python (same arithmetic).
 
     Returns ``X`` with ``X[k]`` the state at ``k dt``: shape (N + 1, 7) when ``duration`` is None;

@@ -1,7 +1,7 @@
 """Compiled per-cycle numerics (optional extra ``fast``: numba).
 
 :func:`augmented_entries` fills the state-dependent entries of the ZOH augmented matrices
-``[[A, B, r], [0, 0, 0]] h`` of :func:`dartmpc.control.model.discretize_batch` in one compiled
+``[[A, B, r], [0, 0, 0]] h`` of :func:`dartmpc.control.model.dynamics.discretize_batch` in one compiled
 loop over the horizon. It is the same arithmetic as the numpy path in ``model``
 (``_augmented_numpy``: saturating magic-formula tyres with the floored tangent, combined-slip
 scales with the faded pedal slopes, the closed-form affine residual), written per step

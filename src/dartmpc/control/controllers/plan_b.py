@@ -10,7 +10,7 @@ of one command held from its arrival (``Plan.start_on_arrival``; ``compute_bound
 2. the delay compensation of the mode (:class:`~dartmpc.control.compensation.DelayCompensation`,
    the same estimator and shift as Plan A): initial state ``x_init`` and ``t_start``;
 3. the policy rolled out on the nominal model of the mode from ``x_init`` → ``(X̂, Û)``;
-4. the guard QP (:class:`~dartmpc.control.guard.SafetyGuard`) → refined ``U``, states ``X``;
+4. the guard QP (:class:`~dartmpc.control.learned.guard.SafetyGuard`) → refined ``U``, states ``X``;
 5. a :class:`Plan` (``t_start``, ``dt``, ``U``, ``X``) for the buffer and low-level loop;
    with ``PlanBConfig.feedback`` also ``K``, the LQR gain of the controller model.
 
@@ -39,9 +39,15 @@ from dartmpc.control.compensation import (
     DelayCompensation,
     model_params_for,
 )
-from dartmpc.control.guard import GuardConfig, SafetyGuard, policy_rollout
-from dartmpc.control.lqr import lqr_terminal
-from dartmpc.control.model import (
+from dartmpc.control.learned.guard import GuardConfig, SafetyGuard, policy_rollout
+from dartmpc.control.learned.policy import (
+    FeatureConfig,
+    Policy,
+    checked_call,
+    features,
+    load_policy,
+)
+from dartmpc.control.model.dynamics import (
     NU,
     NX,
     ControllerParams,
@@ -50,8 +56,8 @@ from dartmpc.control.model import (
     state_from_observation,
     warm_up,
 )
-from dartmpc.control.mpc import MPCConfig
-from dartmpc.control.policy import FeatureConfig, Policy, checked_call, features, load_policy
+from dartmpc.control.model.lqr import lqr_terminal
+from dartmpc.control.qp.tube_mpc import MPCConfig
 from dartmpc.delay.health import monitored
 from dartmpc.errors import ConfigError
 from dartmpc.validate import build_settings
@@ -70,7 +76,7 @@ class LEOnlyConfig:
 class LEOnlyController:
     """The learned policy alone, delay-unaware (Controller protocol).
 
-    ``policy``: anything :func:`~dartmpc.control.policy.load_policy` accepts (None = the
+    ``policy``: anything :func:`~dartmpc.control.learned.policy.load_policy` accepts (None = the
     shipped ONNX policy); ``speed_at(s)`` the reference's speed profile (m/s);
     ``delta_max`` (rad) the steering limit the command is clipped to.
     """
@@ -172,7 +178,7 @@ class PlanBController(CompensatedController):
     Args:
         reference: the racing line as a Track; ``speed_at(s)`` its speed profile (m/s).
         params: identified controller-model parameters.
-        policy: anything :func:`~dartmpc.control.policy.load_policy` accepts (None: shipped).
+        policy: anything :func:`~dartmpc.control.learned.policy.load_policy` accepts (None: shipped).
         compensation: ``none`` | ``fixed`` | ``computation`` | ``full``.
         t_a: actuation processing delay the controller assumes (s).
         estimator: computation-time bound estimator (default ``DEFAULT_ESTIMATOR``).

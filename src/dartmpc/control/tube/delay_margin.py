@@ -2,7 +2,7 @@
 
 The low-level law ``u(τ) = ū(τ) + K (x(τ) − x̄(τ))`` corrects an error measured at ``τ`` only
 at ``τ + t_a`` (the actuation processing delay). The tube gain ``K`` is the LQR gain of the
-delay-free model (:mod:`dartmpc.control.tube`); behind a large ``t_a`` the same gain
+delay-free model (:mod:`dartmpc.control.tube.robust`); behind a large ``t_a`` the same gain
 destabilises the error loop. Measured (race car, dart-short, ``full``): at ``t_a`` = 0.15 s the
 steering oscillated with growing amplitude (period ≈ 0.8 s) until the car left the track; the
 same run with half the gain lapped clean.
@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.model import NU, NX, StateIdx
+from dartmpc.control.model.dynamics import NU, NX, StateIdx
 
 #: Gain shares tried (0, 0.05, ..., 1).
 GAIN_GRID = np.linspace(0.0, 1.0, 21)

@@ -6,14 +6,14 @@ Given a (shifted) initial controller state ``x_0`` and a black-box policy, one g
    step the features ξ_k of the rolled-out state x̂_k give ``û_k = [δ̂_k, p̂_k]``, held for
    ``dt``; ``X̂`` (N+1, 7), ``Û`` (N, 2);
 2. **solves** the paper's eq. "actuator_dynamics_compensator" as a
-   :class:`~dartmpc.control.mpc.TubeMPC` QP (built once, warm-started) linearised along
+   :class:`~dartmpc.control.qp.tube_mpc.TubeMPC` QP (built once, warm-started) linearised along
    ``(X̂, Û)``:
 
    min Σ_k q_δ (δ_a,k+1 − δ̂_k)² + q_v (v_x,k − v̂_x,k)² + r_δ δ_k² + r_Δ (δ_k − δ_k−1)²
 
    subject to the LTV dynamics, ``u_−1 = u_start`` (rate limits from the command in force),
    input limits, the actuator rate limit, the lane CBF (paper eq. "lane_cbf_B"), with
-   opponents the linearised collision CBF (:func:`dartmpc.control.cbf.collision_step_rows`),
+   opponents the linearised collision CBF (:func:`dartmpc.control.traffic.cbf.collision_step_rows`),
    and, given a speed limit ``v_lim(s)``, the hard speed cap of :func:`speed_cap`.
 
 Why a speed cap: the policy knows only the racing line's (reduced-grip) speed profile and brakes
@@ -36,7 +36,7 @@ QP is feasible the solution satisfies them (up to solver tolerance); otherwise t
 returns the least-violating commands and reports ``soft_active > 0`` (counted as infeasible).
 
 Frames and units: controller state ``[e1, ė1, e2, ė2, v_x, s, δ_a]`` of
-:mod:`dartmpc.control.model` (m, m/s, rad, rad/s, m/s, m, rad); commands [δ (rad), p (−1..1)].
+:mod:`dartmpc.control.model.dynamics` (m, m/s, rad, rad/s, m/s, m, rad); commands [δ (rad), p (−1..1)].
 """
 
 from __future__ import annotations
@@ -49,7 +49,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.base import OpponentObs, StageClock
-from dartmpc.control.model import (
+from dartmpc.control.learned.policy import (
+    DEFAULT_FEATURES,
+    FeatureConfig,
+    Policy,
+    checked_call,
+    features,
+)
+from dartmpc.control.model.dynamics import (
     NU,
     NX,
     ControllerParams,
@@ -60,8 +67,7 @@ from dartmpc.control.model import (
     discretize_batch,
     rollout,
 )
-from dartmpc.control.mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
-from dartmpc.control.policy import DEFAULT_FEATURES, FeatureConfig, Policy, checked_call, features
+from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
 from dartmpc.errors import ConfigError
 
 I = StateIdx
@@ -157,7 +163,7 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
     With the ``fast`` extra, an ONNX policy that is a tanh MLP (``OnnxPolicy.mlp``, what
     ``dartmpc train-policy`` exports), a reference with spline tables and a knot-table speed
     profile (``InterpProfile``), the step-by-step rollout runs compiled instead
-    (:func:`dartmpc.control.kernels.policy_rollout_mlp`: features, the MLP in float32 and the
+    (:func:`dartmpc.control.model.kernels.policy_rollout_mlp`: features, the MLP in float32 and the
     RK4 step in one call; ``guess`` unused; 0.27 ms instead of the sweeps' 4.7 ms median on the
     paper's-delay lap of dart-short). It equals the step-by-step ONNX Runtime rollout to float32
     roundoff (sample states: commands within 1e-6, states 2e-6; over that lap positions within
@@ -361,7 +367,7 @@ class SafetyGuard:
 
     def _collision_rows(self, X_hat: NDArray, opponents: Sequence[OpponentObs],
                         t_offset: float) -> tuple[NDArray, NDArray]:
-        from dartmpc.control.cbf import collision_step_rows, pack_step_rows, safe_distances
+        from dartmpc.control.traffic.cbf import collision_step_rows, pack_step_rows, safe_distances
         from dartmpc.planning.prediction import predict_constant_velocity
 
         cfg, p = self.cfg, self.params

@@ -232,7 +232,7 @@ def region_cbf_rows(
 @dataclass(frozen=True)
 class StepRows:
     """Single-step rows ``A[k-1, j] · x̄_k ≤ b[k-1, j]`` for k = 1..N (the layout of
-    ``dartmpc.control.mpc.QPData.extra_A/extra_b``; unused rows: A = 0, b = +inf)."""
+    ``dartmpc.control.qp.tube_mpc.QPData.extra_A/extra_b``; unused rows: A = 0, b = +inf)."""
 
     A: FloatArray  # (N, m, 7)
     b: FloatArray  # (N, m)

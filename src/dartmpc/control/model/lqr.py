@@ -1,20 +1,29 @@
 """The discrete LQR of the controller model: one Riccati solve for the tube's feedback gain
-(:mod:`dartmpc.control.tube`), Plan A's terminal weight and the LQR gains of Plan A and Plan B.
+(:mod:`dartmpc.control.tube.robust`), Plan A's terminal weight and the LQR gains of Plan A and
+Plan B.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 
-from dartmpc.control.model import NU, NX, ControllerParams, StateIdx, discretize_batch
+from dartmpc.control.model.dynamics import NU, NX, ControllerParams, StateIdx, discretize_batch
 from dartmpc.errors import SolverError
 
-if TYPE_CHECKING:  # the weights' container only: the LQR sits below the QP
-    from dartmpc.control.mpc import MPCConfig
+
+class Weights(Protocol):
+    """The MPC's stage weights and step (e.g. :class:`dartmpc.control.qp.tube_mpc.MPCConfig`;
+    a protocol so that the model room does not import the QP above it)."""
+
+    Q: Sequence[float]
+    R: Sequence[float]
+    R_rate: Sequence[float]
+    dt: float
 
 
 def dlqr(A: NDArray, B: NDArray, Q: NDArray, R: NDArray) -> tuple[NDArray, NDArray]:
@@ -28,7 +37,7 @@ def dlqr(A: NDArray, B: NDArray, Q: NDArray, R: NDArray) -> tuple[NDArray, NDArr
     return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), P
 
 
-def lqr_terminal(p: ControllerParams, cfg: MPCConfig, v: float) -> tuple[NDArray, NDArray]:
+def lqr_terminal(p: ControllerParams, cfg: Weights, v: float) -> tuple[NDArray, NDArray]:
     """(Q_N, K): DARE solution and LQR gain on a straight line at speed ``v`` (m/s), with the
     MPC's weights (``R + R_rate / 10`` on the inputs) and step ``cfg.dt``.
 

@@ -1,0 +1,1 @@
+"""The tube MPC's quadratic program (one fixed-pattern sparse OSQP problem)."""
