@@ -332,7 +332,7 @@ ALLOWED_PHRASES: tuple[str, ...] = (
     # definitions of the outcome columns
     "finished with 0 boundary violations and 0 collisions",
     # the simulator's clocks, the runtime's and the speed profile's rules
-    "fixed-step RK4 (2 ms)", "100 Hz", "at most 3 cycles in a row", "1.03 × calibrated grip",
+    "fixed-step RK4 (2 ms)", "100 Hz", "the 10 ms grid", "at most 3 cycles in a row", "1.03 × calibrated grip",
     # the CommonRoad plants' settings (servo, steering rate as shipped / raised, ABS window)
     "a 20 1/s servo", "1/s, default 20", "as shipped (0.4 rad/s)", "raised to 0.8 rad/s",
     "between 2/3 and 4/3 of the tyre's peak",
