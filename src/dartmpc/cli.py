@@ -118,7 +118,7 @@ def identify_delay_cmd(
                                         "trajectory.csv is one."),
     method: str = typer.Option("all", help="lag-fit, xcorr, all"),
     vehicle: str = typer.Option("race-car", help="vehicle NAME|FILE.yaml: its steering rate "
-                                                 "limit and wheelbase (yaw-rate proxy)"),
+                                                 "limit and single-track model (yaw rate)"),
     rate_max: float = typer.Option(None, "--rate-max",
                                    help="steering rate limit (rad/s; default the vehicle's): "
                                         "rate-limited ticks are left out"),
@@ -133,7 +133,7 @@ def identify_delay_cmd(
     car = load_vehicle(vehicle)
     data = load_actuation_log(log)
     params = {"rate_max": car.delta_rate_max if rate_max is None else rate_max,
-              "wheelbase": car.wheelbase}
+              "vehicle": car}
     res = identify_log(data, method, params)
     if plot:
         from dartmpc.actuation.plots import plot_log_estimates
@@ -322,6 +322,10 @@ def run_cmd(
     assumed_steering_lag: str = typer.Option(
         None, "--assumed-steering-lag", show_default="identified on the plant",
         help="K_delta the controller assumes: K or auto."),
+    no_steering_angle: bool = typer.Option(
+        False, "--no-steering-angle",
+        help="The car has no steering-angle sensor: the controller models the angle from its "
+             "commands; auto estimates t_a and K_delta from the yaw rate and speed."),
     seed: int = typer.Option(None, "--seed", show_default="0", help="Random seed."),
     laps: int = typer.Option(
         None, "--laps", show_default="1", help="Number of laps. Ignored, with a warning, by "
@@ -357,6 +361,7 @@ def run_cmd(
                  "compute_delay": compute_delay, "actuation_delay": actuation_delay,
                  "assumed_actuation_delay": assumed_actuation_delay,
                  "steering_lag": steering_lag, "assumed_steering_lag": assumed_steering_lag,
+                 "steering_measured": False if no_steering_angle else None,
                  "seed": seed, "laps": laps, "vehicle": vehicle, "plant": plant,
                  "calibration": calibration}
     res = run_scenario(scenario, overrides, out_dir=out, progress=True)

@@ -74,15 +74,56 @@ def test_unresponsive_actuator_is_invalid():
     assert not np.any(tr["status"] == "valid")
 
 
-def test_yaw_rate_proxy_bounds_the_delay_from_above():
-    """Without steering measurement the kinematic proxy adds the yaw response's lag: the bound
-    still covers the truth (it errs long)."""
-    log = simulate_log(steering_command(12.0, amp=0.02), 0.05, 11.0)
-    log = replace(log, delta_meas=np.full(log.time.size, np.nan))
-    tr = run_on_log(log, "lag-fit", wheelbase=RACE_CAR.lf + RACE_CAR.lr)
+@pytest.mark.parametrize("t_a, K, r_noise", [(0.05, 11.0, 0.0), (0.1, 5.0, 0.005),
+                                             (0.15, 11.0, 0.005)])
+def test_yaw_rate_estimates_without_steering_angle(t_a, K, r_noise):
+    """No steering-angle sensor: the fit on the measured yaw rate (through the linear
+    single-track model) recovers t_a within 10 ms and K_delta within 10 %, and its bound
+    (with its 0.02 s model margin) covers the truth on every valid window, with and without a
+    0.005 rad/s yaw-rate noise."""
+    log = simulate_log(steering_command(12.0, amp=0.02), t_a, K)
+    rng = np.random.default_rng(4)
+    log = replace(log, delta_meas=np.full(log.time.size, np.nan),
+                  r=log.r + r_noise * rng.standard_normal(log.time.size))
+    tr = run_on_log(log, "lag-fit", vehicle=RACE_CAR)
     valid = tr["status"] == "valid"
-    assert valid.any()
-    assert np.all(tr["t_a_bound"][valid] >= 0.05)
+    assert valid.mean() > 0.6 and tr["status"][-1] == "valid"
+    assert abs(tr["t_a"][-1] - t_a) <= 0.010
+    assert abs(tr["K_delta"][-1] / K - 1.0) <= 0.10
+    assert np.all(tr["t_a_bound"][valid] >= t_a - 1e-9)
+
+
+@pytest.mark.parametrize("t_a, K", [(0.045, 11.0), (0.1, 5.0), (0.137, 20.0)])
+def test_lag_fit_under_angle_sensor_noise(t_a, K):
+    """A 1 mrad (0.06 deg) steering-angle noise: the output-error fit stays valid, within
+    10 ms / 10 % at the end, and its bound covers the truth on >= 97 % of valid windows."""
+    log = simulate_log(steering_command(12.0), t_a, K)
+    rng = np.random.default_rng(0)
+    log = replace(log, delta_meas=log.delta_meas + 0.001 * rng.standard_normal(log.time.size))
+    tr = run_on_log(log, "lag-fit", rate_max=RACE_CAR.delta_rate_max)
+    valid = tr["status"] == "valid"
+    assert valid.mean() > 0.8 and tr["status"][-1] == "valid"
+    assert abs(tr["t_a"][-1] - t_a) <= 0.010
+    assert abs(tr["K_delta"][-1] / K - 1.0) <= 0.10
+    assert np.mean(tr["t_a_bound"][valid] >= t_a - 1e-9) >= 0.97
+    assert np.max(np.abs(tr["t_a"][valid] - t_a)) <= 0.02
+
+
+@pytest.mark.parametrize("signal", ["angle", "yaw"])
+def test_noisy_log_without_excitation_is_invalid(signal):
+    """Holding the wheel on a straight, with sensor noise on the angle (2 mrad) and the yaw
+    rate (0.01 rad/s): the noise must not be fitted as a response — never valid."""
+    rng = np.random.default_rng(5)
+    u = 0.002 + 1e-4 * rng.standard_normal(1500)
+    log = simulate_log(u, 0.12, 11.0)
+    log = replace(log, delta_meas=log.delta_meas + 0.002 * rng.standard_normal(u.size),
+                  r=log.r + 0.01 * rng.standard_normal(u.size))
+    if signal == "yaw":
+        log = replace(log, delta_meas=np.full(u.size, np.nan))
+    tr = run_on_log(log, "lag-fit", vehicle=RACE_CAR, rate_max=RACE_CAR.delta_rate_max,
+                    prior_t_a=0.03)
+    assert not np.any(tr["status"] == "valid")
+    assert np.all(tr["t_a"] == 0.03) and np.all(tr["K_delta"] == 11.0)
 
 
 # --- the protocol, over the registry ---------------------------------------------------------

@@ -64,3 +64,32 @@ def test_only_the_auto_parts_are_estimated():
     told = Minimal(0.05)
     told.use_actuation_estimator(make_actuation_estimator(), t_a=False, K_delta=False)
     assert told.actuation_estimator is None and told.apply_actuation_estimate() is None
+
+
+def test_steering_lag_in_use_moves_on_a_5_percent_grid_with_hysteresis():
+    from dartmpc.control.compensation import snap_steering_lag
+    assert snap_steering_lag(11.3, 11.0) == 11.0          # within 0.75 of a 5 % step: kept
+    assert snap_steering_lag(10.7, 11.0) == 11.0
+    k = snap_steering_lag(16.0, 11.0)
+    assert abs(k / 16.0 - 1.0) <= 0.025 and k != 11.0
+    assert snap_steering_lag(16.2, k) == k                 # jitter around it: no new value
+    assert snap_steering_lag(float("nan"), 11.0) == 11.0
+
+
+def test_unmeasured_steering_angle_is_modelled_from_the_commands():
+    """No steering-angle sensor (NaN): the controller's actuator model (commands delayed by
+    the t_a in use, lag K_delta in use) stands in for it and follows the true angle."""
+    from dartmpc.control.compensation import SteeringModel
+    t_a, K = 0.05, 11.0
+    log = simulate_steering_log(steering_command(6.0), t_a, K)
+    model = SteeringModel(1.2)
+    est = np.empty(log.time.size)
+    for i in range(log.time.size):
+        model.update(log.time[i], log.delta_cmd[i], t_a, K)
+        est[i] = model.angle
+    err = np.abs(est[100:] - log.delta_meas[100:])
+    assert np.max(err) <= 0.02 * np.max(np.abs(log.delta_meas))
+    ctrl = Minimal(t_a)
+    _feed(ctrl, replace(log, delta_meas=np.full(log.time.size, np.nan)))
+    assert ctrl.steering_model is not None
+    assert abs(ctrl.steering_model.angle - log.delta_meas[-1]) <= 1e-3

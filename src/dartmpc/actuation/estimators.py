@@ -16,18 +16,30 @@ window: an invalid window never moves them.
 
 Methods (registry names of :func:`make_actuation_estimator`):
 
-- ``lag-fit``: first-order-lag-plus-dead-time fit over a sliding window. For each candidate
-  delay d on a grid (``resolution`` s over the prior range) the equation-error least squares
-  delta[k+1] - delta[k] = a (u(t_k - d) - delta[k]) (u linearly interpolated between ticks:
-  a fractional delay), K_delta = -ln(1 - a) / h. Ticks where the actuator is rate limited are
-  left out. The point estimate is the candidate with the least residual; the confidence set is
-  every candidate whose residual sum of squares is within an F-test of the best
-  (SSE_d <= SSE_min (1 + F_{1,n_eff-2}(1 - alpha) / (n_eff - 2)), with n_eff the window's
-  length corrected for the residuals' lag-1 autocorrelation); ``t_a_bound`` = the set's
-  largest delay + ``resolution``, ``K_delta_low`` = the smallest K_delta fitted in the set.
-  Without steering measurement (``signal: yaw``) the same fit runs on the kinematic steering
-  angle atan(wheelbase r / v_x) (a proxy that adds the yaw response's lag to the estimate: the
-  bound errs on the long side).
+- ``lag-fit``: first-order-lag-plus-dead-time *output-error* fit over a sliding window. For
+  each candidate delay d on a grid (``resolution`` s over the prior range) and each K_delta on
+  a log grid over its range (``K_steps`` values) the model is simulated over the window from
+  the delayed command (u linearly interpolated between ticks: a fractional delay; the
+  actuator's rate limit applied), starting at the first measured angle, with the initial
+  transient's amplitude fitted; its residual sum of squares against the measured angle is
+  the fit. Fitting levels rather than increments keeps the fit unbiased and identifiable under
+  sensor noise (an equation-error fit on increments drowns in a 0.5 mrad noise). The point
+  estimate is the pair with the least residual (K_delta refined between grid values by a
+  parabola in log K); the confidence set is every delay whose best residual is within an
+  F-test of the least (SSE_d <= SSE_min (1 + F_{1,n_eff-2}(1 - alpha) / (n_eff - 2)), with
+  n_eff the window's length corrected for the residuals' lag-1 autocorrelation);
+  ``t_a_bound`` = the set's largest delay + ``resolution``, ``K_delta_low`` = the smallest
+  K_delta fitted in the set. ``invalid``: no excitation, a flat residual profile over the
+  delays (``min_contrast``), a fit that explains less than ``min_r2`` of the signal, or an
+  estimate at the edge of / outside the prior range.
+  Without steering measurement (``signal: yaw``) the measured yaw rate is fitted instead: the
+  command drives the controller's linear single-track model of ``vehicle`` (cornering
+  stiffnesses, mass, inertia; at the measured speed) to a yaw rate w(t), and the same lag plus
+  dead time maps the delayed w to the measured yaw rate (the linear maps commute), with a
+  free gain for the tyres' departure from the linear model. Ticks below ``min_speed`` are
+  left out. The model is not the car (on the race car's plant its point estimate is up to
+  20 ms off on a 1 s window): the bound adds ``model_margin`` (default 0.02 s on this
+  path).
 - ``xcorr``: openpilot-``lagd``-style: the lag of the peak cross-correlation between the
   increments of the delayed command and of the measured angle over the window is the delay
   estimate (biased toward longer delays when the command is smooth and the lag slow: the
@@ -48,10 +60,12 @@ from functools import lru_cache
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from scipy.signal import lfilter
 from scipy.stats import f as f_dist
 
 from dartmpc.delay.estimators import build_registered
 from dartmpc.errors import ConfigError
+from dartmpc.vehicle.params import PRESETS, VehicleParams
 
 STATUSES: tuple[str, ...] = ("warming-up", "valid", "invalid")
 
@@ -61,6 +75,9 @@ T_A_RANGE_S = (0.0, 0.3)
 #: Default prior steering bandwidth (1/s; the race car's identified value) and its range.
 PRIOR_K_DELTA = 11.0
 K_DELTA_RANGE = (2.0, 60.0)
+#: Added to the yaw-rate path's bound (s): its linear single-track model is not the car
+#: (measured on the race car's plant: point estimates up to 20 ms short on the 1 s window).
+YAW_MODEL_MARGIN_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -151,6 +168,51 @@ class PriorOnly:
         """Nothing to forget."""
 
 
+def _vehicle(value: Any) -> VehicleParams | None:
+    if value is None or isinstance(value, VehicleParams):
+        return value
+    if isinstance(value, str) and value in PRESETS:
+        return PRESETS[value]
+    raise ConfigError(f"actuation estimator: vehicle must be a preset name "
+                      f"({', '.join(PRESETS)}) or vehicle parameters, got {value!r}")
+
+
+class _YawModel:
+    """The controller's linear single-track model of ``car`` (zero-slip cornering
+    stiffnesses): states (v_y, r), input the steering angle, at the measured speed; advanced
+    per tick (explicit substeps small enough for its fastest mode)."""
+
+    def __init__(self, car: VehicleParams, tick: float, min_speed: float) -> None:
+        self.m, self.Iz, self.lf, self.lr = car.m, car.Iz, car.lf, car.lr
+        self.Cf, self.Cr = car.Cf, car.Cr
+        self.tick, self.min_speed = tick, min_speed
+        self.reset()
+
+    def reset(self) -> None:
+        self.vy = self.r = 0.0
+
+    def step(self, delta: float, vx: float) -> float:
+        """Advance one tick under steering ``delta`` (rad) at speed ``vx`` (m/s); the yaw
+        rate (rad/s) at the start of the tick."""
+        r0 = self.r
+        v = max(float(vx), self.min_speed) if math.isfinite(vx) else self.min_speed
+        m, Iz, lf, lr, Cf, Cr = self.m, self.Iz, self.lf, self.lr, self.Cf, self.Cr
+        a11, a12 = -(Cf + Cr) / (m * v), -v - (Cf * lf - Cr * lr) / (m * v)
+        a21, a22 = -(Cf * lf - Cr * lr) / (Iz * v), -(Cf * lf * lf + Cr * lr * lr) / (Iz * v)
+        b1, b2 = Cf / m, Cf * lf / Iz
+        fastest = abs(a11) + abs(a22) + math.sqrt(abs(a12 * a21))
+        n = max(1, math.ceil(self.tick * fastest / 0.2))
+        h = self.tick / n
+        vy, r = self.vy, self.r
+        d = float(delta) if math.isfinite(delta) else 0.0
+        for _ in range(n):
+            dvy = a11 * vy + a12 * r + b1 * d
+            dr = a21 * vy + a22 * r + b2 * d
+            vy, r = vy + h * dvy, r + h * dr
+        self.vy, self.r = vy, r
+        return r0
+
+
 class _WindowEstimator:
     """Sliding-window bookkeeping shared by the fitting estimators.
 
@@ -159,18 +221,20 @@ class _WindowEstimator:
     warm-up on the prior lasts ``min_window``, not ``window``); ``refit_every``: ticks between
     fits; ``min_excitation``: minimum standard
     deviation of the command over the window (rad) — below it the window is ``invalid``;
-    ``rate_max``: actuator rate limit (rad/s; ticks within 90 % of it are left out; None: no
-    limit); ``signal``: ``angle`` (measured steering angle) or ``yaw`` (kinematic proxy from
-    yaw rate and speed, needs ``wheelbase`` m); ``prior_*`` / ``*_range``: the prior and the
-    range a valid estimate must lie in.
+    ``rate_max``: actuator rate limit (rad/s; None: no limit); ``signal``: ``angle`` (measured
+    steering angle) or ``yaw`` (measured yaw rate and speed through the linear single-track
+    model of ``vehicle``, a preset name or :class:`VehicleParams`; ticks below ``min_speed``
+    m/s left out; ``model_margin``: s added to the bound, default 0.02 s on the yaw path, 0
+    on the angle); ``prior_*`` / ``*_range``: the prior and the range a valid estimate must
+    lie in.
     """
 
     name = "window"
 
     def __init__(self, *, tick: float = 0.01, window: float = 3.0, refit_every: int = 10,
                  min_excitation: float = 0.004, rate_max: float | None = None,
-                 signal: str = "angle", wheelbase: float | None = None,
-                 min_speed: float = 3.0,
+                 signal: str = "angle", vehicle: Any = None,
+                 min_speed: float = 3.0, model_margin: float | None = None,
                  prior_t_a: float = PRIOR_T_A_S, t_a_range: Any = T_A_RANGE_S,
                  prior_K_delta: float = PRIOR_K_DELTA, K_delta_range: Any = K_DELTA_RANGE,
                  resolution: float = 0.005, min_window: float = 1.0) -> None:
@@ -184,11 +248,17 @@ class _WindowEstimator:
         self.rate_max = None if rate_max is None else _positive("rate_max", rate_max)
         if signal not in ("angle", "yaw"):
             raise ConfigError(f"actuation estimator: signal must be angle or yaw, got {signal!r}")
-        if signal == "yaw" and wheelbase is None:
-            raise ConfigError("actuation estimator: signal 'yaw' needs the wheelbase (m)")
+        self.vehicle = _vehicle(vehicle)
+        if signal == "yaw" and self.vehicle is None:
+            raise ConfigError("actuation estimator: signal 'yaw' needs the vehicle (its "
+                              "single-track model maps the command to a yaw rate)")
         self.signal = signal
-        self.wheelbase = None if wheelbase is None else _positive("wheelbase", wheelbase)
         self.min_speed = _positive("min_speed", min_speed)
+        # the yaw path fits a linear single-track model, not the car: its confidence set
+        # (tight when the data are clean) is widened by this margin (s)
+        self.model_margin = (_positive("model_margin", model_margin, True)
+                             if model_margin is not None
+                             else (YAW_MODEL_MARGIN_S if signal == "yaw" else 0.0))
         self.t_a_range = _range("t_a_range", t_a_range)
         self.K_range = _range("K_delta_range", K_delta_range)
         self.prior_t_a = _positive("prior_t_a", prior_t_a, True)
@@ -200,13 +270,18 @@ class _WindowEstimator:
         self._lag_max = math.ceil(self.candidates[-1] / self.tick) + 1
         self._n = round(self.window / self.tick)
         self._n_min = min(self._n, round(self.min_window / self.tick))
+        self._yaw = (_YawModel(self.vehicle, self.tick, self.min_speed)
+                     if signal == "yaw" else None)
         self.reset()
 
     def reset(self) -> None:
         cap = self._n + self._lag_max + 2
-        self._u: deque[float] = deque(maxlen=cap)
-        self._y: deque[float] = deque(maxlen=cap)
+        self._cmd: deque[float] = deque(maxlen=cap)   # the commands issued
+        self._u: deque[float] = deque(maxlen=cap)     # the fit's input (command or model yaw)
+        self._y: deque[float] = deque(maxlen=cap)     # the fit's output (angle or yaw rate)
         self._since = 0
+        if self._yaw is not None:
+            self._yaw.reset()
         self._est = ActuationEstimate("warming-up", self.prior_t_a, self.prior_t_a,
                                       self.prior_K, self.prior_K)
 
@@ -216,11 +291,15 @@ class _WindowEstimator:
 
     def update(self, t: float, delta_cmd: float, delta_meas: float, yaw_rate: float,
                vx: float) -> None:
+        u = float(delta_cmd)
         y = float(delta_meas)
-        if self.signal == "yaw":
+        x = u
+        if self._yaw is not None:
             v = float(vx)
-            y = math.atan(self.wheelbase * float(yaw_rate) / v) if v > self.min_speed else math.nan
-        self._u.append(float(delta_cmd))
+            x = self._yaw.step(u, v)
+            y = float(yaw_rate) if math.isfinite(v) and v > self.min_speed else math.nan
+        self._cmd.append(u)
+        self._u.append(x)
         self._y.append(y)
         self._since += 1
         if len(self._u) >= self._n_min + self._lag_max + 1 and self._since >= self.refit_every:
@@ -240,11 +319,24 @@ class _WindowEstimator:
             self._est = ActuationEstimate("valid", *fit, n=n, fresh=True)
 
     def fit(self, u: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float] | None:
-        """(t_a, t_a_bound, K_delta, K_delta_low) from commands ``u`` and angles ``y`` on the
-        tick grid (the last ``window`` s are fitted), or None when not identifiable."""
+        """(t_a, t_a_bound, K_delta, K_delta_low) from the inputs ``u`` and outputs ``y`` on
+        the tick grid (the last ``window`` s are fitted), or None when not identifiable."""
         raise NotImplementedError
 
     # --- shared pieces ---------------------------------------------------------------------
+    def _excited(self, n: int) -> bool:
+        """The commands of the newest ``n`` ticks vary by at least ``min_excitation``."""
+        cmd = np.fromiter(self._cmd, float)[-n - 1:-1]
+        return cmd.size > 1 and float(np.std(cmd)) >= self.min_excitation
+
+    def _delayed(self, u: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """(M, len(k)): the input u(t_k - d_i) per candidate delay (linear interpolation)."""
+        q = self.candidates / self.tick
+        j = np.floor(q + 1e-9).astype(int)
+        f = (q - j)[:, None]
+        idx = k[None, :] - j[:, None]
+        return (1.0 - f) * u[idx] + f * u[idx - 1]
+
     def _regressors(self, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray,
                                                                   np.ndarray] | None:
         """(X (M, n): u(t_k - d_i) - y_k per candidate, target y_{k+1} - y_k (n,), mask (n,))
@@ -256,15 +348,11 @@ class _WindowEstimator:
         k = np.arange(end - n, end)           # fitted ticks
         dy = y[k + 1] - y[k]
         ok = np.isfinite(dy)
-        if self.rate_max is not None:
+        if self.rate_max is not None and self.signal == "angle":
             ok &= np.abs(dy) < 0.9 * self.rate_max * self.tick
-        if ok.sum() < max(20, n // 4) or float(np.std(u[k])) < self.min_excitation:
+        if ok.sum() < max(20, n // 4) or not self._excited(n):
             return None
-        q = self.candidates / self.tick
-        j = np.floor(q + 1e-9).astype(int)
-        f = (q - j)[:, None]
-        idx = k[None, :] - j[:, None]
-        ud = (1.0 - f) * u[idx] + f * u[idx - 1]
+        ud = self._delayed(u, k)
         return ud - y[k][None, :], dy, ok
 
     def _in_range(self, t_a: float, K: float) -> bool:
@@ -285,44 +373,50 @@ def _f_quantile(q: float, dof: int) -> float:
 
 
 class LagFit(_WindowEstimator):
-    """First-order lag plus dead time, least squares per candidate delay, F-test bound (see
-    the module docstring). ``alpha``: the F-test's level (0.01: a 99 % confidence set);
-    ``min_contrast``: the best residual must be at most this share of the median candidate's
-    (a flat residual profile does not identify the delay → ``invalid``); ``short_window``
-    (s): the newest part of the window is fitted on its own as well — when its confidence
-    set excludes the whole window's estimate the delay has changed and the short fit is
-    used; otherwise the bound is the larger of the two (None: no short fit)."""
+    """First-order lag plus dead time, output-error least squares over a grid of delays and
+    K_delta, F-test bound (see the module docstring). ``alpha``: the F-test's level (0.01: a
+    99 % confidence set); ``min_contrast``: the best residual must be at most this share of
+    the median delay's (a flat residual profile does not identify the delay → ``invalid``);
+    ``min_r2``: the share of the signal's variance the best fit must explain; ``K_steps``:
+    K_delta grid values over its range (log spaced); ``short_window`` (s): the newest part of
+    the window is fitted on its own as well — when its confidence set excludes the whole
+    window's estimate the delay has changed and the short fit is used; otherwise the bound is
+    the larger of the two (None: no short fit)."""
 
     name = "lag-fit"
 
-    def __init__(self, alpha: float = 0.01, min_contrast: float = 0.5,
-                 short_window: float | None = 1.0, **kw: Any) -> None:
+    def __init__(self, alpha: float = 0.01, min_contrast: float = 0.5, min_r2: float = 0.8,
+                 K_steps: int = 24, short_window: float | None = 1.0, **kw: Any) -> None:
         alpha = float(alpha)
         if not 0.0 < alpha < 1.0:
             raise ConfigError(f"actuation estimator: alpha must be in (0, 1), got {alpha!r}")
         self.alpha = alpha
         self.min_contrast = _positive("min_contrast", min_contrast)
+        self.min_r2 = float(min_r2)
+        if not 0.0 <= self.min_r2 < 1.0:
+            raise ConfigError(f"actuation estimator: min_r2 must be in [0, 1), got {min_r2!r}")
+        if int(K_steps) != K_steps or K_steps < 5:
+            raise ConfigError(f"actuation estimator: K_steps must be an integer >= 5, "
+                              f"got {K_steps!r}")
         self.short_window = None if short_window is None else _positive("short_window",
                                                                          short_window)
         super().__init__(**kw)
         if self.short_window is not None and self.short_window >= self.window:
             raise ConfigError("actuation estimator: short_window must be shorter than window")
+        self.K_grid = np.geomspace(self.K_range[0], self.K_range[1], int(K_steps))
+        self._a = -np.expm1(-self.K_grid * self.tick)       # per-tick gain of each K
 
     def fit(self, u: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float] | None:
-        reg = self._regressors(u, y)
-        if reg is None:
+        n = min(self._n, y.size - self._lag_max - 1)   # the window grows to ``window``
+        if n < self._n_min or not self._excited(n):
             return None
-        X, dy, ok = reg
-        whole = self._profile(X[:, ok], dy[ok])
+        k = np.arange(y.size - n, y.size)
+        Z = self._simulate(u, y, k)
+        whole = self._profile(Z, y[k])
         if self.short_window is None:
             return None if whole is None else whole[:4]
         m = round(self.short_window / self.tick)
-        tail = np.zeros(ok.shape, dtype=bool)
-        tail[-m:] = True
-        sel = ok & tail
-        short = None
-        if sel.sum() >= m // 2 and float(np.std(u[-m - 1:-1])) >= self.min_excitation:
-            short = self._profile(X[:, sel], dy[sel])
+        short = self._profile(Z[:, :, -m:], y[k[-m:]]) if self._excited(m) else None
         if short is None:
             return None if whole is None else whole[:4]
         if whole is None:
@@ -333,42 +427,134 @@ class LagFit(_WindowEstimator):
             return short[:4]   # the delay changed within the window: the newest data decide
         return whole[0], max(whole[1], short[1]), whole[2], min(whole[3], short[3])
 
-    def _profile(self, X: np.ndarray, dy: np.ndarray) -> tuple | None:
-        """(t_a, bound, K, K_low, (lo, hi) confidence-set indices) of one least-squares
-        profile over the candidates, or None when it does not identify the delay."""
-        sxx = np.einsum("ij,ij->i", X, X)
-        sxy = X @ dy
-        if dy.size < 10 or not np.all(sxx > 0):
+    def _simulate(self, u: np.ndarray, y: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """(M, J, n): the lag model's output at the ticks ``k`` per candidate delay and
+        K_delta, driven by the input ``u`` delayed (the initial state's effect,
+        c (1 - a)^k, is fitted separately). The lag is linear and commutes with the delay:
+        ``u`` is filtered once per K_delta (in C) and the delays are read off by
+        interpolation. Only where the measured angle ``y`` reaches 80 % of the actuator's
+        rate limit in the window is the limit applied (an explicit loop from the first
+        measured angle)."""
+        yk = y[k]
+        lim = None
+        if (self.rate_max is not None and self.signal == "angle"
+                and np.nanmax(np.abs(np.diff(yk)), initial=0.0)
+                >= 0.8 * self.rate_max * self.tick):
+            lim = self.rate_max * self.tick
+        q = self.candidates / self.tick
+        jd = np.floor(q + 1e-9).astype(int)
+        f = (q - jd)[:, None]
+        if lim is None:
+            F = np.zeros((self._a.size, u.size + 1))
+            for j, a in enumerate(self._a):       # F[j, i]: the state after inputs u[:i]
+                F[j, 1:] = lfilter([a], [1.0, a - 1.0], u)
+            idx = k[None, :] - jd[:, None]         # (M, n)
+            Z = (1.0 - f)[None] * F[:, idx] + f[None] * F[:, idx - 1]   # (J, M, n)
+            return np.ascontiguousarray(Z.transpose(1, 0, 2))
+        ud = self._delayed(u, k)
+        M, n = ud.shape
+        ok = np.isfinite(yk)
+        y0 = float(yk[np.argmax(ok)]) if ok.any() else 0.0
+        a = self._a[None, :]
+        out = np.empty((M, self._a.size, n))
+        state = np.full((M, self._a.size), y0)
+        for i in range(n):
+            out[:, :, i] = state
+            step = a * (ud[:, i:i + 1] - state)
+            np.clip(step, -lim, lim, out=step)
+            state += step
+        return out - y0
+
+    def _profile(self, Z: np.ndarray, y: np.ndarray) -> tuple | None:
+        """(t_a, bound, K, K_low, (lo, hi) confidence-set indices) of the output-error fit of
+        ``y`` (n,) by the model outputs ``Z`` (M, J, n; :meth:`_simulate`), or None when it
+        does not identify the delay."""
+        ok = np.isfinite(y)
+        if ok.sum() < max(20, y.size // 2):
             return None
-        a = sxy / sxx
-        sse = np.maximum(float(dy @ dy) - sxy * a, 0.0)
-        best = int(np.argmin(sse))
-        sse_min = float(sse[best])
-        if not sse_min <= self.min_contrast * float(np.median(sse)):
+        first = int(np.argmax(ok))
+        Z, y, ok = Z[:, :, first:], y[first:], ok[first:]
+        yo = y[ok]
+        var = float(np.sum((yo - yo.mean()) ** 2))
+        if not var > 0:
             return None
-        K = self._gain_to_K(a)
-        t_best, K_best = float(self.candidates[best]), float(K[best])
-        if not (0.0 < a[best] < 1.0 and self._in_range(t_best, K_best)):
+        yaw = self.signal == "yaw"
+        Z = Z[:, :, ok]                                                # (M, J, n')
+        kk = np.flatnonzero(ok).astype(float)
+        G = (1.0 - self._a)[:, None] ** kk[None, :]                    # (J, n') free response
+        Sgg = np.einsum("jk,jk->j", G, G)[None, :]
+        Szz = np.einsum("mjk,mjk->mj", Z, Z)
+        Szg = np.einsum("mjk,jk->mj", Z, G)
+        Szy = Z @ yo
+        Sgy = (G @ yo)[None, :]
+        Syy = float(yo @ yo)
+        if yaw:    # r = g z + c G: both free
+            det = Szz * Sgg - Szg * Szg
+            with np.errstate(divide="ignore", invalid="ignore"):
+                g = (Szy * Sgg - Sgy * Szg) / det
+                c = (Szz * Sgy - Szg * Szy) / det
+            sse = Syy - g * Szy - c * Sgy
+            sse = np.where(np.isfinite(sse) & (det > 0) & (g > 0.2) & (g < 5.0), sse, np.inf)
+        else:      # the angle itself: unit gain, the initial transient free
+            g = np.ones_like(Szz)
+            c = (Sgy - Szg) / Sgg
+            # ||y - z - c G||^2 at the least-squares c
+            sse = Syy - 2.0 * Szy + Szz - (Sgy - Szg) ** 2 / Sgg
+        sse = np.maximum(sse, 0.0)
+        prof, K_of, j_best = self._refine(sse)                         # best K per delay
+        if not np.isfinite(prof).any():
             return None
-        r = dy - a[best] * X[best]
-        n = r.size
+        best = int(np.nanargmin(np.where(np.isfinite(prof), prof, np.nan)))
+        sse_min = float(prof[best])
+        finite = prof[np.isfinite(prof)]
+        if not sse_min <= self.min_contrast * float(np.median(finite)):
+            return None
+        if not 1.0 - sse_min / var >= self.min_r2:
+            return None
+        t_best, K_best = float(self.candidates[best]), float(K_of[best])
+        jb = int(j_best[best])
+        if jb in (0, self.K_grid.size - 1) or not self._in_range(t_best, K_best):
+            return None
+        # the residual of the best grid fit, for its autocorrelation
+        r = yo - g[best, jb] * Z[best, jb] - c[best, jb] * G[jb]
+        nres = r.size
         rho = float(np.dot(r[1:], r[:-1]) / max(float(r @ r), 1e-300))
         rho = min(max(rho, 0.0), 0.99)
-        n_eff = max(n * (1.0 - rho) / (1.0 + rho), 5.0)
+        n_eff = max(nres * (1.0 - rho) / (1.0 + rho), 5.0)
         dof = int(n_eff) - 2
         thresh = sse_min * (1.0 + _f_quantile(1.0 - self.alpha, dof) / dof) + 1e-18
-        # the confidence set: the contiguous run of candidates around the best within thresh
+        # the confidence set: the contiguous run of delays around the best within thresh
         lo_i = hi_i = best
-        while lo_i > 0 and sse[lo_i - 1] <= thresh:
+        while lo_i > 0 and prof[lo_i - 1] <= thresh:
             lo_i -= 1
-        while hi_i + 1 < sse.size and sse[hi_i + 1] <= thresh:
+        while hi_i + 1 < prof.size and prof[hi_i + 1] <= thresh:
             hi_i += 1
-        if hi_i == sse.size - 1:
+        if hi_i == prof.size - 1:
             return None   # the bound is the grid's edge: the data do not bound the delay
-        bound = float(self.candidates[hi_i]) + self.resolution
-        K_set = K[lo_i:hi_i + 1]
-        K_low = float(np.min(K_set[np.isfinite(K_set)]))
+        bound = float(self.candidates[hi_i]) + self.resolution + self.model_margin
+        K_low = float(np.min(K_of[lo_i:hi_i + 1]))
         return t_best, bound, K_best, min(K_low, K_best), (lo_i, hi_i)
+
+    def _refine(self, sse: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per delay (rows of ``sse`` (M, J)): the least SSE over K_delta and its K, both at
+        the vertex of the parabola (in log K) through the grid's best value and its
+        neighbours (the grid values at an edge), and the best grid index."""
+        M, J = sse.shape
+        j = np.argmin(sse, axis=1)
+        rows = np.arange(M)
+        jc = np.clip(j, 1, J - 2)
+        s0, s1, s2 = sse[rows, jc - 1], sse[rows, jc], sse[rows, jc + 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            den = s0 - 2.0 * s1 + s2
+            inner = (j == jc) & np.isfinite(den) & (den > 0)
+            step = np.where(inner, 0.5 * (s0 - s2) / den, 0.0)
+            step = np.where(np.isfinite(step), step, 0.0)
+        step = np.clip(step, -1.0, 1.0)
+        dlog = math.log(self.K_grid[1] / self.K_grid[0])
+        K = np.exp(np.log(self.K_grid[j]) + step * dlog)
+        with np.errstate(invalid="ignore"):
+            prof = np.where(inner, s1 - 0.25 * (s0 - s2) * step, sse[rows, j])
+        return np.maximum(prof, 0.0), K, j
 
 
 class CrossCorrelation(_WindowEstimator):

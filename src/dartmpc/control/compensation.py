@@ -25,6 +25,7 @@ In ``fixed`` mode (Su et al. 2013) the high-level cycle runs on the fixed period
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -262,6 +263,56 @@ def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> N
     return np.column_stack([np.interp(t_out, t_src, x_src[:, j]) for j in range(NX)])
 
 
+#: Ratio of neighbouring K_delta values the controllers switch between with ``auto``.
+K_DELTA_STEP = 1.05
+
+
+def snap_steering_lag(K_est: float, K_used: float) -> float:
+    """The K_delta (1/s) to use given the estimate ``K_est`` and the one in use ``K_used``:
+    ``K_used`` while the estimate stays within 0.75 grid steps of it (hysteresis), else the
+    estimate snapped to the grid K_DELTA_STEP^n (so a drifting estimate visits few values,
+    each of which may rebuild the tube)."""
+    if not (math.isfinite(K_est) and K_est > 0):
+        return K_used
+    step = math.log(K_DELTA_STEP)
+    if K_used > 0 and abs(math.log(K_est / K_used)) <= 0.75 * step:
+        return K_used
+    return round(math.exp(round(math.log(K_est) / step) * step), 3)
+
+
+class SteeringModel:
+    """The controller's own model of its steering actuator, for a car without a
+    steering-angle sensor: the commands issued at the low-level ticks act ``t_a`` s later
+    and the angle follows delta_a' = clip(K_delta (u - delta_a), +-rate_max) (the t_a and
+    K_delta the controller uses at each tick). ``angle`` is None before the first tick."""
+
+    def __init__(self, rate_max: float = math.inf) -> None:
+        self.rate_max = float(rate_max)
+        self.reset()
+
+    def reset(self) -> None:
+        self._queue: deque[tuple[float, float]] = deque()
+        self.angle: float | None = None
+        self._t: float | None = None
+
+    def update(self, t: float, u: float, t_a: float, K_delta: float) -> None:
+        """Advance to tick ``t`` (s), then record the command ``u`` (rad) issued at it."""
+        if self._t is None:
+            self.angle = float(u)          # a first guess: the actuator settled on it
+        else:
+            h = t - self._t
+            due = self._t - t_a + TIME_EPS   # commands issued by then act on [t_prev, t)
+            q = self._queue
+            while len(q) > 1 and q[1][0] <= due:
+                q.popleft()
+            if q and q[0][0] <= due and h > 0:
+                step = -math.expm1(-K_delta * h) * (q[0][1] - self.angle)
+                lim = self.rate_max * h
+                self.angle += max(-lim, min(lim, step))
+        self._queue.append((float(t), float(u)))
+        self._t = float(t)
+
+
 class CompensatedController:
     """Shared bookkeeping of the controllers that use :class:`DelayCompensation` (Plan A, B).
 
@@ -275,6 +326,16 @@ class CompensatedController:
     actuation_estimator: Any = None
     _auto_t_a = False
     _auto_K = False
+    #: The actuator model that stands in for an unmeasured steering angle (NaN in the
+    #: observation), created at the first tick seen; see :meth:`complete_observation`.
+    steering_model: SteeringModel | None = None
+    _rate_max = math.inf
+    _wheelbase: float | None = None
+
+    def set_actuator(self, rate_max: float, wheelbase: float) -> None:
+        """The steering rate limit (rad/s) and wheelbase (m) of the controller's car, for
+        the model of an unmeasured steering angle."""
+        self._rate_max, self._wheelbase = float(rate_max), float(wheelbase)
 
     def use_actuation_estimator(self, estimator: Any, *, t_a: bool, K_delta: bool) -> None:
         """Estimate the actuation delay (``t_a``) and / or the steering lag (``K_delta``)
@@ -286,6 +347,8 @@ class CompensatedController:
 
     def reset_actuation(self) -> None:
         """Back to the prior t_a and K_delta; the estimator forgets its samples."""
+        if self.steering_model is not None:
+            self.steering_model.reset()
         if self.actuation_estimator is None:
             return
         self.actuation_estimator.reset()
@@ -296,14 +359,43 @@ class CompensatedController:
 
     def observe_actuation(self, t: float, u: tuple[float, float], state: NDArray) -> None:
         """One low-level tick: the issued command ``u`` = (δ, pedal) and the measured plant
-        state (PlantState layout: δ_a, yaw rate, v_x) for the actuation estimator."""
-        self.actuation_estimator.update(t, float(u[0]), float(state[6]), float(state[5]),
-                                        float(state[3]))
+        state (PlantState layout: δ_a, yaw rate, v_x) for the actuation estimator; where the
+        steering angle is not measured (NaN) the actuator model advances as well."""
+        if self.actuation_estimator is not None:
+            self.actuation_estimator.update(t, float(u[0]), float(state[6]), float(state[5]),
+                                            float(state[3]))
+        if not math.isfinite(float(state[6])):
+            if self.steering_model is None:
+                self.steering_model = SteeringModel(self._rate_max)
+            est = self.actuation_estimator
+            t_a = (float(est.estimate.t_a) if est is not None and self._auto_t_a
+                   else float(self.compensation.t_a))
+            self.steering_model.update(t, float(u[0]), t_a, float(self.steering_lag()))
+
+    def complete_observation(self, obs: Observation) -> Observation:
+        """``obs`` with an unmeasured steering angle (NaN) replaced by the actuator model's
+        (before the first tick: the kinematic angle of the measured yaw rate and speed)."""
+        st = np.asarray(obs.state, dtype=float)
+        if st.size < 7 or math.isfinite(float(st[6])):
+            return obs
+        m = self.steering_model
+        if m is not None and m.angle is not None:
+            delta = m.angle
+        else:
+            vx, r = float(st[3]), float(st[5])
+            L = self._wheelbase
+            delta = (math.atan(L * r / vx) if L is not None and math.isfinite(vx * r) and vx > 1.0
+                     else 0.0)
+        st = st.copy()
+        st[6] = delta
+        return replace(obs, state=st)
 
     def apply_actuation_estimate(self) -> dict[str, Any] | None:
         """Put the estimator's values in use for this cycle: t_a = its upper bound (the shift,
-        the issue-time states and the caution blend follow it), K_delta (rounded to 0.1 1/s
-        so the model's caches keep hitting) into the model via ``set_steering_lag``.
+        the issue-time states and the caution blend follow it), K_delta (snapped to a 5 %
+        grid with hysteresis, :func:`snap_steering_lag`: a new K_delta rebuilds the tube, an
+        estimate jittering by a few per cent must not) into the model via
+        ``set_steering_lag``.
         Returns the estimate for the plan's ``info`` (None without an estimator)."""
         est = self.actuation_estimator
         if est is None:
@@ -312,7 +404,7 @@ class CompensatedController:
         if self._auto_t_a:
             self.compensation.t_a = float(e.t_a_bound)
         if self._auto_K:
-            K = round(float(e.K_delta), 1)
+            K = snap_steering_lag(float(e.K_delta), self.steering_lag())
             if K != self.steering_lag():
                 self.set_steering_lag(K)
         return e.as_dict() | {"t_a_used_s": self.compensation.t_a,
@@ -340,7 +432,7 @@ class CompensatedController:
 
     def feedback_state(self, obs: Observation) -> NDArray:
         """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
-        x = state_from_observation(obs, self.reference)
+        x = state_from_observation(self.complete_observation(obs), self.reference)
         if self._prev is not None and self._prev.x is not None and self._closed:
             s0, L = float(self._prev.x[0, StateIdx.S]), self._length
             x[StateIdx.S] = s0 + ((x[StateIdx.S] - s0 + 0.5 * L) % L - 0.5 * L)

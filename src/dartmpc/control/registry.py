@@ -110,7 +110,7 @@ def make_controller(
         method = spec.pop("method", "lag-fit")
         spec.setdefault("prior_K_delta", float(identified["K_delta"]))
         spec.setdefault("rate_max", float(vehicle.delta_rate_max))
-        spec.setdefault("wheelbase", float(vehicle.wheelbase))
+        spec.setdefault("vehicle", vehicle)
         spec.setdefault("tick", float(tick))
         if not auto_t_a:
             spec.setdefault("prior_t_a", float(actuation_delay))
@@ -126,6 +126,8 @@ def make_controller(
         actuation_delay=float(actuation_delay),
         config=dict(config or {}),
     )
+    if hasattr(ctrl, "set_actuator"):
+        ctrl.set_actuator(float(vehicle.delta_rate_max), float(vehicle.wheelbase))
     if est is not None and hasattr(ctrl, "use_actuation_estimator"):
         ctrl.use_actuation_estimator(est, t_a=auto_t_a, K_delta=auto_K)
     return ctrl

@@ -24,7 +24,8 @@ class Observer:
     ``opponents``: objects with ``pose(t) -> (x, y, psi, v)`` and ``spec.length/width``
     (the simulator's :class:`~dartmpc.sim.opponents.Opponent`), observed at every call
     unless the call names its own; ``noise``: 7 standard deviations of additive Gaussian
-    noise (PlantState units) drawn from ``rng``.
+    noise (PlantState units) drawn from ``rng``; ``unmeasured``: PlantState components not
+    measured (NaN in every observation; ``(6,)``: no steering-angle sensor).
     """
 
     def __init__(
@@ -33,6 +34,7 @@ class Observer:
         opponents: Sequence = (),
         noise: Sequence[float] | None = None,
         rng: np.random.Generator | None = None,
+        unmeasured: Sequence[int] = (),
     ) -> None:
         self.reference = reference
         self.opponents = tuple(opponents)
@@ -40,6 +42,7 @@ class Observer:
         if self.noise is not None and rng is None:
             raise ConfigError("measurement noise needs an rng")
         self.rng = rng
+        self.unmeasured = tuple(int(i) for i in unmeasured)
 
     def _frenet(self, x: float, y: float, psi: float) -> tuple[float, float, float]:
         s, e = self.reference.to_frenet(np.array([[x, y]]))
@@ -63,6 +66,8 @@ class Observer:
         meas = np.array(state, dtype=float)
         if self.noise is not None:
             meas = meas + self.noise * self.rng.standard_normal(7)
+        for i in self.unmeasured:
+            meas[i] = math.nan
         s, e1, e2 = self._frenet(meas[0], meas[1], meas[2])
         if opponents is None:
             opps = [self.opponent(*opp.pose(t), opp.spec.length, opp.spec.width)

@@ -172,6 +172,7 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
         cycle_period=sc.cycle_period, laps=sc.laps, measurement_noise=sc.measurement_noise,
         actuation_schedule=sc.actuation_delay_schedule or (),
         goal=sc.goal, footprint=(float(vehicle.length), float(vehicle.width)),
+        steering_measured=sc.steering_measured,
     )
     plant_car = (None if sc.steering_lag is None
                  else dataclasses.replace(vehicle, K_delta=float(sc.steering_lag)))
@@ -209,7 +210,9 @@ def prepare(sc: Scenario) -> RunSetup:
         compensation=sc.compensation, actuation_delay=assumed_t_a,
         compute_delay=sc.compute_delay, config=sc.controller_config,
         racing_line=w.racing_line, seed=sc.seed, steering_lag=lag,
-        actuation_estimator=sc.actuation_estimator, tick=1.0 / sc.low_level_hz,
+        actuation_estimator=(sc.actuation_estimator if sc.steering_measured
+                             else {"signal": "yaw", **(sc.actuation_estimator or {})}),
+        tick=1.0 / sc.low_level_hz,
     )
     config = w.config
     period = getattr(controller, "cycle_period", None)
@@ -281,6 +284,7 @@ def resolved_config(sc: Scenario, track_name: str, t_max: float) -> dict[str, An
         "actuation_delay_schedule": ([list(st) for st in sc.actuation_delay_schedule]
                                      if sc.actuation_delay_schedule else None),
         "steering_lag_1ps": sc.steering_lag, "assumed_steering_lag": sc.assumed_steering_lag,
+        "steering_measured": sc.steering_measured,
         "actuation_estimator": (dict(sc.actuation_estimator) if sc.actuation_estimator
                                 else None),
         "laps": sc.laps, "seed": sc.seed,

@@ -23,6 +23,8 @@ actuation_delay_schedule: null  # steps of the true t_a during the run: [{t: 20.
 steering_lag: null         # the plant's true K_delta (1/s, > 0); null = the vehicle preset's
 assumed_steering_lag: null # what the controller assumes: 1/s, auto, or null (= identified
                            #   on the plant offline, as the paper does)
+steering_measured: true    # false: the car has no steering-angle sensor (the controller models
+                           #   the angle from its commands; auto estimates from the yaw rate)
 actuation_estimator: null  # {method: lag-fit|xcorr|prior, ...parameters} for auto
 laps: 1
 seed: 0
@@ -99,6 +101,7 @@ class Scenario:
     assumed_actuation_delay: float | str | None = None
     actuation_delay_schedule: tuple[tuple[float, float], ...] | None = None
     steering_lag: float | None = None
+    steering_measured: bool = True
     assumed_steering_lag: float | str | None = None
     actuation_estimator: Mapping[str, Any] | None = None
     laps: int = 1
@@ -177,6 +180,7 @@ _TOP_TYPES: dict[str, tuple[tuple, bool]] = {
     "compute_delay": ((str,), False), "actuation_delay": (_NUM, False), "laps": ((int,), False),
     "seed": ((int,), False), "t_max": (_NUM, True), "low_level_hz": (_NUM, False),
     "plant_dt": (_NUM, False), "cycle_period": (_NUM, True), "steering_lag": (_NUM, True),
+    "steering_measured": ((bool,), False),
 }
 #: Sane ranges (inclusive) of the top-level numbers: beyond them a run would take hours or
 #: mean nothing (a 1e-7 s RK4 step, a 1e308 s horizon).

@@ -65,7 +65,9 @@ class SimConfig:
     """Clock and loop settings. Times in s, rates in Hz.
 
     ``measurement_noise``: std of additive Gaussian noise per PlantState component (7 values,
-    SI units) on every observation; None = exact measurements.
+    SI units) on every observation; None = exact measurements. ``steering_measured``: False
+    hides the steering angle (NaN in every observation: a car without a steering-angle
+    sensor; the controller models it from its commands).
     """
 
     t_max: float = 300.0
@@ -78,6 +80,7 @@ class SimConfig:
     goal: Goal | None = None
     footprint: tuple[float, float] | None = None
     actuation_schedule: tuple[tuple[float, float], ...] = ()
+    steering_measured: bool = True
 
     def actuation_delay_at(self, t: float) -> float:
         """The plant's true actuation delay (s) for a command issued at ``t`` (s): the last
@@ -270,7 +273,8 @@ class Simulation:
         self.feedback_state = feedback_state
         self.progress = progress
         self._tick = config.tick
-        self.observer = Observer(reference, opponents, config.measurement_noise, rng)
+        self.observer = Observer(reference, opponents, config.measurement_noise, rng,
+                                 unmeasured=() if config.steering_measured else (6,))
         self._proj = LocalProjector(track)
         s0 = self._proj.project(float(x0[0]), float(x0[1]))[0]
         self._laps = _LapCounter(track, s0, config.laps)
@@ -487,11 +491,13 @@ def simulate(
     :class:`Simulation` stepped with ``controller``: per cycle ``plan``, then the sampled
     t_c, ``compute_bound`` (the bound that cycle used), ``observe_compute_time(t_c)``
     (:func:`dartmpc.runtime.cycle.run_cycle`); a
-    controller whose ``actuation_estimator`` is not None gets every tick's
-    ``observe_actuation(t, u, measured_state)``.
+    controller whose ``actuation_estimator`` is not None (or any controller with
+    ``observe_actuation`` when the steering angle is not measured: it models the angle from
+    its commands) gets every tick's ``observe_actuation(t, u, measured_state)``.
     """
-    watch = (controller.observe_actuation
-             if getattr(controller, "actuation_estimator", None) is not None else None)
+    wants = (getattr(controller, "actuation_estimator", None) is not None
+             or (not config.steering_measured and hasattr(controller, "observe_actuation")))
+    watch = controller.observe_actuation if wants else None
     sim = Simulation(plant, compute_delay, track=track, reference=reference, x0=x0,
                      config=config, rng=rng, opponents=opponents,
                      feedback_state=controller.feedback_state, progress=progress,

@@ -382,6 +382,7 @@ class PlanAController(CompensatedController):
                                        reason="non_finite_time")
             return self._finish(plan, t0, self._t_last, {})
         self._t_last = float(obs.t)
+        obs = self.complete_observation(obs)
         actuation = self.apply_actuation_estimate()
         try:
             x_meas = state_from_observation(obs, self.reference)

@@ -267,6 +267,7 @@ class PlanBController(CompensatedController):
                                        "non-finite time", reason="non_finite_time")
             return self._finish(plan, t0, obs.t, extra)
         self._t_last = float(obs.t)
+        obs = self.complete_observation(obs)
         actuation = self.apply_actuation_estimate()
         on_arrival = False
         try:
