@@ -171,8 +171,17 @@ def test_plan_b_controller_plans_in_every_mode(mode):
 
 def test_plan_b_failing_policy_falls_back_and_counts():
     ctrl = PlanBController(_straight(), _speed, _params(), _const_policy(np.nan, 0.0),
-                           compensation="full", t_a=0.03)
+                           compensation="full", t_a=0.03, config=PlanBConfig(recovery=False))
     plans = [ctrl.plan(_obs(t=0.05 * k)) for k in range(2)]
     assert all(p.info["fallback"] for p in plans)
     assert plans[-1].info["fallback_cycles"] == 2
     assert np.all(plans[-1].u[:, 1] == -1.0)
+
+
+def test_plan_b_failing_policy_recovers_and_counts():
+    ctrl = PlanBController(_straight(), _speed, _params(), _const_policy(np.nan, 0.0),
+                           compensation="full", t_a=0.03)
+    plans = [ctrl.plan(_obs(t=0.05 * k)) for k in range(2)]
+    assert not any(p.info["fallback"] for p in plans)
+    assert plans[-1].info["recovery_cycles"] == 2 and plans[-1].info["fallback_cycles"] == 0
+    assert np.all(np.isfinite(plans[-1].u))

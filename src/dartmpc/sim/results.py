@@ -139,6 +139,7 @@ def evaluate(log: SimLog, derived: Derived) -> dict:
     out["infeasible_cycles"] = log.counters["infeasible_cycles"]
     out["fallback_cycles"] = log.counters["fallback_cycles"]
     out["fallbacks"] = fallback_counts(log.infos)
+    out["recovery_cycles"] = int(sum(bool(i.get("recovery", False)) for i in log.infos))
     out["delay_bound"] = delay_bound_summary(log.cycle_tc, log.cycle_bound)
     out["sim_time_s"] = float(log.sim_time)
     out["wall_time_s"] = float(log.wall_time)

@@ -14,6 +14,11 @@ of one command held from its arrival (``Plan.start_on_arrival``; ``compute_bound
 5. a :class:`Plan` (``t_start``, ``dt``, ``U``, ``X``) for the buffer and low-level loop;
    with ``PlanBConfig.feedback`` also ``K``, the LQR gain of the controller model.
 
+Recovery (``PlanBConfig.recovery``): when the policy has no proposal (its rollout fails, e.g.
+far off the line or standing) or the guard fails on it with no refined plan left to replay,
+the guard refines :func:`~dartmpc.control.guard.recovery_rollout` (steer back to the line,
+accelerate to the profile) instead; ``info["recovery"]``, ``recovery_cycles`` count those.
+
 Fallbacks (counted in ``info``; :meth:`PlanBController.plan` never raises): QP without a usable
 solution → the last refined (QP-solved) plan shifted to ``t_start`` — never a fallback plan
 shifted again, so a stale plan expires N steps after its solve; none left (or the policy
@@ -39,7 +44,12 @@ from dartmpc.control.compensation import (
     DelayCompensation,
     model_params_for,
 )
-from dartmpc.control.learned.guard import GuardConfig, SafetyGuard, policy_rollout
+from dartmpc.control.learned.guard import (
+    GuardConfig,
+    SafetyGuard,
+    policy_rollout,
+    recovery_rollout,
+)
 from dartmpc.control.learned.policy import (
     FeatureConfig,
     Policy,
@@ -146,6 +156,9 @@ class PlanBConfig:
     feedback: bool = False
     nominal_speed: float = 30.0
     cycle_budget: float | None = None  # s: wall-clock budget of a cycle (as Plan A's)
+    recovery: bool = True   # the guard refines a line-returning proposal when the policy
+                            # has none or its proposal failed with no refined plan left
+                            # (guard.recovery_rollout), instead of braking
 
     def __post_init__(self) -> None:
         if self.cycle_budget is not None and not self.cycle_budget > 0:
@@ -225,6 +238,7 @@ class PlanBController(CompensatedController):
         self._solved: Plan | None = None
         self._rollout: tuple[float, NDArray] | None = None   # (t_start, Û) of the last rollout
         self._infeasible = self._fallback = self._cycles = self._capped = 0
+        self._recovery = 0            # cycles whose guard refined the recovery proposal
         self._pending_t: float | None = None
         self._t_last = 0.0            # last finite observation time (s)
         self._clock = StageClock()    # this cycle's stage times (info["stages_ms"])
@@ -297,16 +311,27 @@ class PlanBController(CompensatedController):
                                        reason="non_finite_state")
         ro = policy_rollout(policy, x_init, self.N, self.dt, self.model, self.reference,
                             self.speed_at, self.cfg.feature, guess=self._rollout_guess(t_start))
-        if ro is None:
+        recovering = ro is None
+        if recovering:
             self._rollout = None
-            return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), "policy failed",
-                                       reason="policy_failed")
+            if not self.cfg.recovery:
+                return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]),
+                                           "policy failed", reason="policy_failed")
+            ro = self._recovery_proposal(x_init)
+        else:
+            self._rollout = (t_start, ro[1])
         X_hat, U_hat = ro
-        self._rollout = (t_start, U_hat)
         u_start = self.compensation.nominal_command(t_start, u_hold)
         self._clock.lap("rollout")
         res = self.guard.solve(X_hat, U_hat, u_start, obs.opponents, shift_s, clock=self._clock,
                                budget=self.cfg.cycle_budget)
+        if (not res.ok and not recovering and self.cfg.recovery
+                and self._shifted(t_start) is None):
+            # no refined plan left to replay: the recovery proposal before braking
+            recovering = True
+            X_hat, U_hat = self._recovery_proposal(x_init)
+            res = self.guard.solve(X_hat, U_hat, u_start, obs.opponents, shift_s,
+                                   clock=self._clock, budget=self.cfg.cycle_budget)
         sol = res.solution
         if not res.ok:
             return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), sol.message,
@@ -315,13 +340,20 @@ class PlanBController(CompensatedController):
                                        reason="capped" if sol.capped else "qp_failed")
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
+        self._recovery += int(recovering)
         info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
-                "infeasible": infeasible, "fallback": False,
+                "infeasible": infeasible, "fallback": False, "recovery": recovering,
                 "policy_delta0": float(U_hat[0, 0]), "policy_pedal0": float(U_hat[0, 1])}
         plan = Plan(t_start=t_start, dt=self.dt, u=res.u, x=res.x, K=self.K, info=info)
         self._prev = self._solved = plan
         return plan
+
+    def _recovery_proposal(self, x_init: NDArray) -> tuple[NDArray, NDArray]:
+        """The guard's proposal when the policy has none or its proposal failed with no
+        refined plan left (:func:`~dartmpc.control.guard.recovery_rollout`)."""
+        return recovery_rollout(x_init, self.N, self.dt, self.model, self.reference,
+                                self.speed_at)
 
     def _rollout_guess(self, t_start: float) -> NDArray | None:
         """The previous cycle's policy commands shifted to ``t_start`` (the rollout's first
@@ -376,7 +408,8 @@ class PlanBController(CompensatedController):
         info = dict(plan.info)
         info.update(extra)
         info.update(cycles=self._cycles, infeasible_cycles=self._infeasible,
-                    fallback_cycles=self._fallback, capped_cycles=self._capped)
+                    fallback_cycles=self._fallback, capped_cycles=self._capped,
+                    recovery_cycles=self._recovery)
         final = replace(plan, info=info, start_on_arrival=on_arrival)
         if self._prev is plan:
             self._prev = final

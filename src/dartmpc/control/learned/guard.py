@@ -247,6 +247,37 @@ def policy_rollout_stepwise(policy: Policy, x0: NDArray, N: int, dt: float,
     return X, U
 
 
+def recovery_rollout(x0: NDArray, N: int, dt: float, model: ControllerParams, reference: Any,
+                     speed_at: Callable[[NDArray], NDArray], *, gain_e1: float = 0.5,
+                     speed_gain: float = 0.5) -> tuple[NDArray, NDArray]:
+    """A proposal back to the line for the guard when the policy has none (Plan B's
+    recovery): rolled out on the controller model from ``x0`` (7,), one step at a time.
+
+    Steering: the curvature feed-forward ``(l_f + l_r) κ(s)`` minus the heading error and
+    ``atan(gain_e1 · e1 / max(v, 1))`` (Stanley's law: the wheels point back to the line,
+    the more so the slower the car); pedal ``speed_gain · (v_target − v)`` towards the speed
+    profile ``speed_at(s)``; both clipped to the command limits. Defined from any state the
+    model can integrate (off the line, slow, standing), unlike a policy trained on the line.
+    Returns ``(X̂ (N+1, 7), Û (N, 2))``; a non-finite step holds the last finite state.
+    """
+    X = np.empty((N + 1, NX))
+    U = np.empty((N, NU))
+    X[0] = np.asarray(x0, dtype=float).reshape(NX)
+    kappa = TrackCurvature(reference)
+    L = model.lf + model.lr
+    for k in range(N):
+        x = X[k]
+        s = reference.wrap(x[I.S])
+        v = max(float(x[I.VX]), 1.0)
+        d = (L * float(np.asarray(reference.curvature(s))) - float(x[I.E2])
+             - float(np.arctan(gain_e1 * float(x[I.E1]) / v)))
+        p = speed_gain * (float(np.asarray(speed_at(s))) - float(x[I.VX]))
+        U[k] = (np.clip(d, -model.delta_max, model.delta_max), np.clip(p, -1.0, 1.0))
+        nxt = rollout(x, U[k:k + 1], kappa, model, dt)[-1]
+        X[k + 1] = nxt if np.all(np.isfinite(nxt)) else x
+    return X, U
+
+
 def braking_speeds(v0: float, pedal0: float, N: int, dt: float, K_p: float, K_f: float,
                    pedal_rate: float) -> NDArray:
     """Speeds (m/s) at steps 1..N of the model's hardest braking from ``v0``: the pedal falls
