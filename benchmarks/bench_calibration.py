@@ -65,6 +65,7 @@ def main() -> None:
                       "plant": cal.plant, "build_s": sorted(runs),
                       "build_median_s": sorted(runs)[1], "target_s": 2.0,
                       "build_cpu_s": sorted(t[1] for t in timed),
+                      "build_cpu_median_s": sorted(t[1] for t in timed)[1],
                       "process_cpu_s": sorted(t[2] for t in timed),
                       "load_average_1min": os.getloadavg()[0], "cores": os.cpu_count(),
                       "build_without_numba_s": sorted(plain),

@@ -96,6 +96,7 @@ def run_build_time(ctx) -> dict[str, Any]:
                          capture_output=True, text=True, check=True, cwd=ctx.root)
     line = json.loads(res.stdout.strip().splitlines()[-1])
     return {k: line[k] for k in ("vehicle", "plant", "build_s", "build_median_s", "target_s",
+                                 "build_cpu_s", "load_average_1min", "cores",
                                  "build_without_numba_s", "first_process_s")}
 
 
@@ -110,8 +111,16 @@ def render_build_time(data: dict[str, Any]) -> str:
              f"{sorted(data['build_without_numba_s'])[1]:.2f}"],
             ["first process (calibrates on the plant when the cache is empty)",
              f"{data['first_process_s']:.2f}", "—"]]
-    return md_table([f"building Plan A ({data['vehicle']}, plant {data['plant']})",
-                     "range (s)", "median (s)"], rows)
+    if "build_cpu_s" in data:   # the process's CPU time: what the build costs on an idle core
+        rows.insert(1, ["the same builds, CPU time of the process", span(data["build_cpu_s"]),
+                        f"{sorted(data['build_cpu_s'])[1]:.2f}"])
+    table = md_table([f"building Plan A ({data['vehicle']}, plant {data['plant']})",
+                      "range (s)", "median (s)"], rows)
+    if "load_average_1min" in data:
+        table += (f"\nWall times measured at a 1-minute load average of "
+                  f"{data['load_average_1min']:.1f} on {data['cores']} cores; target "
+                  f"{data['target_s']:g} s.\n")
+    return table
 
 
 BLOCKS = [

@@ -39,7 +39,8 @@ VEHICLES = ("race-car", "passenger-car", "sedan", "f1tenth")
 
 VEHICLE_HELP = f"vehicle preset ({', '.join(VEHICLES)}) or spec-sheet YAML"
 PLANT_HELP = ("plant: dartmpc, or commonroad-MODEL (MODEL one of ks, st, std, mb) with optional "
-              "suffixes :SET ,servo=K ,steer_rate=R (e.g. commonroad-std:2,servo=20)")
+              "suffixes :SET ,servo=K ,steer_rate=R (rad/s) ,slip_control=0 (MB without ABS "
+              "and traction control), e.g. commonroad-std:2,steer_rate=0.8")
 CALIB_HELP = "calibration YAML (dartmpc calibrate)"
 
 

@@ -26,7 +26,10 @@ magic-formula peak, 0.15 for the BMW 320i), each wheel's drive torque likewise f
 the rest of the model is untouched (its wheel equations get the difference between the
 limited torques and the model's own). Wheel speeds start free rolling per wheel (each
 wheel's own ground speed from the yaw rate and steering, not the CoG's). ``slip_control=0``
-gives the raw model.
+gives the raw model. What the adapter does not change: the model's tyre normal force is a
+linear spring that goes negative when the load transfer lifts a wheel (-960 N on the inside
+rear wheel after 0.24 s of full braking at 25 m/s with 0.07 rad of steering), which reverses
+that wheel's tyre force, so a lifted wheel can still lock with no brake torque at all.
 State mapping (theirs → ours): CoG position (KS: rear axle + lr along the heading), heading,
 body-frame velocity (ST/STD: v cos β, v sin β; MB: its x4, x11; KS: v, v lr tan δ / L),
 yaw rate, steering angle. Hidden states (wheel speeds, suspension, slip angle) stay in the

@@ -8,7 +8,7 @@ description: ""
 track: null                # built-in name or track file path; null = DEFAULT_TRACK
 vehicle: race-car          # preset (race-car, passenger-car, sedan, f1tenth) or spec-sheet YAML
                            #   (schema in dartmpc.vehicle.spec)
-plant: dartmpc             # plant SPEC: dartmpc | commonroad-MODEL[:SET][,servo=K][,steer_rate=R]
+plant: dartmpc             # plant SPEC: dartmpc | commonroad-MODEL[:SET][,servo=K][,steer_rate=R][,slip_control=0]
                            #   (dartmpc.plants)
 calibration: null          # calibration YAML (dartmpc calibrate); null = calibrate on the plant
                            #   (cached by content hash)
