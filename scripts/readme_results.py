@@ -310,9 +310,7 @@ def check(readme_text: str, results: dict[str, Any], blocks: dict[str, Block],
 #: README sections (by heading) whose hand-typed numbers another change is turning into blocks:
 #: ``--check`` reports their numbers as pending, not as problems. Empty when every section is
 #: converted; a section listed here that holds no number any more is reported so it is removed.
-PENDING_SECTIONS: tuple[str, ...] = (
-    "Measured on cars nobody here tuned",      # scripts/readme_blocks/vehicles.py
-)
+PENDING_SECTIONS: tuple[str, ...] = ()
 
 #: Numbers the README's prose may quote because they are not results: settings and defaults,
 #: definitions, input limits, test tolerances, versions. Each entry is a phrase as it appears in
