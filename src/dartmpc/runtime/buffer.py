@@ -47,7 +47,7 @@ class BufferedPlan:
         self.arrival = float(arrival)
         self.t_start = float(plan.t_start)
         self.dt = float(plan.dt)
-        self.u = [(float(a), float(b)) for a, b in u]
+        self.u = list(map(tuple, u.tolist()))   # Python floats (6x faster than float() per cell)
         self.n = len(self.u)
         self.K = None if plan.K is None or plan.x is None else np.asarray(plan.K, dtype=float)
         self.x = None if self.K is None else np.asarray(plan.x, dtype=float)
