@@ -72,34 +72,6 @@ def cornering_state(x: float, y: float, psi: float, v: float, kappa: float,
     return x0
 
 
-@dataclass
-class RunSetup:
-    """Everything one run needs, resolved from a scenario by :func:`prepare`.
-
-    ``track`` (circuit), ``racing_line`` and ``reference`` (its ``as_reference()``, the
-    controller's Frenet frame), ``vehicle`` (VehicleParams of the spec sheet), ``true_car``
-    (the plant's car: ``vehicle`` with the scenario's ``steering_lag``), ``plant`` (seeded),
-    ``calibration`` (the identified parameters the controller was built with),
-    ``controller`` (reset with the scenario's seed), ``delay`` (computation-delay source),
-    ``config`` (SimConfig, with the controller's fixed cycle period if it has one), ``rng``
-    (the simulator's generator), ``opponents``, ``x0`` (initial plant state, (7,)).
-    """
-
-    track: Any
-    racing_line: Any
-    reference: Any
-    vehicle: Any
-    true_car: Any
-    plant: Any
-    controller: Any
-    delay: Any
-    calibration: Any
-    config: Any
-    rng: np.random.Generator
-    opponents: list
-    x0: np.ndarray
-
-
 @dataclasses.dataclass(frozen=True)
 class World:
     """The part of a run that depends neither on its seed nor on its controller: circuit,
@@ -144,6 +116,38 @@ class World:
                           x0=self.x0, config=config or self.config, rng=rng,
                           opponents=self.opponents, feedback_state=feedback_state,
                           progress=progress, watch_actuation=watch_actuation)
+
+
+@dataclass
+class RunSetup:
+    """Everything one run needs, resolved from a scenario by :func:`prepare`.
+
+    ``world`` (:class:`World`: circuit, racing line, reference, vehicle, compute-delay source,
+    opponents, initial state; its fields are also read through this object: ``track``,
+    ``racing_line``, ``reference`` (the controller's Frenet frame), ``vehicle`` (the spec
+    sheet's), ``delay``, ``opponents``, ``x0``), ``true_car`` (the plant's car: ``vehicle``
+    with the scenario's ``steering_lag``), ``plant`` (seeded), ``controller`` (reset with the
+    scenario's seed), ``calibration`` (the identified parameters the controller was built
+    with), ``config`` (SimConfig, with the controller's fixed cycle period if it has one),
+    ``rng`` (the simulator's generator).
+    """
+
+    world: World
+    true_car: Any
+    plant: Any
+    controller: Any
+    calibration: Any
+    config: Any
+    rng: np.random.Generator
+
+    track = property(lambda self: self.world.track, doc="The circuit.")
+    racing_line = property(lambda self: self.world.racing_line, doc="The racing line.")
+    reference = property(lambda self: self.world.reference,
+                         doc="The controller's reference line (Track).")
+    vehicle = property(lambda self: self.world.vehicle, doc="VehicleParams of the spec sheet.")
+    delay = property(lambda self: self.world.delay, doc="The computation-delay source.")
+    opponents = property(lambda self: self.world.opponents, doc="The scenario's opponents.")
+    x0 = property(lambda self: self.world.x0, doc="Initial plant state (7,).")
 
 
 def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> World:
@@ -218,10 +222,8 @@ def prepare(sc: Scenario) -> RunSetup:
     period = getattr(controller, "cycle_period", None)
     if sc.cycle_period is None and period is not None:  # e.g. the fixed-bound mode's t_h
         config = dataclasses.replace(config, cycle_period=float(period))
-    return RunSetup(track=w.track, racing_line=w.racing_line, reference=w.reference,
-                    vehicle=w.vehicle, true_car=true_car, plant=plant, controller=controller,
-                    delay=w.delay, calibration=identified, config=config, rng=sim_rng,
-                    opponents=w.opponents, x0=w.x0)
+    return RunSetup(world=w, true_car=true_car, plant=plant, controller=controller,
+                    calibration=identified, config=config, rng=sim_rng)
 
 
 def world_calibration(w: World, loaded: Any = None) -> Any:

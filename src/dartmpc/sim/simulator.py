@@ -468,40 +468,26 @@ class Simulation:
         )
 
 
-def simulate(
-    plant,
-    controller: Controller,
-    compute_delay,
-    *,
-    track,
-    reference,
-    x0: np.ndarray,
-    config: SimConfig,
-    rng: np.random.Generator,
-    opponents: Sequence[Opponent] = (),
-    progress: Callable[[float, float], None] | None = None,
-    stop: Callable[[], bool] | None = None,
-) -> SimLog:
+def simulate(plant, controller: Controller, compute_delay, *,
+             stop: Callable[[], bool] | None = None, **sim_options) -> SimLog:
     """Run one closed loop (see module docstring) and return its :class:`SimLog`.
 
-    ``track`` is the circuit (centre line, widths: lap progress and abort), ``reference`` the
-    controller's reference line as a Track (observations), ``x0`` the initial plant state.
-    ``progress(sim_time, lap_fraction)`` is called about once per simulated second; once
-    ``stop()`` is true the run ends before the next cycle (``stop_reason`` "interrupted"). A
-    :class:`Simulation` stepped with ``controller``: per cycle ``plan``, then the sampled
-    t_c, ``compute_bound`` (the bound that cycle used), ``observe_compute_time(t_c)``
-    (:func:`dartmpc.runtime.cycle.run_cycle`); a
-    controller whose ``actuation_estimator`` is not None (or any controller with
+    ``sim_options``: :class:`Simulation`'s keywords (``track``, ``reference``, ``x0``,
+    ``config``, ``rng``, ``opponents``, ``progress``) — ``feedback_state`` and
+    ``watch_actuation`` come from ``controller``. Once ``stop()`` is true the run ends before
+    the next cycle (``stop_reason`` "interrupted"). A :class:`Simulation` stepped with
+    ``controller``: per cycle ``plan``, then the sampled t_c, ``compute_bound`` (the bound
+    that cycle used), ``observe_compute_time(t_c)`` (:func:`dartmpc.runtime.cycle.run_cycle`);
+    a controller whose ``actuation_estimator`` is not None (or any controller with
     ``observe_actuation`` when the steering angle is not measured: it models the angle from
     its commands) gets every tick's ``observe_actuation(t, u, measured_state)``.
     """
+    config = sim_options["config"]
     wants = (getattr(controller, "actuation_estimator", None) is not None
              or (not config.steering_measured and hasattr(controller, "observe_actuation")))
     watch = controller.observe_actuation if wants else None
-    sim = Simulation(plant, compute_delay, track=track, reference=reference, x0=x0,
-                     config=config, rng=rng, opponents=opponents,
-                     feedback_state=controller.feedback_state, progress=progress,
-                     watch_actuation=watch)
+    sim = Simulation(plant, compute_delay, feedback_state=controller.feedback_state,
+                     watch_actuation=watch, **sim_options)
     while (obs := sim.next_cycle()) is not None:
         if stop is not None and stop():
             sim.stop_reason, sim.done = "interrupted", True
