@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from dartmpc.control.model.dynamics import ControllerParams, discretize
-from dartmpc.control.tube.delay_margin import GAIN_GRID, delayed_gain_share, delayed_radius
+from dartmpc.control.tube.delay_margin import (
+    GAIN_GRID,
+    delayed_gain_share,
+    delayed_radius,
+    reaction_speed_scale,
+    reaction_time,
+)
 from dartmpc.control.tube.robust import TubeSchedule, operating_point
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=195600.0,
@@ -47,5 +55,41 @@ def test_a_large_delay_lowers_the_gain_to_a_damped_loop(v):
 def test_the_share_shrinks_as_the_delay_grows():
     A, B, K = _loop(30.0)
     shares = [delayed_gain_share(A, B, K, m) for m in (3, 6, 10, 15, 20)]
-    assert all(a >= b for a, b in zip(shares, shares[1:]))
+    assert all(a >= b for a, b in itertools.pairwise(shares))
     assert shares[0] > shares[-1]
+
+
+def test_reaction_speed_scale_is_one_up_to_the_validated_reaction_time():
+    lag = 1.0 / 11.0
+    assert reaction_speed_scale(0.03 + 0.165, 11.0, 0.355) == 1.0   # paper's delays, worst bound
+    assert reaction_speed_scale(10.0, 11.0, None) == 1.0
+    assert reaction_time(0.2, 11.0) == pytest.approx(0.2 + lag)
+    k = reaction_speed_scale(0.3 + 0.115, 11.0, 0.355)
+    assert k == pytest.approx(np.sqrt(0.355 / (0.415 + lag)))
+    scales = [reaction_speed_scale(d, 11.0, 0.355) for d in (0.3, 0.4, 0.6, 1.0)]
+    assert all(a > b for a, b in itertools.pairwise(scales)) and 0.0 < scales[-1] < 1.0
+    assert reaction_speed_scale(float("nan"), 11.0, 0.355) == 1.0
+
+
+def test_plan_a_slows_its_reference_for_a_delay_it_knows():
+    from fakes import StraightReference
+
+    from dartmpc.control.base import Observation
+    from dartmpc.control.controllers.plan_a import PlanAController
+    from dartmpc.control.model.dynamics import StateIdx as I
+
+    def cycle(t_a):
+        c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 30.0), P,
+                            compensation="full", t_a=t_a)
+        plan = c.plan(Observation(t=0.0, state=np.array([0.0, 0, 0, 30.0, 0, 0, 0]),
+                                  s=0.0, e1=0.0, e2=0.0))
+        return c, plan
+
+    c, fast = cycle(0.03)
+    assert fast.info["reaction_scale"] == 1.0
+    c, slow = cycle(0.5)
+    k = slow.info["reaction_scale"]
+    assert k == pytest.approx(reaction_speed_scale(0.5 + c.compute_bound(), P.K_delta, 0.355))
+    assert k < 0.9
+    # the plan slows towards the scaled reference instead of holding 30 m/s
+    assert slow.x[-1, I.VX] < fast.x[-1, I.VX] - 1.0

@@ -153,6 +153,11 @@ class PlanAConfig:
     delay_gain_share: bool = True    # full mode: the tube gain scaled down to the share its
                                      # loop stays damped with behind the known t_a
                                      # (dartmpc.control.tube.delay_margin)
+    reaction_time: float | None = 0.355  # s: reaction time T (t_a + computation-time bound
+                                     # + steering lag 1/K_delta) up to which the speed
+                                     # reference is driven in full; above it the reference
+                                     # scales by sqrt(reaction_time / T) (None: never;
+                                     # dartmpc.control.tube.delay_margin.reaction_speed_scale)
     fallback_shift_cycles: int = 3   # consecutive fallback cycles that may replay the last
                                      # plan; from the next one on the fallback brakes
     fallback_tube_m: float = 0.5     # m: a measured e1 this far from the replayed plan's
@@ -189,6 +194,8 @@ class PlanAConfig:
             raise ConfigError("PlanAConfig: traction_share must lie in (0, 1] (or be null)")
         if self.cycle_budget is not None and not self.cycle_budget > 0:
             raise ConfigError("PlanAConfig: cycle_budget must be > 0 s (or null)")
+        if self.reaction_time is not None and not self.reaction_time > 0:
+            raise ConfigError("PlanAConfig: reaction_time must be > 0 s (or null)")
 
 
 def cautious_config(cfg: PlanAConfig) -> PlanAConfig:
@@ -369,6 +376,14 @@ class PlanAController(CompensatedController):
             return 0.0
         return min((self.compensation.t_a + self.compute_bound()) / late, 1.0)
 
+    def reaction_scale(self) -> float:
+        """Factor (0, 1] on the speed reference this cycle for the delays the controller knows
+        (:func:`~dartmpc.control.tube.delay_margin.reaction_speed_scale`)."""
+        from dartmpc.control.tube.delay_margin import reaction_speed_scale
+
+        return reaction_speed_scale(self.compensation.t_a + self.compute_bound(),
+                                    float(self.identified.K_delta), self.cfg.reaction_time)
+
     def plan(self, obs: Observation) -> Plan:
         """One high-level cycle (never raises; see the module docstring)."""
         t0 = time.perf_counter()
@@ -531,7 +546,8 @@ class PlanAController(CompensatedController):
         v_ref = np.asarray(self.speed(s), dtype=float)
         if w > 0 and self.cautious_speed is not None:
             v_ref = v_ref + w * (np.asarray(self.cautious_speed(s), dtype=float) - v_ref)
-        x_ref[:, I.VX] = cfg.speed_scale * v_ref
+        late = self.reaction_scale()
+        x_ref[:, I.VX] = cfg.speed_scale * late * v_ref
         if self.e1_offset is not None:
             x_ref[:, I.E1] = np.asarray(self.e1_offset(s), dtype=float)
         layer = None
@@ -595,7 +611,7 @@ class PlanAController(CompensatedController):
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
         info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
-                "caution": w, "tube_e1": min(h.e1, cfg.max_lateral_tightening),
+                "caution": w, "reaction_scale": late, "tube_e1": min(h.e1, cfg.max_lateral_tightening),
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False}
         plan = Plan(t_start=t_start, dt=dt, u=self._to_car_pedal(sol.u), x=sol.x, K=K,

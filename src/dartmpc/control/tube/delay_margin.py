@@ -23,6 +23,8 @@ from the delay-compensated state does the correcting.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -60,3 +62,41 @@ def delayed_gain_share(A: NDArray, B: NDArray, K: NDArray, m: int) -> float:
         return float(GAIN_GRID[int(np.argmin(rho))])
     ok = np.flatnonzero(1.0 - rho >= 0.5 * (1.0 - best))
     return float(GAIN_GRID[ok[-1]])
+
+
+def reaction_time(delay: float, K_delta: float) -> float:
+    """Reaction time (s) of a controller late by ``delay`` (t_a + the computation-time bound):
+    the delay plus the steering servo's time constant ``1 / K_delta``, the time before a
+    correction computed from a new measurement starts to turn the wheels."""
+    return float(delay) + (1.0 / K_delta if K_delta > 0 else 0.0)
+
+
+def reaction_speed_scale(delay: float, K_delta: float, validated: float | None) -> float:
+    """Factor (0, 1] on the speed reference for a controller late by ``delay`` (s: t_a + the
+    computation-time bound).
+
+    Between a deviation's onset and the first correction that acts the car drives on the
+    commands already issued for the reaction time ``T`` (:func:`reaction_time`). A surprise in
+    the lateral acceleration, a share ``ε`` of the acceleration ``a ∝ v² κ`` in use (the
+    model's error grows with the friction share), has built a lateral velocity error
+    ``ε a T`` by the time the correction starts; the excursion the correction then needs, and
+    the phase the delayed loop loses on it, grow with that error. Keeping it at most what was
+    validated, ``a T ≤ a_v T_v``, with the whole reference scaled by ``k`` (``a ∝ k²``, the
+    braking zones alike), gives ``k = √(T_v / T)``, ``T_v`` (``validated``,
+    ``PlanAConfig.reaction_time``) the largest reaction time at which the unscaled reference
+    was measured clean. ``T ≤ T_v`` gives 1 (the paper's delays: T ≈ 0.24 s, nothing
+    changes); ``validated`` None: 1.
+
+    Measured (race car, ``full``, the paper's computation delay: bound ≈ 0.115 s; 1/K_delta
+    0.09 s): unscaled, t_a 0.15 s (T ≈ 0.355 s) laps clean on dart-short and dart-gp; t_a 0.2 s
+    leaves dart-gp (a growing yaw oscillation at 50-60 m/s in the chicane at s ≈ 1300 m),
+    t_a 0.3 s both (dart-short: understeer in the hairpin at s ≈ 700 m). Lowering only the
+    friction shares (corners) by ``T_v / T`` cleaned dart-short but not the fast chicane of
+    dart-gp: there the speed itself matters.
+    """
+    if validated is None:
+        return 1.0
+    T = reaction_time(delay, K_delta)
+    if not (math.isfinite(T) and T > validated):
+        return 1.0
+    return float(math.sqrt(validated / T))
