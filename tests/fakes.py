@@ -44,6 +44,7 @@ class ScriptedController:
     state as the feedback state)."""
 
     bound = 0.0
+    cycle_period = None
 
     def reset(self, seed):
         pass

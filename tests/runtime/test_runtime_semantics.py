@@ -179,3 +179,24 @@ def test_concurrent_replan_and_command_are_consistent():
     assert not bad, bad[:5]
     steer = [d for d, p in commands if p == 0.5]
     assert np.all(np.diff(steer) >= -1e-12)                    # newer plans only, in order
+
+
+def test_runtime_keeps_the_controllers_cycle_period_and_rejects_a_controller_without_one():
+    """``cycle_period`` is a field of the Controller protocol, not a side channel: a fixed
+    period sets the next cycle's start; a controller without the field is refused."""
+    ctrl = _Slow()
+    ctrl.cycle_period = 0.1
+    rt = ControllerRuntime(ctrl, delta_max=DMAX)
+    rt.replan(0.0, np.zeros(7), compute_time=0.03)
+    assert rt.next_cycle_at == pytest.approx(0.1)          # the period, not t_c = 0.03
+
+    class _NoPeriod:
+        reference = StraightReference()
+
+        def plan(self, obs): ...
+        def observe_compute_time(self, t_c): ...
+        def compute_bound(self): ...
+        def feedback_state(self, obs): ...
+
+    with pytest.raises(ConfigError, match="cycle_period"):
+        ControllerRuntime(_NoPeriod(), delta_max=DMAX)

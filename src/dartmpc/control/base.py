@@ -76,6 +76,9 @@ class Controller(Protocol):
     after ``plan`` (the bound that cycle used), then ``observe_compute_time`` with its t_c."""
 
     name: str
+    #: The fixed high-level period (s) the simulator and the runtime must keep (Plan A's
+    #: ``fixed`` mode: t_h), or None: the next cycle starts when the previous one finishes.
+    cycle_period: float | None
 
     def reset(self, seed: int) -> None:
         """Forget all internal state; seed any internal randomness."""

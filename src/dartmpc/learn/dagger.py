@@ -92,6 +92,7 @@ class DemoController:
         self.beta, self.rng = beta, rng or np.random.default_rng(0)
         self.delta_max, self.hold_s, self.feature_cfg = delta_max, hold_s, feature_cfg
         self.name = f"demo({getattr(expert, 'name', 'expert')})"
+        self.cycle_period: float | None = None   # the rounds set their own (DemoConfig)
         self.xi: list[NDArray] = []
         self.u: list[NDArray] = []
         self.policy_cycles = 0

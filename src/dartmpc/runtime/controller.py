@@ -48,6 +48,12 @@ class ControllerRuntime:
             raise ConfigError("ControllerRuntime needs the controller's reference line")
         if not (delta_max > 0 and low_level_hz > 0):
             raise ConfigError("ControllerRuntime: delta_max and low_level_hz must be > 0")
+        missing = [m for m in ("plan", "observe_compute_time", "compute_bound",
+                               "feedback_state", "cycle_period") if not hasattr(controller, m)]
+        if missing:
+            raise ConfigError(f"ControllerRuntime: {type(controller).__name__} lacks "
+                              f"{', '.join(missing)} of the Controller protocol "
+                              "(dartmpc.control.base.Controller)")
         self.controller = controller
         self.tick = 1.0 / float(low_level_hz)
         self._observer = Observer(reference)
@@ -62,7 +68,7 @@ class ControllerRuntime:
     @property
     def cycle_period(self) -> float | None:
         """The controller's fixed high-level period (s; ``fixed`` mode) or None."""
-        return getattr(self.controller, "cycle_period", None)
+        return self.controller.cycle_period
 
     def replan(self, t: float, measured_state: np.ndarray, opponents: Iterable = (), *,
                compute_time: float | Callable[[float], float] | None = None) -> Cycle:

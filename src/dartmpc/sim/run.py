@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,6 +27,17 @@ from dartmpc.errors import ConfigError
 from dartmpc.sim.output import clear_run_folder, stop_on_signals
 from dartmpc.sim.scenario import Scenario, check_on_track, load_scenario
 from dartmpc.validate import check_output_dir
+
+if TYPE_CHECKING:  # the types of RunSetup / World (imported lazily at run time)
+    from dartmpc.control.base import Controller
+    from dartmpc.delay.sources import ComputeDelaySource
+    from dartmpc.planning.raceline import RacingLine
+    from dartmpc.plants import PlantSpec
+    from dartmpc.plants.base import Plant
+    from dartmpc.sim.opponents import Opponent
+    from dartmpc.sim.simulator import SimConfig, SimLog
+    from dartmpc.track import Track
+    from dartmpc.vehicle.params import VehicleParams
 
 log = logging.getLogger("dartmpc.sim")
 
@@ -80,17 +91,18 @@ class World:
     the opponents and the initial plant state ``x0``."""
 
     scenario: Scenario
-    track: Any
-    racing_line: Any
-    reference: Any
-    vehicle: Any
-    plant_spec: Any
-    delay: Any
-    config: Any
-    opponents: list
+    track: Track
+    racing_line: RacingLine
+    reference: Track
+    vehicle: VehicleParams
+    plant_spec: PlantSpec
+    delay: ComputeDelaySource
+    config: SimConfig
+    opponents: list[Opponent]
     x0: np.ndarray
-    plant_car: Any = None   # the car the plant simulates (``vehicle`` with the scenario's
-                            # true steering_lag); None: ``vehicle``. Controllers never see it.
+    plant_car: VehicleParams | None = None  # the car the plant simulates (``vehicle`` with
+                            # the scenario's true steering_lag); None: ``vehicle``. Controllers
+                            # never see it.
 
     def streams(self, seed: int) -> tuple[np.random.Generator, Any]:
         """The simulator's generator and the plant (its own process-noise stream) of ``seed``."""
@@ -133,11 +145,11 @@ class RunSetup:
     """
 
     world: World
-    true_car: Any
-    plant: Any
-    controller: Any
-    calibration: Any
-    config: Any
+    true_car: VehicleParams
+    plant: Plant
+    controller: Controller
+    calibration: Any   # a Calibration, a LazyCalibration or a mapping of identified values
+    config: SimConfig
     rng: np.random.Generator
 
     track = property(lambda self: self.world.track, doc="The circuit.")
@@ -219,7 +231,7 @@ def prepare(sc: Scenario) -> RunSetup:
         tick=1.0 / sc.low_level_hz,
     )
     config = w.config
-    period = getattr(controller, "cycle_period", None)
+    period = controller.cycle_period
     if sc.cycle_period is None and period is not None:  # e.g. the fixed-bound mode's t_h
         config = dataclasses.replace(config, cycle_period=float(period))
     return RunSetup(world=w, true_car=true_car, plant=plant, controller=controller,
@@ -302,8 +314,8 @@ def resolved_config(sc: Scenario, track_name: str, t_max: float) -> dict[str, An
     }
 
 
-def _simulate(sc: Scenario, env: dict[str, Any], kwargs: dict[str, Any],
-              progress: bool | Callable[[float, float], None]) -> Any:
+def _simulate(sc: Scenario, env: RunSetup, kwargs: dict[str, Any],
+              progress: bool | Callable[[float, float], None]) -> SimLog:
     """The closed loop of a prepared run, with a rich progress bar when ``progress`` is True."""
     from dartmpc.sim.simulator import simulate
 

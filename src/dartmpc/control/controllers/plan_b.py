@@ -92,6 +92,7 @@ class LEOnlyController:
     """
 
     name = "le-only"
+    cycle_period: float | None = None   # delay-unaware: the next cycle when the previous ends
 
     def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray], policy: Any = None,
                  *, delta_max: float = 0.4, config: LEOnlyConfig | None = None) -> None:
@@ -198,6 +199,9 @@ class PlanBController(CompensatedController):
     """
 
     name = "plan-b"
+    #: No fixed period in any mode: the ``fixed`` mode shifts by t_h = N·dt but the cycles
+    #: run back to back (Plan A's fixed mode, in contrast, keeps t_h as its period).
+    cycle_period: float | None = None
 
     def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray],
                  params: ControllerParams, policy: Any = None, *, compensation: str = "full",

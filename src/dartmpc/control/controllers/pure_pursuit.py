@@ -75,6 +75,7 @@ class PurePursuit:
     """
 
     name = "pure-pursuit"
+    cycle_period: float | None = None   # delay-unaware: the next cycle when the previous ends
 
     def __init__(self, reference, speed_at, vehicle, config: PurePursuitConfig | None = None):
         self.reference = reference
