@@ -15,7 +15,8 @@ Every factory takes the same keyword arguments:
   simulator samples t_c, controllers learn it through ``observe_compute_time``);
 - ``actuation_delay``: t_a (s) the controller assumes (with ``auto`` in
   :func:`make_controller`: the estimator's prior, updated online);
-- ``config``: Mapping of controller-specific settings (the scenario's ``controller_config``).
+- ``config``: Mapping of controller-specific settings (the scenario's ``controller_config``),
+  flat: :func:`make_controller` merges the nested sections (:data:`SECTIONS`) first.
 
 :func:`make_controller` also takes ``actuation_delay="auto"`` and / or
 ``steering_lag="auto"`` (the steering lag K_delta otherwise comes from ``identified``): the
@@ -35,6 +36,68 @@ from dartmpc.control.modes import COMPENSATION_MODES
 from dartmpc.errors import ConfigError
 
 Factory = Callable[..., Controller]
+
+#: Nested sections of a controller's settings (a scenario's ``controller_config``): the
+#: settings class whose fields a section holds and the controllers that read it. ``mpc`` and
+#: ``guard`` are merged into the flat settings the factory reads (their keys may still be given
+#: at the top level, as before; one key both ways is an error); ``obstacles`` is read nested by
+#: Plan A's obstacle layer (or ``false``: ignore opponents).
+SECTIONS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "mpc": ("dartmpc.control.qp.tube_mpc:MPCConfig", ("plan-a",)),
+    "guard": ("dartmpc.control.learned.guard:GuardConfig", ("plan-b",)),
+    "obstacles": ("dartmpc.control.traffic.obstacles:ObstacleConfig", ("plan-a",)),
+}
+_MERGED = ("mpc", "guard")
+
+
+def section_fields(section: str) -> set[str]:
+    """Field names of the settings class of ``section`` (a key of :data:`SECTIONS`)."""
+    import dataclasses
+    import importlib
+
+    module, cls = SECTIONS[section][0].split(":")
+    return {f.name for f in dataclasses.fields(getattr(importlib.import_module(module), cls))}
+
+
+def check_sections(config: Mapping[str, Any]) -> None:
+    """The nested sections of ``config``, whatever the controller: each a mapping
+    (``obstacles`` may be ``false``) of fields of its settings class. Raises
+    :class:`ConfigError` naming the section and the unknown key."""
+    for section in SECTIONS:
+        if section not in config:
+            continue
+        inner = config[section]
+        if section == "obstacles" and inner is False:
+            continue
+        if not isinstance(inner, Mapping):
+            raise ConfigError(f"controller setting '{section}' must be a mapping, got {inner!r}")
+        known = section_fields(section)
+        for key in inner:
+            if key not in known:
+                raise ConfigError(f"unknown {section} setting '{key}' "
+                                  f"(known: {', '.join(sorted(known))})")
+
+
+def controller_settings(name: str, config: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The flat settings the factory of controller ``name`` reads: ``config`` with its
+    ``mpc`` / ``guard`` sections merged into the top level (``obstacles`` stays nested).
+    Raises :class:`ConfigError` for an unknown section key, a section ``name`` does not
+    read, or a key given both at the top level and in a section."""
+    cfg = dict(config or {})
+    check_sections(cfg)
+    for section, (_, readers) in SECTIONS.items():
+        if section in cfg and name not in readers:
+            raise ConfigError(f"{name} has no '{section}' settings "
+                              f"(a section of {', '.join(readers)})")
+    for section in _MERGED:
+        if section in cfg:
+            inner = dict(cfg.pop(section))
+            twice = sorted(set(inner) & set(cfg))
+            if twice:
+                raise ConfigError(f"{name} setting(s) {twice} given both at the top level and "
+                                  f"under '{section}'")
+            cfg.update(inner)
+    return cfg
 
 
 def _pure_pursuit(*, reference, racing_line, vehicle, config, **_: Any) -> Controller:
@@ -99,6 +162,7 @@ def make_controller(
         raise ConfigError(
             f"unknown compensation {compensation!r} (known: {', '.join(COMPENSATION_MODES)})"
         )
+    settings = controller_settings(name, config)
     auto_t_a, auto_K = actuation_delay == "auto", steering_lag == "auto"
     if steering_lag not in (None, "auto"):
         raise ConfigError(f"steering_lag must be 'auto' or None, got {steering_lag!r}")
@@ -124,7 +188,7 @@ def make_controller(
         compensation=compensation,
         compute_delay=compute_delay,
         actuation_delay=float(actuation_delay),
-        config=dict(config or {}),
+        config=settings,
     )
     if hasattr(ctrl, "set_actuator"):
         ctrl.set_actuator(float(vehicle.delta_rate_max), float(vehicle.wheelbase))

@@ -38,7 +38,14 @@ start: {s: 0.0, e: null, v: null}
                            # s on the centre line (m); e lateral offset from the centre line
                            # (m, + left; null = on the racing line, heading along it);
                            # v (m/s; null = racing-line speed there: a flying start)
-controller_config: {}      # passed to the controller factory as ``config``
+controller_config: {}      # the controller's settings (its factory's ``config``): flat keys
+                           #   of its settings class, and the nested sections
+                           #   mpc: {N: 30, dt: 0.05, ...}   (MPCConfig, plan-a)
+                           #   guard: {N: 20, ...}           (GuardConfig, plan-b)
+                           #   obstacles: {...} or false     (ObstacleConfig, plan-a)
+                           #   (dartmpc.control.registry.SECTIONS; an unknown section key is
+                           #   an error at load time, a section the controller does not read
+                           #   when the controller is built)
 opponents:                 # scripted opponents (dartmpc.sim.opponents)
   - {name: car1, kind: vehicle, s: 200.0, e: 0.0, v: 30.0, length: 4.6, width: 2.0,
      events: [{t: 5.0, accel: 8.0, v: 0.0}]}
@@ -305,6 +312,12 @@ def _parse_top(d: dict, where: str) -> dict:
     if "controller_config" in d:
         cc = d["controller_config"]
         out["controller_config"] = dict(_check(cc, (dict,), "controller_config", where, True) or {})
+        from dartmpc.control.registry import check_sections
+
+        try:
+            check_sections(out["controller_config"])
+        except ConfigError as exc:
+            raise ScenarioError(f"{where}: controller_config: {exc}") from None
     if "opponents" in d:
         ops = _check(d["opponents"], (list,), "opponents", where, True) or []
         out["opponents"] = tuple(_parse_opponent(o, i, where) for i, o in enumerate(ops))
