@@ -2,7 +2,8 @@
 # Create .venv (if missing) and install dartmpc into it.
 #   scripts/setup.sh          core install (numpy, scipy, osqp, matplotlib, typer, rich, ...)
 #   scripts/setup.sh all      every extra: learn (torch CPU), iris (drake), cluster (dask),
-#                             bench (casadi, TUM's trajectory-planning-helpers), dev (pytest)
+#                             bench (casadi, TUM's trajectory-planning-helpers), dev (pytest),
+#                             docs (pdoc: scripts/build_docs.py, the API reference)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 extras="${1:-core}"

@@ -98,14 +98,11 @@ class Controller(Protocol):
 
 #: Wall-clock budget (s) of one high-level cycle when the computation delay is the measured
 #: wall-clock time (``--compute-delay measured``): the QP gets what is left of it as its time
-#: limit, and a cycle that runs out is capped (fallback ladder, ``capped_cycles``): a
-#: backstop for pathological solves (the guard's hardest QPs take up to 10000 iterations),
-#: twice the paper's largest measured delay (its traces clip at 100 ms). Generous on purpose:
-#: on a loaded machine the wall clock of an ordinary 1-4 ms cycle stalls to 50-150 ms, and
-#: with 80 ms such stalls capped 353 cycles of a measured Austin lap (6 violations; the stale
-#: shifted plans were worse than the late fresh ones). The deterministic bound is the
-#: iteration cap (``max_iter``); other delay sources leave the budget off, so the same seed
-#: gives the same run.
+#: limit, and a cycle that runs out is capped (fallback ladder, ``capped_cycles``). A backstop
+#: for pathological solves, twice the paper's largest measured delay, generous because a
+#: loaded machine stalls ordinary cycles (the measurements:
+#: ``docs/tuning.md``, "Cycle budget"). Other delay sources leave the budget off, so the
+#: same seed gives the same run.
 MEASURED_CYCLE_BUDGET = 0.2
 
 

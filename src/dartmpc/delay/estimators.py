@@ -1,6 +1,6 @@
 """Online upper-bound estimators for the computation time t_c of the next control cycle.
 
-Every estimator follows one protocol (``BoundEstimator`` in ``docs/architecture.md``):
+Every estimator follows one protocol (:class:`BoundEstimator`):
 ``update(t_c)`` observes the measured computation time of the cycle just finished (s) and
 returns the bound for the NEXT cycle (s); ``bound`` is the bound currently in use; ``reset()``
 forgets everything. Before the first measurement ``bound`` is the prior ``initial`` (s).

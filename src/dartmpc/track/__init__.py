@@ -1,6 +1,6 @@
 """dartmpc.track — circuits and roads: smooth centre lines, widths, Frenet transforms, loaders.
 
-Public API (see docs/architecture.md): :class:`Track`, :func:`load_track`,
+Public API: :class:`Track`, :func:`load_track`,
 :func:`builtin_track_names`, :data:`DEFAULT_TRACK`, :class:`TrackWarning`.
 """
 

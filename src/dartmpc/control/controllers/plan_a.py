@@ -94,37 +94,18 @@ class PlanAConfig:
     range (δ, e2) and on the lateral margin (m) the tube may take, so that an oversized tube
     (poorly identified W) degrades robustness instead of emptying the QP.
 
-    Tuning (race car, zero delay, ``dartmpc run lap``): N = 30, dt = 0.05 s (1.5 s horizon),
-    Q = diag(2, 0.05, 20, 0.1, 1, 0, 0), R = diag(1, 0.05), R_rate = diag(100, 1), Q_N from
-    the DARE at 30 m/s. With the paper's linear tyres (``saturating_tyres = False``) the MPC
-    overestimates the yaw damping near the limit and weaves off the line above ~75 % of the
-    friction (grip_scale 0.7: dart-gp 79.0 s, dart-short 39.9 s). With the identified
-    magic-formula tyres, combined slip (the planned pedal's load transfer and friction-ellipse
-    share scale the tyre curves) and the traction limit (defaults), against the racing line's
-    profile (71.88 s / 35.55 s, the axles' friction ellipses), no violations:
+    Why the defaults (the measurements behind each: ``docs/tuning.md``, "Plan A"):
 
-    - grip_scale 0.87, brake_limit 0.85 (defaults): dart-gp 74.81 s (+4.1 %), dart-short
-      37.25 s (+4.8 %); with the paper's delays and full compensation the 25 real circuits
-      lap without violations;
-    - grip_scale 0.85, brake_limit 0.7: dart-gp 75.50 s (+5.0 %), dart-short 37.60 s (+5.8 %);
-    - grip_scale 0.9, brake_limit 0.7: dart-gp 75.22 s (+4.7 %, max |e1| 1.27 m), dart-short
-      37.20 s (+4.6 %), but with the paper's delays 5 of 20 real circuits had violations;
-    - without combined slip 85 % / 0.7 is the most that laps dart-gp (75.8 s): at 90 % it
-      spins braking through the chicane at s ≈ 1400 m (55 m/s, trail braking unloads the
-      rear).
-
-    ``cautious_grip_scale`` / ``cautious_brake_limit`` (0.85 / 0.5): the settings while
-    opponents are observed and, blended in up to ``cautious_delay`` (0.05 s), while the
-    controller is late (:meth:`PlanAController.caution`). Measured with the racing settings
-    under the paper's delays: overtake-turn left the road and static-obstacle collided, and
-    2 of the 25 real circuits had violations (Sochi, Spa; 0 of 25 with the cautious ones).
-    The brake share leaves the tyres room to steer: with 0.7, swerving at 37 m/s around the
-    car braking ahead in ``sudden-braking`` spun the race car on 2 of seeds 0-3 (18.7 m and
-    5.8 m off the road) and ``overtake-turn`` left the road on 1 of 4; with 0.5 all 8 runs
-    are clean, without a fallback cycle.
-    ``profile_axles`` (speed reference from the axles' ellipses instead of the point mass):
-    dart-short 36.8 s at grip_scale 1.0, but dart-gp spins. Full braking in a corner
-    unloads the rear (brake_limit < 1; combined slip lets the MPC see it).
+    - the QP weights and the 1.5 s horizon (N = 30, dt = 0.05 s): tuned on the race car at
+      zero delay, Q_N from the DARE at ``nominal_speed``;
+    - ``saturating_tyres`` and ``combined_slip``: with the paper's linear tyres the MPC weaves
+      off the line above ~75 % of the friction;
+    - ``grip_scale`` 0.87 / ``brake_limit`` 0.85: the fastest setting that laps the 25 real
+      circuits without violations under the paper's delays;
+    - ``cautious_grip_scale`` 0.85 / ``cautious_brake_limit`` 0.5 (opponents in view, or late
+      by ``cautious_delay``): the racing settings collide or leave the road in the obstacle
+      scenarios;
+    - ``profile_axles`` off: the axles' ellipses lap dart-short faster but spin on dart-gp.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)

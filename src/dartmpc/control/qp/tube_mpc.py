@@ -104,9 +104,8 @@ class MPCConfig:
     Q_N: tuple[tuple[float, ...], ...] | None = None
     terminal_scale: float = 5.0
     cbf_lambda: float = 3.0          # 1/s, lane-CBF rate (paper's λ)
-    # slack penalties: exact ℓ1 part + small quadratic part. Larger weights than these make
-    # OSQP converge far slower (ill-conditioning) without changing solutions that can be
-    # feasible (measured on 108 cold-start cases: max 200 vs 3900 iterations)
+    # slack penalties: exact ℓ1 part + small quadratic part; larger ones only slow OSQP down
+    # (docs/tuning.md, "QP solver settings")
     slack_l1: float = 100.0          # per m of lateral slack
     slack_l2: float = 10.0           # per m² of lateral slack
     extra_slack_l1: float = 1000.0   # per unit of violation of an extra row
@@ -116,38 +115,25 @@ class MPCConfig:
     # 0): the CBF / region rows of dartmpc.control.traffic.cbf use e1 and s only
     extra_states: tuple[int, ...] = (StateIdx.E1, StateIdx.S)
     box_states: tuple[int, ...] = (StateIdx.E2, StateIdx.VX)
-    # OSQP's stopping tolerances: eps_abs + eps_rel * max(|Ax|, |z|, ...); with progress
-    # relative to the start the relative part scales with the largest state (v_x, or s at the
-    # horizon's end: 1e-4 * ~50 m on the race car). Measured with the paper's delays
-    # (sudden-braking and overtake-turn, seeds 0-3): eps_rel 1e-3 (20 iterations per lap
-    # cycle instead of 30) leaves sudden-braking seed 1 off the road by 11.8 m after 56
-    # fallback cycles; 1e-4 with the adaptive rho below: all 8 clean, 0 fallback cycles
+    # OSQP's stopping tolerances: eps_abs + eps_rel * max(|Ax|, |z|, ...); 1e-3 is too loose
+    # for the obstacle scenarios (docs/tuning.md, "QP solver settings")
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     max_iter: int = 4000
-    # OSQP checks the stopping rule every this many iterations (its default 25; each check
-    # costs about an iteration). Measured on 400 Plan A cycles (dart-short), replayed: 5 stops
-    # at a median 25 iterations instead of 30 with 10, 12 % less solve time, same accuracy
-    # against the exact QP (median command error 1.2e-4 vs 3.9e-4)
+    # OSQP checks the stopping rule every this many iterations (its default 25): earlier
+    # stops, same accuracy (docs/tuning.md, "QP solver settings")
     check_termination: int = 5
     # a slack above this (m or row units) counts as a softened row (MPCSolution.soft_active,
-    # the runs' infeasible_cycles); below it is OSQP's stopping tolerance, not infeasibility.
-    # Measured on the zero-delay Plan A lap of dart-short: 42 cycles had a slack > 1e-4, all
-    # <= 0.93 mm, where the same QPs solved to 1e-8 need <= 3e-6
+    # the runs' infeasible_cycles); below it is OSQP's stopping tolerance, not infeasibility
+    # (docs/tuning.md, "QP solver settings")
     soft_tol: float = 1e-2
     time_limit: float = 0.0          # s, 0 = none
     inaccurate_ok: float = 1e-2      # accept "solved inaccurate" below this residual
-    # OSQP's Ruiz equilibration passes, recomputed at every Ax update. Measured on 400 Plan A
-    # cycles (dart-short): 2 passes give the iterations and solutions of OSQP's default 10
-    # (same p99 / max iterations, control difference < 1e-4 rad) at 0.11 instead of 0.25 ms
-    # per update (re-scaling dominates the re-factorisation)
+    # OSQP's Ruiz equilibration passes, recomputed at every Ax update: 2 do what its default
+    # 10 do at half the update time (docs/tuning.md, "QP solver settings")
     scaling: int = 2
-    # OSQP's ADMM step size: starts at rho and adapts (every 25 iterations, when OSQP's
-    # estimate differs enough; 4 updates in 200 lap cycles). Measured on 400 Plan A cycles
-    # (dart-short) at eps_rel 1e-4: a fixed 0.02 needs up to 1250 iterations where the
-    # traction limit closes the drive pedal (s ~ 12 m), adaptive at most 170, and its
-    # commands are closer to the exact QP optimum (median error 1.5e-5 vs 5.5e-4). OSQP's
-    # own start, 0.1, costs 40-100 iterations in each of the first ~12 cycles
+    # OSQP's ADMM step size: starts at rho and adapts; a fixed rho or OSQP's own start cost
+    # iterations (docs/tuning.md, "QP solver settings")
     rho: float = 0.02
     adaptive_rho: bool = True
     # entries of the dynamics blocks [A_k | B_k] (7 × 9 of 0/1, row-major) that may be nonzero;
