@@ -16,7 +16,7 @@ of one command held from its arrival (``Plan.start_on_arrival``; ``compute_bound
 
 Recovery (``PlanBConfig.recovery``): when the policy has no proposal (its rollout fails, e.g.
 far off the line or standing) or the guard fails on it with no refined plan left to replay,
-the guard refines :func:`~dartmpc.control.guard.recovery_rollout` (steer back to the line,
+the guard refines :func:`~dartmpc.control.learned.guard.recovery_rollout` (steer back to the line,
 accelerate to the profile) instead; ``info["recovery"]``, ``recovery_cycles`` count those.
 
 Fallbacks (counted in ``info``; :meth:`PlanBController.plan` never raises): QP without a usable
@@ -355,7 +355,7 @@ class PlanBController(CompensatedController):
 
     def _recovery_proposal(self, x_init: NDArray) -> tuple[NDArray, NDArray]:
         """The guard's proposal when the policy has none or its proposal failed with no
-        refined plan left (:func:`~dartmpc.control.guard.recovery_rollout`)."""
+        refined plan left (:func:`~dartmpc.control.learned.guard.recovery_rollout`)."""
         return recovery_rollout(x_init, self.N, self.dt, self.model, self.reference,
                                 self.speed_at)
 
