@@ -1,6 +1,6 @@
 """Online estimators of the actuation delay t_a and the steering lag K_delta, with a bound.
 
-The steering actuator of the plant (DESIGN.md, "Time model"): a command issued at tau acts at
+The steering actuator of the plant (docs/architecture.md, "Time model"): a command issued at tau acts at
 tau + t_a, and the steering angle then follows delta_a' = K_delta (delta - delta_a) (rate
 limited). An estimator sees, once per low-level tick (period h, s), what the controller side
 knows: the command it issued (rad), the measured steering angle (rad; NaN where it is not

@@ -3,7 +3,7 @@
 A high-level cycle starts at time ``t`` with the measured controller state ``x(t)``. Its plan
 becomes available at ``t + t_c`` (unknown in advance; bounded by the estimator's ``t̂_c``), and a
 command issued by the low-level loop at ``τ`` acts on the plant at ``τ + t_a``. The modes
-(DESIGN.md, "Compensation modes"):
+(docs/architecture.md, "Time model"):
 
 ========== ========================= ======================= ===================== ==========
 mode       optimise from             ū_0 issued at           x̄_0 is the state at   actuator

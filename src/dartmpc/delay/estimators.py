@@ -9,7 +9,7 @@ Each update is O(1) on plain Python floats because it runs every control cycle.
 Methods (registry names of :func:`make_estimator`):
 
 - ``influence``: INFLUENCE, the adaptive Kalman filter with unknown process model and noise
-  covariances of the paper, exactly the reference recursion of DESIGN.md;
+  covariances of the paper, exactly the paper's reference recursion;
   bound = forecast + beta * std.
 - ``fixed``: a constant bound equal to the horizon period t_h (Su et al. 2013).
 - ``last``: the last measured value plus a constant ``margin`` (s).

@@ -60,8 +60,9 @@ EXPERIMENTS: tuple[Experiment, ...] = (
 QUICK_TRACK = "dart-short"
 FULL_TRACK = "dart-gp"
 
-#: Columns of the report tables: (result key, header, format). Outcomes as DESIGN.md defines
-#: them (``finished``: laps done or the scenario's goal reached; ``off_track``: footprint wholly
+#: Columns of the report tables: (result key, header, format). Outcomes as defined in
+#: docs/architecture.md, "Metric definitions" (``finished``: laps done or the scenario's goal
+#: reached; ``off_track``: footprint wholly
 #: outside, which ends the run; ``clean``: finished, 0 violations, 0 collisions); timing:
 #: ``plan_ms`` the whole high-level cycle, ``qp_ms`` its QP solve alone (medians, wall clock).
 TABLE: tuple[tuple[str, str, str], ...] = (

@@ -147,7 +147,7 @@ class DartEnv(gymnasium.Env):
         return self._obs
 
     def metrics(self) -> dict[str, Any]:
-        """The run's metrics so far (the CLI contract's keys, DESIGN.md definitions)."""
+        """The run's metrics so far (the CLI contract's keys; docs/architecture.md, "Metric definitions")."""
         from dartmpc.sim.results import derive, evaluate
 
         log = self._sim.log()

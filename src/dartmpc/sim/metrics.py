@@ -1,4 +1,5 @@
-"""Run metrics exactly as DESIGN.md defines them (the CLI-contract keys of ``dartmpc run``).
+"""Run metrics as docs/architecture.md ("Metric definitions") defines them: the CLI-contract
+keys of ``dartmpc run``.
 
 All metrics are evaluated on the low-level ticks (the rows of ``trajectory.csv``, 100 Hz by
 default) from the true plant pose; the ego footprint is the vehicle's length x width box

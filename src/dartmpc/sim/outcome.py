@@ -1,6 +1,6 @@
 """How a run ends and what it counts as: the stop rules and the outcome fields.
 
-Metric definitions (DESIGN.md, docs/architecture.md "Metric definitions"):
+Metric definitions (docs/architecture.md, "Metric definitions"):
 
 - ``finished``: the requested laps were completed (stop reason ``completed``), or the
   scenario's goal was reached (stop reason ``goal``). ``completed`` is an alias of it.

@@ -1,8 +1,8 @@
 """From a :class:`SimLog` to the metrics of the CLI contract and the run's output files.
 
 ``evaluate`` computes the per-tick derived signals (reference Frenet pose, boundary excursion,
-opponent gaps) vectorised over the whole log and the metric dict (DESIGN.md definitions,
-evaluated at every low-level tick). ``write_trajectory_csv`` writes them deterministically:
+opponent gaps) vectorised over the whole log and the metric dict (docs/architecture.md,
+"Metric definitions"; evaluated at every low-level tick). ``write_trajectory_csv`` writes them deterministically:
 the same log gives a byte-identical file.
 """
 
