@@ -32,7 +32,8 @@ overtaking with compensation, Plan B with compensation, the road experiment) —
 wall-clock times clipped at 100 ms and quantised to the simulator's 20 ms tick — against the
 mean wall-clock cycle of the matching case here (``speedup`` = theirs / ours).
 
-Prints ONE JSON line. Run: ``.venv/bin/python benchmarks/bench_cycle.py [--cases a-lap,...]``.
+Prints ONE JSON line. Run: ``.venv/bin/python benchmarks/bench_cycle.py [--cases a-lap,...]
+[--repeat N]`` (``--repeat``: every case N times, the runs' medians / p99 under ``repeats``).
 """
 
 from __future__ import annotations
@@ -247,7 +248,12 @@ def main() -> None:
     ap.add_argument("--cases", default=",".join(CASES),
                     help=f"comma-separated subset of {', '.join(CASES)}")
     ap.add_argument("--no-construction", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run each case this many times (the first run's stats are reported, "
+                         "every run's medians and p99 under 'repeats')")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error(f"--repeat must be >= 1, got {args.repeat}")
     from dartmpc.control.model.dynamics import linearisation_backend
 
     out: dict[str, Any] = {"bench": "cycle", "linearisation": linearisation_backend()}
@@ -257,7 +263,14 @@ def main() -> None:
     for _ in range(20):
         baseline()   # warm-up (first solves, caches)
     for name in (c.strip() for c in args.cases.split(",")):
-        out[name] = run_case(name, baseline)
+        runs = [run_case(name, baseline) for _ in range(args.repeat)]
+        out[name] = runs[0]
+        if args.repeat > 1:   # the same run again: what the machine's noise does to the stats
+            out[name]["repeats"] = {
+                "cycle_cpu_median_ms": [r["cycle_cpu_ms"]["median"] for r in runs],
+                "cycle_cpu_p99_ms": [r["cycle_cpu_ms"]["p99"] for r in runs],
+                "cpu_median_over_baseline": [r["cpu_median_over_baseline"] for r in runs],
+                "cycle_median_ms": [r["cycle_ms"]["median"] for r in runs]}
         ref = reference_speedup(name, out[name]["cycle_ms"]["mean"])
         if ref is not None:
             out[name]["paper_implementation"] = ref
