@@ -12,5 +12,5 @@ actuation_delays: [0.0, 0.05, 0.1, 0.15, 0.2]
 assumed_actuation_delays: [null, 0.03, auto]
 assumed_steering_lags: [null, 11, auto]
 paired_assumptions: true
-seeds: [0]
+seeds: [0, 1]
 laps: 1

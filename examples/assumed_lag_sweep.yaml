@@ -13,5 +13,5 @@ steering_lags: [5, 30]
 assumed_actuation_delays: [null, 0.03, auto]
 assumed_steering_lags: [null, 11, auto]
 paired_assumptions: true
-seeds: [0]
+seeds: [0, 1]
 laps: 1

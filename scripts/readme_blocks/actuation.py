@@ -14,7 +14,7 @@ from readme_results import fmt, md_table
 SWEEPS = ("examples/assumed_delay_sweep.yaml", "examples/assumed_lag_sweep.yaml")
 STEP = "examples/actuation_step.yaml"
 ROW_KEYS = ("actuation_delay", "steering_lag", "assumed_actuation_delay", "assumed_steering_lag",
-            "status", "error", "finished", "off_track", "clean", "stop_reason", "lap_time_s",
+            "seed", "status", "error", "finished", "off_track", "clean", "stop_reason", "lap_time_s",
             "boundary_violations", "t_a_abs_error_ms", "K_delta_rel_error", "bound_coverage",
             "used_coverage", "valid_fraction", "t_a_used_median_s")
 
@@ -37,36 +37,106 @@ def run_sweep(ctx) -> dict[str, Any]:
     return {"default_K_delta": float(RACE_CAR.K_delta), "rows": rows}
 
 
-def _cell(r: dict[str, Any] | None) -> str:
-    if r is None:
+#: The prior range of ``auto`` (dartmpc.actuation.estimators): a truth outside it is not
+#: promised a clean lap.
+def _in_prior(ta: float, lag: float) -> bool:
+    from dartmpc.actuation.estimators import K_DELTA_RANGE, T_A_RANGE_S
+
+    return (T_A_RANGE_S[0] <= ta < T_A_RANGE_S[1]
+            and K_DELTA_RANGE[0] < lag < K_DELTA_RANGE[1])
+
+
+def _med(xs: list[float | None]) -> float | None:
+    v = sorted(x for x in xs if x is not None)
+    if not v:
+        return None
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
+def _cell(runs: list[dict[str, Any]]) -> str:
+    """Clean seeds / seeds, the lap times of the clean ones (median, range), else what went
+    wrong."""
+    if not runs:
         return "—"
-    if r.get("status") != "ok":
-        return f"error ({r.get('error')})"
-    if r["clean"]:
-        return f"clean, {r['lap_time_s']:.2f} s"
-    head = "finished" if r["finished"] else ("off track" if r["off_track"] else "not finished")
-    return f"{head}, {r['boundary_violations']} viol."
+    errors = [r for r in runs if r.get("status") != "ok"]
+    if errors:
+        return f"error ({errors[0].get('error')})"
+    clean = [r for r in runs if r["clean"]]
+    head = f"{len(clean)}/{len(runs)} clean"
+    if clean:
+        laps = [r["lap_time_s"] for r in clean]
+        lo, hi = min(laps), max(laps)
+        head += f", {lo:.2f} s" if hi - lo < 0.005 else f", {lo:.2f}-{hi:.2f} s"
+    bad = [r for r in runs if not r["clean"]]
+    if bad:
+        fin = sum(1 for r in bad if r["finished"])
+        viol = sum(int(r["boundary_violations"] or 0) for r in bad)
+        head += f"; {len(bad) - fin} not finished, {viol} viol."
+    return head
+
+
+def _cases(data: dict[str, Any]) -> dict[tuple[float, float], dict[str, list[dict[str, Any]]]]:
+    k_default = data["default_K_delta"]
+    cases: dict[tuple[float, float], dict[str, list[dict[str, Any]]]] = {}
+    for r in data["rows"]:
+        lag = r["steering_lag"] if r["steering_lag"] is not None else k_default
+        cases.setdefault((r["actuation_delay"], lag), {}).setdefault(_arm(r), []).append(r)
+    return cases
+
+
+def _all_clean(runs: list[dict[str, Any]] | None) -> bool:
+    return bool(runs) and all(r.get("status") == "ok" and r["clean"] for r in runs)
 
 
 def render_sweep(data: dict[str, Any]) -> str:
     k_default = data["default_K_delta"]
-    cases: dict[tuple[float, float], dict[str, dict[str, Any]]] = {}
-    for r in data["rows"]:
-        lag = r["steering_lag"] if r["steering_lag"] is not None else k_default
-        cases.setdefault((r["actuation_delay"], lag), {})[_arm(r)] = r
+    cases = _cases(data)
     rows = []
-    for (ta, lag), arms in sorted(cases.items(), key=lambda kv: (kv[0][1] != k_default, kv[0][1],
-                                                                  kv[0][0])):
-        auto = arms.get("auto") or {}
-        rows.append([f"{ta:g}", f"{lag:g}", _cell(arms.get("truth")), _cell(arms.get("preset")),
-                     _cell(arms.get("auto") or None),
-                     fmt(auto.get("t_a_abs_error_ms"), "{:.1f}"),
-                     fmt(None if auto.get("K_delta_rel_error") is None
-                         else 100 * auto["K_delta_rel_error"], "{:.2f}"),
-                     fmt(auto.get("bound_coverage"), "{:.3f}")])
-    return md_table(["true t_a (s)", "true K_δ (1/s)", "told the truth", "preset",
-                     "auto (estimated online)", "auto: t_a error median (ms)",
-                     "auto: K_δ error median (%)", "auto: bound covers the truth"], rows)
+    order = sorted(cases.items(), key=lambda kv: (kv[0][1] != k_default, kv[0][1], kv[0][0]))
+    seeds = sorted({r.get("seed") for r in data["rows"] if r.get("seed") is not None})
+    for (ta, lag), arms in order:
+        auto = arms.get("auto") or []
+        err = _med([r.get("t_a_abs_error_ms") for r in auto])
+        kerr = _med([r.get("K_delta_rel_error") for r in auto])
+        cov = [r.get("bound_coverage") for r in auto if r.get("bound_coverage") is not None]
+        rows.append([f"{ta:g}", f"{lag:g}", _cell(arms.get("truth") or []),
+                     _cell(arms.get("preset") or []), _cell(auto), fmt(err, "{:.1f}"),
+                     fmt(None if kerr is None else 100 * kerr, "{:.2f}"),
+                     fmt(min(cov) if cov else None, "{:.3f}")])
+    table = md_table(["true t_a (s)", "true K_δ (1/s)", "told the truth", "preset",
+                      "auto (estimated online)", "auto: t_a error median (ms)",
+                      "auto: K_δ error median (%)",
+                      "auto: bound covers the truth (worst seed)"], rows)
+    lines = [(f"Seeds {', '.join(str(s) for s in seeds)}; a cell counts the clean seeds, lap "
+              "times over the clean ones.")]
+    # where each arm first fails along t_a (at the default K_delta) and along K_delta
+    for arm, name in (("truth", "told the truth"), ("preset", "preset"), ("auto", "auto")):
+        along = sorted((ta, runs) for (ta, lag), a in cases.items() if lag == k_default
+                       for runs in [a.get(arm)] if runs)
+        first = next((ta for ta, runs in along if not _all_clean(runs)), None)
+        lags = sorted((lag, ta) for (ta, lag), a in cases.items() if lag != k_default
+                      and not _all_clean(a.get(arm)))
+        where = (f"first not clean at t_a = {first:g} s" if first is not None
+                 else "clean at every t_a here")
+        if lags:
+            where += "; off the default K_δ not clean at " + ", ".join(
+                f"(t_a {ta:g} s, K_δ {lag:g} 1/s)" for lag, ta in lags)
+        lines.append(f"- **{name}**: at K_δ = {k_default:g} 1/s {where}.")
+    short = [(ta, lag) for (ta, lag), a in cases.items()
+             if _all_clean(a.get("truth")) and not _all_clean(a.get("auto"))]
+    outside = [c for c in short if not _in_prior(*c)]
+    inside = [c for c in short if _in_prior(*c)]
+    if inside:
+        lines.append("- **auto is not clean where told the truth is** (truth within its "
+                     "prior range): " + ", ".join(f"t_a {ta:g} s / K_δ {lag:g} 1/s"
+                                                  for ta, lag in sorted(inside)) + ".")
+    else:
+        lines.append("- **auto is clean wherever told the truth is** (on every seed)"
+                     + (", except outside its prior range: " + ", ".join(
+                         f"t_a {ta:g} s / K_δ {lag:g} 1/s" for ta, lag in sorted(outside))
+                        if outside else "") + ".")
+    return table + "\n" + "\n".join(lines) + "\n"
 
 
 def run_step(ctx) -> dict[str, Any]:

@@ -146,7 +146,8 @@ def test_protocol(method):
 
 
 @pytest.mark.parametrize("bad", [{"window": 0}, {"t_a_range": [0.3, 0.1]}, {"alpha": 2},
-                                 {"signal": "yaw"}, {"nope": 1}, {"refit_every": 0.5}])
+                                 {"signal": "yaw"}, {"nope": 1}, {"refit_every": 0.5},
+                                 {"linear_share": 0}, {"model_margin": -0.01}])
 def test_bad_parameters_are_config_errors(bad):
     with pytest.raises(ConfigError):
         make_actuation_estimator("lag-fit", **bad)

@@ -235,6 +235,7 @@ class _WindowEstimator:
                  min_excitation: float = 0.004, rate_max: float | None = None,
                  signal: str = "angle", vehicle: Any = None,
                  min_speed: float = 3.0, model_margin: float | None = None,
+                 linear_share: float = 0.35,
                  prior_t_a: float = PRIOR_T_A_S, t_a_range: Any = T_A_RANGE_S,
                  prior_K_delta: float = PRIOR_K_DELTA, K_delta_range: Any = K_DELTA_RANGE,
                  resolution: float = 0.005, min_window: float = 1.0) -> None:
@@ -254,6 +255,9 @@ class _WindowEstimator:
                               "single-track model maps the command to a yaw rate)")
         self.signal = signal
         self.min_speed = _positive("min_speed", min_speed)
+        self.linear_share = _positive("linear_share", linear_share)
+        self._a_lin = (self.linear_share * self.vehicle.mu * 9.81 if self.vehicle is not None
+                       else math.inf)
         # the yaw path fits a linear single-track model, not the car: its confidence set
         # (tight when the data are clean) is widened by this margin (s)
         self.model_margin = (_positive("model_margin", model_margin, True)
@@ -297,7 +301,11 @@ class _WindowEstimator:
         if self._yaw is not None:
             v = float(vx)
             x = self._yaw.step(u, v)
-            y = float(yaw_rate) if math.isfinite(v) and v > self.min_speed else math.nan
+            r = float(yaw_rate)
+            # the linear tyres hold below ``linear_share`` of the grip: beyond it (at the
+            # limit, most of a racing corner) the tick is left out of the fit
+            linear = math.isfinite(v * r) and abs(v * r) <= self._a_lin
+            y = r if math.isfinite(v) and v > self.min_speed and linear else math.nan
         self._cmd.append(u)
         self._u.append(x)
         self._y.append(y)

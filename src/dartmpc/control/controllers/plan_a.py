@@ -79,6 +79,10 @@ from dartmpc.validate import build_settings, check_number
 
 I = StateIdx
 
+#: Ratio band of K_delta around the one Plan A's tube was built for within which a new
+#: estimate changes the model but not the tube (:meth:`PlanAController.set_steering_lag`).
+TUBE_K_BAND = 1.15
+
 
 @dataclass(frozen=True)
 class PlanAConfig:
@@ -332,12 +336,26 @@ class PlanAController(CompensatedController):
     def set_steering_lag(self, K_delta: float) -> None:
         """K_delta (1/s) for the model (``full`` mode), the compensation's prediction, the
         steering-rate row of the QP and, with ``tube_for``, the tube (K, Z): a model whose
-        lag differs from the one the tube was built for is not the tube's model."""
+        lag differs from the one the tube was built for is not the tube's model. The tube is
+        rebuilt when K_delta leaves the band TUBE_K_BAND around the one it was built for (each
+        rebuild may compute a disturbance set W: an estimate wandering by a few per cent
+        must not trigger one per cycle)."""
+        if self._tube_K is None:
+            self._tube_K = self._K_built = float(self.identified.K_delta)
         self.identified = replace(self.identified, K_delta=float(K_delta))
         self.model = model_params_for(self.compensation.mode, self.identified)
         self.compensation.model = self.model
         if self.tube is not None and self.tube_for is not None:
-            self.tube = self.tube_for(self.model)
+            K = float(K_delta)
+            back = K == self._K_built != self._tube_K   # back to the built-for value: exact
+            if back or abs(math.log(K / self._tube_K)) > math.log(TUBE_K_BAND):
+                self.tube = self.tube_for(self.model)
+                self._tube_K = K
+
+    #: K_delta (1/s) the tube in use was built for, and the one at construction (None
+    #: until the first change).
+    _tube_K: float | None = None
+    _K_built: float | None = None
 
     @property
     def cycle_period(self) -> float | None:
