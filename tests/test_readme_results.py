@@ -134,3 +134,40 @@ def test_a_failing_block_keeps_the_others_and_its_stored_entry(rr, tmp_path):
     assert rr.stale_blocks(out, out["provenance"]["fingerprint"]) == ["b"]
     with pytest.raises(RuntimeError, match="bench broke"):
         rr.run_blocks(blocks, ["b"], rr.Context(out=tmp_path), stored)
+
+
+def test_actuation_sweep_block_aggregates_seeds_and_names_where_auto_falls_short(rr):
+    """The sweep table counts clean seeds per arm, and the lines under it say where each arm
+    first fails and where auto is not clean although told the truth is."""
+    sys.path.insert(0, str(ROOT / "scripts" / "readme_blocks"))
+    import actuation
+
+    def row(ta, lag, assumed, seed, clean):
+        auto = assumed == "auto"
+        return {"actuation_delay": ta, "steering_lag": lag, "assumed_actuation_delay": assumed,
+                "assumed_steering_lag": assumed, "seed": seed, "status": "ok", "error": None,
+                "finished": clean, "off_track": False, "clean": clean, "stop_reason": None,
+                "lap_time_s": 38.3 + ta if clean else None,
+                "boundary_violations": 0 if clean else 2,
+                "t_a_abs_error_ms": 1.0 if auto else None,
+                "K_delta_rel_error": 0.02 if auto else None,
+                "bound_coverage": 0.9 + 0.05 * seed if auto else None}
+
+    rows = []
+    for ta in (0.0, 0.1, 0.15):
+        for seed in (0, 1):
+            rows += [row(ta, None, None, seed, ta < 0.15), row(ta, None, 0.03, seed, ta < 0.1),
+                     row(ta, None, "auto", seed, ta < 0.15 and not (ta == 0.1 and seed == 1))]
+    text = actuation.render_sweep({"default_K_delta": 11.0, "rows": rows})
+    line = next(ln for ln in text.splitlines() if ln.startswith("| 0.1 | 11 |"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2] == "2/2 clean, 38.40 s"
+    assert cells[3].startswith("0/2 clean; 2 not finished, 4 viol.")
+    assert cells[4].startswith("1/2 clean") and cells[7] == "0.900"
+    assert "**told the truth**: at K_δ = 11 1/s first not clean at t_a = 0.15 s." in text
+    assert "**preset**: at K_δ = 11 1/s first not clean at t_a = 0.1 s." in text
+    assert "not clean where told the truth is" in text and "t_a 0.1 s / K_δ 11 1/s" in text
+    clean_auto = [r for r in rows if not (r["assumed_actuation_delay"] == "auto"
+                                          and r["actuation_delay"] == 0.1)]
+    text = actuation.render_sweep({"default_K_delta": 11.0, "rows": clean_auto})
+    assert "auto is clean wherever told the truth is" in text

@@ -124,7 +124,7 @@ def render_sweep(data: dict[str, Any]) -> str:
                 f"(t_a {ta:g} s, K_δ {lag:g} 1/s)" for lag, ta in lags)
         lines.append(f"- **{name}**: at K_δ = {k_default:g} 1/s {where}.")
     short = [(ta, lag) for (ta, lag), a in cases.items()
-             if _all_clean(a.get("truth")) and not _all_clean(a.get("auto"))]
+             if a.get("auto") and _all_clean(a.get("truth")) and not _all_clean(a.get("auto"))]
     outside = [c for c in short if not _in_prior(*c)]
     inside = [c for c in short if _in_prior(*c)]
     if inside:
@@ -157,8 +157,9 @@ def _s(x: float | None, spec: str = "{:.2f} s") -> str:
 
 
 def render_step(data: dict[str, Any]) -> str:
-    rows = [["outcome", f"{'clean' if data['clean'] else 'not clean'}, "
-             f"{fmt(data['lap_time_s'], '{:.2f}')} s, {data['boundary_violations']} violations"],
+    rows = [["outcome", (f"{'clean' if data['clean'] else 'not clean'}, "
+                         f"{fmt(data['lap_time_s'], '{:.2f}')} s, "
+                         f"{data['boundary_violations']} violations")],
             ["first valid estimate", _s(data["first_valid_s"])]]
     for tr in data.get("tracking") or []:
         step = f"t_a {tr['from_s']:g} → {tr['to_s']:g} s at {tr['t_s']:.1f} s"
