@@ -148,9 +148,8 @@ class LEOnlyController:
 class PlanBConfig:
     """Plan B settings: the guard QP (``guard``), the policy's features, and ``feedback``
     (plans carry the LQR gain at ``nominal_speed`` m/s for the low-level loop). Off by
-    default: measured on the default circuit at the paper's delays (``full``), the LQR
-    feedback on x̄ made the car weave at > 50 m/s and leave the track, while the guard's
-    commands alone, re-planned every cycle, drove cleanly."""
+    default: the LQR feedback on x̄ made the car weave off the track
+    (docs/tuning.md, "Plan B")."""
 
     guard: GuardConfig = field(default_factory=GuardConfig)
     feature: FeatureConfig = field(default_factory=FeatureConfig)

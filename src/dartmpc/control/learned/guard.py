@@ -108,10 +108,8 @@ class GuardConfig:
     v_max: float = 90.0
     slack_l1: float = 1e4
     slack_l2: float = 1e3
-    # OSQP's eps_abs = eps_rel. Measured with the QP's progress relative to the start (see
-    # mpc): 1e-4 lets the guard's QPs on dart-gp without actuation delay turn primal
-    # infeasible at s ~ 436 m (then 2312 fallback cycles, no lap); 1e-5 laps in 87.3 s, but
-    # its hardest overtake-turn QPs need up to ~10000 iterations (max_iter below)
+    # OSQP's eps_abs = eps_rel: 1e-4 lets the guard's QPs turn primal infeasible on dart-gp
+    # (docs/tuning.md, "Plan B")
     eps: float = 1e-5
     speed_cap: float = 1.0
     cap_decel: float = 0.5
