@@ -65,6 +65,6 @@ def test_code_links_to_tuning_sections_exist():
     sections = set(re.findall(r"^## (.+)$", (DOCS / "tuning.md").read_text(), re.MULTILINE))
     cited = set()
     for path in (ROOT / "src").rglob("*.py"):
-        cited |= set(re.findall(r'docs/tuning\.md``?, "([^"]+)"', path.read_text()))
+        cited |= set(re.findall(r'docs/tuning\.md(?:``)?, "([^"]+)"', path.read_text()))
     assert cited, "no code cites docs/tuning.md"
     assert cited <= sections, cited - sections
