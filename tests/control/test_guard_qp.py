@@ -17,6 +17,7 @@ from dartmpc.control.compensation import model_params_for
 from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
 from dartmpc.control.learned.guard import GuardConfig, SafetyGuard, lane_cbf_values, policy_rollout
 from dartmpc.control.model.dynamics import ControllerParams, StateIdx
+from dartmpc.errors import ConfigError
 from dartmpc.track import Track
 
 I = StateIdx
@@ -185,3 +186,34 @@ def test_plan_b_failing_policy_recovers_and_counts():
     assert not any(p.info["fallback"] for p in plans)
     assert plans[-1].info["recovery_cycles"] == 2 and plans[-1].info["fallback_cycles"] == 0
     assert np.all(np.isfinite(plans[-1].u))
+
+
+def test_decaying_tracking_weights_let_the_guard_start_a_held_correction():
+    """The car heads to the right, 2 m right of the line at 33 m/s; the proposal is a left
+    correction held over the horizon, which held for 1 s would cross the left boundary. With
+    equal tracking weights the QP's compromise barely steers (the shipped policy's seed-1
+    departure in the Gymnasium demo); with weights decaying over ``track_time`` it starts
+    the correction and stays further from the right boundary, both within the lane."""
+    p = _params()
+    first, low = {}, {}
+    for tt in (0.0, 1.5):
+        g = SafetyGuard(_straight(), p, model_params_for("full", p), GuardConfig(track_time=tt))
+        x0 = _x0(-2.0, -3.0, -0.05, 33.0, 0.0)
+        X_hat, U_hat = policy_rollout(_const_policy(0.15, 0.5), x0, g.cfg.N, g.cfg.dt,
+                                      g.model, _straight(), _speed)
+        assert X_hat[:, I.E1].max() > HALF_WIDTH        # held, the correction leaves the lane
+        res = g.solve(X_hat, U_hat, np.array([0.0, 0.5]))
+        assert res.ok and res.solution.soft_active == 0
+        assert res.x[1:, I.E1].max() <= res.data.e1_left.max() + 1e-3
+        first[tt], low[tt] = float(res.u[0, 0]), float(res.x[:, I.E1].min())
+    assert first[0.0] < 0.02 and first[1.5] > 5 * first[0.0], first
+    assert low[1.5] > low[0.0] + 0.1, low
+
+
+def test_track_time_sets_the_stage_weights_and_is_checked():
+    cfg = GuardConfig(track_time=1.0)
+    w = np.array(cfg.mpc_config().stage_weights)
+    np.testing.assert_allclose(w, np.exp(-np.arange(cfg.N + 1) * cfg.dt / 1.0))
+    assert GuardConfig().mpc_config().stage_weights is None
+    with pytest.raises(ConfigError, match="track_time"):
+        GuardConfig(track_time=-1.0)

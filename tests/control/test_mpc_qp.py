@@ -399,3 +399,25 @@ def test_public_osqp_path_gives_the_fast_paths_solves():
     d.box_ub[:, 0], d.box_lb[:, 0] = 0.05, -0.05
     a, b = fast.solve(d), public.solve(d)
     assert a.infeasible and b.infeasible and a.status is b.status and a.message == b.message
+
+
+def test_stage_weights_scale_the_state_cost_per_step():
+    """``stage_weights`` None is all ones (the same QP); factors scale Q at x_k (and Q_N at
+    x_N) in both the quadratic and the linear part; a wrong length or a negative factor is a
+    ConfigError."""
+    d = make_data(CFG, x0(e1=0.5))
+    base, ones = TubeMPC(CFG), TubeMPC(replace(CFG, stage_weights=(1.0,) * (CFG.N + 1)))
+    assert (base._P != ones._P).nnz == 0
+    np.testing.assert_array_equal(base.matrices(d)[1], ones.matrices(d)[1])
+    w = tuple(0.5 ** k for k in range(CFG.N + 1))
+    half = TubeMPC(replace(CFG, stage_weights=w))
+    P0, P1 = base._P.toarray(), half._P.toarray()
+    for k in (0, 3, CFG.N):
+        s = base._xi(k, 0)
+        np.testing.assert_allclose(P1[s:s + 7, s:s + 7], w[k] * P0[s:s + 7, s:s + 7])
+    q0, q1 = base.matrices(d)[1], half.matrices(d)[1]
+    s = base._xi(3, 0)
+    np.testing.assert_allclose(q1[s:s + 7], w[3] * q0[s:s + 7])
+    for bad in ((1.0,) * CFG.N, (1.0,) * CFG.N + (-0.1,)):
+        with pytest.raises(ConfigError, match="stage_weights"):
+            replace(CFG, stage_weights=bad)

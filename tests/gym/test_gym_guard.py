@@ -84,24 +84,30 @@ def test_guard_refuses_other_envs_and_a_policy_of_its_own():
 
 
 @pytest.mark.slow
-def test_shipped_policy_alone_leaves_the_track_guarded_it_laps_clean():
+@pytest.mark.parametrize(("mode", "seed"), [("full", 0), ("full", 1), ("full", 2),
+                                            ("computation", 1), ("none", 1)])
+def test_shipped_policy_alone_leaves_the_track_guarded_it_laps_clean(mode, seed):
     """The issue's bar, at the paper's delays on dart-short: the shipped policy as an agent
-    has boundary violations and no lap; wrapped in the guard (full) it laps with 0
-    violations on seed 2 (measured on seeds 0 / 1: 1 violation of 0.02 m / no lap, see the
-    README's Gymnasium table)."""
+    has boundary violations and no lap; wrapped in the guard it laps with 0 violations and
+    no fallback, on every seed (measured: full laps 44.83-44.91 s on seeds 0-4; with equal
+    tracking weights along the horizon only seed 2 of 0-2 was clean, see HELD_TRACK_TIME)."""
     alone_env = gym.make("dartmpc/racing-lap-v0", track="dart-short")
     agent = dg.PolicyAgent(delta_max=alone_env.unwrapped.delta_max)
-    alone, _ = _episode(alone_env, agent, seed=2)
+    alone, _ = _episode(alone_env, agent, seed=seed)
     assert alone["metrics"]["boundary_violations"] > 0 and not alone["metrics"]["completed"]
     guarded, _ = _episode(dg.DelaySafetyGuard(gym.make("dartmpc/racing-lap-v0",
-                                                        track="dart-short")), agent, seed=2)
+                                                        track="dart-short"),
+                                              compensation=mode), agent, seed=seed)
     m = guarded["metrics"]
-    assert m["completed"] and m["boundary_violations"] == 0 and m["fallback_cycles"] == 0
+    assert m["completed"] and m["boundary_violations"] == 0 and m["fallback_cycles"] == 0, m
+    assert m["lap_time_s"] < 47.0, m["lap_time_s"]     # measured 44.8-45.6 s
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured 1 collision since the calibrated speed "
-                   "profiles (3437058); 0 collisions, min gap 3.05 m before")
+@pytest.mark.xfail(strict=True, reason="measured (seed 0): 1 boundary violation of 0.10 m, "
+                   "0 collisions, min gap 1.01 m (held-command weights decaying over 1 s); "
+                   "1 collision with equal weights, since the calibrated speed profiles "
+                   "(3437058); 0 collisions, min gap 3.05 m before")
 def test_guard_in_sudden_braking_keeps_the_policy_on_the_road_and_clear():
     """sudden-braking at the paper's delays (seed 0): the shipped policy ignores the
     opponent and leaves the road; guarded (full) it brakes and swerves with 0 violations and

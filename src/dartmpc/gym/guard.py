@@ -10,7 +10,10 @@ the wrapper runs one cycle of :class:`~dartmpc.control.controllers.plan_b.PlanBC
 2. the initial-state shift of the compensation mode (``none`` | ``computation`` | ``full``,
    and ``fixed``), predicted under the commands already sent;
 3. the guard QP (lane CBFs, collision CBFs with the observed opponents, speed cap, actuator
-   rate and lag) refining the held proposal, and its fallbacks;
+   rate and lag) refining the held proposal, and its fallbacks; the held command is the
+   agent's intent for now, so the QP tracks it with weights that decay along the horizon
+   (:data:`HELD_TRACK_TIME`; equal weights made the guard barely steer where the agent asks
+   for a correction that, held over the whole horizon, would cross the other boundary);
 4. the refined, time-stamped plan goes to the env (``env.step(plan)``) in place of ``a``.
 
 The agent needs no retraining and sees the env's own observations. ``info["guard"]``
@@ -42,13 +45,24 @@ class HeldCommand:
         return np.repeat(self.u, np.asarray(xi).reshape(-1, 5).shape[0], axis=0)
 
 
+#: The wrapper's ``track_time`` (s, :class:`~dartmpc.control.learned.guard.GuardConfig`)
+#: unless ``config`` sets one: the held command is tracked with weights decaying as
+#: exp(−t / track_time) along the horizon (the guard's horizon, 1 s: e^−1 at its end).
+#: Measured with the shipped policy on dart-short at the paper's delays, mode full: equal
+#: weights (0) clean on seed 2 only of 0-2 (seed 1 off the track by 4.67 m, seed 0 grazing
+#: by 0.02 m; laps 48.3 s); 0.25 s: 0 of 0-2 clean; 0.7 s: 4 of 0-4; 1.0 s: 5 of 0-4 (laps
+#: 44.83-44.91 s; modes none and computation clean on 0-2 too); 1.5 s: 5 of 0-4.
+HELD_TRACK_TIME = 1.0
+
+
 class DelaySafetyGuard(gymnasium.Wrapper):
     """Wrap a :class:`~dartmpc.gym.env.DartEnv` (directly, or through wrappers that do not
     change actions or observations, e.g. those of ``gymnasium.make``).
 
     ``compensation``: the guard's mode (``full`` default); ``config``: the ``plan-b``
     settings of a scenario's ``controller_config`` (GuardConfig / PlanBConfig keys, ``grip``
-    and ``brake_max`` of the speed profile the guard caps the speed with).
+    and ``brake_max`` of the speed profile the guard caps the speed with; ``track_time``
+    defaults to :data:`HELD_TRACK_TIME`).
     """
 
     def __init__(self, env: gymnasium.Env, compensation: str = "full",
@@ -61,7 +75,7 @@ class DelaySafetyGuard(gymnasium.Wrapper):
         base = env.unwrapped
         if not isinstance(base, DartEnv):
             raise ConfigError(f"DelaySafetyGuard wraps a dartmpc environment, got {base!r}")
-        cfg = dict(config or {})
+        cfg = {"track_time": HELD_TRACK_TIME, **(config or {})}
         if "policy" in cfg:
             raise ConfigError("DelaySafetyGuard: the agent proposes the commands, no 'policy'")
         self.base = base

@@ -41,6 +41,7 @@ Frames and units: controller state ``[e1, ė1, e2, ė2, v_x, s, δ_a]`` of
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -89,7 +90,14 @@ class GuardConfig:
     ``slack_l1``/``slack_l2`` the exact penalty of the soft rows; ``eps`` OSQP's tolerances;
     ``speed_cap`` the hard cap on v_x as a multiple of the speed limit ``v_lim(s)`` given to
     :class:`SafetyGuard` (0: no cap), ``cap_decel`` the fraction of the model's hardest
-    braking's speed loss the cap asks for while the car is above it (see :func:`speed_cap`).
+    braking's speed loss the cap asks for while the car is above it (see :func:`speed_cap`);
+    ``track_time`` (s): the tracking weights (``q_delta``, ``q_speed``) at step k are scaled
+    by ``exp(−k dt / track_time)`` (0: equal along the horizon, Plan B's rollout of the policy
+    itself). A proposal that is one command held over the horizon (``dartmpc.gym``'s
+    wrapper) is the agent's intent for now, not for the end of the horizon: with equal
+    weights the QP follows the held command at the end as hard as at the start, and where the
+    agent asks for a sharp correction (holding it would cross the other boundary) the
+    compromise barely steers.
     """
 
     N: int = 20
@@ -113,6 +121,7 @@ class GuardConfig:
     eps: float = 1e-5
     speed_cap: float = 1.0
     cap_decel: float = 0.5
+    track_time: float = 0.0
 
     def __post_init__(self) -> None:
         if min(self.q_delta, self.q_speed, self.r_delta, *self.r_rate) < 0:
@@ -123,13 +132,19 @@ class GuardConfig:
             raise ConfigError("guard collision_gamma must lie in (0, 1]")
         if self.speed_cap < 0 or not 0.0 < self.cap_decel <= 1.0:
             raise ConfigError("guard speed_cap must be >= 0 and cap_decel in (0, 1]")
+        if not (self.track_time >= 0 and math.isfinite(self.track_time)):
+            raise ConfigError(f"guard track_time must be finite and >= 0 s, got "
+                              f"{self.track_time!r}")
 
     def mpc_config(self) -> MPCConfig:
         """The :class:`MPCConfig` realising the guard's objective."""
         Q = [0.0] * NX
         Q[I.VX], Q[I.DELTA] = self.q_speed, self.q_delta
+        w = None
+        if self.track_time > 0:
+            w = tuple(math.exp(-k * self.dt / self.track_time) for k in range(self.N + 1))
         return MPCConfig(N=self.N, dt=self.dt, Q=tuple(Q), R=(self.r_delta, 0.0),
-                         R_rate=self.r_rate, terminal_scale=1.0, cbf_lambda=self.cbf_lambda,
+                         stage_weights=w, R_rate=self.r_rate, terminal_scale=1.0, cbf_lambda=self.cbf_lambda,
                          slack_l1=self.slack_l1, slack_l2=self.slack_l2,
                          extra_slack_l1=self.slack_l1, extra_slack_l2=self.slack_l2,
                          max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps,

@@ -94,6 +94,7 @@ class MPCConfig:
     Weights are per state ``[e1, ė1, e2, ė2, v_x, s, δ_a]`` (units: 1/m², s²/m², 1/rad², ...)
     and per input ``[δ, p]``; ``R_rate`` weighs the change of the command per step.
     ``Q_N`` (row-major 7×7 tuple) is the terminal weight; ``None`` means ``terminal_scale · Q``.
+    ``stage_weights`` (N + 1 factors ≥ 0, None: all 1) scale Q at x_k (k < N) and Q_N at x_N.
     """
 
     N: int = 30
@@ -140,6 +141,7 @@ class MPCConfig:
     # the others are left out of the constraint matrix (fewer nonzeros to scale, factorise and
     # multiply: ~50 µs per Plan A cycle with model.DYNAMICS_PATTERN). None: dense
     dynamics_pattern: tuple[tuple[int, ...], ...] | None = None
+    stage_weights: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not 2 <= self.N <= MAX_HORIZON:
@@ -168,6 +170,18 @@ class MPCConfig:
         if self.dynamics_pattern is not None and np.shape(self.dynamics_pattern) != (NX, NX + NU):
             raise ConfigError(f"MPC dynamics_pattern must be {NX} x {NX + NU} (0/1), got shape "
                               f"{np.shape(self.dynamics_pattern)}")
+
+        if self.stage_weights is not None and (
+                len(self.stage_weights) != self.N + 1
+                or not all(w >= 0 and math.isfinite(w) for w in self.stage_weights)):
+            raise ConfigError(f"MPC stage_weights must be N + 1 = {self.N + 1} finite factors "
+                              ">= 0")
+
+    def stage_factors(self) -> np.ndarray:
+        """(N + 1,) the factors of Q at x_0..x_{N-1} and of Q_N at x_N."""
+        if self.stage_weights is None:
+            return np.ones(self.N + 1)
+        return np.asarray(self.stage_weights, dtype=float)
 
     def terminal_weight(self) -> np.ndarray:
         """Q_N as a symmetric (7, 7) array."""
@@ -510,11 +524,12 @@ class TubeMPC:
         N = cfg.N
         P = sp.lil_matrix((self.n, self.n))
         Q = np.diag(cfg.Q)
+        w = cfg.stage_factors()
         for k in range(N):
             s = self._xi(k, 0)
-            P[s:s + NX, s:s + NX] = 2.0 * Q
+            P[s:s + NX, s:s + NX] = 2.0 * w[k] * Q
         s = self._xi(N, 0)
-        P[s:s + NX, s:s + NX] = 2.0 * cfg.terminal_weight()
+        P[s:s + NX, s:s + NX] = 2.0 * w[N] * cfg.terminal_weight()
         R, Rd = np.asarray(cfg.R), np.asarray(cfg.R_rate)
         for k in range(N):
             for j in range(NU):
@@ -537,8 +552,9 @@ class TubeMPC:
         """Constant parts of q, l, u (filled once; :meth:`matrices` copies and fills in)."""
         cfg = self.cfg
         N, M = cfg.N, cfg.max_extra_rows
-        self._Q2 = -2.0 * np.asarray(cfg.Q, dtype=float)
-        self._QN2 = -2.0 * cfg.terminal_weight()
+        w = cfg.stage_factors()
+        self._Q2 = -2.0 * w[:N, None] * np.asarray(cfg.Q, dtype=float)[None, :]
+        self._QN2 = -2.0 * w[N] * cfg.terminal_weight()
         self._Rd2 = -2.0 * np.asarray(cfg.R_rate, dtype=float)
         q = np.zeros(self.n)
         q[self.ose:self.osx] = cfg.slack_l1
