@@ -7,11 +7,12 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+import pytest
 
 from dartmpc.control.base import Observation
+from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
 from dartmpc.control.learned.guard import recovery_rollout
 from dartmpc.control.model.dynamics import ControllerParams, StateIdx, rollout
-from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
 from dartmpc.track import Track
 
 I = StateIdx
@@ -87,3 +88,20 @@ def test_without_recovery_the_same_start_brakes_to_a_standstill():
     x, infos = _drive(ctrl, _start(2.5, 3.0), 3.0)
     assert all(i["fallback"] and i["fallback_kind"] == "brake" for i in infos)
     assert x[I.VX] < 1.0
+
+
+@pytest.mark.slow
+def test_plan_b_with_a_broken_policy_laps_from_off_the_line_and_slow(monkeypatch):
+    """``dartmpc run lap --track dart-short --controller plan-b`` started 2 m off the line at
+    3 m/s, with a policy that fails on every call: the guard drives the recovery proposal the
+    whole lap (measured: clean, 47.7 s, 632 recovery cycles, no fallback)."""
+    from dartmpc.control.controllers import plan_b
+    from dartmpc.control.learned.policy import load_policy
+    from dartmpc.sim.run import run_scenario
+
+    monkeypatch.setattr(plan_b, "load_policy", lambda p=None: load_policy(_broken_policy))
+    r = run_scenario("lap", {"track": "dart-short", "controller": "plan-b",
+                             "start": {"s": 0.0, "e": 2.0, "v": 3.0}, "t_max": 120},
+                     progress=False)
+    assert r["completed"] and r["boundary_violations"] == 0
+    assert r["fallback_cycles"] == 0 and r["recovery_cycles"] > 0.9 * r["counters"]["cycles"]
