@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from dartmpc.angles import wrap_angle
 from dartmpc.errors import PolicyError
 
 N_FEATURES, N_OUTPUTS = 5, 2
@@ -67,7 +68,7 @@ def features(s: NDArray, e1: NDArray, e2: NDArray, v: NDArray, reference: Any,
     c, sn = np.cos(psi), np.sin(psi)
     dx = c * d[:, 0] + sn * d[:, 1]
     dy = -sn * d[:, 0] + c * d[:, 1]
-    dth = np.angle(np.exp(1j * (np.asarray(reference.heading(s_wp)) - psi)))
+    dth = wrap_angle(np.asarray(reference.heading(s_wp)) - psi)
     return np.column_stack([dx, dy, dth, v, np.asarray(speed_at(s_wp), dtype=float)])
 
 

@@ -27,6 +27,10 @@ import math
 import numpy as np
 from numba import njit
 
+from dartmpc.angles import wrap_scalar
+
+_wrap = njit(cache=True)(wrap_scalar)
+
 # indices of StateIdx / InputIdx, inlined for the compiled loop
 _E1, _DE1, _E2, _DE2, _VX, _S, _DELTA = range(7)
 _NX = 7
@@ -412,8 +416,7 @@ def policy_rollout_mlp(x0: np.ndarray, dt: float, max_step: float, seg: np.ndarr
         wx, wy, wdx, wdy = _spline_point(s_wp, seg, dseg, hs, length, closed)
         ddx, ddy = wx - ex, wy - ey
         c, sn = math.cos(psi), math.sin(psi)
-        dth = math.atan2(wdy, wdx) - psi
-        dth = math.atan2(math.sin(dth), math.cos(dth))
+        dth = _wrap(math.atan2(wdy, wdx) - psi)
         s_q = np.mod(s_wp, length) if closed else s_wp
         feats = (c * ddx + sn * ddy, -sn * ddx + c * ddy, dth, v, np.interp(s_q, s_knots,
                                                                               v_knots))
