@@ -5,7 +5,8 @@
     python scripts/readme_results.py --only racing --only delay-bounds   # some blocks only
     python scripts/readme_results.py --check      # README == results file, made by this code,
                                                   # no number in the prose (no runs; exit 1)
-    python scripts/readme_results.py --render     # rewrite the README's tables from the file
+    python scripts/readme_results.py --render     # re-render the stored data (no runs) into the
+                                                  # results file and the README's tables
     python scripts/readme_results.py --list       # the registered blocks
 
 Budget: about 15 minutes on 2 cores with all extras (the quick paper report dominates).
@@ -254,6 +255,17 @@ def save(results: dict[str, Any]) -> None:
     README.write_text(write_readme(README.read_text(), results))
 
 
+def rerender(results: dict[str, Any], blocks: dict[str, Block]) -> dict[str, Any]:
+    """``results`` with every stored block's Markdown rendered again from its data by the
+    current renderer (a changed table layout needs no rerun; the data and its fingerprint
+    stay as they are)."""
+    out = json.loads(json.dumps(results))
+    for key, entry in out.get("blocks", {}).items():
+        if key in blocks:
+            entry["markdown"] = blocks[key].render(entry["data"])
+    return out
+
+
 def stale_blocks(results: dict[str, Any], fingerprint: str) -> list[str]:
     """Blocks of ``results`` not made by the code and install of ``fingerprint``."""
     return [k for k, v in results.get("blocks", {}).items() if v.get("fingerprint") != fingerprint]
@@ -419,7 +431,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--only", action="append", default=[], help="run only this block")
     ap.add_argument("--list", action="store_true", help="list the registered blocks")
     ap.add_argument("--render", action="store_true",
-                    help="rewrite the README's tables from the results file (no runs)")
+                    help="re-render the stored data into the results file and the README's "
+                         "tables (no runs)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--force", action="store_true",
                     help="rerun expensive blocks even when made by this code and install")
@@ -452,7 +465,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 1 if problems else 0
     if args.render:
-        README.write_text(write_readme(README.read_text(), stored))
+        save(rerender(stored, blocks))
         return 0
     unknown = [k for k in args.only if k not in blocks]
     if unknown:

@@ -171,3 +171,17 @@ def test_actuation_sweep_block_aggregates_seeds_and_names_where_auto_falls_short
                                           and r["actuation_delay"] == 0.1)]
     text = actuation.render_sweep({"default_K_delta": 11.0, "rows": clean_auto})
     assert "auto is clean wherever told the truth is" in text
+
+
+def test_render_redraws_the_stored_data_with_the_current_renderer(rr):
+    """A changed table layout needs no rerun: ``rerender`` rebuilds every stored block's
+    Markdown from its data (data and fingerprint kept), after which ``check`` agrees."""
+    blocks = {"a": rr.Block("a", "t", "cmd", lambda ctx: None, lambda d: f"| {d['n']} | new |\n")}
+    stored = {"blocks": {"a": {"data": {"n": 3}, "markdown": "| 3 |\n", "fingerprint": "f1"}}}
+    text = "<!-- results:a -->\n| 3 |\n<!-- /results:a -->\n"
+    assert any("not the rendering" in p for p in rr.check(text, stored, blocks))
+    fresh = rr.rerender(stored, blocks)
+    assert fresh["blocks"]["a"] == {"data": {"n": 3}, "markdown": "| 3 | new |\n",
+                                    "fingerprint": "f1"}
+    assert stored["blocks"]["a"]["markdown"] == "| 3 |\n"      # the input is not changed
+    assert rr.check(rr.write_readme(text, fresh), fresh, blocks) == []

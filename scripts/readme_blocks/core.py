@@ -38,11 +38,12 @@ def run_racing(ctx) -> dict[str, Any]:
 
 
 def render_racing(data: dict[str, Any]) -> str:
-    rows = [[r["compensation"], *_outcome(r), fmt(r["lap_time_s"], "{:.2f}"),
+    rows = [[r["compensation"], *_outcome(r), fmt(r["stop_reason"]),
+             fmt(r["lap_time_s"], "{:.2f}"),
              fmt(r["boundary_violations"]), fmt(r["max_abs_e1_m"], "{:.2f}"),
              fmt(r["delay_bound_coverage"], "{:.3f}"), *_timing(r)]
             for r in data["racing-lap"]]
-    return md_table(["mode", "finished", "off track", "clean", "lap (s)", "violations",
+    return md_table(["mode", "finished", "off track", "clean", "stop", "lap (s)", "violations",
                      "max abs e1 (m)", "bound coverage", "plan (ms)", "QP (ms)"], rows)
 
 
@@ -212,7 +213,9 @@ def render_vs_paper(data: list[dict[str, Any]]) -> str:
 GALLERY = (("racing-lap_paths.png", "paths with and without compensation"),
            ("racing-lap_delay.png", "computation time vs bound"),
            ("plan-b-lap_speed.png", "Plan B speeds"),
-           ("overtake-turn-b_speed.png", "Plan B overtaking in the turn"))
+           ("overtake-turn-b_speed.png", "Plan B overtaking in the turn"),
+           ("sudden-braking_paths.png", "sudden braking: the ego and the braking car"),
+           ("overtake-turn-a_paths.png", "Plan A in the turn behind the slower car"))
 
 
 def run_gallery(ctx) -> list[list[str]]:

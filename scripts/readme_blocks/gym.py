@@ -14,8 +14,7 @@ from readme_results import fmt, md_table
 
 #: (env id, its track, seeds, agents): the racing lap on dart-short over three seeds, the
 #: sudden-braking road once
-CASES = (("dartmpc/racing-lap-v0", "dart-short", (0, 1, 2),
-          ("alone", "none", "computation", "full")),
+CASES = (("dartmpc/racing-lap-v0", "dart-short", (0, 1, 2), ("alone", "full")),
          ("dartmpc/sudden-braking-v0", None, (0,), ("alone", "full")))
 KEEP = ("finished", "off_track", "clean", "stop_reason", "lap_time_s", "goal_time_s",
         "boundary_violations", "max_violation_m", "collisions", "min_gap_m", "fallback_cycles")
@@ -69,7 +68,7 @@ def render_gym(data: list[dict[str, Any]]) -> str:
 
 BLOCKS = [
     {"key": "gym-guard", "title": "The shipped policy alone vs guarded (Gymnasium)",
-     "command": "python examples/gym_guard.py; python examples/gym_guard.py "
+     "command": "python examples/gym_guard.py --modes full; python examples/gym_guard.py "
                 "--env dartmpc/sudden-braking-v0 --seeds 0 --modes full",
      "run": run_gym, "render": render_gym, "expensive": True},
 ]
