@@ -14,7 +14,8 @@ from readme_results import fmt, md_table
 
 #: (env id, its track, seeds, agents): the racing lap on dart-short over three seeds, the
 #: sudden-braking road once
-CASES = (("dartmpc/racing-lap-v0", "dart-short", (0, 1, 2), ("alone", "full")),
+CASES = (("dartmpc/racing-lap-v0", "dart-short", (0, 1, 2),
+          ("alone", "none", "computation", "full")),
          ("dartmpc/sudden-braking-v0", None, (0,), ("alone", "full")))
 KEEP = ("finished", "off_track", "clean", "stop_reason", "lap_time_s", "goal_time_s",
         "boundary_violations", "max_violation_m", "collisions", "min_gap_m", "fallback_cycles")
@@ -59,7 +60,8 @@ def render_gym(data: list[dict[str, Any]]) -> str:
                      fmt(r["off_track"]), fmt(r["clean"]), fmt(r["stop_reason"]),
                      fmt(time_s if r["finished"] else None, "{:.2f}"),
                      fmt(r["boundary_violations"]), fmt(r["max_violation_m"], "{:.2f}"),
-                     fmt(r["collisions"]), fmt(r["min_gap_m"], "{:.2f}"),
+                     fmt(None if r["min_gap_m"] is None else r["collisions"]),   # no opponents
+                     fmt(r["min_gap_m"], "{:.2f}"),
                      fmt(r["fallback_cycles"]) if r["agent"] != "alone" else "—"])
     return md_table(["env", "agent", "seed", "finished", "off track", "clean", "stop",
                      "time (s)", "violations", "max violation (m)", "collisions",
@@ -68,7 +70,7 @@ def render_gym(data: list[dict[str, Any]]) -> str:
 
 BLOCKS = [
     {"key": "gym-guard", "title": "The shipped policy alone vs guarded (Gymnasium)",
-     "command": "python examples/gym_guard.py --modes full; python examples/gym_guard.py "
+     "command": "python examples/gym_guard.py; python examples/gym_guard.py "
                 "--env dartmpc/sudden-braking-v0 --seeds 0 --modes full",
      "run": run_gym, "render": render_gym, "expensive": True},
 ]
