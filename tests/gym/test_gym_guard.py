@@ -59,6 +59,28 @@ def test_guard_modes_estimate_and_log_the_delay_bound(mode):
         assert m["delay_bound"]["coverage"] >= 0.8       # the online bound covers t_c
 
 
+def test_a_failing_agent_gets_guarded_braking_that_the_guard_knows_it_sent():
+    """A non-finite action: the guard proposes braking with the steering held (counted as a
+    fallback, as the env alone counts it) and sends it as its own plan, so its delay
+    prediction and bound estimator see every plan that reached the buffer."""
+    env = dg.DelaySafetyGuard(_short())
+    agent = dg.PolicyAgent(delta_max=env.unwrapped.delta_max)
+    obs, _ = env.reset(seed=0)
+    for _ in range(10):
+        obs, *_ = env.step(agent(obs))
+    v0, steps = float(obs[3]), 10
+    for _ in range(30):
+        obs, _, term, trunc, info = env.step(np.array([np.nan, 0.0], dtype=np.float32))
+        steps += 1
+        assert info["fallback"] and info["guard"]["agent_failed"]
+        assert info["guard"]["proposed"][1] == -1.0
+        assert not (term or trunc)
+    assert float(obs[3]) < v0 - 3.0                                 # it braked
+    m = env.unwrapped.metrics()
+    assert m["boundary_violations"] == 0 and m["fallback_cycles"] >= 30
+    assert env.controller.compensation.history.plans == steps       # none went past it
+
+
 def test_guarded_env_same_seed_same_rollout_whatever_ran_before():
     env = dg.DelaySafetyGuard(_short())
     agent = dg.PolicyAgent(delta_max=env.unwrapped.delta_max)

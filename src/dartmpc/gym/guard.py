@@ -16,9 +16,10 @@ the wrapper runs one cycle of :class:`~dartmpc.control.controllers.plan_b.PlanBC
    for a correction that, held over the whole horizon, would cross the other boundary);
 4. the refined, time-stamped plan goes to the env (``env.step(plan)``) in place of ``a``.
 
-The agent needs no retraining and sees the env's own observations. ``info["guard"]``
-reports the cycle: ``status``, ``fallback``, ``infeasible``, the proposed and the issued
-first command (rad, pedal).
+The agent needs no retraining and sees the env's own observations. A non-finite action
+becomes the proposal "brake, steering held" (guarded like any other; counted as a fallback,
+``agent_failed``). ``info["guard"]`` reports the cycle: ``status``, ``fallback``,
+``agent_failed``, ``infeasible``, the proposed and the issued first command (rad, pedal).
 """
 
 from __future__ import annotations
@@ -106,16 +107,25 @@ class DelaySafetyGuard(gymnasium.Wrapper):
         if obs_dm is None:
             return self.env.step(action)   # the env says the episode is over
         a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != (2,) or not np.all(np.isfinite(a)):
-            return self.env.step(action)   # the env brakes and counts the fallback
-        u = np.array(action_to_command(a, self.base.delta_max))
+        agent_failed = a.shape != (2,) or not np.all(np.isfinite(a))
+        if agent_failed:
+            # as the env alone: brake with the steering held (and count a fallback), but as
+            # the guard's proposal, so the braking plan is guarded and is the one the guard's
+            # delay prediction and bound estimator know was sent
+            u = np.array([float(np.nan_to_num(obs_dm.state[6])), -1.0])
+        else:
+            u = np.array(action_to_command(a, self.base.delta_max))
         plan = self.controller.plan_with(obs_dm, HeldCommand(u))
         bound = float(self.controller.compute_bound())
-        plan = replace(plan, info={**plan.info, "compute_bound": bound})
+        extra = {"compute_bound": bound}
+        if agent_failed:
+            extra.update(fallback=True, agent_failed=True)
+        plan = replace(plan, info={**plan.info, **extra})
         obs, reward, terminated, truncated, info = self.env.step(plan)
         self.controller.observe_compute_time(info["t_c"])
         pi = plan.info
         info["guard"] = {"status": str(pi.get("status")), "fallback": bool(pi.get("fallback")),
+                         "agent_failed": agent_failed,
                          "infeasible": bool(pi.get("infeasible")),
                          "proposed": (float(u[0]), float(u[1])),
                          "issued": (float(plan.u[0, 0]), float(plan.u[0, 1]))}
