@@ -430,6 +430,21 @@ class CompensatedController:
         if self._pending_t is not None:
             self.compensation.history.set_arrival(self._pending_t + t)
 
+    def measure_and_shift(self, obs: Observation, kappa: KappaSpec, clock: Any
+                          ) -> tuple[NDArray, Shift, float]:
+        """Steps 1-2 of a Plan A / Plan B cycle: the measured controller state of ``obs``
+        (stage ``measure`` of ``clock``, a :class:`~dartmpc.control.base.StageClock`) and the
+        compensation's shift from it with the bound in use, the current steering held where
+        the buffer has no command (stage ``shift``). Returns ``(u_hold, shift, t_start)``:
+        that held command ``[δ, 0]``, the :class:`Shift` and the plan's start (``obs.t`` when
+        it starts on arrival)."""
+        x_meas = state_from_observation(obs, self.reference)
+        u_hold = np.array([x_meas[StateIdx.DELTA], 0.0])
+        clock.lap("measure")
+        shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(), kappa, u_hold)
+        clock.lap("shift")
+        return u_hold, shift, (obs.t if shift.t_start is None else float(shift.t_start))
+
     def feedback_state(self, obs: Observation) -> NDArray:
         """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
         x = state_from_observation(self.complete_observation(obs), self.reference)

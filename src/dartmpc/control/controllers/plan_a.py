@@ -67,7 +67,6 @@ from dartmpc.control.model.dynamics import (
     StateIdx,
     TrackCurvature,
     discretize_batch,
-    state_from_observation,
     warm_up,
 )
 from dartmpc.control.model.lqr import lqr_terminal
@@ -399,13 +398,7 @@ class PlanAController(CompensatedController):
         obs = self.complete_observation(obs)
         actuation = self.apply_actuation_estimate()
         try:
-            x_meas = state_from_observation(obs, self.reference)
-            u_hold = np.array([x_meas[I.DELTA], 0.0])
-            clock.lap("measure")
-            shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(),
-                                            self._kappa, u_hold)
-            clock.lap("shift")
-            t_start = obs.t if shift.t_start is None else float(shift.t_start)
+            _, shift, t_start = self.measure_and_shift(obs, self._kappa, clock)
             x_init = np.asarray(shift.x_init, dtype=float).copy()
             self._x_start, self._lead = shift.x_start, shift.lead
             info_extra = {"shift_s": float(shift.horizon)}

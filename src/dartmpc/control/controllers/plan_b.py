@@ -63,7 +63,6 @@ from dartmpc.control.model.dynamics import (
     ControllerParams,
     StateIdx,
     TrackCurvature,
-    state_from_observation,
     warm_up,
 )
 from dartmpc.control.model.lqr import lqr_terminal
@@ -288,13 +287,7 @@ class PlanBController(CompensatedController):
         actuation = self.apply_actuation_estimate()
         on_arrival = False
         try:
-            x_meas = state_from_observation(obs, self.reference)
-            u_hold = np.array([x_meas[I.DELTA], 0.0])
-            clock.lap("measure")
-            shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(),
-                                            self.guard_kappa, u_hold)
-            clock.lap("shift")
-            t_start = obs.t if shift.t_start is None else float(shift.t_start)
+            u_hold, shift, t_start = self.measure_and_shift(obs, self.guard_kappa, clock)
             x_init = np.asarray(shift.x_init, dtype=float)
             extra = {"shift_s": float(shift.horizon)}
             on_arrival = shift.t_start is None
