@@ -48,11 +48,9 @@ class HeldCommand:
 
 #: The wrapper's ``track_time`` (s, :class:`~dartmpc.control.learned.guard.GuardConfig`)
 #: unless ``config`` sets one: the held command is tracked with weights decaying as
-#: exp(−t / track_time) along the horizon (the guard's horizon, 1 s: e^−1 at its end).
-#: Measured with the shipped policy on dart-short at the paper's delays, mode full: equal
-#: weights (0) clean on seed 2 only of 0-2 (seed 1 off the track by 4.67 m, seed 0 grazing
-#: by 0.02 m; laps 48.3 s); 0.25 s: 0 of 0-2 clean; 0.7 s: 4 of 0-4; 1.0 s: 5 of 0-4 (laps
-#: 44.83-44.91 s; modes none and computation clean on 0-2 too); 1.5 s: 5 of 0-4.
+#: exp(−t / track_time) along the horizon (the guard's horizon, 1 s: e^−1 at its end). Equal
+#: weights left the shipped policy clean on one seed of three, 1 s on all five measured
+#: (docs/tuning.md, "Plan B").
 HELD_TRACK_TIME = 1.0
 
 

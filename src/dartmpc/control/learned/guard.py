@@ -97,7 +97,7 @@ class GuardConfig:
     wrapper) is the agent's intent for now, not for the end of the horizon: with equal
     weights the QP follows the held command at the end as hard as at the start, and where the
     agent asks for a sharp correction (holding it would cross the other boundary) the
-    compromise barely steers.
+    compromise barely steers (docs/tuning.md, "Plan B").
     """
 
     N: int = 20
