@@ -288,9 +288,9 @@ def plot_paths(recs: Sequence[RunRecord], path: str | Path, *, title: str) -> Pa
         res = rec.result
         gap = res.get("min_gap_m")
         extra = f", min gap {gap:.2f} m" if zoom and isinstance(gap, (int, float)) else ""
+        coll = f", {res.get('collisions')} coll." if has_opponents(rec) else ""
         line, = ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.6, zorder=3,
-                label=f"{rec.label}: {res.get('boundary_violations')} viol., "
-                      f"{res.get('collisions')} coll.{extra}")
+                label=f"{rec.label}: {res.get('boundary_violations')} viol.{coll}{extra}")
         if len(xy) and not zoom:
             ax.plot(*xy[-1], marker="s", ms=5, color=col, zorder=6)
         c = closest_tick(rec) if zoom else None
