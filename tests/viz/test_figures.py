@@ -157,3 +157,27 @@ def test_a_lap_map_zooms_an_inset_on_where_an_unfinished_run_ended(tmp_path):
     _inset_of_ends(ax, [rec], rec)
     assert not ax.child_axes
     plt.close(fig)
+
+
+def test_campaign_curves_keep_the_assumption_arms_and_lags_apart(tmp_path):
+    """Told the truth, a preset and ``auto`` are separate curves (they were drawn on one row,
+    a violation and a clean run on the same spot); a lap-time group of one lap is a marker,
+    not a box."""
+    from dartmpc.viz.campaign_plots import plot_campaign, series_key
+
+    base = {"controller": "plan-a", "compensation": "full", "compute_delay": "paper",
+            "actuation_delay": 0.1, "runs": 1, "errors": 0, "violation_rate": 0.0,
+            "violation_rate_ci95": [0.0, 0.8]}
+    arms = [dict(base), dict(base, assumed_actuation_delay=0.03, assumed_steering_lag=11.0),
+            dict(base, assumed_actuation_delay="auto", assumed_steering_lag="auto",
+                 steering_lag=5.0, violation_rate=1.0)]
+    keys = {series_key(a) for a in arms}
+    assert len(keys) == 3 and ("plan-a", "full", "paper") in keys
+    assert ("plan-a", "full", "paper", "K_δ 5", "assumes auto / auto") in keys
+    fig, ax = plt.subplots()
+    assert draw_violation_rates(ax, arms) == "single"
+    assert len(ax.get_yticks()) == 3
+    plt.close(fig)
+    rows = [dict(a, status="ok", lap_time_s=38.4) for a in arms]
+    for p in plot_campaign(rows, arms, tmp_path):
+        assert p.stat().st_size > 0
