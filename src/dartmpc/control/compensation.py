@@ -430,6 +430,18 @@ class CompensatedController:
         if self._pending_t is not None:
             self.compensation.history.set_arrival(self._pending_t + t)
 
+    def use_reference_and_estimator(self, reference: Any, estimator: Any = None) -> None:
+        """Set ``_length`` and ``_closed`` from the reference Track and ``estimator`` (the
+        computation-time bound estimator; default ``dartmpc.delay.DEFAULT_ESTIMATOR``), wrapped
+        in its health monitor (:func:`dartmpc.delay.health.monitored`)."""
+        from dartmpc.delay import DEFAULT_ESTIMATOR
+        from dartmpc.delay.health import monitored
+
+        self._length = float(reference.length)
+        self._closed = bool(getattr(reference, "closed", True))
+        self.estimator = monitored(DEFAULT_ESTIMATOR.build() if estimator is None
+                                   else estimator)
+
     def measure_and_shift(self, obs: Observation, kappa: KappaSpec, clock: Any
                           ) -> tuple[NDArray, Shift, float]:
         """Steps 1-2 of a Plan A / Plan B cycle: the measured controller state of ``obs``

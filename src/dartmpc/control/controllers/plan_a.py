@@ -71,7 +71,6 @@ from dartmpc.control.model.dynamics import (
 )
 from dartmpc.control.model.lqr import lqr_terminal
 from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, TubeMPC
-from dartmpc.delay.health import monitored
 from dartmpc.errors import ConfigError
 from dartmpc.planning.velocity import profile_vehicle
 from dartmpc.validate import build_settings, check_number
@@ -283,13 +282,7 @@ class PlanAController(CompensatedController):
         kp = self.model.K_p
         self._ped_hi, self._ped_lo = ((1.0, 1.0) if pedal_gains is None
                                       else (pedal_gains[0] / kp, pedal_gains[1] / kp))
-        if estimator is None:
-            from dartmpc.delay import DEFAULT_ESTIMATOR
-
-            estimator = DEFAULT_ESTIMATOR.build()
-        self.estimator = monitored(estimator)
-        self._length = float(reference.length)
-        self._closed = bool(getattr(reference, "closed", True))
+        self.use_reference_and_estimator(reference, estimator)
         self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=self.N * self.dt,
                                               model=self.model,
                                               s_period=self._length if self._closed else None,

@@ -67,7 +67,6 @@ from dartmpc.control.model.dynamics import (
 )
 from dartmpc.control.model.lqr import lqr_terminal
 from dartmpc.control.qp.tube_mpc import MPCConfig
-from dartmpc.delay.health import monitored
 from dartmpc.errors import ConfigError
 from dartmpc.validate import build_settings
 
@@ -222,15 +221,9 @@ class PlanBController(CompensatedController):
                        cfg.feature)
         self.K = (lqr_terminal(self.model, MPCConfig(N=g.N, dt=g.dt), cfg.nominal_speed)[1]
                   if cfg.feedback else None)
-        if estimator is None:
-            from dartmpc.delay import DEFAULT_ESTIMATOR
-
-            estimator = DEFAULT_ESTIMATOR.build()
-        self.estimator = monitored(estimator)
+        self.use_reference_and_estimator(reference, estimator)
         self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=g.N * g.dt,
                                               model=self.model)
-        self._length = float(reference.length)
-        self._closed = bool(getattr(reference, "closed", True))
         self.reset(0)
 
     # --- Controller protocol --------------------------------------------------------------
