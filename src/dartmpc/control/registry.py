@@ -11,8 +11,9 @@ Every factory takes the same keyword arguments:
   ``controller_vehicle``, ``steer_rate_limit``) — lazily
   computed by the caller on first access, so controllers that do not read it cost nothing);
 - ``compensation``: ``none`` | ``fixed`` | ``computation`` | ``full``;
-- ``compute_delay``: the compute-delay spec string of the run (for information only: the
-  simulator samples t_c, controllers learn it through ``observe_compute_time``);
+- ``compute_delay``: the compute-delay spec string of the run (the simulator samples t_c,
+  controllers learn it through ``observe_compute_time``; Plan A and Plan B read the spec
+  only to give a ``measured`` one a wall-clock cycle budget, ``cycle_budget``);
 - ``actuation_delay``: t_a (s) the controller assumes (with ``auto`` in
   :func:`make_controller`: the estimator's prior, updated online);
 - ``config``: Mapping of controller-specific settings (the scenario's ``controller_config``),
