@@ -70,11 +70,12 @@ def render_commonroad(data: list[dict[str, Any]]) -> str:
     clean = sum(1 for r in data if r["status"] == "ok" and r["completed"]
                 and not r["boundary_violations"] and r["compensation"] == "full"
                 and "slip_control=0" not in r["plant"])
-    full = sum(1 for r in data if r["compensation"] == "full" and "slip_control=0" not in r["plant"])
+    full = sum(1 for r in data
+               if r["compensation"] == "full" and "slip_control=0" not in r["plant"])
     return (md_table(["track", "plant (BMW 320i, steering rate)", "Plan A full", "Plan A none",
                       "Plan B full", "Plan B none"], rows)
-            + f"\n{n} runs; with full compensation {clean} of {full} completed the lap with "
-              "0 violations. Bold: a violation or a lap not completed.\n")
+            + f"\n{n} runs; with full compensation {clean} of {full} (raw MB aside) completed "
+              "the lap with 0 violations. Bold: a violation or a lap not completed.\n")
 
 
 BLOCKS = [

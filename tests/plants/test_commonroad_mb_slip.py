@@ -7,10 +7,10 @@ import pytest
 
 pytest.importorskip("vehiclemodels")
 
-from dartmpc.errors import ConfigError  # noqa: E402
-from dartmpc.plants import make_plant, parse_plant  # noqa: E402
-from dartmpc.plants.commonroad import WheelSlipControl, peak_slip  # noqa: E402
-from dartmpc.vehicle import initial_state  # noqa: E402
+from dartmpc.errors import ConfigError
+from dartmpc.plants import make_plant, parse_plant
+from dartmpc.plants.commonroad import WheelSlipControl, peak_slip
+from dartmpc.vehicle import initial_state
 
 
 def _worst_slip(spec: str, v0: float, pedal: float) -> tuple[float, float]:
