@@ -18,7 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from readme_results import md_table
 
 #: the tiers of the grid this block runs (``examples/commonroad_tiers/NAME.yaml``), in order
-TIERS = ("cr_mb_short", "cr_short_08", "cr_real_std_b", "cr_short", "cr_short_none")
+TIERS = ("cr_mb_short", "cr_short", "cr_short_08", "cr_real_std_a", "cr_real_std_b", "cr_real_mb",
+         "cr_real_st", "cr_short_none", "cr_real_08", "cr_short_none_08", "cr_real_none")
 KEYS = ("track", "plant", "controller", "compensation", "status", "error", "completed",
         "off_track", "stop_reason", "lap_time_s", "sim_time_s", "boundary_violations",
         "max_abs_e1_m", "fallback_cycles")
@@ -29,10 +30,28 @@ PLANTS = ("commonroad-st:2", "commonroad-st:2,steer_rate=0.8", "commonroad-std:2
           "commonroad-mb:2,slip_control=0")
 
 
+def _tier_rows(ctx, config: str) -> list[dict[str, Any]]:
+    """``ctx.sweep(config)``; when only the campaign's summary outputs (plots) fail after every
+    run was stored, the stored rows of this code and install (the same rows)."""
+    from dartmpc.experiments.campaign import CampaignConfig, fresh_rows
+
+    try:
+        return ctx.sweep(config)
+    except ValueError as exc:
+        cfg = CampaignConfig.load(ctx.root / config)
+        specs = cfg.runs()
+        rows = fresh_rows(ctx.root / f"out/sweep-{cfg.name}", specs)
+        if len(rows) != len(specs):
+            raise
+        print(f"[readme]   {cfg.name}: summary outputs failed ({exc}); stored rows used",
+              file=sys.stderr)
+        return [rows[s.run_id] for s in specs]
+
+
 def run_commonroad(ctx) -> list[dict[str, Any]]:
     rows = []
     for tier in TIERS:
-        for r in ctx.sweep(f"examples/commonroad_tiers/{tier}.yaml"):
+        for r in _tier_rows(ctx, f"examples/commonroad_tiers/{tier}.yaml"):
             rows.append({k: r.get(k) for k in KEYS} | {"track": Path(str(r["track"])).stem})
     return rows
 

@@ -58,6 +58,8 @@ def test_wilson_interval_brackets_the_rate():
     lo, hi = wilson_interval(3, 10)
     assert lo < 0.3 < hi and 0 <= lo and hi <= 1
     assert wilson_interval(0, 20)[0] == 0.0
+    for n in range(1, 40):     # the rate stays inside its interval at 0 and 1 (roundoff)
+        assert wilson_interval(n, n)[1] == 1.0 and wilson_interval(0, n)[0] == 0.0
 
 
 def test_failed_run_is_recorded_not_raised(tmp_path, monkeypatch):

@@ -514,7 +514,9 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * ((p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # the rate itself stays inside its interval also at roundoff (6 of 6: centre + half is
+    # 0.9999999999999999, which made the campaign plot's error bar negative and the sweep fail)
+    return (max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)))
 
 
 def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
