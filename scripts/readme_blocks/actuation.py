@@ -66,8 +66,8 @@ def _cell(runs: list[dict[str, Any]]) -> str:
     head = f"{len(clean)}/{len(runs)} clean"
     if clean:
         laps = [r["lap_time_s"] for r in clean]
-        lo, hi = min(laps), max(laps)
-        head += f", {lo:.2f} s" if hi - lo < 0.005 else f", {lo:.2f}-{hi:.2f} s"
+        lo, hi = f"{min(laps):.2f}", f"{max(laps):.2f}"
+        head += f", {lo} s" if lo == hi else f", {lo}-{hi} s"
     bad = [r for r in runs if not r["clean"]]
     if bad:
         fin = sum(1 for r in bad if r["finished"])
