@@ -74,6 +74,21 @@ def test_unresponsive_actuator_is_invalid():
     assert not np.any(tr["status"] == "valid")
 
 
+@pytest.mark.parametrize("t_a", [0.05, 0.15])
+def test_rate_limited_steering_is_identified(t_a):
+    """A command swinging faster than the actuator's rate limit (what a car on a delay it
+    does not know does): the estimate is valid within 10 ms / 10 % and its bound covers the
+    truth (the exact per-tick rate-limited lag, else the equation-error fit away from it)."""
+    log = simulate_log(steering_command(8.0, amp=0.35), t_a, 11.0)
+    assert np.max(np.abs(np.diff(log.delta_meas))) >= 0.95 * RACE_CAR.delta_rate_max * H
+    tr = run_on_log(log, "lag-fit", rate_max=RACE_CAR.delta_rate_max)
+    valid = tr["status"] == "valid"
+    assert valid.mean() > 0.6 and tr["status"][-1] == "valid"
+    assert abs(tr["t_a"][-1] - t_a) <= 0.010
+    assert abs(tr["K_delta"][-1] / 11.0 - 1.0) <= 0.10
+    assert np.all(tr["t_a_bound"][valid] >= t_a - 1e-9)
+
+
 @pytest.mark.parametrize("t_a, K, r_noise", [(0.05, 11.0, 0.0), (0.1, 5.0, 0.005),
                                              (0.15, 11.0, 0.005)])
 def test_yaw_rate_estimates_without_steering_angle(t_a, K, r_noise):

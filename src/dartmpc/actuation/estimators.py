@@ -31,7 +31,13 @@ Methods (registry names of :func:`make_actuation_estimator`):
   ``t_a_bound`` = the set's largest delay + ``resolution``, ``K_delta_low`` = the smallest
   K_delta fitted in the set. ``invalid``: no excitation, a flat residual profile over the
   delays (``min_contrast``), a fit that explains less than ``min_r2`` of the signal, or an
-  estimate at the edge of / outside the prior range.
+  estimate at the edge of / outside the prior range. The K_delta grid must be fine (48
+  values over 2-60 1/s): with 24 the grid's K_delta error traded against the delay and the
+  estimate came out 5-10 ms short on clean closed-loop laps (bound coverage 0.84-0.90).
+  Where the angle runs at the rate limit (a car swinging on a delay it does not know) and
+  this fit is not valid, the equation-error fit on the ticks away from the limit (exact on
+  clean data, ``invalid`` under noise) decides: on dart-short at t_a = 0.15 s it gives the
+  first valid estimate at 1.3 s instead of 2.0 s.
   Without steering measurement (``signal: yaw``) the measured yaw rate is fitted instead: the
   command drives the controller's linear single-track model of ``vehicle`` (cornering
   stiffnesses, mass, inertia; at the measured speed) to a yaw rate w(t), and the same lag plus
@@ -394,7 +400,7 @@ class LagFit(_WindowEstimator):
     name = "lag-fit"
 
     def __init__(self, alpha: float = 0.01, min_contrast: float = 0.5, min_r2: float = 0.8,
-                 K_steps: int = 24, short_window: float | None = 1.0, **kw: Any) -> None:
+                 K_steps: int = 48, short_window: float | None = 1.0, **kw: Any) -> None:
         alpha = float(alpha)
         if not 0.0 < alpha < 1.0:
             raise ConfigError(f"actuation estimator: alpha must be in (0, 1), got {alpha!r}")
@@ -421,10 +427,21 @@ class LagFit(_WindowEstimator):
         k = np.arange(y.size - n, y.size)
         Z = self._simulate(u, y, k)
         whole = self._profile(Z, y[k])
+        if whole is None and self._rate_limited(y[k]):
+            # at the rate limit the simulated lag drifts off the car (the limit acts within
+            # the tick): the equation-error fit on the ticks away from the limit decides
+            reg = self._regressors(u, y)
+            if reg is not None:
+                X, dy, ok = reg
+                whole = self._ee_profile(X[:, ok], dy[ok])
         if self.short_window is None:
             return None if whole is None else whole[:4]
         m = round(self.short_window / self.tick)
-        short = self._profile(Z[:, :, -m:], y[k[-m:]]) if self._excited(m) else None
+        # a short window spent mostly slewing at the rate limit does not identify the delay
+        # (a ramp shifted in time is a ramp with an offset, which the free transient absorbs)
+        slewing = self._limited_share(y[k[-m - 1:]]) > 0.3
+        short = (self._profile(Z[:, :, -m:], y[k[-m:]])
+                 if self._excited(m) and not slewing else None)
         if short is None:
             return None if whole is None else whole[:4]
         if whole is None:
@@ -444,11 +461,7 @@ class LagFit(_WindowEstimator):
         rate limit in the window is the limit applied (an explicit loop from the first
         measured angle)."""
         yk = y[k]
-        lim = None
-        if (self.rate_max is not None and self.signal == "angle"
-                and np.nanmax(np.abs(np.diff(yk)), initial=0.0)
-                >= 0.8 * self.rate_max * self.tick):
-            lim = self.rate_max * self.tick
+        lim = self.rate_max * self.tick if self._rate_limited(yk) else None
         q = self.candidates / self.tick
         jd = np.floor(q + 1e-9).astype(int)
         f = (q - jd)[:, None]
@@ -464,14 +477,71 @@ class LagFit(_WindowEstimator):
         ok = np.isfinite(yk)
         y0 = float(yk[np.argmax(ok)]) if ok.any() else 0.0
         a = self._a[None, :]
+        K = self.K_grid[None, :]
+        r, h = float(self.rate_max), self.tick
+        g = r / K                         # the gap below which the lag is not rate limited
         out = np.empty((M, self._a.size, n))
         state = np.full((M, self._a.size), y0)
         for i in range(n):
             out[:, :, i] = state
-            step = a * (ud[:, i:i + 1] - state)
-            np.clip(step, -lim, lim, out=step)
-            state += step
-        return out - y0
+            e = ud[:, i:i + 1] - state
+            ae = np.abs(e)
+            # exact over the tick (the command held): at the rate until the gap is r/K,
+            # then the exponential of the lag
+            t1 = np.maximum(ae - g, 0.0) / r
+            rest = np.maximum(h - t1, 0.0)
+            step = np.where(ae <= g, a * ae,
+                            np.where(t1 >= h, r * h, (ae - g) + g * -np.expm1(-K * rest)))
+            state += np.sign(e) * step
+        return out
+
+    def _limited_share(self, y: np.ndarray) -> float:
+        """Share of the ticks of ``y`` at which the angle moves at >= 80 % of the rate limit."""
+        if self.rate_max is None or self.signal != "angle" or y.size < 2:
+            return 0.0
+        dy = np.abs(np.diff(y))
+        return float(np.mean(dy[np.isfinite(dy)] >= 0.8 * self.rate_max * self.tick)
+                     if np.isfinite(dy).any() else 0.0)
+
+    def _rate_limited(self, y: np.ndarray) -> bool:
+        """The measured angle ``y`` reaches 80 % of the actuator's rate limit somewhere."""
+        return bool(self.rate_max is not None and self.signal == "angle"
+                    and np.nanmax(np.abs(np.diff(y)), initial=0.0)
+                    >= 0.8 * self.rate_max * self.tick)
+
+    def _ee_profile(self, X: np.ndarray, dy: np.ndarray) -> tuple | None:
+        """The equation-error fit (increments, rate-limited ticks left out; exact on clean
+        data, swamped by sensor noise — then ``invalid``): least squares of the gain per
+        candidate delay, the same F-test set."""
+        sxx = np.einsum("ij,ij->i", X, X)
+        sxy = X @ dy
+        if dy.size < 10 or not np.all(sxx > 0):
+            return None
+        a = sxy / sxx
+        sse = np.maximum(float(dy @ dy) - sxy * a, 0.0)
+        best = int(np.argmin(sse))
+        sse_min = float(sse[best])
+        if not sse_min <= self.min_contrast * float(np.median(sse)):
+            return None
+        K = self._gain_to_K(a)
+        t_best, K_best = float(self.candidates[best]), float(K[best])
+        if not (0.0 < a[best] < 1.0 and self._in_range(t_best, K_best)):
+            return None
+        r = dy - a[best] * X[best]
+        rho = min(max(float(np.dot(r[1:], r[:-1]) / max(float(r @ r), 1e-300)), 0.0), 0.99)
+        dof = int(max(r.size * (1.0 - rho) / (1.0 + rho), 5.0)) - 2
+        thresh = sse_min * (1.0 + _f_quantile(1.0 - self.alpha, dof) / dof) + 1e-18
+        lo_i = hi_i = best
+        while lo_i > 0 and sse[lo_i - 1] <= thresh:
+            lo_i -= 1
+        while hi_i + 1 < sse.size and sse[hi_i + 1] <= thresh:
+            hi_i += 1
+        if hi_i == sse.size - 1:
+            return None
+        bound = float(self.candidates[hi_i]) + self.resolution + self.model_margin
+        K_set = K[lo_i:hi_i + 1]
+        K_low = float(np.min(K_set[np.isfinite(K_set)]))
+        return t_best, bound, K_best, min(K_low, K_best), (lo_i, hi_i)
 
     def _profile(self, Z: np.ndarray, y: np.ndarray) -> tuple | None:
         """(t_a, bound, K, K_low, (lo, hi) confidence-set indices) of the output-error fit of
