@@ -527,21 +527,7 @@ class LagFit(_WindowEstimator):
         t_best, K_best = float(self.candidates[best]), float(K[best])
         if not (0.0 < a[best] < 1.0 and self._in_range(t_best, K_best)):
             return None
-        r = dy - a[best] * X[best]
-        rho = min(max(float(np.dot(r[1:], r[:-1]) / max(float(r @ r), 1e-300)), 0.0), 0.99)
-        dof = int(max(r.size * (1.0 - rho) / (1.0 + rho), 5.0)) - 2
-        thresh = sse_min * (1.0 + _f_quantile(1.0 - self.alpha, dof) / dof) + 1e-18
-        lo_i = hi_i = best
-        while lo_i > 0 and sse[lo_i - 1] <= thresh:
-            lo_i -= 1
-        while hi_i + 1 < sse.size and sse[hi_i + 1] <= thresh:
-            hi_i += 1
-        if hi_i == sse.size - 1:
-            return None
-        bound = float(self.candidates[hi_i]) + self.resolution + self.model_margin
-        K_set = K[lo_i:hi_i + 1]
-        K_low = float(np.min(K_set[np.isfinite(K_set)]))
-        return t_best, bound, K_best, min(K_low, K_best), (lo_i, hi_i)
+        return self._confidence(sse, best, dy - a[best] * X[best], t_best, K, K_best)
 
     def _profile(self, Z: np.ndarray, y: np.ndarray) -> tuple | None:
         """(t_a, bound, K, K_low, (lo, hi) confidence-set indices) of the output-error fit of
@@ -595,11 +581,18 @@ class LagFit(_WindowEstimator):
             return None
         # the residual of the best grid fit, for its autocorrelation
         r = yo - g[best, jb] * Z[best, jb] - c[best, jb] * G[jb]
-        nres = r.size
+        return self._confidence(prof, best, r, t_best, K_of, K_best)
+
+    def _confidence(self, prof: np.ndarray, best: int, r: np.ndarray, t_best: float,
+                    K_of: np.ndarray, K_best: float) -> tuple | None:
+        """(t_a, bound, K, K_low, (lo, hi)) from the residual profile ``prof`` over the
+        delays, its least ``best``, the best fit's residual ``r`` (its lag-1 autocorrelation
+        corrects the F-test's degrees of freedom) and K_delta per delay ``K_of``; None when
+        the confidence set reaches the grid's edge (the data do not bound the delay)."""
+        sse_min = float(prof[best])
         rho = float(np.dot(r[1:], r[:-1]) / max(float(r @ r), 1e-300))
         rho = min(max(rho, 0.0), 0.99)
-        n_eff = max(nres * (1.0 - rho) / (1.0 + rho), 5.0)
-        dof = int(n_eff) - 2
+        dof = int(max(r.size * (1.0 - rho) / (1.0 + rho), 5.0)) - 2
         thresh = sse_min * (1.0 + _f_quantile(1.0 - self.alpha, dof) / dof) + 1e-18
         # the confidence set: the contiguous run of delays around the best within thresh
         lo_i = hi_i = best
@@ -608,9 +601,10 @@ class LagFit(_WindowEstimator):
         while hi_i + 1 < prof.size and prof[hi_i + 1] <= thresh:
             hi_i += 1
         if hi_i == prof.size - 1:
-            return None   # the bound is the grid's edge: the data do not bound the delay
+            return None
         bound = float(self.candidates[hi_i]) + self.resolution + self.model_margin
-        K_low = float(np.min(K_of[lo_i:hi_i + 1]))
+        K_set = K_of[lo_i:hi_i + 1]
+        K_low = float(np.min(K_set[np.isfinite(K_set)]))
         return t_best, bound, K_best, min(K_low, K_best), (lo_i, hi_i)
 
     def _refine(self, sse: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
