@@ -97,10 +97,31 @@ def render_commonroad(data: list[dict[str, Any]]) -> str:
               "the lap with 0 violations. Bold: a violation or a lap not completed.\n")
 
 
+CIRCUIT_KEYS = ("track", "status", "error", "completed", "stop_reason", "lap_time_s",
+                "sim_time_s", "boundary_violations", "max_abs_e1_m", "fallback_cycles")
+
+
+def run_passenger(ctx) -> list[dict[str, Any]]:
+    return [{k: r.get(k) for k in CIRCUIT_KEYS} | {"track": Path(str(r["track"])).stem}
+            for r in _tier_rows(ctx, "examples/real_tracks_passenger.yaml")]
+
+
+def render_passenger(data: list[dict[str, Any]]) -> str:
+    rows = [[r["track"], _cell(r)] for r in data]
+    clean = sum(1 for r in data if r["status"] == "ok" and r["completed"]
+                and not r["boundary_violations"])
+    return (md_table(["circuit", "Plan A full (passenger-car, plant dartmpc)"], rows)
+            + f"\n{clean} of {len(data)} circuits completed with 0 violations.\n")
+
+
 BLOCKS = [
     {"key": "commonroad", "expensive": True,
      "title": "Laps on the CommonRoad models of the BMW 320i, calibrated on each plant",
      "command": "dartmpc sweep examples/commonroad_tiers/TIER.yaml (TIER: "
                 + ", ".join(TIERS) + ")",
      "run": run_commonroad, "render": render_commonroad},
+    {"key": "real-tracks-passenger", "expensive": True,
+     "title": "The 25 real circuits with the passenger-car preset, Plan A full, paper's delays",
+     "command": "dartmpc sweep examples/real_tracks_passenger.yaml",
+     "run": run_passenger, "render": render_passenger},
 ]
