@@ -6,12 +6,13 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import replace
+from functools import lru_cache
 
 import numpy as np
 
 from dartmpc.actuation import ActuationLog
 from dartmpc.control.model.dynamics import NU, NX, ControllerParams, f
-from dartmpc.vehicle import Plant, initial_state
+from dartmpc.vehicle import Plant, identify_all, initial_state
 from dartmpc.vehicle.params import RACE_CAR
 
 
@@ -65,6 +66,12 @@ LIN_PARAMS = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, 
                               K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4,
                               delta_rate_max=1.2, width=2.0, length=4.6)
 SAT_PARAMS = replace(LIN_PARAMS, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3)
+
+
+@lru_cache(maxsize=1)
+def race_car_params() -> ControllerParams:
+    """Controller parameters identified on the race-car preset's plant (computed once)."""
+    return ControllerParams.from_identification(identify_all(RACE_CAR))
 
 
 def fd_jacobians(x, u, kappa, p: ControllerParams, h: float = 1e-6):

@@ -8,6 +8,7 @@ from functools import lru_cache
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from fakes import race_car_params
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
@@ -16,19 +17,12 @@ from dartmpc.control.base import Observation, OpponentObs
 from dartmpc.control.compensation import model_params_for
 from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
 from dartmpc.control.learned.guard import GuardConfig, SafetyGuard, lane_cbf_values, policy_rollout
-from dartmpc.control.model.dynamics import ControllerParams, StateIdx
+from dartmpc.control.model.dynamics import StateIdx
 from dartmpc.errors import ConfigError
 from dartmpc.track import Track
 
 I = StateIdx
 HALF_WIDTH = 5.0
-
-
-@lru_cache(maxsize=1)
-def _params() -> ControllerParams:
-    from dartmpc.vehicle import RACE_CAR, identify_all
-
-    return ControllerParams.from_identification(identify_all(RACE_CAR))
 
 
 @lru_cache(maxsize=1)
@@ -44,7 +38,7 @@ def _speed(s):
 
 def _fresh(mode: str) -> SafetyGuard:
     """A new guard (no warm start carried over from unrelated problems)."""
-    p = _params()
+    p = race_car_params()
     return SafetyGuard(_straight(), p, model_params_for(mode, p), GuardConfig())
 
 
@@ -99,7 +93,7 @@ def test_guard_output_satisfies_lane_cbf_whenever_feasible(e1, de1, e2, v, delta
     assert np.all(h <= d.cbf_left + tol) and np.all(h >= -d.cbf_right - tol)
     assert np.all(res.x[1:, I.E1] <= d.e1_left + tol)
     assert np.all(res.x[1:, I.E1] >= -d.e1_right - tol)
-    assert np.all(np.abs(res.u[:, 0]) <= _params().delta_max + 1e-6)
+    assert np.all(np.abs(res.u[:, 0]) <= race_car_params().delta_max + 1e-6)
 
 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -157,7 +151,7 @@ def _obs(t=0.0, e1=0.0, v=25.0):
 
 @pytest.mark.parametrize("mode", ["none", "fixed", "computation", "full"])
 def test_plan_b_controller_plans_in_every_mode(mode):
-    ctrl = PlanBController(_straight(), _speed, _params(), _const_policy(0.0, 0.2),
+    ctrl = PlanBController(_straight(), _speed, race_car_params(), _const_policy(0.0, 0.2),
                            compensation=mode, t_a=0.03, config=PlanBConfig(feedback=True))
     for k in range(3):
         plan = ctrl.plan(_obs(t=0.05 * k))
@@ -171,7 +165,7 @@ def test_plan_b_controller_plans_in_every_mode(mode):
 
 
 def test_plan_b_failing_policy_falls_back_and_counts():
-    ctrl = PlanBController(_straight(), _speed, _params(), _const_policy(np.nan, 0.0),
+    ctrl = PlanBController(_straight(), _speed, race_car_params(), _const_policy(np.nan, 0.0),
                            compensation="full", t_a=0.03, config=PlanBConfig(recovery=False))
     plans = [ctrl.plan(_obs(t=0.05 * k)) for k in range(2)]
     assert all(p.info["fallback"] for p in plans)
@@ -180,7 +174,7 @@ def test_plan_b_failing_policy_falls_back_and_counts():
 
 
 def test_plan_b_failing_policy_recovers_and_counts():
-    ctrl = PlanBController(_straight(), _speed, _params(), _const_policy(np.nan, 0.0),
+    ctrl = PlanBController(_straight(), _speed, race_car_params(), _const_policy(np.nan, 0.0),
                            compensation="full", t_a=0.03)
     plans = [ctrl.plan(_obs(t=0.05 * k)) for k in range(2)]
     assert not any(p.info["fallback"] for p in plans)
@@ -194,7 +188,7 @@ def test_decaying_tracking_weights_let_the_guard_start_a_held_correction():
     equal tracking weights the QP's compromise barely steers (the shipped policy's seed-1
     departure in the Gymnasium demo); with weights decaying over ``track_time`` it starts
     the correction and stays further from the right boundary, both within the lane."""
-    p = _params()
+    p = race_car_params()
     first, low = {}, {}
     for tt in (0.0, 1.5):
         g = SafetyGuard(_straight(), p, model_params_for("full", p), GuardConfig(track_time=tt))

@@ -8,21 +8,15 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
+from fakes import race_car_params
 
 from dartmpc.control.base import Observation
 from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
 from dartmpc.control.learned.guard import recovery_rollout
-from dartmpc.control.model.dynamics import ControllerParams, StateIdx, rollout
+from dartmpc.control.model.dynamics import StateIdx, rollout
 from dartmpc.track import Track
 
 I = StateIdx
-
-
-@lru_cache(maxsize=1)
-def _params() -> ControllerParams:
-    from dartmpc.vehicle import RACE_CAR, identify_all
-
-    return ControllerParams.from_identification(identify_all(RACE_CAR))
 
 
 @lru_cache(maxsize=1)
@@ -55,7 +49,7 @@ def _start(e1: float, v: float) -> np.ndarray:
 
 
 def test_the_recovery_proposal_steers_back_and_accelerates():
-    p = _params()
+    p = race_car_params()
     X, U = recovery_rollout(_start(2.5, 3.0), 30, 0.05, p, _straight(), _limit)
     assert np.all(np.isfinite(X)) and np.all(np.isfinite(U))
     assert U[0, 0] < 0.0 and U[0, 1] > 0.0           # right, towards e1 = 0; speed up
@@ -74,7 +68,7 @@ def _drive(ctrl: PlanBController, x: np.ndarray, seconds: float):
 
 
 def test_without_a_policy_plan_b_returns_to_the_line_from_off_line_and_slow():
-    ctrl = PlanBController(_straight(), _limit, _params(), _broken_policy, compensation="none")
+    ctrl = PlanBController(_straight(), _limit, race_car_params(), _broken_policy, compensation="none")
     x, infos = _drive(ctrl, _start(2.5, 3.0), 10.0)
     assert sum(i["fallback"] for i in infos) == 0
     assert all(i["recovery"] for i in infos)
@@ -83,7 +77,7 @@ def test_without_a_policy_plan_b_returns_to_the_line_from_off_line_and_slow():
 
 
 def test_without_recovery_the_same_start_brakes_to_a_standstill():
-    ctrl = PlanBController(_straight(), _limit, _params(), _broken_policy, compensation="none",
+    ctrl = PlanBController(_straight(), _limit, race_car_params(), _broken_policy, compensation="none",
                            config=PlanBConfig(recovery=False))
     x, infos = _drive(ctrl, _start(2.5, 3.0), 3.0)
     assert all(i["fallback"] and i["fallback_kind"] == "brake" for i in infos)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from fakes import race_car_params
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from osqp import SolverStatus
@@ -21,18 +22,11 @@ from dartmpc.control.learned.guard import (
     policy_rollout,
     speed_cap,
 )
-from dartmpc.control.model.dynamics import ControllerParams, StateIdx
+from dartmpc.control.model.dynamics import StateIdx
 from dartmpc.control.qp.tube_mpc import MPCSolution
 from dartmpc.track import Track
 
 I = StateIdx
-
-
-@lru_cache(maxsize=1)
-def _params() -> ControllerParams:
-    from dartmpc.vehicle import RACE_CAR, identify_all
-
-    return ControllerParams.from_identification(identify_all(RACE_CAR))
 
 
 @lru_cache(maxsize=1)
@@ -53,7 +47,7 @@ def _limit(s):
        v_max=st.floats(10.0, 90.0))
 def test_speed_cap_is_reachable_and_never_above_limit_and_vmax(v_lim, v0, pedal0, fraction,
                                                                v_max):
-    p = _params()
+    p = race_car_params()
     v_lim = np.array(v_lim)
     v_brake = braking_speeds(v0, pedal0, v_lim.size, 0.05, p.K_p, p.K_f, 5.0)
     assert np.all(np.diff(np.concatenate([[v0], v_brake])) <= 1e-12 + 0.05 * p.K_p)
@@ -79,7 +73,7 @@ def _const_policy(delta, pedal):
 
 
 def test_guard_brakes_onto_the_speed_limit_from_above():
-    p = _params()
+    p = race_car_params()
     model = model_params_for("full", p)
     g = SafetyGuard(_straight(), p, model, GuardConfig(), speed_limit=_limit)
     x0 = _x0(35.0, s=120.0)          # 10 m/s above the limit, 30 m before it drops to 15 m/s
@@ -97,7 +91,7 @@ def test_guard_brakes_onto_the_speed_limit_from_above():
 
 
 def test_speed_cap_zero_disables_the_cap():
-    p = _params()
+    p = race_car_params()
     model = model_params_for("full", p)
     g = SafetyGuard(_straight(), p, model, GuardConfig(speed_cap=0.0), speed_limit=_limit)
     X_hat, U_hat = policy_rollout(_const_policy(0.0, 0.0), _x0(35.0), g.cfg.N, g.cfg.dt, model,
@@ -111,7 +105,7 @@ def _obs(t):
 
 
 def test_failed_solves_shift_the_last_solved_plan_then_brake():
-    ctrl = PlanBController(_straight(), _limit, _params(), _const_policy(0.0, 0.1),
+    ctrl = PlanBController(_straight(), _limit, race_car_params(), _const_policy(0.0, 0.1),
                            compensation="none")
     first = ctrl.plan(_obs(0.0))
     assert not first.info["fallback"]
