@@ -82,7 +82,7 @@ T_A_RANGE_S = (0.0, 0.3)
 PRIOR_K_DELTA = 11.0
 K_DELTA_RANGE = (2.0, 60.0)
 #: Added to the yaw-rate path's bound (s): its linear single-track model is not the car
-#: (measured on the race car's plant: point estimates up to 20 ms short on the 1 s window).
+#: (``docs/tuning.md``, "Actuation estimator").
 YAW_MODEL_MARGIN_S = 0.02
 
 

@@ -88,7 +88,7 @@ class InfluenceEstimator(_StoredBound):
     The paper uses beta = 2; its published traces were made with beta = 5.
 
     Long-run guard (a separate option; ``None`` = the reference recursion). The reference
-    recursion is not stable on long runs (measured on 30 000-cycle synthetic sequences):
+    recursion is not stable on long runs (``docs/tuning.md``, "INFLUENCE"):
     on i.i.d. input either the RLS drifts to an explosive model (theta0 ~ 5-8), so
     P-bar = theta0^2 P + Q grows geometrically and the bound overflows, or Q and P collapse,
     x_hat freezes and F winds up until it overflows to NaN (~10^4 cycles). The guard resets

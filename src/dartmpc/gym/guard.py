@@ -48,9 +48,9 @@ class HeldCommand:
 
 #: The wrapper's ``track_time`` (s, :class:`~dartmpc.control.learned.guard.GuardConfig`)
 #: unless ``config`` sets one: the held command is tracked with weights decaying as
-#: exp(−t / track_time) along the horizon (the guard's horizon, 1 s: e^−1 at its end). Equal
-#: weights left the shipped policy clean on one seed of three, 1 s on all five measured
-#: (docs/tuning.md, "Plan B").
+#: exp(−t / track_time) along the horizon (the guard's horizon, 1 s: e^−1 at its end); equal
+#: weights follow the held command at the horizon's end as hard as now (docs/tuning.md,
+#: "Plan B").
 HELD_TRACK_TIME = 1.0
 
 

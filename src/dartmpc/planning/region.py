@@ -247,8 +247,8 @@ def _halfplane_rows(
     the obstacle's point closest to the segment seed–``contain``, normal to the gap (both
     points inside). The largest polygon alone picks e.g. the strip beside an obstacle ahead
     over the stretch before it as soon as the strip is longer, while the ego is still in the
-    obstacle's lane: a region that excludes the ego's own position (measured on
-    static-obstacle: 0.72 m outside, the MPC then steered into the strip without braking)."""
+    obstacle's lane: a region that excludes the ego's own position (``docs/tuning.md``,
+    "Obstacle layer")."""
     A = [np.array([1.0, 0.0]), np.array([-1.0, 0.0]), np.array([0.0, 1.0]), np.array([0.0, -1.0])]
     b = [hi[0], -lo[0], hi[1], -lo[1]]
     region = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])

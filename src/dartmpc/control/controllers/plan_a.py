@@ -271,9 +271,9 @@ class PlanAController(CompensatedController):
         self.mpc_cfg = mc
         self.N, self.dt = mc.N, mc.dt
         # two fixed-pattern QPs, both built once: cycles without opponents in range (laps)
-        # solve the one without extra rows (measured on the dart-short bench: 0.35 instead of
-        # 0.45 ms of OSQP per cycle, the rows' zero entries and slacks are most of the KKT
-        # system), cycles with a traffic layer the one with mc.max_extra_rows rows per step
+        # solve the one without extra rows (the traffic rows' zeros and slacks are most of its
+        # KKT system: docs/tuning.md, "Plan A"), cycles with a traffic layer the one with
+        # mc.max_extra_rows rows per step
         self.mpc = TubeMPC(replace(mc, max_extra_rows=0))
         self.mpc_traffic = (None if obstacles is None
                             else TubeMPC(mc) if mc.max_extra_rows else self.mpc)
@@ -485,11 +485,8 @@ class PlanAController(CompensatedController):
         held along the reference at its speed.
 
         A fallback plan is a stale plan (or a braking plan) the car is no longer on: its
-        tyres linearised there say the car cannot turn, the QP fails again, and the next
-        fallback shifts the same plan further (measured in ``overtake-turn`` under the paper's
-        delays: after the first failure 100 failed cycles in a row — max_iter / primal
-        infeasible — to the end of the run; linearised at the measured state, 1 fallback
-        cycle in the whole run)."""
+        tyres linearised there say the car cannot turn and the QP fails again
+        (``docs/tuning.md``, "Plan A")."""
         prev = self._prev
         stale = prev is not None and bool(prev.info.get("fallback"))
         sh = None if stale else self._shifted(t_start)

@@ -17,10 +17,9 @@ Given a (shifted) initial controller state ``x_0`` and a black-box policy, one g
    and, given a speed limit ``v_lim(s)``, the hard speed cap of :func:`speed_cap`.
 
 Why a speed cap: the policy knows only the racing line's (reduced-grip) speed profile and brakes
-as gently as it was trained to; started above that profile before a corner (``overtake-turn``:
-45 m/s against the profile's 38 m/s at s = 1400 m of dart-gp) it reaches the corner too fast,
-the car slides and spins (|v_y| > 20 m/s) whatever the lane and collision rows say, because
-those rows act on the kinematic model's (s, e1) only. The cap makes the guard brake onto the
+as gently as it was trained to; started above that profile before a corner it reaches the
+corner too fast and the car slides whatever the lane and collision rows say, because those rows
+act on the kinematic model's (s, e1) only (``docs/tuning.md``, "Plan B"). The cap makes the guard brake onto the
 profile (``cap_decel`` × the speed loss of the model's hardest braking, which keeps the QP
 feasible).
 

@@ -279,8 +279,7 @@ def combined_scales(ped: ArrayLike, p: ControllerParams
     λ has a kink at p = 0 (``|p|`` and the switch of the shares): light drive loads the rear
     axle more than it uses of it, braking unloads it and uses it, so a tangent taken at one
     side of the kink and extrapolated across it promises lateral force the axle does not have
-    (measured: with the exact one-sided slopes the MPC leaves the road by 2.1 m in the quick
-    ``sudden-braking`` test, 0 m with the fade). The slopes are therefore faded linearly to zero within
+    (``docs/tuning.md``, "Controller model"). The slopes are therefore faded linearly to zero within
     ``|p| < KINK_BAND``: there the linearisation is the pure-slip one at the scaled curve.
     """
     ped = np.asarray(ped, dtype=float)

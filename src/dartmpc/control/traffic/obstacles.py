@@ -9,11 +9,9 @@ opponents in range it returns None and Plan A runs exactly as without the layer.
    (shifted) ``s`` are kept; they are predicted from the observation time ``t_obs`` to the
    plan's times (``t_start - t_obs`` is the compensation's look-ahead): at constant velocity
    (the paper), plus — with ``brake_prediction`` — a deceleration seen between two
-   consecutive observations (m/s², from the change of ``vs``), held to standstill. Measured
-   on ``sudden-braking``: with constant velocity the braking opponent is always predicted
-   faster than it is, the planner keeps a passing plan with too little lateral room and the
-   ego throttles until ~1 s after the braking began, then swerves at 57 m/s and spins. The
-   lateral velocity decays with ``lateral_tau`` (an opponent keeping its lane drifts in the
+   consecutive observations (m/s², from the change of ``vs``), held to standstill
+   (constant velocity alone predicts a braking opponent too fast: ``docs/tuning.md``,
+   "Obstacle layer"). The lateral velocity decays with ``lateral_tau`` (an opponent keeping its lane drifts in the
    racing line's frame only while the line crosses the road);
 2. the Werling planner (:mod:`dartmpc.planning.frenet`) runs from the shifted ego state; its
    best collision-free candidate gives the MPC references ``e1_ref(s_k)``, ``v_ref(s_k)`` at
@@ -91,8 +89,8 @@ class ObstacleConfig:
     to the ego's half size in the region and to the collision ellipse; region_horizon: time the
     moving opponents are swept over for the region (its rows act on those steps only); the
     default 0 builds no region while a moving opponent is in range (a box swept from its
-    current position blocks the road behind a car that drives away: measured, the MPC then
-    swerved at 44 m/s and spun) and leaves those cycles to the time-varying collision CBF;
+    current position blocks the road behind a car that drives away; ``docs/tuning.md``,
+    "Obstacle layer") and leaves those cycles to the time-varying collision CBF;
     seed_time: with only static opponents in range the region is grown from the planned
     path's point this far ahead (s; the ego's position when that point is not free), so it
     follows the plan around the obstacle (the ``halfplane`` backend keeps the ego's own
@@ -104,8 +102,8 @@ class ObstacleConfig:
     are ignored (the reference's geometry alone changes ``vs`` a little in corners), larger
     ones capped (m/s²); lateral_tau: the observed lateral velocity ``ve`` decays with this time
     constant (s; 0 = held): an opponent keeping its lane still drifts in the racing line's
-    frame where the line crosses the road (measured on sudden-braking: ~1 m/s, extrapolated
-    over the planner's 5 s it made a path through the opponent look free);
+    frame where the line crosses the road (extrapolated over the planner's horizon it makes
+    paths through the opponent look free; ``docs/tuning.md``, "Obstacle layer");
     pass_margin_time: extra lateral clearance of the planner's paths per m/s of the ego's
     speed (s; 0.03 → 1.5 m at 50 m/s, 0.36 m at 12 m/s): at speed the planner otherwise picks
     passes that are free by centimetres, which the MPC cannot follow once the plan shifts;
@@ -240,9 +238,9 @@ class ObstacleLayer:
         # longitudinally half of that keeps the planner's paths near the ellipse without a dead
         # zone at its corners (where the box is stricter than the ellipse); laterally the full
         # excess (+ the margin again, for the tube): a passing plan with less lateral room than
-        # the ellipse's (measured on sudden-braking: 2.6 m vs 3.0 m) is cut by the collision
-        # CBF only when alongside, a late swerve at 57 m/s that spun the car; a longer
-        # look-ahead than the planner's default starts evasive manoeuvres early enough
+        # the ellipse's is cut by the collision CBF only when alongside; a longer look-ahead
+        # than the planner's default starts evasive manoeuvres early enough (docs/tuning.md,
+        # "Obstacle layer")
         k = np.sqrt(2.0) - 1.0
         clear = {"margin_s": 0.5 * k * self.ego_length + cfg.margin_e,
                  "margin_e": k * self.ego_width + 2.0 * cfg.margin_e,
@@ -337,8 +335,7 @@ class ObstacleLayer:
         """After the last opponent left the range: while the ego is still more than
         ``release_tol`` (m) off the planner's ``d_ref``, a plan without opponents (a smooth
         return within the planner's limits) instead of None (the MPC's step back to its own
-        lane reference: measured on sudden-braking, 3.5 m off the line at 42 m/s, it steered
-        -0.19 rad under full throttle and spun the car)."""
+        lane reference at speed spins the car: ``docs/tuning.md``, "Obstacle layer")."""
         d_ref = self.planner.params.d_ref
         if not self._engaged or abs(float(x_init[E1]) - d_ref) <= self.cfg.release_tol:
             self._engaged = False
@@ -396,7 +393,7 @@ class ObstacleLayer:
         side with more room when neither fits), ``e_o`` the opponent's predicted offset at the
         end of the planner's horizon. Braking behind a car that stops harder than the ego can
         leaves it no room in lane; braking while sidestepping early at a moderate lateral
-        acceleration does (measured on sudden-braking: a late swerve at 57 m/s spun the car)."""
+        acceleration does (``docs/tuning.md``, "Obstacle layer")."""
         p = self.planner.params
         gaps = signed_gap(pred.s[:, 0], state.s, self.L)
         ahead = np.flatnonzero(gaps > 0)

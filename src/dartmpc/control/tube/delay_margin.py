@@ -3,9 +3,7 @@
 The low-level law ``u(τ) = ū(τ) + K (x(τ) − x̄(τ))`` corrects an error measured at ``τ`` only
 at ``τ + t_a`` (the actuation processing delay). The tube gain ``K`` is the LQR gain of the
 delay-free model (:mod:`dartmpc.control.tube.robust`); behind a large ``t_a`` the same gain
-destabilises the error loop. Measured (race car, dart-short, ``full``): at ``t_a`` = 0.15 s the
-steering oscillated with growing amplitude (period ≈ 0.8 s) until the car left the track; the
-same run with half the gain lapped clean.
+destabilises the error loop (``docs/tuning.md``, "Delay margins").
 
 :func:`delayed_gain_share` finds the share ``α ∈ [0, 1]`` of ``K`` for a delay of ``m``
 low-level ticks from the error dynamics at the low-level step ``h``,
@@ -85,14 +83,8 @@ def reaction_speed_scale(delay: float, K_delta: float, validated: float | None) 
     braking zones alike), gives ``k = √(T_v / T)``, ``T_v`` (``validated``,
     ``PlanAConfig.reaction_time``) the largest reaction time at which the unscaled reference
     was measured clean. ``T ≤ T_v`` gives 1 (the paper's delays: T ≈ 0.24 s, nothing
-    changes); ``validated`` None: 1.
-
-    Measured (race car, ``full``, the paper's computation delay: bound ≈ 0.115 s; 1/K_delta
-    0.09 s): unscaled, t_a 0.15 s (T ≈ 0.355 s) laps clean on dart-short and dart-gp; t_a 0.2 s
-    leaves dart-gp (a growing yaw oscillation at 50-60 m/s in the chicane at s ≈ 1300 m),
-    t_a 0.3 s both (dart-short: understeer in the hairpin at s ≈ 700 m). Lowering only the
-    friction shares (corners) by ``T_v / T`` cleaned dart-short but not the fast chicane of
-    dart-gp: there the speed itself matters.
+    changes); ``validated`` None: 1. Why the speed and not only the friction shares:
+    ``docs/tuning.md``, "Delay margins".
     """
     if validated is None:
         return 1.0
