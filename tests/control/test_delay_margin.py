@@ -93,3 +93,30 @@ def test_plan_a_slows_its_reference_for_a_delay_it_knows():
     assert k < 0.9
     # the plan slows towards the scaled reference instead of holding 30 m/s
     assert slow.x[-1, I.VX] < fast.x[-1, I.VX] - 1.0
+
+
+def test_plan_a_uses_the_gain_of_the_schedule_it_holds_after_a_new_steering_lag():
+    """A K_delta outside the tube band rebuilds the schedule: every cycle after it uses the
+    new schedule's gains (and their own delayed shares), never an entry of the old one."""
+    from fakes import StraightReference
+
+    from dartmpc.control.controllers.plan_a import PlanAController
+    from dartmpc.control.model.dynamics import StateIdx as I
+
+    first = TubeSchedule.build(P, 0.05, W)
+    c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 30.0), P,
+                        compensation="full", t_a=0.1, tube=first)
+    c.tube_for = lambda m: TubeSchedule.build(m, 0.05, W)
+    K_old, _ = c._tube_at(30.0, 0.0)
+    c.set_steering_lag(P.K_delta * 2.0)
+    assert c.tube is not first
+    K_new, _ = c._tube_at(30.0, 0.0)
+    tube = c.tube.at(30.0, 0.0)
+    expected = np.array(tube.K, dtype=float)
+    expected[:, I.S] = 0.0
+    x, u = operating_point(tube.vx, c.model)
+    A, B, _ = discretize(x, u, tube.kappa, c.model, c.compensation.step)
+    share = delayed_gain_share(A, B, expected, round(0.1 / c.compensation.step))
+    np.testing.assert_allclose(K_new, expected * share)
+    assert not np.allclose(K_new, K_old)
+    assert len(c._tube_cache) == sum(len(row) for row in c.tube.tubes)

@@ -66,10 +66,13 @@ from dartmpc.control.model.dynamics import (
     ControllerParams,
     StateIdx,
     TrackCurvature,
+    discretize,
     discretize_batch,
     warm_up,
 )
 from dartmpc.control.model.lqr import lqr_terminal
+from dartmpc.control.tube.delay_margin import delayed_gain_share, reaction_speed_scale
+from dartmpc.control.tube.robust import operating_point
 from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.errors import ConfigError
 from dartmpc.planning.velocity import profile_vehicle
@@ -200,6 +203,17 @@ class _Tightening:
     pedal: float
 
 
+@dataclass
+class _TubeEntry:
+    """What Plan A derives from one tube of the schedule: ``K`` (the tube's gain without the
+    progress column), ``h`` its margins, ``shares`` its delayed gain shares."""
+
+    tube: Any
+    K: NDArray
+    h: _Tightening
+    shares: dict[tuple[int, float], float] = field(default_factory=dict)
+
+
 def _tightening(tube: Any) -> _Tightening:
     e = np.eye(NX)
     K = np.asarray(tube.K, dtype=float)
@@ -287,11 +301,9 @@ class PlanAController(CompensatedController):
                                               model=self.model,
                                               s_period=self._length if self._closed else None,
                                               pedal_gains=(self._ped_hi, self._ped_lo))
-        self._tight_cache: dict[int, tuple[NDArray, _Tightening]] = {}
-        self._share_cache: dict[tuple[int, int, float], float] = {}
-        for row in getattr(tube, "tubes", ()):   # a TubeSchedule's tubes: no cycle computes one
-            for t in row:
-                self._tube_entry(t)
+        self._tube_cache: dict[int, _TubeEntry] = {}
+        self._lqr_shares: dict[tuple[int, float], float] = {}
+        self._cache_tubes()
         self.reset(0)
 
     # --- Controller protocol --------------------------------------------------------------
@@ -343,6 +355,7 @@ class PlanAController(CompensatedController):
             if back or abs(math.log(K / self._tube_K)) > math.log(TUBE_K_BAND):
                 self.tube = self.tube_for(self.model)
                 self._tube_K = K
+                self._cache_tubes()
 
     #: K_delta (1/s) the tube in use was built for, and the one at construction (None
     #: until the first change).
@@ -370,8 +383,6 @@ class PlanAController(CompensatedController):
     def reaction_scale(self) -> float:
         """Factor (0, 1] on the speed reference this cycle for the delays the controller knows
         (:func:`~dartmpc.control.tube.delay_margin.reaction_speed_scale`)."""
-        from dartmpc.control.tube.delay_margin import reaction_speed_scale
-
         return reaction_speed_scale(self.compensation.t_a + self.compute_bound(),
                                     float(self.identified.K_delta), self.cfg.reaction_time)
 
@@ -411,43 +422,48 @@ class PlanAController(CompensatedController):
     # --- internals ------------------------------------------------------------------------
     def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, _Tightening]:
         if self.tube is None:
-            return self._K_lqr * self._gain_share(None, self.cfg.nominal_speed, 0.0), \
-                _ZERO_TIGHTENING
-        tube = self.tube.at(vx, kappa)
-        K, h = self._tube_entry(tube)
-        return K * self._gain_share(tube, tube.vx, tube.kappa), h
+            return self._K_lqr * self._gain_share(self._lqr_shares, self._K_lqr,
+                                                  self.cfg.nominal_speed, 0.0), _ZERO_TIGHTENING
+        e = self._tube_entry(self.tube.at(vx, kappa))
+        return e.K * self._gain_share(e.shares, e.K, e.tube.vx, e.tube.kappa), e.h
 
-    def _gain_share(self, tube: Any, vx: float, kappa: float) -> float:
-        """Share of the tube gain the low-level loop may apply behind the actuation delay the
-        controller knows (``full`` mode only; :mod:`dartmpc.control.tube.delay_margin`), cached
-        per (tube, delay in low-level ticks)."""
+    def _gain_share(self, shares: dict[tuple[int, float], float], K: NDArray, vx: float,
+                    kappa: float) -> float:
+        """Share of the gain ``K`` the low-level loop may apply behind the actuation delay the
+        controller knows (``full`` mode only; :mod:`dartmpc.control.tube.delay_margin`) at the
+        operating point (``vx`` m/s, ``kappa`` 1/m), cached in ``shares`` (the gain's own) per
+        (delay in low-level ticks, K_delta)."""
         comp = self.compensation
         if comp.mode != "full" or not self.cfg.delay_gain_share:
             return 1.0
         m = round(comp.t_a / comp.step)
         if m <= 0:
             return 1.0
-        key = (id(tube), m, float(self.model.K_delta))
-        share = self._share_cache.get(key)
+        key = (m, float(self.model.K_delta))
+        share = shares.get(key)
         if share is None:
-            from dartmpc.control.model.dynamics import discretize
-            from dartmpc.control.tube.delay_margin import delayed_gain_share
-            from dartmpc.control.tube.robust import operating_point
-
-            K = self._K_lqr if tube is None else self._tube_entry(tube)[0]
             x, u = operating_point(float(vx), self.model)
             A, B, _ = discretize(x, u, float(kappa), self.model, comp.step)
-            share = self._share_cache[key] = delayed_gain_share(A, B, K, m)
+            share = shares[key] = delayed_gain_share(A, B, K, m)
         return share
 
-    def _tube_entry(self, tube: Any) -> tuple[NDArray, _Tightening]:
-        """Feedback gain and support-function margins of ``tube`` (computed once per tube)."""
-        key = id(tube)
-        if key not in self._tight_cache:
+    def _cache_tubes(self) -> None:
+        """Entries for every tube of the schedule in use (no cycle computes one), and only
+        those."""
+        self._tube_cache.clear()
+        for row in getattr(self.tube, "tubes", ()):
+            for t in row:
+                self._tube_entry(t)
+
+    def _tube_entry(self, tube: Any) -> _TubeEntry:
+        """Feedback gain, support-function margins and gain shares of ``tube`` (computed once
+        per tube; the entry holds the tube, so its ``id`` stays its own while cached)."""
+        e = self._tube_cache.get(id(tube))
+        if e is None or e.tube is not tube:
             K = np.array(tube.K, dtype=float)
             K[:, I.S] = 0.0  # the low-level loop tracks speed, not time-indexed progress s
-            self._tight_cache[key] = (K, _tightening(tube))
-        return self._tight_cache[key]
+            e = self._tube_cache[id(tube)] = _TubeEntry(tube, K, _tightening(tube))
+        return e
 
     def _shifted(self, t_start: float) -> tuple[NDArray, NDArray] | None:
         """Previous plan's (x̄, ū) shifted to ``t_start`` and padded to N, or None."""
