@@ -216,6 +216,20 @@ class CommonRoadPlant:
         self._slip = WheelSlipControl(self.p) if model == "mb" and slip_control else None
         self._last: NDArray | None = None
         self._full: list[float] | None = None
+        self._rate = (float(self.p.steering.v_min), float(self.p.steering.v_max))
+
+    fault_conditions = ("rate",)
+    """Conditions :meth:`set_conditions` can change (:mod:`dartmpc.sim.faults`)."""
+
+    def set_conditions(self, *, mu_scale: float = 1.0, rate_scale: float = 1.0,
+                       noise: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """Scale the steering-rate limit by ``rate_scale`` (in (0, 1]) from now on (fault
+        injection); friction and process noise are not features of the CommonRoad models."""
+        if mu_scale != 1.0 or any(noise):
+            raise ConfigError(f"plant {self.name}: only the steering-rate limit can change")
+        if not 0.0 < rate_scale <= 1.0:
+            raise ConfigError(f"plant conditions: rate_scale in (0, 1], got {rate_scale!r}")
+        self.p.steering.v_min, self.p.steering.v_max = (v * rate_scale for v in self._rate)
 
     # --- state mapping -------------------------------------------------------------------
     def _theirs(self, s: NDArray) -> list[float]:

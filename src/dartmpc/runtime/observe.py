@@ -9,7 +9,7 @@ wrapped to (−π, π]) and the opponents in that frame.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -25,7 +25,9 @@ class Observer:
     (the simulator's :class:`~dartmpc.sim.opponents.Opponent`), observed at every call
     unless the call names its own; ``noise``: 7 standard deviations of additive Gaussian
     noise (PlantState units) drawn from ``rng``; ``unmeasured``: PlantState components not
-    measured (NaN in every observation; ``(6,)``: no steering-angle sensor).
+    measured (NaN in every observation; ``(6,)``: no steering-angle sensor); ``perturb``:
+    ``perturb(t, measured) -> measured``, applied last (fault injection,
+    :meth:`dartmpc.sim.faults.FaultInjector.measure`).
     """
 
     def __init__(
@@ -35,6 +37,7 @@ class Observer:
         noise: Sequence[float] | None = None,
         rng: np.random.Generator | None = None,
         unmeasured: Sequence[int] = (),
+        perturb: Callable[[float, np.ndarray], np.ndarray] | None = None,
     ) -> None:
         self.reference = reference
         self.opponents = tuple(opponents)
@@ -43,6 +46,7 @@ class Observer:
             raise ConfigError("measurement noise needs an rng")
         self.rng = rng
         self.unmeasured = tuple(int(i) for i in unmeasured)
+        self.perturb = perturb
 
     def _frenet(self, x: float, y: float, psi: float) -> tuple[float, float, float]:
         s, e = self.reference.to_frenet(np.array([[x, y]]))
@@ -68,6 +72,8 @@ class Observer:
             meas = meas + self.noise * self.rng.standard_normal(7)
         for i in self.unmeasured:
             meas[i] = math.nan
+        if self.perturb is not None:
+            meas = self.perturb(t, meas)
         s, e1, e2 = self._frenet(meas[0], meas[1], meas[2])
         if opponents is None:
             opps = [self.opponent(*opp.pose(t), opp.spec.length, opp.spec.width)

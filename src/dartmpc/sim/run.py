@@ -188,8 +188,10 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
         cycle_period=sc.cycle_period, laps=sc.laps, measurement_noise=sc.measurement_noise,
         actuation_schedule=sc.actuation_delay_schedule or (),
         goal=sc.goal, footprint=(float(vehicle.length), float(vehicle.width)),
-        steering_measured=sc.steering_measured,
+        steering_measured=sc.steering_measured, faults=sc.faults,
+        process_noise=tuple(sorted((sc.process_noise or {}).items())),
     )
+    check_fault_plant(sc.faults, plant_spec)
     plant_car = (None if sc.steering_lag is None
                  else dataclasses.replace(vehicle, K_delta=float(sc.steering_lag)))
     return World(sc, track, racing_line, reference, vehicle, plant_spec, delay, config,
@@ -197,6 +199,24 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
                  start_state(track, racing_line, vehicle, s=sc.start.s, e=sc.start.e,
                              v=sc.start.v),
                  plant_car)
+
+
+def check_fault_plant(faults, plant_spec: PlantSpec) -> None:
+    """ConfigError when a fault needs a plant condition (friction, steering rate, process
+    noise) that ``plant_spec``'s plant cannot change (:mod:`dartmpc.sim.faults`)."""
+    from dartmpc.sim.faults import _CONDITION
+    from dartmpc.vehicle.plant import Plant
+
+    if plant_spec.kind == "dartmpc":
+        can = Plant.fault_conditions
+    else:
+        from dartmpc.plants.commonroad import CommonRoadPlant
+
+        can = CommonRoadPlant.fault_conditions
+    for f in faults:
+        if f.active_level and f.kind in _CONDITION and _CONDITION[f.kind] not in can:
+            raise ConfigError(f"fault {f.kind} needs a plant that can change its "
+                              f"{_CONDITION[f.kind]} (the dartmpc plant), not {plant_spec.text}")
 
 
 def prepare(sc: Scenario) -> RunSetup:
@@ -310,8 +330,33 @@ def resolved_config(sc: Scenario, track_name: str, t_max: float) -> dict[str, An
         "opponents": [o.name for o in sc.opponents],
         "goal": None if sc.goal is None else {"past": sc.goal.past,
                                               "distance_m": sc.goal.distance},
+        "faults": [f.as_dict() for f in sc.faults],
         "source": sc.source,
     }
+
+
+def fault_report_fields(sc: Scenario, env: RunSetup, slog: SimLog, derived) -> list[dict]:
+    """``result.json``'s ``faults``: the simulator's records (:func:`dartmpc.sim.faults.
+    fault_records`) with the physics check at each onset (``physics``), the run's
+    ``impact_speed_mps`` (first boundary violation or collision after the onset, None: none)
+    and whether it braked to within 1 m/s of the physically minimal impact speed
+    (``braked_to_min``, unavoidable cases only)."""
+    from dartmpc.sim.faults import impact_speed, physics_check
+
+    out = []
+    for f, rec in zip(sc.faults, slog.faults):
+        t0 = rec["onset_t_s"]
+        st = None
+        if t0 is not None:
+            st = slog.state[int(np.searchsorted(slog.t, t0 - 1e-9))]
+        phys = physics_check(f, st, track=env.track, reference=env.reference,
+                             mu=float(env.true_car.mu), t_a=env.config.actuation_delay_at(t0 or 0.0))
+        hit = impact_speed(slog.t, slog.state, derived.depth, derived.gaps, t0)
+        rec = {**rec, "physics": phys, "impact_speed_mps": hit}
+        if phys is not None and phys["unavoidable"] and hit is not None:
+            rec["braked_to_min"] = hit <= phys["min_impact_speed_mps"] + 1.0
+        out.append(rec)
+    return out
 
 
 def _simulate(sc: Scenario, env: RunSetup, kwargs: dict[str, Any],
@@ -386,6 +431,7 @@ def run_scenario(
     }
     result.update(evaluate(slog, derived))
     result["partial"] = slog.stop_reason == "interrupted"
+    result["faults"] = fault_report_fields(sc, env, slog, derived)
     health = getattr(getattr(env.controller, "estimator", None), "health", None)
     if callable(health):   # the delay-bound estimator's status and rejected samples
         result["estimator"] = health()

@@ -52,6 +52,9 @@ opponents:                 # scripted opponents (dartmpc.sim.opponents)
   - {name: box, kind: obstacle, s: 400.0, e: -2.0, length: 2.0, width: 2.0}
 goal: null                 # {past: NAME, distance: M}: finished (and stopped) once the ego's
                            #   centre-line progress is M m past opponent NAME's centre
+faults:                    # injected faults (dartmpc.sim.faults: kinds, levels, extra keys)
+  - {kind: compute_spike, t: 8.0, level: 10, cycles: 5}
+  - {kind: friction_drop, s: 300.0, level: 0.3, length: 100}
 ```
 
 The defaults of controller, compensation, compute_delay and actuation_delay are the paper's
@@ -77,6 +80,7 @@ import yaml
 
 from dartmpc.control.modes import COMPENSATION_MODES
 from dartmpc.errors import ConfigError, ScenarioError
+from dartmpc.sim.faults import Fault, parse_faults
 from dartmpc.sim.opponents import OpponentSpec, SpeedEvent
 from dartmpc.sim.outcome import Goal
 from dartmpc.yamlsafe import load_yaml_file
@@ -123,6 +127,7 @@ class Scenario:
     controller_config: Mapping[str, Any] = field(default_factory=dict)
     opponents: tuple[OpponentSpec, ...] = ()
     goal: Goal | None = None
+    faults: tuple[Fault, ...] = ()
     source: str = "builtin"
 
     def with_overrides(self, overrides: Mapping[str, Any] | None) -> Scenario:
@@ -204,7 +209,7 @@ MAX_NOISE = 1e3
 _ALLOWED_TOP = set(_TOP_TYPES) | {"measurement_noise", "process_noise", "start",
                                   "controller_config", "opponents", "assumed_actuation_delay",
                                   "assumed_steering_lag", "actuation_delay_schedule",
-                                  "actuation_estimator", "goal"}
+                                  "actuation_estimator", "goal", "faults"}
 
 
 def _number_or_auto(d: Mapping, key: str, where: str, zero_ok: bool) -> float | str | None:
@@ -326,6 +331,8 @@ def _parse_top(d: dict, where: str) -> dict:
             raise ScenarioError(f"{where}: opponent names must be unique, got {names}")
     if d.get("goal") is not None:
         out["goal"] = _parse_goal(d["goal"], out.get("opponents", ()), where)
+    if "faults" in d:
+        out["faults"] = parse_faults(d["faults"], where)
     return out
 
 

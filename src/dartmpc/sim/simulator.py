@@ -50,6 +50,7 @@ from dartmpc.runtime.buffer import TIME_EPS
 from dartmpc.runtime.cycle import checked_compute_time, next_cycle_start, run_cycle
 from dartmpc.runtime.law import LowLevelLoop
 from dartmpc.runtime.observe import Observer
+from dartmpc.sim.faults import Fault, FaultInjector, fault_records
 from dartmpc.sim.frenet import LocalProjector
 from dartmpc.sim.opponents import Opponent
 from dartmpc.sim.outcome import STOP_GOAL, STOP_OFF_TRACK, Goal, StopRules
@@ -67,7 +68,9 @@ class SimConfig:
     ``measurement_noise``: std of additive Gaussian noise per PlantState component (7 values,
     SI units) on every observation; None = exact measurements. ``steering_measured``: False
     hides the steering angle (NaN in every observation: a car without a steering-angle
-    sensor; the controller models it from its commands).
+    sensor; the controller models it from its commands). ``faults``: injected faults
+    (:mod:`dartmpc.sim.faults`); ``process_noise``: the plant's own process noise as
+    ``(("ax", m/s^2), ("ay", m/s^2), ("yaw", rad/s^2))`` (a process_noise fault adds to it).
     """
 
     t_max: float = 300.0
@@ -81,6 +84,8 @@ class SimConfig:
     footprint: tuple[float, float] | None = None
     actuation_schedule: tuple[tuple[float, float], ...] = ()
     steering_measured: bool = True
+    faults: tuple[Fault, ...] = ()
+    process_noise: tuple[tuple[str, float], ...] = ()
 
     def actuation_delay_at(self, t: float) -> float:
         """The plant's true actuation delay (s) for a command issued at ``t`` (s): the last
@@ -153,6 +158,7 @@ class SimLog:
     infos: list[dict] = field(default_factory=list)
     plant_signals: dict[str, np.ndarray] = field(default_factory=dict)
     plans: list[tuple[float, float, np.ndarray | None]] = field(default_factory=list)
+    faults: list[dict] = field(default_factory=list)
 
 
 def _snap(t: float, tick: float) -> float:
@@ -244,6 +250,9 @@ class Simulation:
     - ``watch_actuation(t, u, measured_state)``, when given, is called at every tick with the
       command ``u`` = (δ, pedal) just issued and the measured plant state (the input of a
       controller's online actuation estimator, :mod:`dartmpc.actuation`).
+    - ``config.faults`` are injected (:class:`~dartmpc.sim.faults.FaultInjector`); a
+      ``solver_failure`` fault calls ``solver_faults(k)`` (a controller's
+      ``inject_solver_failures``) at the first cycle after its onset.
 
     The random stream ``rng`` is drawn in event order (observation noise, then t_c of that
     cycle, ...), so a caller that submits the same plans gets the same trajectory.
@@ -263,6 +272,7 @@ class Simulation:
         feedback_state: Callable[[Observation], np.ndarray] | None = None,
         progress: Callable[[float, float], None] | None = None,
         watch_actuation: Callable[[float, tuple[float, float], np.ndarray], None] | None = None,
+        solver_faults: Callable[[int], None] | None = None,
     ) -> None:
         self.plant = plant
         self.watch_actuation = watch_actuation
@@ -273,8 +283,18 @@ class Simulation:
         self.feedback_state = feedback_state
         self.progress = progress
         self._tick = config.tick
+        self.faults = (FaultInjector(config.faults, plant, track_length=float(track.length),
+                                     closed=bool(track.closed), tick=config.tick,
+                                     base_noise=dict(config.process_noise))
+                       if config.faults else None)
+        self.solver_faults = solver_faults
+        if solver_faults is None and any(f.kind == "solver_failure" and f.active_level
+                                         for f in config.faults):
+            raise ConfigError("fault solver_failure needs a controller that can fail its "
+                              "solver on purpose (plan-a)")
         self.observer = Observer(reference, opponents, config.measurement_noise, rng,
-                                 unmeasured=() if config.steering_measured else (6,))
+                                 unmeasured=() if config.steering_measured else (6,),
+                                 perturb=None if self.faults is None else self.faults.measure)
         self._proj = LocalProjector(track)
         s0 = self._proj.project(float(x0[0]), float(x0[1]))[0]
         self._laps = _LapCounter(track, s0, config.laps)
@@ -332,6 +352,8 @@ class Simulation:
                 self._low_level_tick()
             elif kind == _CYCLE:
                 self._cycle_t = self.t
+                if self.faults is not None and (k := self.faults.solver_failures_due(self.t)):
+                    self.solver_faults(k)
                 return self.observer.observe(self.t, self.state)
             else:  # _ARRIVAL
                 self._loop.receive(payload, self.t)
@@ -364,20 +386,29 @@ class Simulation:
         self._infos.append(info)
         self._plans.append((float(plan.t_start), float(plan.dt), plan.x))
         tick = self._tick
-        self._push(_snap(t + t_c, tick), _ARRIVAL, plan)
+        if self.faults is None or not self.faults.drop_plan(t):
+            self._push(_snap(t + t_c, tick), _ARRIVAL, plan)
         finish = next_cycle_start(t, t_c, tick, self.config.cycle_period)
         self._push(_snap(finish, tick), _CYCLE, None)
         return t_c
 
     def sample_compute_time(self, wall: float) -> float:
-        """t_c (s) from the compute-delay source for a cycle of ``wall`` s (draws ``rng``)."""
+        """t_c (s) from the compute-delay source for a cycle of ``wall`` s (draws ``rng``),
+        lengthened by a ``compute_spike`` fault."""
         if self.compute_delay is None:
             raise ConfigError("Simulation: no compute-delay source, pass compute_time")
-        return float(self.compute_delay.sample(wall, self.rng))
+        t_c = float(self.compute_delay.sample(wall, self.rng))
+        if self.faults is not None and self._cycle_t is not None:
+            t_c = self.faults.compute_time(self._cycle_t, t_c)
+        return t_c
 
     def _low_level_tick(self) -> None:
         t, state, cfg = self.t, self.state, self.config
         fb, seen = self.feedback_state, []
+        st = state.tolist()
+        s_c, e_c, wl, wr = self._proj.project(st[0], st[1])
+        if self.faults is not None:
+            self.faults.on_tick(t, state, s_c, self._laps.s_unw)
 
         def feedback() -> np.ndarray:   # only for plans with tube feedback
             obs = self.observer.observe(t, state)
@@ -387,6 +418,8 @@ class Simulation:
         d, p = self._loop.command(t, None if fb is None else feedback)
         meas = seen[0] if seen else None
         t_a = cfg.actuation_delay_at(t) if cfg.actuation_schedule else cfg.actuation_delay
+        if self.faults is not None:
+            t_a += self.faults.extra_actuation_delay(t)
         if t_a == 0.0:
             self._u_plant, self._applied_issue = (d, p), t
         else:
@@ -395,8 +428,6 @@ class Simulation:
             if meas is None:
                 meas = self.observer.observe(t, state).state
             self.watch_actuation(t, (d, p), meas)
-        st = state.tolist()
-        s_c, e_c, wl, wr = self._proj.project(st[0], st[1])
         self._rows_t.append(t)
         self._rows_x.append(state)
         self._rows_u.append((d, p))
@@ -465,6 +496,7 @@ class Simulation:
             plant_signals={k: np.array([row.get(k, math.nan) for row in self._rows_sig])
                            for k in dict.fromkeys(k for row in self._rows_sig for k in row)},
             plans=list(self._plans),
+            faults=fault_records(self.faults, self._infos),
         )
 
 
@@ -487,7 +519,9 @@ def simulate(plant, controller: Controller, compute_delay, *,
              or (not config.steering_measured and hasattr(controller, "observe_actuation")))
     watch = controller.observe_actuation if wants else None
     sim = Simulation(plant, compute_delay, feedback_state=controller.feedback_state,
-                     watch_actuation=watch, **sim_options)
+                     watch_actuation=watch,
+                     solver_faults=getattr(controller, "inject_solver_failures", None),
+                     **sim_options)
     while (obs := sim.next_cycle()) is not None:
         if stop is not None and stop():
             sim.stop_reason, sim.done = "interrupted", True

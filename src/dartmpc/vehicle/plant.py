@@ -32,6 +32,7 @@ Integration: fixed-step RK4 in plain Python floats (about 10-20 us per step on o
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -201,8 +202,30 @@ class Plant:
         self.noise = noise if noise is not None and (noise.ax or noise.ay or noise.yaw) else None
         self.rng = rng
         self._f = _make_derivative(params)
+        self._kernels: dict[tuple[float, float], Kernel] = {(1.0, 1.0): self._f}
 
     name = "dartmpc"
+    fault_conditions = ("mu", "rate", "noise")
+    """Conditions :meth:`set_conditions` can change (:mod:`dartmpc.sim.faults`)."""
+
+    def set_conditions(self, *, mu_scale: float = 1.0, rate_scale: float = 1.0,
+                       noise: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """Change the road and the car from now on (fault injection, :mod:`dartmpc.sim.faults`):
+        friction mu x ``mu_scale``, steering-rate limit x ``rate_scale`` (both in (0, 1]),
+        process ``noise`` (ax m/s^2, ay m/s^2, yaw rad/s^2; zeros: none; needs ``rng``)."""
+        if not (0.0 < mu_scale <= 1.0 and 0.0 < rate_scale <= 1.0):
+            raise ConfigError(f"plant conditions: mu_scale and rate_scale in (0, 1], got "
+                              f"{mu_scale!r}, {rate_scale!r}")
+        key = (float(mu_scale), float(rate_scale))
+        if key not in self._kernels:
+            p = self.params
+            self._kernels[key] = _make_derivative(dataclasses.replace(
+                p, mu=p.mu * key[0], delta_rate_max=p.delta_rate_max * key[1]))
+        self._f = self._kernels[key]
+        nz = ProcessNoise(*(float(v) for v in noise))
+        if (nz.ax or nz.ay or nz.yaw) and self.rng is None:
+            raise ConfigError("process noise needs an rng (numpy.random.Generator)")
+        self.noise = nz if (nz.ax or nz.ay or nz.yaw) else None
     """Plant spec of this plant (:mod:`dartmpc.plants`)."""
 
     @property

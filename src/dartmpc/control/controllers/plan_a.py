@@ -306,6 +306,11 @@ class PlanAController(CompensatedController):
         self._cache_tubes()
         self.reset(0)
 
+    def inject_solver_failures(self, k: int) -> None:
+        """Fault injection (:mod:`dartmpc.sim.faults`): the next ``k`` QP solves fail (the
+        fallback ladder runs, ``fallback_reason`` ``injected_solver_failure``)."""
+        self._fail_solves += int(k)
+
     # --- Controller protocol --------------------------------------------------------------
     def reset(self, seed: int) -> None:
         """Forget the previous plan, counters and the delay estimator's state."""
@@ -314,6 +319,7 @@ class PlanAController(CompensatedController):
         self._fallback = 0
         self._capped = 0
         self._streak = 0                        # consecutive fallback cycles
+        self._fail_solves = 0                   # injected solver failures still to come
         self._t_last = 0.0                      # last finite observation time (s)
         self._cycles = 0
         self._pending_t: float | None = None
@@ -597,6 +603,10 @@ class PlanAController(CompensatedController):
         if left is not None and left <= 0.0:
             return self._fallback_plan(t_start, x_init, "cycle budget spent", capped=True,
                                        reason="capped")
+        if self._fail_solves > 0:
+            self._fail_solves -= 1
+            return self._fallback_plan(t_start, x_init, "injected solver failure",
+                                       reason="injected_solver_failure")
         sol = qp.solve(d, X, U, warm_shift=shift, time_limit=left)
         self._qp_last = qp
         clock.lap("qp")
