@@ -238,9 +238,9 @@ def test_a_tube_schedule_gets_its_margins_at_construction_not_in_a_cycle():
     sch = TubeSchedule.build(P, 0.05, W)
     c = ctrl(tube=sch)
     n_tubes = sum(len(row) for row in sch.tubes)
-    assert len(c._tight_cache) == n_tubes
+    assert len(c._tube_cache) == n_tubes
     plan = c.plan(obs(0.0, y=0.5))
-    assert len(c._tight_cache) == n_tubes
+    assert len(c._tube_cache) == n_tubes
     K = np.array(sch.at(20.0, 0.0).K)
     K[:, I.S] = 0.0
     np.testing.assert_array_equal(plan.K, K)
