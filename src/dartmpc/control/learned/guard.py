@@ -57,6 +57,7 @@ from dartmpc.control.learned.policy import (
     features,
 )
 from dartmpc.control.model.dynamics import (
+    DYNAMICS_PATTERN,
     NU,
     NX,
     ControllerParams,
@@ -149,7 +150,9 @@ class GuardConfig:
                          max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps,
                          rho=0.1, adaptive_rho=True,   # OSQP's defaults (rho tuned for Plan A)
                          check_termination=10,   # as verified (Plan A checks every 5)
-                         max_iter=10000)
+                         max_iter=10000,
+                         # discretize_batch's structural zeros left out, as in Plan A's QP
+                         dynamics_pattern=DYNAMICS_PATTERN)
 
 
 def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: ControllerParams,
