@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -349,7 +349,12 @@ class SafetyGuard:
         self.speed_limit = speed_limit
         self.params = params
         self.model = model
-        self.mpc = TubeMPC(cfg.mpc_config())
+        # two fixed-pattern QPs, both built once (as Plan A's): cycles with opponents solve
+        # ``mpc`` (max_opponents collision rows per step), cycles without the one without
+        # those rows, their zeros and slacks (``mpc_free``: a sixth smaller KKT system)
+        self.mpc = self._new_qp(True)
+        self.mpc_free = self._new_qp(False) if cfg.max_opponents else self.mpc
+        self._qp_last: TubeMPC | None = None
         self._length = float(reference.length)
         self._closed = bool(getattr(reference, "closed", True))
 
@@ -442,22 +447,36 @@ class SafetyGuard:
             return GuardResult(False, None, None,
                                MPCSolution.refused(QPRefusal.INVALID_DATA), d)
         X_hat, U_hat = np.asarray(X_hat, dtype=float), np.asarray(U_hat, dtype=float)
-        sol = self._solve_within(d, X_hat, U_hat, clock, budget)
+        traffic = d.extra_A is not None
+        qp = self.mpc if traffic else self.mpc_free
+        if qp is not self._qp_last:   # its multipliers are from another stretch of road
+            qp.reset_warm_start()
+        sol = self._solve_within(qp, d, X_hat, U_hat, clock, budget)
         left = clock.remaining(budget)
         if not sol.ok and (left is None or left > 0.0):
             # once more from a cold start: a stale dual warm start can stall OSQP
-            self.mpc = TubeMPC(self.cfg.mpc_config())
-            sol = self._solve_within(d, X_hat, U_hat, clock, budget)
+            qp = self._new_qp(traffic)
+            if traffic:
+                self.mpc = qp
+            else:
+                self.mpc_free = qp
+            sol = self._solve_within(qp, d, X_hat, U_hat, clock, budget)
+        self._qp_last = qp
         clock.lap("qp")
         return GuardResult(sol.ok, sol.u, sol.x, sol, d)
 
+    def _new_qp(self, traffic: bool) -> TubeMPC:
+        """A fresh guard QP, with the collision rows (``traffic``) or without."""
+        mc = self.cfg.mpc_config()
+        return TubeMPC(mc if traffic else replace(mc, max_extra_rows=0))
 
-    def _solve_within(self, d: QPData, X_hat: NDArray, U_hat: NDArray, clock: StageClock,
-                      budget: float | None) -> MPCSolution:
+    @staticmethod
+    def _solve_within(qp: TubeMPC, d: QPData, X_hat: NDArray, U_hat: NDArray,
+                      clock: StageClock, budget: float | None) -> MPCSolution:
         left = clock.remaining(budget)
         if left is not None and left <= 0.0:
             return MPCSolution.refused(QPRefusal.BUDGET_SPENT, capped=True)
-        return self.mpc.solve(d, X_hat, U_hat, time_limit=left)
+        return qp.solve(d, X_hat, U_hat, time_limit=left)
 
 
 #: Largest magnitude accepted in the LTV data (beyond it the linearisation is meaningless
