@@ -159,18 +159,27 @@ def test_actuation_sweep_block_aggregates_seeds_and_names_where_auto_falls_short
             rows += [row(ta, None, None, seed, ta < 0.15), row(ta, None, 0.03, seed, ta < 0.1),
                      row(ta, None, "auto", seed, ta < 0.15 and not (ta == 0.1 and seed == 1))]
     text = actuation.render_sweep({"default_K_delta": 11.0, "rows": rows})
-    line = next(ln for ln in text.splitlines() if ln.startswith("| 0.1 | 11 |"))
+    line = next(ln for ln in text.splitlines() if ln.startswith("| angle | 0.1 | 11 |"))
     cells = [c.strip() for c in line.strip("|").split("|")]
-    assert cells[2] == "2/2 clean, 38.40 s"
-    assert cells[3].startswith("0/2 clean; 2 not finished, 4 viol.")
-    assert cells[4].startswith("1/2 clean") and cells[7] == "0.900"
-    assert "**told the truth**: at K_δ = 11 1/s first not clean at t_a = 0.15 s." in text
-    assert "**preset**: at K_δ = 11 1/s first not clean at t_a = 0.1 s." in text
-    assert "not clean where told the truth is" in text and "t_a 0.1 s / K_δ 11 1/s" in text
+    assert cells[3] == "2/2 clean, 38.40 s"
+    assert cells[4].startswith("0/2 clean; 2 not finished, 4 viol.")
+    assert cells[5].startswith("1/2 clean") and cells[8] == "0.900"
+    assert ("**told the truth** (angle measured): at K_δ = 11 1/s first not clean at "
+            "t_a = 0.15 s.") in text
+    assert "**preset** (angle measured): at K_δ = 11 1/s first not clean at t_a = 0.1 s." in text
+    assert ("not clean where told the truth is" in text
+            and "t_a 0.1 s / K_δ 11 1/s (angle)" in text)
     clean_auto = [r for r in rows if not (r["assumed_actuation_delay"] == "auto"
                                           and r["actuation_delay"] == 0.1)]
     text = actuation.render_sweep({"default_K_delta": 11.0, "rows": clean_auto})
     assert "auto is clean wherever told the truth is" in text
+    # rows of another sensing are their own cases, named with it; no preset arm there: —
+    yaw = [r | {"sensing": "yaw rate only"} for r in rows
+           if r["assumed_actuation_delay"] != 0.03 and r["actuation_delay"] == 0.1]
+    text = actuation.render_sweep({"default_K_delta": 11.0, "rows": clean_auto + yaw})
+    line = next(ln for ln in text.splitlines() if ln.startswith("| yaw rate only | 0.1 |"))
+    assert [c.strip() for c in line.strip("|").split("|")][4] == "—"
+    assert "t_a 0.1 s / K_δ 11 1/s (yaw rate only)" in text
 
 
 def test_render_redraws_the_stored_data_with_the_current_renderer(rr):

@@ -12,7 +12,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from readme_results import fmt, md_table
 
 SWEEPS = ("examples/assumed_delay_sweep.yaml", "examples/assumed_lag_sweep.yaml")
+#: Sweeps with other steering sensing: a noisy angle sensor, none (the yaw-rate path).
+SENSING_SWEEPS = ("examples/assumed_noise_sweep.yaml", "examples/assumed_yaw_sweep.yaml")
 STEP = "examples/actuation_step.yaml"
+#: The runs whose estimate-and-bound plots the block shows: (sensing, true t_a s, seed).
+FIGURES = (("angle", 0.15, 0), ("yaw rate only", 0.15, 0))
 ROW_KEYS = ("actuation_delay", "steering_lag", "assumed_actuation_delay", "assumed_steering_lag",
             "seed", "status", "error", "finished", "off_track", "clean", "stop_reason", "lap_time_s",
             "boundary_violations", "t_a_abs_error_ms", "K_delta_rel_error", "bound_coverage",
@@ -28,13 +32,43 @@ def _arm(r: dict[str, Any]) -> str:
     return "preset"
 
 
+def _sensing(ctx, config: str) -> str:
+    """How the sweep's scenario senses the steering: ``angle`` (exact), ``angle, N mrad
+    noise`` or ``yaw rate only``."""
+    from dartmpc.experiments.campaign import CampaignConfig
+    from dartmpc.sim.scenario import load_scenario
+
+    cfg = CampaignConfig.load(ctx.root / config)
+    sc = load_scenario(cfg._resolve_track(cfg.scenario))
+    if not sc.steering_measured:
+        return "yaw rate only"
+    noise = (sc.measurement_noise or (0.0,) * 7)[6]
+    return f"angle, {noise * 1e3:g} mrad noise" if noise else "angle"
+
+
 def run_sweep(ctx) -> dict[str, Any]:
+    import shutil
+
+    from dartmpc.experiments.campaign import CampaignConfig
     from dartmpc.vehicle import RACE_CAR
 
-    rows = []
-    for cfg in SWEEPS:
-        rows += [{k: r.get(k) for k in ROW_KEYS} for r in ctx.sweep(cfg)]
-    return {"default_K_delta": float(RACE_CAR.K_delta), "rows": rows}
+    rows, figures = [], []
+    gallery = ctx.root / "docs" / "gallery"
+    for cfg in SWEEPS + SENSING_SWEEPS:
+        sensing = _sensing(ctx, cfg)
+        name = CampaignConfig.load(ctx.root / cfg).name
+        for r in ctx.sweep(cfg):
+            rows.append({k: r.get(k) for k in ROW_KEYS} | {"sensing": sensing})
+            want = (sensing, r.get("actuation_delay"), r.get("seed"))
+            if _arm(r) == "auto" and r.get("steering_lag") is None and want in FIGURES:
+                src = ctx.root / "out" / f"sweep-{name}" / "runs" / str(r["run_id"])
+                if (src / "actuation.png").is_file():
+                    dst = f"actuation-{sensing.split()[0]}-{want[1]:g}.png"
+                    gallery.mkdir(parents=True, exist_ok=True)
+                    shutil.copyfile(src / "actuation.png", gallery / dst)
+                    figures.append([dst, f"auto, {sensing}, true t_a {want[1]:g} s, "
+                                         f"seed {want[2]}: estimate and bound vs the truth"])
+    return {"default_K_delta": float(RACE_CAR.K_delta), "rows": rows, "figures": figures}
 
 
 #: The prior range of ``auto`` (dartmpc.actuation.estimators): a truth outside it is not
@@ -76,12 +110,16 @@ def _cell(runs: list[dict[str, Any]]) -> str:
     return head
 
 
-def _cases(data: dict[str, Any]) -> dict[tuple[float, float], dict[str, list[dict[str, Any]]]]:
+Case = tuple[str, float, float]   # (sensing, true t_a s, true K_delta 1/s)
+
+
+def _cases(data: dict[str, Any]) -> dict[Case, dict[str, list[dict[str, Any]]]]:
     k_default = data["default_K_delta"]
-    cases: dict[tuple[float, float], dict[str, list[dict[str, Any]]]] = {}
+    cases: dict[Case, dict[str, list[dict[str, Any]]]] = {}
     for r in data["rows"]:
         lag = r["steering_lag"] if r["steering_lag"] is not None else k_default
-        cases.setdefault((r["actuation_delay"], lag), {}).setdefault(_arm(r), []).append(r)
+        key = (r.get("sensing") or "angle", r["actuation_delay"], lag)
+        cases.setdefault(key, {}).setdefault(_arm(r), []).append(r)
     return cases
 
 
@@ -93,49 +131,61 @@ def render_sweep(data: dict[str, Any]) -> str:
     k_default = data["default_K_delta"]
     cases = _cases(data)
     rows = []
-    order = sorted(cases.items(), key=lambda kv: (kv[0][1] != k_default, kv[0][1], kv[0][0]))
+    order = sorted(cases.items(), key=lambda kv: (kv[0][0] != "angle", kv[0][0],
+                                                  kv[0][2] != k_default, kv[0][2], kv[0][1]))
     seeds = sorted({r.get("seed") for r in data["rows"] if r.get("seed") is not None})
-    for (ta, lag), arms in order:
+    for (sensing, ta, lag), arms in order:
         auto = arms.get("auto") or []
         err = _med([r.get("t_a_abs_error_ms") for r in auto])
         kerr = _med([r.get("K_delta_rel_error") for r in auto])
         cov = [r.get("bound_coverage") for r in auto if r.get("bound_coverage") is not None]
-        rows.append([f"{ta:g}", f"{lag:g}", _cell(arms.get("truth") or []),
+        rows.append([sensing, f"{ta:g}", f"{lag:g}", _cell(arms.get("truth") or []),
                      _cell(arms.get("preset") or []), _cell(auto), fmt(err, "{:.1f}"),
                      fmt(None if kerr is None else 100 * kerr, "{:.2f}"),
                      fmt(min(cov) if cov else None, "{:.3f}")])
-    table = md_table(["true t_a (s)", "true K_δ (1/s)", "told the truth", "preset",
-                      "auto (estimated online)", "auto: t_a error median (ms)",
+    table = md_table(["steering sensed", "true t_a (s)", "true K_δ (1/s)", "told the truth",
+                      "preset", "auto (estimated online)", "auto: t_a error median (ms)",
                       "auto: K_δ error median (%)",
                       "auto: bound covers the truth (worst seed)"], rows)
     lines = [(f"Seeds {', '.join(str(s) for s in seeds)}; a cell counts the clean seeds, lap "
-              "times over the clean ones.")]
-    # where each arm first fails along t_a (at the default K_delta) and along K_delta
+              "times over the clean ones; — : not run.")]
+    # where each arm first fails along t_a (at the default K_delta) and along K_delta, with
+    # the steering angle measured exactly
+    angle = {(ta, lag): a for (sensing, ta, lag), a in cases.items() if sensing == "angle"}
     for arm, name in (("truth", "told the truth"), ("preset", "preset"), ("auto", "auto")):
-        along = sorted((ta, runs) for (ta, lag), a in cases.items() if lag == k_default
+        along = sorted((ta, runs) for (ta, lag), a in angle.items() if lag == k_default
                        for runs in [a.get(arm)] if runs)
         first = next((ta for ta, runs in along if not _all_clean(runs)), None)
-        lags = sorted((lag, ta) for (ta, lag), a in cases.items() if lag != k_default
+        lags = sorted((lag, ta) for (ta, lag), a in angle.items() if lag != k_default
                       and not _all_clean(a.get(arm)))
         where = (f"first not clean at t_a = {first:g} s" if first is not None
                  else "clean at every t_a here")
         if lags:
             where += "; off the default K_δ not clean at " + ", ".join(
                 f"(t_a {ta:g} s, K_δ {lag:g} 1/s)" for lag, ta in lags)
-        lines.append(f"- **{name}**: at K_δ = {k_default:g} 1/s {where}.")
-    short = [(ta, lag) for (ta, lag), a in cases.items()
+        lines.append(f"- **{name}** (angle measured): at K_δ = {k_default:g} 1/s {where}.")
+    short = [c for c, a in cases.items()
              if a.get("auto") and _all_clean(a.get("truth")) and not _all_clean(a.get("auto"))]
-    outside = [c for c in short if not _in_prior(*c)]
-    inside = [c for c in short if _in_prior(*c)]
+    outside = [c for c in short if not _in_prior(c[1], c[2])]
+    inside = [c for c in short if _in_prior(c[1], c[2])]
+
+    def names(cs: list[Case]) -> str:
+        return ", ".join(f"t_a {ta:g} s / K_δ {lag:g} 1/s ({sensing})"
+                         for sensing, ta, lag in sorted(cs))
+
     if inside:
         lines.append("- **auto is not clean where told the truth is** (truth within its "
-                     "prior range): " + ", ".join(f"t_a {ta:g} s / K_δ {lag:g} 1/s"
-                                                  for ta, lag in sorted(inside)) + ".")
+                     "prior range): " + names(inside) + ".")
     else:
         lines.append("- **auto is clean wherever told the truth is** (on every seed)"
-                     + (", except outside its prior range: " + ", ".join(
-                         f"t_a {ta:g} s / K_δ {lag:g} 1/s" for ta, lag in sorted(outside))
+                     + (", except outside its prior range: " + names(outside)
                         if outside else "") + ".")
+    figures = data.get("figures") or []
+    if figures:
+        lines.append("")
+        lines.append(md_table([alt for _, alt in figures],
+                              [[f"![{alt}](docs/gallery/{name})" for name, alt in figures]])
+                     .rstrip("\n"))
     return table + "\n" + "\n".join(lines) + "\n"
 
 

@@ -148,13 +148,19 @@ def test_protocol(method):
     est = make_actuation_estimator(method, prior_t_a=0.04, prior_K_delta=9.0)
     assert isinstance(est, ActuationEstimator) and est.name == method
     e0 = est.estimate
-    assert e0.status in STATUSES and e0.t_a == 0.04 and e0.K_delta == 9.0
+    assert e0.status in STATUSES and e0.t_a == 0.04 and e0.K_delta == 9.0 and e0.prior
+    # before any data the only upper bound is the prior range's end (the prior-only method
+    # is the told controller: its bound is its value)
+    assert e0.t_a_bound == (0.04 if method == "prior" else 0.3)
     log = simulate_log(steering_command(6.0), 0.08, 9.0)
+    seen_valid = False
     for i in range(log.time.size):
         est.update(log.time[i], log.delta_cmd[i], log.delta_meas[i], log.r[i], log.vx[i])
         e = est.estimate
         assert e.status in STATUSES
         assert e.t_a_bound >= e.t_a and e.K_delta_low <= e.K_delta
+        seen_valid = seen_valid or e.status == "valid"
+        assert e.prior == (method == "prior" or not seen_valid)   # the prior until a valid window
         assert all(math.isfinite(v) for v in (e.t_a, e.t_a_bound, e.K_delta, e.K_delta_low))
     est.reset()
     assert est.estimate.t_a == 0.04 and est.estimate.K_delta == 9.0

@@ -48,10 +48,32 @@ def test_bound_and_lag_are_used_and_reset_restores_the_prior():
     info = ctrl.apply_actuation_estimate()
     assert info["status"] == "valid"
     assert 0.09 <= ctrl.compensation.t_a <= 0.11 and ctrl.compensation.t_a == info["t_a_bound_s"]
+    assert ctrl.bound_t_a() == ctrl.compensation.t_a     # the speed limits relax to the bound
     assert abs(ctrl.steering_lag() / 16.0 - 1.0) <= 0.1
     assert ctrl.compensation.model.K_delta == ctrl.steering_lag()
     ctrl.reset_actuation()
     assert ctrl.compensation.t_a == 0.03 and ctrl.steering_lag() == 11.0
+
+
+def test_before_the_first_valid_window_only_the_speed_limits_take_the_prior_range_end():
+    """Warming up (and invalid before any valid window) the shift keeps the prior's point
+    value while the speed limits assume the prior range's upper end; a log without
+    excitation keeps it that way (the data never said the delay is smaller)."""
+    from dartmpc.actuation.estimators import T_A_RANGE_S
+    ctrl = Minimal(0.03)
+    ctrl.use_actuation_estimator(make_actuation_estimator(rate_max=1.2), t_a=True, K_delta=True)
+    info = ctrl.apply_actuation_estimate()
+    assert info["prior"] and info["t_a_bound_s"] == T_A_RANGE_S[1]
+    assert ctrl.compensation.t_a == 0.03 and ctrl.bound_t_a() == T_A_RANGE_S[1]
+    flat = simulate_steering_log(np.full(400, 0.01), 0.09, 16.0)
+    _feed(ctrl, flat)
+    info = ctrl.apply_actuation_estimate()
+    assert info["status"] == "invalid" and info["t_a_limits_s"] == T_A_RANGE_S[1]
+    assert ctrl.compensation.t_a == 0.03
+    ctrl.reset_actuation()
+    assert ctrl.bound_t_a() == 0.03       # reset: nothing applied yet, the told prior
+    told = Minimal(0.12)                    # told t_a: the speed limits take what it was told
+    assert told.bound_t_a() == 0.12
 
 
 def test_only_the_auto_parts_are_estimated():
@@ -59,7 +81,7 @@ def test_only_the_auto_parts_are_estimated():
     ctrl.use_actuation_estimator(make_actuation_estimator(rate_max=1.2), t_a=False, K_delta=True)
     _feed(ctrl, simulate_steering_log(steering_command(6.0), 0.09, 16.0))
     ctrl.apply_actuation_estimate()
-    assert ctrl.compensation.t_a == 0.05          # told t_a stays
+    assert ctrl.compensation.t_a == 0.05 == ctrl.bound_t_a()   # told t_a stays
     assert ctrl.steering_lag() != 11.0
     told = Minimal(0.05)
     told.use_actuation_estimator(make_actuation_estimator(), t_a=False, K_delta=False)

@@ -105,3 +105,19 @@ def test_closed_loop_tracks_a_delay_step_and_stays_clean():
     assert step["to_s"] == pytest.approx(0.1)
     assert step["settle_s"] is not None and step["settle_s"] <= 6.0
     assert act["t_a_abs_error_ms"] <= 10.0 and act["K_delta_rel_error"] <= 0.1
+
+
+@pytest.mark.slow
+def test_auto_is_clean_where_the_warm_up_on_the_prior_lost_the_car():
+    """dart-short, true t_a 0.15 s, both estimated online: told the truth laps clean; before
+    the speed limits assumed the prior range's end during the warm-up, the 0.03 s prior
+    let the car swing off at ~2.7 s (the first valid estimate, exact, comes at 1.38 s)."""
+    from dartmpc.sim.run import run_scenario
+
+    res = run_scenario("lap", {"track": "dart-short", "actuation_delay": 0.15,
+                               "assumed_actuation_delay": "auto",
+                               "assumed_steering_lag": "auto"}, progress=False)
+    assert res["completed"] and res["boundary_violations"] == 0
+    act = res["actuation"]
+    assert act["first_valid_s"] is not None and act["first_valid_s"] <= 2.0
+    assert act["bound_coverage"] >= 0.95

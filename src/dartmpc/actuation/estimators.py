@@ -12,7 +12,8 @@ everything. ``estimate.status`` is ``warming-up`` (window not yet full), ``valid
 current window identifies both parameters) or ``invalid`` (not excited, or the fit is not
 identifiable / leaves the prior range). The values in use (``t_a``, ``t_a_bound``,
 ``K_delta``, ``K_delta_low``) are the last valid ones, or the prior before the first valid
-window: an invalid window never moves them.
+window (``prior`` true; ``t_a_bound`` is then the upper end of the prior's range, the only
+bound there is without data): an invalid window never moves them.
 
 Methods (registry names of :func:`make_actuation_estimator`):
 
@@ -61,7 +62,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import Any, Protocol, runtime_checkable
 
@@ -91,7 +92,10 @@ class ActuationEstimate:
     """What an estimator reports (s, 1/s). ``t_a``/``K_delta``: point estimates in use;
     ``t_a_bound``: upper confidence bound on t_a; ``K_delta_low``: lower confidence bound on
     K_delta (the slowest actuator the data allow); ``status``: of the latest window;
-    ``n``: ticks in that window; ``fresh``: the values come from the latest window."""
+    ``n``: ticks in that window; ``fresh``: the values come from the latest window;
+    ``prior``: no window has been valid yet — ``t_a``/``K_delta`` are the prior and
+    ``t_a_bound`` the upper end of its range (a controller shifts by the prior point value
+    then, and keeps its speed limits to what the bound allows)."""
 
     status: str
     t_a: float
@@ -100,11 +104,12 @@ class ActuationEstimate:
     K_delta_low: float
     n: int = 0
     fresh: bool = False
+    prior: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         return {"status": self.status, "t_a_s": self.t_a, "t_a_bound_s": self.t_a_bound,
                 "K_delta_1ps": self.K_delta, "K_delta_low_1ps": self.K_delta_low,
-                "n": self.n, "fresh": self.fresh}
+                "n": self.n, "fresh": self.fresh, "prior": self.prior}
 
 
 @runtime_checkable
@@ -160,7 +165,7 @@ class PriorOnly:
         self._est = ActuationEstimate("invalid", _positive("prior_t_a", prior_t_a, True),
                                       _positive("prior_t_a", prior_t_a, True),
                                       _positive("prior_K_delta", prior_K_delta),
-                                      _positive("prior_K_delta", prior_K_delta))
+                                      _positive("prior_K_delta", prior_K_delta), prior=True)
 
     def update(self, t: float, delta_cmd: float, delta_meas: float, yaw_rate: float,
                vx: float) -> None:
@@ -223,8 +228,10 @@ class _WindowEstimator:
     """Sliding-window bookkeeping shared by the fitting estimators.
 
     ``tick``: sample period h (s; the log's / low-level loop's); ``window``: seconds of samples
-    per fit (the first fits, from ``min_window`` s of samples on, use what there is: the
-    warm-up on the prior lasts ``min_window``, not ``window``); ``refit_every``: ticks between
+    per fit (the first fits, from ``min_window`` s of samples on — after the largest
+    candidate delay's worth of history — use what there is: the warm-up on the prior lasts
+    ``min_window`` plus that history, not ``window``; a short first window is wider in its
+    F-test set, not wrong); ``refit_every``: ticks between
     fits; ``min_excitation``: minimum standard
     deviation of the command over the window (rad) — below it the window is ``invalid``;
     ``rate_max``: actuator rate limit (rad/s; None: no limit); ``signal``: ``angle`` (measured
@@ -244,7 +251,7 @@ class _WindowEstimator:
                  linear_share: float = 0.35,
                  prior_t_a: float = PRIOR_T_A_S, t_a_range: Any = T_A_RANGE_S,
                  prior_K_delta: float = PRIOR_K_DELTA, K_delta_range: Any = K_DELTA_RANGE,
-                 resolution: float = 0.005, min_window: float = 1.0) -> None:
+                 resolution: float = 0.005, min_window: float = 0.5) -> None:
         self.tick = _positive("tick", tick)
         self.window = _positive("window", window)
         if int(refit_every) != refit_every or refit_every < 1:
@@ -292,8 +299,9 @@ class _WindowEstimator:
         self._since = 0
         if self._yaw is not None:
             self._yaw.reset()
-        self._est = ActuationEstimate("warming-up", self.prior_t_a, self.prior_t_a,
-                                      self.prior_K, self.prior_K)
+        self._est = ActuationEstimate("warming-up", self.prior_t_a,
+                                      max(self.prior_t_a, self.t_a_range[1]),
+                                      self.prior_K, self.prior_K, prior=True)
 
     @property
     def estimate(self) -> ActuationEstimate:
@@ -327,8 +335,7 @@ class _WindowEstimator:
         n = min(self._n, y.size - self._lag_max - 1)
         prev = self._est
         if fit is None:
-            self._est = ActuationEstimate("invalid", prev.t_a, prev.t_a_bound, prev.K_delta,
-                                          prev.K_delta_low, n, False)
+            self._est = replace(prev, status="invalid", n=n, fresh=False)
         else:
             self._est = ActuationEstimate("valid", *fit, n=n, fresh=True)
 

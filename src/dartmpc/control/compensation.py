@@ -352,6 +352,7 @@ class CompensatedController:
         if self.actuation_estimator is None:
             return
         self.actuation_estimator.reset()
+        self._bound_t_a = None
         t_a, K = self._actuation_prior
         self.compensation.t_a = t_a
         if K != self.steering_lag():
@@ -391,24 +392,43 @@ class CompensatedController:
         return replace(obs, state=st)
 
     def apply_actuation_estimate(self) -> dict[str, Any] | None:
-        """Put the estimator's values in use for this cycle: t_a = its upper bound (the shift,
-        the issue-time states and the caution blend follow it), K_delta (snapped to a 5 %
-        grid with hysteresis, :func:`snap_steering_lag`: a new K_delta rebuilds the tube, an
-        estimate jittering by a few per cent must not) into the model via
-        ``set_steering_lag``.
+        """Put the estimator's values in use for this cycle: t_a = its upper bound (the shift
+        and the issue-time states follow it), K_delta (snapped to a 5 % grid with hysteresis,
+        :func:`snap_steering_lag`: a new K_delta rebuilds the tube, an estimate jittering by a
+        few per cent must not) into the model via ``set_steering_lag``. While the estimate is
+        still the prior (no valid window yet) the shift takes the prior's point value and
+        the delay-dependent limits take the bound — the prior range's upper end
+        (:meth:`bound_t_a`): shifting by the range's end is itself a wrong delay (told
+        0.3 s at a true 0 the race car leaves dart-short at 2.9 s), driving slower is not.
         Returns the estimate for the plan's ``info`` (None without an estimator)."""
         est = self.actuation_estimator
         if est is None:
             return None
         e = est.estimate
         if self._auto_t_a:
-            self.compensation.t_a = float(e.t_a_bound)
+            self.compensation.t_a = float(e.t_a if e.prior else e.t_a_bound)
+            self._bound_t_a = float(e.t_a_bound)
         if self._auto_K:
             K = snap_steering_lag(float(e.K_delta), self.steering_lag())
             if K != self.steering_lag():
                 self.set_steering_lag(K)
         return e.as_dict() | {"t_a_used_s": self.compensation.t_a,
+                              "t_a_limits_s": self.bound_t_a(),
                               "K_delta_used_1ps": self.steering_lag()}
+
+    #: t_a (s) the delay-dependent limits assume while t_a is estimated (:meth:`bound_t_a`).
+    _bound_t_a: float | None = None
+
+    def bound_t_a(self) -> float:
+        """Actuation delay (s) the delay-dependent limits assume this cycle (Plan A's caution
+        blend, reaction-time speed scaling and tube gain share): the t_a in use, or with t_a
+        estimated online the estimator's upper bound — before its first valid window the
+        upper end of the prior's range, so the car drives as cautiously as the largest delay
+        it may have requires until the data say otherwise."""
+        t_a = float(self.compensation.t_a)
+        if self._auto_t_a and self._bound_t_a is not None:
+            return max(t_a, self._bound_t_a)
+        return t_a
 
     def steering_lag(self) -> float:
         """K_delta (1/s) the controller's model of the real actuator uses."""

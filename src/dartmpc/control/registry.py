@@ -180,7 +180,7 @@ def make_controller(
         if not auto_t_a:
             spec.setdefault("prior_t_a", float(actuation_delay))
         est = make_actuation_estimator(method, **spec)
-        actuation_delay = est.estimate.t_a_bound
+        actuation_delay = est.estimate.t_a
     ctrl = CONTROLLERS[name](
         reference=reference,
         racing_line=racing_line,

@@ -200,18 +200,20 @@ class CampaignConfig:
         tracks = [self._resolve_track(t) for t in self.tracks]
         vehicles = [None if v is None else self._resolve_track(v) for v in self.vehicles]
         calib = None if self.calibration is None else self._resolve_track(self.calibration)
+        scenario = self._resolve_track(self.scenario)
         arms = (list(zip(self.assumed_actuation_delays, self.assumed_steering_lags))
                 if self.paired_assumptions
                 else list(product(self.assumed_actuation_delays, self.assumed_steering_lags)))
         grid = product(tracks, self.controllers, self.compensations, self.compute_delays,
                        self.actuation_delays, self.seeds, vehicles, self.plants,
                        self.steering_lags, arms)
-        return [RunSpec(self.scenario, tr, c, m, d, a, s, self.laps, self.t_max, v, p, calib,
+        return [RunSpec(scenario, tr, c, m, d, a, s, self.laps, self.t_max, v, p, calib,
                         k, at, ak)
                 for tr, c, m, d, a, s, v, p, k, (at, ak) in grid]
 
     def _resolve_track(self, spec: str) -> str:
-        """A file path relative to the config file (tracks, vehicles, calibrations)."""
+        """A file path relative to the config file (scenarios, tracks, vehicles,
+        calibrations); a name (built-in) as it is."""
         if any(spec.endswith(ext) for ext in (".csv", ".txt", ".yaml", ".yml")):
             p = Path(spec)
             return str(p if p.is_absolute() else (self.base_dir / p).resolve())
@@ -268,7 +270,7 @@ def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
     if n > CONFIRM_ABOVE_RUNS and not confirm:
         raise ConfigError(f"campaign {config.name!r}: {n} runs is more than "
                           f"{CONFIRM_ABOVE_RUNS}; confirm with --yes")
-    sc = load_scenario(config.scenario)
+    sc = load_scenario(config._resolve_track(config.scenario))
     for c in config.controllers:
         if c not in CONTROLLERS:
             raise ConfigError(f"campaign config: unknown controller {c!r} "

@@ -15,8 +15,8 @@ import numpy as np
 
 from dartmpc.actuation import score_actuation
 
-_COLUMNS = ("time", "status", "t_a_s", "t_a_bound_s", "t_a_used_s", "K_delta_1ps",
-            "K_delta_low_1ps", "K_delta_used_1ps", "true_t_a_s", "true_K_delta_1ps")
+_COLUMNS = ("time", "status", "t_a_s", "t_a_bound_s", "t_a_used_s", "t_a_limits_s",
+            "K_delta_1ps", "K_delta_low_1ps", "K_delta_used_1ps", "true_t_a_s", "true_K_delta_1ps")
 
 
 def actuation_trace(log: Any, config: Any, true_K_delta: float) -> dict[str, np.ndarray] | None:
@@ -30,8 +30,8 @@ def actuation_trace(log: Any, config: Any, true_K_delta: float) -> dict[str, np.
     t = np.asarray(log.cycle_t)[idx]
     out: dict[str, np.ndarray] = {"time": t,
                                   "status": np.array([a["status"] for _, a in rows], dtype=object)}
-    for key in ("t_a_s", "t_a_bound_s", "t_a_used_s", "K_delta_1ps", "K_delta_low_1ps",
-                "K_delta_used_1ps"):
+    for key in ("t_a_s", "t_a_bound_s", "t_a_used_s", "t_a_limits_s", "K_delta_1ps",
+                "K_delta_low_1ps", "K_delta_used_1ps"):
         out[key] = np.array([float(a[key]) for _, a in rows])
     out["true_t_a_s"] = np.array([config.actuation_delay_at(float(x)) for x in t])
     out["true_K_delta_1ps"] = np.full(t.shape, float(true_K_delta))
@@ -79,7 +79,9 @@ def plot_actuation(path: Path, trace: dict[str, np.ndarray], title: str = "") ->
     ax1.step(t, trace["t_a_bound_s"] * 1e3, where="post", color="tab:red", lw=1,
              label="upper bound")
     ax1.step(t, trace["t_a_used_s"] * 1e3, where="post", color="tab:orange", lw=1, ls="--",
-             label="used by the compensation")
+             label="shift of the compensation")
+    ax1.step(t, trace["t_a_limits_s"] * 1e3, where="post", color="tab:green", lw=1, ls=":",
+             label="assumed by the delay limits")
     ax1.set_ylabel("actuation delay (ms)")
     ax1.legend(loc="upper left", fontsize=8, ncol=3)
     ax2.step(t, trace["true_K_delta_1ps"], where="post", color="k", lw=3, alpha=0.5,

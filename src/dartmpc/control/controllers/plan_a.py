@@ -384,12 +384,13 @@ class PlanAController(CompensatedController):
         late = self.cfg.cautious_delay
         if late is None:
             return 0.0
-        return min((self.compensation.t_a + self.compute_bound()) / late, 1.0)
+        return min((self.bound_t_a() + self.compute_bound()) / late, 1.0)
 
     def reaction_scale(self) -> float:
         """Factor (0, 1] on the speed reference this cycle for the delays the controller knows
-        (:func:`~dartmpc.control.tube.delay_margin.reaction_speed_scale`)."""
-        return reaction_speed_scale(self.compensation.t_a + self.compute_bound(),
+        (:func:`~dartmpc.control.tube.delay_margin.reaction_speed_scale`; t_a: the
+        :meth:`bound_t_a`, with t_a estimated online its bound)."""
+        return reaction_speed_scale(self.bound_t_a() + self.compute_bound(),
                                     float(self.identified.K_delta), self.cfg.reaction_time)
 
     def plan(self, obs: Observation) -> Plan:
@@ -436,13 +437,13 @@ class PlanAController(CompensatedController):
     def _gain_share(self, shares: dict[tuple[int, float], float], K: NDArray, vx: float,
                     kappa: float) -> float:
         """Share of the gain ``K`` the low-level loop may apply behind the actuation delay the
-        controller knows (``full`` mode only; :mod:`dartmpc.control.tube.delay_margin`) at the
-        operating point (``vx`` m/s, ``kappa`` 1/m), cached in ``shares`` (the gain's own) per
+        controller allows for (:meth:`bound_t_a`; ``full`` mode only;
+        :mod:`dartmpc.control.tube.delay_margin`) at the operating point (``vx`` m/s, ``kappa`` 1/m), cached in ``shares`` (the gain's own) per
         (delay in low-level ticks, K_delta)."""
         comp = self.compensation
         if comp.mode != "full" or not self.cfg.delay_gain_share:
             return 1.0
-        m = round(comp.t_a / comp.step)
+        m = round(self.bound_t_a() / comp.step)
         if m <= 0:
             return 1.0
         key = (m, float(self.model.K_delta))
