@@ -66,8 +66,9 @@ def run_sweep(ctx) -> dict[str, Any]:
                     dst = f"actuation-{sensing.split()[0]}-{want[1]:g}.png"
                     gallery.mkdir(parents=True, exist_ok=True)
                     shutil.copyfile(src / "actuation.png", gallery / dst)
-                    figures.append([dst, f"auto, {sensing}, true t_a {want[1]:g} s, "
-                                         f"seed {want[2]}: estimate and bound vs the truth"])
+                    alt = (f"auto, {sensing}, true t_a {want[1]:g} s, seed {want[2]}: "
+                           "estimate and bound vs the truth")
+                    figures.append([dst, alt])
     return {"default_K_delta": float(RACE_CAR.K_delta), "rows": rows, "figures": figures}
 
 
