@@ -438,8 +438,9 @@ class PlanAController(CompensatedController):
                     kappa: float) -> float:
         """Share of the gain ``K`` the low-level loop may apply behind the actuation delay the
         controller allows for (:meth:`bound_t_a`; ``full`` mode only;
-        :mod:`dartmpc.control.tube.delay_margin`) at the operating point (``vx`` m/s, ``kappa`` 1/m), cached in ``shares`` (the gain's own) per
-        (delay in low-level ticks, K_delta)."""
+        :mod:`dartmpc.control.tube.delay_margin`) at the operating point (``vx`` m/s,
+        ``kappa`` 1/m), cached in ``shares`` (the gain's own) per (delay in low-level ticks,
+        K_delta)."""
         comp = self.compensation
         if comp.mode != "full" or not self.cfg.delay_gain_share:
             return 1.0
