@@ -48,7 +48,7 @@ def _closed_loop(cycles: int):
                               config={}) for _ in range(2))
     plant = Plant(RACE_CAR, dt=0.002)
     xy = np.asarray(track.position(0.0)).reshape(-1)
-    v0 = float(ctrl.speed(np.array([0.0]))[0])
+    v0 = float(ctrl.problem.speed(np.array([0.0]))[0])
     st = np.array([xy[0], xy[1], float(np.asarray(track.heading(0.0)).reshape(-1)[0]), v0,
                    0.0, 0.0, 0.0])
     observer = Observer(track)   # the simulator's: true Frenet pose of the plant state
@@ -138,7 +138,7 @@ def _nlp(ctrl, track, p, states, n_solves: int):
     J += ca.mtimes([eN.T, QN, eN])
     opti.subject_to(X[:, 0] == x0)
     opti.subject_to(opti.bounded(-p.delta_max, U[0, :], p.delta_max))
-    opti.subject_to(opti.bounded(-cfg.brake_limit * ctrl._ped_lo, U[1, :], ctrl._ped_hi))
+    opti.subject_to(opti.bounded(-cfg.brake_limit * ctrl.problem.ped_lo, U[1, :], ctrl.problem.ped_hi))
     opti.subject_to(S >= 0)
     opti.minimize(J)
     opti.solver("ipopt", {"print_time": False},
@@ -149,7 +149,7 @@ def _nlp(ctrl, track, p, states, n_solves: int):
         s = track.wrap(x_init[I.S] + x_init[I.VX] * dt * np.arange(N + 1))
         opti.set_value(x0, x_init)
         opti.set_value(kap, np.asarray(track.curvature(s[:N])))
-        opti.set_value(vref, ctrl.speed(s))
+        opti.set_value(vref, ctrl.problem.speed(s))
         opti.set_value(wl, np.asarray(track.width_left(s[1:])) - half)
         opti.set_value(wr, np.asarray(track.width_right(s[1:])) - half)
         opti.set_value(uprev, [x_init[I.DELTA], 0.0])

@@ -13,9 +13,13 @@ from dartmpc.control.controllers.plan_a import (
     PlanAConfig,
     PlanAController,
     cautious_config,
-    discretize_batch,
 )
-from dartmpc.control.model.dynamics import ControllerParams, discretize, slip_angles
+from dartmpc.control.model.dynamics import (
+    ControllerParams,
+    discretize,
+    discretize_batch,
+    slip_angles,
+)
 from dartmpc.control.model.dynamics import StateIdx as I
 from dartmpc.control.qp.tube_mpc import MPCConfig
 from dartmpc.errors import ConfigError
@@ -161,7 +165,7 @@ def test_traction_limit_leaves_the_rear_axle_what_its_lateral_force_does_not_use
     kap = np.zeros(3)
     # the forces come with the linearisation of the same states (computed once per cycle)
     *_, Ff_lin, Fr_lin = discretize_batch(X, np.zeros((3, 2)), kap, c.model, 0.05, forces=True)
-    cap = c._traction_limit(Ff_lin, Fr_lin)
+    cap = c.problem.traction_limit(Ff_lin, Fr_lin)
     af, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], X[:, I.VX], kap, sat)
     Fr = axle_force(ar, sat.Cr, sat.Fyr_max, sat.shape_r)[0]
     np.testing.assert_allclose(Fr_lin, Fr, rtol=1e-12)
@@ -280,11 +284,11 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
     env = prepare(load_scenario("lap").with_overrides(over))
     ctrl = env.controller
     s = np.linspace(0.0, ctrl.reference.length, 1500, endpoint=False)
-    v_race, v_careful = ctrl.speed(s), ctrl.cautious_speed(s)
+    v_race, v_careful = ctrl.problem.speed(s), ctrl.problem.cautious_speed(s)
     assert np.all(v_careful <= v_race + 1e-9) and np.max(v_race - v_careful) > 1.0
     np.testing.assert_allclose(v_careful, _speed_reference(
         env.racing_line, RACE_CAR, PlanAConfig(grip_scale=0.85, brake_limit=0.5))(s))
-    assert ctrl._cautious_brake == 0.5 < ctrl.cfg.brake_limit
+    assert ctrl.problem.cautious_brake == 0.5 < ctrl.cfg.brake_limit
     for _ in range(200):              # zero computation times: the bound decays to ~0
         ctrl.observe_compute_time(0.0)
     assert ctrl.caution() < 0.05
@@ -303,7 +307,7 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
         assert c.caution() == pytest.approx((0.03 + c.compute_bound()) / 0.05)
     same = prepare(load_scenario("lap").with_overrides({**over, "controller_config": {
         "grip_scale": 0.85, "brake_limit": 0.5}})).controller
-    assert same.cautious_speed is None and same._cautious_brake == 0.5
+    assert same.problem.cautious_speed is None and same.problem.cautious_brake == 0.5
     lowered = cautious_config(PlanAConfig(grip_scale=0.6, brake_limit=0.5))
     assert (lowered.grip_scale, lowered.brake_limit) == (0.6, 0.5)   # never raised
     with pytest.raises(ConfigError):
@@ -351,7 +355,7 @@ def test_cycles_without_traffic_solve_the_qp_without_extra_rows(monkeypatch):
     u_lean, u_traffic = (solve(TubeMPC(replace(q.cfg, **tight)), d, *a, **k).u
                          for q in (lean, traffic))      # the same QP when no row is given
     np.testing.assert_allclose(u_lean, u_traffic, atol=1e-6)
-    np.testing.assert_allclose(c._to_model_pedal(free.u)[:, 0], u_lean[:, 0], atol=1e-3)
+    np.testing.assert_allclose(c.problem.to_model_pedal(free.u)[:, 0], u_lean[:, 0], atol=1e-3)
     parked = OpponentObs(s=o.s + 40.0, e=-1.75, vs=0.0, ve=0.0, length=4.5, width=1.8)
     busy = c.plan(replace(observer.observe(0.05, x0), opponents=(parked,)))
     assert used[-1] is traffic and data[-1][0].extra_A is not None

@@ -8,16 +8,12 @@ One cycle (:meth:`PlanAController.plan`):
    stamped ``t_start = obs.t`` (commands computed for "now", the loop applies them late: the
    simulator drops what lies before the arrival) and ``Plan.start_on_arrival = True`` for a
    simulator that re-stamps such plans at their arrival;
-3. the LTV model is linearised (vectorised over the horizon) along the previous plan shifted to
-   ``t_start`` (first cycle: constant speed along the line from ``x_init``), at the reference
-   curvature ``κ(s_k)`` of the predicted ``s_k``;
-4. references and bounds at the predicted ``s_k``: ``e1_ref`` = ``e1_offset`` (0 on the line),
-   ``e2 = 0``, ``v_x,ref = speed_scale · v_profile(s_k)``; lateral room = lane width minus
-   half the vehicle width minus ``lane_margin``; every bound tightened by the tube's support
-   function (inputs by ``h_Z(Kᵀc)``, states by ``h_Z(a)``; the lane-CBF rows by
-   ``h_Z(e_e1)`` like the e1 rows: the robust lane guarantee is the tightened e1 bound, the
-   CBF shapes the approach to it);
-5. the QP (:class:`~dartmpc.control.qp.tube_mpc.TubeMPC`, built once; a second one with the obstacle
+3. the problem builder (:class:`~dartmpc.control.qp.plan_a_problem.PlanAProblem`)
+   linearises the LTV model along the previous plan shifted to ``t_start`` (first cycle:
+   constant speed along the line from ``x_init``) and assembles the QP data: references at
+   the predicted ``s_k``, every bound tightened by the tube's support function, the traction
+   limit and, with opponents in range, the obstacle layer's rows (its module docstring);
+4. the QP (:class:`~dartmpc.control.qp.tube_mpc.TubeMPC`, built once; a second one with the obstacle
    layer's extra rows for cycles with opponents in range) → :class:`Plan` with ``K`` from
    the tube schedule (or the controller's own LQR gain when no schedule is given). The QP's
    x̄_0 is the state at ``t_x0 = t_start + t_a`` in mode ``full``; the emitted ``plan.x`` is
@@ -67,13 +63,18 @@ from dartmpc.control.model.dynamics import (
     StateIdx,
     TrackCurvature,
     discretize,
-    discretize_batch,
     warm_up,
 )
 from dartmpc.control.model.lqr import lqr_terminal
+from dartmpc.control.qp.plan_a_problem import (
+    ZERO_TIGHTENING,
+    PlanAProblem,
+    Tightening,
+    tightening,
+)
+from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, TubeMPC
 from dartmpc.control.tube.delay_margin import delayed_gain_share, reaction_speed_scale
 from dartmpc.control.tube.robust import operating_point
-from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, TubeMPC
 from dartmpc.errors import ConfigError
 from dartmpc.planning.velocity import profile_vehicle
 from dartmpc.validate import build_settings, check_number
@@ -192,17 +193,6 @@ def cautious_config(cfg: PlanAConfig) -> PlanAConfig:
                    brake_limit=min(cfg.brake_limit, cfg.cautious_brake_limit or 1.0))
 
 
-@dataclass(frozen=True)
-class _Tightening:
-    """Support-function margins of one tube (m, rad, pedal units)."""
-
-    e1: float
-    e2: float
-    vx: float
-    delta: float
-    pedal: float
-
-
 @dataclass
 class _TubeEntry:
     """What Plan A derives from one tube of the schedule: ``K`` (the tube's gain without the
@@ -210,19 +200,8 @@ class _TubeEntry:
 
     tube: Any
     K: NDArray
-    h: _Tightening
+    h: Tightening
     shares: dict[tuple[int, float], float] = field(default_factory=dict)
-
-
-def _tightening(tube: Any) -> _Tightening:
-    e = np.eye(NX)
-    K = np.asarray(tube.K, dtype=float)
-    dirs = np.stack([e[I.E1], e[I.E2], e[I.VX], K[0], K[1]])
-    h = np.asarray(tube.support(dirs), dtype=float).reshape(-1)
-    return _Tightening(*map(float, h))
-
-
-_ZERO_TIGHTENING = _Tightening(0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 class PlanAController(CompensatedController):
@@ -264,16 +243,12 @@ class PlanAController(CompensatedController):
                  drive_rear_share: float = 1.0,
                  cautious_speed: Callable[[NDArray], NDArray] | None = None) -> None:
         self.cfg = cfg = config or PlanAConfig()
-        self._drive_rear_share = drive_rear_share
         self.obstacles = obstacles
         self._opponents: tuple = ()
         self._t_obs = 0.0
         self.reference = reference
         self._kappa = TrackCurvature(reference)
         warm_up(model_params_for(compensation, params), self._kappa)
-        self.speed = speed
-        self.cautious_speed = cautious_speed
-        self._cautious_brake = cautious_config(cfg).brake_limit
         self.identified = params
         self.model = model_params_for(compensation, params)
         mc = cfg.mpc
@@ -292,15 +267,16 @@ class PlanAController(CompensatedController):
         self.mpc_traffic = (None if obstacles is None
                             else TubeMPC(mc) if mc.max_extra_rows else self.mpc)
         self.tube = tube
-        self.e1_offset = e1_offset
-        kp = self.model.K_p
-        self._ped_hi, self._ped_lo = ((1.0, 1.0) if pedal_gains is None
-                                      else (pedal_gains[0] / kp, pedal_gains[1] / kp))
+        self.problem = PlanAProblem(reference, speed, replace(cfg, mpc=mc), params, self.model,
+                                    pedal_gains=pedal_gains, drive_rear_share=drive_rear_share,
+                                    cautious_speed=cautious_speed, e1_offset=e1_offset,
+                                    cautious_brake=cautious_config(cfg).brake_limit)
         self.use_reference_and_estimator(reference, estimator)
         self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=self.N * self.dt,
                                               model=self.model,
                                               s_period=self._length if self._closed else None,
-                                              pedal_gains=(self._ped_hi, self._ped_lo))
+                                              pedal_gains=(self.problem.ped_hi,
+                                                           self.problem.ped_lo))
         self._tube_cache: dict[int, _TubeEntry] = {}
         self._lqr_shares: dict[tuple[int, float], float] = {}
         self._cache_tubes()
@@ -355,6 +331,7 @@ class PlanAController(CompensatedController):
         self.identified = replace(self.identified, K_delta=float(K_delta))
         self.model = model_params_for(self.compensation.mode, self.identified)
         self.compensation.model = self.model
+        self.problem.set_params(self.identified, self.model)
         if self.tube is not None and self.tube_for is not None:
             K = float(K_delta)
             back = K == self._K_built != self._tube_K   # back to the built-for value: exact
@@ -427,10 +404,10 @@ class PlanAController(CompensatedController):
         return self._finish(plan, t0, obs.t, info_extra, on_arrival)
 
     # --- internals ------------------------------------------------------------------------
-    def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, _Tightening]:
+    def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, Tightening]:
         if self.tube is None:
             return self._K_lqr * self._gain_share(self._lqr_shares, self._K_lqr,
-                                                  self.cfg.nominal_speed, 0.0), _ZERO_TIGHTENING
+                                                  self.cfg.nominal_speed, 0.0), ZERO_TIGHTENING
         e = self._tube_entry(self.tube.at(vx, kappa))
         return e.K * self._gain_share(e.shares, e.K, e.tube.vx, e.tube.kappa), e.h
 
@@ -470,7 +447,7 @@ class PlanAController(CompensatedController):
         if e is None or e.tube is not tube:
             K = np.array(tube.K, dtype=float)
             K[:, I.S] = 0.0  # the low-level loop tracks speed, not time-indexed progress s
-            e = self._tube_cache[id(tube)] = _TubeEntry(tube, K, _tightening(tube))
+            e = self._tube_cache[id(tube)] = _TubeEntry(tube, K, tightening(tube))
         return e
 
     def _shifted(self, t_start: float) -> tuple[NDArray, NDArray] | None:
@@ -489,20 +466,6 @@ class PlanAController(CompensatedController):
             X[N + 1 - m:, I.S] = prev.x[-1, I.S] + prev.x[-1, I.VX] * self.dt * np.arange(1, m + 1)
         return X, U
 
-    def _to_car_pedal(self, U: NDArray) -> NDArray:
-        """QP pedal (acceleration / K_p) → the car's pedal in [-1, 1]."""
-        U = U.copy()
-        p = U[:, 1]
-        np.minimum(np.maximum(p / np.where(p >= 0, self._ped_hi, self._ped_lo), -1.0), 1.0,
-                   out=p)
-        return U
-
-    def _to_model_pedal(self, U: NDArray) -> NDArray:
-        U = U.copy()
-        p = U[:, 1]
-        p *= np.where(p >= 0, self._ped_hi, self._ped_lo)
-        return U
-
     def _guess(self, t_start: float, x_init: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """Linearisation trajectory (X (N+1, 7), U (N, 2)) and u_prev for this cycle: the
         previous plan shifted, or — at the start and after a fallback — the measured state
@@ -519,7 +482,7 @@ class PlanAController(CompensatedController):
             X, U = sh   # new arrays: modified in place
             X[:, I.S] = x_init[I.S] + (X[:, I.S] - X[0, I.S])
             X[0] = x_init
-            U = self._to_model_pedal(U)
+            U = self.problem.to_model_pedal(U)
             return X, U, U[0].copy()
         X = np.tile(x_init, (N + 1, 1))
         v = max(x_init[I.VX], 1.0)
@@ -529,37 +492,22 @@ class PlanAController(CompensatedController):
         return X, U, np.array([x_init[I.DELTA], 0.0])
 
     def _solve(self, t_start: float, x_init: NDArray) -> Plan:
-        cfg, N, dt = self.cfg, self.N, self.dt
-        ref = self.reference
         if not np.all(np.isfinite(x_init)):
             return self._fallback_plan(t_start, None, "non-finite state",
                                        reason="non_finite_state")
         X, U, u_prev = self._guess(t_start, x_init)
-        s = ref.wrap(X[:, I.S])
-        kap = np.asarray(ref.curvature(s), dtype=float)
-        traction = cfg.traction_share is not None and self.model.saturating
-        A, B, c, *forces = discretize_batch(X[:N], U, kap[:N], self.model, dt, cfg.lin_squarings,
-                                            cfg.lin_order, forces=traction)
-        K, h = self._tube_at(float(x_init[I.VX]), float(kap[0]))
+        problem = self.problem
+        lin = problem.linearise(X, U)
+        K, h = self._tube_at(float(x_init[I.VX]), float(lin.kappa[0]))
         clock = self._clock
         clock.lap("linearise")
-        half = 0.5 * self.identified.width + cfg.lane_margin + min(h.e1,
-                                                                   cfg.max_lateral_tightening)
-        wl = np.asarray(ref.width_left(s), dtype=float) - half
-        wr = np.asarray(ref.width_right(s), dtype=float) - half
-        x_ref = np.zeros((N + 1, NX))
         w = self.caution()
-        v_ref = np.asarray(self.speed(s), dtype=float)
-        if w > 0 and self.cautious_speed is not None:
-            v_ref = v_ref + w * (np.asarray(self.cautious_speed(s), dtype=float) - v_ref)
         late = self.reaction_scale()
-        x_ref[:, I.VX] = cfg.speed_scale * late * v_ref
-        if self.e1_offset is not None:
-            x_ref[:, I.E1] = np.asarray(self.e1_offset(s), dtype=float)
+        x_ref = problem.references(lin.s, w, late)
         layer = None
         if self.obstacles is not None and self._opponents:
             tube = None if self.tube is None else self.tube.at(float(x_init[I.VX]),
-                                                                float(kap[0]))
+                                                                float(lin.kappa[0]))
             clock.lap("bounds")
             layer = self.obstacles.step(self._opponents, self._t_obs, t_start, x_init, X, tube,
                                         clock=clock)
@@ -568,40 +516,13 @@ class PlanAController(CompensatedController):
                 # (its candidates hold a speed target from s_0 into the next corner)
                 x_ref[:, I.E1] = layer.e1_ref
                 x_ref[:, I.VX] = np.minimum(layer.v_ref, x_ref[:, I.VX])
-        p = self.identified
-        cap = cfg.max_tightening
-        dmax = p.delta_max - min(h.delta, cap * p.delta_max)
-        hp, hv = (min(h.pedal, cap), h.vx) if cfg.tighten_longitudinal else (0.0, 0.0)
-        u_lb = np.empty((N, NU))
-        u_ub = np.empty((N, NU))
-        brake = cfg.brake_limit + w * (self._cautious_brake - cfg.brake_limit)
-        u_lb[:] = (-dmax, (-brake + hp) * self._ped_lo)
-        u_ub[:] = (dmax, (1.0 - hp) * self._ped_hi)
-        if traction:
-            np.minimum(u_ub[:, 1], self._traction_limit(*forces), out=u_ub[:, 1])
-            u_prev = np.array([u_prev[0], min(u_prev[1], u_ub[0, 1])])
-        # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
-        lag = p.delta_rate_max / p.K_delta
-        du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
-        if abs(u_prev[0] - x_init[I.DELTA]) > lag + du[0] - 1e-9:
-            u_prev = np.array([x_init[I.DELTA], u_prev[1]])   # keep step 0 feasible
-        e2m = cfg.e2_max - min(h.e2, cap * cfg.e2_max)
-        box_lb = np.empty((N, 2))
-        box_ub = np.empty((N, 2))
-        box_lb[:] = (-e2m, 0.0)
-        box_ub[:] = (e2m, cfg.v_max - hv)
-        d = QPData(x_init=x_init, A=A, B=B, c=c, x_ref=x_ref, u_lb=u_lb, u_ub=u_ub,
-                   u_prev=u_prev, du_max=du, steer_lag_max=np.full(N, lag),
-                   e1_left=wl[1:], e1_right=wr[1:], cbf_left=wl[:N], cbf_right=wr[:N],
-                   box_lb=box_lb, box_ub=box_ub,
-                   extra_A=None if layer is None else layer.extra_A,
-                   extra_b=None if layer is None else layer.extra_b)
+        d = problem.assemble(x_init, lin, u_prev, h, w, x_ref, layer)
         qp = self.mpc if layer is None else self.mpc_traffic
         if qp is not self._qp_last:   # its multipliers are from another stretch of road
             qp.reset_warm_start()
-        shift = 0 if self._qp_t is None else max(0, round((t_start - self._qp_t) / dt))
+        shift = 0 if self._qp_t is None else max(0, round((t_start - self._qp_t) / self.dt))
         clock.lap("bounds")
-        left = clock.remaining(cfg.cycle_budget)
+        left = clock.remaining(self.cfg.cycle_budget)
         if left is not None and left <= 0.0:
             return self._fallback_plan(t_start, x_init, "cycle budget spent", capped=True,
                                        reason="capped")
@@ -621,28 +542,14 @@ class PlanAController(CompensatedController):
         infeasible = sol.soft_active > 0
         self._infeasible += int(infeasible)
         info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
-                "caution": w, "reaction_scale": late, "tube_e1": min(h.e1, cfg.max_lateral_tightening),
+                "caution": w, "reaction_scale": late,
+                "tube_e1": min(h.e1, self.cfg.max_lateral_tightening),
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False}
-        plan = Plan(t_start=t_start, dt=dt, u=self._to_car_pedal(sol.u), x=sol.x, K=K,
+        plan = Plan(t_start=t_start, dt=self.dt, u=problem.to_car_pedal(sol.u), x=sol.x, K=K,
                     info=info)
         self._prev = plan
         return plan
-
-    def _traction_limit(self, Ff: NDArray, Fr: NDArray) -> NDArray:
-        """Upper model-pedal bound (≥ 0, (N,)): each driven axle's share of the drive force
-        ``m K_p p`` and its predicted lateral force (N; ``Ff``, ``Fr`` of the magic-formula
-        tyres at the linearisation states, from :func:`discretize_batch`) stay inside
-        ``traction_share`` times the axle's peak force (friction ellipse), so that the MPC does
-        not plan power oversteer out of a corner."""
-        p, share = self.model, self.cfg.traction_share
-        cap = np.full(Ff.shape, np.inf)
-        rear = self._drive_rear_share
-        for F_y, peak, part in ((Fr, p.Fyr_max, rear), (Ff, p.Fyf_max, 1.0 - rear)):
-            if part > 0:
-                room = np.sqrt(np.maximum((share * peak) ** 2 - F_y * F_y, 0.0))
-                cap = np.minimum(cap, room / (part * p.m * p.K_p))
-        return cap
 
     def _fallback_plan(self, t_start: float, x_init: NDArray | None, status: str, *,
                        infeasible: bool = False, sol: MPCSolution | None = None,
@@ -697,7 +604,7 @@ class PlanAController(CompensatedController):
         v = np.empty(N + 1)
         v[0] = max(float(x_init[I.VX]), 0.0)
         for k in range(N):
-            v[k + 1] = max(v[k] - dt * (p.K_p * self._ped_lo + p.K_f * v[k]), 0.0)
+            v[k + 1] = max(v[k] - dt * (p.K_p * self.problem.ped_lo + p.K_f * v[k]), 0.0)
         s = x_init[I.S] + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
         kap = np.asarray(self.reference.curvature(self.reference.wrap(s)), dtype=float)
         delta_ff = np.clip((p.lf + p.lr) * kap, -self.identified.delta_max,

@@ -1,0 +1,205 @@
+"""Plan A's problem builder: the numeric data of one cycle's tube-MPC QP (:class:`PlanAProblem`).
+
+Given the cycle's initial state ``x_init`` and linearisation trajectory, the builder
+
+1. linearises the LTV model along it (:meth:`PlanAProblem.linearise`: vectorised over the
+   horizon at the reference curvature ``κ(s_k)`` of the predicted ``s_k``);
+2. gives the references at the predicted ``s_k`` (:meth:`PlanAProblem.references`):
+   ``e1_ref`` = ``e1_offset`` (0 on the line), ``e2 = 0``, ``v_x,ref`` = ``speed_scale`` ·
+   the reaction-time factor · the speed profile blended towards the cautious one;
+3. assembles the :class:`~dartmpc.control.qp.tube_mpc.QPData` (:meth:`PlanAProblem.assemble`):
+   lateral room = lane width minus half the vehicle width minus ``lane_margin``; every bound
+   tightened by the tube's support function (inputs by ``h_Z(Kᵀc)``, states by ``h_Z(a)``;
+   the lane-CBF rows by ``h_Z(e_e1)`` like the e1 rows: the robust lane guarantee is the
+   tightened e1 bound, the CBF shapes the approach to it), the traction limit on the drive
+   pedal, the actuator's rate limit and an obstacle layer's extra rows.
+
+Frames and units: controller state ``[e1, ė1, e2, ė2, v_x, s, δ_a]`` of
+:mod:`dartmpc.control.model.dynamics` (m, m/s, rad, rad/s, m/s, m, rad) along the reference
+line; the QP's pedal is the model's (acceleration / K_p), the plan's the car's in [-1, 1]
+(:meth:`PlanAProblem.to_car_pedal`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dartmpc.control.model.dynamics import NU, NX, ControllerParams, StateIdx, discretize_batch
+from dartmpc.control.qp.tube_mpc import QPData
+
+I = StateIdx
+
+
+@dataclass(frozen=True)
+class Tightening:
+    """Support-function margins of one tube (m, rad, pedal units)."""
+
+    e1: float
+    e2: float
+    vx: float
+    delta: float
+    pedal: float
+
+
+def tightening(tube: Any) -> Tightening:
+    """The margins ``h_Z`` of ``tube`` (its ``K`` and ``support``) on e1, e2, v_x and on the
+    commands through ``Kᵀc``."""
+    e = np.eye(NX)
+    K = np.asarray(tube.K, dtype=float)
+    dirs = np.stack([e[I.E1], e[I.E2], e[I.VX], K[0], K[1]])
+    h = np.asarray(tube.support(dirs), dtype=float).reshape(-1)
+    return Tightening(*map(float, h))
+
+
+ZERO_TIGHTENING = Tightening(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """The LTV model of one cycle: ``s`` (N+1,) wrapped arc length (m) and ``kappa`` (N+1,)
+    curvature (1/m) at the linearisation states; ``A``, ``B``, ``c`` (N, 7, 7), (N, 7, 2),
+    (N, 7); ``forces``: the magic-formula tyres' lateral forces (Ff, Fr) (N each, N) at the
+    linearisation states when the traction limit needs them, else ()."""
+
+    s: NDArray
+    kappa: NDArray
+    A: NDArray
+    B: NDArray
+    c: NDArray
+    forces: tuple[NDArray, ...]
+
+
+class PlanAProblem:
+    """Builds the QP data of Plan A's cycles (module docstring).
+
+    Args:
+        reference: the reference line as a Track (curvature, widths, ``wrap``).
+        speed: ``v(s)`` speed profile (m/s); ``cautious_speed`` the profile at the cautious
+            settings (None: ``speed``).
+        cfg: :class:`~dartmpc.control.controllers.plan_a.PlanAConfig` (its ``mpc`` completed).
+        params: identified controller-model parameters (limits, width); ``model``: the ones
+            of the compensation mode (steering lag). Both are replaced when the steering lag
+            changes (:meth:`set_params`).
+        pedal_gains: identified ``(K_p_drive, K_p_brake)`` (m/s² per unit pedal) or None (the
+            one-gain model: plan pedal = QP pedal).
+        drive_rear_share: share of the drive force on the rear axle.
+        e1_offset: optional ``e1_ref(s)`` (m).
+    """
+
+    def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray], cfg: Any,
+                 params: ControllerParams, model: ControllerParams, *,
+                 pedal_gains: tuple[float, float] | None = None, drive_rear_share: float = 1.0,
+                 cautious_speed: Callable[[NDArray], NDArray] | None = None,
+                 e1_offset: Callable[[NDArray], NDArray] | None = None,
+                 cautious_brake: float | None = None) -> None:
+        self.reference = reference
+        self.speed, self.cautious_speed = speed, cautious_speed
+        self.cfg = cfg
+        self.N, self.dt = cfg.mpc.N, cfg.mpc.dt
+        self.params, self.model = params, model
+        self.e1_offset = e1_offset
+        self._drive_rear_share = drive_rear_share
+        self.cautious_brake = cfg.brake_limit if cautious_brake is None else cautious_brake
+        kp = model.K_p
+        #: model pedal per unit of the car's pedal (drive, brake)
+        self.ped_hi, self.ped_lo = ((1.0, 1.0) if pedal_gains is None
+                                    else (pedal_gains[0] / kp, pedal_gains[1] / kp))
+
+    def set_params(self, params: ControllerParams, model: ControllerParams) -> None:
+        """The identified and the mode's model parameters from now on."""
+        self.params, self.model = params, model
+
+    def linearise(self, X: NDArray, U: NDArray) -> Linearisation:
+        """The LTV model along ``X`` (N+1, 7), ``U`` (N, 2) (model pedal)."""
+        cfg, N = self.cfg, self.N
+        s = self.reference.wrap(X[:, I.S])
+        kap = np.asarray(self.reference.curvature(s), dtype=float)
+        traction = cfg.traction_share is not None and self.model.saturating
+        A, B, c, *forces = discretize_batch(X[:N], U, kap[:N], self.model, self.dt,
+                                            cfg.lin_squarings, cfg.lin_order, forces=traction)
+        return Linearisation(s, kap, A, B, c, tuple(forces))
+
+    def references(self, s: NDArray, caution: float, reaction: float) -> NDArray:
+        """Reference states (N+1, 7) at the wrapped arc lengths ``s`` (m): v_x from the
+        profile blended by ``caution`` towards the cautious one, scaled by ``speed_scale``
+        and the reaction-time factor ``reaction``; e1 from ``e1_offset``."""
+        x_ref = np.zeros((self.N + 1, NX))
+        v_ref = np.asarray(self.speed(s), dtype=float)
+        if caution > 0 and self.cautious_speed is not None:
+            v_ref = v_ref + caution * (np.asarray(self.cautious_speed(s), dtype=float) - v_ref)
+        x_ref[:, I.VX] = self.cfg.speed_scale * reaction * v_ref
+        if self.e1_offset is not None:
+            x_ref[:, I.E1] = np.asarray(self.e1_offset(s), dtype=float)
+        return x_ref
+
+    def assemble(self, x_init: NDArray, lin: Linearisation, u_prev: NDArray, h: Tightening,
+                 caution: float, x_ref: NDArray, layer: Any = None) -> QPData:
+        """The QP data of the cycle: ``u_prev`` the command in force before it (model
+        pedal), ``h`` the tube's margins, ``caution`` the weight of the cautious brake limit,
+        ``layer`` an obstacle layer's step (its extra rows) or None."""
+        cfg, N, dt, p = self.cfg, self.N, self.dt, self.params
+        half = 0.5 * p.width + cfg.lane_margin + min(h.e1, cfg.max_lateral_tightening)
+        wl = np.asarray(self.reference.width_left(lin.s), dtype=float) - half
+        wr = np.asarray(self.reference.width_right(lin.s), dtype=float) - half
+        cap = cfg.max_tightening
+        dmax = p.delta_max - min(h.delta, cap * p.delta_max)
+        hp, hv = (min(h.pedal, cap), h.vx) if cfg.tighten_longitudinal else (0.0, 0.0)
+        u_lb = np.empty((N, NU))
+        u_ub = np.empty((N, NU))
+        brake = cfg.brake_limit + caution * (self.cautious_brake - cfg.brake_limit)
+        u_lb[:] = (-dmax, (-brake + hp) * self.ped_lo)
+        u_ub[:] = (dmax, (1.0 - hp) * self.ped_hi)
+        if lin.forces:
+            np.minimum(u_ub[:, 1], self.traction_limit(*lin.forces), out=u_ub[:, 1])
+            u_prev = np.array([u_prev[0], min(u_prev[1], u_ub[0, 1])])
+        # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
+        lag = p.delta_rate_max / p.K_delta
+        du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
+        if abs(u_prev[0] - x_init[I.DELTA]) > lag + du[0] - 1e-9:
+            u_prev = np.array([x_init[I.DELTA], u_prev[1]])   # keep step 0 feasible
+        e2m = cfg.e2_max - min(h.e2, cap * cfg.e2_max)
+        box_lb = np.empty((N, 2))
+        box_ub = np.empty((N, 2))
+        box_lb[:] = (-e2m, 0.0)
+        box_ub[:] = (e2m, cfg.v_max - hv)
+        return QPData(x_init=x_init, A=lin.A, B=lin.B, c=lin.c, x_ref=x_ref, u_lb=u_lb,
+                      u_ub=u_ub, u_prev=u_prev, du_max=du, steer_lag_max=np.full(N, lag),
+                      e1_left=wl[1:], e1_right=wr[1:], cbf_left=wl[:N], cbf_right=wr[:N],
+                      box_lb=box_lb, box_ub=box_ub,
+                      extra_A=None if layer is None else layer.extra_A,
+                      extra_b=None if layer is None else layer.extra_b)
+
+    def traction_limit(self, Ff: NDArray, Fr: NDArray) -> NDArray:
+        """Upper model-pedal bound (≥ 0, (N,)): each driven axle's share of the drive force
+        ``m K_p p`` and its predicted lateral force (N; ``Ff``, ``Fr`` of the magic-formula
+        tyres at the linearisation states) stay inside ``traction_share`` times the axle's
+        peak force (friction ellipse), so that the MPC does not plan power oversteer out of
+        a corner."""
+        p, share = self.model, self.cfg.traction_share
+        cap = np.full(Ff.shape, np.inf)
+        rear = self._drive_rear_share
+        for F_y, peak, part in ((Fr, p.Fyr_max, rear), (Ff, p.Fyf_max, 1.0 - rear)):
+            if part > 0:
+                room = np.sqrt(np.maximum((share * peak) ** 2 - F_y * F_y, 0.0))
+                cap = np.minimum(cap, room / (part * p.m * p.K_p))
+        return cap
+
+    def to_car_pedal(self, U: NDArray) -> NDArray:
+        """QP pedal (acceleration / K_p) → the car's pedal in [-1, 1] (a copy of ``U``)."""
+        U = U.copy()
+        p = U[:, 1]
+        np.minimum(np.maximum(p / np.where(p >= 0, self.ped_hi, self.ped_lo), -1.0), 1.0,
+                   out=p)
+        return U
+
+    def to_model_pedal(self, U: NDArray) -> NDArray:
+        """The car's pedal → the QP's (a copy of ``U``)."""
+        U = U.copy()
+        p = U[:, 1]
+        p *= np.where(p >= 0, self.ped_hi, self.ped_lo)
+        return U
