@@ -3,7 +3,8 @@
 A refactoring that keeps behaviour must keep these runs identical: the plant state, the issued
 commands, the cycle times and bounds and every cycle's plan (byte-for-byte, or within
 ``--tol``). Runs: the ``lap`` scenario on ``--track`` (default dart-short), seed ``--seed``,
-with Plan A (full), Plan B (full) and pure pursuit, the paper's delays.
+with Plan A (full), Plan B (full) and pure pursuit (or the ``--runs`` given), the paper's
+delays; ``--vehicle``, ``--plant`` and ``--t-max`` (s) override the scenario's.
 
     python scripts/trajectory_fingerprint.py dump out/before.npz
     python scripts/trajectory_fingerprint.py dump out/after.npz
@@ -21,12 +22,14 @@ import numpy as np
 RUNS = (("plan-a", "full"), ("plan-b", "full"), ("pure-pursuit", "full"))
 
 
-def _arrays(controller: str, compensation: str, track: str, seed: int) -> dict[str, np.ndarray]:
+def _arrays(controller: str, compensation: str, track: str, seed: int,
+            extra: dict[str, object]) -> dict[str, np.ndarray]:
     from dartmpc.sim.run import _simulate, prepare
     from dartmpc.sim.scenario import load_scenario
 
     sc = load_scenario("lap").with_overrides({"track": track, "controller": controller,
-                                             "compensation": compensation, "seed": seed})
+                                             "compensation": compensation, "seed": seed,
+                                             **extra})
     env = prepare(sc)
     kwargs = {"track": env.track, "reference": env.reference, "x0": env.x0,
               "config": env.config, "rng": env.rng, "opponents": env.opponents}
@@ -44,11 +47,12 @@ def _arrays(controller: str, compensation: str, track: str, seed: int) -> dict[s
             "lap_times": np.array(slog.lap_times)}
 
 
-def dump(path: str, track: str, seed: int) -> None:
+def dump(path: str, track: str, seed: int, runs: tuple[tuple[str, str], ...] = RUNS,
+         extra: dict[str, object] | None = None) -> None:
     out = {}
-    for ctrl, comp in RUNS:
+    for ctrl, comp in runs:
         t0 = time.perf_counter()
-        for k, v in _arrays(ctrl, comp, track, seed).items():
+        for k, v in _arrays(ctrl, comp, track, seed, extra or {}).items():
             out[f"{ctrl}/{comp}/{k}"] = v
         print(f"{ctrl}/{comp}: {out[f'{ctrl}/{comp}/t'].size} ticks, "
               f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
@@ -91,13 +95,21 @@ def main() -> int:
     d.add_argument("path")
     d.add_argument("--track", default="dart-short")
     d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--runs", default=",".join(f"{a}:{b}" for a, b in RUNS),
+                   help="comma-separated CONTROLLER:COMPENSATION")
+    d.add_argument("--vehicle")
+    d.add_argument("--plant")
+    d.add_argument("--t-max", type=float)
     c = sub.add_parser("compare")
     c.add_argument("a")
     c.add_argument("b")
     c.add_argument("--tol", type=float, default=1e-9)
     args = ap.parse_args()
     if args.cmd == "dump":
-        dump(args.path, args.track, args.seed)
+        runs = tuple(tuple(r.split(":", 1)) for r in args.runs.split(","))
+        extra = {k: v for k, v in (("vehicle", args.vehicle), ("plant", args.plant),
+                                   ("t_max", args.t_max)) if v is not None}
+        dump(args.path, args.track, args.seed, runs, extra)
         return 0
     return compare(args.a, args.b, args.tol)
 

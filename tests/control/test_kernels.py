@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dartmpc.control.model import dynamics as model
-from dartmpc.control.model.dynamics import KINK_BAND, NU, NX, StateIdx, discretize_batch
+from dartmpc.control.model.declaration import KINK_BAND
+from dartmpc.control.model.dynamics import NU, NX, StateIdx, discretize_batch
 
 pytest.importorskip("numba", reason="the compiled kernel needs the 'fast' extra (numba)")
 

@@ -11,8 +11,8 @@ from fakes import LIN_PARAMS, SAT_PARAMS, fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dartmpc.control.model.declaration import KINK_BAND
 from dartmpc.control.model.dynamics import (
-    KINK_BAND,
     G,
     InputIdx,
     StateIdx,

@@ -10,8 +10,8 @@ from fakes import LIN_PARAMS, SAT_PARAMS, fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dartmpc.control.model.declaration import TANGENT_FLOOR
 from dartmpc.control.model.dynamics import (
-    TANGENT_FLOOR,
     ControllerParams,
     StateIdx,
     _f_scalar,

@@ -201,11 +201,11 @@ class DelayCompensation:
                 K[i] = entry.K
                 xbar[i] = nominal_state(entry, k, frac)
         X = np.empty((n + 1, NX))
-        pv, sat, comb, consts = compiled_model_args(self.model)
+        pv, sat, comb = compiled_model_args(self.model)
         kernel(x, t, h, d, lag, kind, ubar, K, xbar,
                np.zeros(NX) if e_now is None else e_now, hold, self.model.delta_max,
                -UNDERRUN_BRAKE, np.array(self.pedal_gains), self.s_period or -1.0, TIME_EPS,
-               *kappa.tables, pv, sat, comb, consts, X)
+               *kappa.tables, pv, sat, comb, X)
         return X[-1]
 
     def nominal_command(self, tau: float, u_hold: NDArray) -> NDArray:

@@ -56,12 +56,10 @@ from dartmpc.control.learned.policy import (
     checked_call,
     features,
 )
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import (
     DYNAMICS_PATTERN,
-    NU,
-    NX,
     ControllerParams,
-    StateIdx,
     TrackCurvature,
     compiled_model_args,
     compiled_policy_rollout,
@@ -71,7 +69,8 @@ from dartmpc.control.model.dynamics import (
 from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
 from dartmpc.errors import ConfigError
 
-I = StateIdx
+I = MODEL.index   # the controller model's state roles
+NX, NU = MODEL.nx, MODEL.nu
 
 #: Bounds (m/s, rad/s) on ė1, ė2 of the linearisation trajectory (see
 #: :meth:`SafetyGuard._linearisation_states`).

@@ -1,6 +1,9 @@
 """The controller's error-state model (paper eq. "dynamic_eqn", derived from Rajamani ch. 2).
 
-State ``x = [e1, ė1, e2, ė2, v_x, s, δ_a]`` (see :class:`StateIdx`), input ``u = [δ, p]``:
+State ``x = [e1, ė1, e2, ė2, v_x, s, δ_a]``, input ``u = [δ, p]`` (the roles, parameters and
+right-hand side are declared once in :mod:`dartmpc.control.model.declaration`; this module
+holds their numpy and scalar forms, the generated linearisation's use, the discretisation and
+the rollout):
 
 - ``e1`` lateral offset from the reference line (m, + left), ``ė1`` its rate (m/s);
 - ``e2 = ψ − ψ_ref(s)`` heading error (rad), ``ė2 = r − ψ̇_des`` (rad/s) with the road yaw rate
@@ -58,7 +61,8 @@ and ``K_f`` (1/s) lump drive, brake, drag and rolling resistance.
 Discretisation (:func:`discretize`): zero-order hold of the affine linearisation at
 ``(x̄, ū, κ)``, exact via the matrix exponential of the augmented matrix
 ``[[A, B, r], [0, 0, 0]]`` with ``r = f(x̄, ū) − A x̄ − B ū`` — so that
-``x⁺ ≈ Ad x + Bd u + cd`` over one step ``dt`` with ``u`` held constant.
+``x⁺ ≈ Ad x + Bd u + cd`` over one step ``dt`` with ``u`` held constant. ``A``, ``B`` and ``r``
+are generated from the declaration's right-hand side (:func:`augmented`).
 """
 
 from __future__ import annotations
@@ -74,40 +78,28 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
 from dartmpc.angles import wrap_angle
+from dartmpc.control.model import _linearisation as _LIN
+from dartmpc.control.model.declaration import (
+    INPUTS,
+    MODEL,
+    NUMPY_OPS,
+    PACKED,
+    PARAM_NAMES,
+    SCALAR_OPS,
+    STATES,
+    backend,
+    instantiate,
+)
 from dartmpc.errors import ConfigError
 from dartmpc.vehicle.params import G
-from dartmpc.vehicle.tyre import magic_formula
 
-NX, NU = 7, 2
-V_MIN = 1.0  # m/s, floor of the speed used in the lateral dynamics
-_ONE_MINUS_KE_MIN = 0.05
-
-
-class StateIdx:
-    """Indices into the controller state vector."""
-
-    E1, DE1, E2, DE2, VX, S, DELTA = range(7)
-
-
-class InputIdx:
-    """Indices into the controller input vector."""
-
-    DELTA, PEDAL = range(2)
-
-
-# Entries of the discrete dynamics [Ad | Bd] (7 × 9: states, then inputs δ, p) that can be
-# nonzero at some linearisation point; the others are exact zeros of discretize_batch (roundoff
-# in discretize): s drives nothing, v_x and δ_a are first-order lags of their own command, and
-# e1 enters only ṡ. The MPCs leave the zeros out of their constraint matrix.
-DYNAMICS_PATTERN: tuple[tuple[int, ...], ...] = (
-    (1, 1, 1, 1, 1, 0, 1, 1, 1),   # e1
-    (0, 1, 1, 1, 1, 0, 1, 1, 1),   # ė1
-    (0, 1, 1, 1, 1, 0, 1, 1, 1),   # e2
-    (0, 1, 1, 1, 1, 0, 1, 1, 1),   # ė2
-    (0, 0, 0, 0, 1, 0, 0, 0, 1),   # v_x
-    (1, 1, 1, 1, 1, 1, 1, 1, 1),   # s
-    (0, 0, 0, 0, 0, 0, 1, 1, 0),   # δ_a
-)
+# the declaration's layout (dartmpc.control.model.declaration), under the names the callers use
+StateIdx, InputIdx = STATES, INPUTS
+NX, NU = MODEL.nx, MODEL.nu
+_NP = backend(NUMPY_OPS, "numpy")     # the declaration instantiated for numpy arrays
+_PY = backend(SCALAR_OPS, "scalar")   # ... and for plain floats
+# its generated linearisation, for numpy arrays
+_NP_LIN = {name: instantiate(getattr(_LIN, name), _NP, "numpy") for name in _LIN.ENTRIES}
 
 
 @dataclass(frozen=True)
@@ -219,25 +211,13 @@ class ControllerParams:
         return cls(**values)
 
 
-def _coeffs(p: ControllerParams) -> tuple[float, float, float]:
-    a = p.Cf + p.Cr
-    b = p.Cf * p.lf - p.Cr * p.lr
-    c = p.Cf * p.lf**2 + p.Cr * p.lr**2
-    return a, b, c
-
-
-TANGENT_FLOOR = 0.05   # share of the zero-slip stiffness kept as the tangent beyond the peak
-
-
 def slip_angles(e1d: ArrayLike, e2: ArrayLike, e2d: ArrayLike, da: ArrayLike, V: ArrayLike,
                 kappa: ArrayLike, p: ControllerParams) -> tuple[NDArray, NDArray]:
     """Small-angle axle slip angles (rad) of the error model: ``α_f = δ_a − (ė1 + lf ė2)/V
     + e2 − lf κ``, ``α_r = −(ė1 − lr ė2)/V + e2 + lr κ`` (``Cf α_f + Cr α_r`` and
     ``lf Cf α_f − lr Cr α_r`` are the linear model's ë1 / ë2 force terms)."""
-    e1d, e2, e2d, V, kappa = (np.asarray(v, dtype=float) for v in (e1d, e2, e2d, V, kappa))
-    af = np.asarray(da, dtype=float) - (e1d + p.lf * e2d) / V + e2 - p.lf * kappa
-    ar = -(e1d - p.lr * e2d) / V + e2 + p.lr * kappa
-    return af, ar
+    return _NP["slip_angles"](*(np.asarray(v, dtype=float) for v in (e1d, e2, e2d, da, V, kappa)),
+                              p.lf, p.lr)
 
 
 def axle_force(alpha: ArrayLike, C: float, D: float | None, shape: float | None = None
@@ -245,24 +225,14 @@ def axle_force(alpha: ArrayLike, C: float, D: float | None, shape: float | None 
     """Lateral axle force (N) and the slope used for linearisation (N/rad) at slip ``alpha``.
 
     ``D`` None: linear tyre ``C α``. Otherwise the simplified magic formula with zero-slip
-    stiffness ``C``, peak ``D`` and shape ``shape`` (:func:`dartmpc.vehicle.tyre.magic_formula`);
+    stiffness ``C``, peak ``D`` and shape ``shape`` (:func:`dartmpc.control.model.declaration.tyre_pair`);
     the slope is floored at ``TANGENT_FLOOR · C`` (beyond the peak it would turn negative):
     a saturated axle keeps a small, conservative control authority in the linearisation.
     """
     a = np.asarray(alpha, dtype=float)
     if D is None:
         return C * a, np.full(a.shape, float(C))
-    F, dF = magic_formula(a, C, D, shape)
-    return F, np.maximum(dF, TANGENT_FLOOR * C)
-
-
-def _axle_force_scalar(alpha: float, C: float, D: float, shape: float) -> float:
-    return D * math.sin(shape * math.atan(C / (shape * D) * alpha))
-
-
-LOAD_FLOOR = 0.05   # smallest axle load ratio of the combined-slip scaling
-ELLIPSE_FLOOR = 0.1  # share of an axle's (load-scaled) lateral curve always kept
-KINK_BAND = 0.1     # model pedal band around coasting in which the pedal slopes fade out
+    return _NP["tyre_pair"](a, C, D, shape)
 
 
 def combined_scales(ped: ArrayLike, p: ControllerParams
@@ -286,21 +256,10 @@ def combined_scales(ped: ArrayLike, p: ControllerParams
     if not p.combined:
         one = np.ones(ped.shape)
         return one, one, np.zeros(ped.shape), np.zeros(ped.shape)
-    load, gain_drive, gain_brake = _combined_constants(p)
-    P = ped[..., None]                                   # (..., 2): front, rear
-    rho_raw = 1.0 + load * P
-    rho = np.maximum(rho_raw, LOAD_FLOOR)
-    drho = load * (rho_raw > LOAD_FLOOR)
-    gain = np.where(P >= 0, gain_drive, gain_brake)
-    X = gain * np.abs(P)
-    lam2 = rho * rho - X * X
-    floor2 = (ELLIPSE_FLOOR * rho) ** 2
-    on = lam2 > floor2
-    lam = np.sqrt(np.where(on, lam2, floor2))
-    # dX/dp = gain sign(p); at p = 0 the fade is 0 anyway
-    dlam = np.where(on, rho * drho - X * gain * np.sign(P), ELLIPSE_FLOOR**2 * rho * drho)
-    dlam *= np.minimum(np.abs(P) / KINK_BAND, 1.0) / lam
-    return lam[..., 0], lam[..., 1], dlam[..., 0], dlam[..., 1]
+    pv, P = _kernel_params(p), PACKED
+    lam_f, dlam_f = _NP["scale_pair"](ped, pv[P.LOAD_F], pv[P.GAIN_DRIVE_F], pv[P.GAIN_BRAKE_F])
+    lam_r, dlam_r = _NP["scale_pair"](ped, pv[P.LOAD_R], pv[P.GAIN_DRIVE_R], pv[P.GAIN_BRAKE_R])
+    return lam_f, lam_r, dlam_f, dlam_r
 
 
 @lru_cache(maxsize=16)
@@ -340,117 +299,52 @@ def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDAr
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     kappa = np.asarray(kappa, dtype=float)
-    e1, de1, e2, de2, vx, _, da = np.moveaxis(x, -1, 0)
-    delta, ped = np.moveaxis(u, -1, 0)
-    a, b, c = _coeffs(p)
-    V = np.maximum(vx, V_MIN)
-    if p.saturating:
-        _, _, Ff, Fr, _, _ = tyre_forces(de1, e2, de2, da, V, kappa, p, ped)
-        dde1 = (Ff + Fr) / p.m - V**2 * kappa
-        dde2 = (p.lf * Ff - p.lr * Fr) / p.Iz
-    else:
-        dde1 = (-a * de1 / V + a * e2 - b * de2 / V + p.Cf * da) / p.m - (b / p.m + V**2) * kappa
-        dde2 = (-b * de1 / V + b * e2 - c * de2 / V + p.Cf * p.lf * da) / p.Iz - c * kappa / p.Iz
-    dvx = p.K_p * ped - p.K_f * vx
-    ds = (vx - de1 * np.sin(e2)) / (np.cos(e2) * np.maximum(1.0 - kappa * e1, _ONE_MINUS_KE_MIN))
-    dda = p.K_delta * (delta - da)
-    return np.stack(np.broadcast_arrays(de1, dde1, de2, dde2, dvx, ds, dda), axis=-1)
+    dx, _ = _NP["rhs"](np.moveaxis(x, -1, 0), np.moveaxis(u, -1, 0), kappa, _kernel_params(p),
+                       p.saturating, p.combined)
+    return np.stack(np.broadcast_arrays(*dx), axis=-1)
 
 
 def _f_scalar(x: NDArray, d: float, ped: float, kappa: float, p: ControllerParams) -> NDArray:
     """Same as :func:`f` for one state, in plain floats (the rollout's hot path)."""
-    e1, de1, e2, de2, vx, _, da = x.tolist()
-    a, b, c = _coeffs(p)
-    V = max(V_MIN, vx)
-    one = 1.0 - kappa * e1
-    one = max(one, _ONE_MINUS_KE_MIN)
-    if p.saturating:
-        Ff = _axle_force_scalar(da - (de1 + p.lf * de2) / V + e2 - p.lf * kappa, p.Cf, p.Fyf_max,
-                                p.shape_f)
-        Fr = _axle_force_scalar(-(de1 - p.lr * de2) / V + e2 + p.lr * kappa, p.Cr, p.Fyr_max,
-                                p.shape_r)
-        if p.combined:
-            lam_f, lam_r, _, _ = combined_scales(ped, p)
-            Ff, Fr = float(lam_f) * Ff, float(lam_r) * Fr
-        dde1 = (Ff + Fr) / p.m - V * V * kappa
-        dde2 = (p.lf * Ff - p.lr * Fr) / p.Iz
-    else:
-        dde1 = (-a * de1 / V + a * e2 - b * de2 / V + p.Cf * da) / p.m - (b / p.m + V * V) * kappa
-        dde2 = (-b * de1 / V + b * e2 - c * de2 / V + p.Cf * p.lf * da) / p.Iz - c * kappa / p.Iz
-    return np.array((
-        de1,
-        dde1,
-        de2,
-        dde2,
-        p.K_p * ped - p.K_f * vx,
-        (vx - de1 * math.sin(e2)) / (math.cos(e2) * one),
-        p.K_delta * (d - da),
-    ))
+    dx, _ = _PY["rhs"](x.tolist(), (d, ped), kappa, _scalar_params(p), p.saturating, p.combined)
+    return np.array(dx)
+
+
+def _variant(p: ControllerParams) -> str:
+    """The tyre variant of ``p``: a key of :data:`dartmpc.control.model._linearisation.ENTRIES`."""
+    return "combined" if p.combined else "saturating" if p.saturating else "linear"
+
+
+def augmented(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams
+              ) -> tuple[NDArray, NDArray, NDArray]:
+    """``([[A, B, r], [0, 0, 0]], F_f, F_r)`` at ``(x, u, κ)``: the continuous-time affine
+    linearisation ``ẋ ≈ A x + B u + r`` (``A = ∂f/∂x``, ``B = ∂f/∂u``, ``r = f − A x − B u``)
+    generated from the declaration (:mod:`dartmpc.control.model.generate`; the primitives'
+    declared slopes where the derivative is one-sided or floored) and the lateral axle forces
+    (N). Broadcasts over leading axes: ``x`` (..., 7), ``u`` (..., 2), ``kappa`` (...) →
+    (..., 10, 10), (...), (...)."""
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    kappa = np.asarray(kappa, dtype=float)
+    lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1], kappa.shape)
+    name = _variant(p)
+    vals = _NP_LIN[name](np.moveaxis(x, -1, 0), np.moveaxis(u, -1, 0), kappa, _kernel_params(p))
+    M = np.zeros((*lead, _AUG, _AUG))
+    for (i, j), v in zip(_LIN.ENTRIES[name][:-2], vals[:-2], strict=True):
+        M[..., i, j] = v
+    Ff, Fr = (np.broadcast_to(v, lead) for v in vals[-2:])
+    return M, Ff, Fr
 
 
 def jacobians(x: ArrayLike, u: ArrayLike, kappa: ArrayLike,
               p: ControllerParams) -> tuple[NDArray, NDArray]:
-    """Analytic ``(A, B) = (∂f/∂x, ∂f/∂u)``; shapes (..., 7, 7) and (..., 7, 2).
+    """``(A, B) = (∂f/∂x, ∂f/∂u)`` of :func:`augmented`; shapes (..., 7, 7) and (..., 7, 2).
 
     Where ``v_x < 1 m/s`` (speed floor) or ``1 − κ e1 < 0.05`` the corresponding one-sided
     derivative (zero) is used.
     """
-    x = np.asarray(x, dtype=float)
-    kappa = np.asarray(kappa, dtype=float)
-    lead = np.broadcast_shapes(x.shape[:-1], np.shape(u)[:-1], kappa.shape)
-    x = np.broadcast_to(x, (*lead, NX))
-    kappa = np.broadcast_to(kappa, lead)
-    e1, de1, e2, de2, vx, _, da = np.moveaxis(x, -1, 0)
-    I = StateIdx
-    fast = vx > V_MIN
-    V = np.where(fast, vx, V_MIN)
-    dV = fast.astype(float)  # dV/dvx
-    if p.saturating:
-        ped = np.broadcast_to(np.asarray(u, dtype=float)[..., InputIdx.PEDAL], lead)
-        _, _, Ff0, Fr0, Ctf, ctr = tyre_forces(de1, e2, de2, da, V, kappa, p)
-        lam_f, lam_r, dlam_f, dlam_r = combined_scales(ped, p)
-        Ctf, ctr = lam_f * Ctf, lam_r * ctr
-        a, b, c = Ctf + ctr, Ctf * p.lf - ctr * p.lr, Ctf * p.lf**2 + ctr * p.lr**2
-    else:
-        Ctf, (a, b, c) = p.Cf, _coeffs(p)
-    A = np.zeros((*lead, NX, NX))
-    A[..., I.E1, I.DE1] = 1.0
-    A[..., I.E2, I.DE2] = 1.0
-    # ë1 row
-    A[..., I.DE1, I.DE1] = -a / (p.m * V)
-    A[..., I.DE1, I.E2] = a / p.m
-    A[..., I.DE1, I.DE2] = -b / (p.m * V)
-    A[..., I.DE1, I.DELTA] = Ctf / p.m
-    A[..., I.DE1, I.VX] = dV * ((a * de1 + b * de2) / (p.m * V**2) - 2.0 * V * kappa)
-    # ë2 row
-    A[..., I.DE2, I.DE1] = -b / (p.Iz * V)
-    A[..., I.DE2, I.E2] = b / p.Iz
-    A[..., I.DE2, I.DE2] = -c / (p.Iz * V)
-    A[..., I.DE2, I.DELTA] = Ctf * p.lf / p.Iz
-    A[..., I.DE2, I.VX] = dV * (b * de1 + c * de2) / (p.Iz * V**2)
-    # v̇x, δ̇a
-    A[..., I.VX, I.VX] = -p.K_f
-    A[..., I.DELTA, I.DELTA] = -p.K_delta
-    # ṡ = num / (cos e2 · g),  num = vx − ė1 sin e2,  g = max(1 − κ e1, floor)
-    one = 1.0 - kappa * e1
-    active = one > _ONE_MINUS_KE_MIN
-    g = np.where(active, one, _ONE_MINUS_KE_MIN)
-    ce, se = np.cos(e2), np.sin(e2)
-    num = vx - de1 * se
-    den = ce * g
-    A[..., I.S, I.VX] = 1.0 / den
-    A[..., I.S, I.DE1] = -se / den
-    # d/de2 [num / (ce g)] = (−ė1 ce)/(ce g) + num se / (ce² g)
-    A[..., I.S, I.E2] = -de1 / g + num * se / (ce**2 * g)
-    A[..., I.S, I.E1] = np.where(active, num * kappa / (ce * g**2), 0.0)
-    B = np.zeros((*lead, NX, NU))
-    B[..., I.VX, InputIdx.PEDAL] = p.K_p
-    B[..., I.DELTA, InputIdx.DELTA] = p.K_delta
-    if p.combined:   # ∂F/∂p = λ'(p) F(α): the pedal's load transfer and ellipse share
-        dFf, dFr = dlam_f * Ff0, dlam_r * Fr0
-        B[..., I.DE1, InputIdx.PEDAL] = (dFf + dFr) / p.m
-        B[..., I.DE2, InputIdx.PEDAL] = (p.lf * dFf - p.lr * dFr) / p.Iz
-    return A, B
+    M = augmented(x, u, kappa, p)[0]
+    return M[..., :NX, :NX], M[..., :NX, NX:NX + NU]
 
 
 def discretize(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams,
@@ -462,107 +356,30 @@ def discretize(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams
     """
     if not dt > 0:
         raise ConfigError(f"dt must be > 0, got {dt}")
-    x = np.asarray(x, dtype=float)
-    u = np.asarray(u, dtype=float)
-    A, B = jacobians(x, u, kappa, p)
-    lead = A.shape[:-2]
-    r = f(x, u, kappa, p) - np.einsum("...ij,...j->...i", A, x) - np.einsum("...ij,...j->...i", B, u)
-    M = np.zeros((*lead, NX + NU + 1, NX + NU + 1))
-    M[..., :NX, :NX] = A
-    M[..., :NX, NX:NX + NU] = B
-    M[..., :NX, -1] = np.broadcast_to(r, (*lead, NX))
-    E = expm(M * dt)
+    E = expm(augmented(x, u, kappa, p)[0] * dt)
     return E[..., :NX, :NX], E[..., :NX, NX:NX + NU], E[..., :NX, -1]
 
 
 _AUG = NX + NU + 1   # augmented [x, u, 1] dimension of the ZOH exponential
 
 
-@lru_cache(maxsize=16)
-def _augmented_template(p: ControllerParams, n: int) -> NDArray:
-    """State-independent entries of the augmented matrix ``[[A, B, r], [0, 0, 0]]``, (n, 10, 10)."""
-    a, b, _ = _coeffs(p)
-    I = StateIdx
-    M = np.zeros((n, _AUG, _AUG))
-    M[:, I.E1, I.DE1] = 1.0
-    M[:, I.E2, I.DE2] = 1.0
-    M[:, I.DE1, I.E2] = a / p.m
-    M[:, I.DE1, I.DELTA] = p.Cf / p.m
-    M[:, I.DE2, I.E2] = b / p.Iz
-    M[:, I.DE2, I.DELTA] = p.Cf * p.lf / p.Iz
-    M[:, I.VX, I.VX] = -p.K_f
-    M[:, I.DELTA, I.DELTA] = -p.K_delta
-    M[:, I.VX, NX + InputIdx.PEDAL] = p.K_p
-    M[:, I.DELTA, NX + InputIdx.DELTA] = p.K_delta
-    M.setflags(write=False)
-    return M
+def _dynamics_pattern() -> tuple[tuple[int, ...], ...]:
+    """Entries of ``[Ad | Bd]`` that can be nonzero: the structural nonzeros of the
+    generated ``[A, B]`` of any tyre variant, closed under the products of the exponential."""
+    M = np.eye(_AUG, dtype=bool)
+    for entries in _LIN.ENTRIES.values():
+        for i, j in entries[:-2]:
+            M[i, j] = True
+    for _ in range(_AUG):
+        M = (M.astype(int) @ M.astype(int)) > 0
+    return tuple(tuple(int(v) for v in row[:NX + NU]) for row in M[:NX])
 
 
-def _augmented_numpy(X: NDArray, U: NDArray, kap: NDArray, p: ControllerParams, h: float
-                     ) -> tuple[NDArray, NDArray, NDArray]:
-    """``[[A, B, r], [0, 0, 0]] h`` (n, 10, 10) at each ``(X[k], U[k], κ_k)`` and the lateral
-    axle forces ``F_f``, ``F_r`` (n,) (N) there: numpy over the horizon (the arithmetic of
-    :func:`dartmpc.control.model.kernels.augmented_entries`, used when numba is not installed)."""
-    I = StateIdx
-    n = U.shape[0]
-    e1, de1, e2, vx = X[:, I.E1], X[:, I.DE1], X[:, I.E2], X[:, I.VX]
-    de2 = X[:, I.DE2]
-    fast = vx > V_MIN
-    V = np.where(fast, vx, V_MIN)
-    iV = 1.0 / V
-    if p.saturating:
-        af, ar, Ff, Fr, ctf, ctr = tyre_forces(de1, e2, de2, X[:, I.DELTA], V, kap, p)
-        if p.combined:
-            ped = U[:, InputIdx.PEDAL]
-            lam_f, lam_r, dlam_f, dlam_r = combined_scales(ped, p)
-            dFf, dFr = dlam_f * Ff, dlam_r * Fr
-            Ff, ctf, Fr, ctr = lam_f * Ff, lam_f * ctf, lam_r * Fr, lam_r * ctr
-        a, b = ctf + ctr, ctf * p.lf - ctr * p.lr
-        c = ctf * p.lf**2 + ctr * p.lr**2
-        F0f, F0r = Ff - ctf * af, Fr - ctr * ar   # offsets of the tangent lines
-    else:
-        a, b, c = _coeffs(p)
-    one = 1.0 - kap * e1
-    active = one > _ONE_MINUS_KE_MIN
-    g = np.where(active, one, _ONE_MINUS_KE_MIN)
-    ce, se = np.cos(e2), np.sin(e2)
-    num = vx - de1 * se
-    iden = 1.0 / (ce * g)
-    a_e1v = np.where(fast, (a * de1 + b * de2) / p.m * iV * iV - 2.0 * V * kap, 0.0)
-    a_e2v = np.where(fast, (b * de1 + c * de2) / p.Iz * iV * iV, 0.0)
-    a_se2 = -de1 / g + num * se * iden / ce
-    a_se1 = np.where(active, num * kap * iden / g, 0.0)
-    M = _augmented_template(p, n).copy()
-    M[:, I.DE1, I.DE1] = -a / p.m * iV
-    M[:, I.DE1, I.DE2] = -b / p.m * iV
-    M[:, I.DE1, I.VX] = a_e1v
-    M[:, I.DE2, I.DE1] = -b / p.Iz * iV
-    M[:, I.DE2, I.DE2] = -c / p.Iz * iV
-    M[:, I.DE2, I.VX] = a_e2v
-    M[:, I.S, I.VX] = iden
-    M[:, I.S, I.DE1] = -se * iden
-    M[:, I.S, I.E2] = a_se2
-    M[:, I.S, I.E1] = a_se1
-    M[:, I.DE1, -1] = -(b / p.m + V * V) * kap - a_e1v * vx
-    M[:, I.DE2, -1] = -c / p.Iz * kap - a_e2v * vx
-    if p.saturating:
-        M[:, I.DE1, I.E2] = a / p.m
-        M[:, I.DE1, I.DELTA] = ctf / p.m
-        M[:, I.DE2, I.E2] = b / p.Iz
-        M[:, I.DE2, I.DELTA] = ctf * p.lf / p.Iz
-        M[:, I.DE1, -1] += (F0f + F0r) / p.m
-        M[:, I.DE2, -1] += (p.lf * F0f - p.lr * F0r) / p.Iz
-        if p.combined:
-            b1, b2 = (dFf + dFr) / p.m, (p.lf * dFf - p.lr * dFr) / p.Iz
-            M[:, I.DE1, NX + InputIdx.PEDAL] = b1
-            M[:, I.DE2, NX + InputIdx.PEDAL] = b2
-            M[:, I.DE1, -1] -= b1 * ped
-            M[:, I.DE2, -1] -= b2 * ped
-    M[:, I.S, -1] = -a_se2 * e2 - a_se1 * e1
-    if not p.saturating:
-        _, _, Ff, Fr, _, _ = tyre_forces(de1, e2, de2, X[:, I.DELTA], V, kap, p)
-    M *= h
-    return M, Ff, Fr
+# Entries of the discrete dynamics [Ad | Bd] (7 × 9: states, then inputs δ, p) that can be
+# nonzero at some linearisation point; the others are exact zeros of discretize_batch (roundoff
+# in discretize): s drives nothing, v_x and δ_a are first-order lags of their own command, and
+# e1 enters only ṡ. The MPCs leave the zeros out of their constraint matrix.
+DYNAMICS_PATTERN = _dynamics_pattern()
 
 
 @lru_cache(maxsize=1)
@@ -608,9 +425,9 @@ def compiled_policy_rollout() -> Callable[..., bool] | None:
     return None if kernels is None else kernels.policy_rollout_mlp
 
 
-def compiled_model_args(p: ControllerParams) -> tuple[NDArray, bool, bool, NDArray]:
-    """``(pv, saturating, combined, consts)``: ``p`` as the compiled kernels take it."""
-    return _kernel_params(p), p.saturating, p.combined, _KERNEL_CONSTS
+def compiled_model_args(p: ControllerParams) -> tuple[NDArray, bool, bool]:
+    """``(pv, saturating, combined)``: ``p`` as the compiled kernels take it."""
+    return _kernel_params(p), p.saturating, p.combined
 
 
 def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
@@ -641,19 +458,28 @@ def linearisation_backend() -> str:
     return "numpy" if _compiled_kernel() is None else "numba"
 
 
-_KERNEL_CONSTS = np.array([V_MIN, _ONE_MINUS_KE_MIN, TANGENT_FLOOR, LOAD_FLOOR, ELLIPSE_FLOOR,
-                           KINK_BAND])
-
 
 @lru_cache(maxsize=16)
 def _kernel_params(p: ControllerParams) -> NDArray:
-    """``p`` packed for :func:`dartmpc.control.model.kernels.augmented_entries` (see its module)."""
-    tyre = ((p.Fyf_max, p.Fyr_max, p.shape_f, p.shape_r) if p.saturating else (0.0,) * 4)
-    comb = (tuple(np.concatenate(_combined_constants(p))) if p.combined else (0.0,) * 6)
-    pv = np.array((p.m, p.Iz, p.lf, p.lr, p.Cf, p.Cr) + tyre + comb + (p.K_p, p.K_f, p.K_delta),
-                  dtype=float)
+    """``p`` packed in the order of :data:`dartmpc.control.model.declaration.PACKED` (what
+    the declaration's right-hand side and the compiled kernels read)."""
+    values = {name: getattr(p, name) for name in ("m", "Iz", "lf", "lr", "Cf", "Cr", "K_p", "K_f",
+                                                  "K_delta")}
+    if p.saturating:
+        values.update(Fyf_max=p.Fyf_max, Fyr_max=p.Fyr_max, shape_f=p.shape_f, shape_r=p.shape_r)
+    if p.combined:
+        for name, (front, rear) in zip(("load", "gain_drive", "gain_brake"),
+                                       _combined_constants(p), strict=True):
+            values[f"{name}_f"], values[f"{name}_r"] = front, rear
+    pv = np.array([float(values.get(name, 0.0)) for name in PARAM_NAMES], dtype=float)
     pv.setflags(write=False)
     return pv
+
+
+@lru_cache(maxsize=16)
+def _scalar_params(p: ControllerParams) -> tuple[float, ...]:
+    """:func:`_kernel_params` as plain floats (the scalar right-hand side's)."""
+    return tuple(_kernel_params(p).tolist())
 
 
 def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: ControllerParams,
@@ -661,16 +487,12 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
                      ) -> tuple[NDArray, ...]:
     """ZOH discretisation of the affine linearisation at each ``(X[k], U[k], κ_k)`` (fast path).
 
-    Same model as :func:`discretize` (the exponential of ``[[A, B, r], [0, 0, 0]] dt`` with
-    the analytic Jacobians of :func:`jacobians` and ``r = f − A x − B u``), evaluated by
-    scaling and squaring (``dt / 2^squarings``) with a Taylor series of degree ``order``
-    (Horner form) — batched over the horizon, the state-dependent entries from the compiled
-    loop of :mod:`dartmpc.control.model.kernels` (extra ``fast``; numpy without it: 0.05 instead of
-    0.15 ms for 30 steps); relative error ~1e-6 at dt = 0.05 s, 10-30× faster than
-    :func:`discretize` (``scipy.linalg.expm``). ``r`` is used in closed form: only the ë1, ë2
-    and ṡ rows of ``f − A x − B u`` are nonzero (the other rows of ``f`` are linear in
-    ``(x, u)``), namely ``−(b/m + V²) κ − A[ė1, v_x] v_x``, ``−c κ / Iz − A[ė2, v_x] v_x``
-    and ``−A[s, e2] e2 − A[s, e1] e1``.
+    Same model as :func:`discretize` (the exponential of :func:`augmented` ``· dt``),
+    evaluated by scaling and squaring (``dt / 2^squarings``) with a Taylor series of degree
+    ``order`` (Horner form) — batched over the horizon, the generated entries evaluated in
+    the compiled loop of :mod:`dartmpc.control.model.kernels` (extra ``fast``; numpy without
+    it); relative error ~1e-6 at dt = 0.05 s, 10-30× faster than :func:`discretize`
+    (``scipy.linalg.expm``).
 
     Shapes: ``X`` (n, 7) (or longer: the first n rows are used), ``U`` (n, 2), ``kappa`` (n,)
     (1/m) → (n, 7, 7), (n, 7, 2), (n, 7); ``dt`` in s. With ``forces`` the lateral axle forces
@@ -685,13 +507,14 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     h = dt / 2**squarings
     kernel = _compiled_kernel()
     if kernel is None:
-        M, Ff, Fr = _augmented_numpy(X, U, kap, p, h)
+        M, Ff, Fr = augmented(X, U, np.broadcast_to(kap, (n,)), p)
+        M *= h
     else:
-        M = _augmented_template(p, n).copy()
+        M = np.zeros((n, _AUG, _AUG))
         F = np.empty((2, n))
         kernel(np.ascontiguousarray(X), np.ascontiguousarray(U),
                np.ascontiguousarray(np.broadcast_to(kap, (n,))), _kernel_params(p),
-               p.saturating, p.combined, h, _KERNEL_CONSTS, M, F)
+               p.saturating, p.combined, h, M, F)
         Ff, Fr = F
     # Taylor polynomial of exp(M h) of degree q = order in Horner form, scaled by q! so that no
     # step divides: G_q = q I + Mh, G_j = (q!/(j-1)!) I + Mh G_{j+1}, exp(M h) ≈ G_1 / q!
@@ -780,7 +603,7 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
         else:
             kap, spline = np.asarray(kappa, dtype=float).reshape(-1), _NO_SPLINE
         kernel(x, np.ascontiguousarray(U), np.asarray(steps, dtype=float), float(max_step), kap,
-               *spline, _kernel_params(p), p.saturating, p.combined, _KERNEL_CONSTS, X)
+               *spline, _kernel_params(p), p.saturating, p.combined, X)
         return X
     X[0] = x
     for k, h_step in enumerate(steps):
@@ -866,5 +689,8 @@ def _state_from_frenet(st: NDArray, s: float, e1: float, e2: float, reference_tr
     if kappa is None:
         kappa = float(np.asarray(reference_track.curvature(s)).reshape(-1)[0])
     vx, vy = st[VX], st[VY]
-    return np.array([e1, vx * math.sin(e2) + vy * math.cos(e2), e2, st[R] - vx * kappa, vx, s,
-                     st[DELTA]])
+    x, I = np.empty(NX), StateIdx
+    x[I.E1], x[I.DE1], x[I.E2], x[I.DE2] = e1, vx * math.sin(e2) + vy * math.cos(e2), e2, \
+        st[R] - vx * kappa
+    x[I.VX], x[I.S], x[I.DELTA] = vx, s, st[DELTA]
+    return x

@@ -12,7 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 
-from dartmpc.control.model.dynamics import NU, NX, ControllerParams, StateIdx, discretize_batch
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import ControllerParams, discretize_batch
 from dartmpc.errors import SolverError
 
 
@@ -44,7 +45,7 @@ def lqr_terminal(p: ControllerParams, cfg: Weights, v: float) -> tuple[NDArray, 
     ``s`` is left out (unweighted integrator; its row/column of Q_N and column of K are 0).
     ``K`` follows the tube convention ``u = ū + K (x − x̄)``.
     """
-    I = StateIdx
+    I, NX, NU = MODEL.index, MODEL.nx, MODEL.nu
     x = np.zeros(NX)
     x[I.VX] = v
     Ad, Bd, _ = discretize_batch(x[None], np.zeros((1, NU)), np.zeros(1), p, cfg.dt)

@@ -65,9 +65,10 @@ import osqp
 import scipy.sparse as sp
 from osqp import SolverStatus
 
-from dartmpc.control.model.dynamics import NU, NX, StateIdx
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.errors import ConfigError
 
+NX, NU = MODEL.nx, MODEL.nu   # the controller model's state / input sizes
 _INF = np.inf
 _NO_TIME_LIMIT = 1e10  # s, OSQP's own "no limit"
 
@@ -114,8 +115,8 @@ class MPCConfig:
     max_extra_rows: int = 8
     # states an extra row may weigh (the pattern's columns; other entries of extra_A must be
     # 0): the CBF / region rows of dartmpc.control.traffic.cbf use e1 and s only
-    extra_states: tuple[int, ...] = (StateIdx.E1, StateIdx.S)
-    box_states: tuple[int, ...] = (StateIdx.E2, StateIdx.VX)
+    extra_states: tuple[int, ...] = (MODEL.index.E1, MODEL.index.S)
+    box_states: tuple[int, ...] = (MODEL.index.E2, MODEL.index.VX)
     # OSQP's stopping tolerances: eps_abs + eps_rel * max(|Ax|, |z|, ...); 1e-3 is too loose
     # for the obstacle scenarios (docs/tuning.md, "QP solver settings")
     eps_abs: float = 1e-4
@@ -455,7 +456,7 @@ class TubeMPC:
         # steering lag rows: delta_k - delta_a(x_k)
         self.r_lag = r
         add(r + k, self._ui(k, 0), 1.0)
-        add(r + k, self._xi(k, StateIdx.DELTA), -1.0)
+        add(r + k, self._xi(k, MODEL.index.DELTA), -1.0)
         r += N
         # state box on x_1..x_N
         self.r_box = r
@@ -466,7 +467,7 @@ class TubeMPC:
         r += self.nb * N
         # soft e1 bounds on x_1..x_N: e1 - σ ≤ left ; e1 + σ ≥ -right
         self.r_e1 = r
-        e1c = self._xi(k + 1, StateIdx.E1)
+        e1c = self._xi(k + 1, MODEL.index.E1)
         add(r + 2 * k, e1c, 1.0)
         add(r + 2 * k, self.ose + k, -1.0)
         add(r + 2 * k + 1, e1c, 1.0)
@@ -477,9 +478,9 @@ class TubeMPC:
         coef = np.array([1.0, (lam - 1.0 / dt) / lam**2, 1.0 / (dt * lam**2)])
         for side, sgn in ((0, -1.0), (1, 1.0)):
             rr = r + 2 * k + side
-            add(rr, self._xi(k, StateIdx.E1), coef[0])
-            add(rr, self._xi(k, StateIdx.DE1), coef[1])
-            add(rr, self._xi(k + 1, StateIdx.DE1), coef[2])
+            add(rr, self._xi(k, MODEL.index.E1), coef[0])
+            add(rr, self._xi(k, MODEL.index.DE1), coef[1])
+            add(rr, self._xi(k + 1, MODEL.index.DE1), coef[2])
             add(rr, self.osc + k, sgn)
         r += 2 * N
         # extra rows (k = 1..N, j < M): a·x_k - σ ≤ b
@@ -689,7 +690,7 @@ class TubeMPC:
         ``x'_{k+1} = A_k x'_k + B_k u_k + c_k + s0 (A_k e_s − e_s)`` (no change when s only
         integrates, as in Plan A's model); the cost sees ``x − x_ref`` and the boxes and extra
         rows move with s."""
-        S = StateIdx.S
+        S = MODEL.index.S
         s0 = float(d.x_init[S])
         if s0 == 0.0 or not abs(s0) < _HUGE:   # a diverged s is refused by the sanity check
             return d, 0.0
@@ -751,7 +752,7 @@ class TubeMPC:
         if warm_x is not None and warm_u is not None:
             z = np.zeros(self.n)
             z[self.ox:self.ou] = np.asarray(warm_x).reshape(-1)
-            z[self.ox + StateIdx.S:self.ou:NX] -= s0
+            z[self.ox + MODEL.index.S:self.ou:NX] -= s0
             z[self.ou:self.ose] = np.asarray(warm_u).reshape(-1)
             y = self._y_prev
             if y is None:     # not OSQP's last iterate: a failed or unrelated solve's
@@ -773,7 +774,7 @@ class TubeMPC:
                                capped=st in _CAPPED_STATUSES, message=str(info.status))
         self._y_prev = y
         slacks = z[self.ose:]
-        z[self.ox + StateIdx.S:self.ou:NX] += s0
+        z[self.ox + MODEL.index.S:self.ou:NX] += s0
         return MPCSolution(
             True, st,
             z[self.ox:self.ou].reshape(self.cfg.N + 1, NX),

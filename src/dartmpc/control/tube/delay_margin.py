@@ -26,7 +26,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.model.dynamics import NU, NX, StateIdx
+from dartmpc.control.model.declaration import MODEL
 
 #: Gain shares tried (0, 0.05, ..., 1).
 GAIN_GRID = np.linspace(0.0, 1.0, 21)
@@ -35,17 +35,17 @@ GAIN_GRID = np.linspace(0.0, 1.0, 21)
 def delayed_radius(A: NDArray, B: NDArray, K: NDArray, m: int, share: float) -> float:
     """Spectral radius of ``e⁺ = A e + B (share K) e_{−m}`` (``m`` ticks of input delay;
     ``s`` removed from the state)."""
-    keep = [i for i in range(NX) if i != StateIdx.S]
-    n = len(keep)
+    keep = [i for i in range(MODEL.nx) if i != MODEL.index.S]
+    n, nu = len(keep), MODEL.nu
     Ar, Br, Kr = A[np.ix_(keep, keep)], B[keep], share * np.asarray(K)[:, keep]
     if m <= 0:
         return float(np.max(np.abs(np.linalg.eigvals(Ar + Br @ Kr))))
-    M = np.zeros((n + NU * m, n + NU * m))
+    M = np.zeros((n + nu * m, n + nu * m))
     M[:n, :n] = Ar
-    M[:n, n + NU * (m - 1):] = Br        # the oldest command in flight acts now
-    M[n:n + NU, :n] = Kr                 # the newest one is computed from the state
+    M[:n, n + nu * (m - 1):] = Br        # the oldest command in flight acts now
+    M[n:n + nu, :n] = Kr                 # the newest one is computed from the state
     for j in range(1, m):                # the others move one tick down the pipeline
-        M[n + NU * j:n + NU * (j + 1), n + NU * (j - 1):n + NU * j] = np.eye(NU)
+        M[n + nu * j:n + nu * (j + 1), n + nu * (j - 1):n + nu * j] = np.eye(nu)
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 

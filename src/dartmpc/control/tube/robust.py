@@ -37,7 +37,8 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dartmpc.control.model.dynamics import NU, NX, ControllerParams, InputIdx, StateIdx, discretize
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import ControllerParams, discretize
 from dartmpc.control.model.lqr import dlqr
 from dartmpc.control.tube.zonotope import reduce_generators, support
 from dartmpc.errors import ConfigError, SolverError
@@ -87,8 +88,8 @@ class TubeConfig:
     kappa_edges: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
-        if len(self.q_diag) != NX or len(self.r_diag) != NU:
-            raise ConfigError(f"TubeConfig needs {NX} state and {NU} input weights")
+        if len(self.q_diag) != MODEL.nx or len(self.r_diag) != MODEL.nu:
+            raise ConfigError(f"TubeConfig needs {MODEL.nx} state and {MODEL.nu} input weights")
         if min(self.r_diag) <= 0 or min(self.q_diag) < 0:
             raise ConfigError("LQR weights must be positive (R) / non-negative (Q)")
         if not 0 < self.alpha_target < 1:
@@ -99,8 +100,8 @@ class TubeConfig:
         k = np.asarray(self.kappa_edges)
         if k.size and (np.any(np.diff(k) <= 0) or k[0] <= 0):
             raise ConfigError("kappa_edges must be increasing positive curvatures")
-        if self.max_generators < NX:
-            raise ConfigError(f"max_generators must be >= {NX}")
+        if self.max_generators < MODEL.nx:
+            raise ConfigError(f"max_generators must be >= {MODEL.nx}")
 
     @property
     def speed_centres(self) -> NDArray:
@@ -184,7 +185,7 @@ def _disturbance_sum(A_K: NDArray, W: NDArray, n: int) -> NDArray:
     for _ in range(n):
         cols.append(P)
         P = A_K @ P
-    return np.hstack(cols) if cols else np.zeros((NX, 0))
+    return np.hstack(cols) if cols else np.zeros((MODEL.nx, 0))
 
 
 def mrpi_outer(A_K: NDArray, W: NDArray, alpha_target: float,
@@ -197,7 +198,7 @@ def mrpi_outer(A_K: NDArray, W: NDArray, alpha_target: float,
     W = np.asarray(W, dtype=float)
     if np.any(W <= 0):
         raise ConfigError("disturbance box W needs positive half widths in every component")
-    M = np.eye(NX)
+    M = np.eye(MODEL.nx)
     for s in range(1, max_steps + 1):
         M = A_K @ M
         alpha = float(np.max((np.abs(M) @ W) / W))
@@ -210,10 +211,10 @@ def mrpi_outer(A_K: NDArray, W: NDArray, alpha_target: float,
 
 def operating_point(vx: float, p: ControllerParams) -> tuple[NDArray, NDArray]:
     """Straight-line steady state at speed ``vx``: ``x_op`` (7,), ``u_op`` (2,)."""
-    x = np.zeros(NX)
-    x[StateIdx.VX] = vx
-    u = np.zeros(NU)
-    u[InputIdx.PEDAL] = p.K_f * vx / p.K_p
+    x = np.zeros(MODEL.nx)
+    x[MODEL.index.VX] = vx
+    u = np.zeros(MODEL.nu)
+    u[MODEL.input.PEDAL] = p.K_f * vx / p.K_p
     return x, u
 
 
@@ -223,7 +224,7 @@ def build_tube(p: ControllerParams, dt: float, W: ArrayLike, vx: float, kappa: f
     x, u = operating_point(vx, p)
     A, B, _ = discretize(x, u, kappa, p, dt)
     K = dlqr(A, B, np.diag(config.q_diag), np.diag(config.r_diag))[0]
-    Wv = np.asarray(W, dtype=float).reshape(NX)
+    Wv = np.asarray(W, dtype=float).reshape(MODEL.nx)
     G_full, s, alpha = mrpi_outer(A + B @ K, Wv, config.alpha_target, config.max_steps)
     return Tube(K=K, G=reduce_generators(G_full, config.max_generators), W=Wv, s=s,
                 alpha=alpha, A=A, B=B, vx=float(vx), kappa=float(kappa), G_full=G_full)
@@ -245,9 +246,9 @@ class TubeSchedule:
         (7,) one box for all bins, or (n_speed_bins, 7) one box per speed bin."""
         Wa = np.asarray(W, dtype=float)
         nb = len(config.speed_edges) - 1
-        if Wa.shape == (NX,):
+        if Wa.shape == (MODEL.nx,):
             Wa = np.tile(Wa, (nb, 1))
-        if Wa.shape != (nb, NX):
+        if Wa.shape != (nb, MODEL.nx):
             raise ConfigError(f"W must have shape (7,) or ({nb}, 7), got {Wa.shape}")
         if not np.all(np.isfinite(Wa)):
             raise ConfigError("W must be finite")

@@ -1,0 +1,223 @@
+"""The controller model declared once: state and input roles, parameters, dynamics.
+
+Everything else about the model is instantiated or generated from this module:
+
+- the state and input layouts (:data:`STATES`, :data:`INPUTS`, gathered in :data:`MODEL`),
+  which the QP, the tube and the guard read their index roles from (``MODEL.index.VX``);
+- the packed parameter vector the compiled kernels take (:data:`PACKED`, built by
+  ``dynamics._kernel_params``);
+- the right-hand side :func:`rhs` (the equations of :mod:`dartmpc.control.model.dynamics`'s
+  docstring), written once against a small set of operations (``sin``, ``cos``, ``atan``,
+  ``sqrt``, ``where`` and the primitives below) that :func:`instantiate` binds to plain floats
+  (:data:`SCALAR_OPS`, ``math``), numpy arrays (:data:`NUMPY_OPS`) or numba (the same scalar
+  source, compiled by :mod:`dartmpc.control.model.kernels`);
+- its linearisation ``[∂f/∂x, ∂f/∂u, f − A x − B u]``, differentiated symbolically from this
+  same :func:`rhs` by :mod:`dartmpc.control.model.generate` (sympy, at build time; the
+  generated code is :mod:`dartmpc.control.model._linearisation`, instantiated like
+  :func:`rhs`).
+
+Where the linearisation deliberately is not the exact derivative, the primitive declares its
+own slope, which the generator uses: :func:`floor_at` (``max(v, lo)``, slope 1 above the floor
+and 0 at or below it), :func:`tyre` (slope floored at ``TANGENT_FLOOR`` times the zero-slip
+stiffness beyond the peak) and :func:`scale` (pedal slope faded out within ``KINK_BAND`` of
+coasting). Their reasons are in the docstrings of :mod:`dartmpc.control.model.dynamics`.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from collections import namedtuple
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+V_MIN = 1.0  # m/s, floor of the speed used in the lateral dynamics
+ONE_MINUS_KE_MIN = 0.05   # floor of 1 − κ e1 in ṡ
+TANGENT_FLOOR = 0.05   # share of the zero-slip stiffness kept as the tangent beyond the peak
+LOAD_FLOOR = 0.05   # smallest axle load ratio of the combined-slip scaling
+ELLIPSE_FLOOR = 0.1  # share of an axle's (load-scaled) lateral curve always kept
+KINK_BAND = 0.1     # model pedal band around coasting in which the pedal slopes fade out
+
+
+def roles(kind: str, names: tuple[str, ...]) -> Any:
+    """A named tuple of the indices of ``names``: ``roles.VX`` is the index of ``"vx"``
+    (an ``int``; a global named tuple is a compile-time constant for numba), ``len(roles)``
+    their number."""
+    return namedtuple(kind, [name.upper() for name in names])(*range(len(names)))
+
+
+STATE_NAMES = ("e1", "de1", "e2", "de2", "vx", "s", "delta")
+INPUT_NAMES = ("delta", "pedal")
+PARAM_NAMES = ("m", "Iz", "lf", "lr", "Cf", "Cr", "Fyf_max", "Fyr_max", "shape_f", "shape_r",
+               "load_f", "load_r", "gain_drive_f", "gain_drive_r", "gain_brake_f",
+               "gain_brake_r", "K_p", "K_f", "K_delta")
+STATES = roles("StateIdx", STATE_NAMES)
+"""Controller state: lateral offset e1 (m, + left) and its rate ė1 (m/s), heading error e2
+(rad) and its rate ė2 (rad/s), longitudinal speed v_x (m/s), arc length s (m), actual front
+steering angle δ_a (rad)."""
+INPUTS = roles("InputIdx", INPUT_NAMES)
+"""Controller input: steering command δ (rad), pedal p in [-1, 1]."""
+PACKED = roles("Packed", PARAM_NAMES)
+"""The model's parameters as :func:`rhs` reads them (float64 vector): the fields of
+``ControllerParams`` (tyre entries 0 for linear tyres) and the combined-slip constants
+(``load_*``: load-ratio slope per unit pedal, ``gain_*``: longitudinal share of the axle's
+peak per unit pedal, front / rear; 0 without combined slip)."""
+
+
+@dataclass(frozen=True)
+class ModelLayout:
+    """The model's layout: ``index`` (state roles), ``input`` (input roles), ``nx``, ``nu``."""
+
+    index: Any
+    input: Any
+
+    @property
+    def nx(self) -> int:
+        return len(self.index)
+
+    @property
+    def nu(self) -> int:
+        return len(self.input)
+
+
+MODEL = ModelLayout(STATES, INPUTS)
+
+
+# --- operations: each backend binds these names ---------------------------------------------
+def _where_scalar(c: Any, a: Any, b: Any) -> Any:
+    return a if c else b
+
+
+SCALAR_OPS: dict[str, Any] = {"sin": math.sin, "cos": math.cos, "atan": math.atan,
+                              "sqrt": math.sqrt, "where": _where_scalar}
+NUMPY_OPS: dict[str, Any] = {"sin": np.sin, "cos": np.cos, "atan": np.arctan, "sqrt": np.sqrt,
+                             "where": np.where}
+# The module's own operation names are numpy's (the functions below run on arrays as written);
+# instantiate rebinds them.
+sin, cos, atan, sqrt, where = np.sin, np.cos, np.arctan, np.sqrt, np.where
+PRIMITIVES = ("floor_at", "above", "tyre_pair", "tyre", "scale_pair", "scale", "slip_angles")
+"""Functions of this module that :func:`instantiate` binds per backend (in this order: each
+calls only operations and the ones before it)."""
+
+
+def instantiate(func: Callable[..., Any], ops: Mapping[str, Any], tag: str) -> Callable[..., Any]:
+    """``func``'s code with the names in ``ops`` bound to ``ops``'s values (the same source
+    for floats, numpy arrays or numba); ``tag`` names the copy (``__qualname__`` suffix,
+    which also keeps numba's cache entries of the copies apart)."""
+    glob = dict(func.__globals__)
+    glob.update(ops)
+    fn = types.FunctionType(func.__code__, glob, func.__name__, func.__defaults__,
+                            func.__closure__)
+    fn.__qualname__ = f"{func.__qualname__}_{tag}"
+    fn.__doc__ = func.__doc__
+    return fn
+
+
+def backend(ops: Mapping[str, Any], tag: str,
+            wrap: Callable[[Callable[..., Any]], Callable[..., Any]] = lambda fn: fn
+            ) -> dict[str, Any]:
+    """``ops`` with this module's :data:`PRIMITIVES` and :func:`rhs` instantiated on them
+    (each passed through ``wrap``, e.g. numba's ``njit``)."""
+    ns = dict(ops)
+    for name in (*PRIMITIVES, "rhs"):
+        ns[name] = wrap(instantiate(globals()[name], ns, tag))
+    return ns
+
+
+# --- primitives ---------------------------------------------------------------------------
+def floor_at(v: Any, lo: Any) -> Any:
+    """``max(v, lo)`` (NaN passes); the linearisation's slope is :func:`above`."""
+    return where(v < lo, lo, v)
+
+
+def above(v: Any, lo: Any) -> Any:
+    """The slope of :func:`floor_at` in ``v``: 1 where ``v > lo``, else 0 (the one-sided
+    derivative at the floor)."""
+    return where(v > lo, 1.0, 0.0)
+
+
+def tyre_pair(alpha: Any, C: Any, D: Any, shape: Any) -> tuple[Any, Any]:
+    """Simplified magic formula ``F = D sin(shape · atan(C/(shape D) α))`` (N) with zero-slip
+    stiffness ``C`` (N/rad), peak ``D`` (N), and the slope the linearisation uses (N/rad):
+    ``dF/dα`` floored at ``TANGENT_FLOOR · C``."""
+    B = C / (shape * D)
+    ba = B * alpha
+    theta = shape * atan(ba)
+    return D * sin(theta), floor_at(C * cos(theta) / (1.0 + ba * ba),
+                                    TANGENT_FLOOR * C)
+
+
+def tyre(alpha: Any, C: Any, D: Any, shape: Any) -> Any:
+    """The force of :func:`tyre_pair` (N)."""
+    return tyre_pair(alpha, C, D, shape)[0]
+
+
+def scale_pair(P: Any, load: Any, gain_drive: Any, gain_brake: Any) -> tuple[Any, Any]:
+    """``(λ, dλ/dp)``: one axle's combined-slip scale of its lateral curve at model pedal
+    ``P`` (``ρ = max(1 + load P, LOAD_FLOOR)``, ``X = gain |P|`` with the drive or brake gain,
+    ``λ = sqrt(max(ρ² − X², (ELLIPSE_FLOOR ρ)²))``) and its slope, faded linearly to zero
+    within ``|P| < KINK_BAND``."""
+    rho_raw = 1.0 + load * P
+    rho = floor_at(rho_raw, LOAD_FLOOR)
+    drho = where(rho_raw > LOAD_FLOOR, load, 0.0)
+    gain = where(P >= 0, gain_drive, gain_brake)
+    X = gain * abs(P)
+    lam2 = rho * rho - X * X
+    floor2 = (ELLIPSE_FLOOR * rho) ** 2
+    on = lam2 > floor2
+    lam = sqrt(where(on, lam2, floor2))
+    sign = where(P > 0, 1.0, where(P < 0, -1.0, 0.0))
+    dlam = where(on, rho * drho - X * gain * sign, ELLIPSE_FLOOR**2 * rho * drho)
+    fade = where(abs(P) < KINK_BAND, abs(P) / KINK_BAND, 1.0)
+    return lam, dlam * fade / lam
+
+
+def scale(P: Any, load: Any, gain_drive: Any, gain_brake: Any) -> Any:
+    """The scale λ of :func:`scale_pair`."""
+    return scale_pair(P, load, gain_drive, gain_brake)[0]
+
+
+def slip_angles(de1: Any, e2: Any, de2: Any, da: Any, V: Any, kappa: Any, lf: Any, lr: Any
+                ) -> tuple[Any, Any]:
+    """Small-angle axle slip angles (rad): ``α_f = δ_a − (ė1 + lf ė2)/V + e2 − lf κ``,
+    ``α_r = −(ė1 − lr ė2)/V + e2 + lr κ``."""
+    return da - (de1 + lf * de2) / V + e2 - lf * kappa, -(de1 - lr * de2) / V + e2 + lr * kappa
+
+
+# --- the dynamics -------------------------------------------------------------------------
+def rhs(x: Any, u: Any, kappa: Any, pv: Any, saturating: bool, combined: bool
+        ) -> tuple[tuple[Any, ...], tuple[Any, Any]]:
+    """``(dx/dt, (F_f, F_r))`` of the controller model: the state derivative in the order
+    of :data:`STATES` (units of x per second) and the lateral axle forces (N).
+
+    ``x``: the states indexable by :data:`STATES` (``x[STATES.VX]``), ``u`` the inputs by
+    :data:`INPUTS`, ``kappa`` the reference curvature at ``s`` (1/m), ``pv`` the parameters by
+    :data:`PACKED`; ``saturating``: magic-formula tyres (else linear), ``combined``: the pedal
+    scales the lateral curves (only with ``saturating``).
+    """
+    I, J, P = STATES, INPUTS, PACKED
+    e1, de1, e2, de2, vx, da = x[I.E1], x[I.DE1], x[I.E2], x[I.DE2], x[I.VX], x[I.DELTA]
+    d, ped = u[J.DELTA], u[J.PEDAL]
+    m, Iz, lf, lr, Cf, Cr = pv[P.M], pv[P.IZ], pv[P.LF], pv[P.LR], pv[P.CF], pv[P.CR]
+    V = floor_at(vx, V_MIN)
+    one = floor_at(1 - kappa * e1, ONE_MINUS_KE_MIN)
+    af, ar = slip_angles(de1, e2, de2, da, V, kappa, lf, lr)
+    if saturating:
+        Ff = tyre(af, Cf, pv[P.FYF_MAX], pv[P.SHAPE_F])
+        Fr = tyre(ar, Cr, pv[P.FYR_MAX], pv[P.SHAPE_R])
+        if combined:
+            Ff = scale(ped, pv[P.LOAD_F], pv[P.GAIN_DRIVE_F], pv[P.GAIN_BRAKE_F]) * Ff
+            Fr = scale(ped, pv[P.LOAD_R], pv[P.GAIN_DRIVE_R], pv[P.GAIN_BRAKE_R]) * Fr
+        dde1 = (Ff + Fr) / m - V * V * kappa
+        dde2 = (lf * Ff - lr * Fr) / Iz
+    else:
+        a, b, c = Cf + Cr, Cf * lf - Cr * lr, Cf * lf**2 + Cr * lr**2
+        dde1 = (-a * de1 / V + a * e2 - b * de2 / V + Cf * da) / m - (b / m + V * V) * kappa
+        dde2 = (-b * de1 / V + b * e2 - c * de2 / V + Cf * lf * da) / Iz - c * kappa / Iz
+        Ff, Fr = Cf * af, Cr * ar
+    dx = (de1, dde1, de2, dde2, pv[P.K_P] * ped - pv[P.K_F] * vx,
+          (vx - de1 * sin(e2)) / (cos(e2) * one), pv[P.K_DELTA] * (d - da))
+    return dx, (Ff, Fr)
