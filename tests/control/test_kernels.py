@@ -1,4 +1,5 @@
-"""The compiled augmented-matrix kernel (extra ``fast``) is the numpy path of ``model``."""
+"""The numba instances of the declared model (extra ``fast``) equal its numpy instances: the
+generated linearisation in the augmented-matrix kernel, the right-hand side in the rollout."""
 
 from __future__ import annotations
 

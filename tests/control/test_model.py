@@ -43,6 +43,8 @@ curv = st.floats(-0.05, 0.05, **finite)
 @settings(max_examples=150, deadline=None)
 @given(states, inputs, curv)
 def test_jacobians_match_central_differences(x, u, kappa):
+    """The Jacobians generated from the declaration (sympy) are the derivatives of its
+    right-hand side (central differences of the numpy instantiation)."""
     x, u = np.array(x), np.array(u)
     A, B = jacobians(x, u, kappa, P)
     Afd, Bfd = fd_jacobians(x, u, kappa, P)
@@ -53,6 +55,7 @@ def test_jacobians_match_central_differences(x, u, kappa):
 @settings(max_examples=50, deadline=None)
 @given(states, inputs, curv)
 def test_scalar_fast_path_equals_vectorised_f(x, u, kappa):
+    """The declaration's right-hand side instantiated on floats equals its numpy instance."""
     x, u = np.array(x), np.array(u)
     np.testing.assert_allclose(_f_scalar(x, u[0], u[1], kappa, P), f(x, u, kappa, P),
                                rtol=1e-13, atol=1e-12)

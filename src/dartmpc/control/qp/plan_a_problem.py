@@ -29,10 +29,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.model.dynamics import NU, NX, ControllerParams, StateIdx, discretize_batch
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import ControllerParams, discretize_batch
 from dartmpc.control.qp.tube_mpc import QPData
 
-I = StateIdx
+I = MODEL.index   # the controller model's state roles
+NX, NU = MODEL.nx, MODEL.nu
 
 
 @dataclass(frozen=True)
