@@ -132,5 +132,6 @@ def test_building_a_controller_compiles_its_cycle_kernels():
                     t_a=0.03)
     PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), LIN_PARAMS)
     assert kernels.rollout_steps.signatures and kernels.augmented_entries.signatures
+    assert kernels.zoh_exponential.signatures
     FrenetPlanner(UniformLane(4.0, 4.0), 20.0)
     assert planning_kernels.best_candidate.signatures

@@ -391,6 +391,13 @@ def _compiled_kernel() -> Callable[..., None] | None:
 
 
 @lru_cache(maxsize=1)
+def _compiled_exponential() -> Callable[..., None] | None:
+    """:func:`dartmpc.control.model.kernels.zoh_exponential`, or None (as :func:`_compiled_kernel`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.zoh_exponential
+
+
+@lru_cache(maxsize=1)
 def _compiled_rollout() -> Callable[..., None] | None:
     """:func:`dartmpc.control.model.kernels.rollout_steps`, or None (as :func:`_compiled_kernel`)."""
     kernels = _kernels()
@@ -491,8 +498,10 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     evaluated by scaling and squaring (``dt / 2^squarings``) with a Taylor series of degree
     ``order`` (Horner form) — batched over the horizon, the generated entries evaluated in
     the compiled loop of :mod:`dartmpc.control.model.kernels` (extra ``fast``; numpy without
-    it); relative error ~1e-6 at dt = 0.05 s, 10-30× faster than :func:`discretize`
-    (``scipy.linalg.expm``).
+    it), and with it the Taylor polynomial and squarings too
+    (:func:`~dartmpc.control.model.kernels.zoh_exponential`, the same arithmetic on the 7 rows
+    that are not the identity's: ~0.05 instead of ~0.1 ms per call for 30 steps); relative
+    error ~1e-6 at dt = 0.05 s, 10-30× faster than :func:`discretize` (``scipy.linalg.expm``).
 
     Shapes: ``X`` (n, 7) (or longer: the first n rows are used), ``U`` (n, 2), ``kappa`` (n,)
     (1/m) → (n, 7, 7), (n, 7, 2), (n, 7); ``dt`` in s. With ``forces`` the lateral axle forces
@@ -512,10 +521,16 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     else:
         M = np.zeros((n, _AUG, _AUG))
         F = np.empty((2, n))
+        kap_n = kap if kap.shape == (n,) else np.broadcast_to(kap, (n,))
         kernel(np.ascontiguousarray(X), np.ascontiguousarray(U),
-               np.ascontiguousarray(np.broadcast_to(kap, (n,))), _kernel_params(p),
+               np.ascontiguousarray(kap_n), _kernel_params(p),
                p.saturating, p.combined, h, M, F)
         Ff, Fr = F
+        E = np.empty((n, NX, _AUG))
+        _compiled_exponential()(M, order, squarings, E)
+        if not forces:
+            return E[:, :, :NX], E[:, :, NX:NX + NU], E[:, :, -1]
+        return E[:, :, :NX], E[:, :, NX:NX + NU], E[:, :, -1], Ff, Fr
     # Taylor polynomial of exp(M h) of degree q = order in Horner form, scaled by q! so that no
     # step divides: G_q = q I + Mh, G_j = (q!/(j-1)!) I + Mh G_{j+1}, exp(M h) ≈ G_1 / q!
     E = M.copy()

@@ -6,7 +6,10 @@ linearisation generated from it (:mod:`dartmpc.control.model._linearisation`), i
 on numba's scalar operations. :func:`augmented_entries` writes ``h ·`` the generated entries of
 the ZOH augmented matrices ``[[A, B, r], [0, 0, 0]] h`` of
 :func:`dartmpc.control.model.dynamics.discretize_batch` in one compiled loop over the horizon
-(one call of a few µs instead of the numpy path's ~60 numpy calls on 30-element arrays).
+(one call of a few µs instead of the numpy path's ~60 numpy calls on 30-element arrays);
+:func:`zoh_exponential` then takes the exponential of those matrices (Taylor polynomial and
+squarings, on the 7 rows that are not the identity's, skipping zeros: about half the time of
+numpy's batched 10 x 10 products).
 Without numba, ``dynamics`` evaluates the same generated code on numpy arrays; the two agree
 to roundoff (tested).
 
@@ -364,3 +367,54 @@ def policy_rollout_mlp(x0: np.ndarray, dt: float, max_step: float, seg: np.ndarr
                 return False
             X[k + 1, i] = Xs[1, i]
     return True
+
+
+
+@njit(cache=True, inline="always")
+def _top_product(L: np.ndarray, G: np.ndarray, diag: float, tail: float, T: np.ndarray) -> None:
+    """``T = diag [I 0] + L[:, :7] G + tail [0 L[:, 7:]]``: the first 7 rows of ``L̃ G̃`` for
+    10 x 10 ``L̃ = [L; 0]``, ``G̃ = [G; 0 g I]`` with ``tail = g`` (plus ``diag`` I), skipping
+    the zeros of ``L``."""
+    a = T.shape[1]
+    for i in range(_NX):
+        for j in range(a):
+            T[i, j] = 0.0
+        T[i, i] = diag
+        for k in range(_NX):
+            m = L[i, k]
+            if m != 0.0:
+                for j in range(a):
+                    T[i, j] += m * G[k, j]
+        for k in range(_NX, a):
+            T[i, k] += tail * L[i, k]
+
+
+@njit(cache=True)
+def zoh_exponential(M: np.ndarray, order: int, squarings: int, out: np.ndarray) -> None:
+    """``exp(M_k)`` of the augmented matrices ``M`` (n, 10, 10), whose rows 7-9 are zero, by
+    the Taylor polynomial of degree ``order`` in Horner form (scaled by ``order!``) and
+    ``squarings`` squarings: ``model.discretize_batch``'s arithmetic on the first 7 rows only
+    (the others are those of the identity), skipping the zeros of ``M``. ``out`` (n, 7, 10)."""
+    n, a = M.shape[0], M.shape[1]
+    G = np.empty((_NX, a))
+    T = np.empty((_NX, a))
+    for k in range(n):
+        Mk = M[k]
+        # G_q = q I + M, G_j = (q!/(j-1)!) I + M G_{j+1}; the last rows of G_j are g I
+        gamma = float(order)
+        for i in range(_NX):
+            for j in range(a):
+                G[i, j] = Mk[i, j]
+            G[i, i] += gamma
+        for jj in range(order - 1, 0, -1):
+            _top_product(Mk, G, gamma * jj, gamma, T)
+            gamma *= jj
+            G, T = T, G
+        inv = 1.0 / gamma
+        for i in range(_NX):
+            for j in range(a):
+                G[i, j] *= inv
+        for _ in range(squarings):   # E <- E E, the last rows of E being [0 I]
+            _top_product(G, G, 0.0, 1.0, T)
+            G, T = T, G
+        out[k] = G
