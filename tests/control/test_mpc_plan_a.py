@@ -260,12 +260,40 @@ def test_speed_reference_from_the_axles_is_the_drivable_one():
 
     line = compute_racing_line(builtin_track("dart-short"))
     s = np.linspace(0.0, line.length, 2000, endpoint=False)
-    v_pm = _speed_reference(line, RACE_CAR, PlanAConfig(grip_scale=0.9))(s)
+    v_pm = _speed_reference(line, RACE_CAR, PlanAConfig(grip_scale=0.9, profile_axles=False))(s)
     v_ax = _speed_reference(line, RACE_CAR, PlanAConfig(grip_scale=0.9, profile_axles=True))(s)
     assert np.all(v_ax <= v_pm + 1e-9)
     assert np.max(v_pm - v_ax) > 0.8                      # m/s, at some exit
     np.testing.assert_allclose(_speed_reference(line, RACE_CAR, PlanAConfig(
         grip_scale=1.0, profile_brake=1.0, profile_axles=True))(line.s), line.vx, atol=1e-3)
+
+
+def test_default_speed_reference_asks_no_more_drive_than_the_driven_axle_gives():
+    """The default reference (profile_axles) of the front-driven passenger car accelerates out
+    of the corners no harder than its front axle carries on top of its share of the corner
+    (friction ellipse with load transfer, at grip_scale); the point-mass reference asks more
+    (the whole car's friction), and Plan A ran 1.7-1.9 m wide of the line at the exits to get
+    it (9 of the 25 real circuits clean)."""
+    from dartmpc.control.controllers.plan_a import _speed_reference
+    from dartmpc.planning.raceline import compute_racing_line
+    from dartmpc.track.builtin import builtin_track
+    from dartmpc.vehicle.params import PASSENGER_CAR
+    from dartmpc.vehicle.traction import TractionLimits
+
+    line = compute_racing_line(builtin_track("dart-short"), vehicle=PASSENGER_CAR)
+    cfg = PlanAConfig()
+    assert cfg.profile_axles
+    front = TractionLimits.from_vehicle(PASSENGER_CAR, scale=cfg.grip_scale)
+    s = np.asarray(line.s, dtype=float)
+    ds = np.diff(s)
+
+    def excess(config):
+        v = _speed_reference(line, PASSENGER_CAR, config)(s)
+        a = (v[1:] ** 2 - v[:-1] ** 2) / (2.0 * ds)                 # m/s², sample to sample
+        return np.max(a - front.drive_accel(v[:-1] ** 2 * np.abs(line.kappa[:-1])))
+
+    assert excess(cfg) < 1e-6
+    assert excess(replace(cfg, profile_axles=False)) > 0.5         # m/s² beyond the front axle
 
 
 def test_cautious_settings_apply_among_opponents_and_when_late():

@@ -135,7 +135,8 @@ def test_mpc_demonstrator_tracks_the_policy_speed_profile():
     cfg = DemoConfig()
     assert cfg.expert == "plan-a"
     assert cfg.controller_config() == {"grip_scale": PROFILE_GRIP, "profile_brake": PROFILE_BRAKE,
-                                       "brake_limit": EXPERT_BRAKE, "saturating_tyres": False}
+                                       "profile_axles": False, "brake_limit": EXPERT_BRAKE,
+                                       "saturating_tyres": False}
     assert EXPERT_BRAKE > PROFILE_BRAKE      # above the profile the expert brakes harder
     assert DemoConfig(expert="pure-pursuit").controller_config() == {}
     assert DemoConfig(expert_config={"tube": False}).controller_config() == {"tube": False}

@@ -98,7 +98,8 @@ def test_line_speed_profile_is_open_on_dart_road_and_periodic_on_a_circuit():
     # a closed profile on the road would brake for the start at the end: this one does not
     v_closed = velocity_profile(road.s, road.kappa, lim, closed=True, length=end + 1.0).vx
     assert np.max(np.abs(v_closed - v_open)) > 1.0
-    plan_a = _speed_reference(road, RACE_CAR, PlanAConfig(grip_scale=0.8, brake_limit=0.5))
+    plan_a = _speed_reference(road, RACE_CAR, PlanAConfig(grip_scale=0.8, brake_limit=0.5,
+                                                          profile_axles=False))
     np.testing.assert_array_equal(plan_a(road.s), v_open)
 
     gp = compute_racing_line(load_track("dart-short"), vehicle=RACE_CAR)

@@ -142,13 +142,14 @@ class DemoController:
 def default_expert_config(expert: str) -> dict[str, Any]:
     """The demonstrator's ``controller_config`` used when :class:`DemoConfig` gives none:
     for ``plan-a`` the speed reference of ``v_target`` (friction and brake shares of
-    :func:`~dartmpc.control.controllers.plan_b.policy_speed_profile`) and the paper's linear tyres (the
-    shipped policy was trained so), else ``{}``."""
+    :func:`~dartmpc.control.controllers.plan_b.policy_speed_profile`, the point mass's friction
+    ellipse as there) and the paper's linear tyres (the shipped policy was trained so), else
+    ``{}``."""
     if expert == "plan-a":
         from dartmpc.control.controllers.plan_b import PROFILE_BRAKE, PROFILE_GRIP
 
         return {"grip_scale": PROFILE_GRIP, "profile_brake": PROFILE_BRAKE,
-                "brake_limit": EXPERT_BRAKE, "saturating_tyres": False}
+                "profile_axles": False, "brake_limit": EXPERT_BRAKE, "saturating_tyres": False}
     return {}
 
 

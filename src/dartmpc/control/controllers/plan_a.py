@@ -111,7 +111,9 @@ class PlanAConfig:
     - ``cautious_grip_scale`` 0.85 / ``cautious_brake_limit`` 0.5 (opponents in view, or late
       by ``cautious_delay``): the racing settings collide or leave the road in the obstacle
       scenarios;
-    - ``profile_axles`` off: the axles' ellipses lap dart-short faster but spin on dart-gp.
+    - ``profile_axles`` on: the point mass's friction ellipse gives the drive force at a corner
+      exit the whole car's grip, where only the driven axle carries it on top of its share of
+      the corner; the front-driven passenger car then ran wide of the line to get it.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -134,8 +136,9 @@ class PlanAConfig:
                                   # the cautious settings apply fully (linear blend from 0;
                                   # None: delays do not matter, only opponents)
     profile_brake: float | None = None  # brake share of the speed reference (None: brake_limit)
-    profile_axles: bool = False   # speed reference from the axles' friction ellipses (else
-                                  # the point mass at grip_scale · μ)
+    profile_axles: bool = True    # speed reference from the axles' friction ellipses at
+                                  # grip_scale · μ (driven axle, brake balance, load
+                                  # transfer; False: the point mass)
     max_tightening: float = 0.75
     delay_gain_share: bool = True    # full mode: the tube gain scaled down to the share its
                                      # loop stays damped with behind the known t_a
