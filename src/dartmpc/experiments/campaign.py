@@ -41,7 +41,9 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "fallback_cycles", "delay_bound_coverage", "sim_time_s", "wall_time_s",
     "steering_lag", "assumed_actuation_delay", "assumed_steering_lag", "t_a_used_median_s",
     "t_a_abs_error_ms", "K_delta_rel_error", "bound_coverage", "used_coverage",
-    "valid_fraction", "cache_key",
+    "valid_fraction", "fault", "fault_kind", "fault_label", "fault_level", "fault_injected",
+    "fault_onset_t_s", "fault_onset_speed_mps", "fault_unavoidable", "impact_speed_mps",
+    "min_impact_speed_mps", "cache_key",
 )
 """``completed`` is an alias of ``finished`` and ``mpc_ms_*`` of ``plan_ms_*`` (old readers);
 ``cache_key`` says which code and install made the row (:func:`cache_key`)."""
@@ -66,6 +68,7 @@ class RunSpec:
     steering_lag: float | None = None              # the plant's K_delta (None: preset)
     assumed_actuation_delay: float | str | None = None   # s, "auto", None: the truth
     assumed_steering_lag: float | str | None = None      # 1/s, "auto", None: identified
+    fault: str | None = None        # one fault (dartmpc.sim.faults) as canonical JSON
 
     @property
     def run_id(self) -> str:
@@ -79,7 +82,7 @@ class RunSpec:
 
 
 _ACTUATION_FIELDS = ("steering_lag", "assumed_actuation_delay", "assumed_steering_lag")
-_OPTIONAL_FIELDS = ("vehicle", "plant", "calibration", *_ACTUATION_FIELDS)
+_OPTIONAL_FIELDS = ("vehicle", "plant", "calibration", *_ACTUATION_FIELDS, "fault")
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,19 @@ class CampaignConfig:
     (1/s; null: identified on the plant). With ``paired_assumptions: true`` the two
     assumption lists are zipped (one arm per position, e.g. [null, 0.03, auto] with
     [null, 11, auto]: truth, preset, estimated) instead of crossed.
+
+    ``faults`` (:mod:`dartmpc.sim.faults`) is one more axis: each entry a fault mapping with
+    ``levels: [...]`` (or one ``level``), one run per level (and per everything else), or
+    null (the fault-free runs, which the report counts as level 0 of every fault); the run's
+    fault replaces the scenario's own ``faults``. Example::
+
+        faults:
+          - null
+          - {kind: compute_spike, s: 140, cycles: 5, levels: [5, 10, 20]}
+          - {kind: friction_drop, s: 140, length: 60, levels: [0, 0.2, 0.4]}
+
+    With faults the sweep also writes ``faults.json`` / ``faults.md``
+    (:mod:`dartmpc.experiments.fault_report`).
     """
 
     name: str = "campaign"
@@ -126,6 +142,7 @@ class CampaignConfig:
     assumed_actuation_delays: tuple[float | str | None, ...] = (None,)
     assumed_steering_lags: tuple[float | str | None, ...] = (None,)
     paired_assumptions: bool = False
+    faults: tuple[str | None, ...] = (None,)
     base_dir: Path = field(default=Path("."), compare=False)
 
     @classmethod
@@ -151,6 +168,8 @@ class CampaignConfig:
                 kw[key] = None if value is None else float(_typed(key, value, (int, float)))
                 if kw[key] is not None and not kw[key] > 0:
                     raise ConfigError(f"campaign config: 't_max' must be > 0, got {value!r}")
+            elif key == "faults":
+                kw[key] = _fault_axis(value)
             elif key == "paired_assumptions":
                 if not isinstance(value, bool):
                     raise ConfigError(f"campaign config: '{key}' must be true or false")
@@ -204,12 +223,12 @@ class CampaignConfig:
         arms = (list(zip(self.assumed_actuation_delays, self.assumed_steering_lags))
                 if self.paired_assumptions
                 else list(product(self.assumed_actuation_delays, self.assumed_steering_lags)))
-        grid = product(tracks, self.controllers, self.compensations, self.compute_delays,
-                       self.actuation_delays, self.seeds, vehicles, self.plants,
-                       self.steering_lags, arms)
+        grid = product(self.faults, tracks, self.controllers, self.compensations,
+                       self.compute_delays, self.actuation_delays, self.seeds, vehicles,
+                       self.plants, self.steering_lags, arms)
         return [RunSpec(scenario, tr, c, m, d, a, s, self.laps, self.t_max, v, p, calib,
-                        k, at, ak)
-                for tr, c, m, d, a, s, v, p, k, (at, ak) in grid]
+                        k, at, ak, f)
+                for f, tr, c, m, d, a, s, v, p, k, (at, ak) in grid]
 
     def _resolve_track(self, spec: str) -> str:
         """A file path relative to the config file (scenarios, tracks, vehicles,
@@ -218,6 +237,36 @@ class CampaignConfig:
             p = Path(spec)
             return str(p if p.is_absolute() else (self.base_dir / p).resolve())
         return spec
+
+
+def _fault_axis(value: Any) -> tuple[str | None, ...]:
+    """The ``faults`` axis: each entry (a fault mapping with ``levels`` or ``level``) expanded
+    into one canonical JSON fault per level, validated (:func:`dartmpc.sim.faults.parse_fault`)."""
+    from dartmpc.sim.faults import parse_fault
+
+    items = value if isinstance(value, list) else [value]
+    if not items:
+        raise ConfigError("campaign config: 'faults' must not be empty")
+    out: list[str | None] = []
+    for i, entry in enumerate(items):
+        where = f"campaign config: faults[{i}]"
+        if entry is None:   # the fault-free runs (every fault's level 0 in the report)
+            out.append(None)
+            continue
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{where}: a fault mapping with 'levels', got {entry!r}")
+        if ("levels" in entry) == ("level" in entry):
+            raise ConfigError(f"{where}: give 'levels: [...]' or one 'level'")
+        levels = entry["levels"] if "levels" in entry else [entry["level"]]
+        if not isinstance(levels, list) or not levels:
+            raise ConfigError(f"{where}: 'levels' must be a non-empty list")
+        base = {k: v for k, v in entry.items() if k not in ("levels", "level")}
+        for lv in levels:
+            fault = parse_fault({**base, "level": lv}, where)
+            out.append(json.dumps(fault.as_dict(), sort_keys=True))
+    if len(set(out)) != len(out):
+        raise ConfigError("campaign config: 'faults' lists one fault and level twice")
+    return tuple(out)
 
 
 def _actuation_value(key: str, value: Any) -> float | str | None:
@@ -266,7 +315,7 @@ def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
     n = arms * math.prod(len(a) for a in (
         config.tracks, config.controllers, config.compensations, config.compute_delays,
         config.actuation_delays, config.seeds, config.vehicles, config.plants,
-        config.steering_lags))
+        config.steering_lags, config.faults))
     if n > CONFIRM_ABOVE_RUNS and not confirm:
         raise ConfigError(f"campaign {config.name!r}: {n} runs is more than "
                           f"{CONFIRM_ABOVE_RUNS}; confirm with --yes")
@@ -295,6 +344,14 @@ def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
         for v in values:
             sc.with_overrides({key: v})
     sc.with_overrides({"laps": config.laps, "t_max": config.t_max})
+    if any(config.faults):
+        from dartmpc.plants import parse_plant
+        from dartmpc.sim.run import check_fault_plant
+
+        faults = [sc.with_overrides({"faults": [json.loads(f)]}).faults[0]
+                  for f in config.faults if f]
+        for p in config.plants:
+            check_fault_plant(faults, parse_plant(p or sc.plant))
     return n
 
 
@@ -356,6 +413,8 @@ def execute_run(spec: RunSpec, out_root: str | None = None) -> dict[str, Any]:
                 overrides[key] = getattr(spec, key)
         for key in _ACTUATION_FIELDS:
             overrides[key] = getattr(spec, key)
+        if spec.fault is not None:
+            overrides["faults"] = [json.loads(spec.fault)]
         run_dir = None if out_root is None else str(Path(out_root) / "runs" / spec.run_id)
         result = run_scenario(spec.scenario, overrides, out_dir=run_dir, progress=False)
         row.update(_flatten(result))
@@ -380,6 +439,17 @@ def _flatten(result: dict[str, Any]) -> dict[str, Any]:
     for key in ("t_a_used_median_s", "t_a_abs_error_ms", "K_delta_rel_error", "bound_coverage",
                 "used_coverage", "valid_fraction"):
         flat[key] = act.get(key)
+    faults = result.get("faults") or []
+    if faults:   # the axis' fault is the run's last (it replaces the scenario's)
+        f = faults[-1]
+        phys = f.get("physics") or {}
+        flat.update({"fault_kind": f["kind"], "fault_label": f["label"],
+                     "fault_level": f["level"], "fault_injected": f["injected"],
+                     "fault_onset_t_s": f["onset_t_s"],
+                     "fault_onset_speed_mps": f["onset_speed_mps"],
+                     "fault_unavoidable": phys.get("unavoidable"),
+                     "impact_speed_mps": f.get("impact_speed_mps"),
+                     "min_impact_speed_mps": phys.get("min_impact_speed_mps")})
     for key in ("scenario", "track", "controller", "compensation"):
         flat.pop(key, None)  # keep the spec's own (exact) values
     return flat
@@ -523,15 +593,15 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One summary row per (controller, compensation, compute_delay, actuation_delay,
-    steering_lag, assumed_actuation_delay, assumed_steering_lag)."""
+    steering_lag, assumed_actuation_delay, assumed_steering_lag, fault)."""
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for row in rows:
         key = (row["controller"], row["compensation"], row["compute_delay"], row["actuation_delay"],
                row.get("steering_lag"), row.get("assumed_actuation_delay"),
-               row.get("assumed_steering_lag"))
+               row.get("assumed_steering_lag"), row.get("fault"))
         groups.setdefault(key, []).append(row)
     summary = []
-    for (ctrl, comp, cdel, adel, lag, a_ta, a_lag), members in sorted(
+    for (ctrl, comp, cdel, adel, lag, a_ta, a_lag, fault), members in sorted(
             groups.items(), key=lambda kv: str(kv[0])):
         ok = [r for r in members if r["status"] == "ok"]
         n = len(ok)
@@ -553,6 +623,7 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "lap_time_p10_s": _quantile(laps, 0.1),
             "lap_time_p90_s": _quantile(laps, 0.9),
             "steering_lag": lag, "assumed_actuation_delay": a_ta, "assumed_steering_lag": a_lag,
+            "fault": fault,
             "t_a_abs_error_ms_median": _quantile(
                 [r["t_a_abs_error_ms"] for r in ok if r.get("t_a_abs_error_ms") is not None], 0.5),
             "bound_coverage_min": min((r["bound_coverage"] for r in ok
@@ -590,6 +661,10 @@ def write_outputs(rows: list[dict[str, Any]], out_root: Path) -> None:
     except ImportError:
         pass
     summary = summarize(rows)
+    if any(r.get("fault") for r in rows):
+        from dartmpc.experiments.fault_report import write_fault_report
+
+        write_fault_report(rows, out_root)
     (out_root / "summary.json").write_text(json.dumps(summary, indent=2))
     (out_root / "summary.md").write_text(summary_markdown(summary))
     if rows:
