@@ -179,7 +179,7 @@ def test_actuation_axes_paired_or_crossed_and_old_ids_kept():
     old = CampaignConfig.from_dict(SMALL).runs()[0]
     blob = {k: v for k, v in asdict(old).items()
             if k not in ("steering_lag", "assumed_actuation_delay", "assumed_steering_lag",
-                         "vehicle", "plant", "calibration")}
+                         "vehicle", "plant", "calibration", "fault")}
     assert old.run_id == hashlib.sha1(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:12]
     for bad in ({"assumed_actuation_delays": ["soon"]}, {"steering_lags": [0]},
                 {"steering_lags": ["auto"]}, {"paired_assumptions": "yes"},
