@@ -19,7 +19,8 @@ from readme_results import md_table
 
 #: the tiers of the grid this block runs (``examples/commonroad_tiers/NAME.yaml``), in order
 TIERS = ("cr_mb_short", "cr_short", "cr_short_08", "cr_real_std_a", "cr_real_std_b", "cr_real_mb",
-         "cr_real_st", "cr_short_none", "cr_real_08", "cr_short_none_08", "cr_real_none")
+         "cr_real_st", "cr_short_none", "cr_real_08", "cr_short_none_08", "cr_real_none",
+         "cr_real_none_08")
 KEYS = ("track", "plant", "controller", "compensation", "status", "error", "completed",
         "off_track", "stop_reason", "lap_time_s", "sim_time_s", "boundary_violations",
         "max_abs_e1_m", "fallback_cycles")

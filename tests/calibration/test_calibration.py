@@ -50,6 +50,7 @@ def test_calibration_round_trips_through_yaml(race_cal, tmp_path):
     back = load_calibration(f)
     assert back.identified == race_cal.identified and back.vehicle == RACE_CAR
     assert back.plant == "dartmpc" and back.provenance["source"] == "plant"
+    assert back["brake_stable_speed"] == RACE_CAR.v_max and back["brake_stable_pedal"] == 0.2
     for params, dt in default_models(back):
         np.testing.assert_array_equal(back.disturbance_for(params, dt),
                                       race_cal.disturbance_for(params, dt))
@@ -125,3 +126,20 @@ def test_log_without_the_columns_is_an_error(tmp_path):
     f.write_text("time,x\n" + "\n".join(f"{i * 0.01},0" for i in range(300)) + "\n")
     with pytest.raises(ConfigError, match="missing column 'y'"):
         calibrate_from_log(f, RACE_CAR)
+
+
+def test_brake_stability_on_the_dartmpc_plant_and_on_commonroad():
+    """The dartmpc race car brakes with its yaw mode damped up to its top speed; CommonRoad's
+    drift model (STD) of the BMW 320i turns yaw-unstable under braking at 0.2 from above
+    40 m/s (a steering pulse while braking from 42.5 m/s: the yaw rate grows)."""
+    from dartmpc.vehicle.identify import identify_brake_stability
+
+    race = identify_brake_stability(RACE_CAR)
+    assert race["brake_stable_speed"] == RACE_CAR.v_max and max(race["ratios"]) < 0.1
+    pytest.importorskip("vehiclemodels")
+    from dartmpc.plants import make_plant
+
+    sedan = get_vehicle("sedan")
+    std = identify_brake_stability(sedan, plant=make_plant("commonroad-std", sedan))
+    assert 35.0 <= std["brake_stable_speed"] <= 45.0 < sedan.v_max
+    assert std["ratios"][-1] > 1.0 and std["pedal"] == 0.2

@@ -129,3 +129,51 @@ def test_failed_solves_shift_the_last_solved_plan_then_brake():
     assert all(kind == "shifted" for t, kind in kinds if t < horizon - 1e-9)
     assert all(kind == "brake" for t, kind in kinds if t >= horizon - 1e-9)
     assert np.all(plan.u[:, 1] == -1.0)
+
+
+def test_above_the_brake_stable_speed_the_guard_brakes_at_most_the_calibrated_pedal():
+    """From 35 m/s over a 25/15 m/s limit with brake_stable (28 m/s, 0.2): the steps the
+    rollout spends above 28 m/s may brake at most at −0.2 (the QP stays feasible, the speed
+    cap's braking line follows the same floor); below it full braking is allowed again."""
+    p = race_car_params()
+    model = model_params_for("full", p)
+    g = SafetyGuard(_straight(), p, model, GuardConfig(), speed_limit=_limit,
+                    brake_stable=(28.0, 0.2))
+    x0 = _x0(35.0, s=120.0)
+    X_hat, U_hat = policy_rollout(_const_policy(0.0, -1.0), x0, g.cfg.N, g.cfg.dt, model,
+                                  _straight(), _limit)
+    res = g.solve(X_hat, U_hat, np.array([0.0, -1.0]))
+    assert res.ok and res.solution.soft_active == 0
+    above = X_hat[:-1, I.VX] > 28.0
+    assert above[0] and not above.all()
+    assert np.all(res.data.u_lb[above, 1] == -0.2) and np.all(res.data.u_lb[~above, 1] == -1.0)
+    assert res.u[above, 1].min() >= -0.2 - 1e-3
+    np.testing.assert_array_equal(g.pedal_floor(np.array([27.0, 29.0])), [-1.0, -0.2])
+    # without a calibrated brake-stable speed the same policy brakes fully from the start
+    free = SafetyGuard(_straight(), p, model, GuardConfig(), speed_limit=_limit)
+    assert free.solve(X_hat, U_hat, np.array([0.0, -1.0])).u[0, 1] < -0.9
+
+
+def test_fallback_brake_above_the_brake_stable_speed_uses_the_pedal_floor():
+    ctrl = PlanBController(_straight(), _limit, race_car_params(), _const_policy(0.0, 0.1),
+                           compensation="none", brake_stable=(15.0, 0.2))
+    x = _x0(20.0)
+    plan = ctrl._fallback_plan(0.0, x, 0.0, "test", reason="qp_failed")
+    assert plan.info["fallback_kind"] == "brake" and np.all(plan.u[:, 1] == -0.2)
+    x[I.VX] = 10.0
+    assert np.all(ctrl._fallback_plan(0.0, x, 0.0, "test", reason="qp_failed").u[:, 1] == -1.0)
+    assert np.all(ctrl._fallback_plan(0.0, None, 0.0, "test", reason="error").u[:, 1] == -1.0)
+
+
+def test_policy_profile_is_capped_at_the_calibrated_brake_stable_speed():
+    from dartmpc.control.controllers.plan_b import brake_stability, brake_stable_profile
+    from dartmpc.planning.velocity import InterpProfile
+
+    prof = InterpProfile([0.0, 100.0, 200.0], [50.0, 20.0, 45.0], 200.0, closed=True)
+    capped = brake_stable_profile(prof, (40.0, 0.2))
+    np.testing.assert_allclose(capped(np.array([0.0, 100.0, 150.0, 200.0])),
+                               [40.0, 20.0, 30.0, 40.0])
+    assert isinstance(capped, InterpProfile)          # knots kept for the compiled rollout
+    assert brake_stable_profile(prof, (60.0, 0.2)) is prof and brake_stable_profile(prof, None) is prof
+    assert brake_stability({"brake_stable_speed": 40.0, "brake_stable_pedal": 0.2}) == (40.0, 0.2)
+    assert brake_stability({"K_delta": 20.0}) is None   # a calibration from a log has none

@@ -22,6 +22,8 @@ File format (YAML, ``dartmpc calibrate --out F.yaml``; units SI)::
       Cf: ...               # N/rad      Cr: N/rad   (linear cornering stiffness per axle)
       Fyf_max: ...          # N          Fyr_max: N  (tyre peak force per axle)
       shape_f: ...          # -          shape_r: -  (magic-formula shape factors)
+      brake_stable_speed: . # m/s        braking at brake_stable_pedal (share of the maximum
+      brake_stable_pedal: . # -          brake force) keeps the yaw mode damped up to it (optional)
     disturbance:            # W (half widths per MPC step) per model variant and speed bin
       "servo/combined@0.05": {speed_edges: [...], W_bins: [[7 floats] ...], samples: [...]}
     provenance: {created: ISO time, dartmpc: version, code: hash, manoeuvres: {...}, fit: {...}}
@@ -54,6 +56,10 @@ FORMAT = "dartmpc-calibration-1"
 IDENTIFIED_KEYS = ("K_delta", "delta_rate_max", "K_p", "K_p_drive", "K_p_brake", "K_f",
                    "c_drag", "c_roll", "Cf", "Cr", "Fyf_max", "Fyr_max", "shape_f", "shape_r")
 """Identified values a calibration must provide."""
+
+OPTIONAL_KEYS = ("brake_stable_speed", "brake_stable_pedal")
+"""Identified values a calibration may provide (the on-plant calibration does; one from a log
+has no braking-with-a-pulse manoeuvre): their users fall back to the spec sheet without them."""
 
 SPEC_KEYS = ("name", "m", "Iz", "lf", "lr", "length", "width", "delta_max", "v_max")
 """Spec-sheet values controllers read through the calibration's Mapping view."""
@@ -160,7 +166,8 @@ class Calibration(Mapping):
     def to_dict(self) -> dict[str, Any]:
         """Plain data (the YAML file's content)."""
         return {"format": FORMAT, "vehicle": asdict(self.vehicle), "plant": self.plant,
-                "identified": {k: float(self.identified[k]) for k in IDENTIFIED_KEYS},
+                "identified": {k: float(self.identified[k])
+                               for k in IDENTIFIED_KEYS + OPTIONAL_KEYS if k in self.identified},
                 "disturbance": {k: {"speed_edges": [float(e) for e in d["speed_edges"]],
                                     "W_bins": np.asarray(d["W_bins"], float).tolist(),
                                     "samples": [int(n) for n in d.get("samples", [])]}
@@ -213,7 +220,7 @@ def load_calibration(path: str | Path) -> Calibration:
     if not isinstance(ident, dict):
         raise ConfigError(f"{where}: 'identified' must be a mapping")
     for key in ident:
-        if key not in IDENTIFIED_KEYS:
+        if key not in IDENTIFIED_KEYS + OPTIONAL_KEYS:
             raise ConfigError(f"{where}: unknown identified value '{key}'")
     dist = data.get("disturbance") or {}
     for key, d in dist.items():

@@ -4,7 +4,8 @@ plant protocol only, and the content-hash cache that makes it a one-time cost.
 :func:`calibrate_on_plant` runs, on a fresh plant built from ``--plant`` (no process noise):
 a large and a small steering step (rate limit, K_δ), pedal steps and coast-downs (pedal map,
 drag), small-amplitude steady cornering (cornering stiffness), a coasting ramp-steer past the
-limit (tyre peak forces) — :mod:`dartmpc.vehicle.identify` — and, per controller-model
+limit (tyre peak forces), braking with a steering pulse (the speed up to which braking keeps
+the yaw mode damped) — :mod:`dartmpc.vehicle.identify` — and, per controller-model
 variant, the plant-vs-model residuals that give W per speed bin
 (:mod:`dartmpc.calibration.disturbance`, seed 0).
 
@@ -32,6 +33,7 @@ import numpy as np
 
 from dartmpc.calibration.calibration import (
     IDENTIFIED_KEYS,
+    OPTIONAL_KEYS,
     Calibration,
     code_hash,
     load_calibration,
@@ -79,12 +81,13 @@ def calibrate_on_plant(vehicle: Any, plant: str = "dartmpc", *, plant_dt: float 
     idn = identify_on(vehicle, car, progress=lambda m: log.info("  %s", m))
     cal = Calibration(
         vehicle=vehicle, plant=ps.text,
-        identified={k: float(getattr(idn, k)) for k in IDENTIFIED_KEYS},
+        identified={k: float(getattr(idn, k)) for k in IDENTIFIED_KEYS + OPTIONAL_KEYS},
         provenance={"created": datetime.now(UTC).isoformat(timespec="seconds"),
                     "source": "plant", "plant_dt_s": plant_dt, "code": code_hash(CODE_MODULES),
                     "dartmpc": _version(),
                     "manoeuvres": "vehicle.identify: steering steps (rate, K_delta), pedal "
-                                  "steps + coast-downs, steady cornering, coasting ramp-steer; "
+                                  "steps + coast-downs, steady cornering, coasting ramp-steer, "
+                                  "braking with a steering pulse; "
                                   "calibration.disturbance: seed 0, q 0.999, margin 1.2",
                     "identify_s": round(time.perf_counter() - t0, 2)})
     cal.extend = _extender(vehicle, car)

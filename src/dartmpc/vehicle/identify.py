@@ -2,7 +2,7 @@
 
 The controller never reads the plant: it gets an :class:`IdentifiedParams` built from
 experiments on the plant (steering step, pedal steps and coast-downs, small-amplitude
-steady-state cornering, a coasting ramp-steer) plus the spec-sheet geometry (m, Iz, lf, lr,
+steady-state cornering, a coasting ramp-steer, braking with a steering pulse) plus the spec-sheet geometry (m, Iz, lf, lr,
 length, width, limits). Every manoeuvre drives the plant through the plant protocol
 (:mod:`dartmpc.plants.base`: ``reset`` then ``advance``): ``plant`` (default: the ``dartmpc``
 plant of the spec sheet ``params``); ``params`` is read only as the spec sheet (geometry,
@@ -16,6 +16,8 @@ Fitted models (controller-side, body frame, SI units):
 - lateral (limit)    Fy = D sin(C atan(B a)), B = C_a / (C D) per axle (same Cf, Cr):
                      Fyf_max, Fyr_max = D (N) and shape_f, shape_r = C, from a coasting
                      ramp-steer past the limit
+- braking stability  brake_stable_speed (m/s): the highest speed from which braking leaves
+                     the yaw mode damped (a steering pulse while braking)
 """
 
 from __future__ import annotations
@@ -52,6 +54,9 @@ class IdentifiedParams:
         Cf, Cr: linear cornering stiffness per axle, N/rad.
         Fyf_max, Fyr_max: peak lateral force per axle of the fitted magic-formula tyre, N.
         shape_f, shape_r: its shape factors, -.
+        brake_stable_speed: highest speed from which braking at ``brake_stable_pedal`` (share
+            of the maximum brake force, -) leaves the yaw mode damped, m/s
+            (:func:`identify_brake_stability`).
     """
 
     name: str
@@ -77,6 +82,8 @@ class IdentifiedParams:
     Fyr_max: float
     shape_f: float
     shape_r: float
+    brake_stable_speed: float
+    brake_stable_pedal: float
 
     @property
     def wheelbase(self) -> float:
@@ -361,6 +368,59 @@ def identify_grip(params: VehicleParams, Cf: float, Cr: float, *, speed: float |
             "alpha_r": ar, "Fy_f": fyf, "Fy_r": fyr}
 
 
+BRAKE_TEST_PEDAL = 0.2
+"""Brake pedal (share of the maximum brake force) of :func:`identify_brake_stability`; Plan B's
+guard brakes at most this hard above the speed it finds (docs/tuning.md, "Plan B")."""
+
+
+def identify_brake_stability(params: VehicleParams, *, pedal: float = BRAKE_TEST_PEDAL,
+                             v_min: float = 20.0, v_step: float = 2.5, pulse: float = 0.02,
+                             pulse_s: float = 0.2, settle_s: float = 1.5,
+                             sample_dt: float = 0.01, plant: Any = None) -> dict[str, Any]:
+    """The highest speed (m/s) from which the car brakes with yaw damping left: braking in a
+    straight line with the brake ``pedal`` (share of the maximum brake force), a steering pulse
+    of ``pulse`` rad (scaled by ``min(1, L / 2.5 m)``) for the first ``pulse_s`` s, then the
+    wheels straight: the yaw rate must decay, ``|r|`` after a further ``settle_s`` s at most
+    half its peak during the pulse. Speeds ``v_min``, ``v_min + v_step``, ... up to the spec
+    sheet's ``v_max`` are tried in order; the result is the last speed before the first that
+    fails (``v_max`` when none fails; ``v_min`` when the first fails). A car whose rear axle
+    loses lateral grip under braking (load transfer, combined slip) passes the limit at speed:
+    the yaw mode turns unstable and a braking car spins from a small steering correction.
+
+    Returns:
+        dict with ``brake_stable_speed`` (m/s), the ``pedal``, the ``speeds`` tried and each
+        one's decay ratio ``ratios`` (``|r|`` at the end over its peak during the pulse).
+    """
+    plant = Plant(params) if plant is None else plant
+    d = pulse * min(1.0, params.wheelbase / 2.5)
+    n_pulse, n_all = round(pulse_s / sample_dt), round((pulse_s + settle_s) / sample_dt)
+    speeds, ratios = [], []
+    stable = None
+    v = v_min
+    while v <= params.v_max + 1e-9:
+        x = plant.reset(initial_state(v=v))
+        peak, r_end = 0.0, math.inf
+        for k in range(n_all):
+            x = plant.advance(x, (d if k < n_pulse else 0.0, -pedal), sample_dt)
+            if not np.isfinite(x).all():
+                break
+            r = abs(float(x[PlantState.R]))
+            if k < n_pulse:
+                peak = max(peak, r)
+            r_end = r
+        ratio = r_end / peak if peak > 0 else math.inf
+        speeds.append(v)
+        ratios.append(ratio)
+        if not ratio <= 0.5:
+            break
+        stable = v
+        v += v_step
+    top = float(params.v_max) if len(ratios) and ratios[-1] <= 0.5 else (
+        float(stable) if stable is not None else float(v_min))
+    return {"brake_stable_speed": top, "pedal": float(pedal), "speeds": speeds,
+            "ratios": ratios}
+
+
 @lru_cache(maxsize=16)
 def identify_all(params: VehicleParams) -> IdentifiedParams:
     """Run all identification experiments on the ``dartmpc`` plant of ``params`` (cached per
@@ -382,6 +442,8 @@ def identify_on(params: VehicleParams, plant: Any,
     la = identify_lateral(params, plant=plant)
     say("coasting ramp-steer (tyre peak forces)")
     gr = identify_grip(params, la["Cf"], la["Cr"], plant=plant)
+    say("braking with a steering pulse (yaw damping under braking)")
+    bs = identify_brake_stability(params, plant=plant)
     return IdentifiedParams(
         name=params.name, m=params.m, Iz=params.Iz, lf=params.lf, lr=params.lr,
         length=params.length, width=params.width, delta_max=params.delta_max,
@@ -390,4 +452,5 @@ def identify_on(params: VehicleParams, plant: Any,
         K_p_brake=pe["K_p_brake"], K_f=pe["K_f"], c_drag=pe["c_drag"],
         c_roll=pe["c_roll"], Cf=la["Cf"], Cr=la["Cr"],
         Fyf_max=gr["Fyf_max"], Fyr_max=gr["Fyr_max"], shape_f=gr["shape_f"],
-        shape_r=gr["shape_r"])
+        shape_r=gr["shape_r"], brake_stable_speed=bs["brake_stable_speed"],
+        brake_stable_pedal=bs["pedal"])

@@ -22,7 +22,8 @@ accelerate to the profile) instead; ``info["recovery"]``, ``recovery_cycles`` co
 Fallbacks (counted in ``info``; :meth:`PlanBController.plan` never raises): QP without a usable
 solution → the last refined (QP-solved) plan shifted to ``t_start`` — never a fallback plan
 shifted again, so a stale plan expires N steps after its solve; none left (or the policy
-failed) → braking (pedal −1, steering held at the current angle). ``infeasible_cycles`` counts cycles
+failed) → braking (pedal −1, steering held at the current angle; above the calibrated
+brake-stable speed the guard's pedal floor, :meth:`SafetyGuard.pedal_floor`). ``infeasible_cycles`` counts cycles
 whose QP needed its CBF/lane slacks, ``capped_cycles`` those whose guard QP hit its iteration cap
 or the cycle's wall-clock budget (``PlanBConfig.cycle_budget``; the same fallbacks).
 """
@@ -193,6 +194,8 @@ class PlanBController(CompensatedController):
         compensation: ``none`` | ``fixed`` | ``computation`` | ``full``.
         t_a: actuation processing delay the controller assumes (s).
         estimator: computation-time bound estimator (default ``DEFAULT_ESTIMATOR``).
+        brake_stable: ``(v_bs, p_bs)`` (m/s, pedal share) the calibrated braking stability
+            (:meth:`SafetyGuard.pedal_floor`; None: full braking at every speed).
     """
 
     name = "plan-b"
@@ -203,7 +206,8 @@ class PlanBController(CompensatedController):
     def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray],
                  params: ControllerParams, policy: Any = None, *, compensation: str = "full",
                  t_a: float = 0.0, estimator: Any = None,
-                 config: PlanBConfig | None = None) -> None:
+                 config: PlanBConfig | None = None,
+                 brake_stable: tuple[float, float] | None = None) -> None:
         self.cfg = cfg = config or PlanBConfig()
         self.reference = reference
         self.guard_kappa = TrackCurvature(reference)   # κ(s) (1/m) at an unwrapped s
@@ -214,7 +218,8 @@ class PlanBController(CompensatedController):
         self.policy: Policy = load_policy(policy)
         g = cfg.guard
         self.N, self.dt = g.N, g.dt
-        self.guard = SafetyGuard(reference, params, self.model, g, speed_limit=speed_at)
+        self.guard = SafetyGuard(reference, params, self.model, g, speed_limit=speed_at,
+                                 brake_stable=brake_stable)
         x_probe = np.zeros(NX)
         x_probe[I.VX] = 10.0   # compiles the policy rollout now, not in the first cycle
         policy_rollout(self.policy, x_probe, self.N, self.dt, self.model, reference, speed_at,
@@ -387,7 +392,9 @@ class PlanBController(CompensatedController):
             plan = replace(sh, info=info)
         else:
             info["fallback_kind"] = "brake"
-            plan = Plan(t_start=t_start, dt=self.dt, u=np.tile([delta, -1.0], (self.N, 1)),
+            v = np.nan if x_init is None else float(x_init[I.VX])
+            pedal = float(self.guard.pedal_floor(v)) if math.isfinite(v) else -1.0
+            plan = Plan(t_start=t_start, dt=self.dt, u=np.tile([delta, pedal], (self.N, 1)),
                         info=info)
         self._prev = plan
         return plan
@@ -437,6 +444,35 @@ def _profile(racing_line: Any, vehicle: Any, cfg: dict) -> Callable[[NDArray], N
                                 float(cfg.pop("brake_max", PROFILE_BRAKE)))
 
 
+def brake_stable_profile(speed_at: Callable[[NDArray], NDArray],
+                         brake_stable: tuple[float, float] | None
+                         ) -> Callable[[NDArray], NDArray]:
+    """``speed_at`` (m/s) capped at the calibrated brake-stable speed ``v_bs`` of
+    ``brake_stable = (v_bs, p_bs)`` (:func:`brake_stability`); unchanged without one or when
+    ``v_bs`` is at or above the profile's top speed. Above ``v_bs`` the guard brakes gently
+    (:meth:`SafetyGuard.pedal_floor`), so the profile's braking zones must start below it."""
+    if brake_stable is None:
+        return speed_at
+    cap = float(brake_stable[0])
+    if not hasattr(speed_at, "v_knots"):
+        return lambda s: np.minimum(np.asarray(speed_at(s), dtype=float), cap)
+    if cap >= float(np.max(speed_at.v_knots)):
+        return speed_at
+    from dartmpc.planning.velocity import InterpProfile
+
+    return InterpProfile(speed_at.s_knots, np.minimum(speed_at.v_knots, cap), speed_at.length,
+                         speed_at.closed)
+
+
+def brake_stability(identified: Any) -> tuple[float, float] | None:
+    """``(brake_stable_speed, brake_stable_pedal)`` of a calibration (m/s, pedal share), or
+    None when it has none (a calibration from a log)."""
+    get = identified.get if hasattr(identified, "get") else (
+        lambda k, d=None: getattr(identified, k, d))
+    v, p = get("brake_stable_speed", None), get("brake_stable_pedal", None)
+    return None if v is None or p is None else (float(v), float(p))
+
+
 def _controller_params(identified: Mapping, vehicle: Any) -> ControllerParams:
     return ControllerParams.from_identification(
         identified, **({} if "width" in identified else {"width": float(vehicle.width),
@@ -466,9 +502,11 @@ def make_plan_b(*, reference, racing_line, vehicle, identified, compensation, ac
 
     cfg = dict(config or {})
     cfg.setdefault("cycle_budget", default_cycle_budget(compute_delay))
-    speed_at = _profile(racing_line, profile_vehicle(vehicle, identified)[0], cfg)
+    brake = brake_stability(identified)
+    speed_at = brake_stable_profile(
+        _profile(racing_line, profile_vehicle(vehicle, identified)[0], cfg), brake)
     return PlanBController(reference, speed_at,
                            _controller_params(identified, vehicle), cfg.get("policy"),
                            compensation=compensation, t_a=actuation_delay,
-                           config=PlanBConfig.from_mapping(cfg))
+                           config=PlanBConfig.from_mapping(cfg), brake_stable=brake)
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from dartmpc.control.base import OpponentObs, StageClock
 from dartmpc.control.learned.policy import (
@@ -293,10 +293,11 @@ def recovery_rollout(x0: NDArray, N: int, dt: float, model: ControllerParams, re
 
 
 def braking_speeds(v0: float, pedal0: float, N: int, dt: float, K_p: float, K_f: float,
-                   pedal_rate: float) -> NDArray:
+                   pedal_rate: float, floor: float = -1.0) -> NDArray:
     """Speeds (m/s) at steps 1..N of the model's hardest braking from ``v0``: the pedal falls
-    from ``pedal0`` at ``pedal_rate`` (1/s) to −1, ``v̇ = K_p p − K_f v`` integrated exactly."""
-    pedal = np.maximum(-1.0, pedal0 - pedal_rate * dt * np.arange(1, N + 1))
+    from ``pedal0`` at ``pedal_rate`` (1/s) to ``floor`` (−1: full braking; a pedal already
+    below it stays), ``v̇ = K_p p − K_f v`` integrated exactly."""
+    pedal = np.maximum(min(floor, pedal0), pedal0 - pedal_rate * dt * np.arange(1, N + 1))
     a = np.exp(-K_f * dt)
     gain = dt if K_f == 0 else (1.0 - a) / K_f
     v = np.empty(N)
@@ -338,14 +339,19 @@ class SafetyGuard:
     ``model`` the parameters of the model the mode uses (its ``K_δ``), ``reference`` the
     racing line as a Track (curvature, lane widths), ``speed_limit(s)`` (m/s, wrapped s) the
     profile the cap ``v_x ≤ speed_cap × speed_limit(s)`` refers to (None: no cap).
+    ``brake_stable`` (``(v_bs, p_bs)``: m/s, pedal share; None: none) the calibrated braking
+    stability (``brake_stable_speed``, ``brake_stable_pedal``): at the steps whose rollout
+    speed exceeds ``v_bs`` the brake pedal is bounded by ``p_bs`` (:meth:`pedal_floor`).
     """
 
     def __init__(self, reference: Any, params: ControllerParams, model: ControllerParams,
                  config: GuardConfig | None = None,
-                 speed_limit: Callable[[NDArray], NDArray] | None = None) -> None:
+                 speed_limit: Callable[[NDArray], NDArray] | None = None,
+                 brake_stable: tuple[float, float] | None = None) -> None:
         self.cfg = cfg = config or GuardConfig()
         self.reference = reference
         self.speed_limit = speed_limit
+        self.brake_stable = brake_stable
         self.params = params
         self.model = model
         # two fixed-pattern QPs, both built once (as Plan A's): cycles with opponents solve
@@ -356,6 +362,18 @@ class SafetyGuard:
         self._qp_last: TubeMPC | None = None
         self._length = float(reference.length)
         self._closed = bool(getattr(reference, "closed", True))
+
+    def pedal_floor(self, vx: ArrayLike) -> NDArray:
+        """Lowest pedal (−1 .. 0) the guard may command at speed ``vx`` (m/s): −1, or
+        −``p_bs`` above the calibrated brake-stable speed ``v_bs`` (``brake_stable``). Above
+        ``v_bs`` harder braking turns the car's yaw mode unstable (it spins from a small
+        steering correction, which the controller model, damped under braking, does not
+        predict); braking at ``p_bs`` from there is the gentlest that still slows the car."""
+        v = np.asarray(vx, dtype=float)
+        if self.brake_stable is None:
+            return np.full(v.shape, -1.0)
+        v_bs, p_bs = self.brake_stable
+        return np.where(v > v_bs, -p_bs, -1.0)
 
     def qp_data(self, X_hat: NDArray, U_hat: NDArray, u_start: NDArray,
                 opponents: Sequence[OpponentObs] = (), t_offset: float = 0.0) -> QPData:
@@ -385,6 +403,9 @@ class SafetyGuard:
         u_start = np.clip(np.asarray(u_start, dtype=float).reshape(NU), -lim, lim)
         if abs(u_start[0] - X_hat[0, I.DELTA]) > lag + du[0]:
             u_start = np.array([X_hat[0, I.DELTA], u_start[1]])   # keep step 0 feasible
+        u_lb = np.tile(-lim, (N, 1))
+        u_lb[:, 1] = self.pedal_floor(X_hat[:N, I.VX])
+        u_start[1] = max(u_start[1], u_lb[0, 1])   # a harder brake in force: step 0 feasible
         extra_A = extra_b = None
         if opponents and cfg.max_opponents:
             extra_A, extra_b = self._collision_rows(X_hat, opponents, t_offset)
@@ -392,11 +413,12 @@ class SafetyGuard:
         if self.speed_limit is not None and cfg.speed_cap > 0:
             v_lim = cfg.speed_cap * np.asarray(self.speed_limit(s[1:]), dtype=float)
             v0, m = float(X_hat[0, I.VX]), self.model
-            v_brake = braking_speeds(v0, float(u_start[1]), N, dt, m.K_p, m.K_f, cfg.pedal_rate)
+            v_brake = braking_speeds(v0, float(u_start[1]), N, dt, m.K_p, m.K_f, cfg.pedal_rate,
+                                     floor=float(self.pedal_floor(v0)))
             v_ub = speed_cap(v_lim, v_brake, v0, cfg.cap_decel, cfg.v_max)
         return QPData(
             x_init=X_hat[0].copy(), A=A, B=B, c=c, x_ref=x_ref,
-            u_lb=np.tile(-lim, (N, 1)), u_ub=np.tile(lim, (N, 1)), u_prev=u_start,
+            u_lb=u_lb, u_ub=np.tile(lim, (N, 1)), u_prev=u_start,
             du_max=du, steer_lag_max=np.full(N, lag), e1_left=wl[1:], e1_right=wr[1:],
             cbf_left=wl[:N], cbf_right=wr[:N],
             box_lb=np.tile([-cfg.e2_max, 0.0], (N, 1)),
