@@ -275,22 +275,6 @@ def _combined_constants(p: ControllerParams) -> tuple[NDArray, NDArray, NDArray]
     return load, gain_drive, gain_brake
 
 
-def tyre_forces(de1: ArrayLike, e2: ArrayLike, de2: ArrayLike, da: ArrayLike, V: ArrayLike,
-                kappa: ArrayLike, p: ControllerParams, ped: ArrayLike | None = None
-                ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
-    """``(α_f, α_r, F_f, F_r, F_f', F_r')``: slip angles (rad, :func:`slip_angles`), lateral
-    axle forces (N) and their linearisation slopes (N/rad, :func:`axle_force`) of ``p``'s tyres;
-    with combined slip both scaled by :func:`combined_scales` of the model pedal ``ped``
-    (None: pure slip)."""
-    af, ar = slip_angles(de1, e2, de2, da, V, kappa, p)
-    Ff, ctf = axle_force(af, p.Cf, p.Fyf_max, p.shape_f)
-    Fr, ctr = axle_force(ar, p.Cr, p.Fyr_max, p.shape_r)
-    if ped is not None and p.combined:
-        lam_f, lam_r, _, _ = combined_scales(ped, p)
-        Ff, ctf, Fr, ctr = lam_f * Ff, lam_f * ctf, lam_r * Fr, lam_r * ctr
-    return af, ar, Ff, Fr, ctf, ctr
-
-
 def f(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams) -> NDArray:
     """Continuous-time ``dx/dt`` (units of x per second); broadcasts over leading axes.
 
@@ -505,7 +489,7 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
 
     Shapes: ``X`` (n, 7) (or longer: the first n rows are used), ``U`` (n, 2), ``kappa`` (n,)
     (1/m) → (n, 7, 7), (n, 7, 2), (n, 7); ``dt`` in s. With ``forces`` the lateral axle forces
-    ``F_f``, ``F_r`` (n,) (N, :func:`tyre_forces`) at the same points follow.
+    ``F_f``, ``F_r`` (n,) (N, as :func:`augmented`) at the same points follow.
     """
     if not dt > 0:
         raise ConfigError(f"dt must be > 0, got {dt}")
