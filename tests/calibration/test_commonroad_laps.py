@@ -39,3 +39,21 @@ def test_raw_mb_blow_up_ends_cleanly_with_its_partial_log(tmp_path):
     rows = (tmp_path / "trajectory.csv").read_text().splitlines()
     assert len(rows) > 100 and "nan" not in "".join(rows[1:]).lower()
     assert "plant_omega" in rows[0]     # the hidden wheel speeds are logged
+
+
+@pytest.mark.parametrize("plant", ["commonroad-std", "commonroad-std:2,steer_rate=0.8"])
+def test_plan_b_laps_spielberg_on_the_drift_model_with_zero_violations(plant, shared_data):
+    """CommonRoad's drift model (STD) of the BMW 320i turns yaw-unstable under braking above
+    its calibrated brake-stable speed: Plan B's profile capped there and its guard braking at
+    most at the calibrated pedal above it lap Spielberg (before: off track at 32.9 s / 39.0 s,
+    the car spun braking from 50 m/s into the kink before turn 3)."""
+    pytest.importorskip("vehiclemodels")
+    from dartmpc.sim.run import run_scenario
+
+    track = shared_data / "racetrack-database" / "tracks" / "Spielberg.csv"
+    res = run_scenario("lap", {"track": str(track), "vehicle": "sedan", "plant": plant,
+                               "controller": "plan-b", "compensation": "full",
+                               "compute_delay": "paper", "actuation_delay": 0.03},
+                       progress=False)
+    assert res["completed"] and res["boundary_violations"] == 0, res["stop_reason"]
+    assert res["fallback_cycles"] == 0
