@@ -339,6 +339,11 @@ def run_cmd(
                                     help=CALIB_HELP),
     out: str = typer.Option(None, "--out", show_default="no files",
                             help="Folder for result.json, trajectory.csv and plots."),
+    fault: list[str] = typer.Option(
+        None, "--fault", show_default="the scenario's faults",
+        help="Inject a fault (repeatable; replaces the scenario's): KIND,level=L,t=T|s=S"
+             "[,cycles=K][,duration=D][,length=M], e.g. friction_drop,level=0.3,s=110,"
+             "length=80 (kinds and levels: dartmpc.sim.faults)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """One closed-loop run of SCENARIO; writes result.json, trajectory.csv and plots to --out.
@@ -365,6 +370,10 @@ def run_cmd(
                  "steering_measured": False if no_steering_angle else None,
                  "seed": seed, "laps": laps, "vehicle": vehicle, "plant": plant,
                  "calibration": calibration}
+    if fault:
+        from dartmpc.sim.faults import parse_fault_option
+
+        overrides["faults"] = [parse_fault_option(f) for f in fault]
     res = run_scenario(scenario, overrides, out_dir=out, progress=True)
     if as_json:
         emit_json(res)

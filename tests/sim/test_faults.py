@@ -235,3 +235,23 @@ def test_physics_check_labels_a_corner_taken_too_fast_on_ice(track):
     dry = physics_check(Fault("friction_drop", 0.0, s=max(0.0, s_c - 1.0)), st,
                         track=track, reference=ref, mu=RACE_CAR.mu, t_a=0.03)
     assert not dry["unavoidable"] and dry["min_impact_speed_mps"] == 0.0
+
+
+def test_the_cli_fault_option_parses_into_a_fault_mapping():
+    from dartmpc.sim.faults import parse_fault_option
+
+    assert parse_fault_option("friction_drop,level=0.3,s=110,length=80") == {
+        "kind": "friction_drop", "level": 0.3, "s": 110.0, "length": 80.0}
+    assert parse_fault_option("compute_spike,level=5,t=2,cycles=3")["cycles"] == 3
+    for bad in ("friction_drop,level=0.3,t=1", "compute_spike,level", "compute_spike,t=1,level=x",
+                "meteor,level=1,t=1"):
+        with pytest.raises(ScenarioError, match="--fault"):
+            parse_fault_option(bad)
+
+
+def test_bad_fault_option_cli_exits_2_with_one_line():
+    code = ("import sys; sys.argv = ['dartmpc', 'run', 'lap', '--fault', "
+            "'dropped_cycles,level=2.5,t=1']; import dartmpc.cli as c; c.main()")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "count" in lines[0]

@@ -173,6 +173,25 @@ def parse_fault(d: Any, where: str) -> Fault:
         raise ScenarioError(f"{where}: {exc}") from None
 
 
+def parse_fault_option(text: str) -> dict[str, Any]:
+    """The CLI's ``--fault KIND,level=L,t=T|s=S[,KEY=V...]`` as a fault mapping (validated by
+    :func:`parse_fault`; ScenarioError naming the option otherwise)."""
+    where = f"--fault {text!r}"
+    kind, *pairs = str(text).split(",")
+    out: dict[str, Any] = {"kind": kind.strip()}
+    for pair in pairs:
+        key, eq, val = pair.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ScenarioError(f"{where}: expected KEY=VALUE, got {pair!r}")
+        try:
+            out[key] = int(val) if key == "cycles" else float(val)
+        except ValueError:
+            raise ScenarioError(f"{where}: {key!r} must be a number, got {val!r}") from None
+    parse_fault(out, where)
+    return out
+
+
 def parse_faults(value: Any, where: str) -> tuple[Fault, ...]:
     """The ``faults:`` list of a scenario (None or [] = no faults)."""
     if value is None:
