@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from dartmpc.control.base import Observation
 from dartmpc.control.model.dynamics import (
+    NU,
     NX,
     ControllerParams,
     KappaSpec,
@@ -179,7 +180,7 @@ class DelayCompensation:
         h = self.step
         kind = np.full(n, kn.NO_PLAN, dtype=np.int64)
         ubar = np.zeros((n, 2))
-        K = np.zeros((n, 2, NX))
+        K = np.zeros((n, NU, NX))
         xbar = np.zeros((n, NX))
         for i in range(n):
             tau = t + i * h - lag
