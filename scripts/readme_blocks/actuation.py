@@ -1,5 +1,6 @@
 """The README's actuation blocks: told the truth vs the preset vs estimating t_a and K_δ online
-(the two assumed-* sweeps), and a delay that steps mid-lap (``examples/actuation_step.yaml``).
+(the assumed-* sweeps: the steering angle measured exactly, with noise, not at all), and a
+delay that steps mid-lap (``examples/actuation_step.yaml``).
 (Block protocol: ``scripts/readme_results.py``.)"""
 
 from __future__ import annotations
@@ -228,8 +229,7 @@ def render_step(data: dict[str, Any]) -> str:
 BLOCKS = [
     {"key": "actuation-sweep",
      "title": "Told the truth vs the preset vs auto as t_a and K_δ vary (Plan A, full)",
-     "command": "dartmpc sweep examples/assumed_delay_sweep.yaml; "
-                "dartmpc sweep examples/assumed_lag_sweep.yaml",
+     "command": "; ".join(f"dartmpc sweep {c}" for c in SWEEPS + SENSING_SWEEPS),
      "run": run_sweep, "render": render_sweep, "expensive": True},
     {"key": "actuation-step", "title": "A delay that changes mid-lap, estimated online",
      "command": "dartmpc run examples/actuation_step.yaml --out out/step",

@@ -15,8 +15,9 @@ import numpy as np
 
 from dartmpc.actuation import score_actuation
 
-_COLUMNS = ("time", "status", "t_a_s", "t_a_bound_s", "t_a_used_s", "t_a_limits_s",
-            "K_delta_1ps", "K_delta_low_1ps", "K_delta_used_1ps", "true_t_a_s", "true_K_delta_1ps")
+_COLUMNS = ("time", "status", "t_a_s", "t_a_bound_s", "t_a_used_s", "K_delta_1ps",
+            "K_delta_low_1ps", "K_delta_used_1ps", "true_t_a_s", "true_K_delta_1ps",
+            "t_a_limits_s")
 
 
 def actuation_trace(log: Any, config: Any, true_K_delta: float) -> dict[str, np.ndarray] | None:
