@@ -62,7 +62,8 @@ def main() -> None:
         le.plan(obs)
         t_le.append((time.perf_counter() - w) * 1e3)
         w = time.perf_counter()
-        policy_rollout(pb.policy, xc, pb.N, pb.dt, pb.model, ref, speed_at)
+        policy_rollout(pb.solver.policy, xc, pb.solver.N, pb.solver.dt, pb.solver.model, ref,
+                       speed_at)
         t_roll.append((time.perf_counter() - w) * 1e3)
         pb._prev = None   # independent states: no shifted previous plan
         w = time.perf_counter()
@@ -70,7 +71,7 @@ def main() -> None:
         t_cycle.append((time.perf_counter() - w) * 1e3)
         pb.observe_compute_time(0.02)
         t_qp.append(float(plan.info.get("qp_ms") or 0.0))
-    out = {"bench": "guard", "cycles": args.cycles, "horizon": pb.N,
+    out = {"bench": "guard", "cycles": args.cycles, "horizon": pb.solver.N,
            "rollout_ms": _stats(t_roll), "qp_ms": _stats(t_qp), "cycle_ms": _stats(t_cycle),
            "baseline_le_only_ms": _stats(t_le),
            "ratio_cycle_vs_le_only": float(np.median(t_cycle) / np.median(t_le)),

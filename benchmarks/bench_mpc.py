@@ -2,7 +2,7 @@
 
 A closed loop (plant at 2 ms, low level at 100 Hz, one high-level cycle per 50 ms, zero delay)
 drives the race car (plan-a as built by the registry: tube, pedal map, speed reference) along
-the racing line of ``dart-short``; every cycle's wall time of ``linearise + update + solve`` (``PlanAController._solve``) is recorded. The
+the racing line of ``dart-short``; every cycle's wall time of ``linearise + update + solve`` (``DelayAwareController.solve_from``) is recorded. The
 recorded initial states are then re-solved by a CasADi/IPOPT NLP of the same horizon (the
 reference implementation's approach: Opti stack, nonlinear model f with RK4 per step, same
 cost, input box / rate, soft e1 bounds, e2 box, warm-started from the previous solution).
@@ -48,7 +48,7 @@ def _closed_loop(cycles: int):
                               config={}) for _ in range(2))
     plant = Plant(RACE_CAR, dt=0.002)
     xy = np.asarray(track.position(0.0)).reshape(-1)
-    v0 = float(ctrl.problem.speed(np.array([0.0]))[0])
+    v0 = float(ctrl.solver.problem.speed(np.array([0.0]))[0])
     st = np.array([xy[0], xy[1], float(np.asarray(track.heading(0.0)).reshape(-1)[0]), v0,
                    0.0, 0.0, 0.0])
     observer = Observer(track)   # the simulator's: true Frenet pose of the plant state
@@ -61,7 +61,7 @@ def _closed_loop(cycles: int):
         if x_first is None:
             x_first = x_init.copy()
         t0, c0 = time.perf_counter(), time.thread_time()
-        plan = ctrl._solve(t, x_init)
+        plan = ctrl.solve_from(t, x_init)
         times.append((time.perf_counter() - t0) * 1e3)
         cpu_ms.append((time.thread_time() - c0) * 1e3)
         osqp_ms.append(plan.info.get("qp_ms") or 0.0)
@@ -70,7 +70,7 @@ def _closed_loop(cycles: int):
         twin.reset(0)
         x_twin = x_first.copy()
         t1 = time.perf_counter()
-        twin._solve(0.0, x_twin)
+        twin.solve_from(0.0, x_twin)
         base.append((time.perf_counter() - t1) * 1e3)
         for j in range(5):
             k = j // 5
@@ -91,10 +91,10 @@ def _nlp(ctrl, track, p, states, n_solves: int):
 
     from dartmpc.control.model.dynamics import StateIdx as I
 
-    cfg, mc = ctrl.cfg, ctrl.mpc_cfg
+    cfg, mc = ctrl.solver.cfg, ctrl.solver.mpc_cfg
     N, dt = mc.N, mc.dt
     a, b, c = p.Cf + p.Cr, p.Cf * p.lf - p.Cr * p.lr, p.Cf * p.lf**2 + p.Cr * p.lr**2
-    mp = ctrl.model
+    mp = ctrl.solver.model
 
     def f(x, u, kap):
         V = ca.fmax(x[4], 1.0)
@@ -138,7 +138,7 @@ def _nlp(ctrl, track, p, states, n_solves: int):
     J += ca.mtimes([eN.T, QN, eN])
     opti.subject_to(X[:, 0] == x0)
     opti.subject_to(opti.bounded(-p.delta_max, U[0, :], p.delta_max))
-    opti.subject_to(opti.bounded(-cfg.brake_limit * ctrl.problem.ped_lo, U[1, :], ctrl.problem.ped_hi))
+    opti.subject_to(opti.bounded(-cfg.brake_limit * ctrl.solver.problem.ped_lo, U[1, :], ctrl.solver.problem.ped_hi))
     opti.subject_to(S >= 0)
     opti.minimize(J)
     opti.solver("ipopt", {"print_time": False},
@@ -149,7 +149,7 @@ def _nlp(ctrl, track, p, states, n_solves: int):
         s = track.wrap(x_init[I.S] + x_init[I.VX] * dt * np.arange(N + 1))
         opti.set_value(x0, x_init)
         opti.set_value(kap, np.asarray(track.curvature(s[:N])))
-        opti.set_value(vref, ctrl.problem.speed(s))
+        opti.set_value(vref, ctrl.solver.problem.speed(s))
         opti.set_value(wl, np.asarray(track.width_left(s[1:])) - half)
         opti.set_value(wr, np.asarray(track.width_right(s[1:])) - half)
         opti.set_value(uprev, [x_init[I.DELTA], 0.0])
@@ -178,7 +178,7 @@ def main() -> None:
     nlp_ms, nlp_fail = _nlp(ctrl, track, p, states, args.nlp)
     qp_med = float(np.median(qp_ms))
     out = {
-        "bench": "mpc", "N": ctrl.N, "dt_s": ctrl.dt, "cycles": len(qp_ms),
+        "bench": "mpc", "N": ctrl.solver.N, "dt_s": ctrl.solver.dt, "cycles": len(qp_ms),
         "linearisation": linearisation_backend(),
         "qp_cycle_ms": {"median": qp_med, "p99": float(np.percentile(qp_ms, 99)),
                         "max": float(qp_ms.max())},

@@ -44,7 +44,7 @@ def test_plan_a_cycle_budget_caps_before_the_qp_and_after_a_good_plan_shifts_it(
     c = _plan_a()
     good = c.plan(_obs(0.0))
     assert not good.info["fallback"]
-    c.cfg = PlanAConfig(cycle_budget=1e-9)                     # a budget no cycle can meet
+    c.solver.cfg = PlanAConfig(cycle_budget=1e-9)                     # a budget no cycle can meet
     capped = c.plan(_obs(0.1))
     assert capped.info["capped"] and capped.info["status"] == "cycle budget spent"
     assert capped.info["fallback_kind"] == "shifted"           # the trusted plan, shifted

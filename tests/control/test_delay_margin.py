@@ -106,17 +106,17 @@ def test_plan_a_uses_the_gain_of_the_schedule_it_holds_after_a_new_steering_lag(
     first = TubeSchedule.build(P, 0.05, W)
     c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 30.0), P,
                         compensation="full", t_a=0.1, tube=first)
-    c.tube_for = lambda m: TubeSchedule.build(m, 0.05, W)
-    K_old, _ = c._tube_at(30.0, 0.0)
+    c.solver.tube_for = lambda m: TubeSchedule.build(m, 0.05, W)
+    K_old, _ = c.solver._tube_at(30.0, 0.0)
     c.set_steering_lag(P.K_delta * 2.0)
-    assert c.tube is not first
-    K_new, _ = c._tube_at(30.0, 0.0)
-    tube = c.tube.at(30.0, 0.0)
+    assert c.solver.tube is not first
+    K_new, _ = c.solver._tube_at(30.0, 0.0)
+    tube = c.solver.tube.at(30.0, 0.0)
     expected = np.array(tube.K, dtype=float)
     expected[:, I.S] = 0.0
-    x, u = operating_point(tube.vx, c.model)
-    A, B, _ = discretize(x, u, tube.kappa, c.model, c.compensation.step)
+    x, u = operating_point(tube.vx, c.solver.model)
+    A, B, _ = discretize(x, u, tube.kappa, c.solver.model, c.compensation.step)
     share = delayed_gain_share(A, B, expected, round(0.1 / c.compensation.step))
     np.testing.assert_allclose(K_new, expected * share)
     assert not np.allclose(K_new, K_old)
-    assert len(c._tube_cache) == sum(len(row) for row in c.tube.tubes)
+    assert len(c.solver._tube_cache) == sum(len(row) for row in c.solver.tube.tubes)

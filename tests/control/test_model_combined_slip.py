@@ -143,10 +143,10 @@ def test_plan_a_takes_the_combined_slip_spec_from_the_vehicle():
 
     over = {"controller": "plan-a", "compensation": "none", "compute_delay": "const:0",
             "track": "dart-short"}
-    model = prepare(load_scenario("lap").with_overrides(over)).controller.model
+    model = prepare(load_scenario("lap").with_overrides(over)).controller.solver.model
     assert model.combined
     assert (model.h_cg, model.drive_front_share, model.brake_front_share) == (
         RACE_CAR.h_cg, RACE_CAR.drive_front_share, RACE_CAR.brake_front_share)
     off = prepare(load_scenario("lap").with_overrides(
-        {**over, "controller_config": {"combined_slip": False}})).controller.model
+        {**over, "controller_config": {"combined_slip": False}})).controller.solver.model
     assert off.saturating and not off.combined

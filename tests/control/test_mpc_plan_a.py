@@ -61,8 +61,8 @@ def test_batched_discretisation_matches_expm():
 def test_plan_has_protocol_shapes_and_steers_back_to_the_line():
     c = ctrl()
     plan = c.plan(obs(0.0, y=1.0))
-    assert plan.u.shape == (c.N, 2) and plan.x.shape == (c.N + 1, 7) and plan.K.shape == (2, 7)
-    assert plan.t_start == 0.0 and plan.dt == c.dt
+    assert plan.u.shape == (c.solver.N, 2) and plan.x.shape == (c.solver.N + 1, 7) and plan.K.shape == (2, 7)
+    assert plan.t_start == 0.0 and plan.dt == c.solver.dt
     assert not plan.info["fallback"] and plan.info["fallback_cycles"] == 0
     assert plan.info["plan_ms"] > plan.info["qp_ms"] > 0
     assert plan.u[:5, 0].mean() < 0                  # offset to the left -> steer right
@@ -72,7 +72,7 @@ def test_plan_has_protocol_shapes_and_steers_back_to_the_line():
 def test_solver_failure_falls_back_to_shifted_plan_then_brakes():
     c = ctrl()
     first = c.plan(obs(0.0))
-    c.mpc._prob.update_settings(max_iter=1)
+    c.solver.mpc._prob.update_settings(max_iter=1)
     second = c.plan(obs(0.1, y=0.2))                 # 2 steps later, inside the plan's tube
     assert second.info["fallback"] and second.info["fallback_kind"] == "shifted"
     assert np.allclose(second.u[0], first.u[2])
@@ -91,15 +91,15 @@ def test_after_a_fallback_the_qp_is_linearised_at_the_measured_state():
     c = ctrl()
     c.plan(obs(0.0, y=1.0))
     x = c.feedback_state(obs(0.05, y=0.8, v=21.0))
-    X, _, _ = c._guess(0.05, x)
+    X, _, _ = c.solver._guess(0.05, x, c._prev)
     assert not np.allclose(X[5, I.E1], x[I.E1])          # follows the plan back to the line
-    c.mpc._prob.update_settings(max_iter=1)
+    c.solver.mpc._prob.update_settings(max_iter=1)
     assert c.plan(obs(0.1, y=0.8, v=21.0)).info["fallback"]
-    c.mpc._prob.update_settings(max_iter=4000)
+    c.solver.mpc._prob.update_settings(max_iter=4000)
     x = c.feedback_state(obs(0.15, y=0.7, v=21.0))
-    X, U, _ = c._guess(0.15, x)
+    X, U, _ = c.solver._guess(0.15, x, c._prev)
     np.testing.assert_array_equal(X[:, I.E1], x[I.E1])
-    np.testing.assert_allclose(np.diff(X[:, I.S]), 21.0 * c.dt)
+    np.testing.assert_allclose(np.diff(X[:, I.S]), 21.0 * c.solver.dt)
     assert np.all(U[:, 1] == 0.0)
     assert not c.plan(obs(0.15, y=0.7, v=21.0)).info["fallback"]
 
@@ -108,7 +108,7 @@ def test_plan_never_raises_on_garbage_state():
     c = ctrl()
     bad = Observation(t=0.0, state=np.full(7, np.nan), s=0.0, e1=0.0, e2=0.0)
     plan = c.plan(bad)
-    assert plan.info["fallback"] and plan.u.shape == (c.N, 2)
+    assert plan.info["fallback"] and plan.u.shape == (c.solver.N, 2)
 
 
 def test_feedback_state_unwraps_s_to_the_plan():
@@ -164,8 +164,8 @@ def test_traction_limit_leaves_the_rear_axle_what_its_lateral_force_does_not_use
     X[2, I.E2] = 0.04
     kap = np.zeros(3)
     # the forces come with the linearisation of the same states (computed once per cycle)
-    *_, Ff_lin, Fr_lin = discretize_batch(X, np.zeros((3, 2)), kap, c.model, 0.05, forces=True)
-    cap = c.problem.traction_limit(Ff_lin, Fr_lin)
+    *_, Ff_lin, Fr_lin = discretize_batch(X, np.zeros((3, 2)), kap, c.solver.model, 0.05, forces=True)
+    cap = c.solver.problem.traction_limit(Ff_lin, Fr_lin)
     af, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], X[:, I.VX], kap, sat)
     Fr = axle_force(ar, sat.Cr, sat.Fyr_max, sat.shape_r)[0]
     np.testing.assert_allclose(Fr_lin, Fr, rtol=1e-12)
@@ -178,7 +178,7 @@ def test_traction_limit_leaves_the_rear_axle_what_its_lateral_force_does_not_use
     # the QP's drive pedal obeys it, and without saturating tyres there is no such bound
     res = c.plan(obs(0.0, y=0.0, v=30.0))
     assert np.all(res.u[:, 1] <= 0.95 * 8600.0 / (1300.0 * 7.5) + 1e-6)
-    assert PlanAConfig().traction_share is not None and ctrl().model.saturating is False
+    assert PlanAConfig().traction_share is not None and ctrl().solver.model.saturating is False
 
 
 def test_circuit_section_through_the_first_corner():
@@ -242,9 +242,9 @@ def test_a_tube_schedule_gets_its_margins_at_construction_not_in_a_cycle():
     sch = TubeSchedule.build(P, 0.05, W)
     c = ctrl(tube=sch)
     n_tubes = sum(len(row) for row in sch.tubes)
-    assert len(c._tube_cache) == n_tubes
+    assert len(c.solver._tube_cache) == n_tubes
     plan = c.plan(obs(0.0, y=0.5))
-    assert len(c._tube_cache) == n_tubes
+    assert len(c.solver._tube_cache) == n_tubes
     K = np.array(sch.at(20.0, 0.0).K)
     K[:, I.S] = 0.0
     np.testing.assert_array_equal(plan.K, K)
@@ -312,30 +312,31 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
     env = prepare(load_scenario("lap").with_overrides(over))
     ctrl = env.controller
     s = np.linspace(0.0, ctrl.reference.length, 1500, endpoint=False)
-    v_race, v_careful = ctrl.problem.speed(s), ctrl.problem.cautious_speed(s)
+    v_race, v_careful = ctrl.solver.problem.speed(s), ctrl.solver.problem.cautious_speed(s)
     assert np.all(v_careful <= v_race + 1e-9) and np.max(v_race - v_careful) > 1.0
     np.testing.assert_allclose(v_careful, _speed_reference(
         env.racing_line, RACE_CAR, PlanAConfig(grip_scale=0.85, brake_limit=0.5))(s))
-    assert ctrl.problem.cautious_brake == 0.5 < ctrl.cfg.brake_limit
+    assert ctrl.solver.problem.cautious_brake == 0.5 < ctrl.solver.cfg.brake_limit
     for _ in range(200):              # zero computation times: the bound decays to ~0
         ctrl.observe_compute_time(0.0)
-    assert ctrl.caution() < 0.05
-    ctrl._opponents = (object(),)
-    assert ctrl.caution() == 1.0
-    ctrl._opponents = ()
+    def caution(c, opponents=()):
+        return c.solver.caution(c.bound_t_a() + c.compute_bound(), opponents)
+
+    assert caution(ctrl) < 0.05
+    assert caution(ctrl, (object(),)) == 1.0
     for _ in range(50):
         ctrl.observe_compute_time(0.02)
-    w = ctrl.caution()
+    w = caution(ctrl)
     assert w == pytest.approx(ctrl.compute_bound() / 0.05) and 0.1 < w < 1.0
     for mode, t_a in (("none", 0.03), ("full", 0.03)):   # t_a alone: same w in every mode
         c = prepare(load_scenario("lap").with_overrides(
             {**over, "compensation": mode, "actuation_delay": t_a})).controller
         for _ in range(200):
             c.observe_compute_time(0.0)
-        assert c.caution() == pytest.approx((0.03 + c.compute_bound()) / 0.05)
+        assert caution(c) == pytest.approx((0.03 + c.compute_bound()) / 0.05)
     same = prepare(load_scenario("lap").with_overrides({**over, "controller_config": {
         "grip_scale": 0.85, "brake_limit": 0.5}})).controller
-    assert same.problem.cautious_speed is None and same.problem.cautious_brake == 0.5
+    assert same.solver.problem.cautious_speed is None and same.solver.problem.cautious_brake == 0.5
     lowered = cautious_config(PlanAConfig(grip_scale=0.6, brake_limit=0.5))
     assert (lowered.grip_scale, lowered.brake_limit) == (0.6, 0.5)   # never raised
     with pytest.raises(ConfigError):
@@ -363,8 +364,8 @@ def test_cycles_without_traffic_solve_the_qp_without_extra_rows(monkeypatch):
     from dartmpc.control.qp.tube_mpc import TubeMPC
 
     c, observer, x0 = _static_obstacle_controller()
-    lean, traffic = c.mpc, c.mpc_traffic
-    assert lean.cfg.max_extra_rows == 0 < traffic.cfg.max_extra_rows == c.mpc_cfg.max_extra_rows
+    lean, traffic = c.solver.mpc, c.solver.mpc_traffic
+    assert lean.cfg.max_extra_rows == 0 < traffic.cfg.max_extra_rows == c.solver.mpc_cfg.max_extra_rows
     assert lean.m < traffic.m and lean.n < traffic.n
     used, data = [], []
     solve = TubeMPC.solve
@@ -383,7 +384,7 @@ def test_cycles_without_traffic_solve_the_qp_without_extra_rows(monkeypatch):
     u_lean, u_traffic = (solve(TubeMPC(replace(q.cfg, **tight)), d, *a, **k).u
                          for q in (lean, traffic))      # the same QP when no row is given
     np.testing.assert_allclose(u_lean, u_traffic, atol=1e-6)
-    np.testing.assert_allclose(c.problem.to_model_pedal(free.u)[:, 0], u_lean[:, 0], atol=1e-3)
+    np.testing.assert_allclose(c.solver.problem.to_model_pedal(free.u)[:, 0], u_lean[:, 0], atol=1e-3)
     parked = OpponentObs(s=o.s + 40.0, e=-1.75, vs=0.0, ve=0.0, length=4.5, width=1.8)
     busy = c.plan(replace(observer.observe(0.05, x0), opponents=(parked,)))
     assert used[-1] is traffic and data[-1][0].extra_A is not None

@@ -42,7 +42,7 @@ def test_failed_qps_replay_at_most_n_cycles_then_brake(monkeypatch):
     c = ctrl(config=PlanAConfig(fallback_shift_cycles=2))
     assert not c.plan(obs(0.0)).info["fallback"]
     c.observe_compute_time(0.05)
-    monkeypatch.setattr(c.mpc, "solve", _fail)
+    monkeypatch.setattr(c.solver.mpc, "solve", _fail)
     kinds = []
     for k in range(1, 6):
         plan = c.plan(obs(0.05 * k))
@@ -57,7 +57,7 @@ def test_a_state_outside_the_tube_brakes_at_once(monkeypatch):
     c = ctrl()
     c.plan(obs(0.0))
     c.observe_compute_time(0.05)
-    monkeypatch.setattr(c.mpc, "solve", _fail)
+    monkeypatch.setattr(c.solver.mpc, "solve", _fail)
     plan = c.plan(obs(0.05, y=3.0))          # 3 m off the plan it would replay
     assert plan.info["fallback_kind"] == "brake"
 

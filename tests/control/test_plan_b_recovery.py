@@ -63,7 +63,7 @@ def _drive(ctrl: PlanBController, x: np.ndarray, seconds: float):
         plan = ctrl.plan(_obs(0.05 * k, x))
         ctrl.observe_compute_time(0.0)
         infos.append(plan.info)
-        x = rollout(x, plan.u[:1], 0.0, ctrl.model, 0.05)[-1]
+        x = rollout(x, plan.u[:1], 0.0, ctrl.solver.model, 0.05)[-1]
     return x, infos
 
 

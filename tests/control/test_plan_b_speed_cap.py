@@ -14,6 +14,7 @@ from osqp import SolverStatus
 from dartmpc.control.base import Observation
 from dartmpc.control.compensation import model_params_for
 from dartmpc.control.controllers.plan_b import PlanBController
+from dartmpc.control.delay_aware import SolveFailure
 from dartmpc.control.learned.guard import (
     GuardConfig,
     GuardResult,
@@ -115,8 +116,8 @@ def test_failed_solves_shift_the_last_solved_plan_then_brake():
                            MPCSolution(False, SolverStatus.OSQP_MAX_ITER_REACHED, None, None, 0, 0.0),
                            None)
 
-    ctrl.guard.solve = failing
-    horizon = ctrl.N * ctrl.dt
+    ctrl.solver.guard.solve = failing
+    horizon = ctrl.solver.N * ctrl.solver.dt
     kinds = []
     for k in range(1, 30):
         t = 0.05 * k
@@ -124,7 +125,7 @@ def test_failed_solves_shift_the_last_solved_plan_then_brake():
         assert plan.info["fallback"]
         kinds.append((t, plan.info["fallback_kind"]))
         if plan.info["fallback_kind"] == "shifted":
-            m = round(t / ctrl.dt)
+            m = round(t / ctrl.solver.dt)
             np.testing.assert_allclose(plan.u[0], first.u[m])   # shifted from the solved plan
     assert all(kind == "shifted" for t, kind in kinds if t < horizon - 1e-9)
     assert all(kind == "brake" for t, kind in kinds if t >= horizon - 1e-9)
@@ -158,11 +159,12 @@ def test_fallback_brake_above_the_brake_stable_speed_uses_the_pedal_floor():
     ctrl = PlanBController(_straight(), _limit, race_car_params(), _const_policy(0.0, 0.1),
                            compensation="none", brake_stable=(15.0, 0.2))
     x = _x0(20.0)
-    plan = ctrl._fallback_plan(0.0, x, 0.0, "test", reason="qp_failed")
+    fail = SolveFailure("test", "qp_failed")
+    plan = ctrl.fallback(0.0, x, fail, 0.0)
     assert plan.info["fallback_kind"] == "brake" and np.all(plan.u[:, 1] == -0.2)
     x[I.VX] = 10.0
-    assert np.all(ctrl._fallback_plan(0.0, x, 0.0, "test", reason="qp_failed").u[:, 1] == -1.0)
-    assert np.all(ctrl._fallback_plan(0.0, None, 0.0, "test", reason="error").u[:, 1] == -1.0)
+    assert np.all(ctrl.fallback(0.0, x, fail, 0.0).u[:, 1] == -1.0)
+    assert np.all(ctrl.fallback(0.0, None, SolveFailure("test", "error"), 0.0).u[:, 1] == -1.0)
 
 
 def test_policy_profile_is_capped_at_the_calibrated_brake_stable_speed():

@@ -16,7 +16,7 @@ import dartmpc.control
 
 ROOT = Path(dartmpc.control.__file__).parent
 FLOOR = {"base": 0, "modes": 0, "model": 1, "tube": 2, "qp": 2, "traffic": 2,
-         "compensation": 2, "learned": 3, "controllers": 4, "registry": 5}
+         "compensation": 2, "learned": 3, "delay_aware": 3, "controllers": 4, "registry": 5}
 
 
 def _room(module: str) -> str | None:

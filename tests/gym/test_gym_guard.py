@@ -53,10 +53,9 @@ def test_guard_modes_estimate_and_log_the_delay_bound(mode):
     m = info["metrics"]
     assert m["boundary_violations"] == 0 and m["fallback_cycles"] == 0
     assert all(g is not None and not g["fallback"] for g in guard)
-    if mode == "none":
-        assert m["delay_bound"]["coverage"] == 0.0       # mode none assumes t_c = 0
-    else:
-        assert m["delay_bound"]["coverage"] >= 0.8       # the online bound covers t_c
+    # the online bound covers t_c, in every mode (compute_bound is the estimator's bound also
+    # in mode none, where the shift does not use it: dartmpc.control.delay_aware)
+    assert m["delay_bound"]["coverage"] >= 0.8
 
 
 def test_a_failing_agent_gets_guarded_braking_that_the_guard_knows_it_sent():

@@ -162,11 +162,10 @@ def test_plan_a_without_opponents_never_calls_the_layer(monkeypatch):
     st = initial_state(float(xy[0]), float(xy[1]), float(ref.heading(50.0)), 12.0)
     plan = ctl.plan(Observation(0.0, st, 50.0, 0.0, 0.0))
     assert not plan.info["fallback"]
-    with pytest.raises(AssertionError, match="layer used"):
-        # with an opponent the layer is consulted (plan() turns the error into a fallback)
-        ctl._opponents = (OpponentObs(80.0, 0.0, 0.0, 0.0, 4.5, 1.8),)
-        ctl._t_obs = 0.0
-        ctl._solve(0.1, ctl.feedback_state(Observation(0.1, st, 50.0, 0.0, 0.0)))
+    # with an opponent the layer is consulted (its error turns into a fallback)
+    plan = ctl.solve_from(0.1, ctl.feedback_state(Observation(0.1, st, 50.0, 0.0, 0.0)),
+                          opponents=(OpponentObs(80.0, 0.0, 0.0, 0.0, 4.5, 1.8),))
+    assert plan.info["fallback_reason"] == "error" and "layer used" in plan.info["status"]
 
 
 def test_observed_braking_is_extrapolated_to_standstill(road):

@@ -90,7 +90,9 @@ class Controller(Protocol):
         """Receive the computation time t_c (s) of the cycle just finished."""
 
     def compute_bound(self) -> float:
-        """Bound on the computation time t_c in use this cycle (s)."""
+        """The controller's bound t̂_c on this cycle's computation time t_c (s): its
+        estimator's in every compensation mode (the mode decides whether the shift uses it;
+        :mod:`dartmpc.control.delay_aware`), 0 for a controller without one."""
 
     def feedback_state(self, obs: Observation) -> np.ndarray:
         """Controller-model state (7,) of ``obs`` for the low-level feedback K (x - x_bar)."""

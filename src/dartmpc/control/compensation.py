@@ -315,7 +315,10 @@ class SteeringModel:
 
 
 class CompensatedController:
-    """Shared bookkeeping of the controllers that use :class:`DelayCompensation` (Plan A, B).
+    """The actuation and measurement bookkeeping of
+    :class:`~dartmpc.control.delay_aware.DelayAwareController` (its base class): the online
+    actuation estimate, the model of an unmeasured steering angle, the arrival of the last plan,
+    the measured state and its shift.
 
     Expects ``self.estimator`` (a bound estimator), ``self.compensation``, ``self.reference``
     (the reference Track), ``self._pending_t`` (start time of the last cycle), ``self._prev``

@@ -95,7 +95,7 @@ class DelaySafetyGuard(gymnasium.Wrapper):
         # carry over from the last episode (same seed, same rollout)
         self.controller = self._build()
         self.base.feedback_state = (self.controller.feedback_state
-                                    if self.controller.K is not None else None)
+                                    if self.controller.solver.K is not None else None)
         obs, info = self.env.reset(seed=seed, options=options)
         self.controller.reset(self.base.run_seed)
         return obs, info

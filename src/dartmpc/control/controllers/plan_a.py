@@ -1,46 +1,43 @@
 """Plan A: the delay-aware robust tube MPC as a :class:`~dartmpc.control.base.Controller`.
 
-One cycle (:meth:`PlanAController.plan`):
+:class:`PlanAController` is the delay-aware controller
+(:class:`~dartmpc.control.delay_aware.DelayAwareController`: estimator, compensation and shift,
+plan history, fallback ladder, counters) with Plan A's solve strategy :class:`PlanAStrategy`.
+Steps 1-2 of a cycle are the controller's (measured state ``x(t)``, the shift to ``x_init`` and
+``t_start``; in mode ``none`` the plan starts on its arrival); the strategy's
+:meth:`PlanAStrategy.solve` does
 
-1. measured controller state ``x(t) = state_from_observation(obs, reference)``;
-2. the compensation strategy (:class:`~dartmpc.control.compensation.DelayCompensation`) gives
-   the initial state ``x_init`` and the plan's ``t_start``. In mode ``none`` the plan is
-   stamped ``t_start = obs.t`` (commands computed for "now", the loop applies them late: the
-   simulator drops what lies before the arrival) and ``Plan.start_on_arrival = True`` for a
-   simulator that re-stamps such plans at their arrival;
 3. the problem builder (:class:`~dartmpc.control.qp.plan_a_problem.PlanAProblem`)
-   linearises the LTV model along the previous plan shifted to ``t_start`` (first cycle:
-   constant speed along the line from ``x_init``) and assembles the QP data: references at
-   the predicted ``s_k``, every bound tightened by the tube's support function, the traction
-   limit and, with opponents in range, the obstacle layer's rows (its module docstring);
-4. the QP (:class:`~dartmpc.control.qp.tube_mpc.TubeMPC`, built once; a second one with the obstacle
-   layer's extra rows for cycles with opponents in range) → :class:`Plan` with ``K`` from
-   the tube schedule (or the controller's own LQR gain when no schedule is given). The QP's
-   x̄_0 is the state at ``t_x0 = t_start + t_a`` in mode ``full``; the emitted ``plan.x`` is
-   resampled to ``t_start + k dt`` (:func:`~dartmpc.control.compensation.issue_time_states`)
-   so that the low-level loop compares x(τ) with x̄(τ), not with x̄(τ + t_a) (a v_x t_a error
-   in ``s`` — 2 m at 70 m/s — that the pedal row of K turned into full throttle). The
-   internal copy keeps the optimisation grid for the warm start.
+   linearises the LTV model along the previous plan shifted to ``t_start`` (first cycle, and
+   after a fallback: the measured state held along the line at its speed, not the stale
+   plan) and assembles the QP data: references at the predicted ``s_k``, every bound
+   tightened by the tube's support function, the traction limit and, with opponents in
+   range, the obstacle layer's rows (its module docstring);
+4. the QP (:class:`~dartmpc.control.qp.tube_mpc.TubeMPC`, built once; a second one with the
+   obstacle layer's extra rows for cycles with opponents in range) → :class:`Plan` with ``K``
+   from the tube schedule (or the strategy's own LQR gain when no schedule is given). The
+   QP's x̄_0 is the state at ``t_x0 = t_start + t_a`` in mode ``full``; the controller
+   resamples the emitted ``plan.x`` to ``t_start + k dt`` so that the low-level loop compares
+   x(τ) with x̄(τ), not with x̄(τ + t_a) (a v_x t_a error in ``s`` — 2 m at 70 m/s — that the
+   pedal row of K turned into full throttle).
 
-Fallbacks (no exception ever leaves :meth:`plan`): when the QP gives no usable solution, the
-previous plan shifted to the new ``t_start`` (its ``x̄`` too, so the low-level loop keeps the
-tube feedback); when there is none or it is exhausted, a braking plan (pedal −1, steering the
-curvature feed-forward with the LQR/tube feedback on the lane). The QP after a fallback is
-linearised at the measured state, not along the stale plan. ``info`` counts
-``infeasible_cycles`` (the QP was infeasible or needed its slacks), ``fallback_cycles`` and
-``capped_cycles``: cycles whose QP hit ``MPCConfig.max_iter`` or whose wall-clock time ran out
-of ``PlanAConfig.cycle_budget`` (before or during the QP) — they take the same fallback ladder,
-so no cycle's solve is unbounded. ``info["stages_ms"]`` times the cycle's stages (measure,
-shift, linearise, bounds, planner / region / traffic with opponents, qp, finish).
+A QP without a usable solution, or a cycle whose QP hit ``MPCConfig.max_iter`` or ran out of
+``PlanAConfig.cycle_budget`` (``capped``), is a :class:`~dartmpc.control.delay_aware.SolveFailure`
+for the controller's ladder. Plan A's rules there: the last emitted plan is replayed (its
+``x̄`` too, so the low-level loop keeps the tube feedback) for at most
+``fallback_shift_cycles`` cycles in a row and only while the state lies within its tube
+(:meth:`PlanAStrategy.may_replay`); then the braking plan (pedal −1, steering the curvature
+feed-forward with the tube feedback on the lane; :meth:`PlanAStrategy.braking_plan`).
+``info["stages_ms"]`` times the cycle's stages (measure, shift, linearise, bounds, planner /
+region / traffic with opponents, qp, finish).
 
-Controller-state ``s`` inside a plan is continuous (may exceed the lap length ``L``);
-:meth:`feedback_state` unwraps the measured ``s`` to the last plan's range.
+Controller-state ``s`` inside a plan is continuous (may exceed the lap length ``L``); the
+controller's ``feedback_state`` unwraps the measured ``s`` to the last plan's range.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -48,12 +45,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.base import Observation, Plan, StageClock, default_cycle_budget
-from dartmpc.control.compensation import (
-    CompensatedController,
-    DelayCompensation,
-    issue_time_states,
-    model_params_for,
+from dartmpc.control.base import Plan, default_cycle_budget
+from dartmpc.control.compensation import DelayCompensation, model_params_for
+from dartmpc.control.delay_aware import (
+    Cycle,
+    DelayAwareController,
+    SolveFailure,
+    shift_plan,
 )
 from dartmpc.control.model.dynamics import (
     DYNAMICS_PATTERN,
@@ -61,9 +59,7 @@ from dartmpc.control.model.dynamics import (
     NX,
     ControllerParams,
     StateIdx,
-    TrackCurvature,
     discretize,
-    warm_up,
 )
 from dartmpc.control.model.lqr import lqr_terminal
 from dartmpc.control.qp.plan_a_problem import (
@@ -72,7 +68,7 @@ from dartmpc.control.qp.plan_a_problem import (
     Tightening,
     tightening,
 )
-from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, TubeMPC
+from dartmpc.control.qp.tube_mpc import MPCConfig, TubeMPC
 from dartmpc.control.tube.delay_margin import delayed_gain_share, reaction_speed_scale
 from dartmpc.control.tube.robust import operating_point
 from dartmpc.errors import ConfigError
@@ -207,17 +203,17 @@ class _TubeEntry:
     shares: dict[tuple[int, float], float] = field(default_factory=dict)
 
 
-class PlanAController(CompensatedController):
-    """Robust tube MPC controller (Controller protocol of :mod:`dartmpc.control.base`).
+class PlanAStrategy:
+    """Plan A's solve strategy for :class:`~dartmpc.control.delay_aware.DelayAwareController`:
+    the tube MPC of one cycle (module docstring), its braking plan and replay check.
 
     Args:
         reference: the reference line as a Track (``RacingLine.as_reference()``): its
             curvature, widths (distances to the circuit boundaries) and Frenet projection.
         speed: ``v(s)`` velocity profile on the reference (m/s), e.g. ``RacingLine.speed_at``.
         params: identified controller-model parameters.
-        compensation: ``none`` | ``fixed`` | ``computation`` | ``full``.
-        t_a: actuation processing delay the controller assumes (s).
-        estimator: computation-time bound estimator (``dartmpc.delay``); default ``DEFAULT_ESTIMATOR``.
+        compensation: ``none`` | ``fixed`` | ``computation`` | ``full`` (the model's lag state
+            only in ``full``).
         tube: a ``TubeSchedule`` (``at(vx, kappa) -> Tube``) or None (no tightening, LQR K).
         config: :class:`PlanAConfig`.
         e1_offset: optional ``e1_ref(s)`` (m), e.g. a planner's lateral offset.
@@ -237,21 +233,24 @@ class PlanAController(CompensatedController):
     """
 
     name = "plan-a"
+    fixed_period = True       # mode ``fixed`` keeps its period t_h
+    replays_fallbacks = True  # a replayed or braking plan may be replayed within the limit
+    #: The controller's compensation (set by it; read here: the mode and the step).
+    compensation: DelayCompensation
+    #: The actuation delay (s) the delay-dependent limits assume this cycle (set by the
+    #: controller: its ``bound_t_a``).
+    limits_t_a: Callable[[], float]
 
     def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray],
-                 params: ControllerParams, *, compensation: str = "none", t_a: float = 0.0,
-                 estimator: Any = None, tube: Any = None, config: PlanAConfig | None = None,
+                 params: ControllerParams, *, compensation: str = "none",
+                 tube: Any = None, config: PlanAConfig | None = None,
                  e1_offset: Callable[[NDArray], NDArray] | None = None,
                  obstacles: Any = None, pedal_gains: tuple[float, float] | None = None,
                  drive_rear_share: float = 1.0,
                  cautious_speed: Callable[[NDArray], NDArray] | None = None) -> None:
         self.cfg = cfg = config or PlanAConfig()
         self.obstacles = obstacles
-        self._opponents: tuple = ()
-        self._t_obs = 0.0
         self.reference = reference
-        self._kappa = TrackCurvature(reference)
-        warm_up(model_params_for(compensation, params), self._kappa)
         self.identified = params
         self.model = model_params_for(compensation, params)
         mc = cfg.mpc
@@ -274,45 +273,34 @@ class PlanAController(CompensatedController):
                                     pedal_gains=pedal_gains, drive_rear_share=drive_rear_share,
                                     cautious_speed=cautious_speed, e1_offset=e1_offset,
                                     cautious_brake=cautious_config(cfg).brake_limit)
-        self.use_reference_and_estimator(reference, estimator)
-        self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=self.N * self.dt,
-                                              model=self.model,
-                                              s_period=self._length if self._closed else None,
-                                              pedal_gains=(self.problem.ped_hi,
-                                                           self.problem.ped_lo))
         self._tube_cache: dict[int, _TubeEntry] = {}
         self._lqr_shares: dict[tuple[int, float], float] = {}
         self._cache_tubes()
-        self.reset(0)
+        self.reset()
+
+    @property
+    def pedal_gains(self) -> tuple[float, float]:
+        """Model pedal per unit of the car's pedal (drive, brake)."""
+        return self.problem.ped_hi, self.problem.ped_lo
+
+    @property
+    def max_replays(self) -> int:
+        """Consecutive fallback cycles that may replay the last plan
+        (``PlanAConfig.fallback_shift_cycles``)."""
+        return self.cfg.fallback_shift_cycles
 
     def inject_solver_failures(self, k: int) -> None:
         """Fault injection (:mod:`dartmpc.sim.faults`): the next ``k`` QP solves fail (the
         fallback ladder runs, ``fallback_reason`` ``injected_solver_failure``)."""
         self._fail_solves += int(k)
 
-    # --- Controller protocol --------------------------------------------------------------
-    def reset(self, seed: int) -> None:
-        """Forget the previous plan, counters and the delay estimator's state."""
-        self._prev: Plan | None = None
-        self._infeasible = 0
-        self._fallback = 0
-        self._capped = 0
-        self._streak = 0                        # consecutive fallback cycles
+    def reset(self) -> None:
+        """Forget the QP's warm start, the injected failures and the obstacle layer's state."""
         self._fail_solves = 0                   # injected solver failures still to come
-        self._t_last = 0.0                      # last finite observation time (s)
-        self._cycles = 0
-        self._pending_t: float | None = None
-        self._x_start: NDArray | None = None   # this cycle's x̂(t_start) and t_x0 − t_start
-        self._lead = 0.0
         self._qp_t: float | None = None         # t_start of the last solved QP (dual warm start)
         self._qp_last: TubeMPC | None = None    # the QP solved then (None: forget its dual)
-        self._clock = StageClock()               # this cycle's stage times (info["stages_ms"])
-        self.compensation.history.clear()
-        if hasattr(self.estimator, "reset"):
-            self.estimator.reset()
         if self.obstacles is not None:
             self.obstacles.reset()
-        self.reset_actuation()
 
     def steering_lag(self) -> float:
         """K_delta (1/s) of the real actuator in the controller's parameters."""
@@ -322,9 +310,9 @@ class PlanAController(CompensatedController):
     #: the tube (K, Z) for a new steering lag; None: the tube stays the prior's.
     tube_for: Callable[[ControllerParams], Any] | None = None
 
-    def set_steering_lag(self, K_delta: float) -> None:
-        """K_delta (1/s) for the model (``full`` mode), the compensation's prediction, the
-        steering-rate row of the QP and, with ``tube_for``, the tube (K, Z): a model whose
+    def set_steering_lag(self, K_delta: float) -> ControllerParams:
+        """K_delta (1/s) for the model (``full`` mode; returned, for the compensation's
+        prediction), the steering-rate row of the QP and, with ``tube_for``, the tube (K, Z): a model whose
         lag differs from the one the tube was built for is not the tube's model. The tube is
         rebuilt when K_delta leaves the band TUBE_K_BAND around the one it was built for (each
         rebuild may compute a disturbance set W: an estimate wandering by a few per cent
@@ -333,7 +321,6 @@ class PlanAController(CompensatedController):
             self._tube_K = self._K_built = float(self.identified.K_delta)
         self.identified = replace(self.identified, K_delta=float(K_delta))
         self.model = model_params_for(self.compensation.mode, self.identified)
-        self.compensation.model = self.model
         self.problem.set_params(self.identified, self.model)
         if self.tube is not None and self.tube_for is not None:
             K = float(K_delta)
@@ -342,69 +329,32 @@ class PlanAController(CompensatedController):
                 self.tube = self.tube_for(self.model)
                 self._tube_K = K
                 self._cache_tubes()
+        return self.model
 
     #: K_delta (1/s) the tube in use was built for, and the one at construction (None
     #: until the first change).
     _tube_K: float | None = None
     _K_built: float | None = None
 
-    @property
-    def cycle_period(self) -> float | None:
-        """High-level period the simulator must use (fixed mode: t_h), else None."""
-        return self.compensation.cycle_period
-
-    def compute_bound(self) -> float:
-        """Bound on the computation time in use this cycle (s)."""
-        return float(self.estimator.bound)
-
-    def caution(self) -> float:
-        """Weight ``w`` in [0, 1] of the cautious settings this cycle (see ``cautious_speed``)."""
-        if self._opponents:
+    def caution(self, delay: float, opponents: tuple = ()) -> float:
+        """Weight ``w`` in [0, 1] of the cautious settings in a cycle with ``opponents`` in
+        view and the known ``delay`` (s; t_a + computation-time bound): see
+        ``cautious_speed``."""
+        if opponents:
             return 1.0
         late = self.cfg.cautious_delay
         if late is None:
             return 0.0
-        return min((self.bound_t_a() + self.compute_bound()) / late, 1.0)
+        return min(delay / late, 1.0)
 
-    def reaction_scale(self) -> float:
-        """Factor (0, 1] on the speed reference this cycle for the delays the controller knows
-        (:func:`~dartmpc.control.tube.delay_margin.reaction_speed_scale`; t_a: the
-        :meth:`bound_t_a`, with t_a estimated online its bound)."""
-        return reaction_speed_scale(self.bound_t_a() + self.compute_bound(),
-                                    float(self.identified.K_delta), self.cfg.reaction_time)
+    def reaction_scale(self, delay: float) -> float:
+        """Factor (0, 1] on the speed reference for the known ``delay`` (s; t_a +
+        computation-time bound; :func:`~dartmpc.control.tube.delay_margin.reaction_speed_scale`)."""
+        return reaction_speed_scale(delay, float(self.identified.K_delta), self.cfg.reaction_time)
 
-    def plan(self, obs: Observation) -> Plan:
-        """One high-level cycle (never raises; see the module docstring)."""
-        t0 = time.perf_counter()
-        self._clock = clock = StageClock()
-        self._cycles += 1
-        self._opponents, self._t_obs = obs.opponents, obs.t
-        self._x_start, self._lead = None, 0.0
-        if not math.isfinite(obs.t):   # no time stamp: nothing can be scheduled, brake
-            self._opponents, self._t_obs = obs.opponents, self._t_last
-            plan = self._fallback_plan(self._t_last, None, "non-finite time",
-                                       reason="non_finite_time")
-            return self._finish(plan, t0, self._t_last, {})
-        self._t_last = float(obs.t)
-        obs = self.complete_observation(obs)
-        actuation = self.apply_actuation_estimate()
-        try:
-            _, shift, t_start = self.measure_and_shift(obs, self._kappa, clock)
-            x_init = np.asarray(shift.x_init, dtype=float).copy()
-            self._x_start, self._lead = shift.x_start, shift.lead
-            info_extra = {"shift_s": float(shift.horizon)}
-            on_arrival = shift.t_start is None
-            if actuation is not None:
-                info_extra["actuation"] = actuation
-        except Exception as exc:  # noqa: BLE001 - plan() must not raise
-            return self._finish(self._fallback_plan(obs.t, None, f"state error: {exc}",
-                                                    reason="state_error"), t0, obs.t, {})
-        try:
-            plan = self._solve(t_start, x_init)
-        except Exception as exc:  # noqa: BLE001
-            plan = self._fallback_plan(t_start, x_init, f"error: {type(exc).__name__}: {exc}",
-                                       reason="error")
-        return self._finish(plan, t0, obs.t, info_extra, on_arrival)
+    def counters(self) -> dict[str, Any]:
+        """The obstacle layer's counters (``info["obstacles"]``), when there is one."""
+        return {} if self.obstacles is None else {"obstacles": self.obstacles.counters}
 
     # --- internals ------------------------------------------------------------------------
     def _tube_at(self, vx: float, kappa: float) -> tuple[NDArray, Tightening]:
@@ -417,14 +367,14 @@ class PlanAController(CompensatedController):
     def _gain_share(self, shares: dict[tuple[int, float], float], K: NDArray, vx: float,
                     kappa: float) -> float:
         """Share of the gain ``K`` the low-level loop may apply behind the actuation delay the
-        controller allows for (:meth:`bound_t_a`; ``full`` mode only;
+        controller allows for (:attr:`limits_t_a`; ``full`` mode only;
         :mod:`dartmpc.control.tube.delay_margin`) at the operating point (``vx`` m/s,
         ``kappa`` 1/m), cached in ``shares`` (the gain's own) per (delay in low-level ticks,
         K_delta)."""
         comp = self.compensation
         if comp.mode != "full" or not self.cfg.delay_gain_share:
             return 1.0
-        m = round(self.bound_t_a() / comp.step)
+        m = round(self.limits_t_a() / comp.step)
         if m <= 0:
             return 1.0
         key = (m, float(self.model.K_delta))
@@ -453,23 +403,8 @@ class PlanAController(CompensatedController):
             e = self._tube_cache[id(tube)] = _TubeEntry(tube, K, tightening(tube))
         return e
 
-    def _shifted(self, t_start: float) -> tuple[NDArray, NDArray] | None:
-        """Previous plan's (x̄, ū) shifted to ``t_start`` and padded to N, or None."""
-        prev = self._prev
-        if (prev is None or prev.x is None or not math.isfinite(t_start)
-                or not (np.all(np.isfinite(prev.x)) and np.all(np.isfinite(prev.u)))):
-            return None   # never replay a plan built on non-finite data
-        m = round((t_start - prev.t_start) / prev.dt)
-        N = self.N
-        if m < 0 or m >= N or abs(prev.dt - self.dt) > 1e-12:
-            return None
-        X = np.concatenate([prev.x[m:], np.repeat(prev.x[-1:], m, axis=0)])
-        U = np.concatenate([prev.u[m:], np.repeat(prev.u[-1:], m, axis=0)])
-        if m:  # extrapolate s of the padded tail at the last speed
-            X[N + 1 - m:, I.S] = prev.x[-1, I.S] + prev.x[-1, I.VX] * self.dt * np.arange(1, m + 1)
-        return X, U
-
-    def _guess(self, t_start: float, x_init: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    def _guess(self, t_start: float, x_init: NDArray, prev: Plan | None
+               ) -> tuple[NDArray, NDArray, NDArray]:
         """Linearisation trajectory (X (N+1, 7), U (N, 2)) and u_prev for this cycle: the
         previous plan shifted, or — at the start and after a fallback — the measured state
         held along the reference at its speed.
@@ -477,10 +412,9 @@ class PlanAController(CompensatedController):
         A fallback plan is a stale plan (or a braking plan) the car is no longer on: its
         tyres linearised there say the car cannot turn and the QP fails again
         (``docs/tuning.md``, "Plan A")."""
-        prev = self._prev
         stale = prev is not None and bool(prev.info.get("fallback"))
-        sh = None if stale else self._shifted(t_start)
         N, dt = self.N, self.dt
+        sh = None if stale else shift_plan(prev, t_start, N, dt)
         if sh is not None:
             X, U = sh   # new arrays: modified in place
             X[:, I.S] = x_init[I.S] + (X[:, I.S] - X[0, I.S])
@@ -494,25 +428,24 @@ class PlanAController(CompensatedController):
         U[:, 0] = x_init[I.DELTA]
         return X, U, np.array([x_init[I.DELTA], 0.0])
 
-    def _solve(self, t_start: float, x_init: NDArray) -> Plan:
-        if not np.all(np.isfinite(x_init)):
-            return self._fallback_plan(t_start, None, "non-finite state",
-                                       reason="non_finite_state")
-        X, U, u_prev = self._guess(t_start, x_init)
+    def solve(self, cycle: Cycle) -> Plan | SolveFailure:
+        """One cycle's tube MPC (module docstring, steps 3-4) from ``cycle.x_init``."""
+        t_start, x_init, opponents = cycle.t_start, cycle.x_init, cycle.obs.opponents
+        X, U, u_prev = self._guess(t_start, x_init, cycle.prev)
         problem = self.problem
         lin = problem.linearise(X, U)
         K, h = self._tube_at(float(x_init[I.VX]), float(lin.kappa[0]))
-        clock = self._clock
+        clock = cycle.clock
         clock.lap("linearise")
-        w = self.caution()
-        late = self.reaction_scale()
+        w = self.caution(cycle.t_a + cycle.bound, opponents)
+        late = self.reaction_scale(cycle.t_a + cycle.bound)
         x_ref = problem.references(lin.s, w, late)
         layer = None
-        if self.obstacles is not None and self._opponents:
+        if self.obstacles is not None and opponents:
             tube = None if self.tube is None else self.tube.at(float(x_init[I.VX]),
                                                                 float(lin.kappa[0]))
             clock.lap("bounds")
-            layer = self.obstacles.step(self._opponents, self._t_obs, t_start, x_init, X, tube,
+            layer = self.obstacles.step(opponents, cycle.obs.t, t_start, x_init, X, tube,
                                         clock=clock)
             if layer is not None:
                 # the planner slows down for traffic; it never exceeds the speed profile
@@ -527,83 +460,41 @@ class PlanAController(CompensatedController):
         clock.lap("bounds")
         left = clock.remaining(self.cfg.cycle_budget)
         if left is not None and left <= 0.0:
-            return self._fallback_plan(t_start, x_init, "cycle budget spent", capped=True,
-                                       reason="capped")
+            return SolveFailure("cycle budget spent", "capped", capped=True)
         if self._fail_solves > 0:
             self._fail_solves -= 1
-            return self._fallback_plan(t_start, x_init, "injected solver failure",
-                                       reason="injected_solver_failure")
+            return SolveFailure("injected solver failure", "injected_solver_failure")
         sol = qp.solve(d, X, U, warm_shift=shift, time_limit=left)
         self._qp_last = qp
         clock.lap("qp")
         if not sol.ok:
-            return self._fallback_plan(t_start, x_init, sol.message, infeasible=sol.infeasible,
-                                       sol=sol, capped=sol.capped,
-                                       reason="capped" if sol.capped else "qp_failed")
+            return SolveFailure(sol.message, "capped" if sol.capped else "qp_failed",
+                                infeasible=sol.infeasible, capped=sol.capped,
+                                qp_ms=sol.solve_ms, iterations=sol.iterations)
         self._qp_t = t_start
-        self._streak = 0
         infeasible = sol.soft_active > 0
-        self._infeasible += int(infeasible)
         info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
                 "caution": w, "reaction_scale": late,
                 "tube_e1": min(h.e1, self.cfg.max_lateral_tightening),
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False}
-        plan = Plan(t_start=t_start, dt=self.dt, u=problem.to_car_pedal(sol.u), x=sol.x, K=K,
+        return Plan(t_start=t_start, dt=self.dt, u=problem.to_car_pedal(sol.u), x=sol.x, K=K,
                     info=info)
-        self._prev = plan
-        return plan
 
-    def _fallback_plan(self, t_start: float, x_init: NDArray | None, status: str, *,
-                       infeasible: bool = False, sol: MPCSolution | None = None,
-                       capped: bool = False, reason: str = "qp_failed") -> Plan:
-        """The fallback ladder (``reason`` names why, ``fallback_kind`` what it did):
-
-        1. ``shifted``: the last plan shifted to ``t_start`` — only while at most
-           ``fallback_shift_cycles`` fallbacks ran in a row, the state is known (finite) and
-           lies within the replayed plan's tube (``|Δe1|`` ≤ its tube margin +
-           ``fallback_tube_m``), and the plan is finite;
-        2. ``brake``: full braking along the line from the measured state, or — the state
-           unknown — from the last plan's state at ``t_start``; with neither, the pedal at
-           −1 and the steering at 0 (no nominal states: the low level adds no feedback).
-        """
-        self._fallback += 1
-        self._streak += 1
-        self._infeasible += int(infeasible)
-        self._capped += int(capped)
-        info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
-                                "capped": capped, "fallback_reason": reason,
-                                "fallback_streak": self._streak,
-                                "qp_ms": sol.solve_ms if sol else None,  # None: no QP solved
-                                "iterations": sol.iterations if sol else 0,
-                                "slack": 0.0, "soft_active": 0}
-        sh = self._shifted(t_start)
-        known = x_init is not None and bool(np.all(np.isfinite(x_init)))
-        if (sh is not None and known and self._streak <= self.cfg.fallback_shift_cycles
-                and self._inside_tube(x_init, sh[0][0])):
-            X, U = sh
-            info["fallback_kind"] = "shifted"
-            plan = Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=self._prev.K, info=info)
-            self._prev = plan
-            return plan
-        info["fallback_kind"] = "brake"
-        start = x_init if known else (sh[0][0] if sh is not None else None)
-        if start is None or not math.isfinite(t_start):
-            self._prev = None
-            return Plan(t_start=t_start if math.isfinite(t_start) else self._t_last,
-                        dt=self.dt, u=np.tile([0.0, -1.0], (self.N, 1)), info=info)
-        plan = self._braking_plan(t_start, start, info)
-        self._prev = plan
-        return plan
-
-    def _inside_tube(self, x: NDArray, x_nom: NDArray) -> bool:
-        """Whether state ``x`` lies laterally within the tube of a replayed nominal ``x_nom``."""
+    def may_replay(self, x: NDArray, x_nom: NDArray) -> bool:
+        """Whether state ``x`` lies laterally within the tube of a replayed nominal ``x_nom``
+        (``|Δe1|`` ≤ its tube margin + ``fallback_tube_m``)."""
         _, h = self._tube_at(float(x_nom[I.VX]), 0.0)
         return abs(float(x[I.E1] - x_nom[I.E1])) <= h.e1 + self.cfg.fallback_tube_m
 
-    def _braking_plan(self, t_start: float, x_init: NDArray, info: dict) -> Plan:
-        """Full braking along the line; steering = curvature feed-forward + lane feedback."""
+    def braking_plan(self, t_start: float, x_init: NDArray | None, delta: float,
+                     info: dict) -> Plan:
+        """Full braking along the line from ``x_init``; steering = curvature feed-forward +
+        the tube's feedback on the lane. With no state: the pedal at −1 and the steering at 0
+        (``delta`` unused; no nominal states: the low level adds no feedback)."""
         N, dt, p = self.N, self.dt, self.model
+        if x_init is None:
+            return Plan(t_start=t_start, dt=dt, u=np.tile([0.0, -1.0], (N, 1)), info=info)
         v = np.empty(N + 1)
         v[0] = max(float(x_init[I.VX]), 0.0)
         for k in range(N):
@@ -618,31 +509,24 @@ class PlanAController(CompensatedController):
         K, _ = self._tube_at(float(v[0]), float(kap[0]))
         return Plan(t_start=t_start, dt=dt, u=U, x=X, K=K, info=info)
 
-    def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict,
-                on_arrival: bool = False) -> Plan:
-        info = dict(plan.info)
-        info.update(extra)
-        info["infeasible_cycles"] = self._infeasible
-        info["fallback_cycles"] = self._fallback
-        info["capped_cycles"] = self._capped
-        info["cycles"] = self._cycles
-        if self.obstacles is not None:
-            info["obstacles"] = self.obstacles.counters
-        final = replace(plan, info=info, start_on_arrival=on_arrival)
-        if self._prev is plan:
-            self._prev = final   # kept with x̄ on the optimisation grid (t_x0 + k dt)
-        if (final.x is not None and self._lead > 0.0 and self._x_start is not None
-                and np.all(np.isfinite(self._x_start))):
-            final = replace(final, x=issue_time_states(final.x, self._x_start, self._lead,
-                                                       final.dt))
-        if final.x is not None and not np.all(np.isfinite(final.x)):
-            final = replace(final, x=None, K=None)   # no NaN nominal reaches the history
-        self._pending_t = t_obs if math.isfinite(t_obs) else self._t_last
-        self.compensation.history.push(final, self._pending_t + self.compute_bound())
-        self._clock.lap("finish")
-        info["stages_ms"], info["stages_cpu_ms"] = self._clock.ms, self._clock.cpu_ms
-        info["plan_ms"] = (time.perf_counter() - t0) * 1e3
-        return final
+class PlanAController(DelayAwareController):
+    """Plan A: the :class:`~dartmpc.control.delay_aware.DelayAwareController` with
+    :class:`PlanAStrategy` (Controller protocol). The arguments are the strategy's, plus ``t_a``
+    (s, the actuation delay the controller assumes) and ``estimator`` (the computation-time
+    bound estimator, ``dartmpc.delay``; default ``DEFAULT_ESTIMATOR``)."""
+
+    solver: PlanAStrategy
+
+    def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray],
+                 params: ControllerParams, *, compensation: str = "none", t_a: float = 0.0,
+                 estimator: Any = None, **strategy: Any) -> None:
+        super().__init__(PlanAStrategy(reference, speed, params, compensation=compensation,
+                                       **strategy),
+                         reference, compensation=compensation, t_a=t_a, estimator=estimator)
+
+    def inject_solver_failures(self, k: int) -> None:
+        """Fault injection (:mod:`dartmpc.sim.faults`): the next ``k`` QP solves fail."""
+        self.solver.inject_solver_failures(k)
 
 
 def plan_a_from_racing_line(line: Any, params: ControllerParams, **kw: Any) -> PlanAController:
@@ -727,7 +611,7 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
                            drive_rear_share=1.0 - float(vehicle.drive_front_share),
                            cautious_speed=None if cautious is speed else cautious)
     if tube is not None:
-        ctrl.tube_for = lambda m: _tube_schedule(identified, m, cfg.mpc.dt)
+        ctrl.solver.tube_for = lambda m: _tube_schedule(identified, m, cfg.mpc.dt)
     return ctrl
 
 

@@ -4,11 +4,14 @@
 ξ from the observation (the racing line's Frenet pose, speed ``v_x``) → ``u = [δ, p]``, a plan
 of one command held from its arrival (``Plan.start_on_arrival``; ``compute_bound() = 0``).
 
-``plan-b`` (:class:`PlanBController`) is the paper's Plan B: per cycle
+``plan-b`` (:class:`PlanBController`) is the paper's Plan B: the delay-aware controller
+(:class:`~dartmpc.control.delay_aware.DelayAwareController`: the same estimator, shift, plan
+history, fallback ladder and counters as Plan A) with the solve strategy :class:`PlanBStrategy`.
+Per cycle
 
-1. measured controller state ``x(t) = state_from_observation(obs, reference)``;
-2. the delay compensation of the mode (:class:`~dartmpc.control.compensation.DelayCompensation`,
-   the same estimator and shift as Plan A): initial state ``x_init`` and ``t_start``;
+1. measured controller state ``x(t) = state_from_observation(obs, reference)`` (the controller);
+2. the delay compensation of the mode (:class:`~dartmpc.control.compensation.DelayCompensation`):
+   initial state ``x_init`` and ``t_start`` (the controller);
 3. the policy rolled out on the nominal model of the mode from ``x_init`` → ``(X̂, Û)``;
 4. the guard QP (:class:`~dartmpc.control.learned.guard.SafetyGuard`) → refined ``U``, states ``X``;
 5. a :class:`Plan` (``t_start``, ``dt``, ``U``, ``X``) for the buffer and low-level loop;
@@ -19,13 +22,14 @@ far off the line or standing) or the guard fails on it with no refined plan left
 the guard refines :func:`~dartmpc.control.learned.guard.recovery_rollout` (steer back to the line,
 accelerate to the profile) instead; ``info["recovery"]``, ``recovery_cycles`` count those.
 
-Fallbacks (counted in ``info``; :meth:`PlanBController.plan` never raises): QP without a usable
-solution → the last refined (QP-solved) plan shifted to ``t_start`` — never a fallback plan
-shifted again, so a stale plan expires N steps after its solve; none left (or the policy
-failed) → braking (pedal −1, steering held at the current angle; above the calibrated
-brake-stable speed the guard's pedal floor, :meth:`SafetyGuard.pedal_floor`). ``infeasible_cycles`` counts cycles
-whose QP needed its CBF/lane slacks, ``capped_cycles`` those whose guard QP hit its iteration cap
-or the cycle's wall-clock budget (``PlanBConfig.cycle_budget``; the same fallbacks).
+Fallbacks (the controller's ladder; ``plan`` never raises): a guard QP without a usable
+solution, or capped by its iteration cap or the cycle's wall-clock budget
+(``PlanBConfig.cycle_budget``), or a failed policy without recovery → the last refined
+(QP-solved) plan shifted to ``t_start`` — never a fallback plan shifted again, so a stale plan
+expires N steps after its solve; none left → braking (pedal −1, steering held at the current
+angle; above the calibrated brake-stable speed the guard's pedal floor,
+:meth:`SafetyGuard.pedal_floor`). ``infeasible_cycles`` counts cycles whose QP needed its
+CBF/lane slacks.
 """
 
 from __future__ import annotations
@@ -39,12 +43,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.base import Observation, Plan, StageClock, default_cycle_budget
-from dartmpc.control.compensation import (
-    CompensatedController,
-    DelayCompensation,
-    model_params_for,
-)
+from dartmpc.control.base import Observation, Plan, default_cycle_budget
+from dartmpc.control.compensation import DelayCompensation, model_params_for
+from dartmpc.control.delay_aware import Cycle, DelayAwareController, SolveFailure
 from dartmpc.control.learned.guard import (
     GuardConfig,
     SafetyGuard,
@@ -63,8 +64,6 @@ from dartmpc.control.model.dynamics import (
     NX,
     ControllerParams,
     StateIdx,
-    TrackCurvature,
-    warm_up,
 )
 from dartmpc.control.model.lqr import lqr_terminal
 from dartmpc.control.qp.tube_mpc import MPCConfig
@@ -184,16 +183,17 @@ class PlanBConfig:
                               "plan-b")
 
 
-class PlanBController(CompensatedController):
-    """Learned policy + delay-aware safety guard (Controller protocol; module docstring).
+class PlanBStrategy:
+    """Plan B's solve strategy for :class:`~dartmpc.control.delay_aware.DelayAwareController`:
+    the policy's rollout refined by the safety guard (module docstring, steps 3-5).
 
     Args:
         reference: the racing line as a Track; ``speed_at(s)`` its speed profile (m/s).
         params: identified controller-model parameters.
         policy: anything :func:`~dartmpc.control.learned.policy.load_policy` accepts (None: shipped).
-        compensation: ``none`` | ``fixed`` | ``computation`` | ``full``.
-        t_a: actuation processing delay the controller assumes (s).
-        estimator: computation-time bound estimator (default ``DEFAULT_ESTIMATOR``).
+        compensation: ``none`` | ``fixed`` | ``computation`` | ``full`` (the model's lag state
+            only in ``full``).
+        config: :class:`PlanBConfig`.
         brake_stable: ``(v_bs, p_bs)`` (m/s, pedal share) the calibrated braking stability
             (:meth:`SafetyGuard.pedal_floor`; None: full braking at every speed).
     """
@@ -201,17 +201,21 @@ class PlanBController(CompensatedController):
     name = "plan-b"
     #: No fixed period in any mode: the ``fixed`` mode shifts by t_h = N·dt but the cycles
     #: run back to back (Plan A's fixed mode, in contrast, keeps t_h as its period).
-    cycle_period: float | None = None
+    fixed_period = False
+    #: The ladder replays the last refined (QP-solved) plan only, never a fallback plan
+    #: shifted again, for as long as it lasts: a stale plan expires N steps after its solve.
+    replays_fallbacks = False
+    max_replays = None
+    pedal_gains = (1.0, 1.0)   # the model's pedal is the car's
+    compensation: DelayCompensation   # set by the controller (read: nominal_command)
+    limits_t_a: Callable[[], float]   # set by the controller (not used by Plan B)
 
     def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray],
                  params: ControllerParams, policy: Any = None, *, compensation: str = "full",
-                 t_a: float = 0.0, estimator: Any = None,
                  config: PlanBConfig | None = None,
                  brake_stable: tuple[float, float] | None = None) -> None:
         self.cfg = cfg = config or PlanBConfig()
         self.reference = reference
-        self.guard_kappa = TrackCurvature(reference)   # κ(s) (1/m) at an unwrapped s
-        warm_up(model_params_for(compensation, params), self.guard_kappa)
         self.speed_at = speed_at
         self.params = params
         self.model = model_params_for(compensation, params)
@@ -226,122 +230,80 @@ class PlanBController(CompensatedController):
                        cfg.feature)
         self.K = (lqr_terminal(self.model, MPCConfig(N=g.N, dt=g.dt), cfg.nominal_speed)[1]
                   if cfg.feedback else None)
-        self.use_reference_and_estimator(reference, estimator)
-        self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=g.N * g.dt,
-                                              model=self.model)
-        self.reset(0)
+        self.reset()
 
-    # --- Controller protocol --------------------------------------------------------------
-    def reset(self, seed: int) -> None:
-        """Forget the previous plan, the counters and the estimator's measurements."""
-        self._prev: Plan | None = None
-        self._solved: Plan | None = None
+    def reset(self) -> None:
+        """Forget the last rollout and the recovery counter."""
         self._rollout: tuple[float, NDArray] | None = None   # (t_start, Û) of the last rollout
-        self._infeasible = self._fallback = self._cycles = self._capped = 0
         self._recovery = 0            # cycles whose guard refined the recovery proposal
-        self._pending_t: float | None = None
-        self._t_last = 0.0            # last finite observation time (s)
-        self._clock = StageClock()    # this cycle's stage times (info["stages_ms"])
-        self.compensation.history.clear()
-        self.estimator.reset()
-        self.reset_actuation()
 
     def steering_lag(self) -> float:
         """K_delta (1/s) of the real actuator in the controller's parameters."""
         return float(self.params.K_delta)
 
-    def set_steering_lag(self, K_delta: float) -> None:
-        """K_delta (1/s) for the model, the guard and the compensation's prediction."""
+    def set_steering_lag(self, K_delta: float) -> ControllerParams:
+        """K_delta (1/s) for the model and the guard; returns the model (for the
+        compensation's prediction)."""
         self.params = replace(self.params, K_delta=float(K_delta))
         self.model = model_params_for(self.compensation.mode, self.params)
-        self.compensation.model = self.model
         self.guard.params, self.guard.model = self.params, self.model
+        return self.model
 
-    def compute_bound(self) -> float:
-        """Bound on the computation time in use this cycle (s); 0 in mode ``none``."""
-        if self.compensation.mode == "none":
-            return 0.0
-        return float(self.estimator.bound)
+    def counters(self) -> dict[str, Any]:
+        """``recovery_cycles``: cycles whose guard refined the recovery proposal."""
+        return {"recovery_cycles": self._recovery}
 
-    def plan(self, obs: Observation) -> Plan:
-        """One high-level cycle (never raises; see the module docstring)."""
-        return self.plan_with(obs, self.policy)
+    def may_replay(self, x: NDArray, x_nominal: NDArray) -> bool:
+        """Always: the guard's plan is replayed while it lasts."""
+        return True
 
-    def plan_with(self, obs: Observation, policy: Policy) -> Plan:
-        """One high-level cycle whose rollout (step 3) uses ``policy`` instead of the
-        controller's own: the guard around another agent's proposal (e.g. its command held
-        over the horizon, :class:`dartmpc.gym.guard.HeldCommand`). Never raises."""
-        t0 = time.perf_counter()
-        self._clock = clock = StageClock()
-        self._cycles += 1
-        extra: dict[str, Any] = {}
-        if not math.isfinite(obs.t):   # no time stamp: brake, steering held
-            obs = replace(obs, t=self._t_last)
-            plan = self._fallback_plan(obs.t, None, float(np.nan_to_num(obs.state[6])),
-                                       "non-finite time", reason="non_finite_time")
-            return self._finish(plan, t0, obs.t, extra)
-        self._t_last = float(obs.t)
-        obs = self.complete_observation(obs)
-        actuation = self.apply_actuation_estimate()
-        on_arrival = False
-        try:
-            u_hold, shift, t_start = self.measure_and_shift(obs, self.guard_kappa, clock)
-            x_init = np.asarray(shift.x_init, dtype=float)
-            extra = {"shift_s": float(shift.horizon)}
-            on_arrival = shift.t_start is None
-            if actuation is not None:
-                extra["actuation"] = actuation
-            plan = self._solve(obs, policy, t_start, x_init, float(shift.horizon), u_hold)
-        except Exception as exc:  # noqa: BLE001 - plan() must not raise
-            plan = self._fallback_plan(obs.t, None, float(obs.state[6]),
-                                       f"error: {type(exc).__name__}: {exc}", reason="error")
-        return self._finish(plan, t0, obs.t, extra, on_arrival)
+    def braking_plan(self, t_start: float, start: NDArray | None, delta: float,
+                     info: dict) -> Plan:
+        """Braking with the steering held at ``delta`` (rad), no nominal states: pedal −1, or
+        above the calibrated brake-stable speed the guard's pedal floor at ``start``'s speed."""
+        v = np.nan if start is None else float(start[I.VX])
+        pedal = float(self.guard.pedal_floor(v)) if math.isfinite(v) else -1.0
+        return Plan(t_start=t_start, dt=self.dt, u=np.tile([delta, pedal], (self.N, 1)),
+                    info=info)
 
-    # --- internals ------------------------------------------------------------------------
-    def _solve(self, obs: Observation, policy: Policy, t_start: float, x_init: NDArray,
-               shift_s: float, u_hold: NDArray) -> Plan:
-        if not np.all(np.isfinite(x_init)):
-            return self._fallback_plan(t_start, None, float(u_hold[0]), "non-finite state",
-                                       reason="non_finite_state")
+    def solve(self, cycle: Cycle, policy: Policy | None = None) -> Plan | SolveFailure:
+        """Steps 3-5 of the module docstring from ``cycle.x_init``; ``policy`` instead of the
+        strategy's own for the rollout (None: its own)."""
+        policy = self.policy if policy is None else policy
+        t_start, x_init, clock = cycle.t_start, cycle.x_init, cycle.clock
         ro = policy_rollout(policy, x_init, self.N, self.dt, self.model, self.reference,
                             self.speed_at, self.cfg.feature, guess=self._rollout_guess(t_start))
         recovering = ro is None
         if recovering:
             self._rollout = None
             if not self.cfg.recovery:
-                return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]),
-                                           "policy failed", reason="policy_failed")
+                return SolveFailure("policy failed", "policy_failed")
             ro = self._recovery_proposal(x_init)
         else:
             self._rollout = (t_start, ro[1])
         X_hat, U_hat = ro
-        u_start = self.compensation.nominal_command(t_start, u_hold)
-        self._clock.lap("rollout")
-        res = self.guard.solve(X_hat, U_hat, u_start, obs.opponents, shift_s, clock=self._clock,
-                               budget=self.cfg.cycle_budget)
-        if (not res.ok and not recovering and self.cfg.recovery
-                and self._shifted(t_start) is None):
+        u_start = self.compensation.nominal_command(t_start, cycle.u_hold)
+        clock.lap("rollout")
+        res = self.guard.solve(X_hat, U_hat, u_start, cycle.obs.opponents, cycle.shift_s,
+                               clock=clock, budget=self.cfg.cycle_budget)
+        if not res.ok and not recovering and self.cfg.recovery and not cycle.can_replay():
             # no refined plan left to replay: the recovery proposal before braking
             recovering = True
             X_hat, U_hat = self._recovery_proposal(x_init)
-            res = self.guard.solve(X_hat, U_hat, u_start, obs.opponents, shift_s,
-                                   clock=self._clock, budget=self.cfg.cycle_budget)
+            res = self.guard.solve(X_hat, U_hat, u_start, cycle.obs.opponents, cycle.shift_s,
+                                   clock=clock, budget=self.cfg.cycle_budget)
         sol = res.solution
         if not res.ok:
-            return self._fallback_plan(t_start, x_init, float(x_init[I.DELTA]), sol.message,
-                                       infeasible=sol.infeasible, qp_ms=sol.solve_ms,
-                                       capped=sol.capped,
-                                       reason="capped" if sol.capped else "qp_failed")
+            return SolveFailure(sol.message, "capped" if sol.capped else "qp_failed",
+                                infeasible=sol.infeasible, capped=sol.capped,
+                                qp_ms=sol.solve_ms, iterations=sol.iterations)
         infeasible = sol.soft_active > 0
-        self._infeasible += int(infeasible)
         self._recovery += int(recovering)
         info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False, "recovery": recovering,
                 "policy_delta0": float(U_hat[0, 0]), "policy_pedal0": float(U_hat[0, 1])}
-        plan = Plan(t_start=t_start, dt=self.dt, u=res.u, x=res.x, K=self.K, info=info)
-        self._prev = self._solved = plan
-        return plan
+        return Plan(t_start=t_start, dt=self.dt, u=res.u, x=res.x, K=self.K, info=info)
 
     def _recovery_proposal(self, x_init: NDArray) -> tuple[NDArray, NDArray]:
         """The guard's proposal when the policy has none or its proposal failed with no
@@ -360,63 +322,30 @@ class PlanBController(CompensatedController):
             return None
         return np.concatenate([U[m:], np.repeat(U[-1:], m, axis=0)])
 
-    def _shifted(self, t_start: float) -> Plan | None:
-        prev = self._solved
-        if (prev is None or prev.x is None or not math.isfinite(t_start)
-                or not np.all(np.isfinite(prev.x))):
-            return None   # never replay a plan built on non-finite data
-        m = round((t_start - prev.t_start) / prev.dt)
-        if m < 0 or m >= self.N:
-            return None
-        X = np.concatenate([prev.x[m:], np.repeat(prev.x[-1:], m, axis=0)])
-        U = np.concatenate([prev.u[m:], np.repeat(prev.u[-1:], m, axis=0)])
-        if m:
-            X[self.N + 1 - m:, I.S] = (prev.x[-1, I.S]
-                                       + prev.x[-1, I.VX] * self.dt * np.arange(1, m + 1))
-        return Plan(t_start=t_start, dt=self.dt, u=U, x=X, K=prev.K)
 
-    def _fallback_plan(self, t_start: float, x_init: NDArray | None, delta: float, status: str,
-                       *, reason: str, infeasible: bool = False, qp_ms: float | None = None,
-                       capped: bool = False) -> Plan:
-        """The last refined plan shifted, else braking; ``status`` the text for ``info``,
-        ``reason`` the ``fallback_reason`` (as Plan A's: qp_failed, capped, ...)."""
-        self._fallback += 1
-        self._infeasible += int(infeasible)
-        self._capped += int(capped)
-        info: dict[str, Any] = {"status": status, "infeasible": infeasible, "fallback": True,
-                                "capped": capped, "fallback_reason": reason,
-                                "qp_ms": qp_ms, "slack": 0.0, "soft_active": 0}
-        sh = self._shifted(t_start)
-        if sh is not None:
-            info["fallback_kind"] = "shifted"
-            plan = replace(sh, info=info)
-        else:
-            info["fallback_kind"] = "brake"
-            v = np.nan if x_init is None else float(x_init[I.VX])
-            pedal = float(self.guard.pedal_floor(v)) if math.isfinite(v) else -1.0
-            plan = Plan(t_start=t_start, dt=self.dt, u=np.tile([delta, pedal], (self.N, 1)),
-                        info=info)
-        self._prev = plan
-        return plan
+class PlanBController(DelayAwareController):
+    """Plan B: the :class:`~dartmpc.control.delay_aware.DelayAwareController` with
+    :class:`PlanBStrategy` (Controller protocol). The arguments are the strategy's, plus
+    ``t_a`` (s, the actuation delay the controller assumes) and ``estimator`` (the
+    computation-time bound estimator; default ``DEFAULT_ESTIMATOR``)."""
 
-    def _finish(self, plan: Plan, t0: float, t_obs: float, extra: dict,
-                on_arrival: bool = False) -> Plan:
-        info = dict(plan.info)
-        info.update(extra)
-        info.update(cycles=self._cycles, infeasible_cycles=self._infeasible,
-                    fallback_cycles=self._fallback, capped_cycles=self._capped,
-                    recovery_cycles=self._recovery)
-        final = replace(plan, info=info, start_on_arrival=on_arrival)
-        if self._prev is plan:
-            self._prev = final
-        if self._solved is plan:
-            self._solved = final
-        self._pending_t = t_obs
-        self.compensation.history.push(final, t_obs + self.compute_bound())
-        self._clock.lap("finish")
-        info.update(stages_ms=self._clock.ms, stages_cpu_ms=self._clock.cpu_ms,
-                    plan_ms=(time.perf_counter() - t0) * 1e3)
-        return final
+    solver: PlanBStrategy
+
+    def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray],
+                 params: ControllerParams, policy: Any = None, *, compensation: str = "full",
+                 t_a: float = 0.0, estimator: Any = None,
+                 config: PlanBConfig | None = None,
+                 brake_stable: tuple[float, float] | None = None) -> None:
+        super().__init__(PlanBStrategy(reference, speed_at, params, policy,
+                                       compensation=compensation, config=config,
+                                       brake_stable=brake_stable),
+                         reference, compensation=compensation, t_a=t_a, estimator=estimator)
+
+    def plan_with(self, obs: Observation, policy: Policy) -> Plan:
+        """One high-level cycle whose rollout (step 3) uses ``policy`` instead of the
+        controller's own: the guard around another agent's proposal (e.g. its command held
+        over the horizon, :class:`dartmpc.gym.guard.HeldCommand`). Never raises."""
+        return self.run_cycle(obs, policy=policy)
 
 
 #: Friction and brake-force shares of the speed profile the policy sees as ``v_target``: the
