@@ -102,17 +102,33 @@ CIRCUIT_KEYS = ("track", "status", "error", "completed", "stop_reason", "lap_tim
                 "sim_time_s", "boundary_violations", "max_abs_e1_m", "fallback_cycles")
 
 
-def run_passenger(ctx) -> list[dict[str, Any]]:
+def _circuit_rows(ctx, config: str) -> list[dict[str, Any]]:
     return [{k: r.get(k) for k in CIRCUIT_KEYS} | {"track": Path(str(r["track"])).stem}
-            for r in _tier_rows(ctx, "examples/real_tracks_passenger.yaml")]
+            for r in _tier_rows(ctx, config)]
 
 
-def render_passenger(data: list[dict[str, Any]]) -> str:
+def _render_circuits(data: list[dict[str, Any]], header: str) -> str:
     rows = [[r["track"], _cell(r)] for r in data]
     clean = sum(1 for r in data if r["status"] == "ok" and r["completed"]
                 and not r["boundary_violations"])
-    return (md_table(["circuit", "Plan A full (passenger-car, plant dartmpc)"], rows)
+    return (md_table(["circuit", header], rows)
             + f"\n{clean} of {len(data)} circuits completed with 0 violations.\n")
+
+
+def run_passenger(ctx) -> list[dict[str, Any]]:
+    return _circuit_rows(ctx, "examples/real_tracks_passenger.yaml")
+
+
+def render_passenger(data: list[dict[str, Any]]) -> str:
+    return _render_circuits(data, "Plan A full (passenger-car, plant dartmpc)")
+
+
+def run_std(ctx) -> list[dict[str, Any]]:
+    return _circuit_rows(ctx, "examples/real_tracks_std.yaml")
+
+
+def render_std(data: list[dict[str, Any]]) -> str:
+    return _render_circuits(data, "Plan A full (sedan, plant commonroad-std, BMW 320i)")
 
 
 BLOCKS = [
@@ -125,4 +141,9 @@ BLOCKS = [
      "title": "The 25 real circuits with the passenger-car preset, Plan A full, paper's delays",
      "command": "dartmpc sweep examples/real_tracks_passenger.yaml",
      "run": run_passenger, "render": render_passenger},
+    {"key": "real-tracks-std", "expensive": True,
+     "title": "The 25 real circuits on the CommonRoad drift model (STD) of the BMW 320i, Plan A "
+              "full, paper's delays",
+     "command": "dartmpc sweep examples/real_tracks_std.yaml",
+     "run": run_std, "render": render_std},
 ]
