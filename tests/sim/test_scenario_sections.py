@@ -53,7 +53,7 @@ def test_plan_a_built_from_nested_and_flat_settings_is_configured_alike():
         ctrl = make_controller("plan-a", reference=line.as_reference(), racing_line=line,
                                vehicle=RACE_CAR, identified=ident, compensation="full",
                                compute_delay="paper", actuation_delay=0.03, config=cfg)
-        built.append(ctrl.cfg)
+        built.append(ctrl.solver.cfg)
     assert built[0] == built[1] and built[0].mpc.N == 12
 
 

@@ -20,7 +20,7 @@ from dartmpc.sim.replay import RunRecord
 
 def plot_scenario(out_dir: str | Path, rec: RunRecord, *, controller: Any = None,
                   title: str = "") -> list[Path]:
-    """Write ``scene.png`` of the run ``rec`` and, when ``controller.obstacles.snapshot``
+    """Write ``scene.png`` of the run ``rec`` and, when ``controller.solver.obstacles.snapshot``
     exists, ``region.png`` into ``out_dir``; return the paths written."""
     from dartmpc.viz.region_plots import plot_region
     from dartmpc.viz.scene import plot_scene
@@ -28,7 +28,8 @@ def plot_scenario(out_dir: str | Path, rec: RunRecord, *, controller: Any = None
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = [plot_scene(rec, out / "scene.png", title=title)]
-    snap = getattr(getattr(controller, "obstacles", None), "snapshot", None)
+    solver = getattr(controller, "solver", controller)   # a delay-aware controller's strategy
+    snap = getattr(getattr(solver, "obstacles", None), "snapshot", None)
     if snap is not None:
         s0 = float(snap.ego_se[0])
         paths.append(plot_region(
