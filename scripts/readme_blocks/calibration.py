@@ -13,6 +13,8 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from readme_results import md_table
 
+from dartmpc.errors import ConfigError
+
 #: the log the calibration is fitted to: a pure-pursuit lap of the race car without delays
 LOG_RUN = {"track": "dart-short", "controller": "pure-pursuit", "compute_delay": "const:0",
            "actuation_delay": 0.0}
@@ -47,7 +49,7 @@ def run_identification(ctx) -> list[dict[str, Any]]:
         from dartmpc.vehicle.identify import identify_steering, identify_steering_rate
 
         sedan = get_vehicle("sedan")
-    except Exception as exc:  # the commonroad extra is not installed
+    except (ImportError, ConfigError) as exc:  # the commonroad extra is not installed
         rows.append({"source": "CommonRoad ST", "quantity": "not measured",
                      "error": f"{type(exc).__name__}: {exc}"})
         return rows

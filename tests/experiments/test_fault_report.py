@@ -50,7 +50,7 @@ def test_bad_fault_axis_cli_exits_2_with_one_line(tmp_path):
     p.write_text("faults:\n  - {kind: friction_drop, t: 2, levels: [0.2]}\n")
     code = (f"import sys; sys.argv = ['dartmpc', 'sweep', {str(p)!r}, '--out', "
             f"{str(tmp_path / 'o')!r}]; import dartmpc.cli as c; c.main()")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True,
                        timeout=120)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "friction_drop" in lines[0]

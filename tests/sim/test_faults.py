@@ -103,7 +103,7 @@ def test_dropped_cycles_never_arrive(track):
 
 
 def test_measurement_dropout_holds_the_last_measurement(track):
-    log, ctrl = _run(track, [_fault("measurement_dropout", 30)], noise=(0.01,) * 7)
+    _, ctrl = _run(track, [_fault("measurement_dropout", 30)], noise=(0.01,) * 7)
     window = [(t, x) for t, x in ctrl.seen if ONSET - 1e-9 <= t < ONSET + 0.3 - 1e-9]
     assert len(window) >= 3
     last_before = [x for t, x in ctrl.seen if t < ONSET - 1e-9][-1]
@@ -200,7 +200,7 @@ def test_bad_fault_spec_cli_exits_2_with_one_line(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text("track: dart-short\nfaults:\n  - {kind: friction_drop, level: 0.3, t: 2}\n")
     code = f"import sys; sys.argv = ['dartmpc', 'run', {str(p)!r}]; import dartmpc.cli as c; c.main()"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "friction_drop" in lines[0] and "Traceback" not in r.stderr
@@ -252,6 +252,6 @@ def test_the_cli_fault_option_parses_into_a_fault_mapping():
 def test_bad_fault_option_cli_exits_2_with_one_line():
     code = ("import sys; sys.argv = ['dartmpc', 'run', 'lap', '--fault', "
             "'dropped_cycles,level=2.5,t=1']; import dartmpc.cli as c; c.main()")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=120)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "count" in lines[0]

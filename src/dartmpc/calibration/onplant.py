@@ -49,6 +49,9 @@ CODE_MODULES = ("dartmpc.vehicle.identify", "dartmpc.vehicle.plant", "dartmpc.pl
                 "dartmpc.calibration.calibration", "dartmpc.control.model.dynamics",
                 "dartmpc.control.tube.robust", "dartmpc.control.compensation")
 """Modules whose source is part of the cache key."""
+CODE = code_hash(CODE_MODULES)
+"""Their hash as this process imported them: a process that outlives an edit of these files
+keeps writing under the key of the code it runs, not of the files now on disk."""
 
 
 def default_models(cal: Calibration) -> list[tuple[Any, float]]:
@@ -83,7 +86,7 @@ def calibrate_on_plant(vehicle: Any, plant: str = "dartmpc", *, plant_dt: float 
         vehicle=vehicle, plant=ps.text,
         identified={k: float(getattr(idn, k)) for k in IDENTIFIED_KEYS + OPTIONAL_KEYS},
         provenance={"created": datetime.now(UTC).isoformat(timespec="seconds"),
-                    "source": "plant", "plant_dt_s": plant_dt, "code": code_hash(CODE_MODULES),
+                    "source": "plant", "plant_dt_s": plant_dt, "code": CODE,
                     "dartmpc": _version(),
                     "manoeuvres": "vehicle.identify: steering steps (rate, K_delta), pedal "
                                   "steps + coast-downs, steady cornering, coasting ramp-steer, "
@@ -135,7 +138,7 @@ def cache_key(vehicle: Any, plant: str, plant_dt: float,
         except PackageNotFoundError:
             extra = "missing"
     blob = json.dumps({"vehicle": asdict(vehicle), "plant": ps.text, "plant_dt": plant_dt,
-                       "code": code_hash(CODE_MODULES), "package": extra,
+                       "code": CODE, "package": extra,
                        **({"overrides": dict(overrides)} if overrides else {})}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 

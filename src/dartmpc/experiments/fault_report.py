@@ -120,9 +120,9 @@ def report_markdown(table: list[Mapping[str, Any]], firsts: list[Mapping[str, An
     modes += sorted({f["compensation"] for f in firsts} - set(modes))
     by = {(f["fault"], f["compensation"]): f for f in firsts}
     labels = list(dict.fromkeys(f["fault"] for f in firsts))
-    lines = ["First level with a violation or collision (failure rate over seeds [Wilson 95 % "
-             "CI]; '—': none up to the highest level tested; *avoidable* = the first level "
-             "whose failure the physics check calls avoidable)", "",
+    lines = [("First level with a violation or collision (failure rate over seeds [Wilson 95 % "
+              "CI]; '—': none up to the highest level tested; *avoidable* = the first level "
+              "whose failure the physics check calls avoidable)"), "",
              "| fault | " + " | ".join(modes) + " |", "|---|" + "---|" * len(modes)]
     for label in labels:
         cells = []
@@ -139,8 +139,8 @@ def report_markdown(table: list[Mapping[str, Any]], firsts: list[Mapping[str, An
                              f"[{ci[0]:.2f}, {ci[1]:.2f}]"
                              + ("" if av is None else f", avoidable from {av:g}"))
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    lines += ["", "| fault | mode | level | runs | errors | failures [95 % CI] | unavoidable "
-              "(failing) | impact / minimal speed (m/s), braked to min |",
+    lines += ["", ("| fault | mode | level | runs | errors | failures [95 % CI] | unavoidable "
+                   "(failing) | impact / minimal speed (m/s), braked to min |"),
               "|---|---|---|---|---|---|---|---|"]
     for r in table:
         ci = r["failure_rate_ci95"]
