@@ -578,17 +578,18 @@ def run_campaign(
 # --- reporting --------------------------------------------------------------------------------
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95 % by default)."""
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (scipy's ``binomtest``); NaN for n = 0.
+
+    Clamped so the rate itself stays inside its interval also at roundoff (6 of 6 once gave an
+    upper end of 0.9999999999999999 and a negative error bar in the campaign plot)."""
     if n == 0:
         return (float("nan"), float("nan"))
+    from scipy.stats import binomtest
+
+    ci = binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")
     p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * ((p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5) / denom
-    # the rate itself stays inside its interval also at roundoff (6 of 6: centre + half is
-    # 0.9999999999999999, which made the campaign plot's error bar negative and the sweep fail)
-    return (max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)))
+    return (max(0.0, min(p, float(ci.low))), min(1.0, max(p, float(ci.high))))
 
 
 def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

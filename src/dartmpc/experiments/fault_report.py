@@ -6,8 +6,8 @@ Input: the campaign's rows (:func:`dartmpc.experiments.campaign.run_campaign`, r
 (``boundary_violations`` or ``collisions`` > 0); runs with ``status`` error are counted apart
 and never as passes. Rows are grouped by fault (``fault_label``: kind and settings without the
 level), compensation mode and level (fault-free runs of the campaign count as level 0 of
-every fault); the failure rate's interval is
-``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")``.
+every fault); the failure rate's interval is the campaign's Wilson interval
+(:func:`dartmpc.experiments.campaign.wilson_interval`, scipy's ``binomtest``).
 
 Per fault and mode: ``first_failure_level`` (the lowest level with a failing run; None: none
 failed up to the highest level tested) and ``first_avoidable_failure_level`` (the lowest
@@ -24,6 +24,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from dartmpc.experiments.campaign import wilson_interval
+
 MODES_ORDER = ("full", "computation", "none")
 BRAKED_TOLERANCE_MPS = 1.0
 """An unavoidable failure 'braked to the minimum' when its impact speed is at most this much
@@ -33,16 +35,6 @@ BRAKED_TOLERANCE_MPS = 1.0
 def failed(row: Mapping[str, Any]) -> bool:
     """A run with a boundary violation or a collision."""
     return (row.get("boundary_violations") or 0) > 0 or (row.get("collisions") or 0) > 0
-
-
-def wilson(k: int, n: int) -> tuple[float, float] | None:
-    """Wilson 95 % interval of k failures in n runs (scipy); None for n = 0."""
-    if n == 0:
-        return None
-    from scipy.stats import binomtest
-
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    return (float(ci.low), float(ci.high))
 
 
 def level_table(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -78,7 +70,7 @@ def level_table(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "fault": label, "compensation": mode, "level": level, "runs": len(members),
             "errors": len(members) - len(ok), "failures": len(bad),
             "failure_rate": len(bad) / len(ok) if ok else None,
-            "failure_rate_ci95": wilson(len(bad), len(ok)),
+            "failure_rate_ci95": wilson_interval(len(bad), len(ok)) if ok else None,
             "unavoidable": len(unav), "unavoidable_failures": len(unav_bad),
             "avoidable_failures": len(bad) - len(unav_bad),
             "impact_speed_median_mps": _median([h[0] for h in hits]),

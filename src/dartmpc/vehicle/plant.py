@@ -205,6 +205,7 @@ class Plant:
         self._kernels: dict[tuple[float, float], Kernel] = {(1.0, 1.0): self._f}
 
     name = "dartmpc"
+    """Plant spec of this plant (:mod:`dartmpc.plants`)."""
     fault_conditions = ("mu", "rate", "noise")
     """Conditions :meth:`set_conditions` can change (:mod:`dartmpc.sim.faults`)."""
 
@@ -226,7 +227,6 @@ class Plant:
         if (nz.ax or nz.ay or nz.yaw) and self.rng is None:
             raise ConfigError("process noise needs an rng (numpy.random.Generator)")
         self.noise = nz if (nz.ax or nz.ay or nz.yaw) else None
-    """Plant spec of this plant (:mod:`dartmpc.plants`)."""
 
     @property
     def delta_max(self) -> float:
