@@ -16,6 +16,7 @@ from dartmpc.control.tube.delay_margin import (
     reaction_time,
 )
 from dartmpc.control.tube.robust import TubeSchedule, operating_point
+from dartmpc.errors import ConfigError
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=175600.0, Cr=195600.0,
                      K_delta=11.0, K_p=7.56, K_f=0.0566, delta_max=0.4, delta_rate_max=1.2,
@@ -120,3 +121,55 @@ def test_plan_a_uses_the_gain_of_the_schedule_it_holds_after_a_new_steering_lag(
     np.testing.assert_allclose(K_new, expected * share)
     assert not np.allclose(K_new, K_old)
     assert len(c.solver._tube_cache) == sum(len(row) for row in c.solver.tube.tubes)
+
+
+def test_the_reaction_scale_holds_the_largest_delay_of_the_last_seconds():
+    """A computation-time bound that jitters from cycle to cycle must not move the speed
+    reference with it: a late cycle slows the reference at once and for reaction_hold s."""
+    from fakes import StraightReference
+
+    from dartmpc.control.controllers.plan_a import PlanAConfig, PlanAController
+
+    c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 30.0), P,
+                        compensation="full", t_a=0.15)
+    st = c.solver
+    assert st.cfg.reaction_hold == 2.0
+    late, early = 0.15 + 0.165, 0.15 + 0.065           # the paper's bound, high and low
+    k_late, k_early = st.reaction_scale(late), st.reaction_scale(early)
+    assert k_late < k_early <= 1.0
+    assert st.held_reaction_scale(0.0, early) == k_early
+    assert st.held_reaction_scale(0.1, late) == k_late          # slows at once
+    assert st.held_reaction_scale(0.2, early) == k_late         # and holds
+    assert st.held_reaction_scale(2.05, early) == k_late        # still within 2 s of it
+    assert st.held_reaction_scale(2.15, early) == k_early       # the late cycle has left
+    assert st.held_reaction_scale(1.0, early) == k_early        # time went back: a new run
+    assert st.held_reaction_scale(float("nan"), late) == k_late
+    st.reset()
+    assert st.held_reaction_scale(5.0, early) == k_early
+    own = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 30.0), P,
+                          compensation="full", t_a=0.15,
+                          config=PlanAConfig(reaction_hold=0.0)).solver
+    own.held_reaction_scale(0.0, late)
+    assert own.held_reaction_scale(0.1, early) == k_early
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ConfigError):
+            PlanAConfig(reaction_hold=bad)
+
+
+@pytest.mark.slow
+def test_dart_gp_laps_clean_told_an_actuation_delay_of_0_15_s():
+    """The large-delay sweep's dart-gp cell at t_a 0.15 s (Plan A, full, the paper's
+    computation delays, seed 0). With the reaction-time scale following the jittering bound
+    cycle by cycle (T ≈ 0.30-0.40 s around the validated 0.355 s: the reference moved by up
+    to 6 % per cycle) the car chattered between drive and brake in the chicane at s ≈ 1300 m
+    and spun (1 violation, 0.36 m, then 2071 fallback cycles); held over 2 s it laps clean
+    (measured 79.97 s)."""
+    from dartmpc.sim.run import run_scenario
+
+    res = run_scenario("lap", {"track": "dart-gp", "controller": "plan-a",
+                               "compensation": "full", "compute_delay": "paper",
+                               "actuation_delay": 0.15, "seed": 0},
+                       out_dir=None, progress=False)
+    assert res["completed"] and res["clean"]
+    assert res["boundary_violations"] == 0 and res["fallback_cycles"] == 0
+    assert res["max_abs_e1_m"] < 1.0

@@ -38,6 +38,7 @@ controller's ``feedback_state`` unwraps the measured ``s`` to the last plan's ra
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -144,6 +145,8 @@ class PlanAConfig:
                                      # reference is driven in full; above it the reference
                                      # scales by sqrt(reaction_time / T) (None: never;
                                      # dartmpc.control.tube.delay_margin.reaction_speed_scale)
+    reaction_hold: float = 2.0       # s: a cycle's reaction-time scale is the smallest of
+                                     # the cycles of the last reaction_hold s (0: its own)
     fallback_shift_cycles: int = 3   # consecutive fallback cycles that may replay the last
                                      # plan; from the next one on the fallback brakes
     fallback_tube_m: float = 0.5     # m: a measured e1 this far from the replayed plan's
@@ -182,6 +185,8 @@ class PlanAConfig:
             raise ConfigError("PlanAConfig: cycle_budget must be > 0 s (or null)")
         if self.reaction_time is not None and not self.reaction_time > 0:
             raise ConfigError("PlanAConfig: reaction_time must be > 0 s (or null)")
+        if not 0 <= self.reaction_hold < math.inf:
+            raise ConfigError("PlanAConfig: reaction_hold must be a finite number >= 0 s")
 
 
 def cautious_config(cfg: PlanAConfig) -> PlanAConfig:
@@ -299,6 +304,9 @@ class PlanAStrategy:
         self._fail_solves = 0                   # injected solver failures still to come
         self._qp_t: float | None = None         # t_start of the last solved QP (dual warm start)
         self._qp_last: TubeMPC | None = None    # the QP solved then (None: forget its dual)
+        # (t_start s, reaction-time scale) of the cycles within reaction_hold, the scales
+        # increasing from the front (its front is the window's smallest)
+        self._late: deque[tuple[float, float]] = deque()
         if self.obstacles is not None:
             self.obstacles.reset()
 
@@ -351,6 +359,27 @@ class PlanAStrategy:
         """Factor (0, 1] on the speed reference for the known ``delay`` (s; t_a +
         computation-time bound; :func:`~dartmpc.control.tube.delay_margin.reaction_speed_scale`)."""
         return reaction_speed_scale(delay, float(self.identified.K_delta), self.cfg.reaction_time)
+
+    def held_reaction_scale(self, t_start: float, delay: float) -> float:
+        """The factor on the speed reference in the cycle starting at ``t_start`` (s) with the
+        known ``delay`` (s): the smallest :meth:`reaction_scale` of the cycles of the last
+        ``PlanAConfig.reaction_hold`` s, this one included. The computation-time bound moves
+        from cycle to cycle; followed cycle by cycle, a reaction time near the validated one
+        moved the reference by several per cent per cycle (why: ``docs/tuning.md``, "Delay
+        margins"). A later controller slows at once; it speeds up again only once the larger
+        delay has left the window. A non-finite ``t_start``: this cycle's own scale."""
+        k = self.reaction_scale(delay)
+        hold, q = self.cfg.reaction_hold, self._late
+        if hold <= 0.0 or not math.isfinite(t_start):
+            return k
+        if q and t_start < q[-1][0]:      # time went back: a new run
+            q.clear()
+        while q and q[0][0] < t_start - hold:
+            q.popleft()
+        while q and q[-1][1] >= k:
+            q.pop()
+        q.append((t_start, k))
+        return q[0][1]
 
     def counters(self) -> dict[str, Any]:
         """The obstacle layer's counters (``info["obstacles"]``), when there is one."""
@@ -438,7 +467,7 @@ class PlanAStrategy:
         clock = cycle.clock
         clock.lap("linearise")
         w = self.caution(cycle.t_a + cycle.bound, opponents)
-        late = self.reaction_scale(cycle.t_a + cycle.bound)
+        late = self.held_reaction_scale(t_start, cycle.t_a + cycle.bound)
         x_ref = problem.references(lin.s, w, late)
         layer = None
         if self.obstacles is not None and opponents:
