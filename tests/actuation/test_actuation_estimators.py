@@ -108,6 +108,44 @@ def test_yaw_rate_estimates_without_steering_angle(t_a, K, r_noise):
     assert np.all(tr["t_a_bound"][valid] >= t_a - 1e-9)
 
 
+def _yaw_log(t_a: float, K: float, T: float = 8.0) -> ActuationLog:
+    log = simulate_log(steering_command(T, amp=0.02), t_a, K)
+    return replace(log, delta_meas=np.full(log.time.size, np.nan))
+
+
+def test_yaw_path_leaves_the_prior_only_on_confirmed_windows():
+    """The yaw path uses a fit only once YAW_CONFIRM consecutive windows agree (t_a and
+    K_delta sets overlapping): it leaves the prior (0.03 s, the range's end as its bound)
+    two refits (0.2 s) later than on the first valid window, and not before."""
+    from dartmpc.actuation.estimators import YAW_CONFIRM
+
+    log = _yaw_log(0.1, 11.0)
+    one = run_on_log(log, "lag-fit", vehicle=RACE_CAR, confirm=1)
+    tr = run_on_log(log, "lag-fit", vehicle=RACE_CAR)
+    first_one = one["t"][np.argmax(one["status"] == "valid")]
+    valid = tr["status"] == "valid"
+    first = tr["t"][np.argmax(valid)]
+    assert valid.any() and first >= first_one + (YAW_CONFIRM - 1) * 0.1 - 1e-9
+    before = tr["t"] < first
+    assert np.all(tr["t_a"][before] == 0.03) and np.all(tr["t_a_bound"][before] == 0.3)
+    assert np.all(tr["status"][before] != "valid")
+
+
+@pytest.mark.parametrize("prior_K, kept", [(12.0, True), (30.0, False)])
+def test_yaw_path_keeps_the_prior_lag_unless_the_data_exclude_it(prior_K, kept):
+    """The yaw path's K_delta (8-13 % off on the plant) stays the prior while its widened set
+    holds it (a prior 9 % off the true 11 1/s); a prior the data exclude (30 1/s) is left
+    for an estimate within 10 %."""
+    tr = run_on_log(_yaw_log(0.08, 11.0), "lag-fit", vehicle=RACE_CAR, prior_K_delta=prior_K)
+    valid = tr["status"] == "valid"
+    assert valid.mean() > 0.5
+    if kept:
+        assert np.all(tr["K_delta"] == prior_K)
+    else:
+        assert abs(tr["K_delta"][-1] / 11.0 - 1.0) <= 0.10
+    assert np.all(tr["t_a_bound"][valid] >= 0.08 - 1e-9)
+
+
 @pytest.mark.parametrize("t_a, K", [(0.045, 11.0), (0.1, 5.0), (0.137, 20.0)])
 def test_lag_fit_under_angle_sensor_noise(t_a, K):
     """A 1 mrad (0.06 deg) steering-angle noise: the output-error fit stays valid, within
@@ -168,7 +206,8 @@ def test_protocol(method):
 
 @pytest.mark.parametrize("bad", [{"window": 0}, {"t_a_range": [0.3, 0.1]}, {"alpha": 2},
                                  {"signal": "yaw"}, {"nope": 1}, {"refit_every": 0.5},
-                                 {"linear_share": 0}, {"model_margin": -0.01}])
+                                 {"linear_share": 0}, {"model_margin": -0.01},
+                                 {"min_fit_share": 1.5}, {"confirm": 0}])
 def test_bad_parameters_are_config_errors(bad):
     with pytest.raises(ConfigError):
         make_actuation_estimator("lag-fit", **bad)

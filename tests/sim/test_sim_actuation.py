@@ -121,3 +121,35 @@ def test_auto_is_clean_where_the_warm_up_on_the_prior_lost_the_car():
     act = res["actuation"]
     assert act["first_valid_s"] is not None and act["first_valid_s"] <= 2.0
     assert act["bound_coverage"] >= 0.95
+
+
+@pytest.mark.slow
+def test_yaw_path_auto_is_clean_and_its_bound_covers_the_truth_on_the_log(tmp_path):
+    """No steering-angle sensor, dart-short, true t_a 0.15 s, both estimated online. Told the
+    truth laps clean; before the yaw path had its own validity (a share of linear ticks,
+    three agreeing windows, the prior K_delta kept unless excluded) and the shift was capped
+    at the point estimate + SHIFT_SPREAD_S, one window at 1.6 s (bound 0.26 s) made the
+    compensation shift by 0.26 s and the car left the track at 3.5 s. The run's log
+    (trajectory.csv, the angle column dropped) replayed offline: the bound covers the truth
+    on every valid tick."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from dartmpc.actuation import load_actuation_log, run_on_log
+    from dartmpc.sim.run import run_scenario
+    from dartmpc.vehicle.params import RACE_CAR
+
+    res = run_scenario("lap", {"track": "dart-short", "actuation_delay": 0.15,
+                               "assumed_actuation_delay": "auto",
+                               "assumed_steering_lag": "auto", "steering_measured": False},
+                       out_dir=tmp_path, progress=False)
+    assert res["completed"] and res["boundary_violations"] == 0
+    act = res["actuation"]
+    assert act["bound_coverage"] == 1.0 and act["K_delta_rel_error"] <= 0.1
+    log = load_actuation_log(tmp_path / "trajectory.csv")
+    log = replace(log, delta_meas=np.full(log.time.size, np.nan))
+    tr = run_on_log(log, "lag-fit", vehicle=RACE_CAR, rate_max=RACE_CAR.delta_rate_max)
+    valid = tr["status"] == "valid"
+    assert valid.mean() > 0.3
+    assert np.all(tr["t_a_bound"][valid] >= 0.15 - 1e-9)

@@ -8,12 +8,13 @@ measured), the measured yaw rate (rad/s) and speed (m/s).
 
 Protocol (``ActuationEstimator``): ``update(t, delta_cmd, delta_meas, yaw_rate, vx)`` feeds
 one tick; ``estimate`` is the :class:`ActuationEstimate` in use; ``reset()`` forgets
-everything. ``estimate.status`` is ``warming-up`` (window not yet full), ``valid`` (the
-current window identifies both parameters) or ``invalid`` (not excited, or the fit is not
-identifiable / leaves the prior range). The values in use (``t_a``, ``t_a_bound``,
-``K_delta``, ``K_delta_low``) are the last valid ones, or the prior before the first valid
-window (``prior`` true; ``t_a_bound`` is then the upper end of the prior's range, the only
-bound there is without data): an invalid window never moves them.
+everything. ``estimate.status`` is ``warming-up`` (window not yet full, or no fit confirmed
+yet), ``valid`` (the current window identifies both parameters) or ``invalid`` (not excited,
+the fit is not identifiable / leaves the prior range, or disagrees with the last ones). The
+values in use (``t_a``, ``t_a_bound``, ``K_delta``, ``K_delta_low``) are the last valid
+ones, or the prior before the first valid window (``prior`` true; ``t_a_bound`` is then
+the upper end of the prior's range, the only bound there is without data): an invalid
+window never moves them (an unconfirmed one only raises the bound).
 
 Methods (registry names of :func:`make_actuation_estimator`):
 
@@ -43,10 +44,15 @@ Methods (registry names of :func:`make_actuation_estimator`):
   command drives the controller's linear single-track model of ``vehicle`` (cornering
   stiffnesses, mass, inertia; at the measured speed) to a yaw rate w(t), and the same lag plus
   dead time maps the delayed w to the measured yaw rate (the linear maps commute), with a
-  free gain for the tyres' departure from the linear model. Ticks below ``min_speed`` are
-  left out. The model is not the car (on the race car's plant its point estimate is up to
-  20 ms off on a 1 s window): the bound adds ``model_margin`` (default 0.02 s on this
-  path).
+  free gain for the tyres' departure from the linear model. Ticks below ``min_speed`` and
+  beyond ``linear_share`` of the grip are left out; a window is fitted when at least
+  ``min_fit_share`` of its ticks remain (``YAW_FIT_SHARE``; the angle path: half). The
+  model is not the car (on the race car's plant its point estimate is up to 25 ms off): the
+  bound adds ``model_margin`` (default 0.02 s on this path) and the K_delta set is widened
+  by ``YAW_K_MARGIN`` (relative). Its health: a fit is used only once ``confirm``
+  (``YAW_CONFIRM``) consecutive windows agree (t_a and K_delta sets overlapping; until then
+  the values in use are held, their bound never below the new window's), and on both paths
+  the prior K_delta stays in use while the window's K_delta set holds it.
 - ``xcorr``: openpilot-``lagd``-style: the lag of the peak cross-correlation between the
   increments of the delayed command and of the measured angle over the window is the delay
   estimate (biased toward longer delays when the command is smooth and the lag slow: the
@@ -85,6 +91,15 @@ K_DELTA_RANGE = (2.0, 60.0)
 #: Added to the yaw-rate path's bound (s): its linear single-track model is not the car
 #: (``docs/tuning.md``, "Actuation estimator").
 YAW_MODEL_MARGIN_S = 0.02
+#: The yaw path's share of a window's ticks that must be in the tyres' linear range for a fit
+#: (the angle path: 0.5; ``docs/tuning.md``, "Actuation estimator").
+YAW_FIT_SHARE = 0.2
+#: Relative widening of the yaw path's K_delta set (its model's K_delta is 8-13 % off on the
+#: race car's plant; a set that excludes the prior by less does not leave it).
+YAW_K_MARGIN = 0.3
+#: Consecutive agreeing valid windows (t_a and K_delta sets overlapping) before the yaw path's
+#: estimate is used (the angle path: 1).
+YAW_CONFIRM = 3
 
 
 @dataclass(frozen=True)
@@ -238,8 +253,11 @@ class _WindowEstimator:
     steering angle) or ``yaw`` (measured yaw rate and speed through the linear single-track
     model of ``vehicle``, a preset name or :class:`VehicleParams`; ticks below ``min_speed``
     m/s left out; ``model_margin``: s added to the bound, default 0.02 s on the yaw path, 0
-    on the angle); ``prior_*`` / ``*_range``: the prior and the range a valid estimate must
-    lie in.
+    on the angle); ``min_fit_share``: share of a window's ticks a fit needs (the yaw path
+    leaves ticks out; default ``YAW_FIT_SHARE`` there, 0.5 on the angle); ``confirm``:
+    consecutive agreeing valid windows before a fit is used (default ``YAW_CONFIRM`` on the
+    yaw path, 1 on the angle); ``prior_*`` / ``*_range``: the prior and the range a valid
+    estimate must lie in.
     """
 
     name = "window"
@@ -248,7 +266,8 @@ class _WindowEstimator:
                  min_excitation: float = 0.004, rate_max: float | None = None,
                  signal: str = "angle", vehicle: Any = None,
                  min_speed: float = 3.0, model_margin: float | None = None,
-                 linear_share: float = 0.35,
+                 linear_share: float = 0.35, min_fit_share: float | None = None,
+                 confirm: int | None = None,
                  prior_t_a: float = PRIOR_T_A_S, t_a_range: Any = T_A_RANGE_S,
                  prior_K_delta: float = PRIOR_K_DELTA, K_delta_range: Any = K_DELTA_RANGE,
                  resolution: float = 0.005, min_window: float = 0.5) -> None:
@@ -276,6 +295,18 @@ class _WindowEstimator:
         self.model_margin = (_positive("model_margin", model_margin, True)
                              if model_margin is not None
                              else (YAW_MODEL_MARGIN_S if signal == "yaw" else 0.0))
+        yaw = signal == "yaw"
+        self.min_fit_share = _positive("min_fit_share", min_fit_share if min_fit_share
+                                       is not None else (YAW_FIT_SHARE if yaw else 0.5))
+        if not self.min_fit_share <= 1.0:
+            raise ConfigError(f"actuation estimator: min_fit_share must be in (0, 1], "
+                              f"got {min_fit_share!r}")
+        confirm = confirm if confirm is not None else (YAW_CONFIRM if yaw else 1)
+        if int(confirm) != confirm or confirm < 1:
+            raise ConfigError(f"actuation estimator: confirm must be an integer >= 1, "
+                              f"got {confirm!r}")
+        self.confirm = int(confirm)
+        self.K_margin = YAW_K_MARGIN if yaw else 0.0
         self.t_a_range = _range("t_a_range", t_a_range)
         self.K_range = _range("K_delta_range", K_delta_range)
         self.prior_t_a = _positive("prior_t_a", prior_t_a, True)
@@ -297,6 +328,7 @@ class _WindowEstimator:
         self._u: deque[float] = deque(maxlen=cap)     # the fit's input (command or model yaw)
         self._y: deque[float] = deque(maxlen=cap)     # the fit's output (angle or yaw rate)
         self._since = 0
+        self._streak: list[tuple[float, ...]] = []   # consecutive agreeing valid fits
         if self._yaw is not None:
             self._yaw.reset()
         self._est = ActuationEstimate("warming-up", self.prior_t_a,
@@ -335,9 +367,25 @@ class _WindowEstimator:
         n = min(self._n, y.size - self._lag_max - 1)
         prev = self._est
         if fit is None:
+            self._streak = []
             self._est = replace(prev, status="invalid", n=n, fresh=False)
-        else:
-            self._est = ActuationEstimate("valid", *fit, n=n, fresh=True)
+            return
+        t_a, bound, K, K_low, K_high = fit
+        last = self._streak[-1] if self._streak else None
+        agrees = (last is not None and t_a <= last[1] and last[0] <= bound
+                  and K_low <= last[4] and last[3] <= K_high)
+        kept = self._streak[len(self._streak) - self.confirm + 1:] if agrees else []
+        self._streak = kept + [fit]
+        if len(self._streak) < self.confirm:
+            # not confirmed yet: the values in use are held, their bound never below the
+            # new window's (caution while the data disagree)
+            self._est = replace(prev, status="warming-up" if prev.prior else "invalid", n=n,
+                                fresh=False, t_a_bound=max(prev.t_a_bound, bound))
+            return
+        # the prior K_delta is only left when the window's set of K_delta excludes it
+        if K_low <= self.prior_K <= K_high:
+            K = self.prior_K
+        self._est = ActuationEstimate("valid", t_a, bound, K, min(K_low, K), n=n, fresh=True)
 
     def fit(self, u: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float] | None:
         """(t_a, t_a_bound, K_delta, K_delta_low) from the inputs ``u`` and outputs ``y`` on
@@ -442,7 +490,7 @@ class LagFit(_WindowEstimator):
                 X, dy, ok = reg
                 whole = self._ee_profile(X[:, ok], dy[ok])
         if self.short_window is None:
-            return None if whole is None else whole[:4]
+            return None if whole is None else whole[:5]
         m = round(self.short_window / self.tick)
         # a short window spent mostly slewing at the rate limit does not identify the delay
         # (a ramp shifted in time is a ramp with an offset, which the free transient absorbs)
@@ -450,14 +498,15 @@ class LagFit(_WindowEstimator):
         short = (self._profile(Z[:, :, -m:], y[k[-m:]])
                  if self._excited(m) and not slewing else None)
         if short is None:
-            return None if whole is None else whole[:4]
+            return None if whole is None else whole[:5]
         if whole is None:
-            return short[:4]
-        lo_i, hi_i = short[4]
+            return short[:5]
+        lo_i, hi_i = short[5]
         best_whole = round((whole[0] - self.t_a_range[0]) / self.resolution)
         if not lo_i <= best_whole <= hi_i:
-            return short[:4]   # the delay changed within the window: the newest data decide
-        return whole[0], max(whole[1], short[1]), whole[2], min(whole[3], short[3])
+            return short[:5]   # the delay changed within the window: the newest data decide
+        return (whole[0], max(whole[1], short[1]), whole[2], min(whole[3], short[3]),
+                max(whole[4], short[4]))
 
     def _simulate(self, u: np.ndarray, y: np.ndarray, k: np.ndarray) -> np.ndarray:
         """(M, J, n): the lag model's output at the ticks ``k`` per candidate delay and
@@ -541,7 +590,7 @@ class LagFit(_WindowEstimator):
         ``y`` (n,) by the model outputs ``Z`` (M, J, n; :meth:`_simulate`), or None when it
         does not identify the delay."""
         ok = np.isfinite(y)
-        if ok.sum() < max(20, y.size // 2):
+        if ok.sum() < max(20, self.min_fit_share * y.size):
             return None
         first = int(np.argmax(ok))
         Z, y, ok = Z[:, :, first:], y[first:], ok[first:]
@@ -611,8 +660,11 @@ class LagFit(_WindowEstimator):
             return None
         bound = float(self.candidates[hi_i]) + self.resolution + self.model_margin
         K_set = K_of[lo_i:hi_i + 1]
-        K_low = float(np.min(K_set[np.isfinite(K_set)]))
-        return t_best, bound, K_best, min(K_low, K_best), (lo_i, hi_i)
+        # the yaw path's K_delta set widened by its model's relative error
+        K_low = max(float(np.min(K_set[np.isfinite(K_set)])) / (1.0 + self.K_margin),
+                    self.K_range[0])
+        K_high = float(np.max(K_set[np.isfinite(K_set)])) * (1.0 + self.K_margin)
+        return (t_best, bound, K_best, min(K_low, K_best), max(K_high, K_best), (lo_i, hi_i))
 
     def _refine(self, sse: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per delay (rows of ``sse`` (M, J)): the least SSE over K_delta and its K, both at
@@ -677,7 +729,9 @@ class CrossCorrelation(_WindowEstimator):
         if hi_i == len(self.candidates) - 1:
             return None
         bound = float(self.candidates[hi_i]) + self.resolution
-        return t_best, bound, K_best, min(float(np.min(K[lo_i:hi_i + 1])), K_best)
+        K_set = K[lo_i:hi_i + 1]
+        return (t_best, bound, K_best, min(float(np.min(K_set)), K_best),
+                max(float(np.max(K_set)), K_best))
 
 
 _REGISTRY: dict[str, type] = {"lag-fit": LagFit, "xcorr": CrossCorrelation, "prior": PriorOnly}
