@@ -194,3 +194,29 @@ def test_render_redraws_the_stored_data_with_the_current_renderer(rr):
                                     "fingerprint": "f1"}
     assert stored["blocks"]["a"]["markdown"] == "| 3 |\n"      # the input is not changed
     assert rr.check(rr.write_readme(text, fresh), fresh, blocks) == []
+
+
+def test_commonroad_block_tables_seed_0_and_reports_the_other_seeds_under_it(rr):
+    """The table holds seed 0; the runs of other seeds (tier cr_real_std_b_seeds) are counted
+    under it, each one that is not clean named with where it stopped."""
+    sys.path.insert(0, str(ROOT / "scripts" / "readme_blocks"))
+    import vehicles
+
+    def row(seed, clean, plant="commonroad-std:2"):
+        return {"track": "Spielberg", "plant": plant, "controller": "plan-b",
+                "compensation": "full", "seed": seed, "status": "ok", "error": None,
+                "completed": clean, "off_track": not clean,
+                "stop_reason": "completed" if clean else "off track",
+                "lap_time_s": 143.3 + seed if clean else None, "sim_time_s": 125.9,
+                "boundary_violations": 0 if clean else 1, "max_abs_e1_m": 0.4,
+                "fallback_cycles": 0}
+
+    text = vehicles.render_commonroad([row(0, True), row(1, True), row(2, False),
+                                       row(1, True, "commonroad-std:2,steer_rate=0.8")])
+    line = next(ln for ln in text.splitlines() if ln.startswith("| Spielberg | STD, 0.4"))
+    assert "143.30 s, 0 violations" in line and "144.30" not in line
+    assert "1 runs; with full compensation 1 of 1" in text
+    assert ("Other seeds (1, 2; plan-b full, 3 runs): 2 of 3 completed the lap with 0 "
+            "violations (lap 144.30-144.30 s): not clean Spielberg STD, 0.4 rad/s seed 2: "
+            "**off track** at 125.9 s (1 violations).") in text
+    assert "Other seeds" not in vehicles.render_commonroad([row(0, True)])

@@ -5,7 +5,9 @@ Plan A and Plan B with and without compensation at the paper's delays.
 
 The grid of ``examples/commonroad.yaml`` is run in tiers (``examples/commonroad_tiers/*.yaml``,
 one ``dartmpc sweep`` each, in priority order on 2 shared cores); :data:`TIERS` lists the tiers
-this block reports, so a cell of the full grid outside them reads "not run".
+this block reports, so a cell of the full grid outside them reads "not run". The table is
+seed 0; the tier ``cr_real_std_b_seeds`` adds seeds 1 and 2 of the Plan B full cells on STD,
+reported below it.
 """
 
 from __future__ import annotations
@@ -20,8 +22,8 @@ from readme_results import md_table
 #: the tiers of the grid this block runs (``examples/commonroad_tiers/NAME.yaml``), in order
 TIERS = ("cr_mb_short", "cr_short", "cr_short_08", "cr_real_std_a", "cr_real_std_b", "cr_real_mb",
          "cr_real_st", "cr_short_none", "cr_real_08", "cr_short_none_08", "cr_real_none",
-         "cr_real_none_08")
-KEYS = ("track", "plant", "controller", "compensation", "status", "error", "completed",
+         "cr_real_none_08", "cr_real_std_b_seeds")
+KEYS = ("track", "plant", "controller", "compensation", "seed", "status", "error", "completed",
         "off_track", "stop_reason", "lap_time_s", "sim_time_s", "boundary_violations",
         "max_abs_e1_m", "fallback_cycles")
 COLUMNS = (("plan-a", "full"), ("plan-a", "none"), ("plan-b", "full"), ("plan-b", "none"))
@@ -78,7 +80,29 @@ def _plant_label(plant: str) -> str:
     return f"{name}, {rate}" + (", raw (no ABS / TC)" if "slip_control=0" in opts else "")
 
 
+def _seeds_line(other: list[dict[str, Any]]) -> str:
+    """``other``: the runs of seeds other than 0 (tier ``cr_real_std_b_seeds``); how many are
+    clean and each one that is not."""
+    if not other:
+        return ""
+    clean = [r for r in other if r["status"] == "ok" and r["completed"]
+             and not r["boundary_violations"]]
+    seeds = ", ".join(str(s) for s in sorted({r["seed"] for r in other}))
+    cells = sorted({(r["controller"], r["compensation"]) for r in other})
+    what = "; ".join(f"{c} {m}" for c, m in cells)
+    text = (f"\nOther seeds ({seeds}; {what}, {len(other)} runs): {len(clean)} of "
+            f"{len(other)} completed the lap with 0 violations")
+    worst = [f"{r['track']} {_plant_label(r['plant'])} seed {r['seed']}: {_cell(r)}"
+             for r in other if r not in clean]
+    if clean:
+        times = [r["lap_time_s"] for r in clean]
+        text += f" (lap {min(times):.2f}-{max(times):.2f} s)"
+    return text + (": not clean " + "; ".join(worst) if worst else "") + ".\n"
+
+
 def render_commonroad(data: list[dict[str, Any]]) -> str:
+    other = [r for r in data if (r.get("seed") or 0) != 0]
+    data = [r for r in data if (r.get("seed") or 0) == 0]
     by = {(r["track"], r["plant"], r["controller"], r["compensation"]): r for r in data}
     rows = []
     for track in TRACKS:
@@ -95,7 +119,8 @@ def render_commonroad(data: list[dict[str, Any]]) -> str:
     return (md_table(["track", "plant (BMW 320i, steering rate)", "Plan A full", "Plan A none",
                       "Plan B full", "Plan B none"], rows)
             + f"\n{n} runs; with full compensation {clean} of {full} (raw MB aside) completed "
-              "the lap with 0 violations. Bold: a violation or a lap not completed.\n")
+              "the lap with 0 violations. Bold: a violation or a lap not completed.\n"
+            + _seeds_line(other))
 
 
 CIRCUIT_KEYS = ("track", "status", "error", "completed", "stop_reason", "lap_time_s",
