@@ -211,3 +211,37 @@ def test_track_time_sets_the_stage_weights_and_is_checked():
     assert GuardConfig().mpc_config().stage_weights is None
     with pytest.raises(ConfigError, match="track_time"):
         GuardConfig(track_time=-1.0)
+
+
+@pytest.mark.parametrize("e1, de1, v, steer", [(2.5, 0.5, 30.0, 0.2), (3.0, 1.5, 40.0, 0.4)])
+def test_lane_penalty_is_exact_against_a_policy_steering_off(e1, de1, v, steer):
+    """The lane rows' ℓ1 penalty (GuardConfig.slack_l1) exceeds their multipliers: against a
+    policy steering off the road (hard-feasible QP) the default penalty keeps every lane row
+    and steers as a 100x larger one solved to 1e-9 does; a penalty below the multipliers
+    (1 per m) softens them by metres — what a too small penalty would do to the guard."""
+    p = race_car_params()
+    x0 = _x0(e1, de1, 0.02, v, 0.0)
+    out = {}
+    for pen in (1.0, GuardConfig().slack_l1, 100.0 * GuardConfig().slack_l1):
+        cfg = GuardConfig(slack_l1=pen, slack_l2=0.1 * pen)
+        if pen > GuardConfig().slack_l1:
+            cfg = replace(cfg, eps=1e-9)
+        g = SafetyGuard(_straight(), p, model_params_for("full", p), cfg)
+        X_hat, U_hat = policy_rollout(_const_policy(steer, 0.5), x0, g.cfg.N, g.cfg.dt,
+                                      g.model, _straight(), _speed)
+        res = g.solve(X_hat, U_hat, np.array([0.0, 0.0]))
+        assert res.ok and _hard_feasible(g, res.data)
+        d = res.data
+        h = lane_cbf_values(res.x, g.cfg.dt, g.cfg.cbf_lambda)
+        out[pen] = (max(np.max(h - d.cbf_left), np.max(res.x[1:, I.E1] - d.e1_left)), res.u)
+    default, large = out[GuardConfig().slack_l1], out[100.0 * GuardConfig().slack_l1]
+    assert default[0] < 2e-4 and large[0] < 2e-4          # OSQP's tolerance, not softening
+    np.testing.assert_allclose(default[1][:, 0], large[1][:, 0], atol=2e-3)
+    assert out[1.0][0] > 1.0
+
+
+def test_guard_slack_penalties_are_checked():
+    mc = GuardConfig(collision_slack_l1=5e3).mpc_config()
+    assert mc.slack_l1 == GuardConfig().slack_l1 and mc.extra_slack_l1 == 5e3
+    with pytest.raises(ConfigError, match="slack"):
+        GuardConfig(slack_l1=0.0)

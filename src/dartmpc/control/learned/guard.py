@@ -30,9 +30,14 @@ steps is exactly ``δ_0 + Σ_{i=1}^{k} (δ_i − δ_{i−1}) r_{k−i+1}`` with 
 tracking of ``p̂`` is expressed through the speed the rollout reaches (``q_v``), which the
 linear pedal model maps one-to-one to ``p̂``.
 
-CBF rows are soft with an exact ℓ1 penalty (``slack_l1``, large): whenever the hard-constrained
-QP is feasible the solution satisfies them (up to solver tolerance); otherwise the guard
+CBF rows are soft with an exact ℓ1 penalty (``slack_l1`` on the lane rows, ``collision_slack_l1``
+on the collision rows): whenever the hard-constrained QP is feasible and the penalty exceeds the
+rows' multipliers the solution satisfies them (up to solver tolerance); otherwise the guard
 returns the least-violating commands and reports ``soft_active > 0`` (counted as infeasible).
+The lane rows' multipliers stay below 100 per m on the guard QPs measured (a wild constant
+policy's included), so their penalty is 1000 per m: a larger one sets OSQP's dual tolerance
+(relative to the largest entry of ``q``) and its conditioning and costs iterations, without
+changing a feasible QP's solution (``docs/tuning.md``, "Plan B").
 
 Frames and units: controller state ``[e1, ė1, e2, ė2, v_x, s, δ_a]`` of
 :mod:`dartmpc.control.model.dynamics` (m, m/s, rad, rad/s, m/s, m, rad); commands [δ (rad), p (−1..1)].
@@ -86,7 +91,9 @@ class GuardConfig:
     the lane-CBF rate; ``lane_margin`` (m) kept between footprint side and boundary;
     ``collision_margin`` (m) added to the collision ellipse's semi-axes, ``collision_gamma``
     the discrete collision-CBF rate; ``pedal_rate`` (1/s); ``e2_max`` (rad); ``v_max`` (m/s);
-    ``slack_l1``/``slack_l2`` the exact penalty of the soft rows; ``eps`` OSQP's tolerances;
+    ``slack_l1``/``slack_l2`` the exact penalty of the soft lane rows (lateral bounds and lane
+    CBF; per m, per m²), ``collision_slack_l1``/``collision_slack_l2`` that of the collision
+    rows (per unit of the row's violation); ``eps`` OSQP's tolerances;
     ``speed_cap`` the hard cap on v_x as a multiple of the speed limit ``v_lim(s)`` given to
     :class:`SafetyGuard` (0: no cap), ``cap_decel`` the fraction of the model's hardest
     braking's speed loss the cap asks for while the car is above it (see :func:`speed_cap`);
@@ -113,8 +120,12 @@ class GuardConfig:
     pedal_rate: float = 5.0
     e2_max: float = 0.8
     v_max: float = 90.0
-    slack_l1: float = 1e4
-    slack_l2: float = 1e3
+    # the lane rows' multipliers stay below 100 per m (docs/tuning.md, "Plan B"); the
+    # collision rows' reach 1e4 where passing is barely feasible
+    slack_l1: float = 1e3
+    slack_l2: float = 1e2
+    collision_slack_l1: float = 1e4
+    collision_slack_l2: float = 1e3
     # OSQP's eps_abs = eps_rel: 1e-4 lets the guard's QPs turn primal infeasible on dart-gp
     # (docs/tuning.md, "Plan B")
     eps: float = 1e-5
@@ -125,6 +136,9 @@ class GuardConfig:
     def __post_init__(self) -> None:
         if min(self.q_delta, self.q_speed, self.r_delta, *self.r_rate) < 0:
             raise ConfigError("guard weights must be >= 0")
+        pen = (self.slack_l1, self.slack_l2, self.collision_slack_l1, self.collision_slack_l2)
+        if not all(w > 0 and math.isfinite(w) for w in pen):
+            raise ConfigError(f"guard slack penalties must be finite and > 0, got {pen}")
         if self.lane_margin < 0 or self.collision_margin < 0 or self.max_opponents < 0:
             raise ConfigError("guard margins and max_opponents must be >= 0")
         if not 0.0 < self.collision_gamma <= 1.0:
@@ -145,7 +159,8 @@ class GuardConfig:
         return MPCConfig(N=self.N, dt=self.dt, Q=tuple(Q), R=(self.r_delta, 0.0),
                          stage_weights=w, R_rate=self.r_rate, terminal_scale=1.0, cbf_lambda=self.cbf_lambda,
                          slack_l1=self.slack_l1, slack_l2=self.slack_l2,
-                         extra_slack_l1=self.slack_l1, extra_slack_l2=self.slack_l2,
+                         extra_slack_l1=self.collision_slack_l1,
+                         extra_slack_l2=self.collision_slack_l2,
                          max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps,
                          rho=0.1, adaptive_rho=True,   # OSQP's defaults (rho tuned for Plan A)
                          check_termination=10,   # as verified (Plan A checks every 5)
