@@ -241,7 +241,9 @@ def test_lane_penalty_is_exact_against_a_policy_steering_off(e1, de1, v, steer):
 
 
 def test_guard_slack_penalties_are_checked():
+    free = GuardConfig(collision_slack_l1=5e3).mpc_config(traffic=False)
+    assert free.slack_l1 == GuardConfig().slack_l1 and free.max_extra_rows == 0
     mc = GuardConfig(collision_slack_l1=5e3).mpc_config()
-    assert mc.slack_l1 == GuardConfig().slack_l1 and mc.extra_slack_l1 == 5e3
+    assert mc.slack_l1 == mc.extra_slack_l1 == 5e3 and mc.max_extra_rows == 2
     with pytest.raises(ConfigError, match="slack"):
         GuardConfig(slack_l1=0.0)

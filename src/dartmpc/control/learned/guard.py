@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -121,7 +121,8 @@ class GuardConfig:
     e2_max: float = 0.8
     v_max: float = 90.0
     # the lane rows' multipliers stay below 100 per m (docs/tuning.md, "Plan B"); the
-    # collision rows' reach 1e4 where passing is barely feasible
+    # collision rows' reach 1e4 where passing is barely feasible (the QP with collision rows
+    # uses collision_slack_* on its lane rows too: GuardConfig.mpc_config)
     slack_l1: float = 1e3
     slack_l2: float = 1e2
     collision_slack_l1: float = 1e4
@@ -149,8 +150,12 @@ class GuardConfig:
             raise ConfigError(f"guard track_time must be finite and >= 0 s, got "
                               f"{self.track_time!r}")
 
-    def mpc_config(self) -> MPCConfig:
-        """The :class:`MPCConfig` realising the guard's objective."""
+    def mpc_config(self, traffic: bool = True) -> MPCConfig:
+        """The :class:`MPCConfig` realising the guard's objective: with ``traffic`` the QP
+        with ``max_opponents`` collision rows per step, whose lane rows take the collision
+        rows' penalty too (one scale in the cost: mixed 1e3 / 1e4 cost a third more OSQP
+        iterations on overtake-turn's QPs, docs/tuning.md "Plan B"); without, the QP without
+        them and the lane penalty ``slack_l1``, ``slack_l2``."""
         Q = [0.0] * NX
         Q[I.VX], Q[I.DELTA] = self.q_speed, self.q_delta
         w = None
@@ -158,10 +163,12 @@ class GuardConfig:
             w = tuple(math.exp(-k * self.dt / self.track_time) for k in range(self.N + 1))
         return MPCConfig(N=self.N, dt=self.dt, Q=tuple(Q), R=(self.r_delta, 0.0),
                          stage_weights=w, R_rate=self.r_rate, terminal_scale=1.0, cbf_lambda=self.cbf_lambda,
-                         slack_l1=self.slack_l1, slack_l2=self.slack_l2,
+                         slack_l1=self.collision_slack_l1 if traffic else self.slack_l1,
+                         slack_l2=self.collision_slack_l2 if traffic else self.slack_l2,
                          extra_slack_l1=self.collision_slack_l1,
                          extra_slack_l2=self.collision_slack_l2,
-                         max_extra_rows=self.max_opponents, eps_abs=self.eps, eps_rel=self.eps,
+                         max_extra_rows=self.max_opponents if traffic else 0,
+                         eps_abs=self.eps, eps_rel=self.eps,
                          rho=0.1, adaptive_rho=True,   # OSQP's defaults (rho tuned for Plan A)
                          check_termination=10,   # as verified (Plan A checks every 5)
                          max_iter=10000,
@@ -503,8 +510,7 @@ class SafetyGuard:
 
     def _new_qp(self, traffic: bool) -> TubeMPC:
         """A fresh guard QP, with the collision rows (``traffic``) or without."""
-        mc = self.cfg.mpc_config()
-        return TubeMPC(mc if traffic else replace(mc, max_extra_rows=0))
+        return TubeMPC(self.cfg.mpc_config(traffic))
 
     @staticmethod
     def _solve_within(qp: TubeMPC, d: QPData, X_hat: NDArray, U_hat: NDArray,
