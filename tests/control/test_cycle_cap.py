@@ -35,9 +35,9 @@ def test_plan_a_iteration_cap_takes_the_fallback_ladder_and_is_counted():
     assert [p.info["capped"] for p in plans] == [True] * 4
     assert plans[-1].info["capped_cycles"] == 4 and plans[-1].info["fallback_cycles"] == 4
     assert plans[0].info["fallback_kind"] == "brake"          # no trusted plan: brake
-    assert np.all(plans[0].u[:, 1] == -1.0)
+    assert np.all(plans[0].u[:, 1] <= -0.5)  # the friction-circle braking plan
     assert all(p.info["fallback_kind"] in ("shifted", "brake") for p in plans[1:])
-    assert all(np.all(p.u[:, 1] <= -1.0 + 1e-12) for p in plans)   # only braking plans exist
+    assert all(np.all(p.u[:, 1] <= -0.5) for p in plans)   # only braking plans exist
 
 
 def test_plan_a_cycle_budget_caps_before_the_qp_and_after_a_good_plan_shifts_it():
@@ -71,7 +71,7 @@ def test_plan_b_budget_caps_the_guard_qp_and_brakes_without_a_trusted_plan():
                         compensation="full", t_a=0.03, config=PlanBConfig(cycle_budget=1e-9))
     plan = c.plan(_obs(0.0))
     assert plan.info["capped"] and plan.info["fallback_kind"] == "brake"
-    assert np.all(plan.u[:, 1] == -1.0) and plan.info["capped_cycles"] == 1
+    assert np.all(plan.u[:, 1] <= -0.5) and plan.info["capped_cycles"] == 1
 
 
 def test_measured_mode_gets_the_default_budget_other_sources_none():

@@ -79,7 +79,7 @@ def test_solver_failure_falls_back_to_shifted_plan_then_brakes():
     assert second.info["fallback_cycles"] == 1
     third = c.plan(obs(5.0, y=2.0))                  # previous plan long exhausted
     assert third.info["fallback_kind"] == "brake"
-    assert np.all(third.u[:, 1] == -1.0)
+    assert np.all(third.u[:, 1] <= -0.5)  # braking on the friction circle
     assert third.x is not None and np.all(np.diff(third.x[:, I.VX]) <= 0)
     assert third.info["fallback_cycles"] == 2
 
@@ -113,6 +113,7 @@ def test_plan_never_raises_on_garbage_state():
 
 def test_feedback_state_unwraps_s_to_the_plan():
     c = ctrl()
+    c.position_gate = None   # the synthetic lap's world x jumps by its length: no gate here
     c.plan(obs(0.0, x=StraightReference.length - 1.0))
     x = c.feedback_state(obs(0.05, x=0.5))
     assert x[I.S] == pytest.approx(StraightReference.length + 0.5)

@@ -50,11 +50,12 @@ def test_failed_qps_replay_at_most_n_cycles_then_brake(monkeypatch):
         kinds.append(plan.info["fallback_kind"])
         assert plan.info["fallback_reason"] == "qp_failed"
     assert kinds == ["shifted", "shifted", "brake", "brake", "brake"]
-    assert np.all(plan.u[:, 1] == -1.0)
+    assert np.all(plan.u[:, 1] <= -0.5)  # braking as hard as the friction circle allows
 
 
 def test_a_state_outside_the_tube_brakes_at_once(monkeypatch):
     c = ctrl()
+    c.position_gate = None   # a 3 m step in 0.05 s is an outlier to the gate: no gate here
     c.plan(obs(0.0))
     c.observe_compute_time(0.05)
     monkeypatch.setattr(c.solver.mpc, "solve", _fail)
@@ -88,7 +89,7 @@ def test_nan_time_and_nan_compute_time_never_raise():
     plan = c.plan(Observation(t=math.nan, state=np.array([1.0, 0, 0, 20.0, 0, 0, 0]), s=1.0,
                               e1=0.0, e2=0.0))
     assert plan.info["fallback_reason"] == "non_finite_time" and math.isfinite(plan.t_start)
-    assert np.all(plan.u[:, 1] == -1.0) and _finite(plan)
+    assert np.all(plan.u[:, 1] <= -0.5) and _finite(plan)
     c.observe_compute_time(0.05)
     plan = c.plan(obs(0.1))
     assert not plan.info["fallback"] and plan.x[0, I.VX] > 0

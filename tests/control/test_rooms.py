@@ -1,7 +1,7 @@
 """control/ is split into rooms whose imports run one way (issue 20, item 3).
 
-Floors, bottom up: the protocol (``base``, ``modes``), the controller model (``model/``), the
-parts built on it (``tube/``, ``qp/``, ``traffic/``, ``compensation``), Plan B's learned parts
+Floors, bottom up: the protocol (``base``, ``modes``), the controller model (``model/``) and
+the measurement's health checks (``gate``, ``grip``), the parts built on them (``tube/``, ``qp/``, ``traffic/``, ``compensation``), Plan B's learned parts
 (``learned/``), the controllers (``controllers/``), the registry. A module may import its own
 room and the rooms below it, never a room above it; no controller imports another controller.
 Lazy imports inside functions count too.
@@ -15,7 +15,7 @@ from pathlib import Path
 import dartmpc.control
 
 ROOT = Path(dartmpc.control.__file__).parent
-FLOOR = {"base": 0, "modes": 0, "model": 1, "tube": 2, "qp": 2, "traffic": 2,
+FLOOR = {"base": 0, "modes": 0, "model": 1, "gate": 1, "grip": 1, "tube": 2, "qp": 2, "traffic": 2,
          "compensation": 2, "learned": 3, "delay_aware": 3, "controllers": 4, "registry": 5}
 
 

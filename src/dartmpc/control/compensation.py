@@ -32,7 +32,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dartmpc.angles import wrap_angle
 from dartmpc.control.base import Observation
+from dartmpc.control.gate import PositionGate
+from dartmpc.control.grip import GripMonitor
 from dartmpc.control.model.dynamics import (
     NU,
     NX,
@@ -382,9 +385,28 @@ class CompensatedController:
                    else float(self.compensation.t_a))
             self.steering_model.update(t, float(u[0]), t_a, float(self.steering_lag()))
 
+    #: The outlier gate on the measured position (None: every measurement is believed).
+    position_gate: PositionGate | None = None
+    #: The low-grip detector on the measurements (None: none).
+    grip_monitor: GripMonitor | None = None
+
     def complete_observation(self, obs: Observation) -> Observation:
-        """``obs`` with an unmeasured steering angle (NaN) replaced by the actuator model's
-        (before the first tick: the kinematic angle of the measured yaw rate and speed)."""
+        """``obs`` through the :attr:`position_gate` (a rejected position replaced by the
+        dead-reckoned one, its ``s``, ``e1``, ``e2`` projected again), seen by the
+        :attr:`grip_monitor`, and with an unmeasured
+        steering angle (NaN) replaced by the actuator model's (before the first tick: the
+        kinematic angle of the measured yaw rate and speed)."""
+        gate = self.position_gate
+        if gate is not None:
+            raw = np.asarray(obs.state, dtype=float)
+            gated = gate(float(obs.t), raw)
+            if gated is not raw and not np.array_equal(gated[:2], raw[:2]):
+                s, e1 = self.reference.to_frenet(np.asarray(gated[:2]).reshape(1, 2))
+                s, e1 = float(np.asarray(s).reshape(-1)[0]), float(np.asarray(e1).reshape(-1)[0])
+                e2 = wrap_angle(float(gated[2]) - float(self.reference.heading(s)))
+                obs = replace(obs, state=gated, s=s, e1=e1, e2=e2)
+        if self.grip_monitor is not None:
+            self.grip_monitor.update(float(obs.t), np.asarray(obs.state, dtype=float))
         st = np.asarray(obs.state, dtype=float)
         if st.size < 7 or math.isfinite(float(st[6])):
             return obs

@@ -17,7 +17,10 @@ One cycle (:meth:`DelayAwareController.plan`, never raises):
    ``x_init`` and the plan's ``t_start`` (``obs.t`` in mode ``none``: the plan starts on its
    arrival, ``Plan.start_on_arrival``); stages ``measure``, ``shift``; an exception here →
    the ladder (``state_error``);
-4. a non-finite ``x_init`` → the ladder (``non_finite_state``); else the strategy's
+4. a non-finite ``x_init`` → the ladder (``non_finite_state``); the grip monitor
+   (:mod:`dartmpc.control.grip`) finding the tyres give less than asked → the ladder without
+   a replay (``low_grip``: the plans were built on the grip the car does not have; the
+   strategy's braking plan uses the measured grip); else the strategy's
    ``solve`` on the :class:`Cycle` returns a solved :class:`~dartmpc.control.base.Plan` or a
    :class:`SolveFailure` (→ the ladder); an exception → the ladder (``error``);
 5. finish: the counters into ``info``; ``x̄`` resampled onto the command-issue grid
@@ -31,8 +34,9 @@ The fallback ladder (:meth:`DelayAwareController.fallback`; ``info["fallback_rea
 why, ``info["fallback_kind"]`` what it did):
 
 1. ``shifted``: the replay source shifted to ``t_start`` (:func:`shift_plan`) — only with the
-   state known (finite), the plan finite, at most ``strategy.max_replays`` fallbacks in a row
-   (None: until the plan runs out) and the strategy's ``may_replay`` check. The replay source
+   state known (finite), the failure allowing it (``SolveFailure.replay``), the plan finite,
+   at most ``strategy.max_replays`` fallbacks in a row (None: until the plan runs out) and the
+   strategy's ``may_replay`` check. The replay source
    is the last emitted plan when ``strategy.replays_fallbacks`` (Plan A: a replayed or braking
    plan may be replayed again within the limit), else the last solved one (Plan B: a stale plan
    expires N steps after its solve);
@@ -69,6 +73,8 @@ from dartmpc.control.compensation import (
     DelayCompensation,
     issue_time_states,
 )
+from dartmpc.control.gate import PositionGate
+from dartmpc.control.grip import grip_monitor_for
 from dartmpc.control.model.dynamics import ControllerParams, StateIdx, TrackCurvature, warm_up
 
 I = StateIdx
@@ -106,7 +112,8 @@ class SolveFailure:
     """A strategy's cycle without a usable plan: ``status`` the text for ``info``, ``reason``
     the ``fallback_reason`` (qp_failed, capped, policy_failed, ...); ``infeasible`` /
     ``capped`` for the counters; ``qp_ms`` / ``iterations`` of a QP solved in vain (None / 0:
-    none)."""
+    none); ``replay`` False: the last plans are not to be trusted either (the ladder brakes
+    at once)."""
 
     status: str
     reason: str
@@ -114,6 +121,7 @@ class SolveFailure:
     capped: bool = False
     qp_ms: float | None = None
     iterations: int = 0
+    replay: bool = True
 
 
 class SolveStrategy(Protocol):
@@ -223,6 +231,8 @@ class DelayAwareController(CompensatedController):
         self._lead = 0.0
         self._clock = StageClock()         # this cycle's stage times (info["stages_ms"])
         self.compensation.history.clear()
+        self.position_gate = PositionGate()   # the measured position's outlier gate
+        self.grip_monitor = grip_monitor_for(self.solver.model)
         if hasattr(self.estimator, "reset"):
             self.estimator.reset()
         self.solver.reset()
@@ -281,6 +291,15 @@ class DelayAwareController(CompensatedController):
             plan = self.fallback(t_start, None, SolveFailure("non-finite state",
                                                              "non_finite_state"),
                                  float(u_hold[0]))
+            return self._finish(plan, t0, obs.t, extra, on_arrival)
+        grip = None if self.grip_monitor is None else self.grip_monitor.grip
+        if hasattr(self.solver, "measured_grip"):
+            self.solver.measured_grip = grip
+        if grip is not None:   # the tyres give less than the plan asks: brake on what they give
+            plan = self.fallback(t_start, x_init,
+                                 SolveFailure(f"low grip: {grip:.2f} m/s^2", "low_grip",
+                                              replay=False),
+                                 float(x_init[I.DELTA]))
             return self._finish(plan, t0, obs.t, extra, on_arrival)
         plan = self._solve(obs, t_start, x_init, float(shift.horizon), u_hold, **solve_kw)
         return self._finish(plan, t0, obs.t, extra, on_arrival)
@@ -341,7 +360,7 @@ class DelayAwareController(CompensatedController):
                                 "slack": 0.0, "soft_active": 0}
         source = self._replay_source(t_start)
         known = x_init is not None and bool(np.all(np.isfinite(x_init)))
-        if (source is not None and known
+        if (source is not None and known and failure.replay
                 and (st.max_replays is None or self._streak <= st.max_replays)
                 and st.may_replay(x_init, source[1][0][0])):
             src, (X, U) = source
@@ -362,6 +381,10 @@ class DelayAwareController(CompensatedController):
         info.update(extra)
         info.update(cycles=self._cycles, infeasible_cycles=self._infeasible,
                     fallback_cycles=self._fallback, capped_cycles=self._capped)
+        for key in ("position_gate", "grip_monitor"):
+            part = getattr(self, key)
+            if part is not None:
+                info[key] = part.counters()
         info.update(self.solver.counters())
         final = replace(plan, info=info, start_on_arrival=on_arrival)
         if self._prev is plan:

@@ -400,14 +400,17 @@ def reaction_time(f: Fault) -> float:
 
 
 def physics_check(f: Fault, onset_state: np.ndarray | None, *, track, reference, mu: float,
-                  t_a: float) -> dict[str, Any] | None:
+                  t_a: float, half_width: float = 0.0,
+                  half_length: float = 0.0) -> dict[str, Any] | None:
     """Was a departure avoidable at all once ``f`` struck? A point-mass check at the onset's
     true state (speed v0 m/s, heading), with friction ``mu`` (the plant's, x (1 - f) in a
     friction_drop's zone) and the reaction time T = ``t_a`` (the plant's actuation delay, s)
     + :func:`reaction_time`:
 
     - stopping: v0 T + v0^2 / (2 mu g) against the straight-ahead distance to the track
-      boundary ``free_m`` (the ray along the heading);
+      boundary ``free_m`` (the ray along the heading, for the car's footprint: the boundary
+      moved in by ``half_width`` m and the distance shortened by ``half_length`` m, as the
+      run's violations count a footprint corner past the boundary);
     - swerving / following: along the racing line from the onset, at v0 for T, then braking at
       mu g, the lateral acceleration v^2 |kappa| must stay <= mu g (the friction circle's
       coupling is ignored, so the check is optimistic: it calls a case unavoidable only when
@@ -438,9 +441,10 @@ def physics_check(f: Fault, onset_state: np.ndarray | None, *, track, reference,
     pts = np.column_stack((x + r * math.cos(heading), y + r * math.sin(heading)))
     s_ray, e_ray = (np.asarray(v, dtype=float) for v in track.to_frenet(pts))
     s_ray = np.asarray(track.wrap(s_ray), dtype=float)
-    out_ray = (e_ray > np.asarray(track.width_left(s_ray))) | (
-        -e_ray > np.asarray(track.width_right(s_ray)))
-    free = float(r[int(np.argmax(out_ray))]) if out_ray.any() else float(r[-1])
+    out_ray = (e_ray > np.asarray(track.width_left(s_ray)) - half_width) | (
+        -e_ray > np.asarray(track.width_right(s_ray)) - half_width)
+    free = max(0.0, (float(r[int(np.argmax(out_ray))]) if out_ray.any() else float(r[-1]))
+               - half_length)
     mu0 = float(mu_at(np.array([s_ray[0]]))[0])
     stop = v0 * T + v0 * v0 / (2.0 * mu0 * G)
     v_wall2 = v0 * v0 - 2.0 * mu0 * G * max(0.0, free - v0 * T)

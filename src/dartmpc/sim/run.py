@@ -350,7 +350,9 @@ def fault_report_fields(sc: Scenario, env: RunSetup, slog: SimLog, derived) -> l
         if t0 is not None:
             st = slog.state[int(np.searchsorted(slog.t, t0 - 1e-9))]
         phys = physics_check(f, st, track=env.track, reference=env.reference,
-                             mu=float(env.true_car.mu), t_a=env.config.actuation_delay_at(t0 or 0.0))
+                             mu=float(env.true_car.mu), t_a=env.config.actuation_delay_at(t0 or 0.0),
+                             half_width=0.5 * float(env.vehicle.width),
+                             half_length=0.5 * float(env.vehicle.length))
         hit = impact_speed(slog.t, slog.state, derived.depth, derived.gaps, t0)
         rec = {**rec, "physics": phys, "impact_speed_mps": hit}
         if phys is not None and phys["unavoidable"] and hit is not None:
@@ -435,6 +437,12 @@ def run_scenario(
     health = getattr(getattr(env.controller, "estimator", None), "health", None)
     if callable(health):   # the delay-bound estimator's status and rejected samples
         result["estimator"] = health()
+    gate = getattr(env.controller, "position_gate", None)
+    if gate is not None:   # measured positions rejected as outliers (dead-reckoned instead)
+        result["position_gate"] = gate.counters()
+    grip = getattr(env.controller, "grip_monitor", None)
+    if grip is not None:   # how often the measured grip was found below the identified one
+        result["grip_monitor"] = grip.counters()
     result["racing_line_lap_time_s"] = float(env.racing_line.lap_time)
     from dartmpc.sim.actuation_report import actuation_trace, score_run
 

@@ -26,8 +26,9 @@ A QP without a usable solution, or a cycle whose QP hit ``MPCConfig.max_iter`` o
 for the controller's ladder. Plan A's rules there: the last emitted plan is replayed (its
 ``x̄`` too, so the low-level loop keeps the tube feedback) for at most
 ``fallback_shift_cycles`` cycles in a row and only while the state lies within its tube
-(:meth:`PlanAStrategy.may_replay`); then the braking plan (pedal −1, steering the curvature
-feed-forward with the tube feedback on the lane; :meth:`PlanAStrategy.braking_plan`).
+(:meth:`PlanAStrategy.may_replay`); then the braking plan (as hard as the friction circle
+leaves beside the line's curvature, steering the curvature feed-forward with the tube
+feedback on the lane; :meth:`PlanAStrategy.braking_plan`).
 ``info["stages_ms"]`` times the cycle's stages (measure, shift, linearise, bounds, planner /
 region / traffic with opponents, qp, finish).
 
@@ -54,6 +55,7 @@ from dartmpc.control.delay_aware import (
     SolveFailure,
     shift_plan,
 )
+from dartmpc.control.grip import identified_grip
 from dartmpc.control.model.dynamics import (
     DYNAMICS_PATTERN,
     NU,
@@ -302,6 +304,7 @@ class PlanAStrategy:
     def reset(self) -> None:
         """Forget the QP's warm start, the injected failures and the obstacle layer's state."""
         self._fail_solves = 0                   # injected solver failures still to come
+        self.measured_grip: float | None = None  # m/s², set by the controller (grip monitor)
         self._qp_t: float | None = None         # t_start of the last solved QP (dual warm start)
         self._qp_last: TubeMPC | None = None    # the QP solved then (None: forget its dual)
         # (t_start s, reaction-time scale) of the cycles within reaction_hold, the scales
@@ -518,25 +521,73 @@ class PlanAStrategy:
 
     def braking_plan(self, t_start: float, x_init: NDArray | None, delta: float,
                      info: dict) -> Plan:
-        """Full braking along the line from ``x_init``; steering = curvature feed-forward +
-        the tube's feedback on the lane. With no state: the pedal at −1 and the steering at 0
-        (``delta`` unused; no nominal states: the low level adds no feedback)."""
+        """Braking along the line from ``x_init`` as hard as the friction circle allows
+        (:meth:`braking_profile`); steering = curvature feed-forward + the tube's feedback on
+        the lane (``info["braking"]`` ``line``). Where the profile finds the line lost at the
+        car's position, and with no state: braking in a straight line (steering 0, the pedal at
+        −``brake_limit``, −1 without a state; no nominal states: the low level adds no
+        feedback; ``straight``): all the grip goes to the brake, the lowest impact speed
+        (``delta`` unused)."""
         N, dt, p = self.N, self.dt, self.model
         if x_init is None:
             return Plan(t_start=t_start, dt=dt, u=np.tile([0.0, -1.0], (N, 1)), info=info)
-        v = np.empty(N + 1)
-        v[0] = max(float(x_init[I.VX]), 0.0)
-        for k in range(N):
-            v[k + 1] = max(v[k] - dt * (p.K_p * self.problem.ped_lo + p.K_f * v[k]), 0.0)
-        s = x_init[I.S] + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
-        kap = np.asarray(self.reference.curvature(self.reference.wrap(s)), dtype=float)
+        v, s, kap, pedal, lost = self.braking_profile(float(x_init[I.VX]), float(x_init[I.S]))
+        if lost:   # the line cannot be held: brake in a straight line, no feedback to the line
+            info["braking"] = "straight"
+            return Plan(t_start=t_start, dt=dt, u=np.tile([0.0, -self.cfg.brake_limit], (N, 1)),
+                        info=info)
+        info["braking"] = "line"
         delta_ff = np.clip((p.lf + p.lr) * kap, -self.identified.delta_max,
                            self.identified.delta_max)
         X = np.zeros((N + 1, NX))
         X[:, I.VX], X[:, I.S], X[:, I.DELTA] = v, s, delta_ff
-        U = np.column_stack([delta_ff[:N], -np.ones(N)])
+        U = np.column_stack([delta_ff[:N], pedal])
         K, _ = self._tube_at(float(v[0]), float(kap[0]))
         return Plan(t_start=t_start, dt=dt, u=U, x=X, K=K, info=info)
+
+    def grip(self) -> float:
+        """The acceleration (m/s²) the braking plan may ask of the tyres:
+        ``PlanAConfig.grip_scale`` × the identified grip
+        (:func:`~dartmpc.control.grip.identified_grip`), at most the measured grip
+        :attr:`measured_grip` (m/s², None: not measured low)."""
+        a = self.cfg.grip_scale * identified_grip(self.identified)
+        return a if self.measured_grip is None else min(a, self.measured_grip)
+
+    def braking_profile(self, v0: float, s0: float) -> tuple[NDArray, NDArray, NDArray,
+                                                             NDArray, bool]:
+        """The braking plan's speeds ``v`` (m/s, N+1), line positions ``s`` (m, N+1),
+        curvatures ``κ(s)`` (1/m, N+1), car pedals (N) from speed ``v0`` at ``s0`` and
+        whether the line is lost already at ``s0``.
+
+        Each step decelerates by what the friction circle leaves beside the line's lateral
+        acceleration v²κ: ``a = sqrt(a_g² − (v²κ)²)`` with ``a_g`` = :meth:`grip` (none when
+        the corner alone takes it all: steering first), the drag ``K_f v`` included, the
+        pedal at most ``PlanAConfig.brake_limit`` (full braking saturates the unloaded rear
+        axle). The deceleration grows as the speed falls, so this greedy profile is the
+        lowest speed at every point of the line a car that keeps the line can reach. Where
+        v²κ exceeds the whole grip (``a_g`` / ``grip_scale``, or the measured grip) the line
+        is lost there whatever the pedal: the step brakes with all of ``a_g``."""
+        N, dt, p = self.N, self.dt, self.model
+        a_g, brake = self.grip(), float(self.problem.ped_lo) * p.K_p
+        a_lost = (a_g / self.cfg.grip_scale if self.measured_grip is None
+                  else min(a_g / self.cfg.grip_scale, self.measured_grip))
+        v, s, kap = np.empty(N + 1), np.empty(N + 1), np.empty(N + 1)
+        pedal = np.empty(N)
+        v[0], s[0], lost = max(v0, 0.0), s0, False
+        ref = self.reference
+        for k in range(N + 1):
+            kap[k] = float(ref.curvature(ref.wrap(s[k])))
+            if k == N:
+                break
+            a_lat = v[k] * v[k] * abs(kap[k])
+            lost = lost or (k == 0 and a_lat > a_lost)
+            a_free = (a_g if a_lat > a_lost
+                      else math.sqrt(max(a_g * a_g - a_lat * a_lat, 0.0)))
+            share = min(max(a_free - p.K_f * v[k], 0.0) / brake, self.cfg.brake_limit)
+            pedal[k] = -share
+            v[k + 1] = max(v[k] - dt * (brake * share + p.K_f * v[k]), 0.0)
+            s[k + 1] = s[k] + 0.5 * (v[k] + v[k + 1]) * dt
+        return v, s, kap, pedal, lost
 
 class PlanAController(DelayAwareController):
     """Plan A: the :class:`~dartmpc.control.delay_aware.DelayAwareController` with

@@ -1,0 +1,145 @@
+"""Measured grip: a car that finds less friction than it was told turns less than its
+steering asks for, while its tyres give less than the grip it believes.
+
+:class:`GripMonitor` watches the measurement stream (PlantState layout: world-frame position
+and heading, body-frame velocities, the steering angle) and filters (time constant ``tau``, s)
+three accelerations (m/s²):
+
+- achieved: the magnitude of the world-frame velocity's change per second between
+  measurements (the friction circle's whole use: braking, driving and cornering), and its
+  lateral part (normal to the velocity: the turning the tyres give);
+- asked: the steady-state lateral acceleration of the controller's linear bicycle model
+  (identified, never the plant's) at the measured speed and steering angle,
+  ``v² δ / (L + K_us v²)`` with the understeer gradient ``K_us = m (lr/Cf − lf/Cr) / L``,
+  capped at the identified grip ``a_grip``.
+
+The grip is low (:attr:`low`; :attr:`grip` = the achieved acceleration, what the tyres give
+here) when, for ``hold`` s in a row, the asked acceleration is at least ``min_ask`` ×
+``a_grip``, the achieved lateral part below ``low_ratio`` × the asked and the achieved whole
+below ``total_share`` × ``a_grip``: a car at its known limit (the whole near ``a_grip``) is
+merely saturated, not surprised. It clears when the achieved lateral part is above
+``clear_ratio`` × the asked again (while asking), or the whole achieved rises above
+``regain`` × what it was when the grip was found low (a car braking straight on the measured
+grip asks nothing lateral: the grip comes back as deceleration). A time going backwards or a
+non-finite sample restarts the filters.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dartmpc.errors import ConfigError
+
+
+class GripMonitor:
+    """Low-grip detector on the measurement stream (module docstring).
+
+    Args:
+        m, lf, lr, Cf, Cr: the controller's identified mass (kg), axle distances (m) and
+            cornering stiffnesses (N/rad).
+        a_grip: the identified grip (m/s²) the asked acceleration is capped at.
+        tau: filter time constant (s).
+        near_limit, low_ratio, clear_ratio: thresholds (−) of the module docstring.
+    """
+
+    def __init__(self, *, m: float, lf: float, lr: float, Cf: float, Cr: float,
+                 a_grip: float, tau: float = 0.1, hold: float = 0.1, min_ask: float = 0.15,
+                 low_ratio: float = 0.5, clear_ratio: float = 0.8,
+                 total_share: float = 0.75, regain: float = 1.25) -> None:
+        vals = {"m": m, "lf": lf, "lr": lr, "Cf": Cf, "Cr": Cr, "a_grip": a_grip, "tau": tau,
+                "hold": hold}
+        for key, v in vals.items():
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"grip monitor: {key}={v!r} must be finite and > 0")
+        if not (0 < low_ratio < clear_ratio <= 1 and 0 < min_ask <= 1
+                and 0 < total_share <= 1 and regain > 1):
+            raise ConfigError("grip monitor: 0 < low_ratio < clear_ratio <= 1, "
+                              "0 < min_ask <= 1, 0 < total_share <= 1, regain > 1")
+        self.L = float(lf + lr)
+        self.K_us = float(m) * (lr / Cf - lf / Cr) / self.L
+        self.a_grip, self.tau, self.hold = float(a_grip), float(tau), float(hold)
+        self.min_ask, self.low_ratio, self.clear_ratio = min_ask, low_ratio, clear_ratio
+        self.total_share, self.regain = total_share, float(regain)
+        self.detections = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the filters (the detection counter stays: it is the run's)."""
+        self._t: float | None = None
+        self._v: NDArray | None = None
+        self._since: float | None = None   # start of the current low-grip evidence
+        self.achieved = self.achieved_lat = self.asked = 0.0
+        self._found = 0.0                  # achieved acceleration when the grip was found low
+        self.low = False
+
+    @property
+    def grip(self) -> float | None:
+        """The measured grip (m/s²) while :attr:`low`, else None."""
+        return self.achieved if self.low else None
+
+    def asked_lateral(self, vx: float, delta: float) -> float:
+        """Steady-state lateral acceleration (m/s², ≥ 0) of the linear bicycle model at speed
+        ``vx`` (m/s) and steering ``delta`` (rad), capped at ``a_grip``."""
+        den = self.L + self.K_us * vx * vx
+        a = abs(vx * vx * delta / den) if den > 0 else self.a_grip
+        return min(a, self.a_grip)
+
+    def update(self, t: float, state: NDArray) -> None:
+        """One measurement ``state`` (PlantState layout) at ``t`` (s)."""
+        st = np.asarray(state, dtype=float)
+        if st.size < 7 or not (math.isfinite(t) and np.all(np.isfinite(st[2:7]))):
+            self.reset()
+            return
+        psi, vx, vy = float(st[2]), float(st[3]), float(st[4])
+        v = np.array([vx * math.cos(psi) - vy * math.sin(psi),
+                      vx * math.sin(psi) + vy * math.cos(psi)])
+        if self._t is None or t < self._t:
+            self._t, self._v = t, v
+            return
+        dt = t - self._t
+        if dt <= 0.0:
+            return
+        acc = (v - self._v) / dt
+        speed = float(np.hypot(*v))
+        a_lat = abs(float(v[0] * acc[1] - v[1] * acc[0])) / speed if speed > 0.5 else 0.0
+        w = 1.0 - math.exp(-dt / self.tau)
+        self.achieved += w * (float(np.hypot(*acc)) - self.achieved)
+        self.achieved_lat += w * (a_lat - self.achieved_lat)
+        self.asked += w * (self.asked_lateral(vx, float(st[6])) - self.asked)
+        self._t, self._v = t, v
+        asking = self.asked >= self.min_ask * self.a_grip
+        if not self.low:
+            evidence = (asking and self.achieved_lat < self.low_ratio * self.asked
+                        and self.achieved < self.total_share * self.a_grip)
+            if not evidence:
+                self._since = None
+            elif self._since is None:
+                self._since = t
+            elif t - self._since >= self.hold:
+                self.low, self._since, self._found = True, None, self.achieved
+                self.detections += 1
+        elif (self.achieved > self.regain * self._found
+              or (asking and self.achieved_lat > self.clear_ratio * self.asked)):
+            self.low = False
+
+    def counters(self) -> dict[str, int]:
+        """``detections``: how often the grip was found low."""
+        return {"detections": self.detections}
+
+
+def identified_grip(params) -> float:
+    """The grip (m/s²) a controller's identified :class:`~dartmpc.control.model.dynamics.
+    ControllerParams` imply: the axles' peak lateral forces per unit mass (saturating tyres),
+    else the acceleration of a full pedal ``K_p``."""
+    if params.Fyf_max is not None and params.Fyr_max is not None:
+        return (float(params.Fyf_max) + float(params.Fyr_max)) / float(params.m)
+    return float(params.K_p)
+
+
+def grip_monitor_for(params) -> GripMonitor:
+    """A :class:`GripMonitor` on the identified ``params`` (ControllerParams)."""
+    return GripMonitor(m=params.m, lf=params.lf, lr=params.lr, Cf=params.Cf, Cr=params.Cr,
+                       a_grip=identified_grip(params))
