@@ -16,7 +16,13 @@ from scipy.optimize import linprog
 from dartmpc.control.base import Observation, OpponentObs
 from dartmpc.control.compensation import model_params_for
 from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
-from dartmpc.control.learned.guard import GuardConfig, SafetyGuard, lane_cbf_values, policy_rollout
+from dartmpc.control.learned.guard import (
+    GuardConfig,
+    SafetyGuard,
+    _valid,
+    lane_cbf_values,
+    policy_rollout,
+)
 from dartmpc.control.model.dynamics import StateIdx
 from dartmpc.errors import ConfigError
 from dartmpc.track import Track
@@ -247,3 +253,21 @@ def test_guard_slack_penalties_are_checked():
     assert mc.slack_l1 == mc.extra_slack_l1 == 5e3 and mc.max_extra_rows == 2
     with pytest.raises(ConfigError, match="slack"):
         GuardConfig(slack_l1=0.0)
+
+
+@pytest.mark.parametrize("field, index, value", [
+    ("A", (3, 1, 2), np.nan), ("c", (0, 4), 1e7), ("e1_left", (5,), np.inf),
+    ("x_init", (0,), np.nan), ("extra_A", (2, 0, 0), np.inf), ("extra_b", (1, 0), -np.inf),
+    ("extra_b", (1, 0), np.nan)])
+def test_guard_refuses_non_finite_or_huge_data(field, index, value):
+    """A NaN, an infinite or a huge (> 1e6) model datum, or an extra row's bound at −inf:
+    the guard's check refuses it before OSQP (QPRefusal.INVALID_DATA)."""
+    g = _fresh("full")
+    X_hat, U_hat = policy_rollout(_const_policy(0.0, 0.2), _x0(0.0, 0.0, 0.0, 25.0, 0.0),
+                                  g.cfg.N, g.cfg.dt, g.model, _straight(), _speed)
+    opp = [OpponentObs(s=130.0, e=0.0, vs=20.0, ve=0.0, length=4.6, width=2.0)]
+    good = g.qp_data(X_hat, U_hat, U_hat[0], opp)
+    assert good.extra_A is not None and _valid(good)
+    arr = getattr(good, field).copy()
+    arr[index] = value
+    assert not _valid(replace(good, **{field: arr}))

@@ -527,19 +527,15 @@ _DATA_MAX = 1e6
 
 
 def _valid(d: QPData) -> bool:
-    """Finite, moderate QP data (no NaN / −inf bound of an extra row)."""
-    core = (d.x_init, d.A, d.B, d.c, d.x_ref, d.u_prev, d.e1_left, d.e1_right, d.cbf_left,
-            d.cbf_right)
-    if not all(np.all(np.isfinite(a)) for a in core):
+    """Finite, moderate QP data (no NaN / −inf bound of an extra row). The largest magnitude
+    of the model data is NaN (fails ``<=``) or inf when an entry is: one reduction each."""
+    small = np.concatenate((d.x_init, d.u_prev, d.e1_left, d.e1_right, d.cbf_left, d.cbf_right))
+    if not np.isfinite(small).all():
         return False
-    if max(float(np.abs(a).max()) for a in (d.A, d.B, d.c, d.x_ref)) > _DATA_MAX:
+    model = (d.A, d.B, d.c, d.x_ref) if d.extra_A is None else (d.A, d.B, d.c, d.x_ref, d.extra_A)
+    if not all(float(np.abs(a).max()) <= _DATA_MAX for a in model):
         return False
-    if d.extra_A is not None:
-        if not np.all(np.isfinite(d.extra_A)) or np.abs(d.extra_A).max() > _DATA_MAX:
-            return False
-        if np.any(np.isnan(d.extra_b)) or np.any(d.extra_b == -np.inf):
-            return False
-    return True
+    return d.extra_b is None or not bool(np.any(np.isnan(d.extra_b) | (d.extra_b == -np.inf)))
 
 
 def lane_cbf_values(x: NDArray, dt: float, lam: float) -> NDArray:
