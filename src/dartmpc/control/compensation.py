@@ -59,9 +59,10 @@ MODES = COMPENSATION_MODES
 FAST_K_DELTA = 100.0
 
 #: With t_a estimated online the compensation shifts by the estimator's upper bound, but by
-#: at most this much (s) beyond its point estimate: a wide confidence set (the yaw-rate path)
-#: over-shifting is a wrong delay too; the delay-dependent limits take the whole bound.
-SHIFT_SPREAD_S = 0.025
+#: at most this much (s; the estimator's grid step) beyond its point estimate: a wide
+#: confidence set (the yaw-rate path) over-shifting is a wrong delay too; the
+#: delay-dependent limits take the whole bound.
+SHIFT_SPREAD_S = 0.005
 
 
 def model_params_for(mode: str, identified: ControllerParams) -> ControllerParams:
