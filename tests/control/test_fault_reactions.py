@@ -63,7 +63,7 @@ def _monitor():
     return GripMonitor(m=1300.0, lf=1.3, lr=1.4, Cf=1.76e5, Cr=2.61e5, a_grip=13.7)
 
 
-def _corner(mon, v, delta, a_lat, seconds=0.6):
+def _corner(mon, v, delta, a_lat, seconds=1.0):
     """Feed ``mon`` a car at v m/s steering delta rad that turns with a_lat m/s²."""
     psi, x, y = 0.0, 0.0, 0.0
     for k in range(int(seconds / DT)):
@@ -86,7 +86,7 @@ def test_grip_monitor_flags_a_car_that_turns_far_less_than_it_steers():
 def test_grip_monitor_clears_when_the_grip_returns_as_deceleration():
     mon = _corner(_monitor(), 28.0, 0.1, 1.0)
     assert mon.low
-    v, t0 = 28.0, 0.6
+    v, t0 = 28.0, 1.0
     for k in range(40):                            # straight braking at 12 m/s²
         t = t0 + k * DT
         mon.update(t, np.array([0.0, 0.0, 0.0, v - 12.0 * (t - t0), 0.0, 0.0, 0.0]))
@@ -156,3 +156,19 @@ def test_full_brakes_near_the_minimal_impact_speed_on_a_friction_drop():
     assert res["fallbacks"].get("low_grip", 0) > 0 and res["grip_monitor"]["detections"] >= 1
     assert f["physics"]["unavoidable"]
     assert f["impact_speed_mps"] <= f["physics"]["min_impact_speed_mps"] + 1.0
+
+
+def test_grip_monitor_never_holds_a_stopped_car():
+    """A low grip found once expires after max_low and below min_speed (the passenger car on
+    dart-gp sat in low_grip braking for 3438 cycles before: the braking plan asked only the
+    grip measured, so the grip could never show itself again)."""
+    mon = _corner(_monitor(), 28.0, 0.1, 1.0)
+    assert mon.low
+    t0 = 1.0
+    for k in range(int(mon.max_low / DT) + 2):      # braking exactly at the grip found
+        t = t0 + k * DT
+        mon.update(t, np.array([0.0, 0.0, 0.0, 28.0 - mon.achieved * (t - t0), 0.0, 0.0, 0.0]))
+    assert not mon.low
+    stopped = _corner(_monitor(), 28.0, 0.1, 1.0)
+    stopped.update(1.0, np.array([0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0]))
+    assert not stopped.low

@@ -20,8 +20,11 @@ below ``total_share`` × ``a_grip``: a car at its known limit (the whole near ``
 merely saturated, not surprised. It clears when the achieved lateral part is above
 ``clear_ratio`` × the asked again (while asking), or the whole achieved rises above
 ``regain`` × what it was when the grip was found low (a car braking straight on the measured
-grip asks nothing lateral: the grip comes back as deceleration). A time going backwards or a
-non-finite sample restarts the filters.
+grip asks nothing lateral: the grip comes back as deceleration), after ``max_low`` s (the braking plan asks
+only what was measured, so it cannot show more: a grip still low is found again within
+``hold``) or below ``min_speed`` m/s. No detection in the stream's first ``warmup`` s (the
+filters settle) or below ``min_speed``. A time going backwards or a non-finite sample
+restarts the filters.
 """
 
 from __future__ import annotations
@@ -41,16 +44,19 @@ class GripMonitor:
         m, lf, lr, Cf, Cr: the controller's identified mass (kg), axle distances (m) and
             cornering stiffnesses (N/rad).
         a_grip: the identified grip (m/s²) the asked acceleration is capped at.
-        tau: filter time constant (s).
-        near_limit, low_ratio, clear_ratio: thresholds (−) of the module docstring.
+        tau, hold, warmup, max_low: filter time constant and the times (s) of the module
+            docstring; min_speed (m/s).
+        min_ask, low_ratio, clear_ratio, total_share, regain: thresholds (−) of the module
+            docstring.
     """
 
     def __init__(self, *, m: float, lf: float, lr: float, Cf: float, Cr: float,
-                 a_grip: float, tau: float = 0.1, hold: float = 0.1, min_ask: float = 0.15,
-                 low_ratio: float = 0.5, clear_ratio: float = 0.8,
-                 total_share: float = 0.75, regain: float = 1.25) -> None:
+                 a_grip: float, tau: float = 0.1, hold: float = 0.1, min_ask: float = 0.4,
+                 low_ratio: float = 0.2, clear_ratio: float = 0.8,
+                 total_share: float = 0.75, regain: float = 1.25, warmup: float = 0.5,
+                 min_speed: float = 5.0, max_low: float = 1.0) -> None:
         vals = {"m": m, "lf": lf, "lr": lr, "Cf": Cf, "Cr": Cr, "a_grip": a_grip, "tau": tau,
-                "hold": hold}
+                "hold": hold, "warmup": warmup, "min_speed": min_speed, "max_low": max_low}
         for key, v in vals.items():
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"grip monitor: {key}={v!r} must be finite and > 0")
@@ -63,6 +69,7 @@ class GripMonitor:
         self.a_grip, self.tau, self.hold = float(a_grip), float(tau), float(hold)
         self.min_ask, self.low_ratio, self.clear_ratio = min_ask, low_ratio, clear_ratio
         self.total_share, self.regain = total_share, float(regain)
+        self.warmup, self.min_speed, self.max_low = float(warmup), float(min_speed), float(max_low)
         self.detections = 0
         self.reset()
 
@@ -71,6 +78,8 @@ class GripMonitor:
         self._t: float | None = None
         self._v: NDArray | None = None
         self._since: float | None = None   # start of the current low-grip evidence
+        self._t0: float | None = None      # first sample of the stream
+        self._low_from = 0.0               # when the grip was found low
         self.achieved = self.achieved_lat = self.asked = 0.0
         self._found = 0.0                  # achieved acceleration when the grip was found low
         self.low = False
@@ -97,7 +106,9 @@ class GripMonitor:
         v = np.array([vx * math.cos(psi) - vy * math.sin(psi),
                       vx * math.sin(psi) + vy * math.cos(psi)])
         if self._t is None or t < self._t:
-            self._t, self._v = t, v
+            if self._t is not None:
+                self.reset()
+            self._t, self._v, self._t0 = t, v, t
             return
         dt = t - self._t
         if dt <= 0.0:
@@ -113,15 +124,18 @@ class GripMonitor:
         asking = self.asked >= self.min_ask * self.a_grip
         if not self.low:
             evidence = (asking and self.achieved_lat < self.low_ratio * self.asked
-                        and self.achieved < self.total_share * self.a_grip)
+                        and self.achieved < self.total_share * self.a_grip
+                        and speed >= self.min_speed and t - self._t0 >= self.warmup)
             if not evidence:
                 self._since = None
             elif self._since is None:
                 self._since = t
             elif t - self._since >= self.hold:
                 self.low, self._since, self._found = True, None, self.achieved
+                self._low_from = t
                 self.detections += 1
-        elif (self.achieved > self.regain * self._found
+        elif (self.achieved > self.regain * self._found or t - self._low_from >= self.max_low
+              or speed < self.min_speed
               or (asking and self.achieved_lat > self.clear_ratio * self.asked)):
             self.low = False
 
