@@ -8,7 +8,7 @@ tracks: [dart-short]
 controllers: [plan-a]
 compensations: [full]
 compute_delays: [paper]
-actuation_delays: [0.03, 0.15]
+actuation_delays: [0.03, 0.15, 0.2]
 assumed_actuation_delays: [null, auto]
 assumed_steering_lags: [null, auto]
 paired_assumptions: true
