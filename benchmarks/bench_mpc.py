@@ -31,8 +31,10 @@ import numpy as np
 def _closed_loop(cycles: int):
     from dartmpc.calibration import calibration_for
     from dartmpc.control.controllers.plan_a import make_plan_a
+    from dartmpc.control.model.declaration import MODEL
     from dartmpc.control.model.dynamics import ControllerParams
-    from dartmpc.control.model.dynamics import StateIdx as I
+
+    I = MODEL.index
     from dartmpc.planning.raceline import compute_racing_line
     from dartmpc.sim.simulator import Observer
     from dartmpc.track import load_track
@@ -89,7 +91,9 @@ def _closed_loop(cycles: int):
 def _nlp(ctrl, track, p, states, n_solves: int):
     import casadi as ca
 
-    from dartmpc.control.model.dynamics import StateIdx as I
+    from dartmpc.control.model.declaration import MODEL
+
+    I = MODEL.index
 
     cfg, mc = ctrl.solver.cfg, ctrl.solver.mpc_cfg
     N, dt = mc.N, mc.dt

@@ -11,7 +11,8 @@ from functools import lru_cache
 import numpy as np
 
 from dartmpc.actuation import ActuationLog
-from dartmpc.control.model.dynamics import NU, NX, ControllerParams, f
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import ControllerParams, f
 from dartmpc.vehicle import Plant, identify_all, initial_state
 from dartmpc.vehicle.params import RACE_CAR
 
@@ -77,14 +78,14 @@ def race_car_params() -> ControllerParams:
 def fd_jacobians(x, u, kappa, p: ControllerParams, h: float = 1e-6):
     """Central-difference ``(∂f/∂x, ∂f/∂u)`` of the controller model ``p`` at ``(x, u, κ)``
     (state steps relative to ``max(1, |x_i|)``)."""
-    A = np.empty((NX, NX))
-    B = np.empty((NX, NU))
-    for i in range(NX):
-        e = np.zeros(NX)
+    A = np.empty((MODEL.nx, MODEL.nx))
+    B = np.empty((MODEL.nx, MODEL.nu))
+    for i in range(MODEL.nx):
+        e = np.zeros(MODEL.nx)
         e[i] = h * max(1.0, abs(x[i]))
         A[:, i] = (f(x + e, u, kappa, p) - f(x - e, u, kappa, p)) / (2 * e[i])
-    for i in range(NU):
-        e = np.zeros(NU)
+    for i in range(MODEL.nu):
+        e = np.zeros(MODEL.nu)
         e[i] = h
         B[:, i] = (f(x, u + e, kappa, p) - f(x, u - e, kappa, p)) / (2 * h)
     return A, B

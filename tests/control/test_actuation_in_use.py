@@ -9,7 +9,7 @@ import numpy as np
 from fakes import simulate_steering_log, steering_command
 
 from dartmpc.actuation import make_actuation_estimator
-from dartmpc.control.compensation import CompensatedController, DelayCompensation
+from dartmpc.control.compensation import ActuationTracker, DelayCompensation
 from dartmpc.control.model.dynamics import ControllerParams
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
@@ -17,17 +17,16 @@ P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_
                      length=4.6)
 
 
-class Minimal(CompensatedController):
-    """Only the actuation bookkeeping of a compensated controller."""
+class Minimal(ActuationTracker):
+    """The actuation bookkeeping on a compensation and a model of its own (what a
+    delay-aware controller wires it to)."""
 
     def __init__(self, t_a: float) -> None:
         self.params = P
-        self.compensation = DelayCompensation("full", t_a=t_a, t_h=1.5, model=P)
+        comp = DelayCompensation("full", t_a=t_a, t_h=1.5, model=P)
+        super().__init__(comp, lambda: float(self.params.K_delta), self._set_lag)
 
-    def steering_lag(self) -> float:
-        return float(self.params.K_delta)
-
-    def set_steering_lag(self, K_delta: float) -> None:
+    def _set_lag(self, K_delta: float) -> None:
         self.params = replace(self.params, K_delta=K_delta)
         self.compensation.model = self.params
 
@@ -36,22 +35,22 @@ def _feed(ctrl, log):
     for i in range(log.time.size):
         state = np.zeros(7)
         state[3], state[5], state[6] = log.vx[i], log.r[i], log.delta_meas[i]
-        ctrl.observe_actuation(log.time[i], (log.delta_cmd[i], 0.0), state)
+        ctrl.observe(log.time[i], (log.delta_cmd[i], 0.0), state)
 
 
 def test_bound_and_lag_are_used_and_reset_restores_the_prior():
     ctrl = Minimal(0.03)
-    ctrl.use_actuation_estimator(make_actuation_estimator(rate_max=1.2), t_a=True, K_delta=True)
-    info = ctrl.apply_actuation_estimate()
+    ctrl.use_estimator(make_actuation_estimator(rate_max=1.2), t_a=True, K_delta=True)
+    info = ctrl.apply_estimate()
     assert info["status"] == "warming-up" and ctrl.compensation.t_a == 0.03
     _feed(ctrl, simulate_steering_log(steering_command(6.0), 0.09, 16.0))
-    info = ctrl.apply_actuation_estimate()
+    info = ctrl.apply_estimate()
     assert info["status"] == "valid"
     assert 0.09 <= ctrl.compensation.t_a <= 0.11 and ctrl.compensation.t_a == info["t_a_bound_s"]
     assert ctrl.bound_t_a() == ctrl.compensation.t_a     # the speed limits relax to the bound
     assert abs(ctrl.steering_lag() / 16.0 - 1.0) <= 0.1
     assert ctrl.compensation.model.K_delta == ctrl.steering_lag()
-    ctrl.reset_actuation()
+    ctrl.reset()
     assert ctrl.compensation.t_a == 0.03 and ctrl.steering_lag() == 11.0
 
 
@@ -61,16 +60,16 @@ def test_before_the_first_valid_window_only_the_speed_limits_take_the_prior_rang
     excitation keeps it that way (the data never said the delay is smaller)."""
     from dartmpc.actuation.estimators import T_A_RANGE_S
     ctrl = Minimal(0.03)
-    ctrl.use_actuation_estimator(make_actuation_estimator(rate_max=1.2), t_a=True, K_delta=True)
-    info = ctrl.apply_actuation_estimate()
+    ctrl.use_estimator(make_actuation_estimator(rate_max=1.2), t_a=True, K_delta=True)
+    info = ctrl.apply_estimate()
     assert info["prior"] and info["t_a_bound_s"] == T_A_RANGE_S[1]
     assert ctrl.compensation.t_a == 0.03 and ctrl.bound_t_a() == T_A_RANGE_S[1]
     flat = simulate_steering_log(np.full(400, 0.01), 0.09, 16.0)
     _feed(ctrl, flat)
-    info = ctrl.apply_actuation_estimate()
+    info = ctrl.apply_estimate()
     assert info["status"] == "invalid" and info["t_a_limits_s"] == T_A_RANGE_S[1]
     assert ctrl.compensation.t_a == 0.03
-    ctrl.reset_actuation()
+    ctrl.reset()
     assert ctrl.bound_t_a() == 0.03       # reset: nothing applied yet, the told prior
     told = Minimal(0.12)                    # told t_a: the speed limits take what it was told
     assert told.bound_t_a() == 0.12
@@ -78,14 +77,14 @@ def test_before_the_first_valid_window_only_the_speed_limits_take_the_prior_rang
 
 def test_only_the_auto_parts_are_estimated():
     ctrl = Minimal(0.05)
-    ctrl.use_actuation_estimator(make_actuation_estimator(rate_max=1.2), t_a=False, K_delta=True)
+    ctrl.use_estimator(make_actuation_estimator(rate_max=1.2), t_a=False, K_delta=True)
     _feed(ctrl, simulate_steering_log(steering_command(6.0), 0.09, 16.0))
-    ctrl.apply_actuation_estimate()
+    ctrl.apply_estimate()
     assert ctrl.compensation.t_a == 0.05 == ctrl.bound_t_a()   # told t_a stays
     assert ctrl.steering_lag() != 11.0
     told = Minimal(0.05)
-    told.use_actuation_estimator(make_actuation_estimator(), t_a=False, K_delta=False)
-    assert told.actuation_estimator is None and told.apply_actuation_estimate() is None
+    told.use_estimator(make_actuation_estimator(), t_a=False, K_delta=False)
+    assert told.estimator is None and told.apply_estimate() is None
 
 
 def test_steering_lag_in_use_moves_on_a_5_percent_grid_with_hysteresis():

@@ -8,10 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.traffic.cbf import (
-    E1,
-    NX,
-    S,
     collision_cbf_rows,
     collision_h,
     collision_step_rows,
@@ -27,11 +25,13 @@ from dartmpc.errors import ConfigError
 DS, DE = 7.0, 2.5
 finite = {"allow_nan": False, "allow_infinity": False}
 
+I = MODEL.index
+
 
 def nominal(n1, s0=0.0, v=20.0, dt=0.1, e=0.0):
-    x = np.zeros((n1, NX))
-    x[:, S] = s0 + v * dt * np.arange(n1)
-    x[:, E1] = e
+    x = np.zeros((n1, MODEL.nx))
+    x[:, I.S] = s0 + v * dt * np.arange(n1)
+    x[:, I.E1] = e
     x[:, 4] = v
     return x
 
@@ -78,11 +78,11 @@ def test_rows_equal_the_discrete_cbf_combination():
     so = 30.0 + 10.0 * 0.1 * np.arange(n1)
     eo = np.full(n1, -0.5)
     R = collision_cbf_rows(x_nom, so[None], eo[None], DS, DE, gamma=gamma)
-    assert R.rows.shape == (n1 - 1, NX * n1) and R.kind == "collision"
+    assert R.rows.shape == (n1 - 1, MODEL.nx * n1) and R.kind == "collision"
     rng = np.random.default_rng(0)
     x = x_nom + rng.normal(0, 0.5, x_nom.shape)
-    g_s, g_e, c = linearise_collision_h(x_nom[:, S], x_nom[:, E1], so, eo, DS, DE)
-    hl = g_s * x[:, S] + g_e * x[:, E1] + c
+    g_s, g_e, c = linearise_collision_h(x_nom[:, I.S], x_nom[:, I.E1], so, eo, DS, DE)
+    hl = g_s * x[:, I.S] + g_e * x[:, I.E1] + c
     q = 1 - gamma
     expect = np.r_[hl[1] - q * hl[0], hl[2:] - 2 * q * hl[1:-1] + q * q * hl[:-2]]
     np.testing.assert_allclose(R.residual(x), expect, atol=1e-9)
@@ -91,9 +91,9 @@ def test_rows_equal_the_discrete_cbf_combination():
 
 def lp_extreme_trajectory(rows, lb, x0, n1, cost, s_nom):
     """Vertex of {rows X >= lb, x_0 fixed, s/e1 in a box} minimising cost over (s, e1)."""
-    cols = [k * NX + i for k in range(1, n1) for i in (S, E1)]
-    Xfix = np.zeros(NX * n1)
-    Xfix[:NX] = x0
+    cols = [k * MODEL.nx + i for k in range(1, n1) for i in (I.S, I.E1)]
+    Xfix = np.zeros(MODEL.nx * n1)
+    Xfix[:MODEL.nx] = x0
     G = rows[:, cols]
     rhs = lb - rows @ Xfix
     bounds = []
@@ -104,7 +104,7 @@ def lp_extreme_trajectory(rows, lb, x0, n1, cost, s_nom):
         return None
     X = Xfix.copy()
     X[cols] = res.x
-    return X.reshape(n1, NX)
+    return X.reshape(n1, MODEL.nx)
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -124,18 +124,18 @@ def test_trajectories_satisfying_the_rows_stay_safe(e0, gap, vo, eo, gamma, seed
     if per_step:
         R = collision_step_rows(x_nom, so[None], eo_t[None], DS, DE, gamma=gamma)
         N = n1 - 1
-        rows = np.zeros((N, NX * n1))
+        rows = np.zeros((N, MODEL.nx * n1))
         for k in range(N):
-            rows[k, (k + 1) * NX:(k + 2) * NX] = -R.A[k, 0]
+            rows[k, (k + 1) * MODEL.nx:(k + 2) * MODEL.nx] = -R.A[k, 0]
         lb = -R.b[:, 0]
     else:
         R = collision_cbf_rows(x_nom, so[None], eo_t[None], DS, DE, gamma=gamma)
         rows, lb = R.rows, R.lb
     assert np.all(rows @ x_nom.ravel() >= lb - 1e-9)  # the nominal itself satisfies them
     cost = np.random.default_rng(seed).normal(size=2 * (n1 - 1))
-    X = lp_extreme_trajectory(rows, lb, x_nom[0], n1, cost, x_nom[:, S])
+    X = lp_extreme_trajectory(rows, lb, x_nom[0], n1, cost, x_nom[:, I.S])
     assert X is not None
-    h = collision_h(X[:, S], X[:, E1], so, eo_t, DS, DE)
+    h = collision_h(X[:, I.S], X[:, I.E1], so, eo_t, DS, DE)
     assert np.all(h >= -1e-7)
 
 
@@ -145,7 +145,7 @@ def test_rows_at_a_safe_nominal_are_the_exact_discrete_cbf():
     n1, gamma = 10, 0.4
     x_nom = nominal(n1, v=15.0, e=-2.0)
     so, eo = 40.0 + 5.0 * 0.1 * np.arange(n1), np.full(n1, 1.0)
-    h = collision_h(x_nom[:, S], x_nom[:, E1], so, eo, DS, DE)
+    h = collision_h(x_nom[:, I.S], x_nom[:, I.E1], so, eo, DS, DE)
     assert np.all(h > 0)
     q = 1 - gamma
     expect = np.r_[h[1] - q * h[0], h[2:] - 2 * q * h[1:-1] + q * q * h[:-2]]
@@ -163,18 +163,18 @@ def test_region_rows_keep_trajectories_inside(gamma, seed, per_step):
     x_nom = nominal(n1, v=10.0)
     if per_step:
         R = region_step_rows(A, b, x_nom, gamma=gamma)
-        rows = np.zeros(((n1 - 1) * A.shape[0], NX * n1))
+        rows = np.zeros(((n1 - 1) * A.shape[0], MODEL.nx * n1))
         for k in range(n1 - 1):
-            rows[k * 5:(k + 1) * 5, (k + 1) * NX:(k + 2) * NX] = -R.A[k]
+            rows[k * 5:(k + 1) * 5, (k + 1) * MODEL.nx:(k + 2) * MODEL.nx] = -R.A[k]
         lb = -R.b.ravel()
     else:
         R = region_cbf_rows(A, b, n1, gamma=gamma)
         rows, lb = R.rows, R.lb
-        assert R.rows.shape == (5 * (n1 - 1), NX * n1)
+        assert R.rows.shape == (5 * (n1 - 1), MODEL.nx * n1)
     cost = np.random.default_rng(seed).normal(size=2 * (n1 - 1))
-    X = lp_extreme_trajectory(rows, lb, x_nom[0], n1, cost, x_nom[:, S])
+    X = lp_extreme_trajectory(rows, lb, x_nom[0], n1, cost, x_nom[:, I.S])
     assert X is not None
-    z = X[:, [S, E1]]
+    z = X[:, [I.S, I.E1]]
     assert np.all(z @ A.T <= b + 1e-7)
 
 
@@ -184,7 +184,7 @@ def test_region_rows_follow_the_paper_form():
     b = np.array([5.0])
     R = region_cbf_rows(A, b, 3, gamma=0.5)
     x = nominal(3, v=10.0, e=1.0)
-    h = b[0] - x[:, [S, E1]] @ A[0]
+    h = b[0] - x[:, [I.S, I.E1]] @ A[0]
     np.testing.assert_allclose(R.residual(x), h[1:] - 0.5 * h[:-1])
 
 
@@ -192,7 +192,7 @@ def test_far_opponents_give_no_rows_and_wrap_is_handled():
     x_nom = nominal(6, s0=995.0)
     far = collision_cbf_rows(x_nom, np.full((1, 6), 500.0), np.zeros((1, 6)), DS, DE,
                              track_length=1000.0)
-    assert far.rows.shape == (0, NX * 6)
+    assert far.rows.shape == (0, MODEL.nx * 6)
     so = np.mod(1010.0 + np.arange(6), 1000.0)  # wrapped, 15 m ahead
     wrapped = collision_cbf_rows(x_nom, so[None], np.zeros((1, 6)), DS, DE, track_length=1000.0)
     plain = collision_cbf_rows(x_nom, (1010.0 + np.arange(6))[None], np.zeros((1, 6)), DS, DE)
@@ -206,7 +206,7 @@ def test_pack_step_rows_pads_and_keeps_the_tightest():
     b = np.array([100.0, 1.0, 3.0])  # margins at e1 = 0: 100 - s, 1, 3
     part = region_step_rows(A, b, x_nom, gamma=1.0)
     packed = pack_step_rows([part], 2, x_nom)
-    assert packed.A.shape == (4, 2, NX)
+    assert packed.A.shape == (4, 2, MODEL.nx)
     np.testing.assert_allclose(packed.b, np.tile([1.0, 3.0], (4, 1)))
     padded = pack_step_rows([part], 5, x_nom)
     assert np.all(np.isinf(padded.b[:, 3:])) and np.all(padded.A[:, 3:] == 0)
@@ -240,9 +240,9 @@ def test_step_rows_make_the_tube_mpc_avoid_an_obstacle():
     N, dt, v = cfg.N, cfg.dt, 20.0
     x0 = np.array([0.0, 0.0, 0.0, 0.0, v, 10.0, 0.0])
     x_nom = np.tile(x0, (N + 1, 1))
-    x_nom[:, S] += v * dt * np.arange(N + 1)  # previous nominal: straight through the obstacle
+    x_nom[:, I.S] += v * dt * np.arange(N + 1)  # previous nominal: straight through the obstacle
     A, B, c = discretize(x_nom[:-1], np.zeros((N, 2)), np.zeros(N), p, dt)
-    x_ref = np.zeros((N + 1, NX))
+    x_ref = np.zeros((N + 1, MODEL.nx))
     x_ref[:, 4] = v
     d = QPData(
         x_init=x0, A=A, B=B, c=c, x_ref=x_ref, u_lb=np.tile([-0.4, -1.0], (N, 1)),
@@ -252,9 +252,9 @@ def test_step_rows_make_the_tube_mpc_avoid_an_obstacle():
         box_lb=np.tile([-0.8, 0.0], (N, 1)), box_ub=np.tile([0.8, 90.0], (N, 1)))
     so, eo = np.full((1, N + 1), 34.0), np.full((1, N + 1), 0.3)
     free = TubeMPC(cfg).solve(d)
-    assert collision_h(free.x[:, S], free.x[:, E1], so[0], eo[0], 6.0, 2.2).min() < 0
+    assert collision_h(free.x[:, I.S], free.x[:, I.E1], so[0], eo[0], 6.0, 2.2).min() < 0
     rows = pack_step_rows([collision_step_rows(x_nom, so, eo, 6.0, 2.2)], cfg.max_extra_rows,
                           x_nom)
     sol = TubeMPC(cfg).solve(replace(d, extra_A=rows.A, extra_b=rows.b))
     assert sol.ok and sol.slack_max < 1e-3
-    assert collision_h(sol.x[:, S], sol.x[:, E1], so[0], eo[0], 6.0, 2.2).min() >= -1e-3
+    assert collision_h(sol.x[:, I.S], sol.x[:, I.E1], so[0], eo[0], 6.0, 2.2).min() >= -1e-3

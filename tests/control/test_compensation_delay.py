@@ -17,9 +17,10 @@ from dartmpc.control.compensation import (
     DelayCompensation,
     issue_time_states,
 )
-from dartmpc.control.model.dynamics import NX, ControllerParams, state_from_plant
-from dartmpc.control.model.dynamics import StateIdx as I
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import ControllerParams, state_from_plant
 
+I = MODEL.index
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,
                      length=4.6)
@@ -30,7 +31,7 @@ P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_
        seed=st.integers(0, 2**16))
 def test_issue_time_states_resample_a_linear_trajectory_exactly(lead, dt, n, seed):
     rng = np.random.default_rng(seed)
-    x0, rate = rng.normal(size=NX), rng.normal(size=NX)
+    x0, rate = rng.normal(size=MODEL.nx), rng.normal(size=MODEL.nx)
     X = x0 + rate * (lead + dt * np.arange(n + 1))[:, None]     # X[k] at lead + k dt
     out = issue_time_states(X, x0, lead, dt)                    # wanted at k dt
     assert out.shape == X.shape
@@ -42,7 +43,7 @@ def test_issue_time_states_resample_a_linear_trajectory_exactly(lead, dt, n, see
 def _replay(mode, t_a, K):
     """A compensation with one plan in its history whose feedback is K."""
     comp = DelayCompensation(mode, t_a=t_a, t_h=1.5, model=P)
-    X = np.zeros((31, NX))
+    X = np.zeros((31, MODEL.nx))
     X[:, I.VX] = 20.0
     X[:, I.S] = 20.0 * 0.05 * np.arange(31)
     X[:, I.DELTA] = 0.0
@@ -53,9 +54,9 @@ def _replay(mode, t_a, K):
 
 def test_prediction_replays_the_tube_feedback_of_the_low_level_loop():
     """An offset e1 with K on e1 must steer back in the prediction (the loop does so)."""
-    K = np.zeros((2, NX))
+    K = np.zeros((2, MODEL.nx))
     K[0, I.E1] = -0.05                                           # steer right when left
-    x = np.zeros(NX)
+    x = np.zeros(MODEL.nx)
     x[I.E1], x[I.VX], x[I.S] = 1.0, 20.0, 0.0
     with_fb = _replay("full", 0.03, K).predict(0.0, x, 0.3, 0.0, np.zeros(2))
     without = _replay("full", 0.03, None).predict(0.0, x, 0.3, 0.0, np.zeros(2))

@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from dartmpc.control import compensation
 from dartmpc.control.base import Plan
 from dartmpc.control.compensation import DelayCompensation
-from dartmpc.control.model.dynamics import NX, StateIdx, TrackCurvature
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import TrackCurvature
 from dartmpc.track import load_track
 
 pytest.importorskip("numba", reason="the compiled replay needs the 'fast' extra (numba)")
@@ -50,11 +51,11 @@ def test_compiled_replay_equals_the_runtime_law_in_python(data, n_plans, feedbac
         n = data.draw(st.integers(1, 12))
         t_start = t - 0.3 + 0.15 * j + data.draw(fl(0.0, 0.1))
         u = rng.normal(size=(n, 2)) * [0.2, 0.7]
-        x = np.zeros((n + 1, NX))
-        x[:, StateIdx.VX] = 30.0
-        x[:, StateIdx.S] = s0 + 30.0 * (t_start - t + 0.05 * np.arange(n + 1))
+        x = np.zeros((n + 1, MODEL.nx))
+        x[:, MODEL.index.VX] = 30.0
+        x[:, MODEL.index.S] = s0 + 30.0 * (t_start - t + 0.05 * np.arange(n + 1))
         x += rng.normal(size=x.shape) * 0.05
-        K = rng.normal(size=(2, NX)) * 0.3 if feedback else None
+        K = rng.normal(size=(2, MODEL.nx)) * 0.3 if feedback else None
         comp.history.push(Plan(t_start=t_start, dt=0.05, u=u, x=x, K=K),
                           t_start + data.draw(fl(-0.05, 0.1)))
     x0 = np.array([0.2, 0.1, 0.02, 0.05, 30.0, s0 + 3.0 * rng.normal(), 0.01])

@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import ControllerParams, discretize
 from dartmpc.control.tube.delay_margin import (
     GAIN_GRID,
@@ -77,7 +78,8 @@ def test_plan_a_slows_its_reference_for_a_delay_it_knows():
 
     from dartmpc.control.base import Observation
     from dartmpc.control.controllers.plan_a import PlanAController
-    from dartmpc.control.model.dynamics import StateIdx as I
+
+    I = MODEL.index
 
     def cycle(t_a):
         c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 30.0), P,
@@ -102,7 +104,8 @@ def test_plan_a_uses_the_gain_of_the_schedule_it_holds_after_a_new_steering_lag(
     from fakes import StraightReference
 
     from dartmpc.control.controllers.plan_a import PlanAController
-    from dartmpc.control.model.dynamics import StateIdx as I
+
+    I = MODEL.index
 
     first = TubeSchedule.build(P, 0.05, W)
     c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 30.0), P,

@@ -23,11 +23,11 @@ from dartmpc.control.learned.guard import (
     lane_cbf_values,
     policy_rollout,
 )
-from dartmpc.control.model.dynamics import StateIdx
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.errors import ConfigError
 from dartmpc.track import Track
 
-I = StateIdx
+I = MODEL.index
 HALF_WIDTH = 5.0
 
 

@@ -12,13 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dartmpc.control.model import dynamics as model
-from dartmpc.control.model.declaration import KINK_BAND
-from dartmpc.control.model.dynamics import NU, NX, StateIdx, discretize_batch
+from dartmpc.control.model.declaration import KINK_BAND, MODEL
+from dartmpc.control.model.dynamics import discretize_batch
 
 pytest.importorskip("numba", reason="the compiled kernel needs the 'fast' extra (numba)")
 
 COMB = replace(SAT_PARAMS, h_cg=0.3, drive_front_share=0.0, brake_front_share=0.7)
-I = StateIdx
+I = MODEL.index
 finite = {"allow_nan": False, "allow_infinity": False}
 
 
@@ -58,8 +58,8 @@ def test_compiled_kernel_leaves_the_structural_zeros_exact():
     """The MPC's constraint pattern drops the entries DYNAMICS_PATTERN marks 0: the kernel must
     produce exact zeros there, as the numpy path does."""
     rng = np.random.default_rng(5)
-    X = rng.normal(size=(30, NX)) * [1, 1, 0.2, 0.5, 20, 100, 0.1] + [0, 0, 0, 0, 40, 0, 0]
-    U = rng.normal(size=(30, NU)) * [0.1, 0.5]
+    X = rng.normal(size=(30, MODEL.nx)) * [1, 1, 0.2, 0.5, 20, 100, 0.1] + [0, 0, 0, 0, 40, 0, 0]
+    U = rng.normal(size=(30, MODEL.nu)) * [0.1, 0.5]
     A, B, _ = discretize_batch(X, U, rng.normal(size=30) * 0.03, COMB, 0.05)
     keep = np.asarray(model.DYNAMICS_PATTERN, dtype=bool)
     AB = np.concatenate([A, B], axis=2)

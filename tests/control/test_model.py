@@ -11,11 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import (
-    NU,
-    NX,
     ControllerParams,
-    StateIdx,
     _f_scalar,
     discretize,
     discretize_batch,
@@ -63,34 +61,34 @@ def test_scalar_fast_path_equals_vectorised_f(x, u, kappa):
 
 def test_f_broadcasts_and_has_the_documented_structure():
     rng = np.random.default_rng(0)
-    X = rng.normal(size=(5, NX))
-    X[:, StateIdx.VX] = 20.0
-    U = rng.normal(size=(5, NU)) * 0.1
+    X = rng.normal(size=(5, MODEL.nx))
+    X[:, MODEL.index.VX] = 20.0
+    U = rng.normal(size=(5, MODEL.nu)) * 0.1
     out = f(X, U, 0.01, P)
-    assert out.shape == (5, NX)
+    assert out.shape == (5, MODEL.nx)
     for k in range(5):
         np.testing.assert_allclose(out[k], f(X[k], U[k], 0.01, P))
     # the δ_a term acts on the yaw row (the paper's printed matrix drops it)
     A, _ = jacobians(X[0], U[0], 0.0, P)
-    assert A[StateIdx.DE2, StateIdx.DELTA] == pytest.approx(P.Cf * P.lf / P.Iz)
-    assert A[StateIdx.DE1, StateIdx.DELTA] == pytest.approx(P.Cf / P.m)
+    assert A[MODEL.index.DE2, MODEL.index.DELTA] == pytest.approx(P.Cf * P.lf / P.Iz)
+    assert A[MODEL.index.DE1, MODEL.index.DELTA] == pytest.approx(P.Cf / P.m)
     # ṡ includes 1/(1 − κ e1): on the inside of a left turn (e1 > 0, κ > 0) s advances faster
-    x = np.zeros(NX)
-    x[StateIdx.VX], x[StateIdx.E1] = 20.0, 2.0
-    assert f(x, np.zeros(2), 0.02, P)[StateIdx.S] == pytest.approx(20.0 / (1 - 0.04))
+    x = np.zeros(MODEL.nx)
+    x[MODEL.index.VX], x[MODEL.index.E1] = 20.0, 2.0
+    assert f(x, np.zeros(2), 0.02, P)[MODEL.index.S] == pytest.approx(20.0 / (1 - 0.04))
 
 
 def test_steady_state_cornering_on_the_reference_is_an_equilibrium_of_the_lateral_rows():
     # at δ_a = δ_ss the lateral rows balance the road's yaw rate with a constant e2
     v, kappa = 25.0, 0.01
-    x = np.zeros(NX)
-    x[StateIdx.VX] = v
+    x = np.zeros(MODEL.nx)
+    x[MODEL.index.VX] = v
     A, _ = jacobians(x, np.zeros(2), kappa, P)
-    lat = [StateIdx.DE1, StateIdx.DE2]
-    M = A[np.ix_(lat, [StateIdx.E2, StateIdx.DELTA])]
+    lat = [MODEL.index.DE1, MODEL.index.DE2]
+    M = A[np.ix_(lat, [MODEL.index.E2, MODEL.index.DELTA])]
     rhs = -f(x, np.zeros(2), kappa, P)[lat]
     e2, da = np.linalg.solve(M, rhs)
-    x[StateIdx.E2], x[StateIdx.DELTA] = e2, da
+    x[MODEL.index.E2], x[MODEL.index.DELTA] = e2, da
     assert np.abs(f(x, np.array([da, 0.0]), kappa, P)[lat]).max() < 1e-9
     L = P.lf + P.lr
     assert da == pytest.approx(L * kappa, rel=0.15)  # near-neutral steer car: δ ≈ L κ
@@ -104,8 +102,8 @@ def test_zoh_discretisation_matches_fine_integration_of_the_linearisation():
         kappa, dt = rng.uniform(-0.02, 0.02), 0.05
         A, B = jacobians(xb, ub, kappa, P)
         r = f(xb, ub, kappa, P) - A @ xb - B @ ub
-        x0 = xb + rng.normal(size=NX) * 0.05
-        u = ub + rng.normal(size=NU) * 0.02
+        x0 = xb + rng.normal(size=MODEL.nx) * 0.05
+        u = ub + rng.normal(size=MODEL.nu) * 0.02
         sol = solve_ivp(lambda t, x, A=A, B=B, u=u, r=r: A @ x + B @ u + r, (0, dt), x0, method="DOP853",
                         rtol=1e-12, atol=1e-12)
         Ad, Bd, cd = discretize(xb, ub, kappa, P, dt)
@@ -130,9 +128,9 @@ def test_rollout_fractional_duration_and_shapes():
     x0 = np.array([0.5, 0.0, 0.01, 0.0, 20.0, 0.0, 0.0])
     U = np.tile([0.02, 0.1], (10, 1))
     X = rollout(x0, U, 0.0, P, 0.05)
-    assert X.shape == (11, NX)
+    assert X.shape == (11, MODEL.nx)
     Xd = rollout(x0, U, 0.0, P, 0.05, duration=0.137)
-    assert Xd.shape == (4, NX)
+    assert Xd.shape == (4, MODEL.nx)
     np.testing.assert_allclose(Xd[:3], X[:3])
     # the fractional end state equals a fine integration to 0.137 s
     fine = rollout(x0, np.tile([0.02, 0.1], (137, 1)), 0.0, P, 0.001)
@@ -146,9 +144,9 @@ def test_rollout_with_curvature_function_and_linearize_horizon():
     U = np.tile([0.0, 0.1], (20, 1))
     kfn = lambda s: 0.01 * min(s / 20.0, 1.0)
     X = rollout(x0, U, kfn, P, 0.05)
-    assert X[-1, StateIdx.E1] < -0.05  # the reference turns left, the straight car falls right
+    assert X[-1, MODEL.index.E1] < -0.05  # the reference turns left, the straight car falls right
     A, B, c, Xh = linearize_horizon(x0, U, kfn, P, 0.05, return_states=True)
-    assert A.shape == (20, NX, NX) and B.shape == (20, NX, NU) and c.shape == (20, NX)
+    assert A.shape == (20, MODEL.nx, MODEL.nx) and B.shape == (20, MODEL.nx, MODEL.nu) and c.shape == (20, MODEL.nx)
     np.testing.assert_allclose(Xh, X)
     # with per-step curvature the LTV model reproduces the rollout up to linearisation error
     kseq = np.linspace(0.0, 0.01, 20)
@@ -188,8 +186,8 @@ def test_state_from_plant_on_a_straight_line():
     np.testing.assert_allclose(x, [0.7, 20 * math.sin(0.05) + 0.3 * math.cos(0.05), 0.05, 0.02,
                                    20.0, 12.0, 0.01])
     ps[2] = math.pi + 0.1  # heading error wraps into (-pi, pi]
-    assert state_from_plant(ps, _Line())[StateIdx.E2] == pytest.approx(-math.pi + 0.1)
-    assert state_from_plant(ps, _Line(), kappa=0.01)[StateIdx.DE2] == pytest.approx(0.02 - 0.2)
+    assert state_from_plant(ps, _Line())[MODEL.index.E2] == pytest.approx(-math.pi + 0.1)
+    assert state_from_plant(ps, _Line(), kappa=0.01)[MODEL.index.DE2] == pytest.approx(0.02 - 0.2)
 
 
 def test_linear_model_predicts_the_plant_half_second_response():
@@ -214,9 +212,9 @@ def test_linear_model_predicts_the_plant_half_second_response():
     x = x0
     for _ in range(steps):
         x = Ad @ x + Bd @ u_ff + cd
-    assert abs(x_plant[StateIdx.E1]) > 0.05  # the step did something
-    assert x[StateIdx.E1] == pytest.approx(x_plant[StateIdx.E1], abs=5e-3)
-    assert x[StateIdx.E2] == pytest.approx(x_plant[StateIdx.E2], abs=5e-4)
+    assert abs(x_plant[MODEL.index.E1]) > 0.05  # the step did something
+    assert x[MODEL.index.E1] == pytest.approx(x_plant[MODEL.index.E1], abs=5e-3)
+    assert x[MODEL.index.E2] == pytest.approx(x_plant[MODEL.index.E2], abs=5e-4)
 
 
 def _taylor_zoh(X, U, kap, dt, squarings=3, order=4):
@@ -224,16 +222,16 @@ def _taylor_zoh(X, U, kap, dt, squarings=3, order=4):
     by the plain Taylor sum and squaring (the algorithm ``discretize_batch`` reorganises)."""
     A, B = jacobians(X, U, kap, P)
     r = f(X, U, kap, P) - np.einsum("kij,kj->ki", A, X) - np.einsum("kij,kj->ki", B, U)
-    M = np.zeros((len(X), NX + NU + 1, NX + NU + 1))
-    M[:, :NX, :NX], M[:, :NX, NX:-1], M[:, :NX, -1] = A, B, r
+    M = np.zeros((len(X), MODEL.nx + MODEL.nu + 1, MODEL.nx + MODEL.nu + 1))
+    M[:, :MODEL.nx, :MODEL.nx], M[:, :MODEL.nx, MODEL.nx:-1], M[:, :MODEL.nx, -1] = A, B, r
     Mh = M * (dt / 2**squarings)
-    E, T = np.eye(NX + NU + 1) + Mh, Mh
+    E, T = np.eye(MODEL.nx + MODEL.nu + 1) + Mh, Mh
     for j in range(2, order + 1):
         T = T @ Mh / j
         E = E + T
     for _ in range(squarings):
         E = E @ E
-    return E[:, :NX, :NX], E[:, :NX, NX:-1], E[:, :NX, -1]
+    return E[:, :MODEL.nx, :MODEL.nx], E[:, :MODEL.nx, MODEL.nx:-1], E[:, :MODEL.nx, -1]
 
 
 @settings(max_examples=30, deadline=None)
@@ -244,7 +242,7 @@ def test_fast_batched_discretisation_is_the_taylor_zoh_including_the_floors(data
     floor switch Jacobian entries off; and ≈ ``discretize`` (expm) above walking speed."""
     X = np.array([data.draw(states) for _ in range(n)])
     slow = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n)))
-    X[slow, StateIdx.VX] = data.draw(st.floats(0.0, 1.5, **finite))
+    X[slow, MODEL.index.VX] = data.draw(st.floats(0.0, 1.5, **finite))
     U = np.array([data.draw(inputs) for _ in range(n)])
     kap = np.array([data.draw(st.one_of(curv, st.sampled_from([0.4, -0.4])))
                     for _ in range(n)])     # |κ| = 0.4 with |e1| up to 3 m: floor active
@@ -254,7 +252,7 @@ def test_fast_batched_discretisation_is_the_taylor_zoh_including_the_floors(data
     # The truncated series departs from expm most at the slowest "fast" speed and the longest
     # step: 1.13e-5 (relative 1.03e-5) at v_x = 10 m/s, dt = 0.05 s, straight and centred
     # (found by hypothesis); 3e-5 bounds that with room, 1e-4 would hide a wrong term.
-    fast = X[:, StateIdx.VX] >= 10.0
+    fast = X[:, MODEL.index.VX] >= 10.0
     if fast.any():
         for a, b in zip(got, discretize(X[fast], U[fast], kap[fast], P, dt), strict=True):
             assert np.abs(a[fast] - b).max() <= 3e-5 * max(1.0, np.abs(b).max())
@@ -262,4 +260,4 @@ def test_fast_batched_discretisation_is_the_taylor_zoh_including_the_floors(data
 
 def test_fast_batched_discretisation_rejects_bad_dt():
     with pytest.raises(ConfigError):
-        discretize_batch(np.zeros((2, NX)), np.zeros((2, NU)), np.zeros(2), P, 0.0)
+        discretize_batch(np.zeros((2, MODEL.nx)), np.zeros((2, MODEL.nu)), np.zeros(2), P, 0.0)

@@ -11,11 +11,9 @@ from fakes import LIN_PARAMS, SAT_PARAMS, fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dartmpc.control.model.declaration import KINK_BAND
+from dartmpc.control.model.declaration import KINK_BAND, MODEL
 from dartmpc.control.model.dynamics import (
     G,
-    InputIdx,
-    StateIdx,
     _f_scalar,
     combined_scales,
     discretize,
@@ -28,7 +26,7 @@ from dartmpc.vehicle.params import RACE_CAR
 
 LIN, SAT = LIN_PARAMS, SAT_PARAMS
 COMB = replace(SAT, h_cg=0.3, drive_front_share=0.0, brake_front_share=0.7)
-I = StateIdx
+I = MODEL.index
 finite = {"allow_nan": False, "allow_infinity": False}
 states = st.tuples(st.floats(-2, 2, **finite), st.floats(-0.5, 0.5, **finite),
                    st.floats(-0.03, 0.03, **finite), st.floats(-0.1, 0.1, **finite),
@@ -77,9 +75,9 @@ def test_combined_jacobians_match_central_differences(xs, ped, kappa):
 def test_the_pedal_enters_the_lateral_rows_only_with_combined_slip():
     x, u = _state(0.2, 0.1, 0.02, 0.05, 40.0, 0.03), np.array([0.03, 0.5])
     _, B = jacobians(x, u, 0.01, COMB)
-    assert B[I.DE1, InputIdx.PEDAL] < 0          # drive unloads the front, saturates the rear
+    assert B[I.DE1, MODEL.input.PEDAL] < 0          # drive unloads the front, saturates the rear
     _, B_sat = jacobians(x, u, 0.01, SAT)
-    assert B_sat[I.DE1, InputIdx.PEDAL] == 0 and B_sat[I.DE2, InputIdx.PEDAL] == 0
+    assert B_sat[I.DE1, MODEL.input.PEDAL] == 0 and B_sat[I.DE2, MODEL.input.PEDAL] == 0
     # at zero pedal the load ratios are 1 and nothing is shared: the pure-slip model
     u0 = np.array([0.03, 0.0])
     np.testing.assert_allclose(f(x, u0, 0.01, COMB), f(x, u0, 0.01, SAT), rtol=1e-15)

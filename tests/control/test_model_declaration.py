@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from dartmpc.control.model import _linearisation, declaration
 from dartmpc.control.model.declaration import MODEL
-from dartmpc.control.model.dynamics import DYNAMICS_PATTERN, NU, NX, augmented, f
+from dartmpc.control.model.dynamics import DYNAMICS_PATTERN, augmented, f
 
 COMB = replace(SAT_PARAMS, h_cg=0.3, drive_front_share=0.4, brake_front_share=0.7)
 finite = {"allow_nan": False, "allow_infinity": False}
@@ -29,9 +29,31 @@ def test_the_generated_linearisation_is_up_to_date_with_the_declaration():
         "stale: run python -m dartmpc.control.model.generate"
 
 
+def test_the_packed_parameters_are_the_model_fields_of_controller_params():
+    """One list of parameters: PACKED is the ControllerParams fields the right-hand side reads
+    (in field order) and the derived combined-slip constants; a packed vector carries the
+    fields' values under their names (0 for the tyre entries of linear tyres)."""
+    from dataclasses import fields
+
+    from dartmpc.control.model.dynamics import ControllerParams, _kernel_params
+
+    marked = [f.name for f in fields(ControllerParams) if f.metadata.get("in_model")]
+    assert declaration.PARAM_NAMES == (*marked, *declaration.DERIVED_PARAMS)
+    assert {"m", "K_delta", "Fyf_max"} <= set(marked) and "delta_max" not in marked
+    pv = _kernel_params(COMB)
+    for name in marked:
+        assert pv[getattr(declaration.PACKED, name.upper())] == getattr(COMB, name)
+    lin = _kernel_params(replace(COMB, Fyf_max=None, Fyr_max=None, shape_f=None, shape_r=None,
+                                 h_cg=None, drive_front_share=None, brake_front_share=None))
+    assert lin[declaration.PACKED.FYF_MAX] == 0.0 and lin[declaration.PACKED.LOAD_F] == 0.0
+
+
 def test_layout_roles_come_from_the_declaration():
-    assert MODEL.nx == NX == len(declaration.STATE_NAMES) == 7
-    assert MODEL.nu == NU == len(declaration.INPUT_NAMES) == 2
+    from dartmpc.control.model import dynamics
+
+    assert not hasattr(dynamics, "StateIdx") and not hasattr(dynamics, "MODEL.nx")   # one layout
+    assert MODEL.nx == len(declaration.STATE_NAMES) == 7
+    assert MODEL.nu == len(declaration.INPUT_NAMES) == 2
     assert [getattr(MODEL.index, n.upper()) for n in declaration.STATE_NAMES] == list(range(7))
     assert (MODEL.index.VX, MODEL.index.S, MODEL.input.PEDAL) == (4, 5, 1)
 
@@ -49,11 +71,11 @@ def test_affine_term_is_f_minus_the_linear_part(data, which):
     u = np.array([data.draw(fl(-0.4, 0.4, **finite)), data.draw(fl(-1, 1, **finite))])
     kappa = data.draw(st.one_of(fl(-0.05, 0.05, **finite), st.sampled_from([0.4, -0.4])))
     M = augmented(x, u, kappa, p)[0]
-    want = f(x, u, kappa, p) - M[:NX, :NX] @ x - M[:NX, NX:NX + NU] @ u
-    np.testing.assert_allclose(M[:NX, -1], want, rtol=1e-9,
+    want = f(x, u, kappa, p) - M[:MODEL.nx, :MODEL.nx] @ x - M[:MODEL.nx, MODEL.nx:MODEL.nx + MODEL.nu] @ u
+    np.testing.assert_allclose(M[:MODEL.nx, -1], want, rtol=1e-9,
                                atol=1e-9 * (1 + np.abs(f(x, u, kappa, p)).max()
-                                            + np.abs(M[:NX, :NX] @ x).max()))
-    assert not M[NX:].any()
+                                            + np.abs(M[:MODEL.nx, :MODEL.nx] @ x).max()))
+    assert not M[MODEL.nx:].any()
 
 
 def test_dynamics_pattern_is_the_closure_of_the_generated_structure():

@@ -10,10 +10,9 @@ from fakes import LIN_PARAMS, SAT_PARAMS, fd_jacobians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dartmpc.control.model.declaration import TANGENT_FLOOR
+from dartmpc.control.model.declaration import MODEL, TANGENT_FLOOR
 from dartmpc.control.model.dynamics import (
     ControllerParams,
-    StateIdx,
     _f_scalar,
     axle_force,
     discretize,
@@ -29,7 +28,7 @@ LIN, SAT = LIN_PARAMS, SAT_PARAMS
 
 def _peak_slip(C0, D, shape):
     return np.tan(np.pi / (2 * shape)) * shape * D / C0
-I = StateIdx
+I = MODEL.index
 finite = {"allow_nan": False, "allow_infinity": False}
 
 

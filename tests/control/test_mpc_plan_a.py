@@ -14,15 +14,17 @@ from dartmpc.control.controllers.plan_a import (
     PlanAController,
     cautious_config,
 )
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import (
     ControllerParams,
     discretize,
     discretize_batch,
     slip_angles,
 )
-from dartmpc.control.model.dynamics import StateIdx as I
 from dartmpc.control.qp.tube_mpc import MPCConfig
 from dartmpc.errors import ConfigError
+
+I = MODEL.index
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,
@@ -321,7 +323,7 @@ def test_cautious_settings_apply_among_opponents_and_when_late():
     for _ in range(200):              # zero computation times: the bound decays to ~0
         ctrl.observe_compute_time(0.0)
     def caution(c, opponents=()):
-        return c.solver.caution(c.bound_t_a() + c.compute_bound(), opponents)
+        return c.solver.caution(c.actuation.bound_t_a() + c.compute_bound(), opponents)
 
     assert caution(ctrl) < 0.05
     assert caution(ctrl, (object(),)) == 1.0

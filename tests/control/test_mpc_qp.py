@@ -11,10 +11,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from osqp import SolverStatus
 
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import ControllerParams, discretize
-from dartmpc.control.model.dynamics import StateIdx as I
 from dartmpc.control.qp.tube_mpc import MPCConfig, QPData, QPRefusal, TubeMPC
 from dartmpc.errors import ConfigError
+
+I = MODEL.index
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.0, K_f=0.02, delta_max=0.4, delta_rate_max=1.2, width=2.0,

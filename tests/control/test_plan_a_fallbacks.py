@@ -10,9 +10,11 @@ from osqp import SolverStatus
 
 from dartmpc.control.base import Observation
 from dartmpc.control.controllers.plan_a import PlanAConfig, PlanAController
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import ControllerParams
-from dartmpc.control.model.dynamics import StateIdx as I
 from dartmpc.control.qp.tube_mpc import MPCSolution
+
+I = MODEL.index
 
 P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3, K_delta=11.0,
                      K_p=7.5, K_f=0.05, delta_max=0.4, delta_rate_max=1.2, width=2.0,

@@ -13,10 +13,11 @@ from fakes import race_car_params
 from dartmpc.control.base import Observation
 from dartmpc.control.controllers.plan_b import PlanBConfig, PlanBController
 from dartmpc.control.learned.guard import recovery_rollout
-from dartmpc.control.model.dynamics import StateIdx, rollout
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import rollout
 from dartmpc.track import Track
 
-I = StateIdx
+I = MODEL.index
 
 
 @lru_cache(maxsize=1)

@@ -23,11 +23,11 @@ from dartmpc.control.learned.guard import (
     policy_rollout,
     speed_cap,
 )
-from dartmpc.control.model.dynamics import StateIdx
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.qp.tube_mpc import MPCSolution
 from dartmpc.track import Track
 
-I = StateIdx
+I = MODEL.index
 
 
 @lru_cache(maxsize=1)

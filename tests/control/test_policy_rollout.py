@@ -10,9 +10,11 @@ import pytest
 from dartmpc.control.compensation import model_params_for
 from dartmpc.control.learned.guard import policy_rollout, policy_rollout_stepwise
 from dartmpc.control.learned.policy import load_policy
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import ControllerParams
-from dartmpc.control.model.dynamics import StateIdx as I
 from dartmpc.track import load_track
+
+I = MODEL.index
 
 
 @lru_cache(maxsize=1)

@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from dartmpc.control.model.dynamics import NX, ControllerParams, StateIdx, rollout
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import ControllerParams, rollout
 from dartmpc.control.tube.robust import (
     TubeConfig,
     TubeSchedule,
@@ -82,12 +83,12 @@ def test_lqr_closed_loop_is_stable_in_every_bin(schedule):
     for row in schedule.tubes:
         for t in row:
             assert np.max(np.abs(np.linalg.eigvals(t.A_K))) < 1.0
-            assert t.K.shape == (2, NX) and 0 < t.alpha <= 0.05 and t.s >= 1
+            assert t.K.shape == (2, MODEL.nx) and 0 < t.alpha <= 0.05 and t.s >= 1
 
 
 def test_z_is_robustly_invariant_by_support_functions(schedule):
-    D = unit_dirs(NX, 5000, 7)
-    D = np.vstack([D, np.eye(NX), -np.eye(NX)])
+    D = unit_dirs(MODEL.nx, 5000, 7)
+    D = np.vstack([D, np.eye(MODEL.nx), -np.eye(MODEL.nx)])
     for row in schedule.tubes:
         t = row[0]
         lhs = support(t.A_K @ t.G_full, D) + np.abs(D) @ t.W  # h(A_K Z ⊕ W)
@@ -99,11 +100,11 @@ def test_z_is_robustly_invariant_by_support_functions(schedule):
 
 def test_delay_sets_accumulated_disturbance_and_initial_set(schedule):
     t = schedule.at(30.0)
-    D = unit_dirs(NX, 3000, 8)
+    D = unit_dirs(MODEL.nx, 3000, 8)
     F1 = t.accumulated_disturbance(1)
     np.testing.assert_allclose(F1, np.diag(t.W))
     F3 = t.accumulated_disturbance(3)
-    assert F3.shape == (NX, 3 * NX)
+    assert F3.shape == (MODEL.nx, 3 * MODEL.nx)
     # initial set ⊕ accumulated disturbance ⊆ Z (so the initial set lies in Z ⊖ F_n)
     for n in (1, 3, 6):
         lhs = support(t.initial_set(n), D) + support(t.accumulated_disturbance(n), D)
@@ -125,7 +126,7 @@ def test_tightening_helpers(schedule):
 
 
 def test_schedule_covers_neighbouring_bins_and_is_cached(schedule):
-    D = unit_dirs(NX, 2000, 9)
+    D = unit_dirs(MODEL.nx, 2000, 9)
     tubes = [row[0] for row in schedule.tubes]
     for k in range(len(tubes) - 1):
         # Z_k inside the set used in bin k+1 (and vice versa)
@@ -137,7 +138,7 @@ def test_schedule_covers_neighbouring_bins_and_is_cached(schedule):
     with pytest.raises(ConfigError):
         TubeSchedule.build(P, DT, np.ones(3))
     with pytest.raises(ConfigError):
-        TubeSchedule.build(P, DT, np.where(np.arange(NX) == 2, 0.0, W))
+        TubeSchedule.build(P, DT, np.where(np.arange(MODEL.nx) == 2, 0.0, W))
 
 
 def test_curvature_classes():
@@ -154,13 +155,13 @@ def test_tube_property_on_the_controller_model(schedule, v):
     the bin's Z (exact LP membership) at ≥ 99.9 % of the steps."""
     rng = np.random.default_rng(11)
     t = schedule.at(v)
-    Zt = Zonotope(np.zeros(NX), t.G)
+    Zt = Zonotope(np.zeros(MODEL.nx), t.G)
     x_op, u_op = operating_point(v, P)
     x_bar = x_op.copy()
     x = x_bar.copy()
     errs = []
     for k in range(1000):
-        x_op[StateIdx.S] = x_bar[StateIdx.S]
+        x_op[MODEL.index.S] = x_bar[MODEL.index.S]
         u_bar = u_op + t.K @ (x_bar - x_op) + [0.003 * np.sin(0.05 * k), 0.05 * np.sin(0.02 * k)]
         u = u_bar + t.K @ (x - x_bar)
         x_bar = _step(x_bar, u_bar, 0.0)
@@ -183,7 +184,7 @@ def test_identified_disturbance_box_on_the_race_car():
 
     p = ControllerParams.from_identification(identify_all(RACE_CAR))
     fit = identify_disturbance(RACE_CAR, p, DT, np.random.default_rng(0))
-    assert fit.W.shape == (NX,) and np.all(fit.W > 0)
+    assert fit.W.shape == (MODEL.nx,) and np.all(fit.W > 0)
     assert np.all(fit.W_bins <= fit.W)
     assert fit.W[1] < 0.2 and fit.W[0] < 0.01  # lateral residuals small in the linear regime
     sch = TubeSchedule.build(p, DT, fit.W_bins)

@@ -33,13 +33,13 @@ Methods (registry names of :func:`make_actuation_estimator`):
   ``t_a_bound`` = the set's largest delay + ``resolution``, ``K_delta_low`` = the smallest
   K_delta fitted in the set. ``invalid``: no excitation, a flat residual profile over the
   delays (``min_contrast``), a fit that explains less than ``min_r2`` of the signal, or an
-  estimate at the edge of / outside the prior range. The K_delta grid must be fine (48
-  values over 2-60 1/s): with 24 the grid's K_delta error traded against the delay and the
-  estimate came out 5-10 ms short on clean closed-loop laps (bound coverage 0.84-0.90).
+  estimate at the edge of / outside the prior range. The K_delta grid is fine (48 values
+  over 2-60 1/s) so that its K_delta error does not trade against the delay
+  (``docs/tuning.md``, "Actuation estimator").
   Where the angle runs at the rate limit (a car swinging on a delay it does not know) and
   this fit is not valid, the equation-error fit on the ticks away from the limit (exact on
-  clean data, ``invalid`` under noise) decides: on dart-short at t_a = 0.15 s it gives the
-  first valid estimate at 1.3 s instead of 2.0 s.
+  clean data, ``invalid`` under noise) decides: it gives a valid estimate earlier on such a
+  swing (same section).
   Without steering measurement (``signal: yaw``) the measured yaw rate is fitted instead: the
   command drives the controller's linear single-track model of ``vehicle`` (cornering
   stiffnesses, mass, inertia; at the measured speed) to a yaw rate w(t), and the same lag plus

@@ -25,13 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.control.model.dynamics import (
-    ControllerParams,
-    InputIdx,
-    StateIdx,
-    discretize,
-    state_from_plant,
-)
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import ControllerParams, discretize, state_from_plant
 from dartmpc.control.model.lqr import dlqr
 from dartmpc.control.tube.robust import TubeConfig, operating_point
 from dartmpc.errors import ConfigError
@@ -125,7 +120,7 @@ def identify_disturbance(vehicle, params: ControllerParams, dt: float,
             x_op, u_op = operating_point(v_t, params)
             A, B, _ = discretize(x_op, u_op, kappa, params, dt)
             K = dlqr(A, B, Q, R)[0]
-            K[:, StateIdx.S] = 0.0
+            K[:, MODEL.index.S] = 0.0
             freq = rng.uniform(0.15, 1.2, 3)
             phase = rng.uniform(0, 2 * np.pi, 3)
             px, py, psi = ref.plant_pose(0.0, 0.0)
@@ -137,13 +132,13 @@ def identify_disturbance(vehicle, params: ControllerParams, dt: float,
                 if k % max(1, round(1.0 / dt)) == 0:
                     ped_off = float(rng.uniform(-pedal_amp, pedal_amp))
                 x_ref = x_op.copy()
-                x_ref[StateIdx.S] = x[StateIdx.S]
+                x_ref[MODEL.index.S] = x[MODEL.index.S]
                 u = u_op + K @ (x - x_ref)
-                u[InputIdx.DELTA] += steer_amp / 3 * np.sin(2 * np.pi * freq * t + phase).sum()
-                u[InputIdx.PEDAL] += ped_off
-                u[InputIdx.DELTA] = np.clip(u[InputIdx.DELTA], -params.delta_max,
+                u[MODEL.input.DELTA] += steer_amp / 3 * np.sin(2 * np.pi * freq * t + phase).sum()
+                u[MODEL.input.PEDAL] += ped_off
+                u[MODEL.input.DELTA] = np.clip(u[MODEL.input.DELTA], -params.delta_max,
                                             params.delta_max)
-                u[InputIdx.PEDAL] = np.clip(u[InputIdx.PEDAL], -1.0, 1.0)
+                u[MODEL.input.PEDAL] = np.clip(u[MODEL.input.PEDAL], -1.0, 1.0)
                 ps = plant.advance(ps, (float(u[0]), float(u[1])), dt)
                 Xs.append(x), Us.append(u), Ks.append(kappa)
                 Xn.append(state_from_plant(ps, ref))

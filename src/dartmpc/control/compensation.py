@@ -26,27 +26,22 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from dartmpc.angles import wrap_angle
 from dartmpc.control.base import Observation
-from dartmpc.control.gate import PositionGate
-from dartmpc.control.grip import GripMonitor
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import (
-    NU,
-    NX,
     ControllerParams,
     KappaSpec,
-    StateIdx,
     TrackCurvature,
     compiled_model_args,
     compiled_replay,
     rollout,
-    state_from_observation,
 )
 from dartmpc.control.modes import COMPENSATION_MODES
 from dartmpc.errors import ConfigError
@@ -159,7 +154,7 @@ class DelayCompensation:
                 lag: float | None = None) -> NDArray:
         """Controller state at ``t + d`` under the buffered commands (plant sees ``τ − lag``)."""
         lag = self.t_a if lag is None else lag
-        x = np.asarray(x, dtype=float).reshape(NX)
+        x = np.asarray(x, dtype=float).reshape(MODEL.nx)
         if d <= 0:
             return x
         h = self.step
@@ -189,8 +184,8 @@ class DelayCompensation:
         h = self.step
         kind = np.full(n, kn.NO_PLAN, dtype=np.int64)
         ubar = np.zeros((n, 2))
-        K = np.zeros((n, NU, NX))
-        xbar = np.zeros((n, NX))
+        K = np.zeros((n, MODEL.nu, MODEL.nx))
+        xbar = np.zeros((n, MODEL.nx))
         for i in range(n):
             tau = t + i * h - lag
             slot = self.history.lookup(tau)
@@ -210,10 +205,10 @@ class DelayCompensation:
                 kind[i] = kn.PREDICTED
                 K[i] = entry.K
                 xbar[i] = nominal_state(entry, k, frac)
-        X = np.empty((n + 1, NX))
+        X = np.empty((n + 1, MODEL.nx))
         pv, sat, comb = compiled_model_args(self.model)
         kernel(x, t, h, d, lag, kind, ubar, K, xbar,
-               np.zeros(NX) if e_now is None else e_now, hold, self.model.delta_max,
+               np.zeros(MODEL.nx) if e_now is None else e_now, hold, self.model.delta_max,
                -UNDERRUN_BRAKE, np.array(self.pedal_gains), self.s_period or -1.0, TIME_EPS,
                *kappa.tables, pv, sat, comb, X)
         return X[-1]
@@ -233,7 +228,7 @@ class DelayCompensation:
         e = x - nominal_state(*slot)
         if self.s_period is not None:
             L = self.s_period
-            e[StateIdx.S] = (e[StateIdx.S] + 0.5 * L) % L - 0.5 * L
+            e[MODEL.index.S] = (e[MODEL.index.S] + 0.5 * L) % L - 0.5 * L
         return e
 
     def _sent(self, tau: float, e_flight: NDArray | None, t: float, X: list[NDArray],
@@ -268,9 +263,9 @@ def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> N
         return X
     n = X.shape[0]
     t_src = np.concatenate([[0.0], lead + dt * np.arange(n)])
-    x_src = np.vstack([np.asarray(x_start, dtype=float).reshape(1, NX), X])
+    x_src = np.vstack([np.asarray(x_start, dtype=float).reshape(1, MODEL.nx), X])
     t_out = dt * np.arange(n)
-    return np.column_stack([np.interp(t_out, t_src, x_src[:, j]) for j in range(NX)])
+    return np.column_stack([np.interp(t_out, t_src, x_src[:, j]) for j in range(MODEL.nx)])
 
 
 #: Ratio of neighbouring K_delta values the controllers switch between with ``auto``.
@@ -323,91 +318,82 @@ class SteeringModel:
         self._t = float(t)
 
 
-class CompensatedController:
-    """The actuation and measurement bookkeeping of
-    :class:`~dartmpc.control.delay_aware.DelayAwareController` (its base class): the online
-    actuation estimate, the model of an unmeasured steering angle, the arrival of the last plan,
-    the measured state and its shift.
+class ActuationTracker:
+    """The actuation bookkeeping of a delay-aware controller, a part it owns
+    (:attr:`~dartmpc.control.delay_aware.DelayAwareController.actuation`): the online actuation
+    estimate put in use each cycle (t_a in s, K_delta in 1/s), the model of an unmeasured
+    steering angle (rad) and the t_a the delay-dependent limits assume.
 
-    Expects ``self.estimator`` (a bound estimator), ``self.compensation``, ``self.reference``
-    (the reference Track), ``self._pending_t`` (start time of the last cycle), ``self._prev``
-    (the last emitted Plan or None), ``self._closed`` and ``self._length`` (of the reference).
+    Args:
+        compensation: the controller's :class:`DelayCompensation` (its ``t_a`` is set here).
+        steering_lag: returns the K_delta (1/s) the controller's model of the real actuator
+            uses.
+        set_steering_lag: puts a K_delta (1/s) in use in the controller's model (and the
+            compensation's prediction).
     """
 
-    #: Online estimator of (t_a, K_delta) (:mod:`dartmpc.actuation`), or None: the
-    #: controller uses the values it was told. Set by :meth:`use_actuation_estimator`.
-    actuation_estimator: Any = None
-    _auto_t_a = False
-    _auto_K = False
-    #: The actuator model that stands in for an unmeasured steering angle (NaN in the
-    #: observation), created at the first tick seen; see :meth:`complete_observation`.
-    steering_model: SteeringModel | None = None
-    _rate_max = math.inf
-    _wheelbase: float | None = None
+    def __init__(self, compensation: DelayCompensation, steering_lag: Callable[[], float],
+                 set_steering_lag: Callable[[float], None]) -> None:
+        self.compensation = compensation
+        self.steering_lag = steering_lag
+        self.set_steering_lag = set_steering_lag
+        #: Online estimator of (t_a, K_delta) (:mod:`dartmpc.actuation`), or None: the
+        #: controller uses the values it was told. Set by :meth:`use_estimator`.
+        self.estimator: Any = None
+        self._auto_t_a = self._auto_K = False
+        self._prior = (float(compensation.t_a), float(steering_lag()))
+        #: The actuator model that stands in for an unmeasured steering angle (NaN in the
+        #: observation), created at the first tick seen; see :meth:`complete_observation`.
+        self.steering_model: SteeringModel | None = None
+        self._rate_max = math.inf
+        self._wheelbase: float | None = None
+        #: t_a (s) the delay-dependent limits assume while t_a is estimated (:meth:`bound_t_a`).
+        self._bound_t_a: float | None = None
 
     def set_actuator(self, rate_max: float, wheelbase: float) -> None:
         """The steering rate limit (rad/s) and wheelbase (m) of the controller's car, for
         the model of an unmeasured steering angle."""
         self._rate_max, self._wheelbase = float(rate_max), float(wheelbase)
 
-    def use_actuation_estimator(self, estimator: Any, *, t_a: bool, K_delta: bool) -> None:
+    def use_estimator(self, estimator: Any, *, t_a: bool, K_delta: bool) -> None:
         """Estimate the actuation delay (``t_a``) and / or the steering lag (``K_delta``)
         online with ``estimator``: every cycle the compensation shifts by its upper bound on
-        t_a and the model takes its K_delta (see :meth:`apply_actuation_estimate`)."""
-        self.actuation_estimator = estimator if (t_a or K_delta) else None
+        t_a and the model takes its K_delta (see :meth:`apply_estimate`)."""
+        self.estimator = estimator if (t_a or K_delta) else None
         self._auto_t_a, self._auto_K = bool(t_a), bool(K_delta)
-        self._actuation_prior = (self.compensation.t_a, self.steering_lag())
+        self._prior = (self.compensation.t_a, self.steering_lag())
 
-    def reset_actuation(self) -> None:
+    def reset(self) -> None:
         """Back to the prior t_a and K_delta; the estimator forgets its samples."""
         if self.steering_model is not None:
             self.steering_model.reset()
-        if self.actuation_estimator is None:
+        if self.estimator is None:
             return
-        self.actuation_estimator.reset()
+        self.estimator.reset()
         self._bound_t_a = None
-        t_a, K = self._actuation_prior
+        t_a, K = self._prior
         self.compensation.t_a = t_a
         if K != self.steering_lag():
             self.set_steering_lag(K)
 
-    def observe_actuation(self, t: float, u: tuple[float, float], state: NDArray) -> None:
-        """One low-level tick: the issued command ``u`` = (δ, pedal) and the measured plant
-        state (PlantState layout: δ_a, yaw rate, v_x) for the actuation estimator; where the
-        steering angle is not measured (NaN) the actuator model advances as well."""
-        if self.actuation_estimator is not None:
-            self.actuation_estimator.update(t, float(u[0]), float(state[6]), float(state[5]),
-                                            float(state[3]))
+    def observe(self, t: float, u: tuple[float, float], state: NDArray) -> None:
+        """One low-level tick at ``t`` (s): the issued command ``u`` = (δ rad, pedal) and the
+        measured plant state (PlantState layout: δ_a, yaw rate, v_x) for the estimator; where
+        the steering angle is not measured (NaN) the actuator model advances as well."""
+        if self.estimator is not None:
+            self.estimator.update(t, float(u[0]), float(state[6]), float(state[5]),
+                                  float(state[3]))
         if not math.isfinite(float(state[6])):
             if self.steering_model is None:
                 self.steering_model = SteeringModel(self._rate_max)
-            est = self.actuation_estimator
+            est = self.estimator
             t_a = (float(est.estimate.t_a) if est is not None and self._auto_t_a
                    else float(self.compensation.t_a))
             self.steering_model.update(t, float(u[0]), t_a, float(self.steering_lag()))
 
-    #: The outlier gate on the measured position (None: every measurement is believed).
-    position_gate: PositionGate | None = None
-    #: The low-grip detector on the measurements (None: none).
-    grip_monitor: GripMonitor | None = None
-
     def complete_observation(self, obs: Observation) -> Observation:
-        """``obs`` through the :attr:`position_gate` (a rejected position replaced by the
-        dead-reckoned one, its ``s``, ``e1``, ``e2`` projected again), seen by the
-        :attr:`grip_monitor`, and with an unmeasured
-        steering angle (NaN) replaced by the actuator model's (before the first tick: the
-        kinematic angle of the measured yaw rate and speed)."""
-        gate = self.position_gate
-        if gate is not None:
-            raw = np.asarray(obs.state, dtype=float)
-            gated = gate(float(obs.t), raw)
-            if gated is not raw and not np.array_equal(gated[:2], raw[:2]):
-                s, e1 = self.reference.to_frenet(np.asarray(gated[:2]).reshape(1, 2))
-                s, e1 = float(np.asarray(s).reshape(-1)[0]), float(np.asarray(e1).reshape(-1)[0])
-                e2 = wrap_angle(float(gated[2]) - float(self.reference.heading(s)))
-                obs = replace(obs, state=gated, s=s, e1=e1, e2=e2)
-        if self.grip_monitor is not None:
-            self.grip_monitor.update(float(obs.t), np.asarray(obs.state, dtype=float))
+        """``obs`` with an unmeasured steering angle (NaN) replaced by the actuator model's
+        (before the first tick: the kinematic angle of the measured yaw rate and speed)."""
         st = np.asarray(obs.state, dtype=float)
         if st.size < 7 or math.isfinite(float(st[6])):
             return obs
@@ -423,7 +409,7 @@ class CompensatedController:
         st[6] = delta
         return replace(obs, state=st)
 
-    def apply_actuation_estimate(self) -> dict[str, Any] | None:
+    def apply_estimate(self) -> dict[str, Any] | None:
         """Put the estimator's values in use for this cycle: t_a = its upper bound, at most
         ``SHIFT_SPREAD_S`` beyond the point estimate (the shift and the issue-time states
         follow it), K_delta (snapped to a 5 % grid with hysteresis,
@@ -431,10 +417,10 @@ class CompensatedController:
         few per cent must not) into the model via ``set_steering_lag``. While the estimate is
         still the prior (no valid window yet) the shift takes the prior's point value and
         the delay-dependent limits take the bound — the prior range's upper end
-        (:meth:`bound_t_a`): shifting by the range's end is itself a wrong delay (told
-        0.3 s at a true 0 the race car leaves dart-short at 2.9 s), driving slower is not.
+        (:meth:`bound_t_a`): shifting by a delay the data have not shown is a wrong delay,
+        driving slower is not (``docs/tuning.md``, "Online actuation estimation").
         Returns the estimate for the plan's ``info`` (None without an estimator)."""
-        est = self.actuation_estimator
+        est = self.estimator
         if est is None:
             return None
         e = est.estimate
@@ -450,9 +436,6 @@ class CompensatedController:
                               "t_a_limits_s": self.bound_t_a(),
                               "K_delta_used_1ps": self.steering_lag()}
 
-    #: t_a (s) the delay-dependent limits assume while t_a is estimated (:meth:`bound_t_a`).
-    _bound_t_a: float | None = None
-
     def bound_t_a(self) -> float:
         """Actuation delay (s) the delay-dependent limits assume this cycle (Plan A's caution
         blend, reaction-time speed scaling and tube gain share): the t_a in use, or with t_a
@@ -463,58 +446,3 @@ class CompensatedController:
         if self._auto_t_a and self._bound_t_a is not None:
             return max(t_a, self._bound_t_a)
         return t_a
-
-    def steering_lag(self) -> float:
-        """K_delta (1/s) the controller's model of the real actuator uses."""
-        raise NotImplementedError
-
-    def set_steering_lag(self, K_delta: float) -> None:
-        """Use ``K_delta`` (1/s) for the real actuator from now on."""
-        raise NotImplementedError
-
-    def observe_compute_time(self, t_c: float) -> None:
-        """Update the bound estimator and the arrival time of the last plan (a time that is
-        not a computation time — NaN, negative — is rejected by the estimator and the plan
-        is assumed to arrive at the bound)."""
-        bound = float(self.estimator.bound)
-        self.estimator.update(t_c)
-        t = float(t_c)
-        if not (math.isfinite(t) and t >= 0.0):
-            t = bound
-        if self._pending_t is not None:
-            self.compensation.history.set_arrival(self._pending_t + t)
-
-    def use_reference_and_estimator(self, reference: Any, estimator: Any = None) -> None:
-        """Set ``_length`` and ``_closed`` from the reference Track and ``estimator`` (the
-        computation-time bound estimator; default ``dartmpc.delay.DEFAULT_ESTIMATOR``), wrapped
-        in its health monitor (:func:`dartmpc.delay.health.monitored`)."""
-        from dartmpc.delay import DEFAULT_ESTIMATOR
-        from dartmpc.delay.health import monitored
-
-        self._length = float(reference.length)
-        self._closed = bool(getattr(reference, "closed", True))
-        self.estimator = monitored(DEFAULT_ESTIMATOR.build() if estimator is None
-                                   else estimator)
-
-    def measure_and_shift(self, obs: Observation, kappa: KappaSpec, clock: Any
-                          ) -> tuple[NDArray, Shift, float]:
-        """Steps 1-2 of a Plan A / Plan B cycle: the measured controller state of ``obs``
-        (stage ``measure`` of ``clock``, a :class:`~dartmpc.control.base.StageClock`) and the
-        compensation's shift from it with the bound in use, the current steering held where
-        the buffer has no command (stage ``shift``). Returns ``(u_hold, shift, t_start)``:
-        that held command ``[δ, 0]``, the :class:`Shift` and the plan's start (``obs.t`` when
-        it starts on arrival)."""
-        x_meas = state_from_observation(obs, self.reference)
-        u_hold = np.array([x_meas[StateIdx.DELTA], 0.0])
-        clock.lap("measure")
-        shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(), kappa, u_hold)
-        clock.lap("shift")
-        return u_hold, shift, (obs.t if shift.t_start is None else float(shift.t_start))
-
-    def feedback_state(self, obs: Observation) -> NDArray:
-        """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
-        x = state_from_observation(self.complete_observation(obs), self.reference)
-        if self._prev is not None and self._prev.x is not None and self._closed:
-            s0, L = float(self._prev.x[0, StateIdx.S]), self._length
-            x[StateIdx.S] = s0 + ((x[StateIdx.S] - s0 + 0.5 * L) % L - 0.5 * L)
-        return x

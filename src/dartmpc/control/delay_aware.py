@@ -2,17 +2,19 @@
 
 :class:`DelayAwareController` owns what every delay-aware controller shares: the
 computation-time bound estimator, the delay compensation (:class:`~dartmpc.control.compensation.
-DelayCompensation`: the shift and the history of the plans sent), the last plans, the fallback
-ladder and the counters. What differs between the plans is one :class:`SolveStrategy`: Plan A's
-tube MPC (:mod:`dartmpc.control.controllers.plan_a`), Plan B's policy and safety guard
-(:mod:`dartmpc.control.controllers.plan_b`).
+DelayCompensation`: the shift and the history of the plans sent), the actuation bookkeeping
+(:class:`~dartmpc.control.compensation.ActuationTracker`), the last plans, the fallback ladder
+and the counters — as parts it holds, not base classes. What differs between the plans is one
+:class:`SolveStrategy`: Plan A's tube MPC (:mod:`dartmpc.control.controllers.plan_a`), Plan B's
+policy and safety guard (:mod:`dartmpc.control.controllers.plan_b`).
 
 One cycle (:meth:`DelayAwareController.plan`, never raises):
 
 1. an observation without a finite time stamp: nothing can be scheduled, the ladder runs at the
    last finite time (``non_finite_time``);
 2. the observation completed (an unmeasured steering angle from the controller's actuator
-   model) and the actuation estimate put in use (t_a bound, K_delta);
+   model) and the actuation estimate put in use (t_a bound, K_delta): the controller's
+   :class:`~dartmpc.control.compensation.ActuationTracker`, ``actuation``;
 3. the measured controller state and the compensation's shift with the bound in use →
    ``x_init`` and the plan's ``t_start`` (``obs.t`` in mode ``none``: the plan starts on its
    arrival, ``Plan.start_on_arrival``); stages ``measure``, ``shift``; an exception here →
@@ -67,17 +69,25 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from dartmpc.angles import wrap_angle
 from dartmpc.control.base import Observation, Plan, StageClock
 from dartmpc.control.compensation import (
-    CompensatedController,
+    ActuationTracker,
     DelayCompensation,
+    Shift,
     issue_time_states,
 )
 from dartmpc.control.gate import PositionGate
-from dartmpc.control.grip import grip_monitor_for
-from dartmpc.control.model.dynamics import ControllerParams, StateIdx, TrackCurvature, warm_up
+from dartmpc.control.grip import GripMonitor, grip_monitor_for
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import (
+    ControllerParams,
+    TrackCurvature,
+    state_from_observation,
+    warm_up,
+)
 
-I = StateIdx
+I = MODEL.index
 
 
 @dataclass(frozen=True)
@@ -89,7 +99,7 @@ class Cycle:
     mode ``full``); ``shift_s`` (s): the shift d, ``x_init = x̂(obs.t + d)``; ``u_hold`` [δ,
     0]: the measured steering held; ``bound`` (s): :meth:`DelayAwareController.compute_bound`;
     ``t_a`` (s): the actuation delay the delay-dependent limits assume this cycle (the
-    controller's ``bound_t_a``: the t_a in use, or with t_a estimated online its upper
+    controller's ``actuation.bound_t_a``: the t_a in use, or with t_a estimated online its upper
     bound); ``prev``: the last emitted plan
     (internal copy, optimisation grid) or None; ``clock``: the cycle's stage clock;
     ``can_replay()``: whether the ladder would have a plan to shift to ``t_start``.
@@ -134,7 +144,7 @@ class SolveStrategy(Protocol):
     ``replays_fallbacks`` / ``max_replays``: the ladder's replay rules (module docstring);
     ``compensation``: set by the controller, read only (the mode, the step, the t_a in use);
     ``limits_t_a()``: set by the controller, the actuation delay (s) the delay-dependent
-    limits assume (its ``bound_t_a``).
+    limits assume (its ``actuation.bound_t_a``).
     """
 
     name: str
@@ -191,7 +201,7 @@ def shift_plan(plan: Plan | None, t_start: float, N: int, dt: float
     return X, U
 
 
-class DelayAwareController(CompensatedController):
+class DelayAwareController:
     """The delay-aware controller of a strategy (module docstring; Controller protocol).
 
     Args:
@@ -200,7 +210,13 @@ class DelayAwareController(CompensatedController):
         compensation: ``none`` | ``fixed`` | ``computation`` | ``full``.
         t_a: actuation processing delay the controller assumes (s).
         estimator: computation-time bound estimator (``dartmpc.delay``); default
-            ``DEFAULT_ESTIMATOR``, wrapped in its health monitor.
+            ``DEFAULT_ESTIMATOR``, wrapped in its health monitor
+            (:func:`dartmpc.delay.health.monitored`).
+
+    Its parts: ``estimator`` (the bound t̂_c), ``compensation`` (the shift and the history of
+    the plans sent), ``actuation`` (:class:`~dartmpc.control.compensation.ActuationTracker`:
+    the actuation estimate in use and the model of an unmeasured steering angle) and
+    ``solver`` (the strategy).
     """
 
     def __init__(self, solver: SolveStrategy, reference: Any, *, compensation: str,
@@ -210,12 +226,20 @@ class DelayAwareController(CompensatedController):
         self.reference = reference
         self.kappa = TrackCurvature(reference)   # κ(s) (1/m) at an unwrapped s
         warm_up(solver.model, self.kappa)
-        self.use_reference_and_estimator(reference, estimator)
+        from dartmpc.delay import DEFAULT_ESTIMATOR
+        from dartmpc.delay.health import monitored
+
+        self._length = float(reference.length)   # m
+        self._closed = bool(getattr(reference, "closed", True))
+        self.estimator = monitored(DEFAULT_ESTIMATOR.build() if estimator is None
+                                   else estimator)
         self.compensation = DelayCompensation(compensation, t_a=t_a, t_h=solver.N * solver.dt,
                                               model=solver.model,
                                               s_period=self._length if self._closed else None,
                                               pedal_gains=solver.pedal_gains)
-        solver.compensation, solver.limits_t_a = self.compensation, self.bound_t_a
+        self.actuation = ActuationTracker(self.compensation, self.steering_lag,
+                                          self.set_steering_lag)
+        solver.compensation, solver.limits_t_a = self.compensation, self.actuation.bound_t_a
         self.reset(0)
 
     # --- Controller protocol --------------------------------------------------------------
@@ -236,7 +260,7 @@ class DelayAwareController(CompensatedController):
         if hasattr(self.estimator, "reset"):
             self.estimator.reset()
         self.solver.reset()
-        self.reset_actuation()
+        self.actuation.reset()
 
     @property
     def cycle_period(self) -> float | None:
@@ -248,6 +272,62 @@ class DelayAwareController(CompensatedController):
         """The estimator's bound t̂_c (s) on this cycle's computation time, in every mode
         (module docstring)."""
         return float(self.estimator.bound)
+
+    @property
+    def actuation_estimator(self) -> Any:
+        """The online (t_a, K_delta) estimator in use (None: the told values), which the
+        simulator feeds through :meth:`observe_actuation`."""
+        return self.actuation.estimator
+
+    def observe_actuation(self, t: float, u: tuple[float, float], state: NDArray) -> None:
+        """One low-level tick (s): the issued command ``u`` = (δ rad, pedal) and the measured
+        plant state (:meth:`ActuationTracker.observe
+        <dartmpc.control.compensation.ActuationTracker.observe>`)."""
+        self.actuation.observe(t, u, state)
+
+    def observe_compute_time(self, t_c: float) -> None:
+        """Update the bound estimator and the arrival time of the last plan (a time that is
+        not a computation time — NaN, negative — is rejected by the estimator and the plan
+        is assumed to arrive at the bound)."""
+        bound = float(self.estimator.bound)
+        self.estimator.update(t_c)
+        t = float(t_c)
+        if not (math.isfinite(t) and t >= 0.0):
+            t = bound
+        if self._pending_t is not None:
+            self.compensation.history.set_arrival(self._pending_t + t)
+
+    #: The outlier gate on the measured position (None: every measurement is believed).
+    position_gate: PositionGate | None = None
+    #: The low-grip detector on the measurements (None: none).
+    grip_monitor: GripMonitor | None = None
+
+    def complete_observation(self, obs: Observation) -> Observation:
+        """``obs`` through the :attr:`position_gate` (a rejected position replaced by the
+        dead-reckoned one, its ``s`` (m), ``e1`` (m), ``e2`` (rad) projected again onto the
+        reference), seen by the :attr:`grip_monitor`, and with an unmeasured steering angle
+        (NaN) replaced by the actuator model's (:meth:`ActuationTracker.complete_observation
+        <dartmpc.control.compensation.ActuationTracker.complete_observation>`)."""
+        gate = self.position_gate
+        if gate is not None:
+            raw = np.asarray(obs.state, dtype=float)
+            gated = gate(float(obs.t), raw)
+            if gated is not raw and not np.array_equal(gated[:2], raw[:2]):
+                s, e1 = self.reference.to_frenet(np.asarray(gated[:2]).reshape(1, 2))
+                s, e1 = float(np.asarray(s).reshape(-1)[0]), float(np.asarray(e1).reshape(-1)[0])
+                e2 = wrap_angle(float(gated[2]) - float(self.reference.heading(s)))
+                obs = replace(obs, state=gated, s=s, e1=e1, e2=e2)
+        if self.grip_monitor is not None:
+            self.grip_monitor.update(float(obs.t), np.asarray(obs.state, dtype=float))
+        return self.actuation.complete_observation(obs)
+
+    def feedback_state(self, obs: Observation) -> NDArray:
+        """Controller state of ``obs`` with ``s`` unwrapped next to the last plan's ``s``."""
+        x = state_from_observation(self.complete_observation(obs), self.reference)
+        if self._prev is not None and self._prev.x is not None and self._closed:
+            s0, L = float(self._prev.x[0, I.S]), self._length
+            x[I.S] = s0 + ((x[I.S] - s0 + 0.5 * L) % L - 0.5 * L)
+        return x
 
     def steering_lag(self) -> float:
         """K_delta (1/s) of the real actuator in the controller's model."""
@@ -274,9 +354,9 @@ class DelayAwareController(CompensatedController):
             return self._finish(plan, t0, self._t_last, {})
         self._t_last = float(obs.t)
         obs = self.complete_observation(obs)
-        actuation = self.apply_actuation_estimate()
+        actuation = self.actuation.apply_estimate()
         try:
-            u_hold, shift, t_start = self.measure_and_shift(obs, self.kappa, clock)
+            u_hold, shift, t_start = self._measure_and_shift(obs, clock)
             x_init = np.asarray(shift.x_init, dtype=float).copy()
             self._x_start, self._lead = shift.x_start, shift.lead
             extra: dict[str, Any] = {"shift_s": float(shift.horizon)}
@@ -304,6 +384,20 @@ class DelayAwareController(CompensatedController):
         plan = self._solve(obs, t_start, x_init, float(shift.horizon), u_hold, **solve_kw)
         return self._finish(plan, t0, obs.t, extra, on_arrival)
 
+    def _measure_and_shift(self, obs: Observation, clock: StageClock
+                           ) -> tuple[NDArray, Shift, float]:
+        """Step 3 of a cycle: the measured controller state of ``obs`` (stage ``measure``)
+        and the compensation's shift from it with the bound in use, the current steering held
+        where the buffer has no command (stage ``shift``). Returns ``(u_hold, shift,
+        t_start)``: that held command ``[δ, 0]``, the shift and the plan's start (s; ``obs.t``
+        when it starts on arrival)."""
+        x_meas = state_from_observation(obs, self.reference)
+        u_hold = np.array([x_meas[I.DELTA], 0.0])
+        clock.lap("measure")
+        shift = self.compensation.shift(obs.t, x_meas, self.compute_bound(), self.kappa, u_hold)
+        clock.lap("shift")
+        return u_hold, shift, (obs.t if shift.t_start is None else float(shift.t_start))
+
     def solve_from(self, t_start: float, x_init: NDArray, opponents: tuple = ()) -> Plan:
         """The strategy's plan (or the ladder's) from the controller state ``x_init`` at
         ``t_start`` (s) — the cycle's solve alone, without the measurement, the shift, the
@@ -317,7 +411,7 @@ class DelayAwareController(CompensatedController):
                u_hold: NDArray, **solve_kw: Any) -> Plan:
         """Step 4 of a cycle: the strategy's solve on a finite ``x_init``, then the ladder."""
         cycle = Cycle(obs, t_start, x_init, shift_s, u_hold, self.compute_bound(),
-                      self.bound_t_a(), self._prev, self._clock,
+                      self.actuation.bound_t_a(), self._prev, self._clock,
                       lambda: self._replay_source(t_start) is not None)
         delta = float(x_init[I.DELTA])
         try:

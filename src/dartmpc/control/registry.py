@@ -40,8 +40,8 @@ Factory = Callable[..., Controller]
 
 #: Nested sections of a controller's settings (a scenario's ``controller_config``): the
 #: settings class whose fields a section holds and the controllers that read it. ``mpc`` and
-#: ``guard`` are merged into the flat settings the factory reads (their keys may still be given
-#: at the top level, as before; one key both ways is an error); ``obstacles`` is read nested by
+#: ``guard`` are merged into the flat settings the factory reads (their keys may also be given
+#: at the top level; one key both ways is an error); ``obstacles`` is read nested by
 #: Plan A's obstacle layer (or ``false``: ignore opponents).
 SECTIONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "mpc": ("dartmpc.control.qp.tube_mpc:MPCConfig", ("plan-a",)),
@@ -191,8 +191,9 @@ def make_controller(
         actuation_delay=float(actuation_delay),
         config=settings,
     )
-    if hasattr(ctrl, "set_actuator"):
-        ctrl.set_actuator(float(vehicle.delta_rate_max), float(vehicle.wheelbase))
-    if est is not None and hasattr(ctrl, "use_actuation_estimator"):
-        ctrl.use_actuation_estimator(est, t_a=auto_t_a, K_delta=auto_K)
+    actuation = getattr(ctrl, "actuation", None)   # a delay-aware controller's ActuationTracker
+    if actuation is not None:
+        actuation.set_actuator(float(vehicle.delta_rate_max), float(vehicle.wheelbase))
+        if est is not None:
+            actuation.use_estimator(est, t_a=auto_t_a, K_delta=auto_K)
     return ctrl

@@ -87,14 +87,14 @@ class InfluenceEstimator(_StoredBound):
     ``bound = forecast + beta * std`` with forecast = theta0 x_hat + theta1 and std = sqrt(P).
     The paper uses beta = 2; its published traces were made with beta = 5.
 
-    Long-run guard (a separate option; ``None`` = the reference recursion). The reference
-    recursion is not stable on long runs (``docs/tuning.md``, "INFLUENCE"):
-    on i.i.d. input either the RLS drifts to an explosive model (theta0 ~ 5-8), so
-    P-bar = theta0^2 P + Q grows geometrically and the bound overflows, or Q and P collapse,
-    x_hat freezes and F winds up until it overflows to NaN (~10^4 cycles). The guard resets
-    theta to [1, 0] whenever theta0 leaves [0, ``theta0_max``] and F to I whenever
-    trace(F) > ``f_max`` (covariance resetting). On the reference traces the guarded filter
-    scores like the reference one (theta0 <= 1.71, trace F <= 585 there).
+    Long-run guard (``theta0_max``, ``f_max``; both ``None``: the paper's reference
+    recursion): after each RLS step, theta is reset to [1, 0] (the persistence model
+    x+ = x) whenever theta0 (dimensionless) leaves [0, ``theta0_max``], and the RLS matrix F
+    of the regressor phi = [x_hat (s), 1] is reset to the identity whenever its trace
+    f00 + f11 exceeds ``f_max`` (covariance resetting). With it the forecast's model stays
+    non-explosive (P-bar = theta0^2 P + Q cannot grow geometrically) and the RLS gain stays
+    bounded on runs of any length; why the reference recursion needs it and what the guard
+    costs on the paper's traces: ``docs/tuning.md``, "INFLUENCE".
     """
 
     name = "influence"

@@ -12,8 +12,9 @@ the wrapper runs one cycle of :class:`~dartmpc.control.controllers.plan_b.PlanBC
 3. the guard QP (lane CBFs, collision CBFs with the observed opponents, speed cap, actuator
    rate and lag) refining the held proposal, and its fallbacks; the held command is the
    agent's intent for now, so the QP tracks it with weights that decay along the horizon
-   (:data:`HELD_TRACK_TIME`; equal weights made the guard barely steer where the agent asks
-   for a correction that, held over the whole horizon, would cross the other boundary);
+   (:data:`HELD_TRACK_TIME`: a correction the agent asks for now is followed now, even where
+   holding it over the whole horizon would cross the other boundary; ``docs/tuning.md``,
+   "Plan B");
 4. the refined, time-stamped plan goes to the env (``env.step(plan)``) in place of ``a``.
 
 The agent needs no retraining and sees the env's own observations. A non-finite action

@@ -75,10 +75,9 @@ class DemoController:
     driving with the expert's plan in a cycle, drawn from ``rng``. The expert is queried in
     every cycle, whoever drives, and keeps its own warm start (its previous cycle's plan);
     a fallback plan (shifted old plan or braking) is no label: the state stays unlabelled
-    (counted in ``unlabelled``). Resetting the MPC and re-solving from a cold start instead
-    labels states it cannot recover from (spinning, off the track: full lock and full
-    throttle); measured on the default settings it was no better (seed 0: no clean lap in
-    rounds 0–1 instead of one in round 1; seed 1: round 1 instead of round 2).
+    (counted in ``unlabelled``): a cold-started MPC would label states it cannot recover
+    from (spinning, off the track: full lock and full throttle; ``docs/tuning.md``,
+    "DAgger labels").
     """
 
     def __init__(self, expert: Any, reference: Any, speed_at: Callable[[NDArray], NDArray], *,

@@ -1,7 +1,7 @@
 """A run's online actuation estimates against the plant's truth: trace, score, CSV, plot.
 
 The controller reports its estimate in each plan's ``info["actuation"]``
-(:meth:`~dartmpc.control.compensation.CompensatedController.apply_actuation_estimate`); the
+(:meth:`~dartmpc.control.compensation.ActuationTracker.apply_estimate`); the
 truth (the simulator's t_a at each cycle start, the plant's K_delta) is only read here, after
 the run.
 """

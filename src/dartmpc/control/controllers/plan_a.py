@@ -56,14 +56,8 @@ from dartmpc.control.delay_aware import (
     shift_plan,
 )
 from dartmpc.control.grip import identified_grip
-from dartmpc.control.model.dynamics import (
-    DYNAMICS_PATTERN,
-    NU,
-    NX,
-    ControllerParams,
-    StateIdx,
-    discretize,
-)
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import DYNAMICS_PATTERN, ControllerParams, discretize
 from dartmpc.control.model.lqr import lqr_terminal
 from dartmpc.control.qp.plan_a_problem import (
     ZERO_TIGHTENING,
@@ -78,7 +72,7 @@ from dartmpc.errors import ConfigError
 from dartmpc.planning.velocity import profile_vehicle
 from dartmpc.validate import build_settings, check_number
 
-I = StateIdx
+I = MODEL.index
 
 #: Ratio band of K_delta around the one Plan A's tube was built for within which a new
 #: estimate changes the model but not the tube (:meth:`PlanAController.set_steering_lag`).
@@ -245,7 +239,7 @@ class PlanAStrategy:
     #: The controller's compensation (set by it; read here: the mode and the step).
     compensation: DelayCompensation
     #: The actuation delay (s) the delay-dependent limits assume this cycle (set by the
-    #: controller: its ``bound_t_a``).
+    #: controller: its ``actuation.bound_t_a``).
     limits_t_a: Callable[[], float]
 
     def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray],
@@ -368,9 +362,9 @@ class PlanAStrategy:
         known ``delay`` (s): the smallest :meth:`reaction_scale` of the cycles of the last
         ``PlanAConfig.reaction_hold`` s, this one included. The computation-time bound moves
         from cycle to cycle; followed cycle by cycle, a reaction time near the validated one
-        moved the reference by several per cent per cycle (why: ``docs/tuning.md``, "Delay
-        margins"). A later controller slows at once; it speeds up again only once the larger
-        delay has left the window. A non-finite ``t_start``: this cycle's own scale."""
+        would move the reference by several per cent per cycle (``docs/tuning.md``,
+        "Delay margins"). A later controller slows at once; it speeds up again only once the
+        larger delay has left the window. A non-finite ``t_start``: this cycle's own scale."""
         k = self.reaction_scale(delay)
         hold, q = self.cfg.reaction_hold, self._late
         if hold <= 0.0 or not math.isfinite(t_start):
@@ -456,7 +450,7 @@ class PlanAStrategy:
         X = np.tile(x_init, (N + 1, 1))
         v = max(x_init[I.VX], 1.0)
         X[:, I.S] = x_init[I.S] + v * dt * np.arange(N + 1)
-        U = np.zeros((N, NU))
+        U = np.zeros((N, MODEL.nu))
         U[:, 0] = x_init[I.DELTA]
         return X, U, np.array([x_init[I.DELTA], 0.0])
 
@@ -539,7 +533,7 @@ class PlanAStrategy:
         info["braking"] = "line"
         delta_ff = np.clip((p.lf + p.lr) * kap, -self.identified.delta_max,
                            self.identified.delta_max)
-        X = np.zeros((N + 1, NX))
+        X = np.zeros((N + 1, MODEL.nx))
         X[:, I.VX], X[:, I.S], X[:, I.DELTA] = v, s, delta_ff
         U = np.column_stack([delta_ff[:N], pedal])
         K, _ = self._tube_at(float(v[0]), float(kap[0]))

@@ -59,18 +59,14 @@ from dartmpc.control.learned.policy import (
     features,
     load_policy,
 )
-from dartmpc.control.model.dynamics import (
-    NU,
-    NX,
-    ControllerParams,
-    StateIdx,
-)
+from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import ControllerParams
 from dartmpc.control.model.lqr import lqr_terminal
 from dartmpc.control.qp.tube_mpc import MPCConfig
 from dartmpc.errors import ConfigError
 from dartmpc.validate import build_settings
 
-I = StateIdx
+I = MODEL.index
 
 
 @dataclass(frozen=True)
@@ -127,7 +123,7 @@ class LEOnlyController:
         info = {"status": "policy failed" if fallback else "ok", "fallback": fallback,
                 "infeasible": False, "fallback_cycles": self._fallback,
                 "cycles": self._cycles, "plan_ms": (time.perf_counter() - t0) * 1e3}
-        return Plan(t_start=obs.t, dt=self.cfg.hold_s, u=u.reshape(1, NU), info=info,
+        return Plan(t_start=obs.t, dt=self.cfg.hold_s, u=u.reshape(1, MODEL.nu), info=info,
                     start_on_arrival=True)
 
     def observe_compute_time(self, t_c: float) -> None:
@@ -224,7 +220,7 @@ class PlanBStrategy:
         self.N, self.dt = g.N, g.dt
         self.guard = SafetyGuard(reference, params, self.model, g, speed_limit=speed_at,
                                  brake_stable=brake_stable)
-        x_probe = np.zeros(NX)
+        x_probe = np.zeros(MODEL.nx)
         x_probe[I.VX] = 10.0   # compiles the policy rollout now, not in the first cycle
         policy_rollout(self.policy, x_probe, self.N, self.dt, self.model, reference, speed_at,
                        cfg.feature)

@@ -75,7 +75,6 @@ from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, QPRefusa
 from dartmpc.errors import ConfigError
 
 I = MODEL.index   # the controller model's state roles
-NX, NU = MODEL.nx, MODEL.nu
 
 #: Bounds (m/s, rad/s) on ė1, ė2 of the linearisation trajectory (see
 #: :meth:`SafetyGuard._linearisation_states`).
@@ -156,7 +155,7 @@ class GuardConfig:
         rows' penalty too (one scale in the cost: mixed 1e3 / 1e4 cost a third more OSQP
         iterations on overtake-turn's QPs, docs/tuning.md "Plan B"); without, the QP without
         them and the lane penalty ``slack_l1``, ``slack_l2``."""
-        Q = [0.0] * NX
+        Q = [0.0] * MODEL.nx
         Q[I.VX], Q[I.DELTA] = self.q_speed, self.q_delta
         w = None
         if self.track_time > 0:
@@ -192,27 +191,25 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
     depends only on ``x̂_k``, so step k is exact after k + 1 sweeps: at most N + 1; from the
     previous cycle's commands typically 3-5). It equals the step-by-step rollout up to the
     roundoff of features and policy evaluated on a batch instead of one row (float32 policy
-    inputs: mostly bit-equal; on the paper's-delay lap of dart-short the positions of the two
-    runs differ by at most 5 mm). A sweep that fails or diverges on the guess, or no fixed
+    inputs, mostly bit-equal; the size of the difference over a lap: ``docs/tuning.md``,
+    "Plan B"). A sweep that fails or diverges on the guess, or no fixed
     point within ``N + 1`` sweeps, falls back to :func:`policy_rollout_stepwise`.
 
     With the ``fast`` extra, an ONNX policy that is a tanh MLP (``OnnxPolicy.mlp``, what
     ``dartmpc train-policy`` exports), a reference with spline tables and a knot-table speed
     profile (``InterpProfile``), the step-by-step rollout runs compiled instead
     (:func:`dartmpc.control.model.kernels.policy_rollout_mlp`: features, the MLP in float32 and the
-    RK4 step in one call; ``guess`` unused; 0.27 ms instead of the sweeps' 4.7 ms median on the
-    paper's-delay lap of dart-short). It equals the step-by-step ONNX Runtime rollout to float32
-    roundoff (sample states: commands within 1e-6, states 2e-6; over that lap positions within
-    0.2 mm, lap time within 1e-6 s).
+    RK4 step in one call; ``guess`` unused; its cost against the sweeps': ``docs/tuning.md``,
+    "Plan B"). It equals the step-by-step ONNX Runtime rollout to float32 roundoff.
     """
     compiled = _compiled_rollout_args(policy, reference, speed_at)
     if compiled is not None:
         return _policy_rollout_compiled(compiled, x0, N, dt, model, feature_cfg)
     kappa = TrackCurvature(reference)
     lim = np.array([model.delta_max, 1.0])
-    U = None if guess is None else np.clip(np.asarray(guess, dtype=float).reshape(N, NU),
+    U = None if guess is None else np.clip(np.asarray(guess, dtype=float).reshape(N, MODEL.nu),
                                            -lim, lim)
-    X = np.tile(np.asarray(x0, dtype=float).reshape(NX), (N + 1, 1))
+    X = np.tile(np.asarray(x0, dtype=float).reshape(MODEL.nx), (N + 1, 1))
     with np.errstate(all="ignore"):
         for _ in range(N + 2):
             if U is not None:
@@ -247,12 +244,13 @@ def _policy_rollout_compiled(args: tuple, x0: NDArray, N: int, dt: float,
                              model: ControllerParams, feature_cfg: FeatureConfig
                              ) -> tuple[NDArray, NDArray] | None:
     seg, dseg, h, length, closed, s_knots, v_knots, mlp = args
-    X = np.empty((N + 1, NX))
-    U = np.empty((N, NU))
+    X = np.empty((N + 1, MODEL.nx))
+    U = np.empty((N, MODEL.nu))
     lim = np.array([model.delta_max, 1.0])
     ok = compiled_policy_rollout()(
-        np.asarray(x0, dtype=float).reshape(NX), float(dt), 0.01, seg, dseg, h, length, closed,
-        s_knots, v_knots, float(feature_cfg.lookahead_time), float(feature_cfg.min_lookahead),
+        np.asarray(x0, dtype=float).reshape(MODEL.nx), float(dt), 0.01, seg, dseg, h, length,
+        closed, s_knots, v_knots, float(feature_cfg.lookahead_time),
+        float(feature_cfg.min_lookahead),
         mlp.dims, mlp.wflat, mlp.mean, mlp.std, mlp.spread, mlp.centre, lim,
         *compiled_model_args(model), X, U)
     return (X, U) if ok else None
@@ -264,8 +262,8 @@ def policy_rollout_stepwise(policy: Policy, x0: NDArray, N: int, dt: float,
                             feature_cfg: FeatureConfig = DEFAULT_FEATURES
                             ) -> tuple[NDArray, NDArray] | None:
     """:func:`policy_rollout` one step at a time (one policy call per step)."""
-    X = np.empty((N + 1, NX))
-    U = np.empty((N, NU))
+    X = np.empty((N + 1, MODEL.nx))
+    U = np.empty((N, MODEL.nu))
     X[0] = x0
     kappa = TrackCurvature(reference)
     lim = np.array([model.delta_max, 1.0])
@@ -296,9 +294,9 @@ def recovery_rollout(x0: NDArray, N: int, dt: float, model: ControllerParams, re
     model can integrate (off the line, slow, standing), unlike a policy trained on the line.
     Returns ``(X̂ (N+1, 7), Û (N, 2))``; a non-finite step holds the last finite state.
     """
-    X = np.empty((N + 1, NX))
-    U = np.empty((N, NU))
-    X[0] = np.asarray(x0, dtype=float).reshape(NX)
+    X = np.empty((N + 1, MODEL.nx))
+    U = np.empty((N, MODEL.nu))
+    X[0] = np.asarray(x0, dtype=float).reshape(MODEL.nx)
     kappa = TrackCurvature(reference)
     L = model.lf + model.lr
     for k in range(N):
@@ -415,14 +413,14 @@ class SafetyGuard:
         wr = np.asarray(ref.width_right(s), dtype=float) - half
         A, B, c = discretize_batch(self._linearisation_states(X_hat, wl, wr)[:N], U_hat,
                                    kap[:N], self.model, dt)
-        x_ref = np.zeros((N + 1, NX))
+        x_ref = np.zeros((N + 1, MODEL.nx))
         x_ref[:, I.VX] = X_hat[:, I.VX]
         x_ref[0, I.DELTA] = X_hat[0, I.DELTA]
         x_ref[1:, I.DELTA] = U_hat[:, 0]
         lim = np.array([p.delta_max, 1.0])
         lag = p.delta_rate_max / p.K_delta
         du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
-        u_start = np.clip(np.asarray(u_start, dtype=float).reshape(NU), -lim, lim)
+        u_start = np.clip(np.asarray(u_start, dtype=float).reshape(MODEL.nu), -lim, lim)
         if abs(u_start[0] - X_hat[0, I.DELTA]) > lag + du[0]:
             u_start = np.array([X_hat[0, I.DELTA], u_start[1]])   # keep step 0 feasible
         u_lb = np.tile(-lim, (N, 1))

@@ -10,7 +10,7 @@ a backend of :func:`dartmpc.control.model.declaration.backend`) and in :data:`EN
 
 from dartmpc.control.model.declaration import V_MIN, ONE_MINUS_KE_MIN
 
-DECLARATION_SHA256 = "1a7bee3c99193cb38bc2d5fe0a09c2f822bb38f87a549a4b442fc376875c18c1"
+DECLARATION_SHA256 = "cef8dbdafa20b56d7c98f92558f086de0da8cf00a3cd8a80aad0e477726140bf"
 
 ENTRIES = {
     'linear': ((0, 1), (1, 1), (1, 2), (1, 3), (1, 4), (1, 6), (1, 9), (2, 3), (3, 1), (3, 2), (3, 3), (3, 4), (3, 6), (3, 9), (4, 4), (4, 8), (5, 0), (5, 1), (5, 2), (5, 4), (5, 9), (6, 6), (6, 7), (-1, 0), (-1, 1)),
@@ -33,9 +33,9 @@ def linear(x, u, kappa, pv):
     lr = pv[3]
     Cf = pv[4]
     Cr = pv[5]
-    K_p = pv[16]
-    K_f = pv[17]
-    K_delta = pv[18]
+    K_delta = pv[6]
+    K_p = pv[7]
+    K_f = pv[8]
     w0 = above(x_vx, V_MIN)
     w1 = above(-kappa*x_e1 + 1, ONE_MINUS_KE_MIN)
     w2 = floor_at(x_vx, V_MIN)
@@ -88,13 +88,13 @@ def saturating(x, u, kappa, pv):
     lr = pv[3]
     Cf = pv[4]
     Cr = pv[5]
-    Fyf_max = pv[6]
-    Fyr_max = pv[7]
-    shape_f = pv[8]
-    shape_r = pv[9]
-    K_p = pv[16]
-    K_f = pv[17]
-    K_delta = pv[18]
+    K_delta = pv[6]
+    K_p = pv[7]
+    K_f = pv[8]
+    Fyf_max = pv[9]
+    Fyr_max = pv[10]
+    shape_f = pv[11]
+    shape_r = pv[12]
     w0 = above(x_vx, V_MIN)
     w1 = above(-kappa*x_e1 + 1, ONE_MINUS_KE_MIN)
     w2 = floor_at(x_vx, V_MIN)
@@ -159,19 +159,19 @@ def combined(x, u, kappa, pv):
     lr = pv[3]
     Cf = pv[4]
     Cr = pv[5]
-    Fyf_max = pv[6]
-    Fyr_max = pv[7]
-    shape_f = pv[8]
-    shape_r = pv[9]
-    load_f = pv[10]
-    load_r = pv[11]
-    gain_drive_f = pv[12]
-    gain_drive_r = pv[13]
-    gain_brake_f = pv[14]
-    gain_brake_r = pv[15]
-    K_p = pv[16]
-    K_f = pv[17]
-    K_delta = pv[18]
+    K_delta = pv[6]
+    K_p = pv[7]
+    K_f = pv[8]
+    Fyf_max = pv[9]
+    Fyr_max = pv[10]
+    shape_f = pv[11]
+    shape_r = pv[12]
+    load_f = pv[13]
+    load_r = pv[14]
+    gain_drive_f = pv[15]
+    gain_drive_r = pv[16]
+    gain_brake_f = pv[17]
+    gain_brake_r = pv[18]
     w0 = above(x_vx, V_MIN)
     w1 = above(-kappa*x_e1 + 1, ONE_MINUS_KE_MIN)
     w2 = floor_at(x_vx, V_MIN)

@@ -4,8 +4,10 @@ Everything else about the model is instantiated or generated from this module:
 
 - the state and input layouts (:data:`STATES`, :data:`INPUTS`, gathered in :data:`MODEL`),
   which the QP, the tube and the guard read their index roles from (``MODEL.index.VX``);
-- the packed parameter vector the compiled kernels take (:data:`PACKED`, built by
-  ``dynamics._kernel_params``);
+- the parameters, :class:`ControllerParams` (the one list of them: the fields marked
+  :data:`IN_MODEL` are what :func:`rhs` reads, :data:`DERIVED_PARAMS` the constants derived
+  from them) and their packed vector, :data:`PACKED` (:data:`PARAM_NAMES`, built by
+  ``dynamics._kernel_params``), which the compiled kernels take;
 - the right-hand side :func:`rhs` (the equations of :mod:`dartmpc.control.model.dynamics`'s
   docstring), written once against a small set of operations (``sin``, ``cos``, ``atan``,
   ``sqrt``, ``where`` and the primitives below) that :func:`instantiate` binds to plain floats
@@ -29,10 +31,12 @@ import math
 import types
 from collections import namedtuple
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
+
+from dartmpc.errors import ConfigError
 
 V_MIN = 1.0  # m/s, floor of the speed used in the lateral dynamics
 ONE_MINUS_KE_MIN = 0.05   # floor of 1 − κ e1 in ṡ
@@ -51,20 +55,12 @@ def roles(kind: str, names: tuple[str, ...]) -> Any:
 
 STATE_NAMES = ("e1", "de1", "e2", "de2", "vx", "s", "delta")
 INPUT_NAMES = ("delta", "pedal")
-PARAM_NAMES = ("m", "Iz", "lf", "lr", "Cf", "Cr", "Fyf_max", "Fyr_max", "shape_f", "shape_r",
-               "load_f", "load_r", "gain_drive_f", "gain_drive_r", "gain_brake_f",
-               "gain_brake_r", "K_p", "K_f", "K_delta")
 STATES = roles("StateIdx", STATE_NAMES)
 """Controller state: lateral offset e1 (m, + left) and its rate ė1 (m/s), heading error e2
 (rad) and its rate ė2 (rad/s), longitudinal speed v_x (m/s), arc length s (m), actual front
 steering angle δ_a (rad)."""
 INPUTS = roles("InputIdx", INPUT_NAMES)
 """Controller input: steering command δ (rad), pedal p in [-1, 1]."""
-PACKED = roles("Packed", PARAM_NAMES)
-"""The model's parameters as :func:`rhs` reads them (float64 vector): the fields of
-``ControllerParams`` (tyre entries 0 for linear tyres) and the combined-slip constants
-(``load_*``: load-ratio slope per unit pedal, ``gain_*``: longitudinal share of the axle's
-peak per unit pedal, front / rear; 0 without combined slip)."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +80,134 @@ class ModelLayout:
 
 
 MODEL = ModelLayout(STATES, INPUTS)
+
+
+#: ``metadata`` of the :class:`ControllerParams` fields that :func:`rhs` reads (packed into
+#: :data:`PACKED` under their field names, in field order).
+IN_MODEL: Mapping[str, bool] = types.MappingProxyType({"in_model": True})
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Parameters of the controller's model (identified, not read from the plant).
+
+    m: mass (kg); Iz: yaw inertia (kg m²); lf, lr: CoG to front / rear axle (m);
+    Cf, Cr: linear cornering stiffness per axle (N/rad); K_delta: steering actuator bandwidth
+    (1/s); K_p: acceleration per unit pedal (m/s²); K_f: speed damping (1/s);
+    delta_max (rad), delta_rate_max (rad/s): steering limits; width, length: footprint (m);
+    Fyf_max, Fyr_max: peak lateral force per axle (N) and shape_f, shape_r the magic-formula
+    shape factors (−) of the saturating tyres, or all None for the paper's linear tyres
+    (see :func:`~dartmpc.control.model.dynamics.axle_force`); h_cg: CoG height (m), drive_front_share, brake_front_share:
+    front axle's share of the drive / brake force (−) for combined slip
+    (:func:`~dartmpc.control.model.dynamics.combined_scales`), all three or none, only with saturating tyres.
+    """
+
+    m: float = field(metadata=IN_MODEL)
+    Iz: float = field(metadata=IN_MODEL)
+    lf: float = field(metadata=IN_MODEL)
+    lr: float = field(metadata=IN_MODEL)
+    Cf: float = field(metadata=IN_MODEL)
+    Cr: float = field(metadata=IN_MODEL)
+    K_delta: float = field(metadata=IN_MODEL)
+    K_p: float = field(metadata=IN_MODEL)
+    K_f: float = field(metadata=IN_MODEL)
+    delta_max: float
+    delta_rate_max: float
+    width: float
+    length: float
+    Fyf_max: float | None = field(default=None, metadata=IN_MODEL)
+    Fyr_max: float | None = field(default=None, metadata=IN_MODEL)
+    shape_f: float | None = field(default=None, metadata=IN_MODEL)
+    shape_r: float | None = field(default=None, metadata=IN_MODEL)
+    h_cg: float | None = None
+    drive_front_share: float | None = None
+    brake_front_share: float | None = None
+
+    def __post_init__(self) -> None:
+        tyre = (self.Fyf_max, self.Fyr_max, self.shape_f, self.shape_r)
+        if any(v is None for v in tyre) and any(v is not None for v in tyre):
+            raise ConfigError("ControllerParams: give all of Fyf_max, Fyr_max, shape_f, "
+                              "shape_r (saturating tyres) or none")
+        comb = (self.h_cg, self.drive_front_share, self.brake_front_share)
+        if any(v is None for v in comb) and any(v is not None for v in comb):
+            raise ConfigError("ControllerParams: give all of h_cg, drive_front_share, "
+                              "brake_front_share (combined slip) or none")
+        if comb[0] is not None and not self.saturating:
+            raise ConfigError("ControllerParams: combined slip needs the saturating tyres")
+        for fld in fields(self):
+            v = getattr(self, fld.name)
+            if v is None and fld.default is None:
+                continue
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ConfigError(f"ControllerParams.{fld.name} must be a finite number, got {v!r}")
+        for name in ("m", "Iz", "lf", "lr", "Cf", "Cr", "K_delta", "K_p", "delta_max",
+                     "delta_rate_max", "width", "length", "Fyf_max", "Fyr_max", "shape_f",
+                     "shape_r"):
+            if getattr(self, name) is not None and getattr(self, name) <= 0:
+                raise ConfigError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)}")
+        if self.K_f < 0:
+            raise ConfigError(f"ControllerParams.K_f must be >= 0, got {self.K_f}")
+        if self.h_cg is not None:
+            if self.h_cg < 0:
+                raise ConfigError(f"ControllerParams.h_cg must be >= 0, got {self.h_cg}")
+            for name in ("drive_front_share", "brake_front_share"):
+                if not 0 <= getattr(self, name) <= 1:
+                    raise ConfigError(f"ControllerParams.{name} must lie in [0, 1]")
+
+    @property
+    def saturating(self) -> bool:
+        """True when the lateral tyre forces saturate (magic formula), False for linear tyres."""
+        return self.Fyf_max is not None
+
+    @property
+    def combined(self) -> bool:
+        """True when the pedal scales the lateral tyre curves (combined slip, load transfer)."""
+        return self.h_cg is not None
+
+    @classmethod
+    def from_identification(cls, identified: Any, *, saturating: bool = False,
+                            **overrides: float) -> ControllerParams:
+        """Build from an identification result (a mapping or an object with these field names).
+
+        ``identified`` must provide every required field of this class (e.g. the merged output
+        of ``dartmpc.vehicle.identify``); with ``saturating`` the saturating tyres' parameters
+        are taken when it has all of them (else the paper's linear tyres); ``overrides`` replace
+        single values (e.g. the combined-slip spec values ``h_cg``, ``drive_front_share``,
+        ``brake_front_share``, which identification does not provide).
+        """
+        values: dict[str, float | None] = {}
+        for fld in fields(cls):
+            if fld.name in overrides:
+                values[fld.name] = float(overrides[fld.name])
+                continue
+            if isinstance(identified, Mapping):
+                v = identified.get(fld.name)
+            else:
+                v = getattr(identified, fld.name, None)
+            if fld.default is None:   # optional (saturating tyres)
+                values[fld.name] = float(v) if saturating and v is not None else None
+                continue
+            if v is None:
+                raise ConfigError(f"identification result lacks '{fld.name}'")
+            values[fld.name] = float(v)
+        tyre = ("Fyf_max", "Fyr_max", "shape_f", "shape_r")
+        if any(values[k] is None for k in tyre):
+            values.update(dict.fromkeys(tyre + ("h_cg", "drive_front_share", "brake_front_share")))
+        return cls(**values)
+
+
+#: The combined-slip constants :func:`rhs` reads besides the fields of :class:`ControllerParams`,
+#: derived from them by ``dynamics._combined_constants``: ``load_*`` the load-ratio slope per
+#: unit pedal, ``gain_*`` the longitudinal share of the axle's peak per unit pedal (drive,
+#: brake), front / rear; 0 without combined slip.
+DERIVED_PARAMS = ("load_f", "load_r", "gain_drive_f", "gain_drive_r", "gain_brake_f",
+                  "gain_brake_r")
+MODEL_FIELDS = tuple(f.name for f in fields(ControllerParams) if f.metadata.get("in_model"))
+"""The :class:`ControllerParams` fields :func:`rhs` reads, in field order."""
+PARAM_NAMES = MODEL_FIELDS + DERIVED_PARAMS
+PACKED = roles("Packed", PARAM_NAMES)
+"""The model's parameters as :func:`rhs` reads them (float64 vector): :data:`MODEL_FIELDS`
+(the tyre entries 0 for linear tyres), then :data:`DERIVED_PARAMS`."""
 
 
 # --- operations: each backend binds these names ---------------------------------------------

@@ -68,8 +68,7 @@ are generated from the declaration's right-hand side (:func:`augmented`).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from collections.abc import Callable
 from functools import lru_cache
 from typing import Any
 
@@ -80,135 +79,23 @@ from scipy.linalg import expm
 from dartmpc.angles import wrap_angle
 from dartmpc.control.model import _linearisation as _LIN
 from dartmpc.control.model.declaration import (
-    INPUTS,
     MODEL,
+    MODEL_FIELDS,
     NUMPY_OPS,
     PACKED,
     PARAM_NAMES,
     SCALAR_OPS,
-    STATES,
+    ControllerParams,
     backend,
     instantiate,
 )
 from dartmpc.errors import ConfigError
 from dartmpc.vehicle.params import G
 
-# the declaration's layout (dartmpc.control.model.declaration), under the names the callers use
-StateIdx, InputIdx = STATES, INPUTS
-NX, NU = MODEL.nx, MODEL.nu
 _NP = backend(NUMPY_OPS, "numpy")     # the declaration instantiated for numpy arrays
 _PY = backend(SCALAR_OPS, "scalar")   # ... and for plain floats
 # its generated linearisation, for numpy arrays
 _NP_LIN = {name: instantiate(getattr(_LIN, name), _NP, "numpy") for name in _LIN.ENTRIES}
-
-
-@dataclass(frozen=True)
-class ControllerParams:
-    """Parameters of the controller's model (identified, not read from the plant).
-
-    m: mass (kg); Iz: yaw inertia (kg m²); lf, lr: CoG to front / rear axle (m);
-    Cf, Cr: linear cornering stiffness per axle (N/rad); K_delta: steering actuator bandwidth
-    (1/s); K_p: acceleration per unit pedal (m/s²); K_f: speed damping (1/s);
-    delta_max (rad), delta_rate_max (rad/s): steering limits; width, length: footprint (m);
-    Fyf_max, Fyr_max: peak lateral force per axle (N) and shape_f, shape_r the magic-formula
-    shape factors (−) of the saturating tyres, or all None for the paper's linear tyres
-    (see :func:`axle_force`); h_cg: CoG height (m), drive_front_share, brake_front_share:
-    front axle's share of the drive / brake force (−) for combined slip
-    (:func:`combined_scales`), all three or none, only with saturating tyres.
-    """
-
-    m: float
-    Iz: float
-    lf: float
-    lr: float
-    Cf: float
-    Cr: float
-    K_delta: float
-    K_p: float
-    K_f: float
-    delta_max: float
-    delta_rate_max: float
-    width: float
-    length: float
-    Fyf_max: float | None = None
-    Fyr_max: float | None = None
-    shape_f: float | None = None
-    shape_r: float | None = None
-    h_cg: float | None = None
-    drive_front_share: float | None = None
-    brake_front_share: float | None = None
-
-    def __post_init__(self) -> None:
-        tyre = (self.Fyf_max, self.Fyr_max, self.shape_f, self.shape_r)
-        if any(v is None for v in tyre) and any(v is not None for v in tyre):
-            raise ConfigError("ControllerParams: give all of Fyf_max, Fyr_max, shape_f, "
-                              "shape_r (saturating tyres) or none")
-        comb = (self.h_cg, self.drive_front_share, self.brake_front_share)
-        if any(v is None for v in comb) and any(v is not None for v in comb):
-            raise ConfigError("ControllerParams: give all of h_cg, drive_front_share, "
-                              "brake_front_share (combined slip) or none")
-        if comb[0] is not None and not self.saturating:
-            raise ConfigError("ControllerParams: combined slip needs the saturating tyres")
-        for fld in fields(self):
-            v = getattr(self, fld.name)
-            if v is None and fld.default is None:
-                continue
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise ConfigError(f"ControllerParams.{fld.name} must be a finite number, got {v!r}")
-        for name in ("m", "Iz", "lf", "lr", "Cf", "Cr", "K_delta", "K_p", "delta_max",
-                     "delta_rate_max", "width", "length", "Fyf_max", "Fyr_max", "shape_f",
-                     "shape_r"):
-            if getattr(self, name) is not None and getattr(self, name) <= 0:
-                raise ConfigError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)}")
-        if self.K_f < 0:
-            raise ConfigError(f"ControllerParams.K_f must be >= 0, got {self.K_f}")
-        if self.h_cg is not None:
-            if self.h_cg < 0:
-                raise ConfigError(f"ControllerParams.h_cg must be >= 0, got {self.h_cg}")
-            for name in ("drive_front_share", "brake_front_share"):
-                if not 0 <= getattr(self, name) <= 1:
-                    raise ConfigError(f"ControllerParams.{name} must lie in [0, 1]")
-
-    @property
-    def saturating(self) -> bool:
-        """True when the lateral tyre forces saturate (magic formula), False for linear tyres."""
-        return self.Fyf_max is not None
-
-    @property
-    def combined(self) -> bool:
-        """True when the pedal scales the lateral tyre curves (combined slip, load transfer)."""
-        return self.h_cg is not None
-
-    @classmethod
-    def from_identification(cls, identified: Any, *, saturating: bool = False,
-                            **overrides: float) -> ControllerParams:
-        """Build from an identification result (a mapping or an object with these field names).
-
-        ``identified`` must provide every required field of this class (e.g. the merged output
-        of ``dartmpc.vehicle.identify``); with ``saturating`` the saturating tyres' parameters
-        are taken when it has all of them (else the paper's linear tyres); ``overrides`` replace
-        single values (e.g. the combined-slip spec values ``h_cg``, ``drive_front_share``,
-        ``brake_front_share``, which identification does not provide).
-        """
-        values: dict[str, float | None] = {}
-        for fld in fields(cls):
-            if fld.name in overrides:
-                values[fld.name] = float(overrides[fld.name])
-                continue
-            if isinstance(identified, Mapping):
-                v = identified.get(fld.name)
-            else:
-                v = getattr(identified, fld.name, None)
-            if fld.default is None:   # optional (saturating tyres)
-                values[fld.name] = float(v) if saturating and v is not None else None
-                continue
-            if v is None:
-                raise ConfigError(f"identification result lacks '{fld.name}'")
-            values[fld.name] = float(v)
-        tyre = ("Fyf_max", "Fyr_max", "shape_f", "shape_r")
-        if any(values[k] is None for k in tyre):
-            values.update(dict.fromkeys(tyre + ("h_cg", "drive_front_share", "brake_front_share")))
-        return cls(**values)
 
 
 def slip_angles(e1d: ArrayLike, e2: ArrayLike, e2d: ArrayLike, da: ArrayLike, V: ArrayLike,
@@ -328,7 +215,7 @@ def jacobians(x: ArrayLike, u: ArrayLike, kappa: ArrayLike,
     derivative (zero) is used.
     """
     M = augmented(x, u, kappa, p)[0]
-    return M[..., :NX, :NX], M[..., :NX, NX:NX + NU]
+    return M[..., :MODEL.nx, :MODEL.nx], M[..., :MODEL.nx, MODEL.nx:MODEL.nx + MODEL.nu]
 
 
 def discretize(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams,
@@ -341,10 +228,17 @@ def discretize(x: ArrayLike, u: ArrayLike, kappa: ArrayLike, p: ControllerParams
     if not dt > 0:
         raise ConfigError(f"dt must be > 0, got {dt}")
     E = expm(augmented(x, u, kappa, p)[0] * dt)
-    return E[..., :NX, :NX], E[..., :NX, NX:NX + NU], E[..., :NX, -1]
+    return _zoh_blocks(E)
 
 
-_AUG = NX + NU + 1   # augmented [x, u, 1] dimension of the ZOH exponential
+_AUG = MODEL.nx + MODEL.nu + 1   # augmented [x, u, 1] dimension of the ZOH exponential
+
+
+def _zoh_blocks(E: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """``(Ad, Bd, cd)``: the state, input and affine column blocks of the state rows of the
+    augmented exponential ``E`` (..., ≥ nx, nx + nu + 1)."""
+    nx, nu = MODEL.nx, MODEL.nu
+    return E[..., :nx, :nx], E[..., :nx, nx:nx + nu], E[..., :nx, -1]
 
 
 def _dynamics_pattern() -> tuple[tuple[int, ...], ...]:
@@ -356,7 +250,7 @@ def _dynamics_pattern() -> tuple[tuple[int, ...], ...]:
             M[i, j] = True
     for _ in range(_AUG):
         M = (M.astype(int) @ M.astype(int)) > 0
-    return tuple(tuple(int(v) for v in row[:NX + NU]) for row in M[:NX])
+    return tuple(tuple(int(v) for v in row[:MODEL.nx + MODEL.nu]) for row in M[:MODEL.nx])
 
 
 # Entries of the discrete dynamics [Ad | Bd] (7 × 9: states, then inputs δ, p) that can be
@@ -429,17 +323,18 @@ def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
     A no-op without the ``fast`` extra."""
     if _kernels() is None:
         return
-    x = np.zeros(NX)
-    x[StateIdx.VX] = 10.0
-    u = np.zeros((1, NU))
+    x = np.zeros(MODEL.nx)
+    x[MODEL.index.VX] = 10.0
+    u = np.zeros((1, MODEL.nu))
     rollout(x, u, 0.0, p, 0.01)
     if kappa is not None and kappa.tables is not None:
         rollout(x, u, kappa, p, 0.01)
     discretize_batch(x[None], u, np.zeros(1), p, 0.05, forces=True)
     if kappa is not None and kappa.tables is not None:
-        X = np.empty((2, NX))
+        nx = MODEL.nx
+        X = np.empty((2, nx))
         compiled_replay()(x, 0.0, 0.01, 0.01, 0.0, np.zeros(1, dtype=np.int64), u,
-                          np.zeros((1, 2, NX)), np.zeros((1, NX)), np.zeros(NX), 0.0,
+                          np.zeros((1, 2, nx)), np.zeros((1, nx)), np.zeros(nx), 0.0,
                           p.delta_max, -1.0, np.ones(2), -1.0, 1e-9, *kappa.tables,
                           *compiled_model_args(p), X)
 
@@ -454,15 +349,12 @@ def linearisation_backend() -> str:
 def _kernel_params(p: ControllerParams) -> NDArray:
     """``p`` packed in the order of :data:`dartmpc.control.model.declaration.PACKED` (what
     the declaration's right-hand side and the compiled kernels read)."""
-    values = {name: getattr(p, name) for name in ("m", "Iz", "lf", "lr", "Cf", "Cr", "K_p", "K_f",
-                                                  "K_delta")}
-    if p.saturating:
-        values.update(Fyf_max=p.Fyf_max, Fyr_max=p.Fyr_max, shape_f=p.shape_f, shape_r=p.shape_r)
+    values = {name: getattr(p, name) for name in MODEL_FIELDS}   # None: linear tyres
     if p.combined:
         for name, (front, rear) in zip(("load", "gain_drive", "gain_brake"),
                                        _combined_constants(p), strict=True):
             values[f"{name}_f"], values[f"{name}_r"] = front, rear
-    pv = np.array([float(values.get(name, 0.0)) for name in PARAM_NAMES], dtype=float)
+    pv = np.array([float(values.get(name) or 0.0) for name in PARAM_NAMES], dtype=float)
     pv.setflags(write=False)
     return pv
 
@@ -510,11 +402,9 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
                np.ascontiguousarray(kap_n), _kernel_params(p),
                p.saturating, p.combined, h, M, F)
         Ff, Fr = F
-        E = np.empty((n, NX, _AUG))
+        E = np.empty((n, MODEL.nx, _AUG))
         _compiled_exponential()(M, order, squarings, E)
-        if not forces:
-            return E[:, :, :NX], E[:, :, NX:NX + NU], E[:, :, -1]
-        return E[:, :, :NX], E[:, :, NX:NX + NU], E[:, :, -1], Ff, Fr
+        return _zoh_blocks(E) + ((Ff, Fr) if forces else ())
     # Taylor polynomial of exp(M h) of degree q = order in Horner form, scaled by q! so that no
     # step divides: G_q = q I + Mh, G_j = (q!/(j-1)!) I + Mh G_{j+1}, exp(M h) ≈ G_1 / q!
     E = M.copy()
@@ -527,9 +417,7 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     E *= 1.0 / gamma
     for _ in range(squarings):
         E = E @ E
-    if not forces:
-        return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1]
-    return E[:, :NX, :NX], E[:, :NX, NX:NX + NU], E[:, :NX, -1], Ff, Fr
+    return _zoh_blocks(E) + ((Ff, Fr) if forces else ())
 
 
 class TrackCurvature:
@@ -582,8 +470,8 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
     """
     if not dt > 0:
         raise ConfigError(f"dt must be > 0, got {dt}")
-    x = np.array(x0, dtype=float).reshape(NX)
-    U = np.asarray(u_seq, dtype=float).reshape(-1, NU)
+    x = np.array(x0, dtype=float).reshape(MODEL.nx)
+    U = np.asarray(u_seq, dtype=float).reshape(-1, MODEL.nu)
     n = U.shape[0]
     if duration is None:
         steps = [dt] * n
@@ -593,7 +481,7 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
         full = math.floor(duration / dt + 1e-9)
         rest = duration - full * dt
         steps = [dt] * full + ([rest] if rest > 1e-12 else [])
-    X = np.empty((len(steps) + 1, NX))
+    X = np.empty((len(steps) + 1, MODEL.nx))
     kernel = _compiled_rollout()
     spline = isinstance(kappa, TrackCurvature) and kappa.tables is not None
     if kernel is not None and (spline or not callable(kappa)):
@@ -610,7 +498,7 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
         m = max(1, math.ceil(h_step / max_step - 1e-9))
         h = h_step / m
         for _ in range(m):
-            kap = _kappa_at(kappa, k, float(x[StateIdx.S]))
+            kap = _kappa_at(kappa, k, float(x[MODEL.index.S]))
             k1 = _f_scalar(x, d, ped, kap, p)
             k2 = _f_scalar(x + 0.5 * h * k1, d, ped, kap, p)
             k3 = _f_scalar(x + 0.5 * h * k2, d, ped, kap, p)
@@ -627,7 +515,7 @@ def linearize_along(X: ArrayLike, U: ArrayLike, kappa_seq: ArrayLike, p: Control
     ``X`` (≥ N, 7), ``U`` (N, 2), ``kappa_seq`` (N,) or scalar. Returns (N, 7, 7), (N, 7, 2),
     (N, 7).
     """
-    U = np.asarray(U, dtype=float).reshape(-1, NU)
+    U = np.asarray(U, dtype=float).reshape(-1, MODEL.nu)
     n = U.shape[0]
     X = np.asarray(X, dtype=float)[:n]
     kap = np.broadcast_to(np.asarray(kappa_seq, dtype=float), (n,))
@@ -643,11 +531,11 @@ def linearize_horizon(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: Cont
     ``x_{k+1} ≈ A[k] x_k + B[k] u_k + c[k]``; with ``return_states`` also the rollout
     ``X`` (N + 1, 7) as a fourth element.
     """
-    U = np.asarray(u_seq, dtype=float).reshape(-1, NU)
+    U = np.asarray(u_seq, dtype=float).reshape(-1, MODEL.nu)
     X = rollout(x0, U, kappa, p, dt)
     n = U.shape[0]
     if callable(kappa):
-        kap = np.array([float(kappa(s)) for s in X[:n, StateIdx.S]])
+        kap = np.array([float(kappa(s)) for s in X[:n, MODEL.index.S]])
     else:
         arr = np.asarray(kappa, dtype=float)
         kap = np.full(n, float(arr)) if arr.ndim == 0 else arr[np.minimum(np.arange(n), arr.size - 1)]
@@ -688,7 +576,7 @@ def _state_from_frenet(st: NDArray, s: float, e1: float, e2: float, reference_tr
     if kappa is None:
         kappa = float(np.asarray(reference_track.curvature(s)).reshape(-1)[0])
     vx, vy = st[VX], st[VY]
-    x, I = np.empty(NX), StateIdx
+    x, I = np.empty(MODEL.nx), MODEL.index
     x[I.E1], x[I.DE1], x[I.E2], x[I.DE2] = e1, vx * math.sin(e2) + vy * math.cos(e2), e2, \
         st[R] - vx * kappa
     x[I.VX], x[I.S], x[I.DELTA] = vx, s, st[DELTA]

@@ -45,17 +45,17 @@ def lqr_terminal(p: ControllerParams, cfg: Weights, v: float) -> tuple[NDArray, 
     ``s`` is left out (unweighted integrator; its row/column of Q_N and column of K are 0).
     ``K`` follows the tube convention ``u = ū + K (x − x̄)``.
     """
-    I, NX, NU = MODEL.index, MODEL.nx, MODEL.nu
-    x = np.zeros(NX)
+    I = MODEL.index
+    x = np.zeros(MODEL.nx)
     x[I.VX] = v
-    Ad, Bd, _ = discretize_batch(x[None], np.zeros((1, NU)), np.zeros(1), p, cfg.dt)
-    keep = [i for i in range(NX) if i != I.S]
+    Ad, Bd, _ = discretize_batch(x[None], np.zeros((1, MODEL.nu)), np.zeros(1), p, cfg.dt)
+    keep = [i for i in range(MODEL.nx) if i != I.S]
     A, B = Ad[0][np.ix_(keep, keep)], Bd[0][keep]
     Q = np.diag(np.asarray(cfg.Q)[keep]) + 1e-6 * np.eye(len(keep))
-    R = np.diag(np.asarray(cfg.R) + np.asarray(cfg.R_rate) * 0.1) + 1e-6 * np.eye(NU)
+    R = np.diag(np.asarray(cfg.R) + np.asarray(cfg.R_rate) * 0.1) + 1e-6 * np.eye(MODEL.nu)
     K, P = dlqr(A, B, Q, R)
-    QN = np.zeros((NX, NX))
+    QN = np.zeros((MODEL.nx, MODEL.nx))
     QN[np.ix_(keep, keep)] = 0.5 * (P + P.T)
-    Kf = np.zeros((NU, NX))
+    Kf = np.zeros((MODEL.nu, MODEL.nx))
     Kf[:, keep] = K
     return QN, Kf

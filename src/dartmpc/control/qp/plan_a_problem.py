@@ -34,7 +34,6 @@ from dartmpc.control.model.dynamics import ControllerParams, discretize_batch
 from dartmpc.control.qp.tube_mpc import QPData
 
 I = MODEL.index   # the controller model's state roles
-NX, NU = MODEL.nx, MODEL.nu
 
 
 @dataclass(frozen=True)
@@ -51,7 +50,7 @@ class Tightening:
 def tightening(tube: Any) -> Tightening:
     """The margins ``h_Z`` of ``tube`` (its ``K`` and ``support``) on e1, e2, v_x and on the
     commands through ``Kᵀc``."""
-    e = np.eye(NX)
+    e = np.eye(MODEL.nx)
     K = np.asarray(tube.K, dtype=float)
     dirs = np.stack([e[I.E1], e[I.E2], e[I.VX], K[0], K[1]])
     h = np.asarray(tube.support(dirs), dtype=float).reshape(-1)
@@ -130,7 +129,7 @@ class PlanAProblem:
         """Reference states (N+1, 7) at the wrapped arc lengths ``s`` (m): v_x from the
         profile blended by ``caution`` towards the cautious one, scaled by ``speed_scale``
         and the reaction-time factor ``reaction``; e1 from ``e1_offset``."""
-        x_ref = np.zeros((self.N + 1, NX))
+        x_ref = np.zeros((self.N + 1, MODEL.nx))
         v_ref = np.asarray(self.speed(s), dtype=float)
         if caution > 0 and self.cautious_speed is not None:
             v_ref = v_ref + caution * (np.asarray(self.cautious_speed(s), dtype=float) - v_ref)
@@ -151,8 +150,8 @@ class PlanAProblem:
         cap = cfg.max_tightening
         dmax = p.delta_max - min(h.delta, cap * p.delta_max)
         hp, hv = (min(h.pedal, cap), h.vx) if cfg.tighten_longitudinal else (0.0, 0.0)
-        u_lb = np.empty((N, NU))
-        u_ub = np.empty((N, NU))
+        u_lb = np.empty((N, MODEL.nu))
+        u_ub = np.empty((N, MODEL.nu))
         brake = cfg.brake_limit + caution * (self.cautious_brake - cfg.brake_limit)
         u_lb[:] = (-dmax, (-brake + hp) * self.ped_lo)
         u_ub[:] = (dmax, (1.0 - hp) * self.ped_hi)

@@ -27,12 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dartmpc.control.model.declaration import MODEL
 from dartmpc.errors import ConfigError
 from dartmpc.planning.prediction import signed_gap
 
 FloatArray = NDArray[np.float64]
-NX = 7  # MPC state dimension
-E1, S = 0, 5  # indices of e1 and s in the MPC state
+I = MODEL.index   # the controller model's state roles
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ class CbfRows:
     @property
     def n_steps(self) -> int:
         """N + 1, the number of states the rows act on."""
-        return self.rows.shape[1] // NX
+        return self.rows.shape[1] // MODEL.nx
 
     def residual(self, x: ArrayLike) -> FloatArray:
         """rows @ X - lb for a state trajectory x (N+1, 7); ≥ 0 where satisfied."""
@@ -58,7 +58,7 @@ class CbfRows:
     def concat(parts: list[CbfRows], n_steps: int) -> CbfRows:
         """Stack several row sets (all on ``n_steps`` states); kind "mixed" when they differ."""
         if not parts:
-            return CbfRows(np.zeros((0, NX * n_steps)), np.zeros(0), np.zeros(0, int),
+            return CbfRows(np.zeros((0, MODEL.nx * n_steps)), np.zeros(0), np.zeros(0, int),
                            np.zeros(0, int), "mixed")
         kinds = {p.kind for p in parts}
         return CbfRows(
@@ -133,7 +133,7 @@ def _prepare(
     """Validated arrays and the indices of the opponents within ``max_gap`` (m) of the nominal
     at some step."""
     x_nom = np.asarray(x_nom, float)
-    if x_nom.ndim != 2 or x_nom.shape[1] != NX or x_nom.shape[0] < 2:
+    if x_nom.ndim != 2 or x_nom.shape[1] != MODEL.nx or x_nom.shape[0] < 2:
         raise ConfigError("x_nom must have shape (N+1, 7) with N >= 1")
     if not 0.0 < gamma <= 1.0:
         raise ConfigError("CBF gamma must lie in (0, 1]")
@@ -146,7 +146,7 @@ def _prepare(
     d_e = np.broadcast_to(np.asarray(d_e, float), (n_opp,))
     if np.any(d_s <= 0) or np.any(d_e <= 0):
         raise ConfigError("collision ellipse semi-axes must be positive")
-    gap = np.abs(signed_gap(x_nom[None, :, S], s_opp, track_length))
+    gap = np.abs(signed_gap(x_nom[None, :, I.S], s_opp, track_length))
     near = np.flatnonzero(gap.min(axis=1) <= max_gap) if n_opp else np.zeros(0, int)
     return x_nom, s_opp, e_opp, d_s, d_e, near
 
@@ -179,14 +179,14 @@ def collision_cbf_rows(
     parts = []
     for i in near:
         g_s, g_e, c = linearise_collision_h(
-            x_nom[:, S], x_nom[:, E1], s_opp[i], e_opp[i], d_s[i], d_e[i], track_length
+            x_nom[:, I.S], x_nom[:, I.E1], s_opp[i], e_opp[i], d_s[i], d_e[i], track_length
         )
-        rows = np.zeros((len(combos), n1, NX))
+        rows = np.zeros((len(combos), n1, MODEL.nx))
         lb = np.zeros(len(combos))
         for r, (ks, ws) in enumerate(combos):
             for k, w in zip(ks, ws):
-                rows[r, k, S] += w * g_s[k]
-                rows[r, k, E1] += w * g_e[k]
+                rows[r, k, I.S] += w * g_s[k]
+                rows[r, k, I.E1] += w * g_e[k]
                 lb[r] -= w * c[k]
         parts.append(CbfRows(
             rows=rows.reshape(len(combos), -1), lb=lb,
@@ -194,8 +194,8 @@ def collision_cbf_rows(
             kind="collision",
         ))
     if not parts:
-        return CbfRows(np.zeros((0, NX * n1)), np.zeros(0), np.zeros(0, int), np.zeros(0, int),
-                       "collision")
+        return CbfRows(np.zeros((0, MODEL.nx * n1)), np.zeros(0), np.zeros(0, int),
+                       np.zeros(0, int), "collision")
     return CbfRows.concat(parts, n1)
 
 
@@ -216,13 +216,13 @@ def region_cbf_rows(
         raise ConfigError("CBF gamma must lie in (0, 1]")
     q = 1.0 - gamma
     L, N = b.size, n_steps - 1
-    rows = np.zeros((L, N, n_steps, NX))
+    rows = np.zeros((L, N, n_steps, MODEL.nx))
     k = np.arange(N)
     # -A z_{k+1} + (1 - γ) A z_k ≥ -γ b
-    rows[:, k, k + 1, S] = -A[:, [0]]
-    rows[:, k, k + 1, E1] = -A[:, [1]]
-    rows[:, k, k, S] = q * A[:, [0]]
-    rows[:, k, k, E1] = q * A[:, [1]]
+    rows[:, k, k + 1, I.S] = -A[:, [0]]
+    rows[:, k, k + 1, I.E1] = -A[:, [1]]
+    rows[:, k, k, I.S] = q * A[:, [0]]
+    rows[:, k, k, I.E1] = q * A[:, [1]]
     return CbfRows(
         rows=rows.reshape(L * N, -1), lb=np.repeat(-gamma * b, N),
         step=np.tile(k, L), source=np.repeat(np.arange(L), N), kind="region",
@@ -265,16 +265,16 @@ def collision_step_rows(
     )
     n1 = x_nom.shape[0]
     N = n1 - 1
-    A = np.zeros((N, opps.size, NX))
+    A = np.zeros((N, opps.size, MODEL.nx))
     b = np.zeros((N, opps.size))
     decay = (1.0 - gamma) ** np.arange(1, n1)
     for j, i in enumerate(opps):
         g_s, g_e, c = linearise_collision_h(
-            x_nom[:, S], x_nom[:, E1], s_opp[i], e_opp[i], d_s[i], d_e[i], track_length
+            x_nom[:, I.S], x_nom[:, I.E1], s_opp[i], e_opp[i], d_s[i], d_e[i], track_length
         )
-        h0 = g_s[0] * x_nom[0, S] + g_e[0] * x_nom[0, E1] + c[0]
+        h0 = g_s[0] * x_nom[0, I.S] + g_e[0] * x_nom[0, I.E1] + c[0]
         # g·z_k + c_k ≥ decay_k h0   <=>   -g·z_k ≤ c_k - decay_k h0
-        A[:, j, S], A[:, j, E1] = -g_s[1:], -g_e[1:]
+        A[:, j, I.S], A[:, j, I.E1] = -g_s[1:], -g_e[1:]
         b[:, j] = c[1:] - decay * h0
     return StepRows(A, b)
 
@@ -288,15 +288,15 @@ def region_step_rows(
     Ar = np.atleast_2d(np.asarray(A_region, float))
     br = np.asarray(b_region, float).ravel()
     x_nom = np.asarray(x_nom, float)
-    if Ar.shape != (br.size, 2) or x_nom.ndim != 2 or x_nom.shape[1] != NX:
+    if Ar.shape != (br.size, 2) or x_nom.ndim != 2 or x_nom.shape[1] != MODEL.nx:
         raise ConfigError("region rows need A (L, 2), b (L,) and x_nom (N+1, 7)")
     if not 0.0 < gamma <= 1.0:
         raise ConfigError("CBF gamma must lie in (0, 1]")
     N = x_nom.shape[0] - 1
-    h0 = br - Ar @ x_nom[0, [S, E1]]
+    h0 = br - Ar @ x_nom[0, [I.S, I.E1]]
     decay = (1.0 - gamma) ** np.arange(1, N + 1)
-    A = np.zeros((N, br.size, NX))
-    A[:, :, S], A[:, :, E1] = Ar[:, 0], Ar[:, 1]
+    A = np.zeros((N, br.size, MODEL.nx))
+    A[:, :, I.S], A[:, :, I.E1] = Ar[:, 0], Ar[:, 1]
     return StepRows(A, br[None, :] - decay[:, None] * h0[None, :])
 
 
@@ -311,7 +311,7 @@ def pack_step_rows(parts: list[StepRows], max_rows: int, x_nom: ArrayLike) -> St
         A = np.concatenate([p.A for p in parts], axis=1)
         b = np.concatenate([p.b for p in parts], axis=1)
     else:
-        A, b = np.zeros((N, 0, NX)), np.zeros((N, 0))
+        A, b = np.zeros((N, 0, MODEL.nx)), np.zeros((N, 0))
     if A.shape[0] != N:
         raise ConfigError("step rows and x_nom disagree on the horizon N")
     if A.shape[1] > max_rows:
@@ -320,6 +320,6 @@ def pack_step_rows(parts: list[StepRows], max_rows: int, x_nom: ArrayLike) -> St
         A = np.take_along_axis(A, keep[:, :, None], axis=1)
         b = np.take_along_axis(b, keep, axis=1)
     pad = max_rows - A.shape[1]
-    A = np.concatenate([A, np.zeros((N, pad, NX))], axis=1)
+    A = np.concatenate([A, np.zeros((N, pad, MODEL.nx))], axis=1)
     b = np.concatenate([b, np.full((N, pad), np.inf)], axis=1)
     return StepRows(A, b)
