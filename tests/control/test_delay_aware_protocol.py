@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from dartmpc.control.base import Observation
+from dartmpc.control.compensation import ActuationTracker
 from dartmpc.control.controllers.plan_a import PlanAController
 from dartmpc.control.controllers.plan_b import PlanBController
 from dartmpc.control.delay_aware import DelayAwareController, SolveFailure
@@ -72,6 +73,12 @@ def make(request):
 def test_every_plan_is_the_composed_controller(make):
     c = make("full")
     assert isinstance(c, DelayAwareController) and c.name == c.solver.name
+    # composition: the parts are held, the skeleton has no base class to inherit them from
+    assert DelayAwareController.__mro__[1:] == (object,)
+    assert isinstance(c.actuation, ActuationTracker) and c.actuation.compensation is c.compensation
+    c.set_steering_lag(13.0)                     # the tracker reads the controller's lag
+    assert c.actuation.steering_lag() == 13.0 == c.compensation.model.K_delta
+    assert c.solver.limits_t_a() == c.actuation.bound_t_a() == c.compensation.t_a
 
 
 def test_a_failed_solve_replays_the_solved_plan_then_brakes_and_is_counted(make, monkeypatch):
