@@ -146,6 +146,17 @@ def test_yaw_path_keeps_the_prior_lag_unless_the_data_exclude_it(prior_K, kept):
     assert np.all(tr["t_a_bound"][valid] >= 0.08 - 1e-9)
 
 
+def test_yaw_path_fit_whose_lag_set_reaches_the_prior_range_end_is_invalid():
+    """The yaw path's K_delta set (widened by YAW_K_MARGIN) must lie inside the prior range:
+    a window that does not bound K_delta there is not used (on dart-gp such a fit, K 2.5 1/s
+    at the range's end, put t_a at 0.045 s with a bound of 0.1 s, truth 0.15 s). The same
+    log with the default range is valid."""
+    log = _yaw_log(0.08, 11.0)
+    narrow = run_on_log(log, "lag-fit", vehicle=RACE_CAR, K_delta_range=(9.0, 13.0))
+    assert not np.any(narrow["status"] == "valid") and np.all(narrow["t_a"] == 0.03)
+    assert np.any(run_on_log(log, "lag-fit", vehicle=RACE_CAR)["status"] == "valid")
+
+
 @pytest.mark.parametrize("t_a, K", [(0.045, 11.0), (0.1, 5.0), (0.137, 20.0)])
 def test_lag_fit_under_angle_sensor_noise(t_a, K):
     """A 1 mrad (0.06 deg) steering-angle noise: the output-error fit stays valid, within

@@ -49,7 +49,8 @@ Methods (registry names of :func:`make_actuation_estimator`):
   ``min_fit_share`` of its ticks remain (``YAW_FIT_SHARE``; the angle path: half). The
   model is not the car (on the race car's plant its point estimate is up to 25 ms off): the
   bound adds ``model_margin`` (default 0.02 s on this path) and the K_delta set is widened
-  by ``YAW_K_MARGIN`` (relative). Its health: a fit is used only once ``confirm``
+  by ``YAW_K_MARGIN`` (relative; a widened set reaching the prior range's end: ``invalid``,
+  the window does not identify K_delta nor the t_a traded against it). Its health: a fit is used only once ``confirm``
   (``YAW_CONFIRM``) consecutive windows agree (t_a and K_delta sets overlapping; until then
   the values in use are held, their bound never below the new window's), and on both paths
   the prior K_delta stays in use while the window's K_delta set holds it.
@@ -660,10 +661,13 @@ class LagFit(_WindowEstimator):
             return None
         bound = float(self.candidates[hi_i]) + self.resolution + self.model_margin
         K_set = K_of[lo_i:hi_i + 1]
-        # the yaw path's K_delta set widened by its model's relative error
-        K_low = max(float(np.min(K_set[np.isfinite(K_set)])) / (1.0 + self.K_margin),
-                    self.K_range[0])
+        # the yaw path's K_delta set widened by its model's relative error; reaching the
+        # prior range's end there, the window does not identify K_delta (nor, traded
+        # against it, t_a: on dart-gp a fit at K 2.5 1/s put t_a at 0.045 s, truth 0.15)
+        K_low = float(np.min(K_set[np.isfinite(K_set)])) / (1.0 + self.K_margin)
         K_high = float(np.max(K_set[np.isfinite(K_set)])) * (1.0 + self.K_margin)
+        if self.K_margin > 0 and not self.K_range[0] < K_low <= K_high < self.K_range[1]:
+            return None
         return (t_best, bound, K_best, min(K_low, K_best), max(K_high, K_best), (lo_i, hi_i))
 
     def _refine(self, sse: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
