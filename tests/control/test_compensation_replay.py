@@ -34,7 +34,8 @@ def _python_predict(comp, *args):
 @given(data=st.data(), n_plans=st.integers(0, 3), feedback=st.booleans(),
        closed=st.booleans())
 def test_compiled_replay_equals_the_runtime_law_in_python(data, n_plans, feedback, closed):
-    """Ticks with no plan yet, plans in force with and without tube feedback, the error of the
+    """Ticks with no plan yet, plans in force with and without tube feedback (and bounds on the
+    feedback's pedal), the error of the
     commands in flight and of the predicted state, commands clipped, a plan running out
     (underrun braking), s wrapped across the lap's end, fractional last steps."""
     fl = st.floats
@@ -56,7 +57,9 @@ def test_compiled_replay_equals_the_runtime_law_in_python(data, n_plans, feedbac
         x[:, MODEL.index.S] = s0 + 30.0 * (t_start - t + 0.05 * np.arange(n + 1))
         x += rng.normal(size=x.shape) * 0.05
         K = rng.normal(size=(2, MODEL.nx)) * 0.3 if feedback else None
-        comp.history.push(Plan(t_start=t_start, dt=0.05, u=u, x=x, K=K),
+        cap = (np.sort(rng.uniform(-1.0, 1.0, size=(n, 2)), axis=1)
+               if data.draw(st.booleans()) else None)
+        comp.history.push(Plan(t_start=t_start, dt=0.05, u=u, x=x, K=K, pedal_range=cap),
                           t_start + data.draw(fl(-0.05, 0.1)))
     x0 = np.array([0.2, 0.1, 0.02, 0.05, 30.0, s0 + 3.0 * rng.normal(), 0.01])
     d = data.draw(fl(0.0, 0.25, **finite))

@@ -168,7 +168,7 @@ def test_traction_limit_leaves_the_rear_axle_what_its_lateral_force_does_not_use
     kap = np.zeros(3)
     # the forces come with the linearisation of the same states (computed once per cycle)
     *_, Ff_lin, Fr_lin = discretize_batch(X, np.zeros((3, 2)), kap, c.solver.model, 0.05, forces=True)
-    cap = c.solver.problem.traction_limit(Ff_lin, Fr_lin)
+    lo, cap = c.solver.problem.traction_limits(Ff_lin, Fr_lin)
     af, ar = slip_angles(X[:, I.DE1], X[:, I.E2], X[:, I.DE2], X[:, I.DELTA], X[:, I.VX], kap, sat)
     Fr = axle_force(ar, sat.Cr, sat.Fyr_max, sat.shape_r)[0]
     np.testing.assert_allclose(Fr_lin, Fr, rtol=1e-12)
@@ -178,10 +178,43 @@ def test_traction_limit_leaves_the_rear_axle_what_its_lateral_force_does_not_use
     np.testing.assert_allclose(cap, expect, rtol=1e-12)
     assert cap[0] == pytest.approx(0.95 * 8600.0 / (1300.0 * 7.5))
     assert cap[2] < cap[1] < cap[0]
+    assert np.all(lo == -np.inf)           # no brake balance in the model: no brake bound
     # the QP's drive pedal obeys it, and without saturating tyres there is no such bound
     res = c.plan(obs(0.0, y=0.0, v=30.0))
     assert np.all(res.u[:, 1] <= 0.95 * 8600.0 / (1300.0 * 7.5) + 1e-6)
     assert PlanAConfig().traction_share is not None and ctrl().solver.model.saturating is False
+
+
+def test_traction_limits_follow_the_load_transfer_and_bound_the_brake_too():
+    """Front drive: the drive unloads the driven front axle, so its bound is below the static
+    one; braking unloads the rear axle, whose share of the brake force and of the corner then
+    bounds the brake pedal. At each bound the limiting axle sits on its (load-scaled,
+    traction_share) friction ellipse."""
+    from dartmpc.control.qp.plan_a_problem import PlanAProblem
+    from dartmpc.vehicle.params import G
+
+    sat = replace(P, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3, h_cg=0.55,
+                  drive_front_share=1.0, brake_front_share=0.65)
+    cfg = replace(PlanAConfig(), mpc=MPCConfig())
+    prob = PlanAProblem(StraightReference(), lambda s: np.full(np.shape(s), 20.0), cfg, sat,
+                        sat, drive_rear_share=0.0)
+    Ff = np.array([0.0, 5000.0, 8000.0, 8600.0])
+    Fr = np.array([0.0, 4500.0, 7500.0, 8000.0])
+    lo, hi = prob.traction_limits(Ff, Fr)
+    share, m, kp = 0.95, sat.m, sat.K_p
+    a_hi = hi * kp                                    # drive acceleration, front axle only
+    rho_f = 1.0 - sat.h_cg * a_hi / (G * sat.lr)
+    np.testing.assert_allclose((m * a_hi) ** 2 + Ff**2, (share * 9300.0 * rho_f) ** 2,
+                               rtol=1e-9)
+    assert hi[0] < share * 9300.0 / (m * kp)          # below the static-load bound
+    assert np.all(np.diff(hi) < 0) and np.all(np.diff(lo) > 0)
+    a_lo = -lo * kp                                   # brake deceleration
+    rho_f, rho_r = 1 + sat.h_cg * a_lo / (G * sat.lr), 1 - sat.h_cg * a_lo / (G * sat.lf)
+    front = (0.65 * m * a_lo) ** 2 + Ff**2 - (share * 9300.0 * rho_f) ** 2
+    rear = (0.35 * m * a_lo) ** 2 + Fr**2 - (share * 8600.0 * rho_r) ** 2
+    assert np.all(front <= 1e-3) and np.all(rear <= 1e-3)
+    np.testing.assert_allclose(np.maximum(front, rear), 0.0, atol=1e-3 * 8600.0**2)
+    assert lo[-1] > 0.35 * lo[0]                      # a rear axle near its peak: little brake
 
 
 def test_circuit_section_through_the_first_corner():

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -77,6 +78,29 @@ def test_law_adds_tube_feedback_on_the_interpolated_nominal_and_clips():
     assert loop.command(0.06, lambda: state) == (DMAX, 1.0)   # clipped to the limits
     loop.receive(_plan(0.1, [[-3.0, -7.0]]), arrival=0.1)
     assert loop.command(0.1, lambda: state) == (-DMAX, -1.0)
+
+
+def test_feedback_keeps_the_pedal_inside_the_plans_traction_range():
+    """The tube feedback moves the pedal at most to the plan's ``pedal_range`` (the traction
+    limits its QP was solved under); the plan's own pedal always stays allowed."""
+    K = np.zeros((2, 7))
+    K[1, 3] = -0.5                                             # behind the plan: more pedal
+    x = np.zeros((3, 7))
+    x[:, 3] = 20.0
+    loop = LowLevelLoop(DMAX, hold_delta=0.0)
+    plan = replace(_plan(0.0, [[0.0, 0.3], [0.0, 0.6]], dt=0.1, x=x, K=K),
+                   pedal_range=np.array([[-0.2, 0.4], [-0.3, 0.5]]))
+    loop.receive(plan, arrival=0.0)
+    state = np.zeros(7)
+    state[3] = 19.0                                            # 1 m/s slow: +0.5 wanted
+    assert loop.command(0.0, lambda: state)[1] == pytest.approx(0.4)
+    assert loop.command(0.1, lambda: state)[1] == pytest.approx(0.6)   # ū above its cap
+    state[3] = 22.0                                            # 2 m/s fast: -1.0 wanted
+    assert loop.command(0.12, lambda: state)[1] == pytest.approx(-0.3)
+    free = LowLevelLoop(DMAX, hold_delta=0.0)
+    free.receive(replace(plan, pedal_range=None), arrival=0.0)
+    state[3] = 19.0
+    assert free.command(0.0, lambda: state)[1] == pytest.approx(0.8)
 
 
 def test_the_predictor_replays_the_same_law():

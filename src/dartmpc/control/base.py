@@ -54,6 +54,9 @@ class Plan:
     ``u[k]`` = [delta_cmd (rad), pedal (-1..1)] holds on [t_start + k dt, t_start + (k+1) dt).
     ``x`` (N + 1, 7) are the nominal controller-model states at t_start + k dt and ``K`` (2, 7)
     the tube feedback gain; the low-level loop applies u = u_bar + K (x - x_bar) when both set.
+    ``pedal_range`` (N, 2) or None: [lowest, highest] car pedal (-1..1) the feedback may move
+    ``u[k]``'s pedal to (the traction limits the plan was solved under; ``u[k]``'s own pedal
+    always stays allowed).
     ``start_on_arrival``: a delay-unaware plan, re-stamped ``t_start`` = its arrival time by
     the buffer (u[0] applies as soon as it arrives; :mod:`dartmpc.runtime.buffer`).
     ``info`` carries diagnostics: ``status``, ``plan_ms`` (the controller's own wall clock of
@@ -67,6 +70,7 @@ class Plan:
     x: np.ndarray | None = None
     K: np.ndarray | None = None
     info: Mapping = field(default_factory=dict)
+    pedal_range: np.ndarray | None = None
     start_on_arrival: bool = False
 
 

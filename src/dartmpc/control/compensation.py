@@ -186,6 +186,7 @@ class DelayCompensation:
         ubar = np.zeros((n, 2))
         K = np.zeros((n, MODEL.nu, MODEL.nx))
         xbar = np.zeros((n, MODEL.nx))
+        prange = np.tile([-np.inf, np.inf], (n, 1))
         for i in range(n):
             tau = t + i * h - lag
             slot = self.history.lookup(tau)
@@ -198,16 +199,18 @@ class DelayCompensation:
             ubar[i] = entry.u[k]
             if entry.K is None:
                 kind[i] = kn.OPEN
-            elif tau < t - TIME_EPS:
-                kind[i] = kn.OPEN if e_now is None else kn.FLIGHT
-                K[i] = entry.K
             else:
-                kind[i] = kn.PREDICTED
+                if entry.pedal_range is not None:
+                    prange[i] = entry.pedal_range[k]
                 K[i] = entry.K
-                xbar[i] = nominal_state(entry, k, frac)
+                if tau < t - TIME_EPS:
+                    kind[i] = kn.OPEN if e_now is None else kn.FLIGHT
+                else:
+                    kind[i] = kn.PREDICTED
+                    xbar[i] = nominal_state(entry, k, frac)
         X = np.empty((n + 1, MODEL.nx))
         pv, sat, comb = compiled_model_args(self.model)
-        kernel(x, t, h, d, lag, kind, ubar, K, xbar,
+        kernel(x, t, h, d, lag, kind, ubar, K, xbar, prange,
                np.zeros(MODEL.nx) if e_now is None else e_now, hold, self.model.delta_max,
                -UNDERRUN_BRAKE, np.array(self.pedal_gains), self.s_period or -1.0, TIME_EPS,
                *kappa.tables, pv, sat, comb, X)

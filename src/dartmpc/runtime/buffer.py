@@ -32,10 +32,11 @@ class BufferedPlan:
 
     ``plan`` (re-stamped if ``start_on_arrival``), ``arrival`` (s), ``t_start``, ``dt`` (s),
     ``u`` (list of (δ, pedal)), ``n`` (number of commands), ``K`` (2, 7) and ``x`` (N + 1, 7)
-    or None (no tube feedback unless both are set).
+    or None (no tube feedback unless both are set), ``pedal_range`` (list of n (lo, hi) or
+    None: the plan's bounds on the feedback's pedal).
     """
 
-    __slots__ = ("K", "arrival", "dt", "n", "plan", "t_start", "u", "x")
+    __slots__ = ("K", "arrival", "dt", "n", "pedal_range", "plan", "t_start", "u", "x")
 
     def __init__(self, plan: Plan, arrival: float) -> None:
         u = np.asarray(plan.u, dtype=float).reshape(-1, 2)
@@ -51,6 +52,9 @@ class BufferedPlan:
         self.n = len(self.u)
         self.K = None if plan.K is None or plan.x is None else np.asarray(plan.K, dtype=float)
         self.x = None if self.K is None else np.asarray(plan.x, dtype=float)
+        rng = plan.pedal_range
+        self.pedal_range = (None if rng is None or self.K is None else list(map(
+            tuple, np.broadcast_to(np.asarray(rng, dtype=float), (self.n, 2)).tolist())))
 
     @property
     def late(self) -> bool:

@@ -5,7 +5,10 @@
   (``UNDERRUN``: safety first when the high level is too late);
 - otherwise ``u = ū[k] + K (x(τ) − x̄(τ))`` when the plan carries ``K`` and ``x`` (tube
   feedback; x̄(τ) interpolated, :func:`~dartmpc.runtime.buffer.nominal_state`), else ``ū[k]``
-  (``PLAN``).
+  (``PLAN``); with the plan's ``pedal_range`` the feedback moves the pedal at most to
+  ``[min(lo_k, ū_k), max(hi_k, ū_k)]`` (the traction limits of the plan's QP: a car behind or
+  ahead of its plan's speed in a corner would otherwise get the drive or brake force its
+  axles have no room for on top of the corner).
 
 Every command is clipped to ``|δ| ≤ δ_max`` (rad) and pedal ∈ [−1, 1]; a non-finite command
 becomes the underrun brake. "Held" steering is the last command issued. The simulator, the
@@ -53,7 +56,11 @@ def issue(slot: Slot | None, error: FeedbackError | None, hold_delta: float, *,
                 dx = error(entry, k, frac)
                 if dx is not None:
                     fb = entry.K @ dx
-                    u = (u[0] + float(fb[0]), u[1] + float(fb[1]))
+                    p = u[1] + float(fb[1])
+                    if entry.pedal_range is not None:
+                        lo, hi = entry.pedal_range[k]
+                        p = min(max(p, min(lo, u[1])), max(hi, u[1]))
+                    u = (u[0] + float(fb[0]), p)
     d = min(max(u[0], -delta_max), delta_max)
     p = min(max(u[1], -1.0), 1.0)
     if not (math.isfinite(d) and math.isfinite(p)):

@@ -87,30 +87,41 @@ class TractionLimits:
     def _axle(self, ay: NDArray, share: float, arm: float, gain: float) -> NDArray:
         """Largest a ≥ 0 (m/s²) with ``(share m a)² + F_y² ≤ (μ' F_z(a))²`` on one axle,
         ``F_y = m ay arm / L``, ``F_z(a) = m (g arm + gain h a) / L`` (gain +1: the axle gains
-        load with a): the first crossing of the quadratic ``A a² + B a + C = 0`` from a = 0.
-        Units: m/s²; ``inf`` when the axle never limits."""
+        load with a; :func:`axle_room`). Units: m/s²; ``inf`` when the axle never limits."""
         L = self.lf + self.lr
-        k = self.scale * self.mu * self.m / L            # friction force per (m/s² of g arm)
-        c1, kh = share * self.m, k * self.h_cg
-        fy = self.m * ay * arm / L
-        A = c1 * c1 - kh * kh
-        B = -2.0 * k * kh * G * arm * gain
-        C = fy * fy - (k * G * arm) ** 2
-        disc = np.maximum(B * B - 4.0 * A * C, 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            if A > 0:
-                a = (-B + np.sqrt(disc)) / (2.0 * A)
-            elif A < 0:
-                root = (-B + np.sqrt(disc)) / (2.0 * A)      # the smaller root
-                a = np.where((B * B - 4.0 * A * C > 0) & (root >= 0), root, np.inf)
-            else:
-                a = np.full_like(ay, np.inf) if B <= 0 else -C / B
-        a = np.where(C > 0, 0.0, a)                        # saturated by F_y alone
-        if gain < 0 and self.h_cg > 0:
-            a = np.minimum(a, G * arm / self.h_cg)         # the axle would lift off
-        return np.maximum(a, 0.0)
+        peak = self.scale * self.mu * self.m * G * arm / L   # μ' F_z at a = 0
+        return axle_room(self.m * ay * arm / L, peak, share * self.m,
+                         gain * self.h_cg / (G * arm))
 
     def accel_bounds(self, vx: ArrayLike, kappa: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same bounds on a path: ``a_y = vx² |kappa|`` (m/s, 1/m)."""
         vx = np.asarray(vx, dtype=float)
         return self.accel_bounds_ay(vx * vx * np.abs(np.asarray(kappa, dtype=float)))
+
+
+def axle_room(F_y: ArrayLike, peak: float, mass_part: float, slope: float) -> NDArray:
+    """Largest acceleration magnitude ``a`` ≥ 0 (m/s²) with ``(mass_part a)² + F_y² ≤
+    (peak (1 + slope a))²``: an axle carrying ``mass_part`` (kg) of the longitudinal force
+    ``m a`` and the lateral force ``F_y`` (N) inside its friction ``peak`` (N, at the static
+    load) scaled by its load ratio ``1 + slope a`` (``slope`` in 1/(m/s²): the longitudinal
+    load transfer, negative for the axle it unloads). The first crossing of the quadratic from
+    a = 0 (exact, vectorised): 0 when ``F_y`` alone saturates the axle, ``inf`` when it never
+    limits, at most the lift-off ``-1/slope``."""
+    F_y = np.asarray(F_y, dtype=float)
+    A = mass_part * mass_part - (peak * slope) ** 2
+    B = -2.0 * peak * peak * slope
+    C = F_y * F_y - peak * peak
+    disc = B * B - 4.0 * A * C
+    root = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if A > 0:
+            a = (-B + root) / (2.0 * A)
+        elif A < 0:
+            smaller = (-B + root) / (2.0 * A)
+            a = np.where((disc > 0) & (smaller >= 0), smaller, np.inf)
+        else:
+            a = np.full_like(F_y, np.inf) if B <= 0 else -C / B
+    a = np.where(C > 0, 0.0, a)
+    if slope < 0:
+        a = np.minimum(a, -1.0 / slope)                # the axle would lift off
+    return np.maximum(a, 0.0)

@@ -15,7 +15,9 @@ Steps 1-2 of a cycle are the controller's (measured state ``x(t)``, the shift to
    range, the obstacle layer's rows (its module docstring);
 4. the QP (:class:`~dartmpc.control.qp.tube_mpc.TubeMPC`, built once; a second one with the
    obstacle layer's extra rows for cycles with opponents in range) → :class:`Plan` with ``K``
-   from the tube schedule (or the strategy's own LQR gain when no schedule is given). The
+   from the tube schedule (or the strategy's own LQR gain when no schedule is given) and the
+   traction limits (drive and brake) as ``pedal_range`` (the tube feedback adds no drive or
+   brake beyond them). The
    QP's x̄_0 is the state at ``t_x0 = t_start + t_a`` in mode ``full``; the controller
    resamples the emitted ``plan.x`` to ``t_start + k dt`` so that the low-level loop compares
    x(τ) with x̄(τ), not with x̄(τ + t_a) (a v_x t_a error in ``s`` — 2 m at 70 m/s — that the
@@ -152,9 +154,11 @@ class PlanAConfig:
                                    # the paper's linear tyres)
     combined_slip: bool = True    # the planned pedal scales the tyre curves (load transfer,
                                   # friction ellipse; h_cg and force split from the spec sheet)
-    traction_share: float | None = 0.95  # traction limit on the drive pedal: share of each
-                                         # driven axle's peak force its predicted lateral plus
-                                         # drive force may use (None: off; saturating tyres)
+    traction_share: float | None = 0.95  # traction limits on the pedal: share of each
+                                         # axle's peak force (at its load under the load
+                                         # transfer) its predicted lateral plus drive or
+                                         # brake force may use; the tube feedback stays
+                                         # inside them too (None: off; saturating tyres)
     cycle_budget: float | None = None  # s: wall-clock budget of a cycle; the QP gets the rest
                                        # as its time limit; a cycle out of budget is capped
                                        # (None: only mpc.max_iter; the factory sets
@@ -504,8 +508,14 @@ class PlanAStrategy:
                 "tube_e1": min(h.e1, self.cfg.max_lateral_tightening),
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False}
+        # the traction limits (car pedal) bound what the tube feedback adds to the pedal
+        span = None
+        if lin.forces:
+            lo = problem.traction_limits(*lin.forces)[0]
+            span = np.column_stack([np.clip(lo / problem.ped_lo, -1.0, 0.0),
+                                    np.minimum(d.u_ub[:, 1] / problem.ped_hi, 1.0)])
         return Plan(t_start=t_start, dt=self.dt, u=problem.to_car_pedal(sol.u), x=sol.x, K=K,
-                    info=info)
+                    info=info, pedal_range=span)
 
     def may_replay(self, x: NDArray, x_nom: NDArray) -> bool:
         """Whether state ``x`` lies laterally within the tube of a replayed nominal ``x_nom``

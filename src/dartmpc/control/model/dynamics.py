@@ -334,7 +334,8 @@ def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
         nx = MODEL.nx
         X = np.empty((2, nx))
         compiled_replay()(x, 0.0, 0.01, 0.01, 0.0, np.zeros(1, dtype=np.int64), u,
-                          np.zeros((1, 2, nx)), np.zeros((1, nx)), np.zeros(nx), 0.0,
+                          np.zeros((1, 2, nx)), np.zeros((1, nx)),
+                          np.array([[-np.inf, np.inf]]), np.zeros(nx), 0.0,
                           p.delta_max, -1.0, np.ones(2), -1.0, 1e-9, *kappa.tables,
                           *compiled_model_args(p), X)
 

@@ -188,8 +188,8 @@ NO_PLAN, UNDERRUN, OPEN, FLIGHT, PREDICTED = 0, 1, 2, 3, 4
 
 @njit(cache=True)
 def replay_steps(x0: np.ndarray, t: float, h: float, d: float, lag: float, kind: np.ndarray,
-                 ubar: np.ndarray, K: np.ndarray, xbar: np.ndarray, e_flight: np.ndarray,
-                 hold: float, delta_max: float, brake: float, gains: np.ndarray,
+                 ubar: np.ndarray, K: np.ndarray, xbar: np.ndarray, prange: np.ndarray,
+                 e_flight: np.ndarray, hold: float, delta_max: float, brake: float, gains: np.ndarray,
                  s_period: float, time_eps: float, dseg: np.ndarray, hs: float,
                  length: float, closed: bool, pv: np.ndarray, saturating: bool,
                  combined: bool, X: np.ndarray) -> None:
@@ -197,7 +197,8 @@ def replay_steps(x0: np.ndarray, t: float, h: float, d: float, lag: float, kind:
     (``runtime.law.issue``) from ``x0`` at ``t``: tick ``i`` issues at ``τ = t + i h − lag``
     and acts for ``min(h, d − i h)`` seconds (one RK4 step, curvature from the spline at its
     start). Per tick the caller looked up the plan in force (``kind``, ``ubar`` (n, 2),
-    ``K`` (n, 2, 7), ``xbar`` (n, 7) = x̄(τ)); ``e_flight`` the measured error of the
+    ``K`` (n, 2, 7), ``xbar`` (n, 7) = x̄(τ), ``prange`` (n, 2) the plan's bounds on the
+    pedal the feedback moves it to, ``∓inf`` for none); ``e_flight`` the measured error of the
     commands in flight; the predicted error is ``x(τ) − x̄(τ)`` with x(τ) interpolated in
     ``X`` and ``s`` wrapped to ±``s_period``/2 (``s_period`` ≤ 0: open)."""
     n = kind.shape[0]
@@ -232,7 +233,9 @@ def replay_steps(x0: np.ndarray, t: float, h: float, d: float, lag: float, kind:
                 for c in range(_NX):
                     fb0 += K[i, 0, c] * e[c]
                     fb1 += K[i, 1, c] * e[c]
+                pb = p
                 dl, p = dl + fb0, p + fb1
+                p = min(max(p, min(prange[i, 0], pb)), max(prange[i, 1], pb))
         dl = min(max(dl, -delta_max), delta_max)
         p = min(max(p, -1.0), 1.0)
         if not (math.isfinite(dl) and math.isfinite(p)):

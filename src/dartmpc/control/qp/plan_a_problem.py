@@ -32,6 +32,8 @@ from numpy.typing import NDArray
 from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import ControllerParams, discretize_batch
 from dartmpc.control.qp.tube_mpc import QPData
+from dartmpc.vehicle.params import G
+from dartmpc.vehicle.traction import axle_room
 
 I = MODEL.index   # the controller model's state roles
 
@@ -156,7 +158,10 @@ class PlanAProblem:
         u_lb[:] = (-dmax, (-brake + hp) * self.ped_lo)
         u_ub[:] = (dmax, (1.0 - hp) * self.ped_hi)
         if lin.forces:
-            np.minimum(u_ub[:, 1], self.traction_limit(*lin.forces), out=u_ub[:, 1])
+            # the drive bound only: the QP's model carries the brake's share of the ellipse
+            # itself (combined slip); a brake bound here left a car too fast for a hairpin
+            # coasting wide (docs/tuning.md, "Plan A")
+            np.minimum(u_ub[:, 1], self.traction_limits(*lin.forces)[1], out=u_ub[:, 1])
             u_prev = np.array([u_prev[0], min(u_prev[1], u_ub[0, 1])])
         # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
         lag = p.delta_rate_max / p.K_delta
@@ -175,20 +180,35 @@ class PlanAProblem:
                       extra_A=None if layer is None else layer.extra_A,
                       extra_b=None if layer is None else layer.extra_b)
 
-    def traction_limit(self, Ff: NDArray, Fr: NDArray) -> NDArray:
-        """Upper model-pedal bound (≥ 0, (N,)): each driven axle's share of the drive force
-        ``m K_p p`` and its predicted lateral force (N; ``Ff``, ``Fr`` of the magic-formula
-        tyres at the linearisation states) stay inside ``traction_share`` times the axle's
-        peak force (friction ellipse), so that the MPC does not plan power oversteer out of
-        a corner."""
+    def traction_limits(self, Ff: NDArray, Fr: NDArray) -> tuple[NDArray, NDArray]:
+        """Model-pedal bounds (lower ≤ 0, upper ≥ 0; (N,) each) under which each axle's share
+        of the drive or brake force ``m K_p |p|`` and its predicted lateral force (N; ``Ff``,
+        ``Fr`` of the magic-formula tyres at the linearisation states) stay inside
+        ``traction_share`` times the axle's peak force (friction ellipse) at its load under the
+        longitudinal load transfer (``h_cg``: braking unloads the rear axle, driving the front),
+        so that the MPC does not plan power oversteer out of a corner (the upper bound, in the
+        QP) and the tube feedback adds no brake into one that the unloaded rear axle cannot
+        carry on top of its share of the corner (the lower bound, the plan's
+        ``pedal_range``). The brake bound
+        needs the combined-slip spec values (``h_cg``, ``brake_front_share``); without them
+        only the drive bound, at the static loads."""
         p, share = self.model, self.cfg.traction_share
-        cap = np.full(Ff.shape, np.inf)
         rear = self._drive_rear_share
-        for F_y, peak, part in ((Fr, p.Fyr_max, rear), (Ff, p.Fyf_max, 1.0 - rear)):
+        h = p.h_cg or 0.0
+        # load change per m/s² of acceleration: (front, rear) ratio to the static load
+        slope_drive = (-h / (G * p.lr), h / (G * p.lf))
+        peaks = (share * p.Fyf_max, share * p.Fyr_max)
+        hi = np.full(Ff.shape, np.inf)
+        for F_y, peak, part, slope in zip((Ff, Fr), peaks, (1.0 - rear, rear), slope_drive):
             if part > 0:
-                room = np.sqrt(np.maximum((share * peak) ** 2 - F_y * F_y, 0.0))
-                cap = np.minimum(cap, room / (part * p.m * p.K_p))
-        return cap
+                hi = np.minimum(hi, axle_room(F_y, peak, part * p.m, slope))
+        lo = np.full(Ff.shape, -np.inf)
+        if p.brake_front_share is not None:
+            bf = p.brake_front_share
+            for F_y, peak, part, slope in zip((Ff, Fr), peaks, (bf, 1.0 - bf), slope_drive):
+                if part > 0:
+                    lo = np.maximum(lo, -axle_room(F_y, peak, part * p.m, -slope))
+        return lo / p.K_p, hi / p.K_p
 
     def to_car_pedal(self, U: NDArray) -> NDArray:
         """QP pedal (acceleration / K_p) → the car's pedal in [-1, 1] (a copy of ``U``)."""
