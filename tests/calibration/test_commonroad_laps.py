@@ -42,18 +42,14 @@ def test_raw_mb_blow_up_ends_cleanly_with_its_partial_log(tmp_path):
 
 
 @pytest.mark.parametrize(("plant", "seed"), [
-    ("commonroad-std", 0), ("commonroad-std:2,steer_rate=0.8", 0),
-    pytest.param("commonroad-std", 2, marks=pytest.mark.xfail(
-        strict=True, reason="known: spins trail-braking in the bend before the last corner "
-                            "(docs/tuning.md, 'Plan B', braking stability)"))])
+    ("commonroad-std", 0), ("commonroad-std:2,steer_rate=0.8", 0), ("commonroad-std", 2)])
 def test_plan_b_laps_spielberg_on_the_drift_model_with_zero_violations(plant, seed, shared_data):
     """CommonRoad's drift model (STD) of the BMW 320i turns yaw-unstable under braking above
     its calibrated brake-stable speed: Plan B's profile capped there and its guard braking at
     most at the calibrated pedal above it lap Spielberg on seed 0 (before: off track at
     32.9 s / 39.0 s, the car spun braking from 50 m/s into the kink before turn 3). Seed 2
-    still spins at 125.9 s, braking at 0.3 from 32 m/s in the bend before the last corner:
-    braking in a bend spins this car from far lower speeds than braking straight (strict
-    xfail: the cell that a fix must turn clean)."""
+    with the guard on the calibrated two-gain pedal map (before, on one gain: spun at
+    125.9 s braking in the bend before the last corner; docs/tuning.md, "Plan B")."""
     pytest.importorskip("vehiclemodels")
     from dartmpc.sim.run import run_scenario
 

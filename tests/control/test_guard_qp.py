@@ -24,6 +24,7 @@ from dartmpc.control.learned.guard import (
     policy_rollout,
 )
 from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.pedal import PedalMap, calibrated_gains
 from dartmpc.errors import ConfigError
 from dartmpc.track import Track
 
@@ -271,3 +272,58 @@ def test_guard_refuses_non_finite_or_huge_data(field, index, value):
     arr = getattr(good, field).copy()
     arr[index] = value
     assert not _valid(replace(good, **{field: arr}))
+
+
+# --- the calibrated two-gain pedal map (the rollout, the QP and the plan agree on the car's
+# pedal; the plan carries the car's pedal) ---------------------------------------------------
+PM_DRIVE, PM_BRAKE = 0.75, 1.8   # model pedal per car pedal: weak drive, strong brake (STD)
+
+
+def _map(p) -> PedalMap:
+    return PedalMap.from_gains((PM_DRIVE * p.K_p, PM_BRAKE * p.K_p), p.K_p)
+
+
+def test_map_round_trip_and_calibration_gains():
+    m = PedalMap(PM_DRIVE, PM_BRAKE)
+    U = np.array([[0.1, 0.8], [-0.2, -0.5], [0.0, 0.0]])
+    np.testing.assert_allclose(m.to_model(U), [[0.1, 0.8 * PM_DRIVE], [-0.2, -0.5 * PM_BRAKE],
+                                               [0.0, 0.0]])
+    np.testing.assert_allclose(m.to_car(m.to_model(U)), U)
+    assert m.to_car(np.array([[0.0, -3.0]]))[0, 1] == -1.0      # clipped to the car's range
+    assert calibrated_gains({"K_p_drive": 4.6, "K_p_brake": 11.2}) == (4.6, 11.2)
+    assert calibrated_gains({"K_p_drive": 4.6}) is None
+
+
+@pytest.mark.parametrize("pedal", [-0.4, 0.5])
+def test_rollout_and_guard_use_the_side_gain_and_return_the_car_pedal(pedal):
+    p = race_car_params()
+    model = model_params_for("full", p)
+    pm = _map(p)
+    g = SafetyGuard(_straight(), p, model, GuardConfig(), pedal=pm)
+    x0 = _x0(0.0, 0.0, 0.0, 25.0, 0.0)
+    X_hat, U_hat = policy_rollout(_const_policy(0.0, pedal), x0, g.cfg.N, g.cfg.dt, model,
+                                  _straight(), _speed, pedal=pm)
+    side = PM_DRIVE if pedal > 0 else PM_BRAKE
+    # the one-gain model driven by the side's acceleration predicts the same speeds
+    X_one, _ = policy_rollout(_const_policy(0.0, pedal * side), x0, g.cfg.N, g.cfg.dt, model,
+                              _straight(), _speed)
+    np.testing.assert_allclose(X_hat[:, I.VX], X_one[:, I.VX], rtol=1e-9)
+    assert abs(X_hat[-1, I.VX] - X_one[-1, I.VX]) < 1e-6
+    res = g.solve(X_hat, U_hat, U_hat[0])
+    assert res.ok and res.solution.soft_active == 0
+    np.testing.assert_allclose(res.u[:, 1], pedal, atol=2e-2)     # the car's pedal passes
+    np.testing.assert_allclose(res.x[:, I.VX], X_hat[:, I.VX], atol=0.05)
+    d = res.data
+    np.testing.assert_allclose(d.u_lb[:, 1], -PM_BRAKE)     # the QP's pedal range is
+    np.testing.assert_allclose(d.u_ub[:, 1], PM_DRIVE)     # the image of [-1, 1]
+
+
+def test_plan_b_compensation_predicts_with_the_map():
+    p = race_car_params()
+    gains = (PM_DRIVE * p.K_p, PM_BRAKE * p.K_p)
+    ctrl = PlanBController(_straight(), _speed, p, _const_policy(0.0, -0.3),
+                           compensation="full", t_a=0.03, pedal_gains=gains)
+    np.testing.assert_allclose(ctrl.compensation.pedal_gains, (PM_DRIVE, PM_BRAKE))
+    plan = ctrl.plan(_obs(t=0.0))
+    assert not plan.info["fallback"], plan.info
+    assert abs(plan.u[-1, 1] + 0.3) < 0.05    # the plan carries the car's pedal (ramped to)

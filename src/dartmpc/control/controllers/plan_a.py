@@ -61,6 +61,7 @@ from dartmpc.control.grip import identified_grip
 from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import DYNAMICS_PATTERN, ControllerParams, discretize
 from dartmpc.control.model.lqr import lqr_terminal
+from dartmpc.control.model.pedal import calibrated_gains
 from dartmpc.control.qp.plan_a_problem import (
     ZERO_TIGHTENING,
     PlanAProblem,
@@ -688,10 +689,9 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
         reference, lambda s: cfg.speed_scale * np.asarray(cautious(s), dtype=float), params,
         cfg.mpc, obstacles_cfg, d_ref=offset, warm_up=cfg.cycle_budget is not None)
     e1_offset = None if offset == 0.0 else (lambda s: np.full(np.shape(s), offset))
-    gains = _get(identified, "K_p_drive"), _get(identified, "K_p_brake")
     ctrl = PlanAController(reference, speed, params, compensation=compensation,
                            t_a=actuation_delay, tube=tube, config=cfg, e1_offset=e1_offset,
-                           obstacles=layer, pedal_gains=None if None in gains else gains,
+                           obstacles=layer, pedal_gains=calibrated_gains(identified),
                            drive_rear_share=1.0 - float(vehicle.drive_front_share),
                            cautious_speed=None if cautious is speed else cautious)
     if tube is not None:
@@ -710,7 +710,3 @@ def _speed_reference(line: Any, vehicle: Any, cfg: PlanAConfig,
     return line_speed_profile(line, vehicle, grip=cfg.grip_scale, brake=brake,
                               axles=cfg.profile_axles, steer_rate=steer_rate,
                               length=float(line.as_reference().length))
-
-
-def _get(obj: Any, name: str) -> Any:
-    return obj.get(name) if isinstance(obj, Mapping) else getattr(obj, name, None)

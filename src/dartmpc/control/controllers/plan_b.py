@@ -62,6 +62,7 @@ from dartmpc.control.learned.policy import (
 from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import ControllerParams
 from dartmpc.control.model.lqr import lqr_terminal
+from dartmpc.control.model.pedal import PedalMap, calibrated_gains
 from dartmpc.control.qp.tube_mpc import MPCConfig
 from dartmpc.errors import ConfigError
 from dartmpc.validate import build_settings
@@ -192,6 +193,10 @@ class PlanBStrategy:
         config: :class:`PlanBConfig`.
         brake_stable: ``(v_bs, p_bs)`` (m/s, pedal share) the calibrated braking stability
             (:meth:`SafetyGuard.pedal_floor`; None: full braking at every speed).
+        pedal_gains: calibrated ``(K_p_drive, K_p_brake)`` (m/s² per unit pedal): the
+            rollouts, the guard's QP and the delay compensation's prediction map the car's
+            pedal to the model's by them (:class:`~dartmpc.control.model.pedal.PedalMap`, as
+            Plan A's QP); None: the one-gain model.
     """
 
     name = "plan-b"
@@ -202,28 +207,31 @@ class PlanBStrategy:
     #: shifted again, for as long as it lasts: a stale plan expires N steps after its solve.
     replays_fallbacks = False
     max_replays = None
-    pedal_gains = (1.0, 1.0)   # the model's pedal is the car's
     compensation: DelayCompensation   # set by the controller (read: nominal_command)
     limits_t_a: Callable[[], float]   # set by the controller (not used by Plan B)
 
     def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray],
                  params: ControllerParams, policy: Any = None, *, compensation: str = "full",
                  config: PlanBConfig | None = None,
-                 brake_stable: tuple[float, float] | None = None) -> None:
+                 brake_stable: tuple[float, float] | None = None,
+                 pedal_gains: tuple[float, float] | None = None) -> None:
         self.cfg = cfg = config or PlanBConfig()
         self.reference = reference
         self.speed_at = speed_at
         self.params = params
         self.model = model_params_for(compensation, params)
+        self.pedal = PedalMap.from_gains(pedal_gains, self.model.K_p)
+        #: model pedal per unit of the car's pedal (drive, brake), read by the compensation
+        self.pedal_gains = self.pedal.gains
         self.policy: Policy = load_policy(policy)
         g = cfg.guard
         self.N, self.dt = g.N, g.dt
         self.guard = SafetyGuard(reference, params, self.model, g, speed_limit=speed_at,
-                                 brake_stable=brake_stable)
+                                 brake_stable=brake_stable, pedal=self.pedal)
         x_probe = np.zeros(MODEL.nx)
         x_probe[I.VX] = 10.0   # compiles the policy rollout now, not in the first cycle
         policy_rollout(self.policy, x_probe, self.N, self.dt, self.model, reference, speed_at,
-                       cfg.feature)
+                       cfg.feature, pedal=self.pedal)
         self.K = (lqr_terminal(self.model, MPCConfig(N=g.N, dt=g.dt), cfg.nominal_speed)[1]
                   if cfg.feedback else None)
         self.reset()
@@ -268,7 +276,8 @@ class PlanBStrategy:
         policy = self.policy if policy is None else policy
         t_start, x_init, clock = cycle.t_start, cycle.x_init, cycle.clock
         ro = policy_rollout(policy, x_init, self.N, self.dt, self.model, self.reference,
-                            self.speed_at, self.cfg.feature, guess=self._rollout_guess(t_start))
+                            self.speed_at, self.cfg.feature, guess=self._rollout_guess(t_start),
+                            pedal=self.pedal)
         recovering = ro is None
         if recovering:
             self._rollout = None
@@ -305,7 +314,7 @@ class PlanBStrategy:
         """The guard's proposal when the policy has none or its proposal failed with no
         refined plan left (:func:`~dartmpc.control.learned.guard.recovery_rollout`)."""
         return recovery_rollout(x_init, self.N, self.dt, self.model, self.reference,
-                                self.speed_at)
+                                self.speed_at, pedal=self.pedal)
 
     def _rollout_guess(self, t_start: float) -> NDArray | None:
         """The previous cycle's policy commands shifted to ``t_start`` (the rollout's first
@@ -331,10 +340,11 @@ class PlanBController(DelayAwareController):
                  params: ControllerParams, policy: Any = None, *, compensation: str = "full",
                  t_a: float = 0.0, estimator: Any = None,
                  config: PlanBConfig | None = None,
-                 brake_stable: tuple[float, float] | None = None) -> None:
+                 brake_stable: tuple[float, float] | None = None,
+                 pedal_gains: tuple[float, float] | None = None) -> None:
         super().__init__(PlanBStrategy(reference, speed_at, params, policy,
                                        compensation=compensation, config=config,
-                                       brake_stable=brake_stable),
+                                       brake_stable=brake_stable, pedal_gains=pedal_gains),
                          reference, compensation=compensation, t_a=t_a, estimator=estimator)
 
     def plan_with(self, obs: Observation, policy: Policy) -> Plan:
@@ -433,5 +443,6 @@ def make_plan_b(*, reference, racing_line, vehicle, identified, compensation, ac
     return PlanBController(reference, speed_at,
                            _controller_params(identified, vehicle), cfg.get("policy"),
                            compensation=compensation, t_a=actuation_delay,
-                           config=PlanBConfig.from_mapping(cfg), brake_stable=brake)
+                           config=PlanBConfig.from_mapping(cfg), brake_stable=brake,
+                           pedal_gains=calibrated_gains(identified))
 

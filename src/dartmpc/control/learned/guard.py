@@ -41,6 +41,9 @@ changing a feasible QP's solution (``docs/tuning.md``, "Plan B").
 
 Frames and units: controller state ``[e1, ė1, e2, ė2, v_x, s, δ_a]`` of
 :mod:`dartmpc.control.model.dynamics` (m, m/s, rad, rad/s, m/s, m, rad); commands [δ (rad), p (−1..1)].
+Proposals and plans carry the car's pedal; the rollouts integrate and the QP optimises the
+model's, the car's mapped by the calibrated drive / brake gains
+(:class:`~dartmpc.control.model.pedal.PedalMap`, as Plan A's QP).
 """
 
 from __future__ import annotations
@@ -71,6 +74,7 @@ from dartmpc.control.model.dynamics import (
     discretize_batch,
     rollout,
 )
+from dartmpc.control.model.pedal import ONE_GAIN, PedalMap
 from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
 from dartmpc.errors import ConfigError
 
@@ -177,12 +181,14 @@ class GuardConfig:
 
 def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: ControllerParams,
                    reference: Any, speed_at: Callable[[NDArray], NDArray],
-                   feature_cfg: FeatureConfig = DEFAULT_FEATURES, guess: NDArray | None = None
-                   ) -> tuple[NDArray, NDArray] | None:
-    """Closed-loop rollout of ``policy`` on the controller model from ``x0`` (7,).
+                   feature_cfg: FeatureConfig = DEFAULT_FEATURES, guess: NDArray | None = None,
+                   pedal: PedalMap = ONE_GAIN) -> tuple[NDArray, NDArray] | None:
+    """Closed-loop rollout of ``policy`` on the controller model from ``x0`` (7,), the
+    policy's (the car's) pedal mapped to the model's by ``pedal``.
 
-    Returns ``(X̂ (N+1, 7), Û (N, 2))`` with ``û_k`` clipped to the command limits, or None
-    when the policy fails or returns non-finite values, or the rollout diverges.
+    Returns ``(X̂ (N+1, 7), Û (N, 2))`` with ``û_k`` clipped to the command limits (the
+    car's pedal), or None when the policy fails or returns non-finite values, or the
+    rollout diverges.
 
     Computed in batched sweeps (one policy call and one compiled model rollout for the whole
     horizon per sweep): the commands ``guess`` (N, 2; None: the policy's at ``x0`` held) are
@@ -204,7 +210,7 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
     """
     compiled = _compiled_rollout_args(policy, reference, speed_at)
     if compiled is not None:
-        return _policy_rollout_compiled(compiled, x0, N, dt, model, feature_cfg)
+        return _policy_rollout_compiled(compiled, x0, N, dt, model, feature_cfg, pedal)
     kappa = TrackCurvature(reference)
     lim = np.array([model.delta_max, 1.0])
     U = None if guess is None else np.clip(np.asarray(guess, dtype=float).reshape(N, MODEL.nu),
@@ -213,7 +219,7 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
     with np.errstate(all="ignore"):
         for _ in range(N + 2):
             if U is not None:
-                X = rollout(x0, U, kappa, model, dt)
+                X = rollout(x0, pedal.to_model(U), kappa, model, dt)
                 if not np.all(np.isfinite(X)):
                     break
             xi = features(reference.wrap(X[:N, I.S]), X[:N, I.E1], X[:N, I.E2], X[:N, I.VX],
@@ -225,7 +231,8 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
             if U is not None and np.array_equal(U_new, U):
                 return X, U
             U = U_new
-    return policy_rollout_stepwise(policy, x0, N, dt, model, reference, speed_at, feature_cfg)
+    return policy_rollout_stepwise(policy, x0, N, dt, model, reference, speed_at, feature_cfg,
+                                   pedal)
 
 
 def _compiled_rollout_args(policy: Policy, reference: Any, speed_at: Any) -> tuple | None:
@@ -241,8 +248,8 @@ def _compiled_rollout_args(policy: Policy, reference: Any, speed_at: Any) -> tup
 
 
 def _policy_rollout_compiled(args: tuple, x0: NDArray, N: int, dt: float,
-                             model: ControllerParams, feature_cfg: FeatureConfig
-                             ) -> tuple[NDArray, NDArray] | None:
+                             model: ControllerParams, feature_cfg: FeatureConfig,
+                             pedal: PedalMap) -> tuple[NDArray, NDArray] | None:
     seg, dseg, h, length, closed, s_knots, v_knots, mlp = args
     X = np.empty((N + 1, MODEL.nx))
     U = np.empty((N, MODEL.nu))
@@ -252,15 +259,15 @@ def _policy_rollout_compiled(args: tuple, x0: NDArray, N: int, dt: float,
         closed, s_knots, v_knots, float(feature_cfg.lookahead_time),
         float(feature_cfg.min_lookahead),
         mlp.dims, mlp.wflat, mlp.mean, mlp.std, mlp.spread, mlp.centre, lim,
-        *compiled_model_args(model), X, U)
+        np.array(pedal.gains), *compiled_model_args(model), X, U)
     return (X, U) if ok else None
 
 
 def policy_rollout_stepwise(policy: Policy, x0: NDArray, N: int, dt: float,
                             model: ControllerParams, reference: Any,
                             speed_at: Callable[[NDArray], NDArray],
-                            feature_cfg: FeatureConfig = DEFAULT_FEATURES
-                            ) -> tuple[NDArray, NDArray] | None:
+                            feature_cfg: FeatureConfig = DEFAULT_FEATURES,
+                            pedal: PedalMap = ONE_GAIN) -> tuple[NDArray, NDArray] | None:
     """:func:`policy_rollout` one step at a time (one policy call per step)."""
     X = np.empty((N + 1, MODEL.nx))
     U = np.empty((N, MODEL.nu))
@@ -275,7 +282,7 @@ def policy_rollout_stepwise(policy: Policy, x0: NDArray, N: int, dt: float,
         if u is None:
             return None
         U[k] = np.clip(u[0], -lim, lim)
-        X[k + 1] = rollout(x, U[k:k + 1], kappa, model, dt)[-1]
+        X[k + 1] = rollout(x, pedal.to_model(U[k:k + 1]), kappa, model, dt)[-1]
         if not np.all(np.isfinite(X[k + 1])):
             return None
     return X, U
@@ -283,14 +290,16 @@ def policy_rollout_stepwise(policy: Policy, x0: NDArray, N: int, dt: float,
 
 def recovery_rollout(x0: NDArray, N: int, dt: float, model: ControllerParams, reference: Any,
                      speed_at: Callable[[NDArray], NDArray], *, gain_e1: float = 0.5,
-                     speed_gain: float = 0.5) -> tuple[NDArray, NDArray]:
+                     speed_gain: float = 0.5, pedal: PedalMap = ONE_GAIN
+                     ) -> tuple[NDArray, NDArray]:
     """A proposal back to the line for the guard when the policy has none (Plan B's
     recovery): rolled out on the controller model from ``x0`` (7,), one step at a time.
 
     Steering: the curvature feed-forward ``(l_f + l_r) κ(s)`` minus the heading error and
     ``atan(gain_e1 · e1 / max(v, 1))`` (Stanley's law: the wheels point back to the line,
     the more so the slower the car); pedal ``speed_gain · (v_target − v)`` towards the speed
-    profile ``speed_at(s)``; both clipped to the command limits. Defined from any state the
+    profile ``speed_at(s)``; both clipped to the command limits (the car's pedal, mapped to the
+    model's by ``pedal``). Defined from any state the
     model can integrate (off the line, slow, standing), unlike a policy trained on the line.
     Returns ``(X̂ (N+1, 7), Û (N, 2))``; a non-finite step holds the last finite state.
     """
@@ -307,7 +316,7 @@ def recovery_rollout(x0: NDArray, N: int, dt: float, model: ControllerParams, re
              - float(np.arctan(gain_e1 * float(x[I.E1]) / v)))
         p = speed_gain * (float(np.asarray(speed_at(s))) - float(x[I.VX]))
         U[k] = (np.clip(d, -model.delta_max, model.delta_max), np.clip(p, -1.0, 1.0))
-        nxt = rollout(x, U[k:k + 1], kappa, model, dt)[-1]
+        nxt = rollout(x, pedal.to_model(U[k:k + 1]), kappa, model, dt)[-1]
         X[k + 1] = nxt if np.all(np.isfinite(nxt)) else x
     return X, U
 
@@ -362,13 +371,18 @@ class SafetyGuard:
     ``brake_stable`` (``(v_bs, p_bs)``: m/s, pedal share; None: none) the calibrated braking
     stability (``brake_stable_speed``, ``brake_stable_pedal``): at the steps whose rollout
     speed exceeds ``v_bs`` the brake pedal is bounded by ``p_bs`` (:meth:`pedal_floor`).
+    ``pedal``: the calibrated two-gain map (:class:`~dartmpc.control.model.pedal.PedalMap`;
+    default the one-gain model): proposals, ``u_start`` and the results carry the car's
+    pedal, the QP the model's.
     """
 
     def __init__(self, reference: Any, params: ControllerParams, model: ControllerParams,
                  config: GuardConfig | None = None,
                  speed_limit: Callable[[NDArray], NDArray] | None = None,
-                 brake_stable: tuple[float, float] | None = None) -> None:
+                 brake_stable: tuple[float, float] | None = None,
+                 pedal: PedalMap = ONE_GAIN) -> None:
         self.cfg = cfg = config or GuardConfig()
+        self.pedal = pedal
         self.reference = reference
         self.speed_limit = speed_limit
         self.brake_stable = brake_stable
@@ -400,7 +414,8 @@ class SafetyGuard:
         """The QP of one cycle around the rollout ``(X̂, Û)``.
 
         ``u_start`` (2,): command in force when the plan starts; ``opponents`` observed at
-        the cycle start, ``t_offset`` (s) the time from that observation to x̂_0.
+        the cycle start, ``t_offset`` (s) the time from that observation to x̂_0. ``Û`` and
+        ``u_start`` carry the car's pedal; the QP data the model's (``pedal``).
         """
         cfg, p, ref = self.cfg, self.params, self.reference
         N, dt = cfg.N, cfg.dt
@@ -411,8 +426,8 @@ class SafetyGuard:
         half = 0.5 * p.width + cfg.lane_margin
         wl = np.asarray(ref.width_left(s), dtype=float) - half
         wr = np.asarray(ref.width_right(s), dtype=float) - half
-        A, B, c = discretize_batch(self._linearisation_states(X_hat, wl, wr)[:N], U_hat,
-                                   kap[:N], self.model, dt)
+        A, B, c = discretize_batch(self._linearisation_states(X_hat, wl, wr)[:N],
+                                   self.pedal.to_model(U_hat), kap[:N], self.model, dt)
         x_ref = np.zeros((N + 1, MODEL.nx))
         x_ref[:, I.VX] = X_hat[:, I.VX]
         x_ref[0, I.DELTA] = X_hat[0, I.DELTA]
@@ -426,6 +441,9 @@ class SafetyGuard:
         u_lb = np.tile(-lim, (N, 1))
         u_lb[:, 1] = self.pedal_floor(X_hat[:N, I.VX])
         u_start[1] = max(u_start[1], u_lb[0, 1])   # a harder brake in force: step 0 feasible
+        u_ub = np.tile(lim, (N, 1))
+        for u in (u_lb, u_ub, u_start[None]):   # the QP's pedal is the model's
+            u[:, 1] = self.pedal.model_pedal(u[:, 1])
         extra_A = extra_b = None
         if opponents and cfg.max_opponents:
             extra_A, extra_b = self._collision_rows(X_hat, opponents, t_offset)
@@ -434,11 +452,11 @@ class SafetyGuard:
             v_lim = cfg.speed_cap * np.asarray(self.speed_limit(s[1:]), dtype=float)
             v0, m = float(X_hat[0, I.VX]), self.model
             v_brake = braking_speeds(v0, float(u_start[1]), N, dt, m.K_p, m.K_f, cfg.pedal_rate,
-                                     floor=float(self.pedal_floor(v0)))
+                                     floor=float(self.pedal.model_pedal(self.pedal_floor(v0))))
             v_ub = speed_cap(v_lim, v_brake, v0, cfg.cap_decel, cfg.v_max)
         return QPData(
             x_init=X_hat[0].copy(), A=A, B=B, c=c, x_ref=x_ref,
-            u_lb=u_lb, u_ub=np.tile(lim, (N, 1)), u_prev=u_start,
+            u_lb=u_lb, u_ub=u_ub, u_prev=u_start,
             du_max=du, steer_lag_max=np.full(N, lag), e1_left=wl[1:], e1_right=wr[1:],
             cbf_left=wl[:N], cbf_right=wr[:N],
             box_lb=np.tile([-cfg.e2_max, 0.0], (N, 1)),
@@ -487,7 +505,7 @@ class SafetyGuard:
         if not _valid(d):
             return GuardResult(False, None, None,
                                MPCSolution.refused(QPRefusal.INVALID_DATA), d)
-        X_hat, U_hat = np.asarray(X_hat, dtype=float), np.asarray(U_hat, dtype=float)
+        X_hat, U_hat = np.asarray(X_hat, dtype=float), self.pedal.to_model(U_hat)
         traffic = d.extra_A is not None
         qp = self.mpc if traffic else self.mpc_free
         if qp is not self._qp_last:   # its multipliers are from another stretch of road
@@ -504,7 +522,8 @@ class SafetyGuard:
             sol = self._solve_within(qp, d, X_hat, U_hat, clock, budget)
         self._qp_last = qp
         clock.lap("qp")
-        return GuardResult(sol.ok, sol.u, sol.x, sol, d)
+        u = None if sol.u is None else self.pedal.to_car(sol.u)
+        return GuardResult(sol.ok, u, sol.x, sol, d)
 
     def _new_qp(self, traffic: bool) -> TubeMPC:
         """A fresh guard QP, with the collision rows (``traffic``) or without."""

@@ -321,13 +321,15 @@ def policy_rollout_mlp(x0: np.ndarray, dt: float, max_step: float, seg: np.ndarr
                        s_knots: np.ndarray, v_knots: np.ndarray, lookahead_time: float,
                        min_lookahead: float, dims: np.ndarray, wflat: np.ndarray,
                        mean: np.ndarray, std: np.ndarray, spread: np.ndarray,
-                       centre: np.ndarray, lim: np.ndarray, pv: np.ndarray, saturating: bool,
-                       combined: bool, X: np.ndarray, U: np.ndarray) -> bool:
+                       centre: np.ndarray, lim: np.ndarray, gains: np.ndarray, pv: np.ndarray,
+                       saturating: bool, combined: bool, X: np.ndarray, U: np.ndarray) -> bool:
     """``guard.policy_rollout_stepwise`` in one call: per step the features of
     ``policy.features`` (the reference's spline tables ``seg`` / ``dseg``, its speed profile
     ``np.interp`` on ``s_knots`` / ``v_knots``), the MLP (:func:`mlp_forward`), the command
-    clipped to ``±lim`` and one RK4 step of :func:`rollout_steps` (curvature from the spline).
-    Fills ``X`` (N+1, 7), ``U`` (N, 2); False when features leave float32's range, the policy's
+    clipped to ``±lim`` and one RK4 step of :func:`rollout_steps` (curvature from the spline)
+    on the model's pedal (the car's times ``gains`` = (drive, brake), the
+    :class:`~dartmpc.control.model.pedal.PedalMap`). Fills ``X`` (N+1, 7), ``U`` (N, 2, the
+    car's pedal); False when features leave float32's range, the policy's
     output is not finite or the state diverges (the stepwise rollout's None)."""
     N = U.shape[0]
     for i in range(_NX):
@@ -339,6 +341,7 @@ def policy_rollout_mlp(x0: np.ndarray, dt: float, max_step: float, seg: np.ndarr
     steps = np.full(1, dt)
     no_kap = np.empty(0)
     Xs = np.empty((2, _NX))
+    um = np.empty((1, 2))
     for k in range(N):
         s = _track_wrap(X[k, _S], length, closed)
         e1, e2, v = X[k, _E1], X[k, _E2], X[k, _VX]
@@ -363,7 +366,9 @@ def policy_rollout_mlp(x0: np.ndarray, dt: float, max_step: float, seg: np.ndarr
             if not math.isfinite(u[j]):
                 return False
             U[k, j] = min(max(u[j], -lim[j]), lim[j])
-        rollout_steps(X[k], U[k:k + 1], steps, max_step, no_kap, dseg, hs, length, closed, pv,
+        um[0, 0] = U[k, 0]
+        um[0, 1] = U[k, 1] * (gains[0] if U[k, 1] >= 0 else gains[1])
+        rollout_steps(X[k], um, steps, max_step, no_kap, dseg, hs, length, closed, pv,
                       saturating, combined, Xs)
         for i in range(_NX):
             if not math.isfinite(Xs[1, i]):

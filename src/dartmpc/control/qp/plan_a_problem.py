@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import ControllerParams, discretize_batch
+from dartmpc.control.model.pedal import PedalMap
 from dartmpc.control.qp.tube_mpc import QPData
 from dartmpc.vehicle.params import G
 from dartmpc.vehicle.traction import axle_room
@@ -108,10 +109,18 @@ class PlanAProblem:
         self.e1_offset = e1_offset
         self._drive_rear_share = drive_rear_share
         self.cautious_brake = cfg.brake_limit if cautious_brake is None else cautious_brake
-        kp = model.K_p
-        #: model pedal per unit of the car's pedal (drive, brake)
-        self.ped_hi, self.ped_lo = ((1.0, 1.0) if pedal_gains is None
-                                    else (pedal_gains[0] / kp, pedal_gains[1] / kp))
+        #: the car's pedal ↔ the QP's (:class:`~dartmpc.control.model.pedal.PedalMap`)
+        self.pedal_map = PedalMap.from_gains(pedal_gains, model.K_p)
+
+    @property
+    def ped_hi(self) -> float:
+        """Model pedal per unit of the car's drive pedal."""
+        return self.pedal_map.drive
+
+    @property
+    def ped_lo(self) -> float:
+        """Model pedal per unit of the car's brake pedal."""
+        return self.pedal_map.brake
 
     def set_params(self, params: ControllerParams, model: ControllerParams) -> None:
         """The identified and the mode's model parameters from now on."""
@@ -212,15 +221,8 @@ class PlanAProblem:
 
     def to_car_pedal(self, U: NDArray) -> NDArray:
         """QP pedal (acceleration / K_p) → the car's pedal in [-1, 1] (a copy of ``U``)."""
-        U = U.copy()
-        p = U[:, 1]
-        np.minimum(np.maximum(p / np.where(p >= 0, self.ped_hi, self.ped_lo), -1.0), 1.0,
-                   out=p)
-        return U
+        return self.pedal_map.to_car(U)
 
     def to_model_pedal(self, U: NDArray) -> NDArray:
         """The car's pedal → the QP's (a copy of ``U``)."""
-        U = U.copy()
-        p = U[:, 1]
-        p *= np.where(p >= 0, self.ped_hi, self.ped_lo)
-        return U
+        return self.pedal_map.to_model(U)
