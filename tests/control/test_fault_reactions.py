@@ -93,6 +93,18 @@ def test_grip_monitor_clears_when_the_grip_returns_as_deceleration():
     assert not mon.low
 
 
+def test_grip_monitor_only_on_a_model_that_identifies_grip(plan_a_on_dart_short):
+    from dartmpc.sim.run import prepare
+    from dartmpc.sim.scenario import load_scenario
+
+    assert plan_a_on_dart_short.solver.model.Fyf_max is not None
+    assert isinstance(plan_a_on_dart_short.grip_monitor, GripMonitor)
+    plan_b = prepare(load_scenario("lap").with_overrides(
+        {"track": "dart-short", "controller": "plan-b"})).controller
+    assert plan_b.solver.model.Fyf_max is None      # the guard's linear tyres
+    assert plan_b.grip_monitor is None              # a linear model cannot tell low grip
+
+
 @pytest.fixture(scope="module")
 def plan_a_on_dart_short():
     from dartmpc.sim.run import prepare

@@ -153,7 +153,13 @@ def identified_grip(params) -> float:
     return float(params.K_p)
 
 
-def grip_monitor_for(params) -> GripMonitor:
-    """A :class:`GripMonitor` on the identified ``params`` (ControllerParams)."""
+def grip_monitor_for(params) -> GripMonitor | None:
+    """A :class:`GripMonitor` on the identified ``params`` (ControllerParams); None when they
+    identify no grip (linear tyres without peak forces, e.g. Plan B's guard model): a linear
+    model's asked acceleration grows without limit and its understeer gradient is not the
+    car's, so "turns less than asked" would read every foreign car's understeer at speed as low
+    grip (STD sedan, Monza's 50 m/s flying start)."""
+    if params.Fyf_max is None or params.Fyr_max is None:
+        return None
     return GripMonitor(m=params.m, lf=params.lf, lr=params.lr, Cf=params.Cf, Cr=params.Cr,
                        a_grip=identified_grip(params))
