@@ -483,7 +483,8 @@ class PlanAStrategy:
                 # (its candidates hold a speed target from s_0 into the next corner)
                 x_ref[:, I.E1] = layer.e1_ref
                 x_ref[:, I.VX] = np.minimum(layer.v_ref, x_ref[:, I.VX])
-        d = problem.assemble(x_init, lin, u_prev, h, w, x_ref, layer)
+        traction = problem.traction_limits(*lin.forces) if lin.forces else None
+        d = problem.assemble(x_init, lin, u_prev, h, w, x_ref, layer, traction)
         qp = self.mpc if layer is None else self.mpc_traffic
         if qp is not self._qp_last:   # its multipliers are from another stretch of road
             qp.reset_warm_start()
@@ -511,9 +512,8 @@ class PlanAStrategy:
                 "infeasible": infeasible, "fallback": False}
         # the traction limits (car pedal) bound what the tube feedback adds to the pedal
         span = None
-        if lin.forces:
-            lo = problem.traction_limits(*lin.forces)[0]
-            span = np.column_stack([np.clip(lo / problem.ped_lo, -1.0, 0.0),
+        if traction is not None:
+            span = np.column_stack([np.clip(traction[0] / problem.ped_lo, -1.0, 0.0),
                                     np.minimum(d.u_ub[:, 1] / problem.ped_hi, 1.0)])
         return Plan(t_start=t_start, dt=self.dt, u=problem.to_car_pedal(sol.u), x=sol.x, K=K,
                     info=info, pedal_range=span)

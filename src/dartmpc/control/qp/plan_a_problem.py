@@ -150,10 +150,12 @@ class PlanAProblem:
         return x_ref
 
     def assemble(self, x_init: NDArray, lin: Linearisation, u_prev: NDArray, h: Tightening,
-                 caution: float, x_ref: NDArray, layer: Any = None) -> QPData:
+                 caution: float, x_ref: NDArray, layer: Any = None,
+                 traction: tuple[NDArray, NDArray] | None = None) -> QPData:
         """The QP data of the cycle: ``u_prev`` the command in force before it (model
         pedal), ``h`` the tube's margins, ``caution`` the weight of the cautious brake limit,
-        ``layer`` an obstacle layer's step (its extra rows) or None."""
+        ``layer`` an obstacle layer's step (its extra rows) or None, ``traction`` the cycle's
+        :meth:`traction_limits` or None (no tyre forces)."""
         cfg, N, dt, p = self.cfg, self.N, self.dt, self.params
         half = 0.5 * p.width + cfg.lane_margin + min(h.e1, cfg.max_lateral_tightening)
         wl = np.asarray(self.reference.width_left(lin.s), dtype=float) - half
@@ -166,11 +168,11 @@ class PlanAProblem:
         brake = cfg.brake_limit + caution * (self.cautious_brake - cfg.brake_limit)
         u_lb[:] = (-dmax, (-brake + hp) * self.ped_lo)
         u_ub[:] = (dmax, (1.0 - hp) * self.ped_hi)
-        if lin.forces:
+        if traction is not None:
             # the drive bound only: the QP's model carries the brake's share of the ellipse
             # itself (combined slip); a brake bound here left a car too fast for a hairpin
             # coasting wide (docs/tuning.md, "Plan A")
-            np.minimum(u_ub[:, 1], self.traction_limits(*lin.forces)[1], out=u_ub[:, 1])
+            np.minimum(u_ub[:, 1], traction[1], out=u_ub[:, 1])
             u_prev = np.array([u_prev[0], min(u_prev[1], u_ub[0, 1])])
         # the real actuator's rate limit, on the nominal (the plant enforces it on the rest)
         lag = p.delta_rate_max / p.K_delta
