@@ -143,3 +143,37 @@ def test_brake_stability_on_the_dartmpc_plant_and_on_commonroad():
     std = identify_brake_stability(sedan, plant=make_plant("commonroad-std", sedan))
     assert 35.0 <= std["brake_stable_speed"] <= 45.0 < sedan.v_max
     assert std["ratios"][-1] > 1.0 and std["pedal"] == 0.2
+
+
+def test_code_hash_follows_every_module_the_calibration_imports(tmp_path, monkeypatch):
+    """The cache key covers the modules' own imports (module level, inside functions, relative,
+    ``from package import submodule``), so an edit two imports away gives a new key."""
+    import importlib
+
+    from dartmpc.calibration.calibration import code_hash, module_closure
+
+    pkg = tmp_path / "calpkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("import os\n\ndef f():\n    from .sub import b\n    return b\n")
+    (pkg / "sub" / "b.py").write_text("from calpkg.sub.c import X\n")
+    (pkg / "sub" / "c.py").write_text("X = 1\n")
+    (pkg / "unused.py").write_text("Y = 2\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+    assert module_closure(("calpkg.a",)) == ["calpkg.a", "calpkg.sub", "calpkg.sub.b",
+                                             "calpkg.sub.c"]
+    before = code_hash(("calpkg.a",))
+    (pkg / "unused.py").write_text("Y = 3\n")
+    assert code_hash(("calpkg.a",)) == before
+    (pkg / "sub" / "c.py").write_text("X = 2\n")
+    assert code_hash(("calpkg.a",)) != before
+
+
+def test_calibration_key_covers_the_controller_model_declaration():
+    from dartmpc.calibration.calibration import module_closure
+    from dartmpc.calibration.onplant import CODE_MODULES
+
+    closure = module_closure(CODE_MODULES)
+    assert {"dartmpc.control.model.declaration", "dartmpc.vehicle.tyre"} <= set(closure)

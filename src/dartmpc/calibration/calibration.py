@@ -238,13 +238,57 @@ def load_calibration(path: str | Path) -> Calibration:
         raise ConfigError(f"{where}: {exc}") from None
 
 
+def module_closure(modules: tuple[str, ...]) -> list[str]:
+    """``modules`` and every module of their top-level package (``dartmpc``) that they import,
+    directly or through each other, at module level or inside a function (read from the
+    source; nothing is imported), sorted."""
+    import ast
+    import importlib.util
+
+    def origin(name: str) -> Path | None:
+        spec = importlib.util.find_spec(name)
+        return Path(spec.origin) if spec and spec.origin and Path(spec.origin).is_file() else None
+
+    def is_package(name: str) -> bool:
+        spec = importlib.util.find_spec(name)
+        return bool(spec and spec.submodule_search_locations)
+
+    roots = {m.split(".")[0] for m in modules}
+    seen: set[str] = set()
+    todo = list(modules)
+    while todo:
+        name = todo.pop()
+        path = None if name in seen else origin(name)
+        if path is None:
+            continue
+        seen.add(name)
+        package = name if is_package(name) else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_bytes())):
+            if isinstance(node, ast.Import):
+                todo += [a.name for a in node.names if a.name.split(".")[0] in roots]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.rsplit(".", node.level - 1)[0]
+                    mod = f"{base}.{node.module}" if node.module else base
+                else:
+                    mod = node.module or ""
+                if mod.split(".")[0] in roots:
+                    todo.append(mod)
+                    if is_package(mod):  # ``from pkg import submodule``
+                        todo += [f"{mod}.{a.name}" for a in node.names
+                                 if origin(f"{mod}.{a.name}") is not None]
+    return sorted(seen)
+
+
 def code_hash(modules: tuple[str, ...]) -> str:
-    """sha256 (16 hex digits) of the source text of ``modules`` (the calibration's code)."""
+    """sha256 (16 hex digits) of the source text of ``modules`` and of every ``dartmpc``
+    module they depend on (:func:`module_closure`): an edit anywhere in the calibration's
+    code gives a new key."""
     import importlib.util
 
     h = hashlib.sha256()
-    for name in modules:
+    for name in module_closure(modules):
         spec = importlib.util.find_spec(name)
-        if spec is not None and spec.origin and Path(spec.origin).is_file():
-            h.update(Path(spec.origin).read_bytes())
+        if spec is not None and spec.origin:
+            h.update(name.encode() + b"\0" + Path(spec.origin).read_bytes())
     return h.hexdigest()[:16]

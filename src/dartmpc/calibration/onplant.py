@@ -48,10 +48,11 @@ CODE_MODULES = ("dartmpc.vehicle.identify", "dartmpc.vehicle.plant", "dartmpc.pl
                 "dartmpc.calibration.disturbance", "dartmpc.calibration.onplant",
                 "dartmpc.calibration.calibration", "dartmpc.control.model.dynamics",
                 "dartmpc.control.tube.robust", "dartmpc.control.compensation")
-"""Modules whose source is part of the cache key."""
+"""The calibration's modules: their source and that of every dartmpc module they import
+(:func:`~dartmpc.calibration.calibration.module_closure`) is part of the cache key."""
 CODE = code_hash(CODE_MODULES)
-"""Their hash as this process imported them: a process that outlives an edit of these files
-keeps writing under the key of the code it runs, not of the files now on disk."""
+"""The hash of that source when this process started: a process that outlives an edit of these
+files keeps writing under the key of the code it runs, not of the files now on disk."""
 
 
 def default_models(cal: Calibration) -> list[tuple[Any, float]]:
