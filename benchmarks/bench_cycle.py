@@ -33,7 +33,8 @@ wall-clock times clipped at 100 ms and quantised to the simulator's 20 ms tick â
 mean wall-clock cycle of the matching case here (``speedup`` = theirs / ours).
 
 Prints ONE JSON line. Run: ``.venv/bin/python benchmarks/bench_cycle.py [--cases a-lap,...]
-[--repeat N]`` (``--repeat``: every case N times, the runs' medians / p99 under ``repeats``).
+[--repeat N] [--records PATH]`` (``--repeat``: every case N times, the runs' medians / p99 under
+``repeats``; ``--records``: every cycle of each case's first run as a JSON line in PATH).
 """
 
 from __future__ import annotations
@@ -110,12 +111,14 @@ class _Recorder:
         self.infos: list[dict] = []
         self.cpu_ms: list[float] = []
         self.base: list[tuple[float, float]] = []
+        self.obs: list[tuple[float, int]] = []   # (t, opponents seen) of each cycle
 
     def plan(self, obs):
         c0 = time.thread_time()
         plan = self._inner.plan(obs)
         self.cpu_ms.append((time.thread_time() - c0) * 1e3)
         self.infos.append(dict(plan.info))
+        self.obs.append((float(obs.t), len(obs.opponents)))
         self.base.append(self._baseline())
         return plan
 
@@ -129,7 +132,30 @@ def _stats(a) -> dict[str, float]:
             "max": round(float(a.max()), 3)}
 
 
-def run_case(name: str, baseline: _Baseline) -> dict[str, Any]:
+def cycle_records(name: str, rec: _Recorder) -> list[dict[str, Any]]:
+    """One record per cycle of a case: what makes a slow cycle slow (``--records``).
+
+    ``t`` (s, simulated) and ``opponents`` (count) of the observation, the cycle's thread
+    ``cpu_ms`` and wall ``ms``, OSQP ``iterations`` and ``qp_ms``, each stage's CPU ms, and
+    the ladder's ``fallback`` kind (None: the solve's plan) and ``capped`` / ``soft_active``."""
+    out = []
+    for k, (info, cpu, (t, n_opp)) in enumerate(zip(rec.infos, rec.cpu_ms, rec.obs)):
+        out.append({"case": name, "cycle": k, "t": round(t, 3), "opponents": n_opp,
+                    "cpu_ms": round(cpu, 3), "ms": round(float(info.get("plan_ms", 0.0)), 3),
+                    "iterations": info.get("iterations"),
+                    "qp_ms": None if info.get("qp_ms") is None else round(float(info["qp_ms"]), 3),
+                    "stages_cpu_ms": {k2: round(v, 3) for k2, v in
+                                      info.get("stages_cpu_ms", {}).items()},
+                    "fallback": info.get("fallback_kind") if info.get("fallback") else None,
+                    "capped": bool(info.get("capped", False)),
+                    "soft_active": info.get("soft_active")})
+    return out
+
+
+def run_case(name: str, baseline: _Baseline,
+             records: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """One closed-loop run of case ``name`` (module docstring), its statistics; with
+    ``records`` (a list) the run's per-cycle records (:func:`cycle_records`) appended."""
     from dartmpc.sim.results import derive, evaluate
     from dartmpc.sim.run import prepare
     from dartmpc.sim.scenario import load_scenario
@@ -144,6 +170,8 @@ def run_case(name: str, baseline: _Baseline) -> dict[str, Any]:
                     reference=env.reference, x0=env.x0, config=env.config,
                     rng=env.rng, opponents=env.opponents)
     wall, proc = time.perf_counter() - w0, time.process_time() - p0
+    if records is not None:
+        records.extend(cycle_records(name, rec))
     veh = env.vehicle
     res = evaluate(slog, derive(slog, env.track, env.reference, veh.length, veh.width,
                                 env.opponents))
@@ -251,6 +279,9 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1,
                     help="run each case this many times (the first run's stats are reported, "
                          "every run's medians and p99 under 'repeats')")
+    ap.add_argument("--records", metavar="PATH",
+                    help="write every cycle of the cases' first runs to PATH, one JSON line "
+                         "each (t, opponents, CPU ms, iterations, stages, fallback)")
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error(f"--repeat must be >= 1, got {args.repeat}")
@@ -262,8 +293,10 @@ def main() -> None:
     baseline = _Baseline()
     for _ in range(20):
         baseline()   # warm-up (first solves, caches)
+    records: list[dict[str, Any]] | None = [] if args.records else None
     for name in (c.strip() for c in args.cases.split(",")):
-        runs = [run_case(name, baseline) for _ in range(args.repeat)]
+        runs = [run_case(name, baseline, records)]
+        runs += [run_case(name, baseline) for _ in range(args.repeat - 1)]
         out[name] = runs[0]
         if args.repeat > 1:   # the same run again: what the machine's noise does to the stats
             out[name]["repeats"] = {
@@ -274,6 +307,8 @@ def main() -> None:
         ref = reference_speedup(name, out[name]["cycle_ms"]["mean"])
         if ref is not None:
             out[name]["paper_implementation"] = ref
+    if records is not None:
+        Path(args.records).write_text("".join(json.dumps(r) + "\n" for r in records))
     print(json.dumps(out))
 
 

@@ -76,7 +76,9 @@ from dartmpc.control.model.dynamics import (
 )
 from dartmpc.control.model.pedal import ONE_GAIN, PedalMap
 from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
+from dartmpc.control.traffic.cbf import collision_step_rows, pack_step_rows, safe_distances
 from dartmpc.errors import ConfigError
+from dartmpc.planning.prediction import predict_constant_velocity
 
 I = MODEL.index   # the controller model's state roles
 
@@ -477,9 +479,6 @@ class SafetyGuard:
 
     def _collision_rows(self, X_hat: NDArray, opponents: Sequence[OpponentObs],
                         t_offset: float) -> tuple[NDArray, NDArray]:
-        from dartmpc.control.traffic.cbf import collision_step_rows, pack_step_rows, safe_distances
-        from dartmpc.planning.prediction import predict_constant_velocity
-
         cfg, p = self.cfg, self.params
         L = self._length if self._closed else None
         t_grid = t_offset + cfg.dt * np.arange(cfg.N + 1)
