@@ -168,3 +168,24 @@ def test_all_tum_tracks_round_trip(shared_data):
         assert np.abs(tr.to_cartesian(s2, e2) - xy).max() < 1e-3, f.name
         wrong = (_ds(tr, s2, s) > 1e-3) | (np.abs(e2 - e) > 1e-3)
         assert wrong.mean() < (0.02 if f.stem == "Suzuka" else 1e-9), f.name
+
+
+@pytest.mark.parametrize("name", ["dart-gp", "dart-road", "Suzuka"])
+def test_one_point_equals_the_batch(real_tracks, name):
+    """A single point (a measurement) takes the plain-float path; it must give the batch's
+    foot point bit for bit, off the track (the other-branch search) and past an open road's
+    ends included; and the scalar heading and curvature the array ones."""
+    track = real_tracks[name] if name in real_tracks else load_track(name)
+    rng = np.random.default_rng(7)
+    s = rng.uniform(-30.0, track.length + 30.0, 400)
+    e = rng.uniform(-1.6, 1.6, 400) * track.width_left(np.clip(s, 0.0, track.length))
+    xy = track.to_cartesian(np.clip(s, 0.0, track.length), e) + rng.normal(0.0, 3.0, (400, 2))
+    s_all, e_all = track.to_frenet(xy)
+    one = np.array([np.concatenate(track.to_frenet(p[None, :])) for p in xy])
+    np.testing.assert_array_equal(one[:, 0], s_all)
+    np.testing.assert_array_equal(one[:, 1], e_all)
+    assert not np.all(track._inside(s_all, e_all))   # some points did need the other branch
+    s_in = rng.uniform(0.0, track.length, 200)
+    np.testing.assert_array_equal([track.heading(float(v)) for v in s_in], track.heading(s_in))
+    np.testing.assert_array_equal([track.curvature(float(v)) for v in s_in],
+                                  track.curvature(s_in))

@@ -144,7 +144,9 @@ class SolveStrategy(Protocol):
     ``replays_fallbacks`` / ``max_replays``: the ladder's replay rules (module docstring);
     ``compensation``: set by the controller, read only (the mode, the step, the t_a in use);
     ``limits_t_a()``: set by the controller, the actuation delay (s) the delay-dependent
-    limits assume (its ``actuation.bound_t_a``).
+    limits assume (its ``actuation.bound_t_a``); ``measured_grip``: set by the controller
+    every cycle, the grip monitor's measured grip (m/s², None: not found low), which a
+    braking plan must not ask more of.
     """
 
     name: str
@@ -157,6 +159,7 @@ class SolveStrategy(Protocol):
     max_replays: int | None
     compensation: DelayCompensation
     limits_t_a: Callable[[], float]
+    measured_grip: float | None
 
     def reset(self) -> None:
         """Forget the strategy's own per-run state (warm starts, its counters)."""
@@ -373,8 +376,7 @@ class DelayAwareController:
                                  float(u_hold[0]))
             return self._finish(plan, t0, obs.t, extra, on_arrival)
         grip = None if self.grip_monitor is None else self.grip_monitor.grip
-        if hasattr(self.solver, "measured_grip"):
-            self.solver.measured_grip = grip
+        self.solver.measured_grip = grip
         if grip is not None:   # the tyres give less than the plan asks: brake on what they give
             plan = self.fallback(t_start, x_init,
                                  SolveFailure(f"low grip: {grip:.2f} m/s^2", "low_grip",

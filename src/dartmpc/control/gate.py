@@ -51,46 +51,50 @@ class PositionGate:
     def reset(self) -> None:
         """Forget the trusted position (the counters stay: they are the run's)."""
         self._t: float | None = None
-        self._trusted: NDArray | None = None   # (x, y, psi, vx, vy) of the last output
-        self._raw: NDArray | None = None       # the last raw measurement
+        self._trusted: tuple[float, ...] | None = None   # (x, y, psi, vx, vy) of the last output
+        self._raw: list[float] | None = None   # the last raw measurement
         self._out: NDArray | None = None       # the last gated state
         self._coast_from: float | None = None
 
     def __call__(self, t: float, state: NDArray) -> NDArray:
         """The state (PlantState layout, a copy where changed) to use for the measurement
-        ``state`` taken at ``t`` (s)."""
+        ``state`` taken at ``t`` (s). Plain floats per measurement (a numpy call on five
+        numbers costs more than the arithmetic)."""
         st = np.asarray(state, dtype=float)
-        if st.size < 5 or not (math.isfinite(t) and np.all(np.isfinite(st[:5]))):
+        vals = st.reshape(-1).tolist()
+        if len(vals) < 5 or not (math.isfinite(t) and all(map(math.isfinite, vals[:5]))):
             self.reset()
             return state
-        if self._t is not None and self._raw is not None and np.array_equal(st, self._raw):
+        raw = self._raw
+        if (self._t is not None and raw is not None and len(raw) == len(vals)
+                and all(a == b for a, b in zip(vals, raw))):
             return self._out if t == self._t else state   # same sample, or a frozen stream
         if self._t is None or t < self._t or self._trusted is None:
-            return self._accept(t, st)
+            return self._accept(t, st, vals)
         dt = t - self._t
         x0, y0, psi0, vx0, vy0 = self._trusted
-        psi1, vx1, vy1 = float(st[2]), float(st[3]), float(st[4])
+        psi1, vx1, vy1 = vals[2], vals[3], vals[4]
         c0, s0, c1, s1 = math.cos(psi0), math.sin(psi0), math.cos(psi1), math.sin(psi1)
         px = x0 + 0.5 * dt * ((c0 * vx0 - s0 * vy0) + (c1 * vx1 - s1 * vy1))
         py = y0 + 0.5 * dt * ((s0 * vx0 + c0 * vy0) + (s1 * vx1 + c1 * vy1))
         gate = self.base_m + 0.5 * self.a_max * dt * dt
-        if math.hypot(float(st[0]) - px, float(st[1]) - py) <= gate:
-            return self._accept(t, st)
+        if math.hypot(vals[0] - px, vals[1] - py) <= gate:
+            return self._accept(t, st, vals)
         if self._coast_from is None:
             self._coast_from = self._t
         if t - self._coast_from > self.max_coast_s:
             self.relocalised += 1
-            return self._accept(t, st)
+            return self._accept(t, st, vals)
         self.rejected += 1
         out = st.copy()
         out[0], out[1] = px, py
-        self._t, self._raw, self._out = t, st.copy(), out
-        self._trusted = out[:5].copy()
+        self._t, self._raw, self._out = t, vals, out
+        self._trusted = (px, py, vals[2], vals[3], vals[4])
         return out
 
-    def _accept(self, t: float, st: NDArray) -> NDArray:
-        self._t, self._raw, self._out = t, st.copy(), st
-        self._trusted = st[:5].copy()
+    def _accept(self, t: float, st: NDArray, vals: list[float]) -> NDArray:
+        self._t, self._raw, self._out = t, vals, st
+        self._trusted = tuple(vals[:5])
         self._coast_from = None
         return st
 

@@ -76,7 +76,7 @@ class GripMonitor:
     def reset(self) -> None:
         """Forget the filters (the detection counter stays: it is the run's)."""
         self._t: float | None = None
-        self._v: NDArray | None = None
+        self._v: tuple[float, float] | None = None   # the last world-frame velocity (m/s)
         self._since: float | None = None   # start of the current low-grip evidence
         self._t0: float | None = None      # first sample of the stream
         self._low_from = 0.0               # when the grip was found low
@@ -97,14 +97,15 @@ class GripMonitor:
         return min(a, self.a_grip)
 
     def update(self, t: float, state: NDArray) -> None:
-        """One measurement ``state`` (PlantState layout) at ``t`` (s)."""
-        st = np.asarray(state, dtype=float)
-        if st.size < 7 or not (math.isfinite(t) and np.all(np.isfinite(st[2:7]))):
+        """One measurement ``state`` (PlantState layout) at ``t`` (s); plain floats (a numpy
+        call on a 2-vector costs more than the arithmetic)."""
+        vals = np.asarray(state, dtype=float).reshape(-1).tolist()
+        if len(vals) < 7 or not (math.isfinite(t) and all(map(math.isfinite, vals[2:7]))):
             self.reset()
             return
-        psi, vx, vy = float(st[2]), float(st[3]), float(st[4])
-        v = np.array([vx * math.cos(psi) - vy * math.sin(psi),
-                      vx * math.sin(psi) + vy * math.cos(psi)])
+        psi, vx, vy = vals[2], vals[3], vals[4]
+        c, s = math.cos(psi), math.sin(psi)
+        v = (vx * c - vy * s, vx * s + vy * c)   # world-frame velocity (m/s)
         if self._t is None or t < self._t:
             if self._t is not None:
                 self.reset()
@@ -113,13 +114,13 @@ class GripMonitor:
         dt = t - self._t
         if dt <= 0.0:
             return
-        acc = (v - self._v) / dt
-        speed = float(np.hypot(*v))
-        a_lat = abs(float(v[0] * acc[1] - v[1] * acc[0])) / speed if speed > 0.5 else 0.0
+        acc = ((v[0] - self._v[0]) / dt, (v[1] - self._v[1]) / dt)
+        speed = float(np.hypot(v[0], v[1]))
+        a_lat = abs(v[0] * acc[1] - v[1] * acc[0]) / speed if speed > 0.5 else 0.0
         w = 1.0 - math.exp(-dt / self.tau)
-        self.achieved += w * (float(np.hypot(*acc)) - self.achieved)
+        self.achieved += w * (float(np.hypot(acc[0], acc[1])) - self.achieved)
         self.achieved_lat += w * (a_lat - self.achieved_lat)
-        self.asked += w * (self.asked_lateral(vx, float(st[6])) - self.asked)
+        self.asked += w * (self.asked_lateral(vx, vals[6]) - self.asked)
         self._t, self._v = t, v
         asking = self.asked >= self.min_ask * self.a_grip
         if not self.low:

@@ -10,6 +10,7 @@ arc length (the deviation is measured by :func:`arc_length_error`) and whose seg
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,8 @@ class UniformCubic:
     ``coef`` has shape ``(4, n, 2)``: on segment ``k``, with ``u = s - k h`` in ``[0, h]``,
     ``r = ((c0 u + c1) u + c2) u + c3``. Closed curves are periodic with period ``n h``.
     Evaluation gathers one segment row per point from tables built at construction
-    (``(n, 4, 2)``: the coefficients, and ``3 c0, 2 c1, c2, 6 c0`` for the derivatives).
+    (``(n, 4, 2)``: the coefficients, and ``3 c0, 2 c1, c2, 6 c0`` for the derivatives; the
+    same rows as lists of floats for :meth:`point`, one point without numpy's per-call cost).
     """
 
     coef: NDArray[np.float64]
@@ -43,6 +45,8 @@ class UniformCubic:
             arr.setflags(write=False)
         object.__setattr__(self, "_seg", seg)
         object.__setattr__(self, "_dseg", dseg)
+        object.__setattr__(self, "_rows", seg.reshape(-1, 8).tolist())
+        object.__setattr__(self, "_drows", dseg.reshape(-1, 8).tolist())
 
     @property
     def derivative_table(self) -> NDArray[np.float64]:
@@ -82,6 +86,27 @@ class UniformCubic:
             if order >= 2:
                 out.append(d[..., 3, :] * u + d[..., 1, :])
         return tuple(out)
+
+    def point(self, s: float) -> tuple[float, float, float, float, float, float]:
+        """``(x, y, x', y', x'', y'')`` at one ``s`` (m) in plain floats: :meth:`eval` of
+        order 2 with the same arithmetic (a closed curve's ``s`` taken modulo its length)."""
+        s = float(s)
+        if self.closed:
+            s = s % (self.n * self.h)
+        q = s / self.h
+        k = min(max(math.floor(q), 0), self.n - 1) if math.isfinite(q) else 0
+        u = s - k * self.h
+        c = self._rows[k]      # c0x c0y c1x c1y c2x c2y c3x c3y
+        d = self._drows[k]     # 3c0, 2c1, c2, 6c0 (x, y)
+        return (((c[0] * u + c[2]) * u + c[4]) * u + c[6],
+                ((c[1] * u + c[3]) * u + c[5]) * u + c[7],
+                (d[0] * u + d[2]) * u + d[4], (d[1] * u + d[3]) * u + d[5],
+                d[6] * u + d[2], d[7] * u + d[3])
+
+    def curvature_at(self, s: float) -> float:
+        """:meth:`curvature` at one ``s`` (m) as a float (1/m; same arithmetic)."""
+        _, _, x1, y1, x2, y2 = self.point(s)
+        return (x1 * y2 - y1 * x2) / math.sqrt(x1 * x1 + y1 * y1) ** 3
 
     def tangent(self, s: ArrayLike) -> NDArray[np.float64]:
         """``r'(s)``, shape ``s.shape + (2,)`` (unit length up to the arc-length error)."""

@@ -21,6 +21,8 @@ where distant parts of a circuit run side by side); if there is none the nearest
 
 from __future__ import annotations
 
+import bisect
+import math
 import warnings
 
 import numpy as np
@@ -69,6 +71,11 @@ class Track:
                   else np.linspace(0.0, curve.length, n + 1))
         d["_s_samp"] = s_samp
         d["_tree"] = cKDTree(self.position(s_samp))
+        # the width tables as lists of floats for one point (_frenet_point)
+        for key, arr in (("_sw_rows", s_data), ("_dsw_rows", d["_ds_w"]), ("_wl_rows", w_left),
+                         ("_dwl_rows", d["_dw_l"]), ("_wr_rows", w_right),
+                         ("_dwr_rows", d["_dw_r"])):
+            d[key] = arr.tolist()
         for arr in (s_data, w_right, w_left, s_samp, curve.coef, self._ds_w, self._dw_r,
                     self._dw_l, self._w_bins):
             arr.setflags(write=False)
@@ -112,12 +119,18 @@ class Track:
         return self._curve.eval(s)[0]
 
     def heading(self, s: ArrayLike) -> NDArray[np.float64]:
-        """Centre-line heading psi_ref(s) (rad, in (-pi, pi])."""
+        """Centre-line heading psi_ref(s) (rad, in (-pi, pi]); a scalar ``s`` in plain floats
+        (:meth:`UniformCubic.point <dartmpc.track.spline.UniformCubic.point>`)."""
+        if isinstance(s, (float, int)):
+            _, _, dx, dy, _, _ = self._curve.point(s)
+            return np.arctan2(dy, dx)
         d = self._curve.tangent(s)
         return np.arctan2(d[..., 1], d[..., 0])
 
     def curvature(self, s: ArrayLike) -> NDArray[np.float64]:
-        """Signed curvature kappa(s) (1/m, > 0 turning left)."""
+        """Signed curvature kappa(s) (1/m, > 0 turning left); a scalar ``s`` in plain floats."""
+        if isinstance(s, (float, int)):
+            return np.float64(self._curve.curvature_at(s))
         return self._curve.curvature(s)
 
     def curvature_tables(self) -> tuple[NDArray[np.float64], float]:
@@ -211,6 +224,53 @@ class Track:
                 break
         return s, e, dist
 
+    def _frenet_point(self, px: float, py: float) -> tuple[float | None, float]:
+        """:meth:`to_frenet` of one finite point (m) in plain floats: the nearest sample, then
+        :meth:`_newton`'s iteration step for step; ``(None, nan)`` when the foot lies off the
+        track (the vectorised search for another branch decides)."""
+        curve, h, closed, L = self._curve, self._curve.h, self.closed, self.length
+        _, i = self._tree.query((px, py))
+        s = float(self._s_samp[int(i)])
+        e = math.nan
+        for it in range(_NEWTON_MAX + 1):
+            rx, ry, d1x, d1y, d2x, d2y = curve.point(s)
+            dx, dy = px - rx, py - ry
+            g = dx * d1x + dy * d1y
+            sp2 = d1x * d1x + d1y * d1y
+            hess = sp2 - (dx * d2x + dy * d2y)
+            if not hess > 0.1 * sp2:
+                hess = sp2
+            step = min(max(g / hess, -h), h)
+            if closed:
+                new = s + step
+                new = new % L
+                if new >= L:
+                    new = 0.0
+            else:
+                new = min(max(s + step, 0.0), L)
+                step = new - s
+            if abs(step) <= _NEWTON_TOL or it == _NEWTON_MAX:
+                e = (d1x * dy - d1y * dx) / math.sqrt(sp2)
+                break
+            s = new
+        j, f = self._width_point(s)
+        if not (e <= self._wl_rows[j] + f * self._dwl_rows[j] + 1e-9
+                and e >= -(self._wr_rows[j] + f * self._dwr_rows[j]) - 1e-9):
+            return None, math.nan
+        return s, e
+
+    def _width_point(self, s: float) -> tuple[int, float]:
+        """:meth:`_width_at` of one ``s`` (m): data interval and fraction, plain floats."""
+        if self.closed:
+            s = s % self.length
+            if s >= self.length:
+                s = 0.0
+        else:
+            s = min(max(s, 0.0), self.length)
+        sw = self._sw_rows
+        i = min(max(bisect.bisect_right(sw, s) - 1, 0), len(sw) - 2)
+        return i, (s - sw[i]) / self._dsw_rows[i]
+
     def _inside(self, s: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.bool_]:
         i, f = self._width_at(s)
         w_l = self._w_l.take(i) + f * self._dw_l.take(i)
@@ -226,6 +286,12 @@ class Track:
         p = np.asarray(xy, dtype=float)
         shape = p.shape[:-1]
         p = p.reshape(-1, 2)
+        if p.shape[0] == 1:   # one point (a measurement): the same iteration in plain floats
+            px, py = float(p[0, 0]), float(p[0, 1])
+            if math.isfinite(px) and math.isfinite(py):
+                s1, e1 = self._frenet_point(px, py)
+                if s1 is not None:
+                    return np.full(shape, s1), np.full(shape, e1)
         _, i = self._tree.query(p)
         s, e, _ = self._newton(p, self._s_samp[i].copy())
         off = np.flatnonzero(~self._inside(s, e))
