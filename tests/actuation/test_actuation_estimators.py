@@ -53,6 +53,30 @@ def test_step_change_is_tracked_within_two_seconds():
     assert res["t_a_abs_error_ms"] <= 10.0
 
 
+def test_a_changing_delay_is_flagged_only_while_the_window_disagrees():
+    """t_a 0.03 -> 0.1 s at 10 s: at the steady delay the set is the point + a few grid steps
+    (not ``changing``); windows holding both delays widen their set above the point: flagged
+    (the compensation shifts by the bound then), and no longer once settled on 0.1 s."""
+    from dartmpc.actuation.estimators import CHANGE_SPREAD_S
+
+    def t_a(t):
+        return 0.03 if t < 10.0 else 0.1
+
+    log = simulate_log(steering_command(20.0, seed=3), t_a, 11.0)
+    est = make_actuation_estimator("lag-fit", tick=log.tick, rate_max=RACE_CAR.delta_rate_max)
+    seen = []
+    for i in range(log.time.size):
+        est.update(log.time[i], log.delta_cmd[i], log.delta_meas[i], log.r[i], log.vx[i])
+        e = est.estimate
+        seen.append((log.time[i], e.status, e.changing, e.t_a_bound - e.t_a))
+    before = [s for s in seen if 2.0 <= s[0] < 10.0 and s[1] == "valid"]
+    assert before and not any(s[2] for s in before)
+    during = [s for s in seen if 10.0 <= s[0] < 12.0]
+    assert any(s[2] for s in during)
+    assert all(s[3] > CHANGE_SPREAD_S for s in during if s[2])
+    assert not any(s[2] for s in seen if s[0] >= 17.0)
+
+
 @pytest.mark.parametrize("method", [m for m in METHODS if m != "prior"])
 def test_no_steering_excitation_is_invalid_never_confident(method):
     rng = np.random.default_rng(1)

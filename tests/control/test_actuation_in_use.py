@@ -75,6 +75,38 @@ def test_before_the_first_valid_window_only_the_speed_limits_take_the_prior_rang
     assert told.bound_t_a() == 0.12
 
 
+class _Fixed:
+    """An estimator stand-in that reports one estimate."""
+
+    name = "fixed"
+
+    def __init__(self, estimate) -> None:
+        self.estimate = estimate
+
+    def update(self, *_) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+
+def test_the_shift_takes_the_whole_bound_only_while_the_estimate_is_changing():
+    """A valid estimate (t_a 0.03 s, bound 0.12 s) shifts by the point + SHIFT_SPREAD_S; the
+    same one ``changing`` (a delay step in the window) by the whole bound; the speed limits
+    take the bound either way."""
+    from dartmpc.actuation.estimators import ActuationEstimate
+    from dartmpc.control.compensation import SHIFT_SPREAD_S
+
+    for changing, shift in ((False, 0.03 + SHIFT_SPREAD_S), (True, 0.12)):
+        ctrl = Minimal(0.03)
+        ctrl.use_estimator(_Fixed(ActuationEstimate("valid", 0.03, 0.12, 11.0, 11.0,
+                                                    changing=changing)),
+                           t_a=True, K_delta=False)
+        info = ctrl.apply_estimate()
+        assert info["changing"] is changing
+        assert ctrl.compensation.t_a == shift and ctrl.bound_t_a() == 0.12
+
+
 def test_only_the_auto_parts_are_estimated():
     ctrl = Minimal(0.05)
     ctrl.use_estimator(make_actuation_estimator(rate_max=1.2), t_a=False, K_delta=True)

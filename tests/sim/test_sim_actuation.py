@@ -105,6 +105,9 @@ def test_closed_loop_tracks_a_delay_step_and_stays_clean():
     assert step["to_s"] == pytest.approx(0.1)
     assert step["settle_s"] is not None and step["settle_s"] <= 6.0
     assert act["t_a_abs_error_ms"] <= 10.0 and act["K_delta_rel_error"] <= 0.1
+    # the shift takes the whole bound while the estimate is changing: the t_a in use covers
+    # the truth as often as the bound does (shift capped at the point + 5 ms: 0.867)
+    assert act["used_coverage"] >= 0.95
 
 
 @pytest.mark.slow

@@ -101,6 +101,11 @@ YAW_K_MARGIN = 0.3
 #: Consecutive agreeing valid windows (t_a and K_delta sets overlapping) before the yaw path's
 #: estimate is used (the angle path: 1).
 YAW_CONFIRM = 3
+#: On the angle path a valid window whose t_a set reaches more than this (s) above its point
+#: estimate has newest ticks that disagree with the point — a delay that changed within the
+#: window (at a steady delay the set is the point + 5-15 ms): the estimate is ``changing``
+#: (``docs/tuning.md``, "Online actuation estimation").
+CHANGE_SPREAD_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -111,7 +116,9 @@ class ActuationEstimate:
     ``n``: ticks in that window; ``fresh``: the values come from the latest window;
     ``prior``: no window has been valid yet — ``t_a``/``K_delta`` are the prior and
     ``t_a_bound`` the upper end of its range (a controller shifts by the prior point value
-    then, and keeps its speed limits to what the bound allows)."""
+    then, and keeps its speed limits to what the bound allows); ``changing``: the angle
+    path's set reaches more than ``CHANGE_SPREAD_S`` above the point (the delay is changing;
+    a controller shifts by the bound then, not by the point)."""
 
     status: str
     t_a: float
@@ -121,11 +128,13 @@ class ActuationEstimate:
     n: int = 0
     fresh: bool = False
     prior: bool = False
+    changing: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         return {"status": self.status, "t_a_s": self.t_a, "t_a_bound_s": self.t_a_bound,
                 "K_delta_1ps": self.K_delta, "K_delta_low_1ps": self.K_delta_low,
-                "n": self.n, "fresh": self.fresh, "prior": self.prior}
+                "n": self.n, "fresh": self.fresh, "prior": self.prior,
+                "changing": self.changing}
 
 
 @runtime_checkable
@@ -386,7 +395,11 @@ class _WindowEstimator:
         # the prior K_delta is only left when the window's set of K_delta excludes it
         if K_low <= self.prior_K <= K_high:
             K = self.prior_K
-        self._est = ActuationEstimate("valid", t_a, bound, K, min(K_low, K), n=n, fresh=True)
+        # the yaw path's sets are wide by construction (its model is not the car): their
+        # width does not say the delay changed
+        changing = self.signal == "angle" and bound - t_a > CHANGE_SPREAD_S + 1e-9
+        self._est = ActuationEstimate("valid", t_a, bound, K, min(K_low, K), n=n, fresh=True,
+                                      changing=changing)
 
     def fit(self, u: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float] | None:
         """(t_a, t_a_bound, K_delta, K_delta_low) from the inputs ``u`` and outputs ``y`` on

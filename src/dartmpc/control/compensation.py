@@ -56,7 +56,9 @@ FAST_K_DELTA = 100.0
 #: With t_a estimated online the compensation shifts by the estimator's upper bound, but by
 #: at most this much (s; the estimator's grid step) beyond its point estimate: a wide
 #: confidence set (the yaw-rate path) over-shifting is a wrong delay too; the
-#: delay-dependent limits take the whole bound.
+#: delay-dependent limits take the whole bound. An estimate that is ``changing`` (the angle
+#: path's set widened by newest ticks that disagree with the point) is shifted by its whole
+#: bound.
 SHIFT_SPREAD_S = 0.005
 
 
@@ -415,7 +417,7 @@ class ActuationTracker:
     def apply_estimate(self) -> dict[str, Any] | None:
         """Put the estimator's values in use for this cycle: t_a = its upper bound, at most
         ``SHIFT_SPREAD_S`` beyond the point estimate (the shift and the issue-time states
-        follow it), K_delta (snapped to a 5 % grid with hysteresis,
+        follow it; the whole bound while the estimate is ``changing``), K_delta (snapped to a 5 % grid with hysteresis,
         :func:`snap_steering_lag`: a new K_delta rebuilds the tube, an estimate jittering by a
         few per cent must not) into the model via ``set_steering_lag``. While the estimate is
         still the prior (no valid window yet) the shift takes the prior's point value and
@@ -428,8 +430,9 @@ class ActuationTracker:
             return None
         e = est.estimate
         if self._auto_t_a:
-            self.compensation.t_a = float(e.t_a if e.prior
-                                          else min(e.t_a_bound, e.t_a + SHIFT_SPREAD_S))
+            self.compensation.t_a = float(
+                e.t_a if e.prior else e.t_a_bound if e.changing
+                else min(e.t_a_bound, e.t_a + SHIFT_SPREAD_S))
             self._bound_t_a = float(e.t_a_bound)
         if self._auto_K:
             K = snap_steering_lag(float(e.K_delta), self.steering_lag())
