@@ -40,6 +40,21 @@ def test_issue_time_states_resample_a_linear_trajectory_exactly(lead, dt, n, see
         assert out is X or np.array_equal(out, X)
 
 
+@settings(max_examples=40, deadline=None)
+@given(lead=st.floats(1e-6, 2.0), dt=st.floats(0.02, 0.1), n=st.integers(2, 30),
+       seed=st.integers(0, 2**16))
+def test_issue_time_states_is_np_interp_bit_for_bit(lead, dt, n, seed):
+    """The resampling is np.interp of each column (its interval, slope and end rules) done on
+    all columns at once: the same floats, also with lead beyond the horizon."""
+    rng = np.random.default_rng(seed)
+    X, x0 = rng.normal(size=(n + 1, MODEL.nx)) * 100.0, rng.normal(size=MODEL.nx)
+    t_src = np.concatenate([[0.0], lead + dt * np.arange(n + 1)])
+    src = np.vstack([x0, X])
+    want = np.column_stack([np.interp(dt * np.arange(n + 1), t_src, src[:, j])
+                            for j in range(MODEL.nx)])
+    np.testing.assert_array_equal(issue_time_states(X, x0, lead, dt), want)
+
+
 def _replay(mode, t_a, K):
     """A compensation with one plan in its history whose feedback is K."""
     comp = DelayCompensation(mode, t_a=t_a, t_h=1.5, model=P)

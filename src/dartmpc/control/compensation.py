@@ -28,6 +28,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -266,11 +267,29 @@ def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> N
     X = np.asarray(X, dtype=float)
     if lead <= 0.0:
         return X
-    n = X.shape[0]
+    j, j1, den, off, exact, past = _issue_grid(X.shape[0], float(lead), float(dt))
+    x_src = np.concatenate((np.asarray(x_start, dtype=float).reshape(1, MODEL.nx), X))
+    lo = x_src[j]
+    out = (x_src[j1] - lo) / den * off + lo
+    if exact.size:
+        out[exact] = lo[exact]
+    if past.size:
+        out[past] = x_src[-1]
+    return out
+
+
+@lru_cache(maxsize=16)
+def _issue_grid(n: int, lead: float, dt: float) -> tuple[NDArray, ...]:
+    """What :func:`issue_time_states` interpolates with on ``n`` states, ``lead`` and ``dt``
+    (s) — the arithmetic of ``np.interp`` on every column at once: per output time the source
+    interval ``j`` (``t_src[j] <= t < t_src[j + 1]``) and ``j + 1``, the interval's length
+    and the offset into it (columns), where ``t`` is a source time exactly (the source state
+    as it is) and where it is past the last one (the last state), as row indices."""
     t_src = np.concatenate([[0.0], lead + dt * np.arange(n)])
-    x_src = np.vstack([np.asarray(x_start, dtype=float).reshape(1, MODEL.nx), X])
     t_out = dt * np.arange(n)
-    return np.column_stack([np.interp(t_out, t_src, x_src[:, j]) for j in range(MODEL.nx)])
+    j = np.minimum(np.searchsorted(t_src, t_out, side="right") - 1, n - 1)
+    return (j, j + 1, (t_src[j + 1] - t_src[j])[:, None], (t_out - t_src[j])[:, None],
+            np.flatnonzero(t_out == t_src[j]), np.flatnonzero(t_out >= t_src[-1]))
 
 
 #: Ratio of neighbouring K_delta values the controllers switch between with ``auto``.

@@ -56,6 +56,18 @@ class BufferedPlan:
         self.pedal_range = (None if rng is None or self.K is None else list(map(
             tuple, np.broadcast_to(np.asarray(rng, dtype=float), (self.n, 2)).tolist())))
 
+    def with_arrival(self, arrival: float) -> BufferedPlan:
+        """This entry arriving at ``arrival`` (s) instead (re-stamped where
+        ``start_on_arrival``), its converted commands and gains shared, not converted again."""
+        new = object.__new__(BufferedPlan)
+        for key in self.__slots__:
+            setattr(new, key, getattr(self, key))
+        new.arrival = float(arrival)
+        if self.plan.start_on_arrival:
+            new.plan = replace(self.plan, t_start=arrival)
+            new.t_start = float(new.plan.t_start)
+        return new
+
     @property
     def late(self) -> bool:
         """True if the plan arrived after its own t_start (its late part is dropped)."""
@@ -101,7 +113,7 @@ class PlanBuffer:
         if self._entries:
             old = self._entries[-1]
             self.late_plans -= old.late
-            new = BufferedPlan(old.plan, arrival)
+            new = old.with_arrival(arrival)
             self.late_plans += new.late
             self._entries[-1] = new
 
