@@ -60,3 +60,21 @@ def test_plan_b_laps_spielberg_on_the_drift_model_with_zero_violations(plant, se
                        progress=False)
     assert res["completed"] and res["boundary_violations"] == 0, res["stop_reason"]
     assert res["fallback_cycles"] == 0
+
+
+def test_plan_a_laps_zandvoort_on_the_drift_model_without_a_low_grip_fallback(shared_data):
+    """The STD sedan reverses its steering at 38 m/s (Zandvoort, s ≈ 2020 m) with its yaw
+    lagging the wheel: the grip monitor on the model's steady-state response to the steering
+    read that as low grip, the braking fallback found the line lost on the "measured" grip and
+    braked straight at 33 m/s, which spun the car off track at 68.9 s. On the slip angles'
+    ask (dartmpc.control.grip): clean, 0 fallback cycles, no detection."""
+    pytest.importorskip("vehiclemodels")
+    from dartmpc.sim.run import run_scenario
+
+    track = shared_data / "racetrack-database" / "tracks" / "Zandvoort.csv"
+    res = run_scenario("lap", {"track": str(track), "vehicle": "sedan",
+                               "plant": "commonroad-std", "controller": "plan-a",
+                               "compensation": "full", "compute_delay": "paper",
+                               "actuation_delay": 0.03, "seed": 0}, progress=False)
+    assert res["completed"] and res["boundary_violations"] == 0, res["stop_reason"]
+    assert res["grip_monitor"]["detections"] == 0 and res["fallback_cycles"] == 0

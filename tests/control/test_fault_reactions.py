@@ -64,7 +64,8 @@ def _monitor():
 
 
 def _corner(mon, v, delta, a_lat, seconds=1.0):
-    """Feed ``mon`` a car at v m/s steering delta rad that turns with a_lat m/s²."""
+    """Feed ``mon`` a car at v m/s steering delta rad that turns with a_lat m/s² (no body
+    slip: the rear slip angle is that of the yaw rate alone)."""
     psi, x, y = 0.0, 0.0, 0.0
     for k in range(int(seconds / DT)):
         r = a_lat / v
@@ -74,13 +75,44 @@ def _corner(mon, v, delta, a_lat, seconds=1.0):
     return mon
 
 
-def test_grip_monitor_flags_a_car_that_turns_far_less_than_it_steers():
-    ask = _monitor().asked_lateral(28.0, 0.1)
-    assert ask > 8.0
-    low = _corner(_monitor(), 28.0, 0.1, 0.2 * ask)
-    assert low.low and low.grip == pytest.approx(0.2 * ask, rel=0.05) and low.detections >= 1
-    ok = _corner(_monitor(), 28.0, 0.1, 0.9 * ask)
-    assert not ok.low and ok.detections == 0
+def _bicycle(mon, v, delta, *, Cf=1.76e5, Cr=2.61e5, Iz=1500.0, seconds=2.0):
+    """Feed ``mon`` a linear bicycle car (the race car's m, lf, lr; tyres Cf, Cr N/rad, yaw
+    inertia Iz kg m²) at v m/s steering ``delta(t)`` rad, from the steady state at delta(0)."""
+    m, lf, lr = 1300.0, 1.3, 1.4
+    A = np.array([[-(Cf + Cr) / (m * v), -(Cf * lf - Cr * lr) / (m * v) - v],
+                  [-(Cf * lf - Cr * lr) / (Iz * v), -(Cf * lf * lf + Cr * lr * lr) / (Iz * v)]])
+    B = np.array([Cf / m, Cf * lf / Iz])
+    z = np.linalg.solve(A, -B * delta(0.0))        # (v_y m/s, r rad/s)
+    psi = x = y = 0.0
+    for k in range(int(seconds / DT)):
+        t = k * DT
+        mon.update(t, np.array([x, y, psi, v, z[0], z[1], delta(t)]))
+        z = np.linalg.solve(np.eye(2) - DT * A, z + DT * B * delta(t))
+        psi += z[1] * DT
+        x += (v * math.cos(psi) - z[0] * math.sin(psi)) * DT
+        y += (v * math.sin(psi) + z[0] * math.cos(psi)) * DT
+    return mon
+
+
+def test_grip_monitor_flags_tyres_that_give_far_less_than_their_slip_angles_ask():
+    v, delta, a_low = 28.0, 0.1, 2.0
+    ask = _monitor().asked_lateral(v, 0.0, a_low / v, delta)
+    assert ask > 8.0 and a_low < 0.2 * ask
+    low = _corner(_monitor(), v, delta, a_low)
+    assert low.low and low.grip == pytest.approx(a_low, rel=0.05) and low.detections >= 1
+    ok = _bicycle(_monitor(), v, lambda t: 0.06)   # the identified tyres, 0.06 rad: ~12 m/s²
+    assert ok.asked > 8.0 and not ok.low and ok.detections == 0
+
+
+def test_grip_monitor_reads_no_low_grip_into_a_slow_steering_reversal():
+    """A car that understeers more and yaws slower than the identified model (tyres 0.4 as
+    stiff, twice the yaw inertia) reverses its steering at 38 m/s: its yaw lags the wheel and
+    it turns far less than the model's steady-state response to the steering, but its tyres
+    give what their slip angles ask. The steady-state ask found low grip there (the STD
+    sedan at Zandvoort, 64.4 s: a straight braking fallback at 33 m/s spun it off track)."""
+    mon = _bicycle(_monitor(), 38.0, lambda t: 0.05 - 0.1 * min(max(t - 1.0, 0.0) / 0.3, 1.0),
+                   Cf=0.4 * 1.76e5, Cr=0.4 * 2.61e5, Iz=3000.0)
+    assert mon.detections == 0
 
 
 def test_grip_monitor_clears_when_the_grip_returns_as_deceleration():

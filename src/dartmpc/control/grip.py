@@ -1,5 +1,5 @@
-"""Measured grip: a car that finds less friction than it was told turns less than its
-steering asks for, while its tyres give less than the grip it believes.
+"""Measured grip: a car that finds less friction than it was told gets less lateral force
+from its tyres than their slip angles ask for, while they give less than the grip it believes.
 
 :class:`GripMonitor` watches the measurement stream (PlantState layout: world-frame position
 and heading, body-frame velocities, the steering angle) and filters (time constant ``tau``, s)
@@ -8,10 +8,15 @@ three accelerations (m/s²):
 - achieved: the magnitude of the world-frame velocity's change per second between
   measurements (the friction circle's whole use: braking, driving and cornering), and its
   lateral part (normal to the velocity: the turning the tyres give);
-- asked: the steady-state lateral acceleration of the controller's linear bicycle model
-  (identified, never the plant's) at the measured speed and steering angle,
-  ``v² δ / (L + K_us v²)`` with the understeer gradient ``K_us = m (lr/Cf − lf/Cr) / L``,
-  capped at the identified grip ``a_grip``.
+- asked: the lateral acceleration the controller's identified linear tyres (cornering
+  stiffnesses, never the plant's) give at the measured slip angles
+  ``α_f = δ − (v_y + l_f r) / v_x``, ``α_r = −(v_y − l_r r) / v_x`` (rad; body-frame v_x, v_y
+  in m/s, yaw rate r in rad/s): ``|C_f α_f cos δ + C_r α_r| / m``, capped at the identified
+  grip ``a_grip``. Tyres that give less than their slip angles ask are short of grip; a car
+  that merely turns less than the model's steady-state response to its steering is not (a
+  steering reversal whose yaw lags the wheel, a foreign car that understeers more than the
+  model: both have small slip angles and read as low grip on the steady-state response,
+  ``docs/tuning.md``, "Grip monitor on the slip angles").
 
 The grip is low (:attr:`low`; :attr:`grip` = the achieved acceleration, what the tyres give
 here) when, for ``hold`` s in a row, the asked acceleration is at least ``min_ask`` ×
@@ -64,8 +69,8 @@ class GripMonitor:
                 and 0 < total_share <= 1 and regain > 1):
             raise ConfigError("grip monitor: 0 < low_ratio < clear_ratio <= 1, "
                               "0 < min_ask <= 1, 0 < total_share <= 1, regain > 1")
-        self.L = float(lf + lr)
-        self.K_us = float(m) * (lr / Cf - lf / Cr) / self.L
+        self.m, self.lf, self.lr = float(m), float(lf), float(lr)
+        self.Cf, self.Cr = float(Cf), float(Cr)
         self.a_grip, self.tau, self.hold = float(a_grip), float(tau), float(hold)
         self.min_ask, self.low_ratio, self.clear_ratio = min_ask, low_ratio, clear_ratio
         self.total_share, self.regain = total_share, float(regain)
@@ -89,11 +94,14 @@ class GripMonitor:
         """The measured grip (m/s²) while :attr:`low`, else None."""
         return self.achieved if self.low else None
 
-    def asked_lateral(self, vx: float, delta: float) -> float:
-        """Steady-state lateral acceleration (m/s², ≥ 0) of the linear bicycle model at speed
-        ``vx`` (m/s) and steering ``delta`` (rad), capped at ``a_grip``."""
-        den = self.L + self.K_us * vx * vx
-        a = abs(vx * vx * delta / den) if den > 0 else self.a_grip
+    def asked_lateral(self, vx: float, vy: float, r: float, delta: float) -> float:
+        """Lateral acceleration (m/s², ≥ 0) the identified linear tyres give at the slip angles
+        of body-frame velocities ``vx``, ``vy`` (m/s), yaw rate ``r`` (rad/s) and steering
+        ``delta`` (rad), capped at ``a_grip`` (module docstring; ``vx`` taken ≥ 1 m/s)."""
+        v = max(vx, 1.0)
+        alpha_f = delta - (vy + self.lf * r) / v
+        alpha_r = -(vy - self.lr * r) / v
+        a = abs(self.Cf * alpha_f * math.cos(delta) + self.Cr * alpha_r) / self.m
         return min(a, self.a_grip)
 
     def update(self, t: float, state: NDArray) -> None:
@@ -103,7 +111,7 @@ class GripMonitor:
         if len(vals) < 7 or not (math.isfinite(t) and all(map(math.isfinite, vals[2:7]))):
             self.reset()
             return
-        psi, vx, vy = vals[2], vals[3], vals[4]
+        psi, vx, vy, r = vals[2], vals[3], vals[4], vals[5]
         c, s = math.cos(psi), math.sin(psi)
         v = (vx * c - vy * s, vx * s + vy * c)   # world-frame velocity (m/s)
         if self._t is None or t < self._t:
@@ -120,7 +128,7 @@ class GripMonitor:
         w = 1.0 - math.exp(-dt / self.tau)
         self.achieved += w * (float(np.hypot(acc[0], acc[1])) - self.achieved)
         self.achieved_lat += w * (a_lat - self.achieved_lat)
-        self.asked += w * (self.asked_lateral(vx, vals[6]) - self.asked)
+        self.asked += w * (self.asked_lateral(vx, vy, r, vals[6]) - self.asked)
         self._t, self._v = t, v
         asking = self.asked >= self.min_ask * self.a_grip
         if not self.low:
@@ -156,10 +164,10 @@ def identified_grip(params) -> float:
 
 def grip_monitor_for(params) -> GripMonitor | None:
     """A :class:`GripMonitor` on the identified ``params`` (ControllerParams); None when they
-    identify no grip (linear tyres without peak forces, e.g. Plan B's guard model): a linear
-    model's asked acceleration grows without limit and its understeer gradient is not the
-    car's, so "turns less than asked" would read every foreign car's understeer at speed as low
-    grip (STD sedan, Monza's 50 m/s flying start)."""
+    identify no grip (linear tyres without peak forces, e.g. Plan B's guard model): without a
+    grip there is nothing to cap the asked acceleration at, nor to tell a car at its known limit
+    from a surprised one (Plan B's linear model on the STD sedan read the understeer of Monza's
+    50 m/s flying start as low grip)."""
     if params.Fyf_max is None or params.Fyr_max is None:
         return None
     return GripMonitor(m=params.m, lf=params.lf, lr=params.lr, Cf=params.Cf, Cr=params.Cr,
