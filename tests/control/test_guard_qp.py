@@ -96,7 +96,7 @@ def test_guard_output_satisfies_lane_cbf_whenever_feasible(e1, de1, e2, v, delta
     h = lane_cbf_values(res.x, g.cfg.dt, g.cfg.cbf_lambda)
     # OSQP's stopping rule on each row: eps_abs + eps_rel * max|z| (the QP's s runs to ~40 m)
     x_qp = res.x - res.x[0, I.S] * np.eye(7)[I.S]        # the QP's progress is relative
-    tol = g.cfg.eps * (1.0 + np.abs(x_qp).max())
+    tol = g.cfg.eps + g.cfg.eps_rel * np.abs(x_qp).max()
     assert np.all(h <= d.cbf_left + tol) and np.all(h >= -d.cbf_right - tol)
     assert np.all(res.x[1:, I.E1] <= d.e1_left + tol)
     assert np.all(res.x[1:, I.E1] >= -d.e1_right - tol)
@@ -232,7 +232,7 @@ def test_lane_penalty_is_exact_against_a_policy_steering_off(e1, de1, v, steer):
     for pen in (1.0, GuardConfig().slack_l1, 100.0 * GuardConfig().slack_l1):
         cfg = GuardConfig(slack_l1=pen, slack_l2=0.1 * pen)
         if pen > GuardConfig().slack_l1:
-            cfg = replace(cfg, eps=1e-9)
+            cfg = replace(cfg, eps=1e-9, eps_rel=1e-9)
         g = SafetyGuard(_straight(), p, model_params_for("full", p), cfg)
         X_hat, U_hat = policy_rollout(_const_policy(steer, 0.5), x0, g.cfg.N, g.cfg.dt,
                                       g.model, _straight(), _speed)
@@ -240,10 +240,15 @@ def test_lane_penalty_is_exact_against_a_policy_steering_off(e1, de1, v, steer):
         assert res.ok and _hard_feasible(g, res.data)
         d = res.data
         h = lane_cbf_values(res.x, g.cfg.dt, g.cfg.cbf_lambda)
-        out[pen] = (max(np.max(h - d.cbf_left), np.max(res.x[1:, I.E1] - d.e1_left)), res.u)
+        # OSQP's stopping rule on each row: eps_abs + eps_rel * max|z| (progress relative)
+        tol = cfg.eps + cfg.eps_rel * np.abs(res.x - res.x[0, I.S] * np.eye(7)[I.S]).max()
+        out[pen] = (max(np.max(h - d.cbf_left), np.max(res.x[1:, I.E1] - d.e1_left)) - tol,
+                    res.u)
     default, large = out[GuardConfig().slack_l1], out[100.0 * GuardConfig().slack_l1]
-    assert default[0] < 2e-4 and large[0] < 2e-4          # OSQP's tolerance, not softening
-    np.testing.assert_allclose(default[1][:, 0], large[1][:, 0], atol=2e-3)
+    assert default[0] <= 0.0 and large[0] <= 0.0          # OSQP's tolerance, not softening
+    # steering within the stopping rule's error (eps_rel 3e-5: up to ~4 mrad against the
+    # exact solve, docs/tuning.md "Plan B"); the 1 per m penalty's plan differs by far more
+    np.testing.assert_allclose(default[1][:, 0], large[1][:, 0], atol=4e-3)
     assert out[1.0][0] > 1.0
 
 
@@ -254,6 +259,18 @@ def test_guard_slack_penalties_are_checked():
     assert mc.slack_l1 == mc.extra_slack_l1 == 5e3 and mc.max_extra_rows == 2
     with pytest.raises(ConfigError, match="slack"):
         GuardConfig(slack_l1=0.0)
+
+
+def test_guard_tolerances_per_qp_and_checked():
+    """The relative tolerance of the QP without collision rows and of the one with them are
+    separate settings (docs/tuning.md, "Plan B"); both absolute tolerances are ``eps``."""
+    cfg = GuardConfig(eps=2e-5, eps_rel=4e-5, collision_eps_rel=3e-6)
+    free, traffic = cfg.mpc_config(traffic=False), cfg.mpc_config()
+    assert (free.eps_abs, free.eps_rel) == (2e-5, 4e-5)
+    assert (traffic.eps_abs, traffic.eps_rel) == (2e-5, 3e-6)
+    for bad in ({"eps": 0.0}, {"eps_rel": -1e-5}, {"collision_eps_rel": 1.0}):
+        with pytest.raises(ConfigError, match="eps"):
+            GuardConfig(**bad)
 
 
 @pytest.mark.parametrize("field, index, value", [

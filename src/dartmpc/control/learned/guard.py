@@ -98,7 +98,10 @@ class GuardConfig:
     the discrete collision-CBF rate; ``pedal_rate`` (1/s); ``e2_max`` (rad); ``v_max`` (m/s);
     ``slack_l1``/``slack_l2`` the exact penalty of the soft lane rows (lateral bounds and lane
     CBF; per m, per m²), ``collision_slack_l1``/``collision_slack_l2`` that of the collision
-    rows (per unit of the row's violation); ``eps`` OSQP's tolerances;
+    rows (per unit of the row's violation); ``eps`` OSQP's absolute tolerance, ``eps_rel`` its
+    relative one in the QP without collision rows and ``collision_eps_rel`` in the QP with
+    them (a row's stop is ``eps + eps_rel · max|z|``, m or m/s: the QP's progress runs to
+    ~60 m over the horizon);
     ``speed_cap`` the hard cap on v_x as a multiple of the speed limit ``v_lim(s)`` given to
     :class:`SafetyGuard` (0: no cap), ``cap_decel`` the fraction of the model's hardest
     braking's speed loss the cap asks for while the car is above it (see :func:`speed_cap`);
@@ -132,9 +135,12 @@ class GuardConfig:
     slack_l2: float = 1e2
     collision_slack_l1: float = 1e4
     collision_slack_l2: float = 1e3
-    # OSQP's eps_abs = eps_rel: 1e-4 lets the guard's QPs turn primal infeasible on dart-gp
-    # (docs/tuning.md, "Plan B")
+    # OSQP's eps_abs and eps_rel: 1e-4 both lets the guard's QPs turn primal infeasible on
+    # dart-gp; a looser eps_rel shortens the speed cap's slow solves on a lap but not the
+    # collision rows' (docs/tuning.md, "Plan B")
     eps: float = 1e-5
+    eps_rel: float = 3e-5
+    collision_eps_rel: float = 1e-5
     speed_cap: float = 1.0
     cap_decel: float = 0.5
     track_time: float = 0.0
@@ -151,6 +157,10 @@ class GuardConfig:
             raise ConfigError("guard collision_gamma must lie in (0, 1]")
         if self.speed_cap < 0 or not 0.0 < self.cap_decel <= 1.0:
             raise ConfigError("guard speed_cap must be >= 0 and cap_decel in (0, 1]")
+        eps = (self.eps, self.eps_rel, self.collision_eps_rel)
+        if not all(0.0 < e < 1.0 for e in eps):
+            raise ConfigError(f"guard eps, eps_rel and collision_eps_rel must lie in (0, 1), "
+                              f"got {eps}")
         if not (self.track_time >= 0 and math.isfinite(self.track_time)):
             raise ConfigError(f"guard track_time must be finite and >= 0 s, got "
                               f"{self.track_time!r}")
@@ -173,7 +183,8 @@ class GuardConfig:
                          extra_slack_l1=self.collision_slack_l1,
                          extra_slack_l2=self.collision_slack_l2,
                          max_extra_rows=self.max_opponents if traffic else 0,
-                         eps_abs=self.eps, eps_rel=self.eps,
+                         eps_abs=self.eps,
+                         eps_rel=self.collision_eps_rel if traffic else self.eps_rel,
                          rho=0.1, adaptive_rho=True,   # OSQP's defaults (rho tuned for Plan A)
                          check_termination=10,   # as verified (Plan A checks every 5)
                          max_iter=10000,
