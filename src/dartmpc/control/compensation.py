@@ -122,6 +122,7 @@ class DelayCompensation:
         self.t_a, self.t_h, self.model, self.step = float(t_a), float(t_h), model, step
         self.s_period = s_period
         self.pedal_gains = (float(pedal_gains[0]), float(pedal_gains[1]))
+        self._gains = np.array(self.pedal_gains)   # as the compiled replay takes them
         self.history = PlanBuffer()
 
     @property
@@ -189,10 +190,12 @@ class DelayCompensation:
         ubar = np.zeros((n, 2))
         K = np.zeros((n, MODEL.nu, MODEL.nx))
         xbar = np.zeros((n, MODEL.nx))
-        prange = np.tile([-np.inf, np.inf], (n, 1))
+        prange = np.empty((n, 2))
+        prange[:, 0], prange[:, 1] = -np.inf, np.inf
+        lookup = self.history.lookup
         for i in range(n):
             tau = t + i * h - lag
-            slot = self.history.lookup(tau)
+            slot = lookup(tau)
             if slot is None:
                 continue
             entry, k, frac = slot
@@ -214,8 +217,8 @@ class DelayCompensation:
         X = np.empty((n + 1, MODEL.nx))
         pv, sat, comb = compiled_model_args(self.model)
         kernel(x, t, h, d, lag, kind, ubar, K, xbar, prange,
-               np.zeros(MODEL.nx) if e_now is None else e_now, hold, self.model.delta_max,
-               -UNDERRUN_BRAKE, np.array(self.pedal_gains), self.s_period or -1.0, TIME_EPS,
+               _ZERO_STATE if e_now is None else e_now, hold, self.model.delta_max,
+               -UNDERRUN_BRAKE, self._gains, self.s_period or -1.0, TIME_EPS,
                *kappa.tables, pv, sat, comb, X)
         return X[-1]
 
@@ -252,6 +255,9 @@ class DelayCompensation:
 
         d, p, _ = issue(self.history.lookup(tau), error, hold, delta_max=self.model.delta_max)
         return np.array([d, p])
+
+
+_ZERO_STATE = np.zeros(MODEL.nx)   # no measured in-flight error (the compiled replay reads it)
 
 
 def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> NDArray:

@@ -5,7 +5,9 @@
 footprint-overlap check against every predicted opponent, the obstacle cost and the argmin —
 as one loop over the (lateral, longitudinal) pairs that stops checking a pair at its first
 violation, instead of arrays over every pair, step and opponent (0.2-0.5 M elements with
-three opponents). Same arithmetic per element as the numpy path in ``frenet`` (used without
+three opponents); the gaps along s to each opponent, which depend on the longitudinal
+candidate only, once per longitudinal candidate (0.65 -> 0.44 ms a call on overtake-three's
+630 pairs). Same arithmetic per element as the numpy path in ``frenet`` (used without
 numba); the obstacle cost is summed in step order (numpy sums pairwise), so costs agree to
 roundoff and the chosen candidate is the same (tested).
 """
@@ -44,6 +46,16 @@ def best_candidate(d: np.ndarray, dd: np.ndarray, ddd: np.ndarray, s: np.ndarray
     bi, bj, best = -1, -1, np.inf
     hs = np.empty(K)
     he = np.empty(K)
+    # the gaps to the opponents along s depend on the longitudinal candidate only: computed
+    # once per (j, opponent, step), not once per pair (the same operations on the same numbers)
+    gap_s = np.empty((n_lon, n_opp, K))
+    for j in range(n_lon):
+        for o in range(n_opp):
+            for k in range(K):
+                ds = s[j, k] - pred_s[o, k]
+                if closed:
+                    ds = np.mod(ds + half_L, track_length) - half_L
+                gap_s[j, o, k] = ds
     for i in range(n_lat):
         for j in range(n_lon):
             if not lon_ok[j]:
@@ -80,9 +92,7 @@ def best_candidate(d: np.ndarray, dd: np.ndarray, ddd: np.ndarray, s: np.ndarray
                 for k in range(K):
                     dmin = np.inf
                     for o in range(n_opp):
-                        ds = s[j, k] - pred_s[o, k]
-                        if closed:
-                            ds = np.mod(ds + half_L, track_length) - half_L
+                        ds = gap_s[j, o, k]
                         de = d[i, k] - pred_e[o, k]
                         if (abs(ds) < hs[k] + 0.5 * pred_len[o] + m_s
                                 and abs(de) < he[k] + 0.5 * pred_wid[o] + m_e):

@@ -188,7 +188,13 @@ class Track:
 
     # --- Frenet transforms --------------------------------------------------------------------
     def to_cartesian(self, s: ArrayLike, e: ArrayLike) -> NDArray[np.float64]:
-        """World point(s) at arc length ``s`` and left offset ``e`` (m); shape ``(..., 2)``."""
+        """World point(s) at arc length ``s`` and left offset ``e`` (m); shape ``(..., 2)``
+        (one scalar pair in plain floats, the same arithmetic)."""
+        if isinstance(s, (float, int)) and isinstance(e, (float, int)):
+            rx, ry, dx, dy, _, _ = self._curve.point(s)
+            norm = np.sqrt(dx * dx + dy * dy)
+            tx, ty = dx / norm, dy / norm
+            return np.array([rx + e * -ty, ry + e * tx])
         s, e = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(e, dtype=float))
         r, d = self._curve.eval(s, 1)
         t = d / np.linalg.norm(d, axis=-1, keepdims=True)

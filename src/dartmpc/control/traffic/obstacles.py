@@ -254,6 +254,7 @@ class ObstacleLayer:
                                      warm_up=warm_up)
         self._planner_params = params
         self._t_mpc = dt * np.arange(self.N + 1)
+        self._margins: dict[int, tuple[Any, float, float]] = {}   # id(tube) -> its margins
         self.reset()
 
     def reset(self) -> None:
@@ -318,8 +319,7 @@ class ObstacleLayer:
         e1_ref = np.asarray(plan.e1_ref(s_nom), dtype=float)
         v_ref = np.asarray(plan.v_ref(s_nom), dtype=float)
 
-        h_s, h_e = (0.0, 0.0) if tube is None else (
-            float(v) for v in np.asarray(tube.support(np.eye(7)[[S, E1]]), float).reshape(2))
+        h_s, h_e = (0.0, 0.0) if tube is None else self._tube_margins(tube)
         parts = [self._collision_rows(pred, x_nom, tube)]
         clock.lap("traffic")
         region = self._region(pred, plan, x_init, x_nom, (h_s, h_e), t_start)
@@ -351,6 +351,17 @@ class ObstacleLayer:
                             plan, None, 0)
 
     # --- internals ------------------------------------------------------------------------
+    def _tube_margins(self, tube: Any) -> tuple[float, float]:
+        """The tube's support along +s and +e1 (m), computed once per tube (a tube does not
+        change; the entry holds it, so its ``id`` stays its own while cached)."""
+        hit = self._margins.get(id(tube))
+        if hit is None or hit[0] is not tube:
+            if len(self._margins) > 256:   # schedules rebuilt for new steering lags
+                self._margins.clear()
+            h = np.asarray(tube.support(np.eye(7)[[S, E1]]), float).reshape(2)
+            hit = self._margins[id(tube)] = (tube, float(h[0]), float(h[1]))
+        return hit[1], hit[2]
+
     def _decelerations(self, opponents: Sequence[Any], t_obs: float) -> NDArray:
         """Per opponent the deceleration (m/s², >= 0) seen since the previous observation
         (0 without one, with another opponent count, or with ``brake_prediction`` off)."""
