@@ -216,3 +216,24 @@ def test_grip_monitor_never_holds_a_stopped_car():
     stopped = _corner(_monitor(), 28.0, 0.1, 1.0)
     stopped.update(1.0, np.array([0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0]))
     assert not stopped.low
+
+
+
+def _late_angle(t_a, delta=0.06, K_delta=11.0):
+    """The steering angle (rad) of an actuator commanded ``delta`` rad from t = 1 s that acts
+    ``t_a`` s later and follows with the lag ``K_delta`` (1/s), as a function of t (s)."""
+    return lambda t: delta * -math.expm1(-K_delta * max(t - 1.0 - t_a, 0.0))
+
+
+@pytest.mark.parametrize("t_a", [0.03, 0.23, 0.33])
+def test_grip_monitor_reads_a_late_actuator_as_late_not_as_low_grip(t_a):
+    """The ask is taken at the slip angles of the *measured* steering angle, yaw rate and
+    lateral velocity, so an actuation delay (the angle itself comes late: the campaign's
+    actuation_delay fault, +0.2 s at s = 110) delays asked and achieved alike: no detection
+    at any delay, while tyres giving 0.15 of what the identified ones would are found low at
+    every delay (the friction drop)."""
+    late = _bicycle(_monitor(), 28.0, _late_angle(t_a), seconds=2.5)
+    assert late.asked > 8.0 and late.detections == 0 and not late.low
+    slippery = _bicycle(_monitor(), 28.0, _late_angle(t_a), Cf=0.15 * 1.76e5,
+                        Cr=0.15 * 2.61e5, seconds=2.5)
+    assert slippery.detections >= 1
