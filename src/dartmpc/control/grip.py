@@ -15,8 +15,8 @@ three accelerations (m/s²):
   grip ``a_grip``. Tyres that give less than their slip angles ask are short of grip; a car
   that merely turns less than the model's steady-state response to its steering is not (a
   steering reversal whose yaw lags the wheel, a foreign car that understeers more than the
-  model: both have small slip angles and read as low grip on the steady-state response,
-  ``docs/tuning.md``, "Grip monitor on the slip angles").
+  model: both have small slip angles and read as low grip on the steady-state response:
+  ``docs/tuning.md``, "Plan A", its fault reactions).
 
 The grip is low (:attr:`low`; :attr:`grip` = the achieved acceleration, what the tyres give
 here) when, for ``hold`` s in a row, the asked acceleration is at least ``min_ask`` ×
