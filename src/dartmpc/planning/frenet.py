@@ -43,6 +43,7 @@ from dartmpc.planning.prediction import (
     signed_gap,
     wrap_s,
 )
+from dartmpc.track.track import lane_widths
 
 FloatArray = NDArray[np.float64]
 
@@ -236,9 +237,7 @@ def _eval_held(c: FloatArray, T: FloatArray, t: FloatArray) -> tuple[FloatArray,
     """Value and 3 derivatives (each (n, K)) of polynomials ``c`` on ``t``, continued after T
     at the end velocity (zero acceleration and jerk)."""
     n_pow = c.shape[1]
-    tc = np.minimum(t[None, :], T[:, None])
-    live = t[None, :] < T[:, None]
-    powers = tc[:, :, None] ** np.arange(n_pow)  # (n, K, P)
+    powers, live, after = _time_powers(T.tobytes(), t.tobytes(), n_pow)
     p = np.einsum("nkp,np->nk", powers, c)
     k = np.arange(1, n_pow)
     v = np.einsum("nkp,np->nk", powers[:, :, : n_pow - 1], c[:, 1:] * k)
@@ -247,8 +246,24 @@ def _eval_held(c: FloatArray, T: FloatArray, t: FloatArray) -> tuple[FloatArray,
     k3 = np.arange(3, n_pow)
     j = np.einsum("nkp,np->nk", powers[:, :, : n_pow - 3], c[:, 3:] * k3 * (k3 - 1) * (k3 - 2))
     # after T: position continues at the end velocity, derivatives beyond velocity vanish
-    p = p + v * np.maximum(t[None, :] - T[:, None], 0.0)
+    p = p + v * after
     return p, v, a * live, j * live
+
+
+@lru_cache(maxsize=32)
+def _time_powers(T: bytes, t: bytes, n_pow: int) -> tuple[FloatArray, NDArray[np.bool_],
+                                                           FloatArray]:
+    """What :func:`_eval_held` takes from the durations ``T`` (n,) and the time grid ``t``
+    (K,) alone (s, float64 bytes): the powers ``min(t, T)^p`` (n, K, n_pow), whether ``t < T``
+    and ``max(t - T, 0)`` (n, K). The planner's durations and grid are its parameters, so this
+    is the same every cycle (read-only arrays)."""
+    Ta, ta = np.frombuffer(T, dtype=float), np.frombuffer(t, dtype=float)
+    tc = np.minimum(ta[None, :], Ta[:, None])
+    out = (tc[:, :, None] ** np.arange(n_pow), ta[None, :] < Ta[:, None],
+           np.maximum(ta[None, :] - Ta[:, None], 0.0))
+    for arr in out:
+        arr.setflags(write=False)
+    return out
 
 
 class FrenetPlanner:
@@ -295,10 +310,7 @@ class FrenetPlanner:
         return predict_constant_velocity(opponents, self.t, track_length=self.track_length)
 
     def _lane(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
-        sw = wrap_s(s, self.track_length)
-        return np.asarray(self.road.width_left(sw), float), np.asarray(
-            self.road.width_right(sw), float
-        )
+        return lane_widths(self.road, wrap_s(s, self.track_length))
 
     def plan(
         self,

@@ -24,6 +24,7 @@ from __future__ import annotations
 import bisect
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -172,6 +173,11 @@ class Track:
         """Distance from the centre line to the right boundary at ``s`` (m, > 0)."""
         i, f = self._width_at(s)
         return self._w_r.take(i) + f * self._dw_r.take(i)
+
+    def widths(self, s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(width_left(s), width_right(s))`` (m) from one interval search."""
+        i, f = self._width_at(s)
+        return self._w_l.take(i) + f * self._dw_l.take(i), self._w_r.take(i) + f * self._dw_r.take(i)
 
     def boundaries(self, ds: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Left and right boundary polylines (m, 2), sampled every ~``ds`` m of centre line.
@@ -362,6 +368,14 @@ class Track:
             parts.append("boundaries of distant parts cross near s = "
                          + _fmt_places([a for a, _ in distant], [b for _, b in distant]))
         return "; ".join(parts)
+
+
+def lane_widths(road: Any, s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(width_left(s), width_right(s))`` (m, float arrays) of any road with the two methods;
+    a :class:`Track` answers both from one interval search (:meth:`Track.widths`)."""
+    both = getattr(road, "widths", None)
+    wl, wr = both(s) if both is not None else (road.width_left(s), road.width_right(s))
+    return np.asarray(wl, dtype=float), np.asarray(wr, dtype=float)
 
 
 def _fmt_places(s: list[float], other: list[float] | None = None, limit: int = 6) -> str:

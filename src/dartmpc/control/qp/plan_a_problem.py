@@ -33,6 +33,7 @@ from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.dynamics import ControllerParams, discretize_batch
 from dartmpc.control.model.pedal import PedalMap
 from dartmpc.control.qp.tube_mpc import QPData
+from dartmpc.track.track import lane_widths
 from dartmpc.vehicle.params import G
 from dartmpc.vehicle.traction import axle_room
 
@@ -158,8 +159,8 @@ class PlanAProblem:
         :meth:`traction_limits` or None (no tyre forces)."""
         cfg, N, dt, p = self.cfg, self.N, self.dt, self.params
         half = 0.5 * p.width + cfg.lane_margin + min(h.e1, cfg.max_lateral_tightening)
-        wl = np.asarray(self.reference.width_left(lin.s), dtype=float) - half
-        wr = np.asarray(self.reference.width_right(lin.s), dtype=float) - half
+        wl, wr = lane_widths(self.reference, lin.s)
+        wl, wr = wl - half, wr - half
         cap = cfg.max_tightening
         dmax = p.delta_max - min(h.delta, cap * p.delta_max)
         hp, hv = (min(h.pedal, cap), h.vx) if cfg.tighten_longitudinal else (0.0, 0.0)
