@@ -133,13 +133,20 @@ def test_unsafe_policy_is_overridden_near_the_boundary():
     assert res.u[:, 0].min() < 0.0                   # steers back right
 
 
-def test_collision_rows_keep_the_ellipse_free():
+def _behind(pedal: float, s_opp: float, v_opp: float):
+    """A fresh guard, its solve of a straight-ahead proposal at ``pedal`` from 30 m/s on the
+    centre line behind an opponent at ``s_opp`` (m) driving ``v_opp`` (m/s), the start
+    state and the proposal's rollout."""
     g = _fresh("full")
     x0 = _x0(0.0, 0.0, 0.0, 30.0, 0.0)
-    X_hat, U_hat = policy_rollout(_const_policy(0.0, 0.3), x0, g.cfg.N, g.cfg.dt, g.model,
+    X_hat, U_hat = policy_rollout(_const_policy(0.0, pedal), x0, g.cfg.N, g.cfg.dt, g.model,
                                   _straight(), _speed)
-    opp = OpponentObs(s=118.0, e=0.0, vs=18.0, ve=0.0, length=4.6, width=2.0)
-    res = g.solve(X_hat, U_hat, U_hat[0], [opp])
+    opp = OpponentObs(s=s_opp, e=0.0, vs=v_opp, ve=0.0, length=4.6, width=2.0)
+    return g, g.solve(X_hat, U_hat, U_hat[0], [opp]), x0, X_hat
+
+
+def test_collision_rows_keep_the_ellipse_free():
+    g, res, _, X_hat = _behind(0.3, 118.0, 18.0)
     assert res.ok
     t = g.cfg.dt * np.arange(g.cfg.N + 1)
     from dartmpc.control.traffic.cbf import safe_distances
@@ -149,6 +156,25 @@ def test_collision_rows_keep_the_ellipse_free():
     h_policy = ((X_hat[:, I.S] - (118.0 + 18.0 * t)) / ds) ** 2 + (X_hat[:, I.E1] / de) ** 2 - 1
     assert h_policy.min() < 0.0           # the policy alone runs into the opponent
     assert h.min() >= -1e-2               # the guarded plan keeps the ellipse free
+    assert not res.collision_brake and res.solution.extra_soft_active == 0
+
+
+def test_unavoidable_collision_brakes_at_the_hardest_with_consistent_states():
+    """A car standing 10 m ahead at 30 m/s: no plan keeps h >= 0, the soft QP's collision
+    rows take their slack; the plan then brakes at the pedal floor on every step (whatever
+    the proposal's speed asks), keeps the QP's steering, and its states are the model's
+    rollout under those commands (the plan a later cycle may replay)."""
+    from dartmpc.control.model.dynamics import TrackCurvature, rollout
+
+    g, res, x0, _ = _behind(1.0, 110.0, 0.0)
+    assert res.ok and res.solution.extra_soft_active > 0 and res.collision_brake
+    np.testing.assert_array_equal(res.u[:, 1], g.pedal_floor(res.x[:-1, I.VX]))
+    assert np.all(res.u[:, 1] == -1.0)
+    np.testing.assert_allclose(res.u[:, 0], g.pedal.to_car(res.solution.u)[:, 0])
+    expected = rollout(x0, g.pedal.to_model(res.u), TrackCurvature(_straight()), g.model,
+                       g.cfg.dt)
+    np.testing.assert_allclose(res.x, expected)
+    assert np.all(np.diff(res.x[:, I.VX]) < 0)      # slower at every step
 
 
 def _obs(t=0.0, e1=0.0, v=25.0):

@@ -125,21 +125,18 @@ def test_shipped_policy_alone_leaves_the_track_guarded_it_laps_clean(mode, seed)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured (seed 0): 1 boundary violation of 0.10 m, "
-                   "0 collisions, min gap 1.01 m (held-command weights decaying over 1 s); "
-                   "1 collision with equal weights, since the calibrated speed profiles "
-                   "(3437058); 0 collisions, min gap 3.05 m before")
 def test_guard_in_sudden_braking_keeps_the_policy_on_the_road_and_clear():
     """sudden-braking at the paper's delays (seed 0): the shipped policy ignores the
     opponent and leaves the road; guarded (full) it brakes and swerves with 0 violations and
-    0 collisions."""
+    0 collisions (measured: min gap 1.08 m; seeds 1-2 are not clean: docs/tuning.md,
+    "Plan B")."""
     alone_env = gym.make("dartmpc/sudden-braking-v0")
     agent = dg.PolicyAgent(delta_max=alone_env.unwrapped.delta_max)
     alone, _ = _episode(alone_env, agent)
     assert alone["metrics"]["boundary_violations"] > 0
     guarded, _ = _episode(dg.DelaySafetyGuard(gym.make("dartmpc/sudden-braking-v0")), agent)
     m = guarded["metrics"]
-    assert m["boundary_violations"] == 0 and m["collisions"] == 0 and m["min_gap_m"] > 1.0
+    assert m["boundary_violations"] == 0 and m["collisions"] == 0 and m["min_gap_m"] > 1.0, m
 
 
 def test_example_script_prints_the_table(tmp_path):

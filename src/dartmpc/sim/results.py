@@ -140,6 +140,8 @@ def evaluate(log: SimLog, derived: Derived) -> dict:
     out["fallback_cycles"] = log.counters["fallback_cycles"]
     out["fallbacks"] = fallback_counts(log.infos)
     out["recovery_cycles"] = int(sum(bool(i.get("recovery", False)) for i in log.infos))
+    out["collision_brake_cycles"] = int(sum(bool(i.get("collision_brake", False))
+                                            for i in log.infos))
     out["delay_bound"] = delay_bound_summary(log.cycle_tc, log.cycle_bound)
     out["sim_time_s"] = float(log.sim_time)
     out["wall_time_s"] = float(log.wall_time)

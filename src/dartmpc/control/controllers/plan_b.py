@@ -238,9 +238,10 @@ class PlanBStrategy:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the last rollout and the recovery counter."""
+        """Forget the last rollout and the recovery and collision-brake counters."""
         self._rollout: tuple[float, NDArray] | None = None   # (t_start, Û) of the last rollout
         self._recovery = 0            # cycles whose guard refined the recovery proposal
+        self._collision_brake = 0     # cycles whose plan brakes on softened collision rows
 
     def steering_lag(self) -> float:
         """K_delta (1/s) of the real actuator in the controller's parameters."""
@@ -255,8 +256,12 @@ class PlanBStrategy:
         return self.model
 
     def counters(self) -> dict[str, Any]:
-        """``recovery_cycles``: cycles whose guard refined the recovery proposal."""
-        return {"recovery_cycles": self._recovery}
+        """``recovery_cycles``: cycles whose guard refined the recovery proposal;
+        ``collision_brake_cycles``: cycles whose guard QP needed its collision rows' slack,
+        so the plan brakes (:meth:`SafetyGuard._braking_through
+        <dartmpc.control.learned.guard.SafetyGuard._braking_through>`)."""
+        return {"recovery_cycles": self._recovery,
+                "collision_brake_cycles": self._collision_brake}
 
     def may_replay(self, x: NDArray, x_nominal: NDArray) -> bool:
         """Always: the guard's plan is replayed while it lasts."""
@@ -305,9 +310,11 @@ class PlanBStrategy:
                                 qp_ms=sol.solve_ms, iterations=sol.iterations)
         infeasible = sol.soft_active > 0
         self._recovery += int(recovering)
+        self._collision_brake += int(res.collision_brake)
         info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
                 "infeasible": infeasible, "fallback": False, "recovery": recovering,
+                "collision_brake": res.collision_brake,
                 "policy_delta0": float(U_hat[0, 0]), "policy_pedal0": float(U_hat[0, 1])}
         return Plan(t_start=t_start, dt=self.dt, u=res.u, x=res.x, K=self.K, info=info)
 

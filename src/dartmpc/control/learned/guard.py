@@ -372,6 +372,9 @@ class GuardResult:
     x: NDArray | None
     solution: MPCSolution
     data: QPData
+    #: the collision rows needed their slack: the pedal is the hardest braking
+    #: (:meth:`SafetyGuard._braking_through`)
+    collision_brake: bool = False
 
 
 class SafetyGuard:
@@ -407,6 +410,7 @@ class SafetyGuard:
         self.mpc = self._new_qp(True)
         self.mpc_free = self._new_qp(False) if cfg.max_opponents else self.mpc
         self._qp_last: TubeMPC | None = None
+        self._kappa = TrackCurvature(reference)
         self._length = float(reference.length)
         self._closed = bool(getattr(reference, "closed", True))
 
@@ -532,8 +536,27 @@ class SafetyGuard:
             sol = self._solve_within(qp, d, X_hat, U_hat, clock, budget)
         self._qp_last = qp
         clock.lap("qp")
-        u = None if sol.u is None else self.pedal.to_car(sol.u)
-        return GuardResult(sol.ok, u, sol.x, sol, d)
+        u, x = (None, None) if sol.u is None else (self.pedal.to_car(sol.u), sol.x)
+        braking = bool(sol.ok and sol.extra_soft_active)
+        if braking:
+            u, x = self._braking_through(d.x_init, u, x)
+        return GuardResult(sol.ok, u, x, sol, d, collision_brake=braking)
+
+    def _braking_through(self, x0: NDArray, u: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
+        """The refined plan ``(u, x)`` of a QP whose collision rows needed their slack, with
+        the pedal at :meth:`pedal_floor` (of the plan's speeds, m/s) on every step and the
+        states rolled out again from ``x0`` under it; the QP's steering is kept.
+
+        Where the guard cannot keep h ≥ 0 the least-violating solution of the soft QP trades
+        the collision rows' slack against tracking the proposal's speed: it may brake late or
+        accelerate past an opponent the constant-velocity prediction places too far ahead
+        (the guarded policy on ``sudden-braking``: a plan that braked 0.3 s and then asked
+        for full drive, replayed into the braking car by the cycles that followed). A
+        collision the guard cannot exclude is met at the lowest speed it can reach."""
+        u = np.array(u, dtype=float)
+        u[:, 1] = self.pedal_floor(x[:-1, I.VX])
+        x = rollout(x0, self.pedal.to_model(u), self._kappa, self.model, self.cfg.dt)
+        return u, x
 
     def _new_qp(self, traffic: bool) -> TubeMPC:
         """A fresh guard QP, with the collision rows (``traffic``) or without."""

@@ -260,7 +260,8 @@ class MPCSolution:
     its text. ``message`` is the human-readable text (OSQP's ``info.status``, or the
     refusal's value) for logs and ``Plan.info``. ``slack_max`` (m or row units) and
     ``soft_active`` (number of softened rows whose slack exceeds ``MPCConfig.soft_tol``)
-    describe how much the soft constraints had to give.
+    describe how much the soft constraints had to give; ``extra_soft_active`` counts the
+    steps among them whose extra rows (``QPData.extra_A``: collision, region) were softened.
     """
 
     ok: bool
@@ -271,6 +272,7 @@ class MPCSolution:
     solve_ms: float
     slack_max: float = 0.0
     soft_active: int = 0
+    extra_soft_active: int = 0
     objective: float = field(default=float("nan"))
     capped: bool = False   # the solve hit its iteration cap or time limit (then ok is False)
     message: str = ""
@@ -782,6 +784,7 @@ class TubeMPC:
             int(info.iter), solve_ms,
             slack_max=float(max(0.0, slacks.max(initial=0.0))),
             soft_active=int(np.count_nonzero(slacks > self.cfg.soft_tol)),
+            extra_soft_active=int(np.count_nonzero(z[self.osx:] > self.cfg.soft_tol)),
             objective=float(info.obj_val),
             message=str(info.status),
         )
