@@ -47,11 +47,23 @@ class Observer:
         self.rng = rng
         self.unmeasured = tuple(int(i) for i in unmeasured)
         self.perturb = perturb
+        self._poses: dict[tuple[float, float, float], tuple[float, float, float]] = {}
 
     def _frenet(self, x: float, y: float, psi: float) -> tuple[float, float, float]:
+        """``(s, e, psi - psi_ref(s))`` of a world pose; the poses of the last observation are
+        kept: a cycle and the low-level tick at the same instant see the same car and the same
+        opponents (without noise), and the projection is a function of the pose alone."""
+        key = (float(x), float(y), float(psi))
+        hit = self._poses.get(key)
+        if hit is not None:
+            return hit
         s, e = self.reference.to_frenet(np.array([[x, y]]))
         s, e = float(np.asarray(s).reshape(-1)[0]), float(np.asarray(e).reshape(-1)[0])
-        return s, e, wrap_angle(psi - float(self.reference.heading(s)))
+        out = (s, e, wrap_angle(psi - float(self.reference.heading(s))))
+        if len(self._poses) >= 2 * (len(self.opponents) + 1):
+            self._poses.clear()
+        self._poses[key] = out
+        return out
 
     def opponent(self, x: float, y: float, psi: float, v: float, length: float,
                  width: float) -> OpponentObs:
