@@ -137,11 +137,24 @@ def _yaw_log(t_a: float, K: float, T: float = 8.0) -> ActuationLog:
     return replace(log, delta_meas=np.full(log.time.size, np.nan))
 
 
+def test_the_yaw_paths_default_prior_is_its_own():
+    """Without an angle sensor the default prior t_a (the shift until the first confirmed
+    fit) is YAW_PRIOR_T_A_S; the angle path keeps the paper's 0.03 s; a prior given is kept
+    on both."""
+    from dartmpc.actuation.estimators import PRIOR_T_A_S, YAW_PRIOR_T_A_S
+
+    yaw = make_actuation_estimator("lag-fit", signal="yaw", vehicle=RACE_CAR)
+    assert yaw.estimate.prior and yaw.estimate.t_a == YAW_PRIOR_T_A_S != PRIOR_T_A_S
+    assert make_actuation_estimator("lag-fit").estimate.t_a == PRIOR_T_A_S
+    told = make_actuation_estimator("lag-fit", signal="yaw", vehicle=RACE_CAR, prior_t_a=0.04)
+    assert told.estimate.t_a == 0.04
+
+
 def test_yaw_path_leaves_the_prior_only_on_confirmed_windows():
     """The yaw path uses a fit only once YAW_CONFIRM consecutive windows agree (t_a and
-    K_delta sets overlapping): it leaves the prior (0.03 s, the range's end as its bound)
-    two refits (0.2 s) later than on the first valid window, and not before."""
-    from dartmpc.actuation.estimators import YAW_CONFIRM
+    K_delta sets overlapping): it leaves the prior (YAW_PRIOR_T_A_S, the range's end as its
+    bound) two refits (0.2 s) later than on the first valid window, and not before."""
+    from dartmpc.actuation.estimators import YAW_CONFIRM, YAW_PRIOR_T_A_S
 
     log = _yaw_log(0.1, 11.0)
     one = run_on_log(log, "lag-fit", vehicle=RACE_CAR, confirm=1)
@@ -151,7 +164,8 @@ def test_yaw_path_leaves_the_prior_only_on_confirmed_windows():
     first = tr["t"][np.argmax(valid)]
     assert valid.any() and first >= first_one + (YAW_CONFIRM - 1) * 0.1 - 1e-9
     before = tr["t"] < first
-    assert np.all(tr["t_a"][before] == 0.03) and np.all(tr["t_a_bound"][before] == 0.3)
+    assert np.all(tr["t_a"][before] == YAW_PRIOR_T_A_S)
+    assert np.all(tr["t_a_bound"][before] == 0.3)
     assert np.all(tr["status"][before] != "valid")
 
 
@@ -175,9 +189,12 @@ def test_yaw_path_fit_whose_lag_set_reaches_the_prior_range_end_is_invalid():
     a window that does not bound K_delta there is not used (on dart-gp such a fit, K 2.5 1/s
     at the range's end, put t_a at 0.045 s with a bound of 0.1 s, truth 0.15 s). The same
     log with the default range is valid."""
+    from dartmpc.actuation.estimators import YAW_PRIOR_T_A_S
+
     log = _yaw_log(0.08, 11.0)
     narrow = run_on_log(log, "lag-fit", vehicle=RACE_CAR, K_delta_range=(9.0, 13.0))
-    assert not np.any(narrow["status"] == "valid") and np.all(narrow["t_a"] == 0.03)
+    assert not np.any(narrow["status"] == "valid")
+    assert np.all(narrow["t_a"] == YAW_PRIOR_T_A_S)
     assert np.any(run_on_log(log, "lag-fit", vehicle=RACE_CAR)["status"] == "valid")
 
 

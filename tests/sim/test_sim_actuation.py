@@ -156,3 +156,23 @@ def test_yaw_path_auto_is_clean_and_its_bound_covers_the_truth_on_the_log(tmp_pa
     valid = tr["status"] == "valid"
     assert valid.mean() > 0.3
     assert np.all(tr["t_a_bound"][valid] >= 0.15 - 1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("track, t_a, seed", [("dart-short", 0.2, 1), ("dart-gp", 0.15, 0)])
+def test_yaw_path_warm_up_on_its_own_prior_keeps_the_car(track, t_a, seed):
+    """No steering-angle sensor, both estimated online, told the truth clean in each. With
+    the paper's 0.03 s as the yaw path's prior the car was lost before the first confirmed
+    fit (dart-short 0.2 s seed 1 off at 4.2 s, dart-gp 0.15 s seed 0 off at 3.8 s: the
+    swing built at racing speed on a shift 0.12-0.17 s short); its prior is
+    YAW_PRIOR_T_A_S now."""
+    from dartmpc.sim.run import run_scenario
+
+    res = run_scenario("lap", {"track": track, "actuation_delay": t_a, "seed": seed,
+                               "assumed_actuation_delay": "auto",
+                               "assumed_steering_lag": "auto", "steering_measured": False},
+                       progress=False)
+    assert res["completed"] and res["boundary_violations"] == 0
+    act = res["actuation"]
+    assert act["first_valid_s"] is not None and act["bound_coverage"] >= 0.95
+

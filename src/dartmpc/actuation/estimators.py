@@ -86,6 +86,12 @@ STATUSES: tuple[str, ...] = ("warming-up", "valid", "invalid")
 #: Default prior: the paper's offline actuation delay (s) and range the estimate must lie in.
 PRIOR_T_A_S = 0.03
 T_A_RANGE_S = (0.0, 0.3)
+#: Without a steering-angle sensor (the yaw path) the default prior t_a (s): its first
+#: confirmed fit comes seconds into a flying start, and the shift by the prior must not lose
+#: the car meanwhile — 0.03 s lost the race car at a true 0.15-0.2 s, the range's middle
+#: (0.15 s) the sedan on commonroad-std at a true 0.03 s (``docs/tuning.md``, "Online
+#: actuation estimation").
+YAW_PRIOR_T_A_S = 0.1
 #: Default prior steering bandwidth (1/s; the race car's identified value) and its range.
 PRIOR_K_DELTA = 11.0
 K_DELTA_RANGE = (2.0, 60.0)
@@ -267,7 +273,8 @@ class _WindowEstimator:
     leaves ticks out; default ``YAW_FIT_SHARE`` there, 0.5 on the angle); ``confirm``:
     consecutive agreeing valid windows before a fit is used (default ``YAW_CONFIRM`` on the
     yaw path, 1 on the angle); ``prior_*`` / ``*_range``: the prior and the range a valid
-    estimate must lie in.
+    estimate must lie in (``prior_t_a`` None: ``PRIOR_T_A_S`` on the angle path,
+    ``YAW_PRIOR_T_A_S`` on the yaw path).
     """
 
     name = "window"
@@ -278,7 +285,7 @@ class _WindowEstimator:
                  min_speed: float = 3.0, model_margin: float | None = None,
                  linear_share: float = 0.35, min_fit_share: float | None = None,
                  confirm: int | None = None,
-                 prior_t_a: float = PRIOR_T_A_S, t_a_range: Any = T_A_RANGE_S,
+                 prior_t_a: float | None = None, t_a_range: Any = T_A_RANGE_S,
                  prior_K_delta: float = PRIOR_K_DELTA, K_delta_range: Any = K_DELTA_RANGE,
                  resolution: float = 0.005, min_window: float = 0.5) -> None:
         self.tick = _positive("tick", tick)
@@ -319,6 +326,8 @@ class _WindowEstimator:
         self.K_margin = YAW_K_MARGIN if yaw else 0.0
         self.t_a_range = _range("t_a_range", t_a_range)
         self.K_range = _range("K_delta_range", K_delta_range)
+        if prior_t_a is None:
+            prior_t_a = YAW_PRIOR_T_A_S if yaw else PRIOR_T_A_S
         self.prior_t_a = _positive("prior_t_a", prior_t_a, True)
         self.prior_K = _positive("prior_K_delta", prior_K_delta)
         self.resolution = _positive("resolution", resolution)
