@@ -146,3 +146,47 @@ def test_unmeasured_steering_angle_is_modelled_from_the_commands():
     _feed(ctrl, replace(log, delta_meas=np.full(log.time.size, np.nan)))
     assert ctrl.steering_model is not None
     assert abs(ctrl.steering_model.angle - log.delta_meas[-1]) <= 1e-3
+
+
+def test_the_actuator_watch_estimates_t_a_once_the_actuator_is_later_than_told():
+    """Told 0.03 s with the watch armed (no estimator): the actuator as told raises no alarm;
+    one 0.2 s later from t = 3 s on (the campaign's actuation_delay fault) is found within
+    1 s (a slow, gentle command) and t_a is estimated from then on; no measured angle: no
+    alarm, nor in a measurement dropout (the sample repeated); reset drops the estimator and
+    arms the watch again."""
+    def armed():
+        ctrl = Minimal(0.03)
+        ctrl.set_actuator(1.2, 2.7)
+        ctrl.watch(lambda: make_actuation_estimator(rate_max=1.2, prior_t_a=0.03))
+        return ctrl
+
+    u = steering_command(8.0)
+    told = armed()
+    _feed(told, simulate_steering_log(u, 0.03, 11.0))
+    assert told.watching and told.estimator is None and told.alarms == 0
+    late_log = simulate_steering_log(u, lambda t: 0.23 if t >= 3.0 else 0.03, 11.0)
+    late = armed()
+    for i in range(late_log.time.size):
+        state = np.zeros(7)
+        state[3], state[5], state[6] = late_log.vx[i], late_log.r[i], late_log.delta_meas[i]
+        late.observe(late_log.time[i], (late_log.delta_cmd[i], 0.0), state)
+        if late.alarms:
+            break
+    assert late.alarms == 1 and late.estimator is not None and not late.watching
+    assert 3.0 < late_log.time[i] <= 4.0
+    _feed(late, replace(late_log, time=late_log.time[i + 1:], delta_cmd=late_log.delta_cmd[i + 1:],
+                        delta_meas=late_log.delta_meas[i + 1:], r=late_log.r[i + 1:],
+                        vx=late_log.vx[i + 1:]))
+    late.apply_estimate()
+    assert late.compensation.t_a >= 0.2
+    late.reset()
+    assert late.watching and late.estimator is None and late.compensation.t_a == 0.03
+    blind = armed()
+    _feed(blind, replace(late_log, delta_meas=np.full(late_log.time.size, np.nan)))
+    assert blind.alarms == 0 and blind.estimator is None
+    told_log = simulate_steering_log(u, 0.03, 11.0)
+    frozen = told_log.delta_meas.copy()
+    frozen[300:420] = frozen[300]                  # a 1.2 s measurement dropout
+    dropout = armed()
+    _feed(dropout, replace(told_log, delta_meas=frozen))
+    assert dropout.alarms == 0 and dropout.estimator is None

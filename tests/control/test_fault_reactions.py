@@ -172,12 +172,12 @@ def test_braking_plan_brakes_straight_where_the_line_is_lost(plan_a_on_dart_shor
         st.measured_grip = None
 
 
-def _campaign_run(fault):
+def _campaign_run(fault, seed=0):
     from dartmpc.sim.run import run_scenario
     from dartmpc.sim.scenario import load_scenario
 
-    sc = load_scenario("lap").with_overrides({"track": "dart-short", "t_max": 8.0, "seed": 0,
-                                              "faults": [fault]})
+    sc = load_scenario("lap").with_overrides({"track": "dart-short", "t_max": 8.0,
+                                              "seed": seed, "faults": [fault]})
     return run_scenario(sc, progress=False)
 
 
@@ -191,6 +191,17 @@ def test_full_rides_out_the_avoidable_campaign_failures(fault):
     res = _campaign_run(fault)
     assert res["boundary_violations"] == 0 and res["collisions"] == 0
     assert not res["faults"][0]["physics"]["unavoidable"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_full_finds_an_actuator_later_than_told_and_estimates_it(seed):
+    """+0.2 s of actuation delay at s = 110, told 0.03 s: 1 violation of 0.66 m on both seeds
+    before (an undamped swing after the first corner); the actuator watch raises one alarm
+    and the estimator's t_a takes over the shift."""
+    res = _campaign_run({"kind": "actuation_delay", "level": 0.2, "s": 110.0}, seed)
+    assert res["actuation_watch"]["alarms"] == 1
+    assert res["boundary_violations"] == 0 and res["collisions"] == 0
 
 
 @pytest.mark.slow

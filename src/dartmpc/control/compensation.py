@@ -62,6 +62,12 @@ FAST_K_DELTA = 100.0
 #: bound.
 SHIFT_SPREAD_S = 0.005
 
+WATCH_RESIDUAL_RAD = 0.02
+"""Actuator watch (:meth:`ActuationTracker.watch`): the filtered gap (rad) between the measured
+steering angle and the told actuator model's beyond which the actuator is not the one told."""
+WATCH_TAU_S = 0.1
+"""Actuator watch: time constant (s) of the gap's filter."""
+
 
 def model_params_for(mode: str, identified: ControllerParams) -> ControllerParams:
     """The controller-model parameters a mode uses (the lag only in ``full``)."""
@@ -379,11 +385,60 @@ class ActuationTracker:
         self._wheelbase: float | None = None
         #: t_a (s) the delay-dependent limits assume while t_a is estimated (:meth:`bound_t_a`).
         self._bound_t_a: float | None = None
+        #: The actuator watch (:meth:`watch`): the estimator to start on an alarm, the told
+        #: actuator's model, the filtered gap (rad) and its time (s); ``alarms`` counted.
+        self._make_estimator: Callable[[], Any] | None = None
+        self._watch_model: SteeringModel | None = None
+        self._gap, self._gap_t = 0.0, None
+        self._last_angle = math.nan
+        self.alarms = 0
+        self.max_gap = 0.0
 
     def set_actuator(self, rate_max: float, wheelbase: float) -> None:
         """The steering rate limit (rad/s) and wheelbase (m) of the controller's car, for
         the model of an unmeasured steering angle."""
         self._rate_max, self._wheelbase = float(rate_max), float(wheelbase)
+
+    def watch(self, make_estimator: Callable[[], Any]) -> None:
+        """Check the told actuator on the measured steering angle: each tick the told
+        actuator's model (:class:`SteeringModel`, the told t_a and K_delta, the rate limit of
+        :meth:`set_actuator`) is advanced on the issued commands and its angle compared with
+        the measured one (a sample repeating the last one exactly — a measurement dropout —
+        is not compared); when the gap, filtered over :data:`WATCH_TAU_S`, exceeds
+        :data:`WATCH_RESIDUAL_RAD` the actuator is not the one told (a longer delay: the
+        campaign's actuation_delay fault) and t_a is estimated from then on with
+        ``make_estimator()`` (:meth:`use_estimator`; counted in :attr:`alarms`). Without a
+        measured angle (NaN) there is nothing to compare: no alarm."""
+        self._make_estimator = make_estimator
+        self._watch_model = SteeringModel(self._rate_max)
+        self._gap, self._gap_t = 0.0, None
+
+    @property
+    def watching(self) -> bool:
+        """Whether the actuator watch runs (armed and no estimator in use yet)."""
+        return self._watch_model is not None and self.estimator is None
+
+    def _check_actuator(self, t: float, u: float, measured: float) -> None:
+        m = self._watch_model
+        m.update(t, u, float(self.compensation.t_a), float(self.steering_lag()))
+        frozen, self._last_angle = measured == self._last_angle, measured
+        if frozen or not math.isfinite(measured) or m.angle is None:
+            return   # a repeated sample (a measurement dropout) or no angle: nothing to check
+        if self._gap_t is not None and t > self._gap_t:
+            w = -math.expm1(-(t - self._gap_t) / WATCH_TAU_S)
+            self._gap += w * (abs(measured - m.angle) - self._gap)
+            self.max_gap = max(self.max_gap, self._gap)
+        self._gap_t = t
+        if self._gap > WATCH_RESIDUAL_RAD:
+            self.alarms += 1
+            self.use_estimator(self._make_estimator(), t_a=True, K_delta=False)
+
+    def watch_counters(self) -> dict[str, float] | None:
+        """``alarms`` of the actuator watch and the largest filtered gap ``max_gap_rad``
+        (rad); None when no watch was armed."""
+        if self._make_estimator is None:
+            return None
+        return {"alarms": self.alarms, "max_gap_rad": self.max_gap}
 
     def use_estimator(self, estimator: Any, *, t_a: bool, K_delta: bool) -> None:
         """Estimate the actuation delay (``t_a``) and / or the steering lag (``K_delta``)
@@ -394,9 +449,16 @@ class ActuationTracker:
         self._prior = (self.compensation.t_a, self.steering_lag())
 
     def reset(self) -> None:
-        """Back to the prior t_a and K_delta; the estimator forgets its samples."""
+        """Back to the prior t_a and K_delta; the estimator forgets its samples (one started
+        by the actuator watch is dropped and the watch armed again)."""
         if self.steering_model is not None:
             self.steering_model.reset()
+        if self._watch_model is not None:
+            self._watch_model.reset()
+            self._gap, self._gap_t = 0.0, None
+            if self.estimator is not None:
+                self.compensation.t_a = self._prior[0]
+                self.estimator, self._auto_t_a, self._bound_t_a = None, False, None
         if self.estimator is None:
             return
         self.estimator.reset()
@@ -410,6 +472,8 @@ class ActuationTracker:
         """One low-level tick at ``t`` (s): the issued command ``u`` = (δ rad, pedal) and the
         measured plant state (PlantState layout: δ_a, yaw rate, v_x) for the estimator; where
         the steering angle is not measured (NaN) the actuator model advances as well."""
+        if self.watching:
+            self._check_actuator(t, float(u[0]), float(state[6]))
         if self.estimator is not None:
             self.estimator.update(t, float(u[0]), float(state[6]), float(state[5]),
                                   float(state[3]))
@@ -458,7 +522,10 @@ class ActuationTracker:
             self.compensation.t_a = float(
                 e.t_a if e.prior else e.t_a_bound if e.changing
                 else min(e.t_a_bound, e.t_a + SHIFT_SPREAD_S))
-            self._bound_t_a = float(e.t_a_bound)
+            # an estimator the watch started keeps the limits on the told t_a until its
+            # first valid window: the prior range's end would slow the car in mid-corner
+            self._bound_t_a = (None if e.prior and self._make_estimator is not None
+                               else float(e.t_a_bound))
         if self._auto_K:
             K = snap_steering_lag(float(e.K_delta), self.steering_lag())
             if K != self.steering_lag():

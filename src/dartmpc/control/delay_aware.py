@@ -282,6 +282,13 @@ class DelayAwareController:
         simulator feeds through :meth:`observe_actuation`."""
         return self.actuation.estimator
 
+    @property
+    def watches_actuation(self) -> bool:
+        """Whether the told actuator is checked on every tick
+        (:meth:`ActuationTracker.watch <dartmpc.control.compensation.ActuationTracker.watch>`),
+        which the simulator feeds through :meth:`observe_actuation`."""
+        return self.actuation.watching
+
     def observe_actuation(self, t: float, u: tuple[float, float], state: NDArray) -> None:
         """One low-level tick (s): the issued command ``u`` = (δ rad, pedal) and the measured
         plant state (:meth:`ActuationTracker.observe

@@ -167,8 +167,7 @@ def make_controller(
     auto_t_a, auto_K = actuation_delay == "auto", steering_lag == "auto"
     if steering_lag not in (None, "auto"):
         raise ConfigError(f"steering_lag must be 'auto' or None, got {steering_lag!r}")
-    est = None
-    if auto_t_a or auto_K:
+    def new_estimator(prior_t_a: float | None) -> Any:
         from dartmpc.actuation import make_actuation_estimator
 
         spec = dict(actuation_estimator or {})
@@ -177,9 +176,13 @@ def make_controller(
         spec.setdefault("rate_max", float(vehicle.delta_rate_max))
         spec.setdefault("vehicle", vehicle)
         spec.setdefault("tick", float(tick))
-        if not auto_t_a:
-            spec.setdefault("prior_t_a", float(actuation_delay))
-        est = make_actuation_estimator(method, **spec)
+        if prior_t_a is not None:
+            spec.setdefault("prior_t_a", prior_t_a)
+        return make_actuation_estimator(method, **spec)
+
+    est = None
+    if auto_t_a or auto_K:
+        est = new_estimator(None if auto_t_a else float(actuation_delay))
         actuation_delay = est.estimate.t_a
     ctrl = CONTROLLERS[name](
         reference=reference,
@@ -196,4 +199,7 @@ def make_controller(
         actuation.set_actuator(float(vehicle.delta_rate_max), float(vehicle.wheelbase))
         if est is not None:
             actuation.use_estimator(est, t_a=auto_t_a, K_delta=auto_K)
+        elif compensation == "full":   # a told actuator, checked on the measured angle
+            told = float(actuation_delay)
+            actuation.watch(lambda: new_estimator(told))
     return ctrl

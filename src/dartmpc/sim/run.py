@@ -443,6 +443,10 @@ def run_scenario(
     grip = getattr(env.controller, "grip_monitor", None)
     if grip is not None:   # how often the measured grip was found below the identified one
         result["grip_monitor"] = grip.counters()
+    tracker = getattr(env.controller, "actuation", None)
+    watch = None if tracker is None else tracker.watch_counters()
+    if watch is not None:   # the told actuator checked on the measured angle
+        result["actuation_watch"] = watch
     result["racing_line_lap_time_s"] = float(env.racing_line.lap_time)
     from dartmpc.sim.actuation_report import actuation_trace, score_run
 

@@ -510,12 +510,13 @@ def simulate(plant, controller: Controller, compute_delay, *,
     the next cycle (``stop_reason`` "interrupted"). A :class:`Simulation` stepped with
     ``controller``: per cycle ``plan``, then the sampled t_c, ``compute_bound`` (the bound
     that cycle used), ``observe_compute_time(t_c)`` (:func:`dartmpc.runtime.cycle.run_cycle`);
-    a controller whose ``actuation_estimator`` is not None (or any controller with
+    a controller whose ``actuation_estimator`` is not None or that ``watches_actuation`` (or any controller with
     ``observe_actuation`` when the steering angle is not measured: it models the angle from
     its commands) gets every tick's ``observe_actuation(t, u, measured_state)``.
     """
     config = sim_options["config"]
     wants = (getattr(controller, "actuation_estimator", None) is not None
+             or getattr(controller, "watches_actuation", False)
              or (not config.steering_measured and hasattr(controller, "observe_actuation")))
     watch = controller.observe_actuation if wants else None
     sim = Simulation(plant, compute_delay, feedback_state=controller.feedback_state,
