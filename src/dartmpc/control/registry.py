@@ -167,6 +167,7 @@ def make_controller(
     auto_t_a, auto_K = actuation_delay == "auto", steering_lag == "auto"
     if steering_lag not in (None, "auto"):
         raise ConfigError(f"steering_lag must be 'auto' or None, got {steering_lag!r}")
+
     def new_estimator(prior_t_a: float | None) -> Any:
         from dartmpc.actuation import make_actuation_estimator
 
