@@ -22,9 +22,12 @@ from dartmpc.control.learned.guard import (
     _valid,
     lane_cbf_values,
     policy_rollout,
+    relax_unreachable_rows,
+    step1_row_minima,
 )
 from dartmpc.control.model.declaration import MODEL
 from dartmpc.control.model.pedal import PedalMap, calibrated_gains
+from dartmpc.control.qp.tube_mpc import TubeMPC
 from dartmpc.errors import ConfigError
 from dartmpc.track import Track
 
@@ -176,6 +179,89 @@ def test_unavoidable_collision_brakes_at_the_hardest_with_consistent_states():
     np.testing.assert_allclose(res.x, expected)
     assert np.all(np.diff(res.x[:, I.VX]) < 0)      # slower at every step
 
+
+
+def _passing_data():
+    """The QP data of a car at 30 m/s passing an opponent 8 m ahead at 25 m/s, 2.2 m to its
+    left: collision rows on every step, reachable ones."""
+    g = _fresh("full")
+    x0 = _x0(0.0, 0.0, 0.0, 30.0, 0.02)
+    X_hat, U_hat = policy_rollout(_const_policy(0.0, 0.1), x0, g.cfg.N, g.cfg.dt, g.model,
+                                  _straight(), _speed)
+    opp = OpponentObs(s=108.0, e=2.2, vs=25.0, ve=0.0, length=4.6, width=2.0)
+    d = g.qp_data(X_hat, U_hat, U_hat[0], [opp])
+    assert np.isfinite(d.extra_b[:, 0]).all()
+    return g, d, X_hat, g.pedal.to_model(U_hat)
+
+
+def _ltv_rows(d, U):
+    x = np.empty((len(U) + 1, 7))
+    x[0] = d.x_init
+    for k, u in enumerate(U):
+        x[k + 1] = d.A[k] @ x[k] + d.B[k] @ u + d.c[k]
+    return np.einsum("kmi,ki->km", d.extra_A, x[1:]), x
+
+
+def test_step1_row_minima_bound_every_admissible_command_and_are_attained():
+    """The closed-form best of each step-1 collision row over the commands the QP admits
+    (input box, rate limit from u_prev, the step-0 steering lag) is below the row's value for
+    any admissible u_0 on the LTV model, and one corner of that box attains it."""
+    _, d, _, _ = _passing_data()
+    best = step1_row_minima(d)
+    N = d.A.shape[0]
+    lag = d.steer_lag_max[0]
+    lo = np.maximum(d.u_lb[0], d.u_prev - d.du_max)
+    hi = np.minimum(d.u_ub[0], d.u_prev + d.du_max)
+    lo[0], hi[0] = max(lo[0], d.x_init[I.DELTA] - lag), min(hi[0], d.x_init[I.DELTA] + lag)
+    rng = np.random.default_rng(0)
+    U = np.zeros((N, 2))
+    for _ in range(300):
+        U[0] = rng.uniform(lo, hi)
+        assert _ltv_rows(d, U)[0][0, 0] >= best[0] - 1e-12
+    corners = [_ltv_rows(d, np.vstack([[a, b], np.zeros((N - 1, 2))]))[0][0, 0]
+               for a in (lo[0], hi[0]) for b in (lo[1], hi[1])]
+    assert min(corners) == pytest.approx(best[0], abs=1e-12)
+
+
+def test_an_unreachable_row_is_relaxed_to_its_best_and_solved_without_its_slack():
+    """A step-1 collision row 3e-3 beyond what any command reaches (overtake-turn's slow QP:
+    its multiplier at the penalty): relaxed to its best + reach_margin, only it; the solve
+    holds it there without slack, as the soft QP does with it (both at the reachable best),
+    and keeps the other rows."""
+    g, d, X_hat, U_hat = _passing_data()
+    best = step1_row_minima(d)[0]
+    assert best <= d.extra_b[0, 0]
+    d_bad = replace(d, extra_b=d.extra_b.copy())
+    d_bad.extra_b[0, 0] = best - 3e-3
+    d_bad.extra_b[1, 0] -= 1e3           # a later step: left to the soft rows, not relaxed
+    margin = g.cfg.reach_margin
+    relaxed, n = relax_unreachable_rows(d_bad, margin)
+    assert n == 1 and relaxed.extra_b[0, 0] == pytest.approx(best + margin)
+    np.testing.assert_array_equal(relaxed.extra_b.ravel()[1:], d_bad.extra_b.ravel()[1:])
+    same, none = relax_unreachable_rows(d, margin)
+    assert none == 0 and same is d                           # reachable rows: untouched
+    d_bad.extra_b[1, 0] += 1e3
+    relaxed.extra_b[1, 0] += 1e3
+    cfg = g.cfg.mpc_config()
+    tol = 1e-3   # the QP's stopping tolerance, in the rows' units (eps_rel · |z|)
+    soft = TubeMPC(replace(cfg, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000)).solve(
+        d_bad, X_hat, U_hat)
+    sol = TubeMPC(cfg).solve(relaxed, X_hat, U_hat)
+    assert soft.ok and sol.ok
+    assert soft.slack_max > 2e-3 and sol.slack_max < 1e-4
+    for s in (soft, sol):
+        rows = np.einsum("kmi,ki->km", d.extra_A, s.x[1:])
+        assert rows[0, 0] <= best + margin + tol       # held at the reachable best
+        fin = np.isfinite(d.extra_b)
+        fin[0, 0] = False
+        assert np.all(rows[fin] <= d.extra_b[fin] + tol)   # the other rows hold
+
+
+def test_guard_solve_counts_relaxed_rows():
+    g, res, _, _ = _behind(1.0, 110.0, 0.0)   # standing car 10 m ahead: unreachable rows
+    assert res.relaxed_rows > 0 and res.collision_brake
+    g, res, _, _ = _behind(0.3, 118.0, 18.0)
+    assert res.relaxed_rows == 0
 
 def _obs(t=0.0, e1=0.0, v=25.0):
     state = np.array([100.0, e1, 0.0, v, 0.0, 0.0, 0.0])

@@ -242,6 +242,7 @@ class PlanBStrategy:
         self._rollout: tuple[float, NDArray] | None = None   # (t_start, Û) of the last rollout
         self._recovery = 0            # cycles whose guard refined the recovery proposal
         self._collision_brake = 0     # cycles whose plan brakes on softened collision rows
+        self._relaxed = 0             # collision rows the guard relaxed to their reachable best
 
     def steering_lag(self) -> float:
         """K_delta (1/s) of the real actuator in the controller's parameters."""
@@ -259,9 +260,12 @@ class PlanBStrategy:
         """``recovery_cycles``: cycles whose guard refined the recovery proposal;
         ``collision_brake_cycles``: cycles whose guard QP needed its collision rows' slack,
         so the plan brakes (:meth:`SafetyGuard._braking_through
-        <dartmpc.control.learned.guard.SafetyGuard._braking_through>`)."""
+        <dartmpc.control.learned.guard.SafetyGuard._braking_through>`);
+        ``relaxed_collision_rows``: step-1 collision rows no admissible command could meet,
+        relaxed to their reachable best (:func:`~dartmpc.control.learned.guard.relax_unreachable_rows`)."""
         return {"recovery_cycles": self._recovery,
-                "collision_brake_cycles": self._collision_brake}
+                "collision_brake_cycles": self._collision_brake,
+                "relaxed_collision_rows": self._relaxed}
 
     def may_replay(self, x: NDArray, x_nominal: NDArray) -> bool:
         """Always: the guard's plan is replayed while it lasts."""
@@ -304,6 +308,7 @@ class PlanBStrategy:
             res = self.guard.solve(X_hat, U_hat, u_start, cycle.obs.opponents, cycle.shift_s,
                                    clock=clock, budget=self.cfg.cycle_budget)
         sol = res.solution
+        self._relaxed += res.relaxed_rows
         if not res.ok:
             return SolveFailure(sol.message, "capped" if sol.capped else "qp_failed",
                                 infeasible=sol.infeasible, capped=sol.capped,
@@ -313,6 +318,7 @@ class PlanBStrategy:
         self._collision_brake += int(res.collision_brake)
         info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,
                 "slack": sol.slack_max, "soft_active": sol.soft_active,
+                "relaxed_rows": res.relaxed_rows,
                 "infeasible": infeasible, "fallback": False, "recovery": recovering,
                 "collision_brake": res.collision_brake,
                 "policy_delta0": float(U_hat[0, 0]), "policy_pedal0": float(U_hat[0, 1])}

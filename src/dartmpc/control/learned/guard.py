@@ -34,6 +34,11 @@ CBF rows are soft with an exact ℓ1 penalty (``slack_l1`` on the lane rows, ``c
 on the collision rows): whenever the hard-constrained QP is feasible and the penalty exceeds the
 rows' multipliers the solution satisfies them (up to solver tolerance); otherwise the guard
 returns the least-violating commands and reports ``soft_active > 0`` (counted as infeasible).
+A collision row of step 1 that no admissible command can meet (the shifted initial state nearly
+fixes x_1) is relaxed before the solve to its best value over the commands the QP admits plus
+``reach_margin`` (:func:`relax_unreachable_rows`; ``GuardResult.relaxed_rows``): the
+least-violating commands for that row without its slack at the penalty, which ADMM needs
+thousands of iterations to climb to (``docs/tuning.md``, "Plan B").
 The lane rows' multipliers stay below 100 per m on the guard QPs measured (a wild constant
 policy's included), so their penalty is 1000 per m: a larger one sets OSQP's dual tolerance
 (relative to the largest entry of ``q``) and its conditioning and costs iterations, without
@@ -50,7 +55,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -105,6 +110,10 @@ class GuardConfig:
     ``speed_cap`` the hard cap on v_x as a multiple of the speed limit ``v_lim(s)`` given to
     :class:`SafetyGuard` (0: no cap), ``cap_decel`` the fraction of the model's hardest
     braking's speed loss the cap asks for while the car is above it (see :func:`speed_cap`);
+    ``reach_margin`` (units of the collision h, dimensionless; ~1 mm of e1 near a 2 m wide
+    safe ellipse) above a step-1 collision row's reachable best to which an unreachable row is
+    relaxed (:func:`relax_unreachable_rows`; 0 would leave one admissible command: a
+    degenerate QP, slower than the soft one);
     ``track_time`` (s): the tracking weights (``q_delta``, ``q_speed``) at step k are scaled
     by ``exp(−k dt / track_time)`` (0: equal along the horizon, Plan B's rollout of the policy
     itself). A proposal that is one command held over the horizon (``dartmpc.gym``'s
@@ -143,6 +152,7 @@ class GuardConfig:
     collision_eps_rel: float = 1e-5
     speed_cap: float = 1.0
     cap_decel: float = 0.5
+    reach_margin: float = 1e-3
     track_time: float = 0.0
 
     def __post_init__(self) -> None:
@@ -155,6 +165,8 @@ class GuardConfig:
             raise ConfigError("guard margins and max_opponents must be >= 0")
         if not 0.0 < self.collision_gamma <= 1.0:
             raise ConfigError("guard collision_gamma must lie in (0, 1]")
+        if not (0.0 < self.reach_margin < 1.0):
+            raise ConfigError(f"guard reach_margin must lie in (0, 1), got {self.reach_margin!r}")
         if self.speed_cap < 0 or not 0.0 < self.cap_decel <= 1.0:
             raise ConfigError("guard speed_cap must be >= 0 and cap_decel in (0, 1]")
         eps = (self.eps, self.eps_rel, self.collision_eps_rel)
@@ -375,6 +387,7 @@ class GuardResult:
     #: the collision rows needed their slack: the pedal is the hardest braking
     #: (:meth:`SafetyGuard._braking_through`)
     collision_brake: bool = False
+    relaxed_rows: int = 0   # collision rows relaxed to their reachable best (relax_unreachable_rows)
 
 
 class SafetyGuard:
@@ -519,6 +532,8 @@ class SafetyGuard:
         if not _valid(d):
             return GuardResult(False, None, None,
                                MPCSolution.refused(QPRefusal.INVALID_DATA), d)
+        b_rows = d.extra_b   # before relaxing (the collision_brake test below)
+        d, relaxed = relax_unreachable_rows(d, self.cfg.reach_margin)
         X_hat, U_hat = np.asarray(X_hat, dtype=float), self.pedal.to_model(U_hat)
         traffic = d.extra_A is not None
         qp = self.mpc if traffic else self.mpc_free
@@ -537,10 +552,11 @@ class SafetyGuard:
         self._qp_last = qp
         clock.lap("qp")
         u, x = (None, None) if sol.u is None else (self.pedal.to_car(sol.u), sol.x)
-        braking = bool(sol.ok and sol.extra_soft_active)
+        braking = bool(sol.ok and (sol.extra_soft_active or (
+            relaxed and _rows_excess(d, sol.x, b_rows) > qp.cfg.soft_tol)))
         if braking:
             u, x = self._braking_through(d.x_init, u, x)
-        return GuardResult(sol.ok, u, x, sol, d, collision_brake=braking)
+        return GuardResult(sol.ok, u, x, sol, d, collision_brake=braking, relaxed_rows=relaxed)
 
     def _braking_through(self, x0: NDArray, u: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
         """The refined plan ``(u, x)`` of a QP whose collision rows needed their slack, with
@@ -576,6 +592,14 @@ class SafetyGuard:
 _DATA_MAX = 1e6
 
 
+def _rows_excess(d: QPData, x: NDArray, b: NDArray) -> float:
+    """Largest violation of the extra rows ``a_{k,j}ᵀ x_k ≤ b_{k,j}`` (k = 1..N, the rows'
+    units) at the states ``x`` (N+1, 7): what a relaxed row gave up counts as the slack the
+    soft QP would have needed (:meth:`SafetyGuard.solve`'s collision brake)."""
+    fin = np.isfinite(b)
+    return float((np.einsum("kmi,ki->km", d.extra_A, x[1:]) - b)[fin].max(initial=0.0))
+
+
 def _valid(d: QPData) -> bool:
     """Finite, moderate QP data (no NaN / −inf bound of an extra row). The largest magnitude
     of the model data is NaN (fails ``<=``) or inf when an entry is: one reduction each."""
@@ -586,6 +610,50 @@ def _valid(d: QPData) -> bool:
     if not all(float(np.abs(a).max()) <= _DATA_MAX for a in model):
         return False
     return d.extra_b is None or not bool(np.any(np.isnan(d.extra_b) | (d.extra_b == -np.inf)))
+
+
+def step1_row_minima(d: QPData) -> NDArray:
+    """The lowest value (M,) each extra row of step 1, ``a_{1,j}ᵀ x̄_1``, takes over the
+    commands ``u_0`` that ``d`` admits, on its LTV model from ``x̄_0 = x_init`` (the rows'
+    units).
+
+    Closed form, no QP: ``x̄_1 = A_0 x_init + B_0 u_0 + c_0`` is affine in ``u_0`` alone, whose
+    admissible set is a box — the input limits, the rate limit from ``u_prev`` and the steering
+    lag row on the known ``δ_a,0`` — so the minimum is at the corner the sensitivities
+    ``a_{1,j}ᵀ B_0`` point away from, and exact."""
+    lo = np.maximum(d.u_lb[0], d.u_prev - d.du_max)
+    hi = np.minimum(d.u_ub[0], d.u_prev + d.du_max)
+    lag = float(d.steer_lag_max[0])
+    lo[0] = max(lo[0], d.x_init[I.DELTA] - lag)
+    hi[0] = min(hi[0], d.x_init[I.DELTA] + lag)
+    a = d.extra_A[0]                       # (M, 7)
+    g = a @ d.B[0]                         # (M, 2) sensitivities to u_0
+    free = a @ (d.A[0] @ d.x_init + d.c[0])
+    return free + g @ (0.5 * (lo + hi)) - np.abs(g) @ (0.5 * np.maximum(hi - lo, 0.0))
+
+
+def relax_unreachable_rows(d: QPData, margin: float) -> tuple[QPData, int]:
+    """``d`` with each extra row of step 1 that no admissible command meets (its
+    :func:`step1_row_minima` above its bound ``b``) relaxed to that best value plus ``margin``
+    (the rows' units), and the number of rows relaxed.
+
+    Such a row is a collision row whose state the initial state nearly fixes (the steering
+    moves e1_1 by ~0.025 m per rad): violated at any solution, with its soft penalty the QP's
+    optimum holds it at that best anyway, its multiplier at the penalty, which OSQP needs
+    thousands of iterations to reach. Relaxed, the optimum holds it within ``margin`` of the
+    same best without the slack. Rows it can meet are untouched, so every h ≥ 0 the QP can
+    keep it still keeps. Later steps are left to the soft rows: relaxing those to a
+    reachable-set bound made other guard QPs slower (``docs/tuning.md``, "Plan B")."""
+    if d.extra_A is None:
+        return d, 0
+    best = step1_row_minima(d)
+    bad = np.isfinite(d.extra_b[0]) & (best > d.extra_b[0])
+    n = int(bad.sum())
+    if not n:
+        return d, 0
+    b = d.extra_b.copy()
+    b[0] = np.where(bad, best + margin, b[0])
+    return replace(d, extra_b=b), n
 
 
 def lane_cbf_values(x: NDArray, dt: float, lam: float) -> NDArray:
