@@ -89,8 +89,8 @@ T_A_RANGE_S = (0.0, 0.3)
 #: Without a steering-angle sensor (the yaw path) the default prior t_a (s): its first
 #: confirmed fit comes seconds into a flying start, and the shift by the prior must not lose
 #: the car meanwhile — 0.03 s lost the race car at a true 0.15-0.2 s, the range's middle
-#: (0.15 s) the sedan on commonroad-std at a true 0.03 s (``docs/tuning.md``, "Online
-#: actuation estimation").
+#: (0.15 s) the sedan on commonroad-std at a true 0.03 s
+#: (``docs/tuning.md``, "Online actuation estimation").
 YAW_PRIOR_T_A_S = 0.1
 #: Default prior steering bandwidth (1/s; the race car's identified value) and its range.
 PRIOR_K_DELTA = 11.0
