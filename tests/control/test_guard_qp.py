@@ -258,9 +258,9 @@ def test_an_unreachable_row_is_relaxed_to_its_best_and_solved_without_its_slack(
 
 
 def test_guard_solve_counts_relaxed_rows():
-    g, res, _, _ = _behind(1.0, 110.0, 0.0)   # standing car 10 m ahead: unreachable rows
+    _, res, _, _ = _behind(1.0, 110.0, 0.0)   # standing car 10 m ahead: unreachable rows
     assert res.relaxed_rows > 0 and res.collision_brake
-    g, res, _, _ = _behind(0.3, 118.0, 18.0)
+    _, res, _, _ = _behind(0.3, 118.0, 18.0)
     assert res.relaxed_rows == 0
 
 def _obs(t=0.0, e1=0.0, v=25.0):
@@ -456,3 +456,9 @@ def test_plan_b_compensation_predicts_with_the_map():
     plan = ctrl.plan(_obs(t=0.0))
     assert not plan.info["fallback"], plan.info
     assert abs(plan.u[-1, 1] + 0.3) < 0.05    # the plan carries the car's pedal (ramped to)
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("inf"), float("nan")])
+def test_collision_brake_hold_is_checked(bad):
+    with pytest.raises(ConfigError, match="collision_brake_hold"):
+        GuardConfig(collision_brake_hold=bad)

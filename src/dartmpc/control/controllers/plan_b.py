@@ -243,6 +243,7 @@ class PlanBStrategy:
         self._recovery = 0            # cycles whose guard refined the recovery proposal
         self._collision_brake = 0     # cycles whose plan brakes on softened collision rows
         self._relaxed = 0             # collision rows the guard relaxed to their reachable best
+        self._brake_until = -math.inf   # s: plans brake until then (collision_brake_hold)
 
     def steering_lag(self) -> float:
         """K_delta (1/s) of the real actuator in the controller's parameters."""
@@ -258,9 +259,10 @@ class PlanBStrategy:
 
     def counters(self) -> dict[str, Any]:
         """``recovery_cycles``: cycles whose guard refined the recovery proposal;
-        ``collision_brake_cycles``: cycles whose guard QP needed its collision rows' slack,
-        so the plan brakes (:meth:`SafetyGuard._braking_through
-        <dartmpc.control.learned.guard.SafetyGuard._braking_through>`);
+        ``collision_brake_cycles``: cycles whose plan brakes because their guard QP needed
+        its collision rows' slack (or the give of a relaxed row) or one did within
+        ``collision_brake_hold`` (:meth:`SafetyGuard.braking_through
+        <dartmpc.control.learned.guard.SafetyGuard.braking_through>`);
         ``relaxed_collision_rows``: step-1 collision rows no admissible command could meet,
         relaxed to their reachable best (:func:`~dartmpc.control.learned.guard.relax_unreachable_rows`)."""
         return {"recovery_cycles": self._recovery,
@@ -314,6 +316,11 @@ class PlanBStrategy:
                                 infeasible=sol.infeasible, capped=sol.capped,
                                 qp_ms=sol.solve_ms, iterations=sol.iterations)
         infeasible = sol.soft_active > 0
+        t_obs = float(cycle.obs.t)
+        if res.collision_brake:
+            self._brake_until = t_obs + self.cfg.guard.collision_brake_hold
+        elif cycle.obs.opponents and t_obs < self._brake_until:
+            res = self.guard.braking_through(res)
         self._recovery += int(recovering)
         self._collision_brake += int(res.collision_brake)
         info = {"status": sol.message, "qp_ms": sol.solve_ms, "iterations": sol.iterations,

@@ -120,7 +120,11 @@ class GuardConfig:
     wrapper) is the agent's intent for now, not for the end of the horizon: with equal
     weights the QP follows the held command at the end as hard as at the start, and where the
     agent asks for a sharp correction (holding it would cross the other boundary) the
-    compromise barely steers (docs/tuning.md, "Plan B").
+    compromise barely steers (docs/tuning.md, "Plan B"). ``collision_brake_hold`` (s): after
+    a cycle whose collision rows needed their slack (its plan brakes,
+    :meth:`SafetyGuard.braking_through`), Plan B's plans keep braking that long while
+    opponents are observed, though their QPs solve: the constant-velocity prediction of a
+    braking opponent lets the next QP believe the danger gone (docs/tuning.md, "Plan B").
     """
 
     N: int = 20
@@ -154,6 +158,7 @@ class GuardConfig:
     cap_decel: float = 0.5
     reach_margin: float = 1e-3
     track_time: float = 0.0
+    collision_brake_hold: float = 0.5
 
     def __post_init__(self) -> None:
         if min(self.q_delta, self.q_speed, self.r_delta, *self.r_rate) < 0:
@@ -173,6 +178,9 @@ class GuardConfig:
         if not all(0.0 < e < 1.0 for e in eps):
             raise ConfigError(f"guard eps, eps_rel and collision_eps_rel must lie in (0, 1), "
                               f"got {eps}")
+        if not (self.collision_brake_hold >= 0 and math.isfinite(self.collision_brake_hold)):
+            raise ConfigError(f"guard collision_brake_hold must be finite and >= 0 s, got "
+                              f"{self.collision_brake_hold!r}")
         if not (self.track_time >= 0 and math.isfinite(self.track_time)):
             raise ConfigError(f"guard track_time must be finite and >= 0 s, got "
                               f"{self.track_time!r}")
@@ -385,7 +393,7 @@ class GuardResult:
     solution: MPCSolution
     data: QPData
     #: the collision rows needed their slack: the pedal is the hardest braking
-    #: (:meth:`SafetyGuard._braking_through`)
+    #: (:meth:`SafetyGuard.braking_through`)
     collision_brake: bool = False
     relaxed_rows: int = 0   # collision rows relaxed to their reachable best (relax_unreachable_rows)
 
@@ -551,17 +559,18 @@ class SafetyGuard:
             sol = self._solve_within(qp, d, X_hat, U_hat, clock, budget)
         self._qp_last = qp
         clock.lap("qp")
-        u, x = (None, None) if sol.u is None else (self.pedal.to_car(sol.u), sol.x)
+        u = None if sol.u is None else self.pedal.to_car(sol.u)
+        res = GuardResult(sol.ok, u, sol.x, sol, d, relaxed_rows=relaxed)
         braking = bool(sol.ok and (sol.extra_soft_active or (
             relaxed and _rows_excess(d, sol.x, b_rows) > qp.cfg.soft_tol)))
-        if braking:
-            u, x = self._braking_through(d.x_init, u, x)
-        return GuardResult(sol.ok, u, x, sol, d, collision_brake=braking, relaxed_rows=relaxed)
+        return self.braking_through(res) if braking else res
 
-    def _braking_through(self, x0: NDArray, u: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
-        """The refined plan ``(u, x)`` of a QP whose collision rows needed their slack, with
-        the pedal at :meth:`pedal_floor` (of the plan's speeds, m/s) on every step and the
-        states rolled out again from ``x0`` under it; the QP's steering is kept.
+    def braking_through(self, res: GuardResult) -> GuardResult:
+        """``res`` (a solved guard QP) with the pedal at :meth:`pedal_floor` (of the plan's
+        speeds, m/s) on every step and the states rolled out again from its ``x_init`` under
+        it; the QP's steering is kept; ``collision_brake`` set. :meth:`solve` applies it to
+        a QP whose collision rows needed their slack; Plan B's strategy also for
+        ``GuardConfig.collision_brake_hold`` after one.
 
         Where the guard cannot keep h ≥ 0 the least-violating solution of the soft QP trades
         the collision rows' slack against tracking the proposal's speed: it may brake late or
@@ -569,10 +578,11 @@ class SafetyGuard:
         (the guarded policy on ``sudden-braking``: a plan that braked 0.3 s and then asked
         for full drive, replayed into the braking car by the cycles that followed). A
         collision the guard cannot exclude is met at the lowest speed it can reach."""
-        u = np.array(u, dtype=float)
-        u[:, 1] = self.pedal_floor(x[:-1, I.VX])
-        x = rollout(x0, self.pedal.to_model(u), self._kappa, self.model, self.cfg.dt)
-        return u, x
+        u = np.array(res.u, dtype=float)
+        u[:, 1] = self.pedal_floor(res.x[:-1, I.VX])
+        x = rollout(res.data.x_init, self.pedal.to_model(u), self._kappa, self.model,
+                    self.cfg.dt)
+        return replace(res, u=u, x=x, collision_brake=True)
 
     def _new_qp(self, traffic: bool) -> TubeMPC:
         """A fresh guard QP, with the collision rows (``traffic``) or without."""
