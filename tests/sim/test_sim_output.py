@@ -54,6 +54,7 @@ def test_a_signal_leaves_a_marked_partial_run(tmp_path, sig):
             sent.append(t)
             os.kill(os.getpid(), sig)
 
+    before = signal.getsignal(sig)   # SIG_IGN for SIGINT in a shell's background job
     res = run_scenario("lap", QUICK | {"t_max": 30.0}, out_dir=tmp_path, progress=progress)
     assert sent and res["partial"] is True and res["stop_reason"] == "interrupted"
     assert 1.0 <= res["sim_time_s"] < 3.5
@@ -63,7 +64,7 @@ def test_a_signal_leaves_a_marked_partial_run(tmp_path, sig):
     times = [float(r["time"]) for r in rows]   # every tick up to the stop, none cut off
     assert times == pytest.approx([k / 100 for k in range(len(rows))])
     assert res["sim_time_s"] - 0.0101 <= times[-1] <= res["sim_time_s"]
-    assert signal.getsignal(sig) in (signal.default_int_handler, signal.SIG_DFL)
+    assert signal.getsignal(sig) == before   # the run's handler is removed again
 
 
 def test_sweep_workers_die_with_their_parent(tmp_path):
