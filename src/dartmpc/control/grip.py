@@ -123,10 +123,10 @@ class GripMonitor:
         if dt <= 0.0:
             return
         acc = ((v[0] - self._v[0]) / dt, (v[1] - self._v[1]) / dt)
-        speed = float(np.hypot(v[0], v[1]))
+        speed = math.hypot(v[0], v[1])
         a_lat = abs(v[0] * acc[1] - v[1] * acc[0]) / speed if speed > 0.5 else 0.0
         w = 1.0 - math.exp(-dt / self.tau)
-        self.achieved += w * (float(np.hypot(acc[0], acc[1])) - self.achieved)
+        self.achieved += w * (math.hypot(acc[0], acc[1]) - self.achieved)
         self.achieved_lat += w * (a_lat - self.achieved_lat)
         self.asked += w * (self.asked_lateral(vx, vy, r, vals[6]) - self.asked)
         self._t, self._v = t, v

@@ -198,7 +198,7 @@ class Track:
         (one scalar pair in plain floats, the same arithmetic)."""
         if isinstance(s, (float, int)) and isinstance(e, (float, int)):
             rx, ry, dx, dy, _, _ = self._curve.point(s)
-            norm = np.sqrt(dx * dx + dy * dy)
+            norm = math.sqrt(dx * dx + dy * dy)
             tx, ty = dx / norm, dy / norm
             return np.array([rx + e * -ty, ry + e * tx])
         s, e = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(e, dtype=float))
