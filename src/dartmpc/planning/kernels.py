@@ -3,11 +3,11 @@
 :func:`best_candidate` is the combined-candidate part of
 :meth:`dartmpc.planning.frenet.FrenetPlanner.plan` — kinematic limits, lane bounds and the
 footprint-overlap check against every predicted opponent, the obstacle cost and the argmin —
-as one loop over the (lateral, longitudinal) pairs that stops checking a pair at its first
-violation, instead of arrays over every pair, step and opponent (0.2-0.5 M elements with
-three opponents); the gaps along s to each opponent, which depend on the longitudinal
-candidate only, once per longitudinal candidate (0.65 -> 0.44 ms a call on overtake-three's
-630 pairs). Same arithmetic per element as the numpy path in ``frenet`` (used without
+as one loop over the (lateral, longitudinal) pairs instead of arrays over every pair, step
+and opponent (0.2-0.5 M elements with three opponents). A pair's kinematic and lane checks
+run over all its steps without an early exit (a branch-free loop the compiler vectorises;
+the collision check still stops at the first overlap); the gaps along s to each opponent,
+which depend on the longitudinal candidate only, once per longitudinal candidate. Same arithmetic per element as the numpy path in ``frenet`` (used without
 numba); the obstacle cost is summed in step order (numpy sums pairwise), so costs agree to
 roundoff and the chosen candidate is the same (tested).
 """
@@ -60,7 +60,9 @@ def best_candidate(d: np.ndarray, dd: np.ndarray, ddd: np.ndarray, s: np.ndarray
         for j in range(n_lon):
             if not lon_ok[j]:
                 continue
-            ok = True
+            # every step of the pair without an early exit: a loop without branches that
+            # the compiler vectorises (the same operations on each step, so the same bits)
+            bad = False
             for k in range(K):
                 kr = kap_r[j, k]
                 D, DD, DDD, SD, SDD = d[i, k], dd[i, k], ddd[i, k], sd[j, k], sdd[j, k]
@@ -72,18 +74,17 @@ def best_candidate(d: np.ndarray, dd: np.ndarray, ddd: np.ndarray, s: np.ndarray
                 cos_t = 1.0 / math.sqrt(1.0 + tan_t**2)
                 kappa = ((d2 + kr * d1 * tan_t) * cos_t / q + kr) * cos_t / q
                 speed2 = (SD * q) ** 2 + DD**2
-                checked = SD >= v_min
-                if not (q > 0 and (abs(kappa) <= kappa_max or not checked)
-                        and speed2 * abs(kappa) <= a_lat_max):
-                    ok = False
-                    break
                 sin_t = abs(tan_t) * cos_t
-                hs[k] = 0.5 * (ego_l * cos_t + ego_w * sin_t)
-                he[k] = 0.5 * (ego_l * sin_t + ego_w * cos_t)
-                if k > 0 and not (D + he[k] <= wl[j, k] - lane_m
-                                  and D - he[k] >= -wr[j, k] + lane_m):
-                    ok = False
-                    break
+                hs_k = 0.5 * (ego_l * cos_t + ego_w * sin_t)
+                he_k = 0.5 * (ego_l * sin_t + ego_w * cos_t)
+                hs[k] = hs_k
+                he[k] = he_k
+                kin = ((q > 0.0) & ((abs(kappa) <= kappa_max) | (SD < v_min))
+                       & (speed2 * abs(kappa) <= a_lat_max))
+                lane = (k == 0) | ((D + he_k <= wl[j, k] - lane_m)
+                                   & (D - he_k >= -wr[j, k] + lane_m))
+                bad |= ~(kin & lane)
+            ok = not bad
             if not ok:
                 continue
             n_feas += 1

@@ -103,13 +103,15 @@ def collision_h(
 
 def linearise_collision_h(
     s: ArrayLike, e1: ArrayLike, s_opp: ArrayLike, e_opp: ArrayLike,
-    d_s: float, d_e: float, track_length: float | None = None,
+    d_s: ArrayLike, d_e: ArrayLike, track_length: float | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Affine under-estimator h(s, e1) ≥ g_s s + g_e e1 + c of the collision h at each point.
 
     Linearised at (s, e1) itself when it is outside the ellipse, else at its projection onto
     the ellipse along the ray from the opponent's centre (straight left when at the centre).
-    s and s_opp may be wrapped; the returned affine form is valid for the unwrapped s given."""
+    s and s_opp may be wrapped; the returned affine form is valid for the unwrapped s given.
+    The arguments broadcast against each other (e.g. the nominal's steps (1, N+1) against
+    several opponents' predictions (n_opp, N+1) and semi-axes (n_opp, 1))."""
     s = np.asarray(s, float)
     e1 = np.asarray(e1, float)
     e_opp = np.asarray(e_opp, float)
@@ -266,17 +268,16 @@ def collision_step_rows(
     n1 = x_nom.shape[0]
     N = n1 - 1
     A = np.zeros((N, opps.size, MODEL.nx))
-    b = np.zeros((N, opps.size))
     decay = (1.0 - gamma) ** np.arange(1, n1)
-    for j, i in enumerate(opps):
-        g_s, g_e, c = linearise_collision_h(
-            x_nom[:, I.S], x_nom[:, I.E1], s_opp[i], e_opp[i], d_s[i], d_e[i], track_length
-        )
-        h0 = g_s[0] * x_nom[0, I.S] + g_e[0] * x_nom[0, I.E1] + c[0]
-        # g·z_k + c_k ≥ decay_k h0   <=>   -g·z_k ≤ c_k - decay_k h0
-        A[:, j, I.S], A[:, j, I.E1] = -g_s[1:], -g_e[1:]
-        b[:, j] = c[1:] - decay * h0
-    return StepRows(A, b)
+    # every opponent in range at once, (n_opp, N+1): elementwise the same arithmetic as one
+    # opponent at a time
+    g_s, g_e, c = linearise_collision_h(
+        x_nom[None, :, I.S], x_nom[None, :, I.E1], s_opp[opps], e_opp[opps],
+        d_s[opps, None], d_e[opps, None], track_length)
+    h0 = g_s[:, 0] * x_nom[0, I.S] + g_e[:, 0] * x_nom[0, I.E1] + c[:, 0]
+    # g·z_k + c_k ≥ decay_k h0   <=>   -g·z_k ≤ c_k - decay_k h0
+    A[:, :, I.S], A[:, :, I.E1] = -g_s[:, 1:].T, -g_e[:, 1:].T
+    return StepRows(A, c[:, 1:].T - decay[:, None] * h0[None, :])
 
 
 def region_step_rows(

@@ -302,8 +302,8 @@ class ObstacleLayer:
         self._counts["obstacle_cycles"] += 1
         cfg = self.cfg
         lead = max(float(t_start) - float(t_obs), 0.0)
-        pred_plan = self._predict(near, decel[idx], lead + self.planner.t)
-        pred = self._predict(near, decel[idx], lead + self._t_mpc)
+        pred_plan, pred = self._predict_on(near, decel[idx], lead + self.planner.t,
+                                           lead + self._t_mpc)
 
         state = self._frenet_state(x_init)
         base = self._planner_params
@@ -374,6 +374,23 @@ class ObstacleLayer:
             return np.zeros(vs.size)
         a = (last[1] - vs) / dt
         return np.where(a >= self.cfg.brake_threshold, np.minimum(a, self.cfg.max_decel), 0.0)
+
+    def _predict_on(self, near: Sequence[Any], decel: NDArray, *grids: NDArray
+                    ) -> tuple[Prediction, ...]:
+        """:meth:`_predict` on each time grid (s), from one prediction on all their times
+        (elementwise in time, so each the same as its own)."""
+        t = np.concatenate(grids)
+        order = np.argsort(t, kind="stable")
+        pred = self._predict(near, decel, t[order])
+        at = np.empty_like(order)
+        at[order] = np.arange(order.size)
+        out, start = [], 0
+        for g in grids:
+            cols = at[start:start + g.size]
+            start += g.size
+            out.append(replace(pred, t=g, s=pred.s[:, cols], e=pred.e[:, cols],
+                               vs=pred.vs[:, cols], ve=pred.ve[:, cols]))
+        return tuple(out)
 
     def _predict(self, near: Sequence[Any], decel: NDArray, t: NDArray) -> Prediction:
         """Constant velocity, plus each opponent's deceleration ``decel`` (m/s²) held until
