@@ -16,6 +16,7 @@ from dartmpc import ConfigError, ControllerRuntime, Plan
 from dartmpc.control.compensation import DelayCompensation
 from dartmpc.control.model.dynamics import ControllerParams
 from dartmpc.runtime import TIME_EPS, LowLevelLoop, PlanBuffer, run_cycle
+from dartmpc.runtime.buffer import STALE_FRACTION
 
 DMAX = 0.4
 
@@ -61,6 +62,38 @@ def test_underrun_brakes_with_the_steering_held_and_bad_commands_brake():
     assert loop.counters()["buffer_underruns"] == 2
     loop.receive(_plan(0.2, [[np.nan, 0.3]]), arrival=0.2)
     assert loop.command(0.2, None) == (0.05, -0.7)            # never replay non-finite data
+
+
+def test_a_plan_later_than_half_its_horizon_brakes_in_the_loop_and_the_predictor():
+    """A plan arriving more than STALE_FRACTION of its horizon after its t_start is not
+    entered mid-horizon: the loop brakes with the steering held until a newer plan takes
+    over (counted), and the delay predictor replays the same brake."""
+    assert STALE_FRACTION == 0.5
+    P = ControllerParams(m=1300.0, Iz=1800.0, lf=1.3, lr=1.4, Cf=176e3, Cr=196e3,
+                         K_delta=11.0, K_p=7.5, K_f=0.05, delta_max=DMAX, delta_rate_max=1.2,
+                         width=2.0, length=4.6)
+    comp = DelayCompensation("full", t_a=0.03, t_h=1.5, model=P)
+    loop = LowLevelLoop(DMAX, hold_delta=0.0)
+    plans = [(_plan(0.0, [[0.05, 0.5]] * 10, dt=0.05), 0.0),
+             (_plan(0.1, [[0.3, 0.8]] * 10, dt=0.05), 0.35),   # 0.25 s late: entered, k = 5
+             (_plan(0.4, [[-0.3, 1.0]] * 10, dt=0.05), 0.7),   # 0.3 s of 0.5 late: stale
+             (_plan(0.8, [[0.1, 0.2]] * 10, dt=0.05), 0.8)]    # on time: takes over
+    x = np.zeros(7)
+    sent = {}
+    for plan, arrival in plans:
+        comp.history.push(plan, arrival)
+        entry = loop.receive(plan, arrival)
+        for tau in np.arange(arrival, arrival + 0.1, 0.01):
+            predicted = comp._sent(tau, None, tau, [x], float(loop.last_delta))
+            sent[round(tau, 2)] = loop.command(tau, lambda: x)
+            assert tuple(predicted) == sent[round(tau, 2)], tau
+        assert entry.stale == (plan.t_start == 0.4)
+    assert sent[0.35] == (0.3, 0.8)             # late by half its horizon: still entered
+    assert sent[0.7] == sent[0.79] == (0.3, -1.0)   # stale: brake, the steering held
+    assert sent[0.8] == (0.1, 0.2)
+    c = loop.counters()
+    assert c["stale_plans"] == 1 and c["stale_plan_ticks"] == 10 and c["late_plans"] == 2
+    assert comp.history.stale_plans == 1
 
 
 def test_law_adds_tube_feedback_on_the_interpolated_nominal_and_clips():

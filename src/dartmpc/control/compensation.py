@@ -205,7 +205,7 @@ class DelayCompensation:
             if slot is None:
                 continue
             entry, k, frac = slot
-            if k >= entry.n:
+            if k >= entry.n or entry.stale:   # the law brakes on both (runtime.law)
                 kind[i] = kn.UNDERRUN
                 continue
             ubar[i] = entry.u[k]

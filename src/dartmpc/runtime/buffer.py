@@ -6,7 +6,10 @@ starting in the future (the "wait" compensation modes) takes over only from its 
 previous plan continues until then. Within a plan, ``u[k]`` holds on
 ``[t_start + k dt, t_start + (k+1) dt)`` and the nominal state x̄(τ) is interpolated linearly
 between ``x[k]`` and ``x[k+1]`` (held at ``x[-1]`` beyond the end). A plan that arrives after
-its own t_start is *late*: its late part is never used. A plan with ``start_on_arrival``
+its own t_start is *late*: its late part is never used. A plan that arrives more than
+:data:`STALE_FRACTION` of its horizon (``n dt``) after its t_start is *stale*: what is left of
+it was planned from a state its unused part was to lead to, so the low-level loop brakes
+instead of entering it mid-horizon (:mod:`dartmpc.runtime.law`). A plan with ``start_on_arrival``
 (delay-unaware controllers) is re-stamped ``t_start = arrival``. Past the end of the plan in
 use the step index is ``k ≥ n`` (a buffer underrun: see :mod:`dartmpc.runtime.law`).
 
@@ -25,6 +28,10 @@ from dartmpc.control.base import Plan
 
 TIME_EPS = 1e-9
 """Tolerance (s) for comparing event times (absorbs float error of sums like t + k dt)."""
+
+STALE_FRACTION = 0.5
+"""Share of its horizon ``n dt`` a plan may arrive after its t_start and still be entered
+(beyond it the plan is *stale*; ``docs/tuning.md``, "Late plans")."""
 
 
 class BufferedPlan:
@@ -73,23 +80,30 @@ class BufferedPlan:
         """True if the plan arrived after its own t_start (its late part is dropped)."""
         return self.arrival > self.t_start + TIME_EPS
 
+    @property
+    def stale(self) -> bool:
+        """True if the plan arrived more than :data:`STALE_FRACTION` of its horizon after its
+        own t_start (the loop brakes instead of entering it)."""
+        return self.arrival > self.t_start + STALE_FRACTION * self.n * self.dt + TIME_EPS
+
 
 Slot = tuple[BufferedPlan, int, float]
 """(plan in use, step index k, fraction in [0, 1] within step k); k ≥ plan.n: run out."""
 
 
 class PlanBuffer:
-    """Time-stamped plans in arrival order; counts arrived and late plans."""
+    """Time-stamped plans in arrival order; counts arrived, late and stale plans."""
 
     def __init__(self) -> None:
         self._entries: list[BufferedPlan] = []
         self.late_plans = 0
+        self.stale_plans = 0
         self.plans = 0
 
     def clear(self) -> None:
         """Forget every plan (counters too)."""
         self._entries.clear()
-        self.late_plans = self.plans = 0
+        self.late_plans = self.stale_plans = self.plans = 0
 
     @property
     def empty(self) -> bool:
@@ -105,6 +119,7 @@ class PlanBuffer:
         entry = BufferedPlan(plan, arrival)
         self.plans += 1
         self.late_plans += entry.late
+        self.stale_plans += entry.stale
         self._entries.append(entry)
         return entry
 
@@ -113,8 +128,10 @@ class PlanBuffer:
         if self._entries:
             old = self._entries[-1]
             self.late_plans -= old.late
+            self.stale_plans -= old.stale
             new = old.with_arrival(arrival)
             self.late_plans += new.late
+            self.stale_plans += new.stale
             self._entries[-1] = new
 
     def lookup(self, tau: float, *, prune: bool = False) -> Slot | None:

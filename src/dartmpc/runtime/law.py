@@ -3,6 +3,11 @@
 - no plan has started yet: hold the steering, zero pedal (``NO_PLAN``, not an underrun);
 - the plan in use has run out (``k ≥ n``): brake, pedal ``−underrun_brake``, steering held
   (``UNDERRUN``: safety first when the high level is too late);
+- the plan in use is *stale* (it arrived more than
+  :data:`~dartmpc.runtime.buffer.STALE_FRACTION` of its horizon after its t_start,
+  :attr:`~dartmpc.runtime.buffer.BufferedPlan.stale`): the same brake (``STALE``) until a
+  newer plan takes over — its remaining commands were planned for the state its unused part
+  was to reach, and entered mid-horizon they steer and drive from where the car is not;
 - otherwise ``u = ū[k] + K (x(τ) − x̄(τ))`` when the plan carries ``K`` and ``x`` (tube
   feedback; x̄(τ) interpolated, :func:`~dartmpc.runtime.buffer.nominal_state`), else ``ū[k]``
   (``PLAN``); with the plan's ``pedal_range`` the feedback moves the pedal at most to
@@ -25,7 +30,7 @@ import numpy as np
 
 from dartmpc.runtime.buffer import BufferedPlan, PlanBuffer, Slot, nominal_state
 
-NO_PLAN, UNDERRUN, PLAN = "no_plan", "underrun", "plan"
+NO_PLAN, UNDERRUN, STALE, PLAN = "no_plan", "underrun", "stale", "plan"
 
 UNDERRUN_BRAKE = 1.0
 """Default brake pedal share (0..1) when the plan in use has run out."""
@@ -38,7 +43,8 @@ def issue(slot: Slot | None, error: FeedbackError | None, hold_delta: float, *,
           delta_max: float, underrun_brake: float = UNDERRUN_BRAKE
           ) -> tuple[float, float, str]:
     """The command (δ rad, pedal) the low-level loop issues for ``slot`` (a
-    :meth:`PlanBuffer.lookup` result) and its kind (``NO_PLAN`` | ``UNDERRUN`` | ``PLAN``).
+    :meth:`PlanBuffer.lookup` result) and its kind (``NO_PLAN`` | ``UNDERRUN`` | ``STALE`` |
+    ``PLAN``).
 
     ``error`` is called only when the plan carries K and x (so a measurement is taken only
     then); ``hold_delta``: the steering held without a usable plan (the last command's).
@@ -50,6 +56,8 @@ def issue(slot: Slot | None, error: FeedbackError | None, hold_delta: float, *,
         entry, k, frac = slot
         if k >= entry.n:
             u, kind = (hold_delta, brake), UNDERRUN
+        elif entry.stale:
+            u, kind = (hold_delta, brake), STALE
         else:
             u, kind = entry.u[k], PLAN
             if entry.K is not None and error is not None:
@@ -74,8 +82,8 @@ class LowLevelLoop:
     ``delta_max`` (rad): the actuator's steering limit; ``underrun_brake`` (0..1);
     ``hold_delta`` (rad): the steering held before the first command (e.g. the initial
     steering angle; None: taken from the first call's ``hold_delta``).
-    Counters: ``no_plan_ticks``, ``buffer_underruns`` and, from the buffer, ``plans_arrived``
-    and ``late_plans``.
+    Counters: ``no_plan_ticks``, ``buffer_underruns``, ``stale_plan_ticks`` (braked on a stale
+    plan) and, from the buffer, ``plans_arrived``, ``late_plans`` and ``stale_plans``.
     """
 
     def __init__(self, delta_max: float, *, underrun_brake: float = UNDERRUN_BRAKE,
@@ -88,6 +96,7 @@ class LowLevelLoop:
         self.last_delta = hold_delta
         self.no_plan_ticks = 0
         self.buffer_underruns = 0
+        self.stale_plan_ticks = 0
         self._tau = -math.inf   # latest tick so far (plans are pruned only going forward)
 
     def receive(self, plan, arrival: float) -> BufferedPlan:
@@ -113,10 +122,14 @@ class LowLevelLoop:
             self.no_plan_ticks += 1
         elif kind == UNDERRUN:
             self.buffer_underruns += 1
+        elif kind == STALE:
+            self.stale_plan_ticks += 1
         self.last_delta = d
         return d, p
 
     def counters(self) -> dict[str, int]:
         """The loop's counters (see the class docstring)."""
         return {"buffer_underruns": self.buffer_underruns, "no_plan_ticks": self.no_plan_ticks,
-                "late_plans": self.buffer.late_plans, "plans_arrived": self.buffer.plans}
+                "stale_plan_ticks": self.stale_plan_ticks,
+                "late_plans": self.buffer.late_plans, "stale_plans": self.buffer.stale_plans,
+                "plans_arrived": self.buffer.plans}

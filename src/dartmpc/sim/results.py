@@ -112,6 +112,18 @@ def fallback_counts(infos: Sequence[dict]) -> dict[str, int]:
     return counts
 
 
+def strategy_count(infos: Sequence[dict], key: str) -> int:
+    """A solve strategy's running counter ``key`` (e.g. Plan B's ``recovery_cycles``,
+    ``collision_brake_cycles``: :meth:`SolveStrategy.counters
+    <dartmpc.control.delay_aware.SolveStrategy.counters>`, in every cycle's ``info``) at the
+    run's last cycle that reports it; 0 for a controller without it. The strategy is the one
+    source of these counts."""
+    for info in reversed(infos):
+        if key in info:
+            return int(info[key])
+    return 0
+
+
 def evaluate(log: SimLog, derived: Derived) -> dict:
     """The metric part of the result dict (CLI-contract keys plus counters)."""
     speed = np.hypot(log.state[:, 3], log.state[:, 4])
@@ -139,9 +151,8 @@ def evaluate(log: SimLog, derived: Derived) -> dict:
     out["infeasible_cycles"] = log.counters["infeasible_cycles"]
     out["fallback_cycles"] = log.counters["fallback_cycles"]
     out["fallbacks"] = fallback_counts(log.infos)
-    out["recovery_cycles"] = int(sum(bool(i.get("recovery", False)) for i in log.infos))
-    out["collision_brake_cycles"] = int(sum(bool(i.get("collision_brake", False))
-                                            for i in log.infos))
+    out["recovery_cycles"] = strategy_count(log.infos, "recovery_cycles")
+    out["collision_brake_cycles"] = strategy_count(log.infos, "collision_brake_cycles")
     out["delay_bound"] = delay_bound_summary(log.cycle_tc, log.cycle_bound)
     out["sim_time_s"] = float(log.sim_time)
     out["wall_time_s"] = float(log.wall_time)

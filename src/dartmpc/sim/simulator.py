@@ -459,13 +459,16 @@ class Simulation:
     @property
     def counters(self) -> dict[str, int]:
         """cycles, buffer_underruns, no_plan_ticks, infeasible_cycles, fallback_cycles,
-        late_plans, plans_arrived (so far)."""
+        late_plans, plans_arrived, stale_plans, stale_plan_ticks (so far;
+        :mod:`dartmpc.runtime.law`)."""
         loop, c = self._loop.counters(), self._cycles
         return {"cycles": c["cycles"], "buffer_underruns": loop["buffer_underruns"],
                 "no_plan_ticks": loop["no_plan_ticks"],
                 "infeasible_cycles": c["infeasible_cycles"],
                 "fallback_cycles": c["fallback_cycles"],
-                "late_plans": loop["late_plans"], "plans_arrived": loop["plans_arrived"]}
+                "late_plans": loop["late_plans"], "plans_arrived": loop["plans_arrived"],
+                "stale_plans": loop["stale_plans"],
+                "stale_plan_ticks": loop["stale_plan_ticks"]}
 
     @property
     def lap_fraction(self) -> float:
