@@ -217,6 +217,60 @@ def test_traction_limits_follow_the_load_transfer_and_bound_the_brake_too():
     assert lo[-1] > 0.35 * lo[0]                      # a rear axle near its peak: little brake
 
 
+def test_a_drive_that_can_saturate_its_axle_gets_no_load_transfer_credit():
+    """Rear drive, CoG 0.3 m high: a full drive (5.54 m/s², the race car's calibration) below
+    what saturates the rear axle with the load it transfers onto it keeps the credited
+    (load-scaled) bound; a drive of 9 m/s² (above the 7.83 m/s² that saturate it) is bounded
+    at the axle's static load, which a sliding axle that does not accelerate the car keeps."""
+    from dartmpc.control.qp.plan_a_problem import PlanAProblem
+    from dartmpc.vehicle.params import G
+
+    sat = replace(P, Fyf_max=9300.0, Fyr_max=8600.0, shape_f=1.35, shape_r=1.3, h_cg=0.3,
+                  drive_front_share=0.0, brake_front_share=0.7)
+    cfg = replace(PlanAConfig(), mpc=MPCConfig())
+    Fr = np.array([0.0, 4000.0, 7000.0])
+    Ff = np.zeros(3)
+    share, m, kp = 0.95, sat.m, sat.K_p
+    gain = sat.h_cg / (G * sat.lf)
+
+    def problem(drive):
+        return PlanAProblem(StraightReference(), lambda s: np.full(np.shape(s), 20.0), cfg, sat,
+                            sat, pedal_gains=(drive, 12.0), drive_rear_share=1.0)
+
+    a_sat = 8600.0 / (m - 8600.0 * gain)             # m a = peak (1 + gain a)
+    weak, strong = problem(5.54), problem(9.0)
+    assert weak.drive_grip_ratio() == pytest.approx(5.54 / a_sat, rel=1e-9)
+    assert strong.drive_grip_ratio() == pytest.approx(9.0 / a_sat, rel=1e-9)
+    assert weak.drive_grip_ratio() < 1.0 < strong.drive_grip_ratio()
+    a_weak = weak.traction_limits(Ff, Fr)[1] * kp
+    a_strong = strong.traction_limits(Ff, Fr)[1] * kp
+    np.testing.assert_allclose((m * a_weak) ** 2 + Fr**2,
+                               (share * 8600.0 * (1 + gain * a_weak)) ** 2, rtol=1e-9)
+    np.testing.assert_allclose((m * a_strong) ** 2 + Fr**2, (share * 8600.0) ** 2, rtol=1e-9)
+    assert np.all(a_strong < a_weak)
+    # the brake bound does not depend on the drive
+    np.testing.assert_array_equal(weak.traction_limits(Ff, Fr)[0],
+                                  strong.traction_limits(Ff, Fr)[0])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_f1tenth_laps_its_circuit_clean(seed, shared_data):
+    """The 1:10 F1TENTH car (rear drive about 1.14 times its rear axle's grip at the
+    transferred load) on the 1:10 Spielberg, Plan A full at the paper's delays, calibrated on
+    its plant: with the load-transfer credit its drive bound let the pedal spin the car out of
+    the second corner (s = 42-45 m); measured 33.43 / 33.19 s, 0 violations, 0 fallbacks."""
+    from pathlib import Path
+
+    from dartmpc.sim.run import run_scenario
+
+    spec = Path(__file__).resolve().parents[2] / "examples" / "f1tenth_lap.yaml"
+    res = run_scenario(spec, {"seed": seed}, out_dir=None, progress=False)
+    assert res["vehicle"] == "f1tenth" and res["compensation"] == "full"
+    assert res["completed"] and res["boundary_violations"] == 0, res["stop_reason"]
+    assert res["fallback_cycles"] == 0
+
+
 def test_circuit_section_through_the_first_corner():
     """Real simulator, first 6 s of dart-short (straight, braking, first corner) with a 50 ms
     computation delay, compensated (uncompensated the car reaches the corner off its plan:

@@ -22,6 +22,7 @@ line; the QP's pedal is the model's (acceleration / K_p), the plan's the car's i
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -203,15 +204,27 @@ class PlanAProblem:
         carry on top of its share of the corner (the lower bound, the plan's
         ``pedal_range``). The brake bound
         needs the combined-slip spec values (``h_cg``, ``brake_front_share``); without them
-        only the drive bound, at the static loads."""
+        only the drive bound, at the static loads.
+
+        A car whose full drive can saturate its driven axle on its own
+        (:meth:`drive_grip_ratio` > 1) takes the drive bound without the load its
+        acceleration would transfer onto the driven axle: that load comes only with the
+        acceleration, which a sliding axle the prediction thinks straight does not deliver
+        (the drive turns into wheel slip, the axle loses the credited load and its lateral
+        reserve: power oversteer). A car whose drive cannot saturate the axle keeps the
+        credit: its bound is unchanged."""
         p, share = self.model, self.cfg.traction_share
         rear = self._drive_rear_share
         h = p.h_cg or 0.0
         # load change per m/s² of acceleration: (front, rear) ratio to the static load
         slope_drive = (-h / (G * p.lr), h / (G * p.lf))
         peaks = (share * p.Fyf_max, share * p.Fyr_max)
+        # a driven axle the pedal alone can saturate gets no credit for the load its own
+        # acceleration would transfer onto it (the unloading of a driven front axle stays)
+        credit = (slope_drive if self.drive_grip_ratio() <= 1.0
+                  else tuple(min(k, 0.0) for k in slope_drive))
         hi = np.full(Ff.shape, np.inf)
-        for F_y, peak, part, slope in zip((Ff, Fr), peaks, (1.0 - rear, rear), slope_drive):
+        for F_y, peak, part, slope in zip((Ff, Fr), peaks, (1.0 - rear, rear), credit):
             if part > 0:
                 hi = np.minimum(hi, axle_room(F_y, peak, part * p.m, slope))
         lo = np.full(Ff.shape, -np.inf)
@@ -221,6 +234,22 @@ class PlanAProblem:
                 if part > 0:
                     lo = np.maximum(lo, -axle_room(F_y, peak, part * p.m, -slope))
         return lo / p.K_p, hi / p.K_p
+
+    def drive_grip_ratio(self) -> float:
+        """The full drive pedal's acceleration (``K_p`` × :attr:`ped_hi`, m/s²) over the
+        acceleration at which the drive alone saturates the first driven axle (its peak
+        ``Fyf_max`` / ``Fyr_max`` at the load the drive transfers onto or off it, no lateral
+        force; :func:`~dartmpc.vehicle.traction.axle_room`): above 1 the pedal alone can
+        spin the driven wheels."""
+        p, rear = self.model, self._drive_rear_share
+        h = p.h_cg or 0.0
+        zero = np.zeros(1)
+        a_sat = math.inf
+        for peak, part, slope in ((p.Fyf_max, 1.0 - rear, -h / (G * p.lr)),
+                                  (p.Fyr_max, rear, h / (G * p.lf))):
+            if part > 0:
+                a_sat = min(a_sat, float(axle_room(zero, peak, part * p.m, slope)[0]))
+        return p.K_p * self.ped_hi / a_sat
 
     def to_car_pedal(self, U: NDArray) -> NDArray:
         """QP pedal (acceleration / K_p) → the car's pedal in [-1, 1] (a copy of ``U``)."""
