@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from functools import lru_cache
 
@@ -383,6 +384,21 @@ def test_guard_tolerances_per_qp_and_checked():
     for bad in ({"eps": 0.0}, {"eps_rel": -1e-5}, {"collision_eps_rel": 1.0}):
         with pytest.raises(ConfigError, match="eps"):
             GuardConfig(**bad)
+
+
+def test_guard_collision_qp_solver_settings_reach_osqp():
+    """The QP with collision rows equilibrates with 10 Ruiz passes and adapts rho at a factor
+    3, the QP without them keeps Plan A's 2 passes and OSQP's factor 5 (docs/tuning.md,
+    "Plan B"); the settings reach the solver, and a factor below 1 is refused."""
+    cfg = GuardConfig()
+    free, traffic = cfg.mpc_config(traffic=False), cfg.mpc_config()
+    assert (free.scaling, free.adaptive_rho_tolerance) == (2, 5.0)
+    assert (traffic.scaling, traffic.adaptive_rho_tolerance) == (10, 3.0)
+    osqp_settings = TubeMPC(traffic)._prob.settings
+    assert (osqp_settings.scaling, osqp_settings.adaptive_rho_tolerance) == (10, 3.0)
+    for bad in (0.5, math.inf):
+        with pytest.raises(ConfigError, match="adaptive_rho_tolerance"):
+            replace(traffic, adaptive_rho_tolerance=bad)
 
 
 @pytest.mark.parametrize("field, index, value", [

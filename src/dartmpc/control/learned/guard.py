@@ -206,6 +206,13 @@ class GuardConfig:
                          eps_abs=self.eps,
                          eps_rel=self.collision_eps_rel if traffic else self.eps_rel,
                          rho=0.1, adaptive_rho=True,   # OSQP's defaults (rho tuned for Plan A)
+                         # with collision rows: 10 Ruiz passes and rho adapted at a factor 3,
+                         # which halve the tail of the QPs where passing is barely feasible
+                         # (a collision row's multiplier climbing from 0 to ~200);
+                         # without, Plan A's 2 passes and OSQP's factor 5 (docs/tuning.md,
+                         # "Plan B")
+                         scaling=10 if traffic else 2,
+                         adaptive_rho_tolerance=3.0 if traffic else 5.0,
                          check_termination=10,   # as verified (Plan A checks every 5)
                          max_iter=10000,
                          # discretize_batch's structural zeros left out, as in Plan A's QP

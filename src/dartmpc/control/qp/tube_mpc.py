@@ -138,6 +138,10 @@ class MPCConfig:
     # iterations (docs/tuning.md, "QP solver settings")
     rho: float = 0.02
     adaptive_rho: bool = True
+    # OSQP adapts rho (every 25 iterations) only when its estimate differs from the current
+    # one by more than this factor (OSQP's default 5); the guard's QP with collision rows
+    # adapts at 3 (docs/tuning.md, "Plan B")
+    adaptive_rho_tolerance: float = 5.0
     # entries of the dynamics blocks [A_k | B_k] (7 × 9 of 0/1, row-major) that may be nonzero;
     # the others are left out of the constraint matrix (fewer nonzeros to scale, factorise and
     # multiply: ~50 µs per Plan A cycle with model.DYNAMICS_PATTERN). None: dense
@@ -164,6 +168,9 @@ class MPCConfig:
             raise ConfigError(f"MPC scaling (Ruiz passes) must be >= 0, got {self.scaling}")
         if not (self.rho > 0 and math.isfinite(self.rho)):
             raise ConfigError(f"MPC rho (OSQP step size) must be > 0, got {self.rho}")
+        if not (self.adaptive_rho_tolerance >= 1 and math.isfinite(self.adaptive_rho_tolerance)):
+            raise ConfigError(f"MPC adaptive_rho_tolerance must be a finite factor >= 1, got "
+                              f"{self.adaptive_rho_tolerance!r}")
         if self.check_termination < 1:
             raise ConfigError(f"MPC check_termination must be >= 1, got {self.check_termination}")
         if not (self.soft_tol >= 0 and math.isfinite(self.soft_tol)):
@@ -584,6 +591,7 @@ class TubeMPC:
                    polishing=False, verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
                    max_iter=cfg.max_iter, check_termination=cfg.check_termination, rho=cfg.rho,
                    adaptive_rho=cfg.adaptive_rho, adaptive_rho_interval=25,
+                   adaptive_rho_tolerance=cfg.adaptive_rho_tolerance,
                    scaling=cfg.scaling, **extra)
         return prob
 
