@@ -176,3 +176,33 @@ def test_dart_gp_laps_clean_told_an_actuation_delay_of_0_15_s():
     assert res["completed"] and res["clean"]
     assert res["boundary_violations"] == 0 and res["fallback_cycles"] == 0
     assert res["max_abs_e1_m"] < 1.0
+
+
+def test_plan_a_computes_its_schedules_gain_shares_when_built(monkeypatch):
+    """No cycle computes a delayed gain share at one of the schedule's operating points (a
+    few ms each, which made the tail of a run with opponents): the controller has them all
+    once it is built, the same shares a cycle would compute."""
+    from fakes import StraightReference
+
+    import dartmpc.control.controllers.plan_a as plan_a
+
+    sched = TubeSchedule.build(P, 0.05, W)
+    c = plan_a.PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 30.0), P,
+                               compensation="full", t_a=0.1, tube=sched)
+    m = round(0.1 / c.compensation.step)
+    tubes = [t for row in sched.tubes for t in row]
+    want = {}
+    for t in tubes:
+        K = np.array(t.K, dtype=float)
+        K[:, MODEL.index.S] = 0.0
+        x, u = operating_point(t.vx, c.solver.model)
+        A, B, _ = discretize(x, u, t.kappa, c.solver.model, c.compensation.step)
+        want[id(t)] = K * delayed_gain_share(A, B, K, m)
+
+    def computed_in_a_cycle(*a, **k):
+        raise AssertionError("a gain share computed after construction")
+
+    monkeypatch.setattr(plan_a, "delayed_gain_share", computed_in_a_cycle)
+    for t in tubes:
+        K, _ = c.solver._tube_at(t.vx, t.kappa)
+        np.testing.assert_array_equal(K, want[id(sched.at(t.vx, t.kappa))])

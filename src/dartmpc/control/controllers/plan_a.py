@@ -416,6 +416,18 @@ class PlanAStrategy:
             share = shares[key] = delayed_gain_share(A, B, K, m)
         return share
 
+    def prefill_gain_shares(self) -> None:
+        """The delayed gain share (:meth:`_gain_share`) of every cached tube's gain (without a
+        tube: the LQR gain's) at the actuation delay the limits assume now, computed here
+        rather than in the first cycle at each of the schedule's operating points (~3 ms
+        each: those cycles made the tail of a run with opponents). Called by the controller
+        once ``compensation`` and ``limits_t_a`` are set; a share for another delay or
+        K_delta is still computed when first needed."""
+        if self.tube is None:
+            self._tube_at(self.cfg.nominal_speed, 0.0)
+        for e in self._tube_cache.values():
+            self._gain_share(e.shares, e.K, e.tube.vx, e.tube.kappa)
+
     def _cache_tubes(self) -> None:
         """Entries for every tube of the schedule in use (no cycle computes one), and only
         those."""
@@ -608,6 +620,7 @@ class PlanAController(DelayAwareController):
         super().__init__(PlanAStrategy(reference, speed, params, compensation=compensation,
                                        **strategy),
                          reference, compensation=compensation, t_a=t_a, estimator=estimator)
+        self.solver.prefill_gain_shares()
 
     def inject_solver_failures(self, k: int) -> None:
         """Fault injection (:mod:`dartmpc.sim.faults`): the next ``k`` QP solves fail."""
