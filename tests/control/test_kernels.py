@@ -132,6 +132,56 @@ def test_building_a_controller_compiles_its_cycle_kernels():
                     t_a=0.03)
     PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), LIN_PARAMS)
     assert kernels.rollout_steps.signatures and kernels.augmented_entries.signatures
-    assert kernels.zoh_exponential.signatures
+    assert kernels.zoh_exponential.signatures and kernels.traction_bounds.signatures
+    assert kernels.qp_vectors.signatures
     FrenetPlanner(UniformLane(4.0, 4.0), 20.0)
     assert planning_kernels.best_candidate.signatures
+
+
+# the friction ellipse's edge cases: a force saturating the axle alone, zero, -0, NaN, ±inf
+_FORCES = np.concatenate([np.random.default_rng(3).normal(0.0, 6000.0, 400),
+                          [np.nan, np.inf, -np.inf, 0.0, -0.0, 8000.0, -8000.0, 9000.0]])
+
+
+@pytest.mark.parametrize("peak, mass_part, slope", [
+    (8000.0, 800.0, 0.05), (8000.0, 800.0, -0.05), (8000.0, 0.0, 0.0), (8000.0, 400.0, -0.05),
+    (8000.0, 800.0, 1.0), (9300.0, 1200.0, -0.03), (5000.0, 100.0, 0.1), (8000.0, 400.0, 0.05)])
+def test_compiled_axle_room_is_the_numpy_one(peak, mass_part, slope):
+    """The scalar axle room (the compiled kernel's source) and its numba instance give
+    :func:`axle_room`'s numbers bit for bit on every branch of the quadratic (A > 0, A < 0,
+    A = 0 with (8000, 400, ±0.05)), NaN and infinite forces included."""
+    from dartmpc.control.model import kernels
+    from dartmpc.vehicle.traction import axle_quadratic, axle_room, axle_room_scalar
+
+    want = axle_room(_FORCES, peak, mass_part, slope)
+    A, B, peak2 = axle_quadratic(peak, mass_part, slope)
+    for room in (axle_room_scalar, kernels._axle_room):
+        got = np.array([room(float(f), A, B, peak2, slope) for f in _FORCES])
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("rear, brake_front", [(1.0, 0.6), (0.0, 0.65), (0.5, None)])
+def test_compiled_traction_limits_are_the_numpy_ones(rear, brake_front):
+    """Plan A's traction limits through the compiled kernel equal the numpy path's bit for bit
+    (rear, front and all-wheel drive; without the combined-slip spec values only the drive
+    bound at the static loads, the brake one -inf), NaN forces propagated to both bounds."""
+    from dartmpc.control.controllers.plan_a import PlanAConfig
+    from dartmpc.control.qp.plan_a_problem import PlanAProblem
+    from dartmpc.control.qp.tube_mpc import MPCConfig
+    from fakes import StraightReference
+
+    spec = ({} if brake_front is None else
+            {"h_cg": 0.55, "drive_front_share": 1.0 - rear, "brake_front_share": brake_front})
+    sat = replace(SAT_PARAMS, Fyf_max=9300.0, Fyr_max=8600.0, **spec)
+    prob = PlanAProblem(StraightReference(), lambda s: np.full(np.shape(s), 20.0),
+                        replace(PlanAConfig(), mpc=MPCConfig()), sat, sat, drive_rear_share=rear)
+    Ff, Fr = _FORCES[:200].copy(), _FORCES[200:400].copy()
+    Ff[:8], Fr[-8:] = _FORCES[400:], _FORCES[400:]
+    got = prob.traction_limits(Ff, Fr)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr("dartmpc.control.qp.plan_a_problem.compiled_traction_bounds", lambda: None)
+        want = prob.traction_limits(Ff, Fr)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isnan(got[1]).any() and (brake_front is None or np.isnan(got[0]).any())
+    assert brake_front is not None or np.all(got[0] == -np.inf)

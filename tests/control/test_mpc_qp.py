@@ -423,3 +423,77 @@ def test_stage_weights_scale_the_state_cost_per_step():
     for bad in ((1.0,) * CFG.N, (1.0,) * CFG.N + (-0.1,)):
         with pytest.raises(ConfigError, match="stage_weights"):
             replace(CFG, stage_weights=bad)
+
+
+def _both_data_paths(mpc: TubeMPC, d: QPData):
+    """(compiled, numpy) results of the QP data of ``d``: (Ax, q, lh, s0, refusal) or the
+    ConfigError's message."""
+    from dartmpc.control.model.dynamics import compiled_qp_vectors
+
+    out = []
+    for run in (lambda: mpc._compiled_data(compiled_qp_vectors(), d),
+                lambda: mpc._numpy_data(d)):
+        try:
+            out.append(run())
+        except ConfigError as exc:
+            out.append(str(exc))
+    return out
+
+
+@pytest.mark.parametrize("s0", [0.0, 10.0, 4321.5, 3e20])
+def test_compiled_qp_data_are_the_numpy_ones(s0):
+    """The compiled QP data of a cycle (numba; progress relative to the start, assembly and
+    the checks before OSQP in one call) equal the numpy path's bit for bit: with and without
+    extra rows, anywhere on the lap (and with a diverged s, which is not translated), s in the
+    state box, and on data the checks refuse (NaN, huge, empty bounds, left-out entries)."""
+    pytest.importorskip("numba")
+    from dartmpc.control.model.dynamics import DYNAMICS_PATTERN, discretize_batch
+
+    rng = np.random.default_rng(int(s0) % 1000)
+    cfgs = (CFG, replace(CFG, max_extra_rows=0, dynamics_pattern=DYNAMICS_PATTERN),
+            replace(CFG, box_states=(I.E2, I.S), dynamics_pattern=DYNAMICS_PATTERN))
+    for cfg in cfgs:
+        mpc = TubeMPC(cfg)
+        N, M = cfg.N, cfg.max_extra_rows
+        d = make_data(cfg, x0(e1=0.3, v=25.0), v=25.0, kappa=0.01)
+        if cfg.dynamics_pattern is not None:   # exact structural zeros
+            X = np.tile(d.x_init, (N, 1))
+            X[:, I.S] += 25.0 * cfg.dt * np.arange(N)
+            d.A, d.B, d.c = discretize_batch(X, np.zeros((N, 2)), np.full(N, 0.01), P, cfg.dt)
+        d.x_init = d.x_init.copy()
+        d.x_init[I.S] = s0
+        d.x_ref = d.x_ref + rng.normal(size=d.x_ref.shape)
+        d.c = d.c + rng.normal(size=d.c.shape) * 1e-3
+        d.u_prev = rng.normal(size=2) * 0.1
+        if M:
+            d.extra_A = np.zeros((N, M, 7))
+            d.extra_A[:, :, [I.E1, I.S]] = rng.normal(size=(N, M, 2))
+            d.extra_b = rng.normal(size=(N, M)) + 5.0
+        cases = [d, replace(d, extra_A=None, extra_b=None)]
+        bad = replace(d, e1_left=d.e1_left.copy())
+        bad.e1_left[3] = np.nan
+        cases.append(bad)
+        bad = replace(d, x_ref=d.x_ref.copy())
+        bad.x_ref[4, I.VX] = 2e20
+        cases.append(bad)
+        bad = replace(d, box_lb=d.box_lb.copy())
+        bad.box_lb[5, 0] = np.inf
+        cases.append(bad)
+        bad = replace(d, u_lb=d.u_lb.copy())
+        bad.u_lb[2, 1] = 5.0                             # above its upper bound
+        cases.append(bad)
+        if cfg.dynamics_pattern is not None:
+            for value in (1e-3, np.nan):
+                bad = replace(d, A=d.A.copy(), B=d.B.copy())
+                bad.A[3, I.VX, I.E2] = value             # left out of the pattern
+                cases.append(bad)
+        for case in cases:
+            got, want = _both_data_paths(mpc, case)
+            if isinstance(want, str):
+                assert got == want
+                continue
+            for a, b in zip(got, want, strict=True):
+                if isinstance(b, np.ndarray):
+                    np.testing.assert_array_equal(a, b)
+                else:
+                    assert a == b

@@ -20,6 +20,7 @@ Units: SI (m, s, N, kg); results are accelerations ``F / m`` (m/s², ≥ 0).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -108,9 +109,8 @@ def axle_room(F_y: ArrayLike, peak: float, mass_part: float, slope: float) -> ND
     a = 0 (exact, vectorised): 0 when ``F_y`` alone saturates the axle, ``inf`` when it never
     limits, at most the lift-off ``-1/slope``."""
     F_y = np.asarray(F_y, dtype=float)
-    A = mass_part * mass_part - (peak * slope) ** 2
-    B = -2.0 * peak * peak * slope
-    C = F_y * F_y - peak * peak
+    A, B, peak2 = axle_quadratic(peak, mass_part, slope)
+    C = F_y * F_y - peak2
     disc = B * B - 4.0 * A * C
     root = np.sqrt(np.maximum(disc, 0.0))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -125,3 +125,32 @@ def axle_room(F_y: ArrayLike, peak: float, mass_part: float, slope: float) -> ND
     if slope < 0:
         a = np.minimum(a, -1.0 / slope)                # the axle would lift off
     return np.maximum(a, 0.0)
+
+
+def axle_quadratic(peak: float, mass_part: float, slope: float) -> tuple[float, float, float]:
+    """The coefficients ``(A, B, peak²)`` of :func:`axle_room`'s quadratic ``A a² + B a + C``
+    (``C = F_y² − peak²``; arguments as there)."""
+    return mass_part * mass_part - (peak * slope) ** 2, -2.0 * peak * peak * slope, peak * peak
+
+
+def axle_room_scalar(F_y: float, A: float, B: float, peak2: float, slope: float) -> float:
+    """:func:`axle_room` of one lateral force ``F_y`` (N) from its quadratic's coefficients
+    (:func:`axle_quadratic`): the same arithmetic in floats, NaN propagated as numpy does —
+    the source of the compiled traction limits (:mod:`dartmpc.control.model.kernels`; tested
+    equal to :func:`axle_room`)."""
+    C = F_y * F_y - peak2
+    disc = B * B - 4.0 * A * C
+    root = math.sqrt(disc if (disc >= 0.0 or disc != disc) else 0.0)
+    if A > 0:
+        a = (-B + root) / (2.0 * A)
+    elif A < 0:
+        smaller = (-B + root) / (2.0 * A)
+        a = smaller if (disc > 0 and smaller >= 0) else math.inf
+    else:
+        a = math.inf if B <= 0 else -C / B
+    if C > 0:
+        a = 0.0
+    if slope < 0:
+        lift = -1.0 / slope
+        a = a if (a <= lift or a != a) else lift      # np.minimum
+    return a if (a >= 0.0 or a != a) else 0.0         # np.maximum

@@ -303,6 +303,22 @@ def compiled_replay() -> Callable[..., None] | None:
 
 
 @lru_cache(maxsize=1)
+def compiled_traction_bounds() -> Callable[..., None] | None:
+    """:func:`dartmpc.control.model.kernels.traction_bounds` (Plan A's traction limits), or None
+    (as :func:`_compiled_kernel`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.traction_bounds
+
+
+@lru_cache(maxsize=1)
+def compiled_qp_vectors() -> Callable[..., int] | None:
+    """:func:`dartmpc.control.model.kernels.qp_vectors` (Plan A's QP data of a cycle), or None
+    (as :func:`_compiled_kernel`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.qp_vectors
+
+
+@lru_cache(maxsize=1)
 def compiled_policy_rollout() -> Callable[..., bool] | None:
     """:func:`dartmpc.control.model.kernels.policy_rollout_mlp` (Plan B's policy rollout with an MLP
     policy), or None (as :func:`_compiled_kernel`)."""
@@ -330,6 +346,8 @@ def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
     if kappa is not None and kappa.tables is not None:
         rollout(x, u, kappa, p, 0.01)
     discretize_batch(x[None], u, np.zeros(1), p, 0.05, forces=True)
+    compiled_traction_bounds()(np.zeros(1), np.zeros(1), np.zeros((1, 6)), 1.0,
+                               np.empty(1), np.empty(1))
     if kappa is not None and kappa.tables is not None:
         nx = MODEL.nx
         X = np.empty((2, nx))

@@ -24,7 +24,12 @@ evaluations per sub-step.
 numba's cache of a function checks only that function's own source file, and these kernels
 compile the declaration's functions into themselves: :func:`_drop_stale_cache` removes this
 module's cached machine code when a source they compile in (the declaration, the generated
-linearisation, the angle wrap) changes.
+linearisation, the angle wrap, the axle's friction room) changes.
+
+:func:`traction_bounds` is Plan A's traction limits on the pedal
+(``PlanAProblem.traction_limits``): every axle's room of
+:func:`dartmpc.vehicle.traction.axle_room_scalar` at every step in one call, instead of ~25
+numpy calls on 30-element arrays per axle.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ from numba import njit
 from dartmpc import angles
 from dartmpc.angles import wrap_scalar
 from dartmpc.control.model import _linearisation, declaration
+from dartmpc.vehicle import traction
 
 
 def _drop_stale_cache() -> None:
@@ -46,7 +52,8 @@ def _drop_stale_cache() -> None:
     (SHA-256 of those sources kept next to the cache); a no-op where that folder is not
     writable."""
     deps = hashlib.sha256(b"".join(Path(m.__file__).read_bytes()
-                                   for m in (declaration, _linearisation, angles))).hexdigest()
+                                   for m in (declaration, _linearisation, angles, traction))
+                          ).hexdigest()
     cache = Path(__file__).with_name("__pycache__")
     stamp = cache / "kernels.deps"
     try:
@@ -103,6 +110,34 @@ def augmented_entries(X: np.ndarray, U: np.ndarray, kap: np.ndarray, pv: np.ndar
         else:
             Ff, Fr = _write(M[k], _lin_linear(X[k], U[k], kap[k], pv), _POS_LINEAR, h)
         forces[0, k], forces[1, k] = Ff, Fr
+
+
+# --- Plan A's traction limits (plan_a_problem.PlanAProblem.traction_limits) ------------------
+_axle_room = njit(cache=True)(traction.axle_room_scalar)
+
+
+@njit(cache=True)
+def traction_bounds(Ff: np.ndarray, Fr: np.ndarray, axles: np.ndarray, K_p: float,
+                    lo: np.ndarray, hi: np.ndarray) -> None:
+    """``hi[k]`` = the smallest drive room, ``lo[k]`` = minus the smallest brake room of the
+    axle rows ``axles`` (m, 6: lateral force 0 = ``Ff`` / 1 = ``Fr`` (N), bound +1 = drive /
+    -1 = brake, the quadratic's ``A``, ``B``, ``peak²`` and ``slope`` of
+    :func:`dartmpc.vehicle.traction.axle_quadratic`) at step k, both divided by ``K_p``
+    (m/s² per model pedal): ``∓inf / K_p`` without a row of that kind. The rows are taken in
+    order and NaN propagates, as ``np.minimum`` / ``np.maximum`` in the numpy path."""
+    for k in range(Ff.shape[0]):
+        h = math.inf
+        low = -math.inf
+        for j in range(axles.shape[0]):
+            F = Ff[k] if axles[j, 0] == 0.0 else Fr[k]
+            r = _axle_room(F, axles[j, 2], axles[j, 3], axles[j, 4], axles[j, 5])
+            if axles[j, 1] > 0.0:
+                h = h if (h <= r or h != h) else r
+            else:
+                r = -r
+                low = low if (low >= r or low != low) else r
+        lo[k] = low / K_p
+        hi[k] = h / K_p
 
 
 # --- the nonlinear model and its RK4 rollout (model._f_scalar / model.rollout) ------------------
@@ -426,3 +461,144 @@ def zoh_exponential(M: np.ndarray, order: int, squarings: int, out: np.ndarray) 
             _top_product(G, G, 0.0, 1.0, T)
             G, T = T, G
         out[k] = G
+
+
+# --- Plan A's QP data (qp.tube_mpc.TubeMPC.solve) -------------------------------------------
+_HUGE = 1e20   # tube_mpc._HUGE: beyond it a datum is a diverged state
+#: flags of :func:`qp_vectors`: data not finite / beyond _HUGE (Ax, q, the bounds), empty
+#: bounds, left-out dynamics entries nonzero and finite (A, B: a caller's error), not finite
+QP_AX, QP_Q, QP_BOUNDS, QP_EMPTY, QP_OUT_A, QP_OUT_B, QP_OUT_NONFINITE = 1, 2, 4, 8, 16, 32, 64
+
+
+@njit(cache=True, inline="always")
+def _huge(v: float) -> bool:
+    return not abs(v) < _HUGE       # NaN too
+
+
+@njit(cache=True)
+def _left_out(flat: np.ndarray, idx: np.ndarray) -> tuple[bool, bool]:
+    """(any entry at ``idx`` nonzero (NaN counts), all of them finite)."""
+    nonzero, finite = False, True
+    for t in range(idx.shape[0]):
+        w = flat[idx[t]]
+        if w != 0.0:
+            nonzero = True
+        if not math.isfinite(w):
+            finite = False
+    return nonzero, finite
+
+
+@njit(cache=True)
+def qp_vectors(x_init: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.ndarray,
+               x_ref: np.ndarray, u_lb: np.ndarray, u_ub: np.ndarray, u_prev: np.ndarray,
+               du_max: np.ndarray, lag: np.ndarray, e1_left: np.ndarray, e1_right: np.ndarray,
+               cbf_left: np.ndarray, cbf_right: np.ndarray, box_lb: np.ndarray,
+               box_ub: np.ndarray, extra_A: np.ndarray, extra_b: np.ndarray, qN: np.ndarray,
+               rel: bool, s0: float, s_box: int, keep_A: np.ndarray, keep_B: np.ndarray,
+               out_A: np.ndarray, out_B: np.ndarray, extra_cols: np.ndarray,
+               layout: np.ndarray, Q2: np.ndarray, Rd2: np.ndarray, vals: np.ndarray,
+               perm: np.ndarray, Ax: np.ndarray, q: np.ndarray, lo: np.ndarray,
+               hi: np.ndarray) -> int:
+    """``TubeMPC.solve``'s data of one cycle in one call: the QP data (``QPData``'s arrays,
+    C-contiguous; ``extra_A`` / ``extra_b`` of shape (0, 0, 7) / (0, 0) for none) posed
+    relative to the start when ``rel`` (``s ← s − s0``, ``TubeMPC._relative_to_start``'s
+    arithmetic; ``s_box`` the box column of s or −1), written into the constraint values
+    ``Ax`` (through ``vals``, the COO values whose first ``layout[11]`` are the constant
+    ones, and ``perm``), ``q`` and the bounds ``lo`` / ``hi`` (both holding the templates on
+    entry) as ``TubeMPC._assemble`` writes them; ``qN`` is ``q``'s terminal part, computed by
+    the caller. ``layout``: the variable offsets ``ox``, ``ou`` and the first rows of the
+    dynamics, initial-condition, input, rate, steering-lag, box, e1, CBF and extra blocks.
+    Returns the ``QP_*`` flags of the checks ``TubeMPC.solve`` makes before OSQP (0: none)."""
+    N, nx = A.shape[0], A.shape[1]
+    nu, nb = B.shape[2], box_lb.shape[1]
+    S = _S
+    ox, ou, r_dyn, r_init, r_u, r_rate = layout[0], layout[1], layout[2], layout[3], layout[4], layout[5]
+    r_lag, r_box, r_e1, r_cbf, r_extra, o = (layout[6], layout[7], layout[8], layout[9],
+                                            layout[10], layout[11])
+    Af, Bf = A.reshape(-1), B.reshape(-1)
+    for t in range(keep_A.shape[0]):
+        vals[o + t] = -Af[keep_A[t]]
+    o += keep_A.shape[0]
+    for t in range(keep_B.shape[0]):
+        vals[o + t] = -Bf[keep_B[t]]
+    o += keep_B.shape[0]
+    if extra_A.shape[0] > 0:
+        M, ne = extra_A.shape[1], extra_cols.shape[0]
+        for k in range(N):
+            for j in range(M):
+                for i in range(ne):
+                    vals[o + (k * M + j) * ne + i] = extra_A[k, j, extra_cols[i]]
+    else:
+        for t in range(o, vals.shape[0]):
+            vals[t] = 0.0
+    flags = 0
+    for t in range(perm.shape[0]):
+        v = vals[perm[t]]
+        Ax[t] = v
+        if _huge(v):
+            flags |= QP_AX
+    for k in range(N):
+        for i in range(nx):
+            xr = x_ref[k, i] - s0 if (rel and i == S) else x_ref[k, i]
+            q[ox + nx * k + i] = Q2[k, i] * xr
+    for i in range(nx):
+        q[ox + nx * N + i] = qN[i]
+    for j in range(nu):
+        q[ou + j] = Rd2[j] * u_prev[j]
+    for k in range(N):
+        for i in range(nx):
+            ci = c[k, i]
+            if rel:
+                ci = ci + s0 * A[k, i, S]
+                if i == S:
+                    ci -= s0
+            lo[r_dyn + nx * k + i] = ci
+            hi[r_dyn + nx * k + i] = ci
+    for i in range(nx):
+        xi = 0.0 if (rel and i == S) else x_init[i]
+        lo[r_init + i] = xi
+        hi[r_init + i] = xi
+    for k in range(N):
+        for j in range(nu):
+            lo[r_u + nu * k + j] = u_lb[k, j]
+            hi[r_u + nu * k + j] = u_ub[k, j]
+            lo[r_rate + nu * k + j] = -du_max[j]
+            hi[r_rate + nu * k + j] = du_max[j]
+        lo[r_lag + k] = -lag[k]
+        hi[r_lag + k] = lag[k]
+        for j in range(nb):
+            bl, bu = box_lb[k, j], box_ub[k, j]
+            if rel and j == s_box:
+                bl -= s0
+                bu -= s0
+            lo[r_box + nb * k + j] = bl
+            hi[r_box + nb * k + j] = bu
+        hi[r_e1 + 2 * k] = e1_left[k]
+        lo[r_e1 + 2 * k + 1] = -e1_right[k]
+        hi[r_cbf + 2 * k] = cbf_left[k]
+        lo[r_cbf + 2 * k + 1] = -cbf_right[k]
+    for j in range(nu):
+        lo[r_rate + j] += u_prev[j]
+        hi[r_rate + j] += u_prev[j]
+    if extra_b.shape[0] > 0:
+        M = extra_b.shape[1]
+        for k in range(N):
+            for j in range(M):
+                b = extra_b[k, j] - s0 * extra_A[k, j, S] if rel else extra_b[k, j]
+                hi[r_extra + M * k + j] = b
+    for t in range(q.shape[0]):
+        if _huge(q[t]):
+            flags |= QP_Q
+    for t in range(lo.shape[0]):
+        a, b = lo[t], hi[t]
+        if (_huge(a) and abs(a) != math.inf) or (_huge(b) and abs(b) != math.inf):
+            flags |= QP_BOUNDS
+        if a == math.inf or b == -math.inf or a > b:
+            flags |= QP_EMPTY
+    nonzero, finite = _left_out(Af, out_A)
+    if nonzero:
+        flags |= QP_OUT_A if finite else QP_OUT_NONFINITE
+    nonzero, finite = _left_out(Bf, out_B)
+    if nonzero:
+        flags |= QP_OUT_B if finite else QP_OUT_NONFINITE
+    return flags

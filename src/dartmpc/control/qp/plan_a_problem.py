@@ -31,12 +31,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dartmpc.control.model.declaration import MODEL
-from dartmpc.control.model.dynamics import ControllerParams, discretize_batch
+from dartmpc.control.model.dynamics import (
+    ControllerParams,
+    compiled_traction_bounds,
+    discretize_batch,
+)
 from dartmpc.control.model.pedal import PedalMap
 from dartmpc.control.qp.tube_mpc import QPData
 from dartmpc.track.track import lane_widths
 from dartmpc.vehicle.params import G
-from dartmpc.vehicle.traction import axle_room
+from dartmpc.vehicle.traction import axle_quadratic, axle_room, axle_room_scalar
 
 I = MODEL.index   # the controller model's state roles
 
@@ -223,6 +227,20 @@ class PlanAProblem:
         # acceleration would transfer onto it (the unloading of a driven front axle stays)
         credit = (slope_drive if self.drive_grip_ratio() <= 1.0
                   else tuple(min(k, 0.0) for k in slope_drive))
+        kernel = compiled_traction_bounds()
+        if kernel is not None:   # the same arithmetic, compiled (dartmpc.control.model.kernels)
+            rows = [(j, 1.0, *axle_quadratic(peak, part * p.m, slope), slope)
+                    for j, (peak, part, slope) in enumerate(zip(peaks, (1.0 - rear, rear),
+                                                                credit)) if part > 0]
+            if p.brake_front_share is not None:
+                bf = p.brake_front_share
+                rows += [(j, -1.0, *axle_quadratic(peak, part * p.m, -slope), -slope)
+                         for j, (peak, part, slope) in enumerate(zip(peaks, (bf, 1.0 - bf),
+                                                                     slope_drive)) if part > 0]
+            lo, hi = np.empty(Ff.shape), np.empty(Ff.shape)
+            kernel(np.ascontiguousarray(Ff, dtype=float), np.ascontiguousarray(Fr, dtype=float),
+                   np.array(rows, dtype=float).reshape(-1, 6), float(p.K_p), lo, hi)
+            return lo, hi
         hi = np.full(Ff.shape, np.inf)
         for F_y, peak, part, slope in zip((Ff, Fr), peaks, (1.0 - rear, rear), credit):
             if part > 0:
@@ -243,12 +261,12 @@ class PlanAProblem:
         spin the driven wheels."""
         p, rear = self.model, self._drive_rear_share
         h = p.h_cg or 0.0
-        zero = np.zeros(1)
         a_sat = math.inf
         for peak, part, slope in ((p.Fyf_max, 1.0 - rear, -h / (G * p.lr)),
                                   (p.Fyr_max, rear, h / (G * p.lf))):
-            if part > 0:
-                a_sat = min(a_sat, float(axle_room(zero, peak, part * p.m, slope)[0]))
+            if part > 0:   # axle_room of no lateral force, in floats (the same number)
+                a_sat = min(a_sat, axle_room_scalar(
+                    0.0, *axle_quadratic(peak, part * p.m, slope), slope))
         return p.K_p * self.ped_hi / a_sat
 
     def to_car_pedal(self, U: NDArray) -> NDArray:

@@ -66,6 +66,7 @@ import scipy.sparse as sp
 from osqp import SolverStatus
 
 from dartmpc.control.model.declaration import MODEL
+from dartmpc.control.model.dynamics import compiled_qp_vectors
 from dartmpc.errors import ConfigError
 
 NX, NU = MODEL.nx, MODEL.nu   # the controller model's state / input sizes
@@ -82,6 +83,11 @@ def _sane(v: np.ndarray, allow_inf: bool = False) -> bool:
         return bool(v.size == 0 or max(v.max(), -v.min()) < _HUGE)   # False on NaN and inf too
     w = np.abs(v)
     return bool(((w < _HUGE) | (w == _INF)).all())  # NaN fails both
+
+
+_NO_EXTRA_A = np.zeros((0, 0, NX))   # the compiled data's "no extra rows"
+_NO_EXTRA_B = np.zeros((0, 0))
+_NO_INDEX = np.zeros(0, dtype=np.int64)
 
 
 MAX_HORIZON = 400
@@ -409,8 +415,18 @@ class TubeMPC:
             ("du_max", (NU,)), ("steer_lag_max", (N,)), ("e1_left", (N,)), ("e1_right", (N,)),
             ("cbf_left", (N,)), ("cbf_right", (N,)), ("box_lb", (N, self.nb)),
             ("box_ub", (N, self.nb)))
+        self._layout = np.array([self.ox, self.ou, self.r_dyn, self.r_init, self.r_u,
+                                 self.r_rate, self.r_lag, self.r_box, self.r_e1, self.r_cbf,
+                                 self.r_extra, self._nconst], dtype=np.int64)
+        S = MODEL.index.S
+        self._s_box = cfg.box_states.index(S) if S in cfg.box_states else -1
+        out = dict(self._dyn_out)
+        self._dyn_out_idx = tuple(out.get(name, _NO_INDEX) for name in ("A", "B"))
         self._prob = self._setup()
         self._osqp = _OSQPSession(self._prob, fast=fast_path)
+        kernel = compiled_qp_vectors()
+        if kernel is not None:   # compiled (or loaded from numba's cache) now, not in a cycle
+            self._compiled_data(kernel, self._placeholder())
         self._time_limit = cfg.time_limit
         self._y_prev: np.ndarray | None = None
         self._shift_maps: dict[int, np.ndarray] = {}
@@ -720,6 +736,74 @@ class TubeMPC:
         return replace(d, x_init=x_init, x_ref=x_ref, c=c, box_lb=box_lb, box_ub=box_ub,
                        extra_b=extra_b), s0
 
+    def _placeholder(self) -> QPData:
+        """Zero data of this QP's shapes, with extra rows when it has them."""
+        N, M = self.cfg.N, self.cfg.max_extra_rows
+        data = {name: np.zeros(shape) for name, shape in self._shapes}
+        if M:
+            data.update(extra_A=np.zeros((N, M, NX)), extra_b=np.zeros((N, M)))
+        return QPData(**data)
+
+    def _numpy_data(self, d: QPData) -> tuple[np.ndarray, np.ndarray, np.ndarray, float,
+                                              QPRefusal | None]:
+        """``(Ax, q, lh, s0, refusal)`` of :meth:`solve`: the data posed relative to the start
+        (:meth:`_relative_to_start`, ``s0``) and assembled, and why OSQP must not see them
+        (None: it may); :class:`ConfigError` from :meth:`_left_out_finite`."""
+        rel, s0 = self._relative_to_start(d)
+        Ax, q, lh = self._assemble(rel)
+        lo, hi = lh
+        if not (_sane(Ax) and _sane(q) and _sane(lh, allow_inf=True)
+                and self._left_out_finite(d)):
+            return Ax, q, lh, s0, QPRefusal.NON_FINITE_DATA
+        if lo.max() == _INF or hi.min() == -_INF or (lo > hi).any():
+            return Ax, q, lh, s0, QPRefusal.EMPTY_BOUNDS
+        return Ax, q, lh, s0, None
+
+    def _compiled_data(self, kernel, d: QPData) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                         float, QPRefusal | None]:
+        """:meth:`_numpy_data` in one compiled call
+        (:func:`dartmpc.control.model.kernels.qp_vectors`: the same arithmetic, the same
+        checks in the same order); equal arrays, refusals and errors (tested)."""
+        from dartmpc.control.model import kernels as kn
+
+        S, N = MODEL.index.S, self.cfg.N
+        s0 = float(d.x_init[S])
+        rel = s0 != 0.0 and abs(s0) < _HUGE
+        if not rel:
+            s0 = 0.0
+        xN = np.array(d.x_ref[N], dtype=float)
+        xN[S] -= s0
+        f = np.ascontiguousarray
+        if d.extra_A is None:
+            extra_A, extra_b = _NO_EXTRA_A, _NO_EXTRA_B
+        else:
+            extra_A, extra_b = f(d.extra_A, dtype=float), f(d.extra_b, dtype=float)
+        Ax = np.empty(self._perm.size)
+        q = self._q0.copy()
+        lh = self._lh0.copy()
+        flags = kernel(
+            f(d.x_init, dtype=float), f(d.A, dtype=float), f(d.B, dtype=float),
+            f(d.c, dtype=float), f(d.x_ref, dtype=float), f(d.u_lb, dtype=float),
+            f(d.u_ub, dtype=float), f(d.u_prev, dtype=float), f(d.du_max, dtype=float),
+            f(d.steer_lag_max, dtype=float), f(d.e1_left, dtype=float),
+            f(d.e1_right, dtype=float), f(d.cbf_left, dtype=float), f(d.cbf_right, dtype=float),
+            f(d.box_lb, dtype=float), f(d.box_ub, dtype=float), extra_A, extra_b,
+            self._QN2 @ xN, rel, s0, self._s_box, *self._dyn_in, *self._dyn_out_idx,
+            self._extra_cols, self._layout, self._Q2, self._Rd2, self._coo_vals, self._perm,
+            Ax, q, lh[0], lh[1])
+        refusal = None
+        if flags & (kn.QP_AX | kn.QP_Q | kn.QP_BOUNDS):
+            refusal = QPRefusal.NON_FINITE_DATA
+        elif flags & (kn.QP_OUT_A | kn.QP_OUT_B):
+            name = "A" if flags & kn.QP_OUT_A else "B"
+            raise ConfigError(f"QPData.{name} has nonzero entries outside "
+                              f"MPCConfig.dynamics_pattern")
+        elif flags & kn.QP_OUT_NONFINITE:
+            refusal = QPRefusal.NON_FINITE_DATA
+        elif flags & kn.QP_EMPTY:
+            refusal = QPRefusal.EMPTY_BOUNDS
+        return Ax, q, lh, s0, refusal
+
     # --- solve ----------------------------------------------------------------------------
     def reset_warm_start(self) -> None:
         """Forget the previous solve's multipliers: the next warm start's dual is zero."""
@@ -741,17 +825,16 @@ class TubeMPC:
         self._check(d)
         if warm_shift < 0:
             raise ConfigError(f"warm_shift must be >= 0, got {warm_shift}")
-        rel, s0 = self._relative_to_start(d)
-        Ax, q, lh = self._assemble(rel)
+        kernel = compiled_qp_vectors()
+        if kernel is not None and (d.extra_A is None) == (d.extra_b is None):
+            Ax, q, lh, s0, refusal = self._compiled_data(kernel, d)
+        else:
+            Ax, q, lh, s0, refusal = self._numpy_data(d)
+        if refusal is not None:
+            # OSQP rejects empty bounds (printing to stdout) and would solve the stale problem
+            self._y_prev = None
+            return MPCSolution.refused(refusal)
         lo, hi = lh
-        if not (_sane(Ax) and _sane(q) and _sane(lh, allow_inf=True)
-                and self._left_out_finite(d)):
-            self._y_prev = None
-            return MPCSolution.refused(QPRefusal.NON_FINITE_DATA)
-        if lo.max() == _INF or hi.min() == -_INF or (lo > hi).any():
-            # OSQP rejects such data (printing to stdout) and would solve the stale problem
-            self._y_prev = None
-            return MPCSolution.refused(QPRefusal.EMPTY_BOUNDS)
         t0 = time.perf_counter()
         limit = self.cfg.time_limit if time_limit is None else float(time_limit)
         if limit != self._time_limit:
