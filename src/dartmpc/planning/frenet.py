@@ -63,6 +63,20 @@ def _compiled_candidates() -> Callable[..., tuple] | None:
     return best_candidate
 
 
+def _compiled_road_curvature() -> Callable[..., None] | None:
+    """:func:`dartmpc.planning.kernels.road_curvature`, or None without numba (as
+    :func:`_compiled_candidates`)."""
+    import os
+
+    if os.environ.get("DARTMPC_NO_NUMBA"):
+        return None
+    try:
+        from dartmpc.planning.kernels import road_curvature
+    except ImportError:
+        return None
+    return road_curvature
+
+
 @lru_cache(maxsize=1)
 def _warm_up_candidates() -> None:
     """Compile (or load from numba's cache) the candidate kernel when a planner is built, not
@@ -72,6 +86,9 @@ def _warm_up_candidates() -> None:
         a, b = np.zeros((1, 2)), np.ones((1, 2))
         kernel(a, a, a, a, b, a, a, b, b, np.ones(1, dtype=bool), np.zeros(1), np.zeros(1),
                np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(9), -1.0)
+    curvature = _compiled_road_curvature()
+    if curvature is not None:
+        curvature(np.zeros((1, 1)), 1.0, np.ones((1, 4, 2)), 1.0, 1.0, np.empty((1, 1)))
 _V_MIN = 1.0  # speed floor (m/s) below which path curvature is not checked (Werling low speed)
 
 
@@ -293,6 +310,13 @@ class FrenetPlanner:
         self._v_ref = v_ref
         p = self.params
         self.t = np.arange(round(p.horizon / p.dt) + 1) * p.dt
+        # a Track's spline tables: the candidates' reference curvature in one compiled loop
+        # (Track.curvature's arithmetic; None: the road's own curvature)
+        self._curvature_tables: tuple[NDArray[np.float64], float, float] | None = None
+        if hasattr(road, "curvature_tables") and hasattr(road, "closed"):
+            dseg, h = road.curvature_tables()
+            self._curvature_tables = (np.ascontiguousarray(dseg, dtype=float), float(h),
+                                      float(road.length) if road.closed else -1.0)
         if warm_up:
             _warm_up_candidates()
 
@@ -308,6 +332,17 @@ class FrenetPlanner:
         if self.predictor is not None:
             return self.predictor.predict(opponents, self.t, track_length=self.track_length)
         return predict_constant_velocity(opponents, self.t, track_length=self.track_length)
+
+    def _road_curvature(self, s: FloatArray) -> FloatArray:
+        """The road's curvature (1/m) at the candidates' ``s`` (n, K; m, wrapped here)."""
+        kernel = None if self._curvature_tables is None else _compiled_road_curvature()
+        if kernel is None:
+            return np.asarray(self.road.curvature(wrap_s(s, self.track_length)), float)
+        dseg, h, period = self._curvature_tables
+        out = np.empty(s.shape)
+        L = -1.0 if self.track_length is None else float(self.track_length)
+        kernel(np.ascontiguousarray(s, dtype=float), L, dseg, h, period, out)
+        return out
 
     def _lane(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         return lane_widths(self.road, wrap_s(s, self.track_length))
@@ -338,13 +373,13 @@ class FrenetPlanner:
         offsets = np.linspace(lo, hi, p.n_offsets) if hi > lo else np.array([0.5 * (lo + hi)])
         offsets = np.unique(np.append(offsets, np.clip(p.d_ref, min(lo, hi), max(lo, hi))))
         Tl = np.asarray(p.lat_durations, float)
-        dT, TT = (a.ravel() for a in np.meshgrid(offsets, Tl, indexing="ij"))
+        dT, TT = np.repeat(offsets, Tl.size), np.tile(Tl, offsets.size)  # meshgrid "ij"
         d, dd, ddd, dj = _eval_held(_quintic(state.d, state.d_d, state.d_dd, dT, TT), TT, t)
         # longitudinal candidates
         v_des = float(self.reference_speed(np.array([state.s]))[0])
         speeds = np.unique(np.append(np.asarray(p.speed_factors) * v_des, max(state.s_d, 0.0)))
         To = np.asarray(p.lon_durations, float)
-        vT, TS = (a.ravel() for a in np.meshgrid(speeds, To, indexing="ij"))
+        vT, TS = np.repeat(speeds, To.size), np.tile(To, speeds.size)
         s, sd, sdd, sj = _eval_held(_quartic(state.s, state.s_d, state.s_dd, vT, TS), TS, t)
 
         # separable costs
@@ -356,7 +391,7 @@ class FrenetPlanner:
         lon_ok = (np.abs(sdd) <= p.a_lon_max).all(1) & (sd >= -1e-6).all(1)
 
         # combined candidates: index (lat i, lon j)
-        kap_r = np.asarray(self.road.curvature(wrap_s(s, self.track_length)), float)
+        kap_r = self._road_curvature(s)
         wl, wr = self._lane(s)
         c_lat, c_lon = p.k_lat * c_lat, p.k_lon * c_lon
         n_lat, n_lon = d.shape[0], s.shape[0]

@@ -110,3 +110,30 @@ def best_candidate(d: np.ndarray, dd: np.ndarray, ddd: np.ndarray, s: np.ndarray
             if cost < best:
                 bi, bj, best = i, j, cost
     return n_feas, n_free, bi, bj, best
+
+
+@njit(cache=True, error_model="numpy")   # a degenerate tangent: inf / nan, as in numpy
+def road_curvature(s: np.ndarray, wrap_length: float, dseg: np.ndarray, h: float,
+                   period: float, out: np.ndarray) -> None:
+    """``out = road.curvature(wrap_s(s, wrap_length))`` of a Track (2-D ``s``, m) in one
+    loop: ``wrap_s`` (``np.mod`` by ``wrap_length`` when >= 0), then
+    ``UniformCubic.curvature`` on its derivative table ``dseg`` (n, 4, 2) with knot step
+    ``h`` (m), taken modulo ``period`` (m; the spline's length on a closed Track, < 0 on an
+    open one) — the same operations on the same numbers as the numpy path, so the same bits
+    (tested)."""
+    n = dseg.shape[0]
+    for i in range(s.shape[0]):
+        for k in range(s.shape[1]):
+            x = s[i, k]
+            if wrap_length >= 0.0:
+                x = np.mod(x, wrap_length)
+            if period >= 0.0:
+                x = np.mod(x, period)
+            j = min(max(math.floor(x / h), 0), n - 1)
+            u = x - j * h
+            d1x = (dseg[j, 0, 0] * u + dseg[j, 1, 0]) * u + dseg[j, 2, 0]
+            d1y = (dseg[j, 0, 1] * u + dseg[j, 1, 1]) * u + dseg[j, 2, 1]
+            d2x = dseg[j, 3, 0] * u + dseg[j, 1, 0]
+            d2y = dseg[j, 3, 1] * u + dseg[j, 1, 1]
+            out[i, k] = ((d1x * d2y - d1y * d2x)
+                         / math.pow(math.sqrt(d1x * d1x + d1y * d1y), 3.0))
