@@ -261,14 +261,15 @@ def test_compiled_candidates_choose_what_the_numpy_path_chooses(data, n_opp, clo
 
 
 @pytest.mark.parametrize("name", ["dart-gp", "dart-road"])
-def test_compiled_road_curvature_is_the_tracks_to_the_bit(name):
-    """The candidates' reference curvature in one compiled loop (extra ``fast``) is
-    ``Track.curvature(wrap_s(s))`` bit for bit — on a closed circuit (s wrapped, below 0,
-    at and beyond the lap's end) and an open road (s beyond its ends: the end polynomials) —
-    and a planner on the Track plans the same with it as without it."""
+def test_compiled_road_lookups_are_the_tracks_to_the_bit(name):
+    """The candidates' reference curvature and lane widths in compiled loops (extra ``fast``)
+    are ``Track.curvature(wrap_s(s))`` and ``Track.widths(wrap_s(s))`` bit for bit — on a
+    closed circuit (s wrapped, below 0, at and beyond the lap's end) and an open road (s
+    beyond its ends), on large batches (the widths' bin table) and small ones (their
+    searchsorted) — and a planner on the Track plans the same with them as without them."""
     pytest.importorskip("numba")
     from dartmpc.planning import frenet
-    from dartmpc.planning.kernels import road_curvature
+    from dartmpc.planning.kernels import road_curvature, road_widths
     from dartmpc.planning.prediction import wrap_s
     from dartmpc.track import load_track
 
@@ -278,22 +279,27 @@ def test_compiled_road_curvature_is_the_tracks_to_the_bit(name):
     s = np.concatenate([rng.uniform(-0.1 * tr.length, 1.1 * tr.length, 2000),
                         [0.0, tr.length, -1e-13, tr.length - 1e-12, tr.length + 1e-9,
                          2.5 * tr.length]])
-    s = np.sort(s).reshape(-1, 2)
     dseg, h = tr.curvature_tables()
-    out = np.empty(s.shape)
-    road_curvature(s, -1.0 if L is None else L, np.ascontiguousarray(dseg), float(h),
-                   float(tr.length) if tr.closed else -1.0, out)
-    assert np.array_equal(out, tr.curvature(wrap_s(s, L)))
+    tables = [np.ascontiguousarray(a) for a in tr.width_tables()]
+    for batch in (np.sort(s).reshape(-1, 2), s[-6:].reshape(2, 3), s[:8].reshape(1, 8)):
+        kap, wl, wr = (np.empty(batch.shape) for _ in range(3))
+        wrap = -1.0 if L is None else L
+        road_curvature(batch, wrap, np.ascontiguousarray(dseg), float(h),
+                       float(tr.length) if tr.closed else -1.0, kap)
+        road_widths(batch, wrap, bool(tr.closed), float(tr.length), *tables, wl, wr)
+        assert np.array_equal(kap, tr.curvature(wrap_s(batch, L)))
+        want_l, want_r = tr.widths(wrap_s(batch, L))
+        assert np.array_equal(wl, want_l) and np.array_equal(wr, want_r)
 
     planner = FrenetPlanner(tr, 25.0, track_length=L)
-    assert planner._curvature_tables is not None
+    assert planner._road_tables is not None
     opps = [Opp(s=60.0, e=0.5, vs=10.0), Opp(s=95.0, e=-1.0, vs=12.0)]
     for s0 in ((tr.length - 30.0, 5.0, 400.0) if tr.closed else (5.0, 100.0)):
         state = FrenetState(s=s0, s_d=28.0, d=0.4, d_d=0.1)
         near = [replace(o, s=(o.s + s0) % tr.length if tr.closed else o.s + s0) for o in opps]
         got = planner.plan(state, near)
         with pytest.MonkeyPatch.context() as m:
-            m.setattr(frenet, "_compiled_road_curvature", lambda: None)
+            m.setattr(frenet, "_compiled_road", lambda: None)
             want = planner.plan(state, near)
         assert (got.cost, got.target_offset, got.target_speed, got.n_free) == (
             want.cost, want.target_offset, want.target_speed, want.n_free)

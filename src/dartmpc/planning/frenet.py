@@ -29,7 +29,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -63,18 +63,19 @@ def _compiled_candidates() -> Callable[..., tuple] | None:
     return best_candidate
 
 
-def _compiled_road_curvature() -> Callable[..., None] | None:
-    """:func:`dartmpc.planning.kernels.road_curvature`, or None without numba (as
+def _compiled_road() -> tuple[Callable[..., None], Callable[..., None]] | None:
+    """:func:`dartmpc.planning.kernels.road_curvature` and
+    :func:`~dartmpc.planning.kernels.road_widths`, or None without numba (as
     :func:`_compiled_candidates`)."""
     import os
 
     if os.environ.get("DARTMPC_NO_NUMBA"):
         return None
     try:
-        from dartmpc.planning.kernels import road_curvature
+        from dartmpc.planning.kernels import road_curvature, road_widths
     except ImportError:
         return None
-    return road_curvature
+    return road_curvature, road_widths
 
 
 @lru_cache(maxsize=1)
@@ -86,9 +87,13 @@ def _warm_up_candidates() -> None:
         a, b = np.zeros((1, 2)), np.ones((1, 2))
         kernel(a, a, a, a, b, a, a, b, b, np.ones(1, dtype=bool), np.zeros(1), np.zeros(1),
                np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(9), -1.0)
-    curvature = _compiled_road_curvature()
-    if curvature is not None:
-        curvature(np.zeros((1, 1)), 1.0, np.ones((1, 4, 2)), 1.0, 1.0, np.empty((1, 1)))
+    road = _compiled_road()
+    if road is not None:
+        curvature, widths = road
+        z, one = np.zeros((1, 1)), np.ones(2)
+        curvature(z, 1.0, np.ones((1, 4, 2)), 1.0, 1.0, np.empty((1, 1)))
+        widths(z, 1.0, True, 1.0, np.array([0.0, 1.0]), one, one, one, one, one,
+               np.empty((1, 1)), np.empty((1, 1)))
 _V_MIN = 1.0  # speed floor (m/s) below which path curvature is not checked (Werling low speed)
 
 
@@ -310,13 +315,17 @@ class FrenetPlanner:
         self._v_ref = v_ref
         p = self.params
         self.t = np.arange(round(p.horizon / p.dt) + 1) * p.dt
-        # a Track's spline tables: the candidates' reference curvature in one compiled loop
-        # (Track.curvature's arithmetic; None: the road's own curvature)
-        self._curvature_tables: tuple[NDArray[np.float64], float, float] | None = None
-        if hasattr(road, "curvature_tables") and hasattr(road, "closed"):
+        # a Track's spline and width tables: the candidates' reference curvature and lane
+        # widths in compiled loops (Track.curvature's / Track.widths' arithmetic; None: the
+        # road's own methods)
+        self._road_tables: tuple[Any, ...] | None = None
+        if all(hasattr(road, a) for a in ("curvature_tables", "width_tables", "closed")):
             dseg, h = road.curvature_tables()
-            self._curvature_tables = (np.ascontiguousarray(dseg, dtype=float), float(h),
-                                      float(road.length) if road.closed else -1.0)
+            self._road_tables = (
+                (np.ascontiguousarray(dseg, dtype=float), float(h),
+                 float(road.length) if road.closed else -1.0),
+                (bool(road.closed), float(road.length),
+                 *(np.ascontiguousarray(a, dtype=float) for a in road.width_tables())))
         if warm_up:
             _warm_up_candidates()
 
@@ -333,16 +342,20 @@ class FrenetPlanner:
             return self.predictor.predict(opponents, self.t, track_length=self.track_length)
         return predict_constant_velocity(opponents, self.t, track_length=self.track_length)
 
-    def _road_curvature(self, s: FloatArray) -> FloatArray:
-        """The road's curvature (1/m) at the candidates' ``s`` (n, K; m, wrapped here)."""
-        kernel = None if self._curvature_tables is None else _compiled_road_curvature()
-        if kernel is None:
-            return np.asarray(self.road.curvature(wrap_s(s, self.track_length)), float)
-        dseg, h, period = self._curvature_tables
-        out = np.empty(s.shape)
+    def _road_at(self, s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The road's curvature (1/m) and lane widths (left, right; m) at the candidates'
+        ``s`` (n, K; m, wrapped here)."""
+        kernels = None if self._road_tables is None else _compiled_road()
+        if kernels is None:
+            kap = np.asarray(self.road.curvature(wrap_s(s, self.track_length)), float)
+            return (kap, *self._lane(s))
+        (dseg, h, period), widths = self._road_tables
+        s = np.ascontiguousarray(s, dtype=float)
+        kap, wl, wr = np.empty(s.shape), np.empty(s.shape), np.empty(s.shape)
         L = -1.0 if self.track_length is None else float(self.track_length)
-        kernel(np.ascontiguousarray(s, dtype=float), L, dseg, h, period, out)
-        return out
+        kernels[0](s, L, dseg, h, period, kap)
+        kernels[1](s, L, *widths, wl, wr)
+        return kap, wl, wr
 
     def _lane(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         return lane_widths(self.road, wrap_s(s, self.track_length))
@@ -391,8 +404,7 @@ class FrenetPlanner:
         lon_ok = (np.abs(sdd) <= p.a_lon_max).all(1) & (sd >= -1e-6).all(1)
 
         # combined candidates: index (lat i, lon j)
-        kap_r = self._road_curvature(s)
-        wl, wr = self._lane(s)
+        kap_r, wl, wr = self._road_at(s)
         c_lat, c_lon = p.k_lat * c_lat, p.k_lon * c_lon
         n_lat, n_lon = d.shape[0], s.shape[0]
         kernel = _compiled_candidates()

@@ -137,3 +137,38 @@ def road_curvature(s: np.ndarray, wrap_length: float, dseg: np.ndarray, h: float
             d2y = dseg[j, 3, 1] * u + dseg[j, 1, 1]
             out[i, k] = ((d1x * d2y - d1y * d2x)
                          / math.pow(math.sqrt(d1x * d1x + d1y * d1y), 3.0))
+
+
+@njit(cache=True)
+def road_widths(s: np.ndarray, wrap_length: float, closed: bool, length: float,
+                s_w: np.ndarray, w_l: np.ndarray, dw_l: np.ndarray, w_r: np.ndarray,
+                dw_r: np.ndarray, ds_w: np.ndarray, out_l: np.ndarray, out_r: np.ndarray
+                ) -> None:
+    """``out_l, out_r = Track.widths(wrap_s(s, wrap_length))`` (2-D ``s``, m) in one loop:
+    ``wrap_s`` (``np.mod`` by ``wrap_length`` when >= 0), ``Track.wrap`` (modulo ``length``
+    on a ``closed`` track, else clipped to ``[0, length]``), the data interval of ``s_w``
+    holding it (``np.searchsorted(side="right") - 1``, ends clipped) and the linear
+    interpolation there (``Track.width_tables``) — the same operations on the same numbers
+    as the numpy path (tested)."""
+    last = s_w.shape[0] - 2
+    for a in range(s.shape[0]):
+        for k in range(s.shape[1]):
+            x = s[a, k]
+            if wrap_length >= 0.0:
+                x = np.mod(x, wrap_length)
+            if closed:
+                r = np.mod(x, length)
+                x = 0.0 if r >= length else r
+            else:
+                x = min(max(x, 0.0), length)
+            lo, hi = 0, s_w.shape[0]
+            while lo < hi:
+                mid = (lo + hi) >> 1
+                if s_w[mid] <= x:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            i = min(max(lo - 1, 0), last)
+            f = (x - s_w[i]) / ds_w[i]
+            out_l[a, k] = w_l[i] + f * dw_l[i]
+            out_r[a, k] = w_r[i] + f * dw_r[i]

@@ -147,6 +147,13 @@ class Track:
         :meth:`position` and :meth:`heading`."""
         return self._curve._seg, self._curve.derivative_table, float(self._curve.h)
 
+    def width_tables(self) -> tuple[NDArray[np.float64], ...]:
+        """``(s_w, w_l, dw_l, w_r, dw_r, ds_w)``: the width data's arc lengths (m; a closed
+        track's end repeated at ``length``), the left / right widths there and their
+        increments per data interval, and the intervals' lengths (m), for compiled
+        evaluations of :meth:`widths` (``dartmpc.planning.kernels``; read-only)."""
+        return self._s_w, self._w_l, self._dw_l, self._w_r, self._dw_r, self._ds_w
+
     def _width_at(self, s: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         """Data interval ``i`` (``s_w[i] <= s < s_w[i + 1]``, ends clipped) and fraction of ``s``."""
         s = self.wrap(s)
