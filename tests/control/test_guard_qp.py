@@ -478,3 +478,28 @@ def test_plan_b_compensation_predicts_with_the_map():
 def test_collision_brake_hold_is_checked(bad):
     with pytest.raises(ConfigError, match="collision_brake_hold"):
         GuardConfig(collision_brake_hold=bad)
+
+
+@pytest.mark.parametrize("v0", [0.0, -0.05])
+@pytest.mark.parametrize("ahead", [False, True])
+def test_guard_at_rest_with_the_brake_in_force_drives_off_again(v0, ahead):
+    """Braked to rest (sudden-braking: behind the stopped car), brake pedal in force, the
+    delay shift predicting v_x ≤ 0 under the braking plan: a policy that asks to drive off
+    (steering left, round a car stopped ahead on the right) is followed, the plan's speeds are
+    ≥ 0 and it moves off; the car ahead stays outside its ellipse."""
+    g = _fresh("full")
+    x0 = _x0(0.0, 0.0, 0.0, v0, 0.0)
+    X_hat, U_hat = policy_rollout(_const_policy(0.03, 0.4), x0, g.cfg.N, g.cfg.dt, g.model,
+                                  _straight(), _speed)
+    opp = [OpponentObs(s=112.0, e=-2.5, vs=0.0, ve=0.0, length=4.6, width=2.0)] if ahead else []
+    res = g.solve(X_hat, U_hat, np.array([0.0, -1.0]), opp)
+    assert res.ok and res.data.x_init[I.VX] == 0.0
+    assert res.x[:, I.VX].min() >= -1e-3 and res.x[-1, I.VX] > 0.5
+    assert res.x[-1, I.S] > 100.0 + 0.1
+    assert res.u[:, 1].max() > 0.1 and res.solution.soft_active == 0
+    if ahead:
+        from dartmpc.control.traffic.cbf import safe_distances
+
+        ds, de = safe_distances(4.6, 2.0, 4.6, 2.0, g.cfg.collision_margin)
+        h = ((res.x[:, I.S] - 112.0) / ds) ** 2 + ((res.x[:, I.E1] + 2.5) / de) ** 2 - 1
+        assert h.min() >= -1e-2

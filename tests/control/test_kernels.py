@@ -185,3 +185,42 @@ def test_compiled_traction_limits_are_the_numpy_ones(rear, brake_front):
         np.testing.assert_array_equal(a, b)
     assert np.isnan(got[1]).any() and (brake_front is None or np.isnan(got[0]).any())
     assert brake_front is not None or np.all(got[0] == -np.inf)
+
+
+@pytest.mark.parametrize("which", ["lin", "sat", "comb"])
+@pytest.mark.parametrize("v0", [0.3, 1.5, 3.0, 5.0])
+def test_rollout_from_near_standstill_stays_bounded_and_matches_a_fine_step_reference(which, v0):
+    """Braking from (or to) a near standstill: the lateral rates ~ (C_f + C_r)/(m V) exceed
+    what an RK4 step of max_step = 0.01 s can follow below ~4 m/s (the step count of
+    ``rk4_substeps``; with one sub-step per 0.01 s e1 reached ~1e30 m within 0.5 s from 0.3-3
+    m/s). Both the compiled and the Python rollout stay bounded and match RK4 at 0.2 ms."""
+    p = {"lin": LIN_PARAMS, "sat": SAT_PARAMS, "comb": COMB}[which]
+    x0 = np.array([0.3, 0.2, 0.02, 0.1, v0, 10.0, 0.05])
+    U = np.tile([0.05, -1.0], (10, 1))
+    ref = model.rollout(x0, np.tile([0.05, -1.0], (500, 1)), 0.002, p, 0.001,
+                        max_step=0.0002)[::50]
+    for X in (model.rollout(x0, U, 0.002, p, 0.05), _numpy_rollout(x0, U, 0.002, p, 0.05)):
+        assert np.all(np.isfinite(X)) and np.abs(X[:, [I.E1, I.DE1, I.E2, I.DE2]]).max() < 2.0
+        np.testing.assert_allclose(X, ref, rtol=0, atol=1e-4)
+
+
+def test_delay_replay_from_near_standstill_stays_bounded_and_matches_a_fine_step_reference():
+    """The delay shift's compiled replay (one RK4 step a 0.01 s tick unless stiff) of a brake
+    held from 2 m/s through the stop: bounded, and as a fine-step rollout of the same brake."""
+    from dartmpc.control.model import kernels as kn
+    from dartmpc.track import load_track
+
+    p = SAT_PARAMS
+    kappa = model.TrackCurvature(load_track("dart-short"))
+    x0 = np.array([0.3, 0.2, 0.02, 0.1, 2.0, 10.0, 0.05])
+    n, h, brake = 40, 0.01, -0.6
+    X = np.empty((n + 1, MODEL.nx))
+    pv, sat, comb = model.compiled_model_args(p)
+    kn.replay_steps(x0, 0.0, h, n * h, 0.0, np.full(n, kn.UNDERRUN, dtype=np.int64),
+                    np.zeros((n, 2)), np.zeros((n, 2, MODEL.nx)), np.zeros((n, MODEL.nx)),
+                    np.full((n, 2), np.inf) * [-1, 1], np.zeros(MODEL.nx), 0.05, p.delta_max,
+                    brake, np.ones(2), -1.0, 1e-9, *kappa.tables, pv, sat, comb, X)
+    ref = model.rollout(x0, np.tile([0.05, brake], (n * 50, 1)), kappa, p, h / 50,
+                        max_step=h / 50)[::50]
+    assert np.all(np.isfinite(X)) and np.abs(X[:, [I.E1, I.DE1, I.E2, I.DE2]]).max() < 2.0
+    np.testing.assert_allclose(X, ref, rtol=0, atol=1e-4)

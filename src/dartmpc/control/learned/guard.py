@@ -481,6 +481,14 @@ class SafetyGuard:
         lag = p.delta_rate_max / p.K_delta
         du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
         u_start = np.clip(np.asarray(u_start, dtype=float).reshape(MODEL.nu), -lim, lim)
+        x_init = X_hat[0].copy()
+        if x_init[I.VX] <= 0.0:
+            # braked to rest: the model's pedal would drive it backwards (the delay shift
+            # predicts v_x < 0 under a braking plan), the car's brakes hold it. At rest the
+            # brake in force is no pedal, else its rate limit and v_x >= 0 leave no feasible
+            # plan and the guard stays stopped (docs/tuning.md, "Plan B")
+            x_init[I.VX] = 0.0
+            u_start[1] = max(u_start[1], 0.0)
         if abs(u_start[0] - X_hat[0, I.DELTA]) > lag + du[0]:
             u_start = np.array([X_hat[0, I.DELTA], u_start[1]])   # keep step 0 feasible
         u_lb = np.tile(-lim, (N, 1))
@@ -495,12 +503,12 @@ class SafetyGuard:
         v_ub = np.full(N, cfg.v_max)
         if self.speed_limit is not None and cfg.speed_cap > 0:
             v_lim = cfg.speed_cap * np.asarray(self.speed_limit(s[1:]), dtype=float)
-            v0, m = float(X_hat[0, I.VX]), self.model
+            v0, m = float(x_init[I.VX]), self.model
             v_brake = braking_speeds(v0, float(u_start[1]), N, dt, m.K_p, m.K_f, cfg.pedal_rate,
                                      floor=float(self.pedal.model_pedal(self.pedal_floor(v0))))
             v_ub = speed_cap(v_lim, v_brake, v0, cfg.cap_decel, cfg.v_max)
         return QPData(
-            x_init=X_hat[0].copy(), A=A, B=B, c=c, x_ref=x_ref,
+            x_init=x_init, A=A, B=B, c=c, x_ref=x_ref,
             u_lb=u_lb, u_ub=u_ub, u_prev=u_start,
             du_max=du, steer_lag_max=np.full(N, lag), e1_left=wl[1:], e1_right=wr[1:],
             cbf_left=wl[:N], cbf_right=wr[:N],

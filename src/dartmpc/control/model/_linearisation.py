@@ -10,7 +10,7 @@ a backend of :func:`dartmpc.control.model.declaration.backend`) and in :data:`EN
 
 from dartmpc.control.model.declaration import V_MIN, ONE_MINUS_KE_MIN
 
-DECLARATION_SHA256 = "cef8dbdafa20b56d7c98f92558f086de0da8cf00a3cd8a80aad0e477726140bf"
+DECLARATION_SHA256 = "4b7ddd7bb8bbb20fb0a53581517f418c4a4331b539b3a2ba1a65ecc5f0447be0"
 
 ENTRIES = {
     'linear': ((0, 1), (1, 1), (1, 2), (1, 3), (1, 4), (1, 6), (1, 9), (2, 3), (3, 1), (3, 2), (3, 3), (3, 4), (3, 6), (3, 9), (4, 4), (4, 8), (5, 0), (5, 1), (5, 2), (5, 4), (5, 9), (6, 6), (6, 7), (-1, 0), (-1, 1)),

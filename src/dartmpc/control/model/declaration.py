@@ -44,6 +44,7 @@ TANGENT_FLOOR = 0.05   # share of the zero-slip stiffness kept as the tangent be
 LOAD_FLOOR = 0.05   # smallest axle load ratio of the combined-slip scaling
 ELLIPSE_FLOOR = 0.1  # share of an axle's (load-scaled) lateral curve always kept
 KINK_BAND = 0.1     # model pedal band around coasting in which the pedal slopes fade out
+RK4_REACH = 2.0     # |h λ| an RK4 sub-step may take (RK4 is stable on the real axis to 2.785)
 
 
 def roles(kind: str, names: tuple[str, ...]) -> Any:
@@ -249,6 +250,29 @@ def backend(ops: Mapping[str, Any], tag: str,
     for name in (*PRIMITIVES, "rhs"):
         ns[name] = wrap(instantiate(globals()[name], ns, tag))
     return ns
+
+
+def rk4_substeps(h_step: float, max_step: float, vx: float, ped: float, pv: Any) -> int:
+    """RK4 sub-steps for a step of ``h_step`` seconds from the speed ``vx`` (m/s) under the
+    model pedal ``ped``: ``ceil(h_step / max_step)``, or more where the lateral dynamics are
+    stiffer than RK4 can follow. Their rates ``(C_f + C_r)/(m V)`` and
+    ``(l_f² C_f + l_r² C_r)/(I_z V)`` (1/s) grow as ``V = max(v_x, V_MIN)`` falls; near a
+    standstill (race car: below ~4 m/s at 0.01 s) a sub-step beyond ``RK4_REACH`` / their sum
+    makes the rollout diverge (e1 ~ 1e6 m within 0.1 s), which a braking plan's delay
+    prediction then hands to the QP as its initial state. ``V`` is the lower of the step's
+    start speed and its Euler estimate at the step's end (a non-finite speed counts as
+    ``V_MIN``: the count stays finite, the state's NaN propagates as before); a step of no
+    length takes one. Plain floats (compiled by :mod:`dartmpc.control.model.kernels` as well)."""
+    if not h_step > 0.0:
+        return 1
+    P = PACKED
+    v_end = vx + (pv[P.K_P] * ped - pv[P.K_F] * vx) * h_step
+    V = min(vx, v_end)
+    if not V > V_MIN:   # (NaN too)
+        V = V_MIN
+    lat = ((pv[P.CF] + pv[P.CR]) / pv[P.M]
+           + (pv[P.CF] * pv[P.LF] ** 2 + pv[P.CR] * pv[P.LR] ** 2) / pv[P.IZ]) / V
+    return max(1, math.ceil(h_step / max_step - 1e-9), math.ceil(h_step * lat / RK4_REACH - 1e-9))
 
 
 # --- primitives ---------------------------------------------------------------------------

@@ -88,6 +88,7 @@ from dartmpc.control.model.declaration import (
     ControllerParams,
     backend,
     instantiate,
+    rk4_substeps,
 )
 from dartmpc.errors import ConfigError
 from dartmpc.vehicle.params import G
@@ -479,7 +480,9 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
     ``u_seq`` (N, 2): input ``k`` is held on ``[k dt, (k+1) dt)``; ``kappa``: a scalar, a
     sequence (value ``k`` used on step ``k``, the last one beyond its end) or a callable
     ``κ(s)`` evaluated at the start of each RK4 sub-step. Each step of ``dt`` is split into
-    ``ceil(dt / max_step)`` RK4 sub-steps. With the ``fast`` extra the loop is compiled
+    ``ceil(dt / max_step)`` RK4 sub-steps, more near a standstill where the lateral dynamics
+    are stiff (:func:`~dartmpc.control.model.declaration.rk4_substeps`). With the ``fast``
+    extra the loop is compiled
     (:func:`dartmpc.control.model.kernels.rollout_steps`) for a scalar or sequence ``kappa`` and for
     a :class:`TrackCurvature`; other callables run in Python (same arithmetic).
 
@@ -512,9 +515,10 @@ def rollout(x0: ArrayLike, u_seq: ArrayLike, kappa: KappaSpec, p: ControllerPara
                *spline, _kernel_params(p), p.saturating, p.combined, X)
         return X
     X[0] = x
+    pv = _kernel_params(p)
     for k, h_step in enumerate(steps):
         d, ped = float(U[k, 0]), float(U[k, 1])
-        m = max(1, math.ceil(h_step / max_step - 1e-9))
+        m = rk4_substeps(h_step, max_step, float(x[MODEL.index.VX]), ped, pv)
         h = h_step / m
         for _ in range(m):
             kap = _kappa_at(kappa, k, float(x[MODEL.index.S]))

@@ -74,6 +74,7 @@ _NB = declaration.backend({**declaration.SCALAR_OPS,
                            "where": njit(cache=True)(declaration._where_scalar)},
                           "numba", wrap=njit(cache=True))
 _rhs = _NB["rhs"]
+_substeps = njit(cache=True)(declaration.rk4_substeps)
 # ... and its generated linearisation: values and their (row, column) in [[A, B, r]]
 _lin_linear, _lin_saturating, _lin_combined = (
     njit(cache=True)(declaration.instantiate(getattr(_linearisation, name), _NB, "numba"))
@@ -191,7 +192,7 @@ def rollout_steps(x0: np.ndarray, U: np.ndarray, steps: np.ndarray, max_step: fl
     xt = np.empty(_NX)
     for k in range(n):
         d, ped = U[k, 0], U[k, 1]
-        m_sub = max(1, math.ceil(steps[k] / max_step - 1e-9))
+        m_sub = _substeps(steps[k], max_step, x[_VX], ped, pv)
         h = steps[k] / m_sub
         hh = 0.5 * h
         h6 = h / 6.0
@@ -277,20 +278,23 @@ def replay_steps(x0: np.ndarray, t: float, h: float, d: float, lag: float, kind:
             dl, p = hold, brake
         hold = dl
         p *= gains[0] if p >= 0 else gains[1]
-        dur = min(h, d - i * h)
-        kp = spline_curvature(x[_S], dseg, hs, length, closed)
-        model_f(x, dl, p, kp, pv, saturating, combined, k1)
-        for c in range(_NX):
-            xt[c] = x[c] + 0.5 * dur * k1[c]
-        model_f(xt, dl, p, kp, pv, saturating, combined, k2)
-        for c in range(_NX):
-            xt[c] = x[c] + 0.5 * dur * k2[c]
-        model_f(xt, dl, p, kp, pv, saturating, combined, k3)
-        for c in range(_NX):
-            xt[c] = x[c] + dur * k3[c]
-        model_f(xt, dl, p, kp, pv, saturating, combined, k4)
-        for c in range(_NX):
-            x[c] = x[c] + dur / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
+        span = min(h, d - i * h)
+        m_sub = _substeps(span, span, x[_VX], p, pv)   # one RK4 step unless stiff
+        dur = span / m_sub
+        for _ in range(m_sub):
+            kp = spline_curvature(x[_S], dseg, hs, length, closed)
+            model_f(x, dl, p, kp, pv, saturating, combined, k1)
+            for c in range(_NX):
+                xt[c] = x[c] + 0.5 * dur * k1[c]
+            model_f(xt, dl, p, kp, pv, saturating, combined, k2)
+            for c in range(_NX):
+                xt[c] = x[c] + 0.5 * dur * k2[c]
+            model_f(xt, dl, p, kp, pv, saturating, combined, k3)
+            for c in range(_NX):
+                xt[c] = x[c] + dur * k3[c]
+            model_f(xt, dl, p, kp, pv, saturating, combined, k4)
+            for c in range(_NX):
+                x[c] = x[c] + dur / 6.0 * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
         X[i + 1] = x
 
 
