@@ -260,7 +260,7 @@ def construction() -> dict[str, Any]:
                 identified=idn, compensation="full", compute_delay="paper",
                 actuation_delay=0.03)
             out[f"{ctrl}_{when}_s"] = time.perf_counter() - t0
-    model, dt = built["plan-a"].model, built["plan-a"].dt
+    model, dt = built["plan-a"].solver.model, built["plan-a"].solver.dt
     t0 = time.perf_counter()
     fit = identify_disturbance(veh, model, dt, np.random.default_rng(0))
     out["disturbance_s"] = time.perf_counter() - t0
