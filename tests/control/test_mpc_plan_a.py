@@ -254,12 +254,12 @@ def test_a_drive_that_can_saturate_its_axle_gets_no_load_transfer_credit():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, 1, 2])
 def test_f1tenth_laps_its_circuit_clean(seed, shared_data):
     """The 1:10 F1TENTH car (rear drive about 1.14 times its rear axle's grip at the
     transferred load) on the 1:10 Spielberg, Plan A full at the paper's delays, calibrated on
     its plant: with the load-transfer credit its drive bound let the pedal spin the car out of
-    the second corner (s = 42-45 m); measured 33.43 / 33.19 s, 0 violations, 0 fallbacks."""
+    the second corner (s = 42-45 m); measured 33.43 / 33.19 / 33.25 s, 0 violations, 0 fallbacks."""
     from pathlib import Path
 
     from dartmpc.sim.run import run_scenario
@@ -267,6 +267,25 @@ def test_f1tenth_laps_its_circuit_clean(seed, shared_data):
     spec = Path(__file__).resolve().parents[2] / "examples" / "f1tenth_lap.yaml"
     res = run_scenario(spec, {"seed": seed}, out_dir=None, progress=False)
     assert res["vehicle"] == "f1tenth" and res["compensation"] == "full"
+    assert res["completed"] and res["boundary_violations"] == 0, res["stop_reason"]
+    assert res["fallback_cycles"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("circuit", ["Monza", "Silverstone", "Budapest"])
+def test_f1tenth_laps_the_other_1to10_circuits_clean(circuit, shared_data):
+    """The same 1:10 car and settings on three 1:10 circuits of the F1TENTH racetracks that the
+    traction fix was not tuned on (it was traced on Spielberg), seed 0: measured (f1t30)
+    Monza 35.94 s, Silverstone 45.86 s, Budapest 43.81 s, 0 violations, 0 fallback cycles."""
+    from pathlib import Path
+
+    from dartmpc.sim.run import run_scenario
+
+    track = shared_data / "f1tenth-racetracks" / "tracks" / f"{circuit}.csv"
+    spec = Path(__file__).resolve().parents[2] / "examples" / "f1tenth_lap.yaml"
+    res = run_scenario(spec, {"track": str(track), "seed": 0}, out_dir=None, progress=False)
+    assert res["vehicle"] == "f1tenth" and res["compensation"] == "full"
+    assert res["track"] == circuit
     assert res["completed"] and res["boundary_violations"] == 0, res["stop_reason"]
     assert res["fallback_cycles"] == 0
 
