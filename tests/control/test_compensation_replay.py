@@ -30,18 +30,10 @@ def _python_predict(comp, *args):
         return comp.predict(*args)
 
 
-@settings(max_examples=40, deadline=None)
-@given(data=st.data(), n_plans=st.integers(0, 3), feedback=st.booleans(),
-       closed=st.booleans())
-def test_compiled_replay_equals_the_runtime_law_in_python(data, n_plans, feedback, closed):
-    """Ticks with no plan yet, plans in force with and without tube feedback (and bounds on the
-    feedback's pedal), the error of the
-    commands in flight and of the predicted state, commands clipped, a plan running out
-    (underrun braking), s wrapped across the lap's end, fractional last steps."""
+def _buffered(data, n_plans, feedback, closed):
+    """(compensation with ``n_plans`` random plans buffered around t = 1 s, rng, t, s0, L)."""
     fl = st.floats
-    track = load_track("dart-short")
-    kappa = TrackCurvature(track)
-    L = track.length
+    L = load_track("dart-short").length
     comp = DelayCompensation("full", t_a=data.draw(fl(0.0, 0.05)), t_h=1.5, model=COMB,
                              s_period=L if closed else None,
                              pedal_gains=(data.draw(fl(0.5, 1.5)), data.draw(fl(0.5, 1.5))))
@@ -56,11 +48,56 @@ def test_compiled_replay_equals_the_runtime_law_in_python(data, n_plans, feedbac
         x[:, MODEL.index.VX] = 30.0
         x[:, MODEL.index.S] = s0 + 30.0 * (t_start - t + 0.05 * np.arange(n + 1))
         x += rng.normal(size=x.shape) * 0.05
-        K = rng.normal(size=(2, MODEL.nx)) * 0.3 if feedback else None
+        K = (rng.normal(size=(2, MODEL.nx)) * 0.3
+             if feedback and data.draw(st.integers(0, 3)) else None)
         cap = (np.sort(rng.uniform(-1.0, 1.0, size=(n, 2)), axis=1)
                if data.draw(st.booleans()) else None)
         comp.history.push(Plan(t_start=t_start, dt=0.05, u=u, x=x, K=K, pedal_range=cap),
                           t_start + data.draw(fl(-0.05, 0.1)))
+    return comp, rng, t, s0, L
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data(), n_plans=st.integers(0, 4), feedback=st.booleans(),
+       flight=st.booleans())
+def test_compiled_replay_inputs_are_the_python_lookups(data, n_plans, feedback, flight):
+    """The per-tick inputs of the replay from the compiled look-ups equal the Python loop's
+    (``PlanBuffer.lookup`` and ``nominal_state`` per tick) bit for bit: ticks before the first
+    plan, plans of different start and arrival (late, stale), with and without feedback and
+    pedal bounds, run out, in flight (with and without a known error), a tick on a step's
+    edge (fraction 0), and no plan at all."""
+    from dartmpc.control.model.dynamics import compiled_replay_inputs
+
+    comp, _, t, _, _ = _buffered(data, n_plans, feedback, closed=False)
+    n = data.draw(st.integers(1, 40))
+    lag = data.draw(st.sampled_from([0.0, 0.03, 0.05, data.draw(st.floats(0.0, 0.2))]))
+    e_now = np.full(MODEL.nx, 0.1) if flight else None
+    want = comp._replay_inputs(t, lag, n, e_now)
+    got = comp._compiled_replay_inputs(compiled_replay_inputs(), t, lag, n, e_now)
+    for a, b in zip(got, want, strict=True):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+    # the whole prediction through either look-up: the same state bit for bit
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(compensation, "compiled_replay_inputs", lambda: None)
+        python_lookups = comp.predict(t, np.full(MODEL.nx, 0.2), 0.1, TrackCurvature(
+            load_track("dart-short")), np.array([0.1, 0.0]), lag)
+    compiled = comp.predict(t, np.full(MODEL.nx, 0.2), 0.1, TrackCurvature(
+        load_track("dart-short")), np.array([0.1, 0.0]), lag)
+    np.testing.assert_array_equal(compiled, python_lookups)
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data(), n_plans=st.integers(0, 3), feedback=st.booleans(),
+       closed=st.booleans())
+def test_compiled_replay_equals_the_runtime_law_in_python(data, n_plans, feedback, closed):
+    """Ticks with no plan yet, plans in force with and without tube feedback (and bounds on the
+    feedback's pedal), the error of the
+    commands in flight and of the predicted state, commands clipped, a plan running out
+    (underrun braking), s wrapped across the lap's end, fractional last steps."""
+    fl = st.floats
+    kappa = TrackCurvature(load_track("dart-short"))
+    comp, rng, t, s0, _ = _buffered(data, n_plans, feedback, closed)
     x0 = np.array([0.2, 0.1, 0.02, 0.05, 30.0, s0 + 3.0 * rng.normal(), 0.01])
     d = data.draw(fl(0.0, 0.25, **finite))
     u_hold = np.array([data.draw(fl(-0.3, 0.3)), 0.0])

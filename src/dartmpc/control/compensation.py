@@ -42,6 +42,7 @@ from dartmpc.control.model.dynamics import (
     TrackCurvature,
     compiled_model_args,
     compiled_replay,
+    compiled_replay_inputs,
     rollout,
 )
 from dartmpc.control.modes import COMPENSATION_MODES
@@ -188,7 +189,28 @@ class DelayCompensation:
                           hold: float, lag: float, n: int, e_now: NDArray | None) -> NDArray:
         """:meth:`predict` with the replay compiled (extra ``fast``,
         :func:`dartmpc.control.model.kernels.replay_steps`): the plans in force at the n ticks
-        looked up here (the buffer's rules), the law and the RK4 steps in one call."""
+        looked up (the buffer's rules; :meth:`_replay_inputs`, compiled too when it can be),
+        the law and the RK4 steps in one call."""
+        lookups = compiled_replay_inputs()
+        if lookups is None:
+            kind, ubar, K, xbar, prange = self._replay_inputs(t, lag, n, e_now)
+        else:
+            kind, ubar, K, xbar, prange = self._compiled_replay_inputs(lookups, t, lag, n,
+                                                                       e_now)
+        X = np.empty((n + 1, MODEL.nx))
+        pv, sat, comb = compiled_model_args(self.model)
+        kernel(x, t, self.step, d, lag, kind, ubar, K, xbar, prange,
+               _ZERO_STATE if e_now is None else e_now, hold, self.model.delta_max,
+               -UNDERRUN_BRAKE, self._gains, self.s_period or -1.0, TIME_EPS,
+               *kappa.tables, pv, sat, comb, X)
+        return X[-1]
+
+    def _replay_inputs(self, t: float, lag: float, n: int, e_now: NDArray | None
+                       ) -> tuple[NDArray, ...]:
+        """The compiled replay's per-tick inputs ``(kind, ubar, K, xbar, prange)`` for the n
+        ticks ``τ = t + i step − lag``: the plan in force at each (``PlanBuffer.lookup``), its
+        command, gain, pedal bounds and nominal state (``nominal_state``); the reference of
+        :meth:`_compiled_replay_inputs`."""
         from dartmpc.control.model import kernels as kn
 
         h = self.step
@@ -220,13 +242,45 @@ class DelayCompensation:
                 else:
                     kind[i] = kn.PREDICTED
                     xbar[i] = nominal_state(entry, k, frac)
-        X = np.empty((n + 1, MODEL.nx))
-        pv, sat, comb = compiled_model_args(self.model)
-        kernel(x, t, h, d, lag, kind, ubar, K, xbar, prange,
-               _ZERO_STATE if e_now is None else e_now, hold, self.model.delta_max,
-               -UNDERRUN_BRAKE, self._gains, self.s_period or -1.0, TIME_EPS,
-               *kappa.tables, pv, sat, comb, X)
-        return X[-1]
+        return kind, ubar, K, xbar, prange
+
+    def _compiled_replay_inputs(self, lookups, t: float, lag: float, n: int,
+                                e_now: NDArray | None) -> tuple[NDArray, ...]:
+        """:meth:`_replay_inputs` in one compiled call
+        (:func:`dartmpc.control.model.kernels.replay_inputs`, the buffered plans packed into
+        its table): the same arrays bit for bit (tested)."""
+        rows, U, X, Ks, R = [], [], [], [], []
+        nu = nk = nxr = nr = 0
+        for e in self.history.entries():
+            x_row = k_row = r_row = -1
+            x_rows = 0
+            if e.K is not None:
+                x_row, x_rows, k_row = nxr, e.x.shape[0], nk
+                X.append(e.x)
+                Ks.append(e.K)
+                nxr += x_rows
+                nk += 1
+                if e.range_array is not None:
+                    r_row = nr
+                    R.append(e.range_array)
+                    nr += e.n
+            rows.append((e.t_start, e.arrival, e.dt, e.n, 1.0 if e.stale else 0.0, x_row,
+                         x_rows, k_row, nu, r_row))
+            U.append(e.u_array)
+            nu += e.n
+        plans = np.array(rows, dtype=float).reshape(-1, 10)
+        U = np.concatenate(U) if U else _NO_ROWS2
+        X = np.concatenate(X) if X else _NO_STATES
+        Ks = np.array(Ks, dtype=float) if Ks else _NO_GAINS
+        R = np.concatenate(R) if R else _NO_ROWS2
+        kind = np.empty(n, dtype=np.int64)
+        ubar = np.empty((n, 2))
+        K = np.empty((n, MODEL.nu, MODEL.nx))
+        xbar = np.empty((n, MODEL.nx))
+        prange = np.empty((n, 2))
+        lookups(t, self.step, lag, e_now is not None, TIME_EPS, plans, U, X, Ks, R, kind,
+                ubar, K, xbar, prange)
+        return kind, ubar, K, xbar, prange
 
     def nominal_command(self, tau: float, u_hold: NDArray) -> NDArray:
         """The nominal command [δ, car pedal] the low-level loop issues at ``tau`` without the
@@ -264,6 +318,9 @@ class DelayCompensation:
 
 
 _ZERO_STATE = np.zeros(MODEL.nx)   # no measured in-flight error (the compiled replay reads it)
+_NO_ROWS2 = np.zeros((0, 2))        # the compiled look-ups' "no commands / pedal bounds"
+_NO_STATES = np.zeros((0, MODEL.nx))
+_NO_GAINS = np.zeros((0, MODEL.nu, MODEL.nx))
 
 
 def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> NDArray:

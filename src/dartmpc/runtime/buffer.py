@@ -40,10 +40,12 @@ class BufferedPlan:
     ``plan`` (re-stamped if ``start_on_arrival``), ``arrival`` (s), ``t_start``, ``dt`` (s),
     ``u`` (list of (δ, pedal)), ``n`` (number of commands), ``K`` (2, 7) and ``x`` (N + 1, 7)
     or None (no tube feedback unless both are set), ``pedal_range`` (list of n (lo, hi) or
-    None: the plan's bounds on the feedback's pedal).
+    None: the plan's bounds on the feedback's pedal); ``u_array`` / ``range_array``: the same
+    commands and bounds as (n, 2) arrays (copies; the delay shift's compiled look-ups).
     """
 
-    __slots__ = ("K", "arrival", "dt", "n", "pedal_range", "plan", "t_start", "u", "x")
+    __slots__ = ("K", "arrival", "dt", "n", "pedal_range", "plan", "range_array", "t_start",
+                 "u", "u_array", "x")
 
     def __init__(self, plan: Plan, arrival: float) -> None:
         u = np.asarray(plan.u, dtype=float).reshape(-1, 2)
@@ -56,12 +58,15 @@ class BufferedPlan:
         self.t_start = float(plan.t_start)
         self.dt = float(plan.dt)
         self.u = list(map(tuple, u.tolist()))   # Python floats (6x faster than float() per cell)
+        self.u_array = np.array(u)
         self.n = len(self.u)
         self.K = None if plan.K is None or plan.x is None else np.asarray(plan.K, dtype=float)
         self.x = None if self.K is None else np.asarray(plan.x, dtype=float)
         rng = plan.pedal_range
-        self.pedal_range = (None if rng is None or self.K is None else list(map(
-            tuple, np.broadcast_to(np.asarray(rng, dtype=float), (self.n, 2)).tolist())))
+        self.range_array = (None if rng is None or self.K is None else
+                            np.array(np.broadcast_to(np.asarray(rng, dtype=float), (self.n, 2))))
+        self.pedal_range = (None if self.range_array is None
+                            else list(map(tuple, self.range_array.tolist())))
 
     def with_arrival(self, arrival: float) -> BufferedPlan:
         """This entry arriving at ``arrival`` (s) instead (re-stamped where
@@ -109,6 +114,10 @@ class PlanBuffer:
     def empty(self) -> bool:
         """True before the first plan has been pushed."""
         return not self._entries
+
+    def entries(self) -> tuple[BufferedPlan, ...]:
+        """The buffered plans (as :meth:`lookup` selects among them), oldest first."""
+        return tuple(self._entries)
 
     def buffered(self) -> tuple[Plan, ...]:
         """The plans held now (re-stamped where ``start_on_arrival``), oldest first."""

@@ -304,6 +304,14 @@ def compiled_replay() -> Callable[..., None] | None:
 
 
 @lru_cache(maxsize=1)
+def compiled_replay_inputs() -> Callable[..., None] | None:
+    """:func:`dartmpc.control.model.kernels.replay_inputs` (the delay shift's look-ups of the
+    plans in force at its ticks), or None (as :func:`_compiled_kernel`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.replay_inputs
+
+
+@lru_cache(maxsize=1)
 def compiled_traction_bounds() -> Callable[..., None] | None:
     """:func:`dartmpc.control.model.kernels.traction_bounds` (Plan A's traction limits), or None
     (as :func:`_compiled_kernel`)."""
@@ -357,6 +365,14 @@ def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
                           np.array([[-np.inf, np.inf]]), np.zeros(nx), 0.0,
                           p.delta_max, -1.0, np.ones(2), -1.0, 1e-9, *kappa.tables,
                           *compiled_model_args(p), X)
+        compiled_replay_inputs()(0.0, 0.01, 0.0, False, 1e-9, _WARM_UP_PLAN, u,
+                                 np.zeros((1, nx)), np.zeros((1, 2, nx)), u,
+                                 np.empty(1, dtype=np.int64), np.empty((1, 2)),
+                                 np.empty((1, 2, nx)), np.empty((1, nx)), np.empty((1, 2)))
+
+
+#: one buffered plan without commands (dt 1 s, no feedback): the look-ups' warm-up brakes on it
+_WARM_UP_PLAN = np.array([[0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 0.0, -1.0, 0.0, -1.0]])
 
 
 def linearisation_backend() -> str:

@@ -220,6 +220,88 @@ def rollout_steps(x0: np.ndarray, U: np.ndarray, steps: np.ndarray, max_step: fl
 #: kinds of a replayed tick (dartmpc.runtime.law: no plan, plan run out, plan without / with
 #: tube feedback on the error in flight, with feedback on the predicted state)
 NO_PLAN, UNDERRUN, OPEN, FLIGHT, PREDICTED = 0, 1, 2, 3, 4
+#: columns of :func:`replay_inputs`' plan table (one row per buffered plan, oldest first)
+(PLAN_T_START, PLAN_ARRIVAL, PLAN_DT, PLAN_N, PLAN_STALE, PLAN_X_ROW, PLAN_X_ROWS, PLAN_K_ROW,
+ PLAN_U_ROW, PLAN_RANGE_ROW) = range(10)
+
+
+@njit(cache=True)
+def replay_inputs(t: float, h: float, lag: float, flight: bool, time_eps: float,
+                  plans: np.ndarray, U: np.ndarray, X: np.ndarray, Ks: np.ndarray,
+                  R: np.ndarray, kind: np.ndarray, ubar: np.ndarray, K: np.ndarray,
+                  xbar: np.ndarray, prange: np.ndarray) -> None:
+    """:func:`replay_steps`' per-tick inputs (``kind`` … ``prange``, n ticks, every entry
+    written) for the ticks ``τ = t + i h − lag``: the plan in force at each as
+    ``runtime.buffer.PlanBuffer.lookup`` selects it (the newest plan arrived and started by
+    τ, the same step index and fraction arithmetic), its command, gain, pedal bounds and
+    nominal state ``runtime.buffer.nominal_state`` — ``DelayCompensation._replay_inputs``'
+    loop in one call. ``plans`` (m, 10): one row per buffered plan, oldest first (columns
+    ``PLAN_*``: t_start, arrival, dt, commands n, stale (0/1), first row of its nominal in
+    ``X`` and its row count, its gain in ``Ks`` (−1: no tube feedback), first row of its
+    commands in ``U`` and of its pedal bounds in ``R`` (−1: none)); ``flight``: the error of
+    the commands in flight is known."""
+    m = plans.shape[0]
+    nx = xbar.shape[1]
+    for i in range(kind.shape[0]):
+        kind[i] = NO_PLAN
+        ubar[i, 0] = 0.0
+        ubar[i, 1] = 0.0
+        for r in range(K.shape[1]):
+            for c in range(K.shape[2]):
+                K[i, r, c] = 0.0
+        for c in range(nx):
+            xbar[i, c] = 0.0
+        prange[i, 0] = -math.inf
+        prange[i, 1] = math.inf
+        tau = t + i * h - lag
+        j = m - 1
+        while j >= 0:
+            if plans[j, PLAN_T_START] <= tau + time_eps and plans[j, PLAN_ARRIVAL] <= tau + time_eps:
+                break
+            j -= 1
+        if j < 0:
+            continue
+        dt = plans[j, PLAN_DT]
+        q = (tau - plans[j, PLAN_T_START]) / dt
+        k = math.floor(q + time_eps / dt)
+        if k < 0:
+            k = 0
+        frac = q - k
+        frac = 0.0 if 0.0 > frac else frac    # min(max(q - k, 0.0), 1.0) as Python's
+        frac = 1.0 if 1.0 < frac else frac
+        if k >= int(plans[j, PLAN_N]) or plans[j, PLAN_STALE] != 0.0:
+            kind[i] = UNDERRUN
+            continue
+        u0 = int(plans[j, PLAN_U_ROW]) + k
+        ubar[i, 0] = U[u0, 0]
+        ubar[i, 1] = U[u0, 1]
+        kr = int(plans[j, PLAN_K_ROW])
+        if kr < 0:
+            kind[i] = OPEN
+            continue
+        rr = int(plans[j, PLAN_RANGE_ROW])
+        if rr >= 0:
+            prange[i, 0] = R[rr + k, 0]
+            prange[i, 1] = R[rr + k, 1]
+        for r in range(K.shape[1]):
+            for c in range(K.shape[2]):
+                K[i, r, c] = Ks[kr, r, c]
+        if tau < t - time_eps:
+            kind[i] = FLIGHT if flight else OPEN
+            continue
+        kind[i] = PREDICTED
+        x0, rows = int(plans[j, PLAN_X_ROW]), int(plans[j, PLAN_X_ROWS])
+        if k + 1 >= rows:
+            for c in range(nx):
+                xbar[i, c] = X[x0 + rows - 1, c]
+        elif frac == 0.0:
+            for c in range(nx):
+                xbar[i, c] = X[x0 + k, c]
+        else:
+            for c in range(nx):
+                a = X[x0 + k, c]
+                xbar[i, c] = a + frac * (X[x0 + k + 1, c] - a)
+
 
 
 @njit(cache=True)
