@@ -54,7 +54,7 @@ def main() -> None:
         agent = dg.PolicyAgent(delta_max=env.unwrapped.delta_max)
         for seed in args.seeds:
             m = episode(env, agent, seed)
-            lap = f"{m['lap_time_s']:.2f}" if m["completed"] else "—"
+            lap = "—" if m["lap_time_s"] is None else f"{m['lap_time_s']:.2f}"  # None at a goal
             gap = "—" if m["min_gap_m"] is None else f"{m['min_gap_m']:.2f}"
             print(f"| {name} | {seed} | {'yes' if m['completed'] else 'no'} | {lap} "
                   f"| {m['boundary_violations']} | {m['max_violation_m']:.2f} "
