@@ -98,9 +98,13 @@ def test_guard_output_satisfies_lane_cbf_whenever_feasible(e1, de1, e2, v, delta
     assume(feasible)
     assert res.ok
     h = lane_cbf_values(res.x, g.cfg.dt, g.cfg.cbf_lambda)
-    # OSQP's stopping rule on each row: eps_abs + eps_rel * max|z| (the QP's s runs to ~40 m)
+    # the lane rows are soft: with 5 cm of hard room the L1 slack is only solver round-off
+    # (an inactive softening, under a millimetre), which the rows may use on top of OSQP's
+    # stopping rule eps_abs + eps_rel * max|z| (the QP's s runs to ~40 m)
+    slack = res.solution.slack_max
+    assert slack < 1e-3
     x_qp = res.x - res.x[0, I.S] * np.eye(7)[I.S]        # the QP's progress is relative
-    tol = g.cfg.eps + g.cfg.eps_rel * np.abs(x_qp).max()
+    tol = g.cfg.eps + g.cfg.eps_rel * np.abs(x_qp).max() + slack
     assert np.all(h <= d.cbf_left + tol) and np.all(h >= -d.cbf_right - tol)
     assert np.all(res.x[1:, I.E1] <= d.e1_left + tol)
     assert np.all(res.x[1:, I.E1] >= -d.e1_right - tol)
