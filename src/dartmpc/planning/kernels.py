@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from dartmpc.track.kernels import cubic_derivatives
+
 
 @njit(cache=True, error_model="numpy")   # x / 0 -> inf / nan, as in numpy
 def best_candidate(d: np.ndarray, dd: np.ndarray, ddd: np.ndarray, s: np.ndarray,
@@ -121,7 +123,6 @@ def road_curvature(s: np.ndarray, wrap_length: float, dseg: np.ndarray, h: float
     ``h`` (m), taken modulo ``period`` (m; the spline's length on a closed Track, < 0 on an
     open one) — the same operations on the same numbers as the numpy path, so the same bits
     (tested)."""
-    n = dseg.shape[0]
     for i in range(s.shape[0]):
         for k in range(s.shape[1]):
             x = s[i, k]
@@ -129,12 +130,7 @@ def road_curvature(s: np.ndarray, wrap_length: float, dseg: np.ndarray, h: float
                 x = np.mod(x, wrap_length)
             if period >= 0.0:
                 x = np.mod(x, period)
-            j = min(max(math.floor(x / h), 0), n - 1)
-            u = x - j * h
-            d1x = (dseg[j, 0, 0] * u + dseg[j, 1, 0]) * u + dseg[j, 2, 0]
-            d1y = (dseg[j, 0, 1] * u + dseg[j, 1, 1]) * u + dseg[j, 2, 1]
-            d2x = dseg[j, 3, 0] * u + dseg[j, 1, 0]
-            d2y = dseg[j, 3, 1] * u + dseg[j, 1, 1]
+            d1x, d1y, d2x, d2y = cubic_derivatives(dseg, h, x)
             out[i, k] = ((d1x * d2y - d1y * d2x)
                          / math.pow(math.sqrt(d1x * d1x + d1y * d1y), 3.0))
 

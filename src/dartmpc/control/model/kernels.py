@@ -44,6 +44,7 @@ from numba import njit
 from dartmpc import angles
 from dartmpc.angles import wrap_scalar
 from dartmpc.control.model import _linearisation, declaration
+from dartmpc.track.kernels import cubic_derivatives
 from dartmpc.vehicle import traction
 
 
@@ -156,13 +157,7 @@ def spline_curvature(s: float, dseg: np.ndarray, hs: float, length: float, close
         s = np.mod(s, length)
     else:
         s = min(max(s, 0.0), length)
-    n = dseg.shape[0]
-    k = min(max(math.floor(s / hs), 0), n - 1)
-    u = s - k * hs
-    d1x = (dseg[k, 0, 0] * u + dseg[k, 1, 0]) * u + dseg[k, 2, 0]
-    d1y = (dseg[k, 0, 1] * u + dseg[k, 1, 1]) * u + dseg[k, 2, 1]
-    d2x = dseg[k, 3, 0] * u + dseg[k, 1, 0]
-    d2y = dseg[k, 3, 1] * u + dseg[k, 1, 1]
+    d1x, d1y, d2x, d2y = cubic_derivatives(dseg, hs, s)
     return (d1x * d2y - d1y * d2x) / math.pow(math.sqrt(d1x * d1x + d1y * d1y), 3.0)
 
 
