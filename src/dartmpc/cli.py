@@ -468,9 +468,15 @@ def sweep(
     yes: bool = typer.Option(False, "--yes", help="Run a grid of more than 1000 runs."),
 ) -> None:
     """Campaign over tracks x delays x seeds x controllers x modes (resumable)."""
-    from dartmpc.experiments.campaign import CampaignConfig, run_campaign, summarize
+    from dartmpc.experiments.campaign import (
+        CampaignConfig,
+        check_campaign,
+        run_campaign,
+        summarize,
+    )
 
     cfg = CampaignConfig.load(config)
+    check_campaign(cfg, confirm=yes)   # every cell, before the progress bar and any run
     out_dir = out or f"out/sweep-{cfg.name}"
     progress, on_row = _progress_rows(f"campaign {cfg.name}")
     with progress:

@@ -95,3 +95,37 @@ def test_lap_with_paper_delays_completes(tmp_path):
     res = run_scenario("lap", {"compute_delay": "paper", "actuation_delay": 0.03},
                        out_dir=tmp_path, progress=False)
     assert res["finished"] and res["lap_time_s"] > res["racing_line_lap_time_s"]
+
+
+def _no_long_work(monkeypatch):
+    """Fail the test if a racing line is planned or a calibration is made / read."""
+    def boom(*_a, **_k):
+        raise AssertionError("long work started before the settings were checked")
+
+    monkeypatch.setattr("dartmpc.runtime.build.plan_racing_line", boom)
+    monkeypatch.setattr("dartmpc.calibration.onplant.calibration_for", boom)
+
+
+def test_cli_run_bad_controller_settings_exit_2_before_calibration(cli, monkeypatch):
+    """static-obstacle sets Plan A's e1_offset: Plan B refuses it before any long work."""
+    _no_long_work(monkeypatch)
+    res = cli("run", "static-obstacle", "--controller", "plan-b", "--json")
+    assert res.code == 2, res.stderr
+    assert res.stdout == ""
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "e1_offset" in lines[0] and "plan-b" in lines[0], res.stderr
+
+
+def test_cli_sweep_checks_every_cell_settings_before_the_campaign(cli, monkeypatch, tmp_path):
+    _no_long_work(monkeypatch)
+    monkeypatch.setattr("dartmpc.experiments.campaign.execute_run",
+                        lambda *a, **k: pytest.fail("a run started"))
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("name: c\nscenario: static-obstacle\ntracks: [dart-short]\n"
+                   "controllers: [plan-a, plan-b]\n")
+    res = cli("sweep", str(cfg), "--json", "--workers", "1", "--out", str(tmp_path / "o"))
+    assert res.code == 2, res.stderr
+    assert res.stdout == ""
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "plan-b" in lines[0] and "e1_offset" in lines[0], res.stderr
+    assert not (tmp_path / "o" / "runs").exists()

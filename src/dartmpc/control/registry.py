@@ -127,6 +127,52 @@ CONTROLLERS: dict[str, Factory] = {
 }
 """name -> factory(**kwargs) -> Controller; factories import their modules lazily."""
 
+def _settings_plan_a(settings: Mapping[str, Any], compute_delay: str | None) -> None:
+    from dartmpc.control.controllers.plan_a import plan_a_settings
+
+    plan_a_settings(settings, compute_delay)
+
+
+def _settings_plan_b(settings: Mapping[str, Any], compute_delay: str | None) -> None:
+    from dartmpc.control.controllers.plan_b import plan_b_settings
+
+    plan_b_settings(settings, compute_delay)
+
+
+def _settings_le_only(settings: Mapping[str, Any], compute_delay: str | None) -> None:
+    from dartmpc.control.controllers.plan_b import le_only_settings
+
+    le_only_settings(settings)
+
+
+def _settings_pure_pursuit(settings: Mapping[str, Any], compute_delay: str | None) -> None:
+    from dartmpc.control.controllers.pure_pursuit import PurePursuitConfig
+
+    PurePursuitConfig.from_mapping(settings)
+
+
+SETTINGS_CHECKS: dict[str, Callable[[Mapping[str, Any], str | None], None]] = {
+    "pure-pursuit": _settings_pure_pursuit,
+    "plan-a": _settings_plan_a,
+    "le-only": _settings_le_only,
+    "plan-b": _settings_plan_b,
+}
+"""name -> check(flat settings, compute-delay spec): the factory's own parsing of its
+settings, without the track, the racing line or the calibration (a new controller adds one
+line here too)."""
+
+
+def check_settings(name: str, config: Mapping[str, Any] | None,
+                   compute_delay: str | None = None) -> None:
+    """Validate the settings ``config`` (a scenario's ``controller_config``) of controller
+    ``name`` the way its factory will, before any expensive work (track, racing line,
+    calibration): the run, a campaign's every cell. Raises :class:`ConfigError` for an
+    unknown controller, an unknown or bad setting (e.g. a Plan A setting given to Plan B)."""
+    if name not in CONTROLLERS:
+        raise ConfigError(f"unknown controller {name!r} (known: {', '.join(controller_names())})")
+    SETTINGS_CHECKS[name](controller_settings(name, config), compute_delay)
+
+
 DELAY_UNAWARE = frozenset({"pure-pursuit", "le-only"})
 """Controllers that ignore ``compensation`` (the caller logs that)."""
 

@@ -298,13 +298,14 @@ def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
     """Validate every axis value of the grid before any run starts; return the run count.
 
     Checks: the scenario loads; each track is a built-in name or a loadable file; each
-    controller is registered; each compensation mode and compute-delay spec is valid; every
+    controller is registered and accepts the scenario's ``controller_config``; each
+    compensation mode and compute-delay spec is valid; every
     actuation delay, seed, ``laps`` and ``t_max`` lies in the scenario's ranges; a grid of
     more than :data:`CONFIRM_ABOVE_RUNS` runs needs ``confirm``. Raises ConfigError (or a
     subclass) naming the first problem.
     """
     from dartmpc.control.compensation import check_mode
-    from dartmpc.control.registry import CONTROLLERS, controller_names
+    from dartmpc.control.registry import CONTROLLERS, check_settings, controller_names
     from dartmpc.delay import parse_compute_delay
     from dartmpc.sim.scenario import load_scenario
     from dartmpc.track import load_track
@@ -328,6 +329,13 @@ def check_campaign(config: CampaignConfig, *, confirm: bool = False) -> int:
         check_mode(m)
     for d in config.compute_delays:
         parse_compute_delay(d)
+    for c in config.controllers:   # the scenario's settings as each controller reads them
+        for d in config.compute_delays:
+            try:
+                check_settings(c, sc.controller_config, d)
+            except ConfigError as exc:
+                raise ConfigError(f"campaign config: controller {c} in scenario "
+                                f"{sc.name!r}: {exc}") from exc
     for t in config.tracks:
         if t:
             load_track(config._resolve_track(t))

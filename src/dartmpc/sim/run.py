@@ -222,16 +222,13 @@ def check_fault_plant(faults, plant_spec: PlantSpec) -> None:
 def prepare(sc: Scenario) -> RunSetup:
     """Resolve everything a run needs (validates cheap inputs before expensive ones)."""
     from dartmpc.calibration import load_calibration
-    from dartmpc.control.registry import CONTROLLERS, controller_names
+    from dartmpc.control.registry import check_settings
     from dartmpc.runtime.build import make_controller
 
     loaded: dict[str, Any] = {}
 
-    def known_controller() -> None:
-        if sc.controller not in CONTROLLERS:
-            raise ConfigError(
-                f"unknown controller {sc.controller!r} (known: {', '.join(controller_names())})"
-            )
+    def known_controller() -> None:   # the controller and its settings, before the long work
+        check_settings(sc.controller, sc.controller_config, sc.compute_delay)
         if sc.calibration:
             loaded["cal"] = load_calibration(sc.calibration)
 

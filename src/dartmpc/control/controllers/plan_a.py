@@ -659,6 +659,25 @@ def _tube_schedule(calibration: Any, params: ControllerParams, dt: float) -> Any
     return calibration.tube_schedule(params, dt)
 
 
+def plan_a_settings(config: Mapping[str, Any] | None, compute_delay: str | None = None
+                    ) -> tuple[PlanAConfig, bool, float, Any]:
+    """``(PlanAConfig, tube, e1_offset, obstacles)`` of a flat ``plan-a`` ``config`` (a
+    ``measured`` ``compute_delay`` sets ``cycle_budget`` unless given), validated without
+    building anything (:func:`dartmpc.control.registry.check_settings`; the obstacle
+    settings' values too)."""
+    from dartmpc.control.traffic.obstacles import ObstacleConfig
+
+    rest = dict(config or {})
+    rest.setdefault("cycle_budget", default_cycle_budget(compute_delay))
+    obstacles_cfg = rest.pop("obstacles", {})
+    offset = float(check_number(rest.pop("e1_offset", 0.0), "plan-a setting 'e1_offset' (m)",
+                                lo=-100.0, hi=100.0))
+    cfg, use_tube = _split_config(rest)
+    if obstacles_cfg is not False:
+        ObstacleConfig.from_mapping(obstacles_cfg)
+    return cfg, use_tube, offset, obstacles_cfg
+
+
 def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: Mapping,
                 compensation: str, actuation_delay: float, config: Mapping[str, Any],
                 compute_delay: str | None = None, **_: Any) -> PlanAController:
@@ -676,12 +695,7 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     """
     from dartmpc.control.traffic.obstacles import obstacle_layer_for
 
-    rest = dict(config)
-    rest.setdefault("cycle_budget", default_cycle_budget(compute_delay))
-    obstacles_cfg = rest.pop("obstacles", {})
-    offset = float(check_number(rest.pop("e1_offset", 0.0), "plan-a setting 'e1_offset' (m)",
-                                lo=-100.0, hi=100.0))
-    cfg, use_tube = _split_config(rest)
+    cfg, use_tube, offset, obstacles_cfg = plan_a_settings(config, compute_delay)
     spec = ({"h_cg": vehicle.h_cg, "drive_front_share": vehicle.drive_front_share,
              "brake_front_share": vehicle.brake_front_share}
             if cfg.combined_slip and cfg.saturating_tyres else {})

@@ -65,7 +65,7 @@ from dartmpc.control.model.lqr import lqr_terminal
 from dartmpc.control.model.pedal import PedalMap, calibrated_gains
 from dartmpc.control.qp.tube_mpc import MPCConfig
 from dartmpc.errors import ConfigError
-from dartmpc.validate import build_settings
+from dartmpc.validate import build_settings, check_number
 
 I = MODEL.index
 
@@ -395,9 +395,16 @@ def policy_speed_profile(racing_line: Any, vehicle: Any, grip: float = PROFILE_G
     return line_speed_profile(racing_line, vehicle, grip=grip, brake=brake_max)
 
 
-def _profile(racing_line: Any, vehicle: Any, cfg: dict) -> Callable[[NDArray], NDArray]:
-    return policy_speed_profile(racing_line, vehicle, float(cfg.pop("grip", PROFILE_GRIP)),
-                                float(cfg.pop("brake_max", PROFILE_BRAKE)))
+def _profile_limits(cfg: dict, who: str) -> tuple[float, float]:
+    """``(grip, brake_max)`` of the speed profile, popped from ``cfg`` (each in (0, 1])."""
+    return tuple(check_number(cfg.pop(key, default), f"{who} setting '{key}'", lo=0.0,
+                              hi=1.0, lo_open=True)
+                 for key, default in (("grip", PROFILE_GRIP), ("brake_max", PROFILE_BRAKE)))
+
+
+def _profile(racing_line: Any, vehicle: Any, limits: tuple[float, float]
+             ) -> Callable[[NDArray], NDArray]:
+    return policy_speed_profile(racing_line, vehicle, *limits)
 
 
 def brake_stable_profile(speed_at: Callable[[NDArray], NDArray],
@@ -435,18 +442,39 @@ def _controller_params(identified: Mapping, vehicle: Any) -> ControllerParams:
                                                           "length": float(vehicle.length)}))
 
 
-def make_le_only(*, reference, racing_line, vehicle, config, **_: Any) -> LEOnlyController:
-    """Registry factory of ``le-only`` (``config``: ``policy`` path, ``hold_s``, ``grip``,
-    ``brake_max`` of the speed profile)."""
+def le_only_settings(config: Mapping | None) -> tuple[Any, tuple[float, float], LEOnlyConfig]:
+    """``(policy, (grip, brake_max), LEOnlyConfig)`` of an ``le-only`` ``config``, validated
+    without building anything (:func:`dartmpc.control.registry.check_settings`)."""
     cfg = dict(config or {})
     policy = cfg.pop("policy", None)
-    speed_at = _profile(racing_line, vehicle, cfg)
-    unknown = set(cfg) - {"hold_s"}
+    unknown = set(cfg) - {"hold_s", "grip", "brake_max"}
     if unknown:
         raise ConfigError(f"unknown le-only setting {min(unknown)!r} "
                           "(known: policy, hold_s, grip, brake_max)")
-    return LEOnlyController(reference, speed_at, policy,
-                            delta_max=float(vehicle.delta_max), config=LEOnlyConfig(**cfg))
+    limits = _profile_limits(cfg, "le-only")
+    if "hold_s" in cfg:
+        cfg["hold_s"] = check_number(cfg["hold_s"], "le-only setting 'hold_s' (s)", lo=0.0,
+                                     lo_open=True)
+    return policy, limits, LEOnlyConfig(**cfg)
+
+
+def make_le_only(*, reference, racing_line, vehicle, config, **_: Any) -> LEOnlyController:
+    """Registry factory of ``le-only`` (``config``: ``policy`` path, ``hold_s``, ``grip``,
+    ``brake_max`` of the speed profile)."""
+    policy, limits, cfg = le_only_settings(config)
+    return LEOnlyController(reference, _profile(racing_line, vehicle, limits), policy,
+                            delta_max=float(vehicle.delta_max), config=cfg)
+
+
+def plan_b_settings(config: Mapping | None, compute_delay: str | None = None
+                    ) -> tuple[Any, tuple[float, float], PlanBConfig]:
+    """``(policy, (grip, brake_max), PlanBConfig)`` of a ``plan-b`` ``config`` (a
+    ``measured`` ``compute_delay`` sets ``cycle_budget`` unless given), validated without
+    building anything (:func:`dartmpc.control.registry.check_settings`)."""
+    cfg = dict(config or {})
+    cfg.setdefault("cycle_budget", default_cycle_budget(compute_delay))
+    limits = _profile_limits(cfg, "plan-b")
+    return cfg.get("policy"), limits, PlanBConfig.from_mapping(cfg)
 
 
 def make_plan_b(*, reference, racing_line, vehicle, identified, compensation, actuation_delay,
@@ -456,14 +484,13 @@ def make_plan_b(*, reference, racing_line, vehicle, identified, compensation, ac
     ``cycle_budget`` to :data:`~dartmpc.control.base.MEASURED_CYCLE_BUDGET` unless given)."""
     from dartmpc.planning.velocity import profile_vehicle
 
-    cfg = dict(config or {})
-    cfg.setdefault("cycle_budget", default_cycle_budget(compute_delay))
+    policy, limits, settings = plan_b_settings(config, compute_delay)
     brake = brake_stability(identified)
     speed_at = brake_stable_profile(
-        _profile(racing_line, profile_vehicle(vehicle, identified)[0], cfg), brake)
+        _profile(racing_line, profile_vehicle(vehicle, identified)[0], limits), brake)
     return PlanBController(reference, speed_at,
-                           _controller_params(identified, vehicle), cfg.get("policy"),
+                           _controller_params(identified, vehicle), policy,
                            compensation=compensation, t_a=actuation_delay,
-                           config=PlanBConfig.from_mapping(cfg), brake_stable=brake,
+                           config=settings, brake_stable=brake,
                            pedal_gains=calibrated_gains(identified))
 
