@@ -507,3 +507,61 @@ def test_guard_at_rest_with_the_brake_in_force_drives_off_again(v0, ahead):
         ds, de = safe_distances(4.6, 2.0, 4.6, 2.0, g.cfg.collision_margin)
         h = ((res.x[:, I.S] - 112.0) / ds) ** 2 + ((res.x[:, I.E1] + 2.5) / de) ** 2 - 1
         assert h.min() >= -1e-2
+
+
+@pytest.mark.parametrize("name", ["dart-gp", "dart-road"])
+def test_compiled_qp_data_is_the_numpy_paths_to_the_bit(name):
+    """The guard's road lookups and collision rows in compiled loops (extra ``fast``) give
+    the numpy path's QP data bit for bit — on a closed circuit across the lap's end and on an
+    open road, with opponents ahead, beside, at the ego's centre, out of range and moving
+    sideways, one to three of them (three in range: more than the QP's rows, the numpy
+    path's selection) — and data the numpy path rejects are still rejected with its error."""
+    pytest.importorskip("numba")
+    from dartmpc.track import load_track
+
+    tr = load_track(name)
+    p = race_car_params()
+    g = SafetyGuard(tr, p, model_params_for("full", p), GuardConfig(), speed_limit=_speed)
+    assert g._road is not None and g._rows_kernel is not None
+    rng = np.random.default_rng(1)
+    N = g.cfg.N
+    starts = (tr.length - 25.0, 3.0, 700.0) if tr.closed else (5.0, 150.0, tr.length - 30.0)
+    checked = 0
+    for s0 in starts:
+        for trial in range(12):
+            x0 = _x0(rng.uniform(-1.5, 1.5), rng.uniform(-1, 1), rng.uniform(-0.1, 0.1),
+                     rng.uniform(5.0, 40.0), rng.uniform(-0.1, 0.1))
+            x0[I.S] = s0
+            X = np.tile(x0, (N + 1, 1))
+            X[:, I.S] = s0 + x0[I.VX] * g.cfg.dt * np.arange(N + 1)
+            X[:, I.E1] += rng.normal(0.0, 0.3, N + 1)
+            U = np.column_stack([rng.uniform(-0.1, 0.1, N), rng.uniform(-1, 1, N)])
+            gaps = rng.choice([2.0, 15.0, 40.0, 58.0, 90.0, -10.0], size=1 + trial % 3)
+            opps = [OpponentObs(s=float((s0 + gap) % tr.length if tr.closed else s0 + gap),
+                                e=float(rng.uniform(-2, 2)), vs=float(rng.uniform(0, 30)),
+                                ve=float(rng.uniform(-1, 1)), length=4.5, width=1.9)
+                    for gap in gaps]
+            if trial == 0:   # an opponent exactly at the ego's centre (the ray's fallback)
+                opps[0] = replace(opps[0], s=float(X[0, I.S] % tr.length if tr.closed
+                                                   else X[0, I.S]),
+                                  e=float(X[0, I.E1]), vs=0.0, ve=0.0)
+            t_off = float(rng.uniform(0.0, 0.1))
+            got = g.qp_data(X, U, U[0], opps, t_off)
+            road, rows = g._road, g._rows_kernel
+            g._road = g._rows_kernel = None
+            try:
+                want = g.qp_data(X, U, U[0], opps, t_off)
+            finally:
+                g._road, g._rows_kernel = road, rows
+            for f in ("A", "B", "c", "e1_left", "e1_right", "cbf_left", "cbf_right",
+                      "extra_A", "extra_b", "box_ub", "x_init"):
+                a, b = getattr(got, f), getattr(want, f)
+                assert a.tobytes() == b.tobytes(), (f, s0, trial)
+            checked += 1
+    assert checked == 36
+    bad = [OpponentObs(s=float("nan"), e=0.0, vs=0.0, ve=0.0, length=4.5, width=1.9)]
+    X = np.tile(_x0(0.0, 0.0, 0.0, 20.0, 0.0), (N + 1, 1))
+    with pytest.raises(ConfigError, match="non-finite"):
+        g.qp_data(X, np.zeros((N, 2)), np.zeros(2), bad, 0.0)
+    with pytest.raises(ConfigError, match="time grid"):
+        g.qp_data(X, np.zeros((N, 2)), np.zeros(2), bad[:0] + [replace(bad[0], s=10.0)], -0.5)

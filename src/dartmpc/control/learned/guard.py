@@ -441,6 +441,12 @@ class SafetyGuard:
         self._kappa = TrackCurvature(reference)
         self._length = float(reference.length)
         self._closed = bool(getattr(reference, "closed", True))
+        # compiled road lookups and collision rows (the numpy paths' arithmetic, the same
+        # bits; None without the ``fast`` extra or a reference without the tables)
+        self._road = _road_kernels(reference)
+        self._rows_kernel = _collision_kernel() if cfg.max_opponents else None
+        self._t_steps = cfg.dt * np.arange(cfg.N + 1)
+        self._decay = (1.0 - cfg.collision_gamma) ** np.arange(1, cfg.N + 1)
 
     def pedal_floor(self, vx: ArrayLike) -> NDArray:
         """Lowest pedal (−1 .. 0) the guard may command at speed ``vx`` (m/s): −1, or
@@ -467,10 +473,18 @@ class SafetyGuard:
         X_hat = np.asarray(X_hat, dtype=float)
         U_hat = np.asarray(U_hat, dtype=float)
         s = ref.wrap(X_hat[:, I.S])
-        kap = np.asarray(ref.curvature(s), dtype=float)
         half = 0.5 * p.width + cfg.lane_margin
-        wl = np.asarray(ref.width_left(s), dtype=float) - half
-        wr = np.asarray(ref.width_right(s), dtype=float) - half
+        if self._road is None:
+            kap = np.asarray(ref.curvature(s), dtype=float)
+            wl = np.asarray(ref.width_left(s), dtype=float) - half
+            wr = np.asarray(ref.width_right(s), dtype=float) - half
+        else:   # Track.curvature / width_left / width_right in two compiled loops
+            (curvature, dseg, h, period), (widths, w_tables) = self._road
+            s2 = s.reshape(1, N + 1)
+            kap, wl, wr = np.empty((1, N + 1)), np.empty((1, N + 1)), np.empty((1, N + 1))
+            curvature(s2, -1.0, dseg, h, period, kap)
+            widths(s2, -1.0, *w_tables, wl, wr)
+            kap, wl, wr = kap[0], wl[0] - half, wr[0] - half
         A, B, c = discretize_batch(self._linearisation_states(X_hat, wl, wr)[:N],
                                    self.pedal.to_model(U_hat), kap[:N], self.model, dt)
         x_ref = np.zeros((N + 1, MODEL.nx))
@@ -532,6 +546,10 @@ class SafetyGuard:
                         t_offset: float) -> tuple[NDArray, NDArray]:
         cfg, p = self.cfg, self.params
         L = self._length if self._closed else None
+        if self._rows_kernel is not None:
+            rows = self._compiled_collision_rows(X_hat, opponents, t_offset, L)
+            if rows is not None:
+                return rows
         t_grid = t_offset + cfg.dt * np.arange(cfg.N + 1)
         pred = predict_constant_velocity(list(opponents), t_grid, track_length=L)
         ds, de = zip(*(safe_distances(p.length, p.width, o.length, o.width,
@@ -540,6 +558,32 @@ class SafetyGuard:
                                    gamma=cfg.collision_gamma, track_length=L)
         packed = pack_step_rows([rows], cfg.max_opponents, X_hat)
         return packed.A, packed.b
+
+    def _compiled_collision_rows(self, X_hat: NDArray, opponents: Sequence[OpponentObs],
+                                 t_offset: float, L: float | None
+                                 ) -> tuple[NDArray, NDArray] | None:
+        """:meth:`_collision_rows` by :func:`dartmpc.control.traffic.kernels.guard_collision_rows`
+        (the same bits), or None where the numpy path must run: data it would reject with a
+        typed error (non-finite observations or time offset, non-positive semi-axes) or more
+        opponents in range than the QP has rows (``pack_step_rows``' selection)."""
+        cfg, p = self.cfg, self.params
+        t0 = float(t_offset)
+        if not (math.isfinite(t0) and t0 >= 0.0):
+            return None
+        opp = np.array([[o.s, o.e, o.vs, o.ve] for o in opponents], dtype=float)
+        ds, de = zip(*(safe_distances(p.length, p.width, o.length, o.width,
+                                      cfg.collision_margin) for o in opponents))
+        d_s, d_e = np.array(ds), np.array(de)
+        if not (np.isfinite(opp).all() and (d_s > 0).all() and (d_e > 0).all()
+                and np.isfinite(d_s).all() and np.isfinite(d_e).all()):
+            return None
+        N, M = cfg.N, cfg.max_opponents
+        A, b = np.empty((N, M, MODEL.nx)), np.empty((N, M))
+        n_near = self._rows_kernel(
+            np.ascontiguousarray(X_hat[:, I.S]), np.ascontiguousarray(X_hat[:, I.E1]), opp,
+            d_s, d_e, t0 + self._t_steps, self._decay, -1.0 if L is None else L, _MAX_GAP,
+            A, b)
+        return None if n_near > M else (A, b)
 
     def solve(self, X_hat: NDArray, U_hat: NDArray, u_start: NDArray,
               opponents: Sequence[OpponentObs] = (), t_offset: float = 0.0,
@@ -610,6 +654,54 @@ class SafetyGuard:
         if left is not None and left <= 0.0:
             return MPCSolution.refused(QPRefusal.BUDGET_SPENT, capped=True)
         return qp.solve(d, X_hat, U_hat, time_limit=left)
+
+
+#: ``collision_step_rows``' default range (m): opponents farther along s from the nominal at
+#: every step get no rows (the compiled rows take the same)
+_MAX_GAP = 60.0
+
+
+def _collision_kernel() -> Callable[..., int] | None:
+    """:func:`dartmpc.control.traffic.kernels.guard_collision_rows`, or None without numba
+    (extra ``fast``; ``DARTMPC_NO_NUMBA=1`` forces the numpy path)."""
+    import os
+
+    if os.environ.get("DARTMPC_NO_NUMBA"):
+        return None
+    try:
+        from dartmpc.control.traffic.kernels import guard_collision_rows
+    except ImportError:
+        return None
+    z, one = np.zeros(2), np.ones(1)   # compiled (or loaded from numba's cache) now
+    guard_collision_rows(z, z, np.zeros((1, 4)), one, one, z, one, 10.0, 60.0,
+                         np.empty((1, 1, MODEL.nx)), np.empty((1, 1)))
+    return guard_collision_rows
+
+
+def _road_kernels(reference: Any) -> tuple | None:
+    """``((road_curvature, dseg, h, period), (road_widths, width args))`` of
+    :mod:`dartmpc.planning.kernels` for a Track ``reference`` (its spline and width tables),
+    or None (no numba, or a reference without the tables)."""
+    if not all(hasattr(reference, a) for a in ("curvature_tables", "width_tables", "closed")):
+        return None
+    from dartmpc.planning.frenet import _compiled_road
+
+    kernels = _compiled_road()
+    if kernels is None:
+        return None
+    dseg, h = reference.curvature_tables()
+    closed, length = bool(reference.closed), float(reference.length)
+    road = ((kernels[0], np.ascontiguousarray(dseg, dtype=float), float(h),
+             length if closed else -1.0),
+            (kernels[1], (closed, length, *(np.ascontiguousarray(a, dtype=float)
+                                            for a in reference.width_tables()))))
+    # compiled (or loaded from numba's cache) now for these tables' array types (read-only
+    # ones are a signature of their own), not in the first cycle
+    (curvature, dseg, h, period), (widths, tables) = road
+    s, out = np.zeros((1, 1)), np.empty((3, 1, 1))
+    curvature(s, -1.0, dseg, h, period, out[0])
+    widths(s, -1.0, *tables, out[1], out[2])
+    return road
 
 
 #: Largest magnitude accepted in the LTV data (beyond it the linearisation is meaningless
