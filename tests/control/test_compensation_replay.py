@@ -104,3 +104,29 @@ def test_compiled_replay_equals_the_runtime_law_in_python(data, n_plans, feedbac
     args = (t, x0, d, kappa, u_hold, comp.t_a)
     np.testing.assert_allclose(comp.predict(*args), _python_predict(comp, *args), rtol=1e-12,
                                atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data(), n_plans=st.integers(0, 4), feedback=st.booleans(),
+       closed=st.booleans())
+def test_compiled_shift_is_the_two_predictions(data, n_plans, feedback, closed):
+    """``full`` mode's shift in one compiled call (``kernels.shift_predictions``) gives the
+    states of its two :meth:`DelayCompensation.predict` calls bit for bit: plans with and
+    without feedback and pedal bounds, late and stale ones, a commands' error in flight or
+    none, s across the lap's end, no computation delay or no actuation delay (a prediction
+    over 0 s keeps its start)."""
+    fl = st.floats
+    kappa = TrackCurvature(load_track("dart-short"))
+    comp, rng, t, s0, _ = _buffered(data, n_plans, feedback, closed)
+    x0 = np.array([0.2, 0.1, 0.02, 0.05, 30.0, s0 + 3.0 * rng.normal(), 0.01])
+    bound = data.draw(st.sampled_from([0.0, 0.06, data.draw(fl(0.0, 0.2, **finite))]))
+    u_hold = np.array([data.draw(fl(-0.3, 0.3)), 0.0])
+    fused = comp._compiled_shift(t, x0, bound, kappa, u_hold)
+    assert fused is not None
+    x_start = comp.predict(t, x0, bound, kappa, u_hold, comp.t_a)
+    x_init = comp.predict(t + bound, x_start, comp.t_a, kappa, u_hold, comp.t_a)
+    np.testing.assert_array_equal(fused[0], x_start)
+    np.testing.assert_array_equal(fused[1], x_init)
+    shift = comp.shift(t, x0, bound, kappa, u_hold)   # prunes the buffer: last
+    np.testing.assert_array_equal(shift.x_init, x_init)
+    np.testing.assert_array_equal(shift.x_start, x_start)

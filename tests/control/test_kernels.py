@@ -133,7 +133,9 @@ def test_building_a_controller_compiles_its_cycle_kernels():
     PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0), LIN_PARAMS)
     assert kernels.rollout_steps.signatures and kernels.augmented_entries.signatures
     assert kernels.zoh_exponential.signatures and kernels.traction_bounds.signatures
-    assert kernels.qp_vectors.signatures
+    assert kernels.qp_vectors.signatures and kernels.shift_predictions.signatures
+    assert (planning_kernels.road_curvature.signatures
+            and planning_kernels.road_widths.signatures)   # Plan A's curvature / lane widths
     FrenetPlanner(UniformLane(4.0, 4.0), 20.0)
     assert planning_kernels.best_candidate.signatures
 
@@ -224,3 +226,44 @@ def test_delay_replay_from_near_standstill_stays_bounded_and_matches_a_fine_step
                         max_step=h / 50)[::50]
     assert np.all(np.isfinite(X)) and np.abs(X[:, [I.E1, I.DE1, I.E2, I.DE2]]).max() < 2.0
     np.testing.assert_allclose(X, ref, rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_plan_a_road_kernels_are_the_tracks_methods(closed):
+    """Plan A's curvature along the horizon and its lane widths through the planner's compiled
+    road kernels equal ``Track.curvature`` / ``Track.widths`` (the numpy path, a reference
+    without the tables) bit for bit: arc lengths across the lap's end, before the start and
+    beyond the end of an open track."""
+    from dataclasses import replace as dc_replace
+
+    from dartmpc.control.controllers.plan_a import PlanAConfig
+    from dartmpc.control.qp.plan_a_problem import ZERO_TIGHTENING, PlanAProblem
+    from dartmpc.control.qp.tube_mpc import MPCConfig
+    from dartmpc.track import load_track
+
+    track = load_track("dart-short" if closed else "dart-road")
+    assert track.closed == closed
+    cfg = dc_replace(PlanAConfig(), mpc=MPCConfig())
+    prob = PlanAProblem(track, lambda s: np.full(np.shape(s), 20.0), cfg, COMB, COMB)
+    assert prob._road is not None
+    rng = np.random.default_rng(1)
+    N = cfg.mpc.N
+    for s0 in (track.length - 20.0, 5.0, 0.5 * track.length, -3.0, track.length + 2.0):
+        X = np.zeros((N + 1, MODEL.nx))
+        X[:, MODEL.index.VX] = 30.0
+        X[:, MODEL.index.S] = s0 + 1.5 * np.arange(N + 1) + rng.normal(0, 0.1, N + 1)
+        U = np.zeros((N, MODEL.nu))
+        got = prob.linearise(X, U)
+        d_got = prob.assemble(X[0], got, np.zeros(2), ZERO_TIGHTENING, 0.0, np.zeros_like(X))
+        road, prob._road = prob._road, None
+        try:
+            want = prob.linearise(X, U)
+            d_want = prob.assemble(X[0], want, np.zeros(2), ZERO_TIGHTENING, 0.0,
+                                   np.zeros_like(X))
+        finally:
+            prob._road = road
+        np.testing.assert_array_equal(got.kappa, want.kappa)
+        np.testing.assert_array_equal(got.kappa, np.asarray(track.curvature(got.s)))
+        for name in ("e1_left", "e1_right", "cbf_left", "cbf_right"):
+            np.testing.assert_array_equal(getattr(d_got, name), getattr(d_want, name))
+

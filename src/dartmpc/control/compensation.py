@@ -43,6 +43,7 @@ from dartmpc.control.model.dynamics import (
     compiled_model_args,
     compiled_replay,
     compiled_replay_inputs,
+    compiled_shift,
     rollout,
 )
 from dartmpc.control.modes import COMPENSATION_MODES
@@ -130,7 +131,7 @@ class DelayCompensation:
         self.s_period = s_period
         self.pedal_gains = (float(pedal_gains[0]), float(pedal_gains[1]))
         self._gains = np.array(self.pedal_gains)   # as the compiled replay takes them
-        self.history = PlanBuffer()
+        self.history = PlanBuffer(table_nx=MODEL.nx)   # its table: the compiled look-ups'
 
     @property
     def cycle_period(self) -> float | None:
@@ -154,12 +155,39 @@ class DelayCompensation:
         elif self.mode == "computation":
             d, t_start, lag = bound_c, t + bound_c, 0.0
         else:
-            x_start = self.predict(t, x_meas, bound_c, kappa, u_hold, self.t_a)
-            x_init = self.predict(t + bound_c, x_start, self.t_a, kappa, u_hold, self.t_a)
+            both = self._compiled_shift(t, x_meas, bound_c, kappa, u_hold)
+            if both is not None:
+                x_start, x_init = both
+            else:
+                x_start = self.predict(t, x_meas, bound_c, kappa, u_hold, self.t_a)
+                x_init = self.predict(t + bound_c, x_start, self.t_a, kappa, u_hold, self.t_a)
             return Shift(x_init, t + bound_c, t + bound_c + self.t_a, bound_c + self.t_a,
                          x_start)
         x_init = self.predict(t, x_meas, d, kappa, u_hold, lag)
         return Shift(x_init, t_start, t + d, d)
+
+    def _compiled_shift(self, t: float, x_meas: NDArray, bound_c: float, kappa: KappaSpec,
+                        u_hold: NDArray) -> tuple[NDArray, NDArray] | None:
+        """``full`` mode's two predictions (``x̂(t + t̂_c)``, then ``x̂(t + t̂_c + t_a)`` from it,
+        each :meth:`predict` with the lag ``t_a``) in one compiled call
+        (:func:`dartmpc.control.model.kernels.shift_predictions` on the buffer's packed
+        table): the same states bit for bit (tested); None where that call cannot run (no
+        ``fast`` extra, a curvature without spline tables, a non-finite delay): then the two
+        :meth:`predict` calls."""
+        kernel = compiled_shift()
+        if (kernel is None or compiled_replay() is None or compiled_replay_inputs() is None
+                or not isinstance(kappa, TrackCurvature) or kappa.tables is None
+                or not (math.isfinite(bound_c) and math.isfinite(self.t_a))):
+            return None
+        x = np.asarray(x_meas, dtype=float).reshape(MODEL.nx)
+        plans, U, X, Ks, R = self.history.table.arrays()
+        out = np.empty((2, MODEL.nx))
+        pv, sat, comb = compiled_model_args(self.model)
+        kernel(float(t), np.ascontiguousarray(x), float(bound_c), self.t_a, self.t_a,
+               self.step, plans, U, X, Ks, R, float(u_hold[0]), self.model.delta_max,
+               -UNDERRUN_BRAKE, self._gains, self.s_period or -1.0, TIME_EPS, *kappa.tables,
+               pv, sat, comb, out)
+        return out[0], out[1]
 
     def predict(self, t: float, x: NDArray, d: float, kappa: KappaSpec, u_hold: NDArray,
                 lag: float | None = None) -> NDArray:
@@ -247,32 +275,10 @@ class DelayCompensation:
     def _compiled_replay_inputs(self, lookups, t: float, lag: float, n: int,
                                 e_now: NDArray | None) -> tuple[NDArray, ...]:
         """:meth:`_replay_inputs` in one compiled call
-        (:func:`dartmpc.control.model.kernels.replay_inputs`, the buffered plans packed into
-        its table): the same arrays bit for bit (tested)."""
-        rows, U, X, Ks, R = [], [], [], [], []
-        nu = nk = nxr = nr = 0
-        for e in self.history.entries():
-            x_row = k_row = r_row = -1
-            x_rows = 0
-            if e.K is not None:
-                x_row, x_rows, k_row = nxr, e.x.shape[0], nk
-                X.append(e.x)
-                Ks.append(e.K)
-                nxr += x_rows
-                nk += 1
-                if e.range_array is not None:
-                    r_row = nr
-                    R.append(e.range_array)
-                    nr += e.n
-            rows.append((e.t_start, e.arrival, e.dt, e.n, 1.0 if e.stale else 0.0, x_row,
-                         x_rows, k_row, nu, r_row))
-            U.append(e.u_array)
-            nu += e.n
-        plans = np.array(rows, dtype=float).reshape(-1, 10)
-        U = np.concatenate(U) if U else _NO_ROWS2
-        X = np.concatenate(X) if X else _NO_STATES
-        Ks = np.array(Ks, dtype=float) if Ks else _NO_GAINS
-        R = np.concatenate(R) if R else _NO_ROWS2
+        (:func:`dartmpc.control.model.kernels.replay_inputs` on the buffer's packed table,
+        :class:`~dartmpc.runtime.buffer.PlanTable`, kept up to date as plans enter and
+        leave): the same arrays bit for bit (tested)."""
+        plans, U, X, Ks, R = self.history.table.arrays()
         kind = np.empty(n, dtype=np.int64)
         ubar = np.empty((n, 2))
         K = np.empty((n, MODEL.nu, MODEL.nx))
@@ -318,9 +324,6 @@ class DelayCompensation:
 
 
 _ZERO_STATE = np.zeros(MODEL.nx)   # no measured in-flight error (the compiled replay reads it)
-_NO_ROWS2 = np.zeros((0, 2))        # the compiled look-ups' "no commands / pedal bounds"
-_NO_STATES = np.zeros((0, MODEL.nx))
-_NO_GAINS = np.zeros((0, MODEL.nu, MODEL.nx))
 
 
 def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> NDArray:

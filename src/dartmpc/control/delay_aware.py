@@ -192,7 +192,7 @@ def shift_plan(plan: Plan | None, t_start: float, N: int, dt: float
     non-finite one (never replay a plan built on non-finite data), another step than ``dt``,
     or ``t_start`` before it or past its end."""
     if (plan is None or plan.x is None or not math.isfinite(t_start)
-            or not (np.all(np.isfinite(plan.x)) and np.all(np.isfinite(plan.u)))):
+            or not (_finite(plan.x) and _finite(plan.u))):
         return None
     m = round((t_start - plan.t_start) / plan.dt)
     if m < 0 or m >= N or abs(plan.dt - dt) > 1e-12:
@@ -377,7 +377,7 @@ class DelayAwareController:
             plan = self.fallback(obs.t, None, SolveFailure(f"state error: {exc}",
                                                            "state_error"), _held(obs))
             return self._finish(plan, t0, obs.t, {})
-        if not np.all(np.isfinite(x_init)):
+        if not _finite(x_init):
             plan = self.fallback(t_start, None, SolveFailure("non-finite state",
                                                              "non_finite_state"),
                                  float(u_hold[0]))
@@ -489,23 +489,46 @@ class DelayAwareController:
             if part is not None:
                 info[key] = part.counters()
         info.update(self.solver.counters())
-        final = replace(plan, info=info, start_on_arrival=on_arrival)
+        final = _replan(plan, info=info, start_on_arrival=on_arrival)
         if self._prev is plan:
             self._prev = final   # kept with x̄ on the optimisation grid (t_x0 + k dt)
         if self._solved is plan:
             self._solved = final
-        if (final.x is not None and self._lead > 0.0 and self._x_start is not None
-                and np.all(np.isfinite(self._x_start))):
-            final = replace(final, x=issue_time_states(final.x, self._x_start, self._lead,
-                                                       final.dt))
-        if final.x is not None and not np.all(np.isfinite(final.x)):
-            final = replace(final, x=None, K=None)   # no NaN nominal reaches the history
+        x = final.x
+        if (x is not None and self._lead > 0.0 and self._x_start is not None
+                and _finite(self._x_start)):
+            x = issue_time_states(x, self._x_start, self._lead, final.dt)
+        if x is not None and not _finite(x):
+            final = _replan(final, x=None, K=None)   # no NaN nominal reaches the history
+        elif x is not final.x:
+            final = _replan(final, x=x)
         self._pending_t = t_obs if math.isfinite(t_obs) else self._t_last
         self.compensation.history.push(final, self._pending_t + self.compute_bound())
         self._clock.lap("finish")
         info["stages_ms"], info["stages_cpu_ms"] = self._clock.ms, self._clock.cpu_ms
         info["plan_ms"] = (time.perf_counter() - t0) * 1e3
         return final
+
+
+def _replan(plan: Plan, **changes: Any) -> Plan:
+    """``dataclasses.replace(plan, **changes)``, for a :class:`Plan` itself without its field
+    machinery (the same fields; subclasses through ``replace``)."""
+    if type(plan) is not Plan:
+        return replace(plan, **changes)
+    g = changes.get
+    return Plan(g("t_start", plan.t_start), g("dt", plan.dt), g("u", plan.u), g("x", plan.x),
+                g("K", plan.K), g("info", plan.info), g("pedal_range", plan.pedal_range),
+                g("start_on_arrival", plan.start_on_arrival))
+
+
+def _finite(a: NDArray) -> bool:
+    """Whether every entry of ``a`` is finite (``np.all(np.isfinite(a))``): one sum first,
+    finite only when every entry is; the entries themselves only when it is not (NaN or
+    ±inf among them, or finite entries whose sum overflows)."""
+    a = np.asarray(a)
+    if math.isfinite(float(np.add.reduce(a, axis=None))):
+        return True
+    return bool(np.isfinite(a).all())
 
 
 def _held(obs: Observation) -> float:

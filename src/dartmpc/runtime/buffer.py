@@ -63,8 +63,12 @@ class BufferedPlan:
         self.K = None if plan.K is None or plan.x is None else np.asarray(plan.K, dtype=float)
         self.x = None if self.K is None else np.asarray(plan.x, dtype=float)
         rng = plan.pedal_range
-        self.range_array = (None if rng is None or self.K is None else
-                            np.array(np.broadcast_to(np.asarray(rng, dtype=float), (self.n, 2))))
+        if rng is None or self.K is None:
+            self.range_array = None
+        else:
+            rng = np.asarray(rng, dtype=float)
+            self.range_array = (np.array(rng) if rng.shape == (self.n, 2)   # a copy either way
+                                else np.array(np.broadcast_to(rng, (self.n, 2))))
         self.pedal_range = (None if self.range_array is None
                             else list(map(tuple, self.range_array.tolist())))
 
@@ -95,20 +99,136 @@ class BufferedPlan:
 Slot = tuple[BufferedPlan, int, float]
 """(plan in use, step index k, fraction in [0, 1] within step k); k ≥ plan.n: run out."""
 
+#: Columns of a :class:`PlanTable` row (one per buffered plan): t_start, arrival, dt (s),
+#: command count n, stale (0/1), first row of its nominal in ``X`` and its row count, its
+#: gain in ``Ks`` (−1: no tube feedback), first row of its commands in ``U`` and of its
+#: pedal bounds in ``R`` (−1: none) — the layout the delay shift's compiled look-ups read
+#: (``dartmpc.control.model.kernels.replay_inputs``, ``PLAN_*``).
+TABLE_COLUMNS = 10
+
+
+class PlanTable:
+    """The buffered plans packed into arrays, kept up to date as plans enter and leave the
+    buffer (the delay shift's compiled look-ups read it twice a cycle; packing the plans
+    anew at each read was most of the shift's Python work).
+
+    :meth:`arrays` returns ``(plans, U, X, Ks, R)``: ``plans`` (m, :data:`TABLE_COLUMNS`), one
+    row per buffered plan, oldest first; ``U`` / ``R`` the plans' commands / pedal bounds
+    (rows, 2), ``X`` their nominal states (rows, nx), ``Ks`` their gains (count, 2, nx), at
+    the row offsets the plan rows name. Rows of plans that left the buffer stay in ``U`` …
+    ``R`` until the next compaction (when an append would overflow the arrays: the plans in
+    the buffer are packed to the front again); no row of ``plans`` points at them.
+    """
+
+    def __init__(self, nx: int) -> None:
+        self.nx = nx
+        self.reset()
+
+    def reset(self) -> None:
+        """No plans (the arrays keep their capacity)."""
+        if not hasattr(self, "rows"):
+            self.rows = np.zeros((16, TABLE_COLUMNS))
+            self.U = np.zeros((256, 2))
+            self.R = np.zeros((256, 2))
+            self.X = np.zeros((256, self.nx))
+            self.Ks = np.zeros((16, 2, self.nx))
+        self.first = self.count = 0            # live rows: rows[first:count]
+        self.nu = self.nr = self.nxr = self.nk = 0   # fill of U, R, X, Ks
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """``(plans, U, X, Ks, R)`` (class docstring); views, valid until the next change."""
+        return self.rows[self.first:self.count], self.U, self.X, self.Ks, self.R
+
+    def append(self, e: BufferedPlan, entries: list[BufferedPlan]) -> None:
+        """Add ``e`` (the newest plan; ``entries`` the buffer's plans with ``e`` last)."""
+        n = e.n
+        fb = e.K is not None
+        x_rows = e.x.shape[0] if fb else 0
+        rng = e.range_array is not None
+        if (self.count + 1 > self.rows.shape[0] or self.nu + n > self.U.shape[0]
+                or (rng and self.nr + n > self.R.shape[0])
+                or (fb and (self.nxr + x_rows > self.X.shape[0]
+                            or self.nk + 1 > self.Ks.shape[0]
+                            or e.x.shape[1] != self.nx))):
+            self._repack(entries)
+            return
+        self._put(e, n, fb, x_rows, rng)
+
+    def _put(self, e: BufferedPlan, n: int, fb: bool, x_rows: int, rng: bool) -> None:
+        x_row = k_row = r_row = -1
+        if fb:
+            x_row, k_row = self.nxr, self.nk
+            self.X[x_row:x_row + x_rows] = e.x
+            self.Ks[k_row] = e.K
+            self.nxr += x_rows
+            self.nk += 1
+            if rng:
+                r_row = self.nr
+                self.R[r_row:r_row + n] = e.range_array
+                self.nr += n
+        else:
+            x_rows = 0
+        self.U[self.nu:self.nu + n] = e.u_array
+        self.rows[self.count] = (e.t_start, e.arrival, e.dt, n, 1.0 if e.stale else 0.0,
+                                 x_row, x_rows, k_row, self.nu, r_row)
+        self.nu += n
+        self.count += 1
+
+    def _repack(self, entries: list[BufferedPlan]) -> None:
+        """Every plan of ``entries`` packed from the front, the arrays grown to hold them."""
+        nu = sum(e.n for e in entries)
+        fb = [e for e in entries if e.K is not None]
+        nxr = sum(e.x.shape[0] for e in fb)
+        nr = sum(e.n for e in fb if e.range_array is not None)
+        nx = fb[-1].x.shape[1] if fb else self.nx
+        if nx != self.nx:
+            self.nx = nx
+            self.X = np.zeros((0, nx))
+            self.Ks = np.zeros((0, 2, nx))
+
+        def room(a: np.ndarray, need: int) -> np.ndarray:
+            if need <= a.shape[0]:
+                return a
+            return np.zeros((max(2 * a.shape[0], need),) + a.shape[1:])
+
+        self.rows = room(self.rows, len(entries))
+        self.U, self.R = room(self.U, nu), room(self.R, nr)
+        self.X, self.Ks = room(self.X, nxr), room(self.Ks, len(fb))
+        self.first = self.count = 0
+        self.nu = self.nr = self.nxr = self.nk = 0
+        for e in entries:
+            fb_e = e.K is not None
+            self._put(e, e.n, fb_e, e.x.shape[0] if fb_e else 0, e.range_array is not None)
+
+    def drop(self, j: int) -> None:
+        """Forget the ``j`` oldest plans."""
+        self.first += j
+
+    def replace_last(self, e: BufferedPlan) -> None:
+        """The newest plan's start, arrival and stale flag from ``e`` (its arrays unchanged)."""
+        row = self.rows[self.count - 1]
+        row[0], row[1], row[4] = e.t_start, e.arrival, 1.0 if e.stale else 0.0
+
 
 class PlanBuffer:
     """Time-stamped plans in arrival order; counts arrived, late and stale plans."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, table_nx: int | None = None) -> None:
         self._entries: list[BufferedPlan] = []
         self.late_plans = 0
         self.stale_plans = 0
         self.plans = 0
+        #: The plans packed into arrays (:class:`PlanTable`, for nominal states of
+        #: ``table_nx`` columns), kept as plans enter and leave; None (``table_nx`` None):
+        #: not kept.
+        self.table: PlanTable | None = None if table_nx is None else PlanTable(table_nx)
 
     def clear(self) -> None:
         """Forget every plan (counters too)."""
         self._entries.clear()
         self.late_plans = self.stale_plans = self.plans = 0
+        if self.table is not None:
+            self.table.reset()
 
     @property
     def empty(self) -> bool:
@@ -130,6 +250,8 @@ class PlanBuffer:
         self.late_plans += entry.late
         self.stale_plans += entry.stale
         self._entries.append(entry)
+        if self.table is not None:
+            self.table.append(entry, self._entries)
         return entry
 
     def set_arrival(self, arrival: float) -> None:
@@ -142,6 +264,8 @@ class PlanBuffer:
             self.late_plans += new.late
             self.stale_plans += new.stale
             self._entries[-1] = new
+            if self.table is not None:
+                self.table.replace_last(new)
 
     def lookup(self, tau: float, *, prune: bool = False) -> Slot | None:
         """The plan in use at ``tau`` (s) with its step index and fraction, or None when no
@@ -153,6 +277,8 @@ class PlanBuffer:
             if e.t_start <= tau + TIME_EPS and e.arrival <= tau + TIME_EPS:
                 if prune and j > 0:
                     del entries[:j]
+                    if self.table is not None:
+                        self.table.drop(j)
                 q = (tau - e.t_start) / e.dt
                 k = max(math.floor(q + TIME_EPS / e.dt), 0)
                 return e, k, min(max(q - k, 0.0), 1.0)

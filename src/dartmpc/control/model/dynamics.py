@@ -312,6 +312,14 @@ def compiled_replay_inputs() -> Callable[..., None] | None:
 
 
 @lru_cache(maxsize=1)
+def compiled_shift() -> Callable[..., None] | None:
+    """:func:`dartmpc.control.model.kernels.shift_predictions` (the delay shift's two
+    predictions of ``full`` mode in one call), or None (as :func:`_compiled_kernel`)."""
+    kernels = _kernels()
+    return None if kernels is None else kernels.shift_predictions
+
+
+@lru_cache(maxsize=1)
 def compiled_traction_bounds() -> Callable[..., None] | None:
     """:func:`dartmpc.control.model.kernels.traction_bounds` (Plan A's traction limits), or None
     (as :func:`_compiled_kernel`)."""
@@ -369,6 +377,9 @@ def warm_up(p: ControllerParams, kappa: TrackCurvature | None = None) -> None:
                                  np.zeros((1, nx)), np.zeros((1, 2, nx)), u,
                                  np.empty(1, dtype=np.int64), np.empty((1, 2)),
                                  np.empty((1, 2, nx)), np.empty((1, nx)), np.empty((1, 2)))
+        compiled_shift()(0.0, x, 0.01, 0.01, 0.0, 0.01, _WARM_UP_PLAN, u, np.zeros((1, nx)),
+                         np.zeros((1, 2, nx)), u, 0.0, p.delta_max, -1.0, np.ones(2), -1.0,
+                         1e-9, *kappa.tables, *compiled_model_args(p), np.empty((2, nx)))
 
 
 #: one buffered plan without commands (dt 1 s, no feedback): the look-ups' warm-up brakes on it
@@ -381,10 +392,26 @@ def linearisation_backend() -> str:
 
 
 
-@lru_cache(maxsize=16)
 def _kernel_params(p: ControllerParams) -> NDArray:
     """``p`` packed in the order of :data:`dartmpc.control.model.declaration.PACKED` (what
-    the declaration's right-hand side and the compiled kernels read)."""
+    the declaration's right-hand side and the compiled kernels read); the last parameters'
+    packing kept by identity (hashing the parameters for the cache costs more than a cycle's
+    look-up of the same object)."""
+    last = _LAST_PACKED
+    if last[0] is p:
+        return last[1]
+    pv = _packed_params(p)
+    last[0], last[1] = p, pv
+    return pv
+
+
+#: [parameters, their packing] of the last :func:`_kernel_params` call
+_LAST_PACKED: list[Any] = [None, None]
+
+
+@lru_cache(maxsize=16)
+def _packed_params(p: ControllerParams) -> NDArray:
+    """:func:`_kernel_params` (cached by value)."""
     values = {name: getattr(p, name) for name in MODEL_FIELDS}   # None: linear tyres
     if p.combined:
         for name, (front, rear) in zip(("load", "gain_drive", "gain_brake"),

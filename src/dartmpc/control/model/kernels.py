@@ -375,6 +375,81 @@ def replay_steps(x0: np.ndarray, t: float, h: float, d: float, lag: float, kind:
         X[i + 1] = x
 
 
+@njit(cache=True)
+def _plan_error(tau: float, x: np.ndarray, plans: np.ndarray, X: np.ndarray, s_period: float,
+                time_eps: float, e: np.ndarray) -> bool:
+    """``DelayCompensation._error``: ``e = x − x̄(τ)`` of the plan in force at ``tau``
+    (``PlanBuffer.lookup``'s selection and step arithmetic, ``nominal_state``; ``s`` wrapped
+    to ±``s_period``/2 when ``s_period`` > 0) and True, or False (``e`` untouched) when no plan
+    is in force or it has no tube feedback."""
+    j = plans.shape[0] - 1
+    while j >= 0:
+        if plans[j, PLAN_T_START] <= tau + time_eps and plans[j, PLAN_ARRIVAL] <= tau + time_eps:
+            break
+        j -= 1
+    if j < 0 or plans[j, PLAN_K_ROW] < 0:
+        return False
+    dt = plans[j, PLAN_DT]
+    q = (tau - plans[j, PLAN_T_START]) / dt
+    k = math.floor(q + time_eps / dt)
+    if k < 0:
+        k = 0
+    frac = q - k
+    frac = 0.0 if 0.0 > frac else frac
+    frac = 1.0 if 1.0 < frac else frac
+    x0, rows = int(plans[j, PLAN_X_ROW]), int(plans[j, PLAN_X_ROWS])
+    for c in range(_NX):
+        if k + 1 >= rows:
+            xb = X[x0 + rows - 1, c]
+        elif frac == 0.0:
+            xb = X[x0 + k, c]
+        else:
+            a = X[x0 + k, c]
+            xb = a + frac * (X[x0 + k + 1, c] - a)
+        e[c] = x[c] - xb
+    if s_period > 0.0:
+        e[_S] = (e[_S] + 0.5 * s_period) % s_period - 0.5 * s_period
+    return True
+
+
+@njit(cache=True)
+def shift_predictions(t: float, x0: np.ndarray, d1: float, d2: float, lag: float, h: float,
+                      plans: np.ndarray, U: np.ndarray, Xp: np.ndarray, Ks: np.ndarray,
+                      R: np.ndarray, hold: float, delta_max: float, brake: float,
+                      gains: np.ndarray, s_period: float, time_eps: float, dseg: np.ndarray,
+                      hs: float, length: float, closed: bool, pv: np.ndarray,
+                      saturating: bool, combined: bool, out: np.ndarray) -> None:
+    """``DelayCompensation.shift``'s two predictions in ``full`` mode in one call:
+    ``out[0]`` = x̂(t + d1) from ``x0`` at ``t``, ``out[1]`` = x̂(t + d1 + d2) from ``out[0]``
+    at ``t + d1``, each as ``DelayCompensation.predict`` with the lag ``lag`` (a prediction
+    over ``d`` ≤ 0 keeps its start): the in-flight error (:func:`_plan_error`), the per-tick
+    look-ups (:func:`replay_inputs`) and the replay (:func:`replay_steps`) on the buffer's
+    packed plans (``runtime.buffer.PlanTable``) — the same calls on the same numbers."""
+    xs = x0.copy()
+    e = np.empty(_NX)
+    zero = np.zeros(_NX)
+    for stage in range(2):
+        tt = t if stage == 0 else t + d1
+        d = d1 if stage == 0 else d2
+        if d > 0.0:
+            n = max(1, math.ceil(d / h - 1e-9))
+            flight = _plan_error(tt, xs, plans, Xp, s_period, time_eps, e)
+            kind = np.empty(n, dtype=np.int64)
+            ubar = np.empty((n, 2))
+            K = np.empty((n, 2, _NX))
+            xbar = np.empty((n, _NX))
+            prange = np.empty((n, 2))
+            replay_inputs(tt, h, lag, flight, time_eps, plans, U, Xp, Ks, R, kind, ubar, K,
+                          xbar, prange)
+            Xo = np.empty((n + 1, _NX))
+            replay_steps(xs, tt, h, d, lag, kind, ubar, K, xbar, prange,
+                         e if flight else zero, hold, delta_max, brake, gains, s_period,
+                         time_eps, dseg, hs, length, closed, pv, saturating, combined, Xo)
+            xs = Xo[n].copy()
+        for c in range(_NX):
+            out[stage, c] = xs[c]
+
+
 # --- Plan B's policy rollout (guard.policy_rollout) with a compiled MLP policy ---------------
 @njit(cache=True)
 def _spline_point(s: float, seg: np.ndarray, dseg: np.ndarray, hs: float, length: float,

@@ -38,6 +38,7 @@ from dartmpc.control.model.dynamics import (
 )
 from dartmpc.control.model.pedal import PedalMap
 from dartmpc.control.qp.tube_mpc import QPData
+from dartmpc.planning.frenet import _compiled_road
 from dartmpc.track.track import lane_widths
 from dartmpc.vehicle.params import G
 from dartmpc.vehicle.traction import axle_quadratic, axle_room, axle_room_scalar
@@ -117,6 +118,25 @@ class PlanAProblem:
         self.cautious_brake = cfg.brake_limit if cautious_brake is None else cautious_brake
         #: the car's pedal ↔ the QP's (:class:`~dartmpc.control.model.pedal.PedalMap`)
         self.pedal_map = PedalMap.from_gains(pedal_gains, model.K_p)
+        # a Track's spline and width tables: the curvature and lane widths along the
+        # horizon in the planner's compiled loops (planning.kernels: Track.curvature's /
+        # Track.widths' arithmetic, bit for bit; None: the reference's own methods)
+        self._road = None
+        road = _compiled_road()
+        if road is not None and all(hasattr(reference, a) for a in
+                                    ("curvature_tables", "width_tables", "closed")):
+            dseg, h = reference.curvature_tables()
+            self._road = (road, (np.ascontiguousarray(dseg, dtype=float), float(h),
+                                 float(reference.length) if reference.closed else -1.0),
+                          (bool(reference.closed), float(reference.length),
+                           *(np.ascontiguousarray(a, dtype=float)
+                             for a in reference.width_tables())))
+            # compiled (or loaded from numba's cache) for a cycle's argument types now
+            one = np.zeros((1, 1))
+            road[0](one, -1.0, *self._road[1], np.empty((1, 1)))
+            road[1](one, -1.0, *self._road[2], np.empty((1, 1)), np.empty((1, 1)))
+        #: (model, its compiled traction rows): rebuilt when the model is replaced
+        self._traction_rows: tuple[Any, NDArray | None] = (None, None)
 
     @property
     def ped_hi(self) -> float:
@@ -136,7 +156,12 @@ class PlanAProblem:
         """The LTV model along ``X`` (N+1, 7), ``U`` (N, 2) (model pedal)."""
         cfg, N = self.cfg, self.N
         s = self.reference.wrap(X[:, I.S])
-        kap = np.asarray(self.reference.curvature(s), dtype=float)
+        if self._road is None:
+            kap = np.asarray(self.reference.curvature(s), dtype=float)
+        else:
+            (curvature, _), tables, _ = self._road
+            kap = np.empty(s.shape)
+            curvature(s.reshape(1, -1), -1.0, *tables, kap.reshape(1, -1))
         traction = cfg.traction_share is not None and self.model.saturating
         A, B, c, *forces = discretize_batch(X[:N], U, kap[:N], self.model, self.dt,
                                             cfg.lin_squarings, cfg.lin_order, forces=traction)
@@ -164,7 +189,13 @@ class PlanAProblem:
         :meth:`traction_limits` or None (no tyre forces)."""
         cfg, N, dt, p = self.cfg, self.N, self.dt, self.params
         half = 0.5 * p.width + cfg.lane_margin + min(h.e1, cfg.max_lateral_tightening)
-        wl, wr = lane_widths(self.reference, lin.s)
+        if self._road is None:
+            wl, wr = lane_widths(self.reference, lin.s)
+        else:
+            (_, widths), _, tables = self._road
+            wl, wr = np.empty(lin.s.shape), np.empty(lin.s.shape)
+            widths(np.ascontiguousarray(lin.s, dtype=float).reshape(1, -1), -1.0, *tables,
+                   wl.reshape(1, -1), wr.reshape(1, -1))
         wl, wr = wl - half, wr - half
         cap = cfg.max_tightening
         dmax = p.delta_max - min(h.delta, cap * p.delta_max)
@@ -217,30 +248,16 @@ class PlanAProblem:
         (the drive turns into wheel slip, the axle loses the credited load and its lateral
         reserve: power oversteer). A car whose drive cannot saturate the axle keeps the
         credit: its bound is unchanged."""
-        p, share = self.model, self.cfg.traction_share
-        rear = self._drive_rear_share
-        h = p.h_cg or 0.0
-        # load change per m/s² of acceleration: (front, rear) ratio to the static load
-        slope_drive = (-h / (G * p.lr), h / (G * p.lf))
-        peaks = (share * p.Fyf_max, share * p.Fyr_max)
-        # a driven axle the pedal alone can saturate gets no credit for the load its own
-        # acceleration would transfer onto it (the unloading of a driven front axle stays)
-        credit = (slope_drive if self.drive_grip_ratio() <= 1.0
-                  else tuple(min(k, 0.0) for k in slope_drive))
+        p = self.model
         kernel = compiled_traction_bounds()
         if kernel is not None:   # the same arithmetic, compiled (dartmpc.control.model.kernels)
-            rows = [(j, 1.0, *axle_quadratic(peak, part * p.m, slope), slope)
-                    for j, (peak, part, slope) in enumerate(zip(peaks, (1.0 - rear, rear),
-                                                                credit)) if part > 0]
-            if p.brake_front_share is not None:
-                bf = p.brake_front_share
-                rows += [(j, -1.0, *axle_quadratic(peak, part * p.m, -slope), -slope)
-                         for j, (peak, part, slope) in enumerate(zip(peaks, (bf, 1.0 - bf),
-                                                                     slope_drive)) if part > 0]
+            if self._traction_rows[0] is not p:
+                self._traction_rows = (p, self._axle_rows())
             lo, hi = np.empty(Ff.shape), np.empty(Ff.shape)
             kernel(np.ascontiguousarray(Ff, dtype=float), np.ascontiguousarray(Fr, dtype=float),
-                   np.array(rows, dtype=float).reshape(-1, 6), float(p.K_p), lo, hi)
+                   self._traction_rows[1], float(p.K_p), lo, hi)
             return lo, hi
+        share, rear, slope_drive, peaks, credit = self._axle_terms()
         hi = np.full(Ff.shape, np.inf)
         for F_y, peak, part, slope in zip((Ff, Fr), peaks, (1.0 - rear, rear), credit):
             if part > 0:
@@ -252,6 +269,36 @@ class PlanAProblem:
                 if part > 0:
                     lo = np.maximum(lo, -axle_room(F_y, peak, part * p.m, -slope))
         return lo / p.K_p, hi / p.K_p
+
+    def _axle_terms(self) -> tuple:
+        """``(share, rear, slope_drive, peaks, credit)`` of :meth:`traction_limits` for the
+        model in use."""
+        p, share = self.model, self.cfg.traction_share
+        rear = self._drive_rear_share
+        h = p.h_cg or 0.0
+        # load change per m/s² of acceleration: (front, rear) ratio to the static load
+        slope_drive = (-h / (G * p.lr), h / (G * p.lf))
+        peaks = (share * p.Fyf_max, share * p.Fyr_max)
+        # a driven axle the pedal alone can saturate gets no credit for the load its own
+        # acceleration would transfer onto it (the unloading of a driven front axle stays)
+        credit = (slope_drive if self.drive_grip_ratio() <= 1.0
+                  else tuple(min(k, 0.0) for k in slope_drive))
+        return share, rear, slope_drive, peaks, credit
+
+    def _axle_rows(self) -> NDArray:
+        """The compiled traction bounds' axle rows (m, 6) for the model in use (computed once
+        per model: they depend on its parameters only)."""
+        p = self.model
+        _, rear, slope_drive, peaks, credit = self._axle_terms()
+        rows = [(j, 1.0, *axle_quadratic(peak, part * p.m, slope), slope)
+                for j, (peak, part, slope) in enumerate(zip(peaks, (1.0 - rear, rear),
+                                                            credit)) if part > 0]
+        if p.brake_front_share is not None:
+            bf = p.brake_front_share
+            rows += [(j, -1.0, *axle_quadratic(peak, part * p.m, -slope), -slope)
+                     for j, (peak, part, slope) in enumerate(zip(peaks, (bf, 1.0 - bf),
+                                                                 slope_drive)) if part > 0]
+        return np.array(rows, dtype=float).reshape(-1, 6)
 
     def drive_grip_ratio(self) -> float:
         """The full drive pedal's acceleration (``K_p`` × :attr:`ped_hi`, m/s²) over the

@@ -638,9 +638,10 @@ class TubeMPC:
         if d.extra_A is not None:
             shapes += (("extra_A", (N, M, NX)), ("extra_b", (N, M)))
         for name, shape in shapes:
-            if np.shape(getattr(d, name)) != shape:
-                raise ConfigError(f"QPData.{name} has shape {np.shape(getattr(d, name))}, "
-                                  f"expected {shape}")
+            v = getattr(d, name)
+            got = v.shape if type(v) is np.ndarray else np.shape(v)
+            if got != shape:
+                raise ConfigError(f"QPData.{name} has shape {got}, expected {shape}")
         if d.extra_A is not None and np.any(d.extra_A[:, :, self._extra_off]):
             raise ConfigError(f"QPData.extra_A weighs states outside MPCConfig.extra_states "
                               f"{self.cfg.extra_states}")
@@ -859,8 +860,8 @@ class TubeMPC:
         ok = st is SolverStatus.OSQP_SOLVED or (
             st is SolverStatus.OSQP_SOLVED_INACCURATE
             and max(info.prim_res, info.dual_res) < self.cfg.inaccurate_ok)
-        if ok and not np.isfinite(z).all():
-            ok = False
+        if ok and not (math.isfinite(float(np.add.reduce(z))) or np.isfinite(z).all()):
+            ok = False   # (a finite sum: every entry finite; else each entry decides)
         if not ok:
             self._y_prev = None
             return MPCSolution(False, st, None, None, int(info.iter), solve_ms,
