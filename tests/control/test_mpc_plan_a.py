@@ -503,6 +503,31 @@ def test_cycles_without_traffic_solve_the_qp_without_extra_rows(monkeypatch):
     assert used[-1] is lean
 
 
+def test_the_traffic_qp_adapts_rho_at_its_own_tolerance():
+    """The QP with the obstacle layer's rows adapts OSQP's rho at
+    ``PlanAConfig.traffic_rho_tolerance`` when it is set, the lap QP at the MPC's own in any
+    case; None (the default) leaves both at the MPC's; a factor below 1 or not finite is a
+    ConfigError."""
+    from dartmpc.control.controllers.plan_a import PlanAConfig, PlanAStrategy, _split_config
+
+    c, _, _ = _static_obstacle_controller()
+    lean, traffic = c.solver.mpc, c.solver.mpc_traffic
+    assert PlanAConfig().traffic_rho_tolerance is None
+    assert traffic.cfg == replace(lean.cfg, max_extra_rows=traffic.cfg.max_extra_rows)
+    assert lean.cfg.adaptive_rho_tolerance == MPCConfig().adaptive_rho_tolerance == 5.0
+    s = c.solver
+    cfg, _ = _split_config({"traffic_rho_tolerance": 3})
+    own = PlanAStrategy(s.reference, s.problem.speed, s.identified, config=cfg,
+                        obstacles=s.obstacles)
+    assert own.mpc_traffic.cfg.adaptive_rho_tolerance == 3.0
+    assert own.mpc.cfg.adaptive_rho_tolerance == 5.0
+    assert own.mpc_traffic.cfg == replace(own.mpc.cfg, adaptive_rho_tolerance=3.0,
+                                          max_extra_rows=own.mpc_traffic.cfg.max_extra_rows)
+    for bad in (0.5, float("inf"), float("nan")):
+        with pytest.raises(ConfigError, match="traffic_rho_tolerance"):
+            PlanAConfig(traffic_rho_tolerance=bad)
+
+
 def test_a_reset_controller_plans_like_a_fresh_one():
     """reset() forgets the QPs' multipliers too: the same seed gives the same plans."""
     c, observer, x0 = _static_obstacle_controller()

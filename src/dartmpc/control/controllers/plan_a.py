@@ -160,6 +160,11 @@ class PlanAConfig:
                                          # transfer) its predicted lateral plus drive or
                                          # brake force may use; the tube feedback stays
                                          # inside them too (None: off; saturating tyres)
+    traffic_rho_tolerance: float | None = None  # the QP with the obstacle layer's rows:
+                                  # OSQP adapts rho when its estimate is off by this factor
+                                  # (None: mpc.adaptive_rho_tolerance, as the lap QP; 3 cut the
+                                  # race car's tail iterations but not the passenger car's
+                                  # fallbacks: docs/tuning.md, "Plan A's traffic QP")
     cycle_budget: float | None = None  # s: wall-clock budget of a cycle; the QP gets the rest
                                        # as its time limit; a cycle out of budget is capped
                                        # (None: only mpc.max_iter; the factory sets
@@ -188,6 +193,10 @@ class PlanAConfig:
             raise ConfigError("PlanAConfig: reaction_time must be > 0 s (or null)")
         if not 0 <= self.reaction_hold < math.inf:
             raise ConfigError("PlanAConfig: reaction_hold must be a finite number >= 0 s")
+        if self.traffic_rho_tolerance is not None and not (
+                1 <= self.traffic_rho_tolerance < math.inf):
+            raise ConfigError(f"PlanAConfig: traffic_rho_tolerance must be a finite factor >= 1 "
+                              f"(or null), got {self.traffic_rho_tolerance!r}")
 
 
 def cautious_config(cfg: PlanAConfig) -> PlanAConfig:
@@ -270,10 +279,13 @@ class PlanAStrategy:
         # two fixed-pattern QPs, both built once: cycles without opponents in range (laps)
         # solve the one without extra rows (the traffic rows' zeros and slacks are most of its
         # KKT system: docs/tuning.md, "Plan A"), cycles with a traffic layer the one with
-        # mc.max_extra_rows rows per step
+        # mc.max_extra_rows rows per step (its rho adapted at cfg.traffic_rho_tolerance when
+        # set)
         self.mpc = TubeMPC(replace(mc, max_extra_rows=0))
+        mt = (mc if cfg.traffic_rho_tolerance is None
+              else replace(mc, adaptive_rho_tolerance=cfg.traffic_rho_tolerance))
         self.mpc_traffic = (None if obstacles is None
-                            else TubeMPC(mc) if mc.max_extra_rows else self.mpc)
+                            else TubeMPC(mt) if mc.max_extra_rows else self.mpc)
         self.tube = tube
         self.problem = PlanAProblem(reference, speed, replace(cfg, mpc=mc), params, self.model,
                                     pedal_gains=pedal_gains, drive_rear_share=drive_rear_share,
