@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from fakes import StraightReference
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from dartmpc.control.base import Plan
@@ -43,6 +43,8 @@ def test_issue_time_states_resample_a_linear_trajectory_exactly(lead, dt, n, see
 @settings(max_examples=40, deadline=None)
 @given(lead=st.floats(1e-6, 2.0), dt=st.floats(0.02, 0.1), n=st.integers(2, 30),
        seed=st.integers(0, 2**16))
+@example(lead=0.03, dt=0.05, n=30, seed=1)   # t_a within a step: consecutive intervals
+@example(lead=0.07, dt=0.05, n=30, seed=2)
 def test_issue_time_states_is_np_interp_bit_for_bit(lead, dt, n, seed):
     """The resampling is np.interp of each column (its interval, slope and end rules) done on
     all columns at once: the same floats, also with lead beyond the horizon."""

@@ -340,8 +340,9 @@ def issue_time_states(X: NDArray, x_start: NDArray, lead: float, dt: float) -> N
     if lead <= 0.0:
         return X
     j, j1, den, off, exact, past = _issue_grid(X.shape[0], float(lead), float(dt))
-    x_src = np.concatenate((np.asarray(x_start, dtype=float).reshape(1, MODEL.nx), X))
-    lo = x_src[j]
+    x_src = np.empty((X.shape[0] + 1, MODEL.nx))
+    x_src[0], x_src[1:] = np.asarray(x_start, dtype=float).reshape(MODEL.nx), X
+    lo = x_src[j]   # (j, j1: slices where the intervals are consecutive, the usual case)
     out = (x_src[j1] - lo) / den * off + lo
     if exact.size:
         out[exact] = lo[exact]
@@ -360,8 +361,11 @@ def _issue_grid(n: int, lead: float, dt: float) -> tuple[NDArray, ...]:
     t_src = np.concatenate([[0.0], lead + dt * np.arange(n)])
     t_out = dt * np.arange(n)
     j = np.minimum(np.searchsorted(t_src, t_out, side="right") - 1, n - 1)
-    return (j, j + 1, (t_src[j + 1] - t_src[j])[:, None], (t_out - t_src[j])[:, None],
-            np.flatnonzero(t_out == t_src[j]), np.flatnonzero(t_out >= t_src[-1]))
+    den, off = (t_src[j + 1] - t_src[j])[:, None], (t_out - t_src[j])[:, None]
+    exact, past = np.flatnonzero(t_out == t_src[j]), np.flatnonzero(t_out >= t_src[-1])
+    if n and np.array_equal(j, np.arange(j[0], j[0] + n)):   # the same rows, as views
+        return slice(j[0], j[0] + n), slice(j[0] + 1, j[0] + n + 1), den, off, exact, past
+    return j, j + 1, den, off, exact, past
 
 
 #: Ratio of neighbouring K_delta values the controllers switch between with ``auto``.

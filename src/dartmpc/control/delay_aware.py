@@ -197,9 +197,13 @@ def shift_plan(plan: Plan | None, t_start: float, N: int, dt: float
     m = round((t_start - plan.t_start) / plan.dt)
     if m < 0 or m >= N or abs(plan.dt - dt) > 1e-12:
         return None
-    X = np.concatenate([plan.x[m:], np.repeat(plan.x[-1:], m, axis=0)])
-    U = np.concatenate([plan.u[m:], np.repeat(plan.u[-1:], m, axis=0)])
+    x, u = np.asarray(plan.x), np.asarray(plan.u)
+    X = np.empty((x.shape[0],) + x.shape[1:], dtype=np.result_type(x))
+    U = np.empty((u.shape[0],) + u.shape[1:], dtype=np.result_type(u))
+    nx, nu = x.shape[0] - m, u.shape[0] - m   # the rest of the plan, then its last row held
+    X[:nx], U[:nu] = x[m:], u[m:]
     if m:
+        X[nx:], U[nu:] = x[-1], u[-1]
         X[N + 1 - m:, I.S] = plan.x[-1, I.S] + plan.x[-1, I.VX] * dt * np.arange(1, m + 1)
     return X, U
 

@@ -44,8 +44,8 @@ class BufferedPlan:
     commands and bounds as (n, 2) arrays (copies; the delay shift's compiled look-ups).
     """
 
-    __slots__ = ("K", "arrival", "dt", "n", "pedal_range", "plan", "range_array", "t_start",
-                 "u", "u_array", "x")
+    __slots__ = ("K", "_pedal_range", "_u", "arrival", "dt", "n", "plan", "range_array",
+                 "t_start", "u_array", "x")
 
     def __init__(self, plan: Plan, arrival: float) -> None:
         u = np.asarray(plan.u, dtype=float).reshape(-1, 2)
@@ -57,9 +57,9 @@ class BufferedPlan:
         self.arrival = float(arrival)
         self.t_start = float(plan.t_start)
         self.dt = float(plan.dt)
-        self.u = list(map(tuple, u.tolist()))   # Python floats (6x faster than float() per cell)
+        self._u = None   # the commands as Python floats, converted on first use (u)
         self.u_array = np.array(u)
-        self.n = len(self.u)
+        self.n = int(u.shape[0])
         self.K = None if plan.K is None or plan.x is None else np.asarray(plan.K, dtype=float)
         self.x = None if self.K is None else np.asarray(plan.x, dtype=float)
         rng = plan.pedal_range
@@ -69,8 +69,27 @@ class BufferedPlan:
             rng = np.asarray(rng, dtype=float)
             self.range_array = (np.array(rng) if rng.shape == (self.n, 2)   # a copy either way
                                 else np.array(np.broadcast_to(rng, (self.n, 2))))
-        self.pedal_range = (None if self.range_array is None
-                            else list(map(tuple, self.range_array.tolist())))
+        self._pedal_range = None   # converted on first use (pedal_range)
+
+    @property
+    def u(self) -> list[tuple[float, float]]:
+        """The commands as a list of (δ, pedal) Python floats (the per-tick look-ups read them:
+        6x faster than float() per cell), converted at the first use."""
+        u = self._u
+        if u is None:
+            u = self._u = list(map(tuple, self.u_array.tolist()))
+        return u
+
+    @property
+    def pedal_range(self) -> list[tuple[float, float]] | None:
+        """The plan's bounds on the feedback's pedal as a list of n (lo, hi) Python floats, or
+        None (converted at the first use)."""
+        if self.range_array is None:
+            return None
+        r = self._pedal_range
+        if r is None:
+            r = self._pedal_range = list(map(tuple, self.range_array.tolist()))
+        return r
 
     def with_arrival(self, arrival: float) -> BufferedPlan:
         """This entry arriving at ``arrival`` (s) instead (re-stamped where

@@ -537,8 +537,9 @@ class PlanAStrategy:
         # the traction limits (car pedal) bound what the tube feedback adds to the pedal
         span = None
         if traction is not None:
-            span = np.column_stack([np.clip(traction[0] / problem.ped_lo, -1.0, 0.0),
-                                    np.minimum(d.u_ub[:, 1] / problem.ped_hi, 1.0)])
+            span = np.empty((traction[0].shape[0], 2))
+            np.clip(traction[0] / problem.ped_lo, -1.0, 0.0, out=span[:, 0])
+            np.minimum(d.u_ub[:, 1] / problem.ped_hi, 1.0, out=span[:, 1])
         return Plan(t_start=t_start, dt=self.dt, u=problem.to_car_pedal(sol.u), x=sol.x, K=K,
                     info=info, pedal_range=span)
 
