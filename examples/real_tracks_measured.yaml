@@ -1,4 +1,4 @@
-# The 25 real circuits of the TUM racetrack database, Plan A with full compensation, the
+# The 25 real circuits of the TUM racetrack database, Plan A and Plan B with full compensation, the
 # computation delay = the controller's own measured wall-clock time (issue 19: measured mode
 # is the proof), t_a = 30 ms, one seed. Not reproducible run to run (wall clock). Paths are
 # relative to this file (the data lives outside the repo).
@@ -30,7 +30,8 @@ tracks:
   - ../../shared/data/racetrack-database/tracks/Suzuka.csv
   - ../../shared/data/racetrack-database/tracks/YasMarina.csv
   - ../../shared/data/racetrack-database/tracks/Zandvoort.csv
-controllers: [plan-a]
+controllers: [plan-a, plan-b]   # Plan B too (issue 19: "every controller"); its lap costs
+                                # about as much wall time as Plan A's (docs/results/measured-campaign.md)
 compensations: [full]
 compute_delays: [measured]
 actuation_delays: [0.03]
