@@ -107,13 +107,18 @@ def steering_command(T: float, seed: int = 0, amp: float = 0.04) -> np.ndarray:
     return amp * u / np.max(np.abs(u))
 
 
-def simulate_steering_log(u: np.ndarray, t_a, K_delta: float, v: float = 20.0) -> ActuationLog:
+def simulate_steering_log(u: np.ndarray, t_a, K_delta: float, v: float = 20.0,
+                          pedal: np.ndarray | None = None) -> ActuationLog:
     """The race car's plant (K_delta replaced) driven by ``u`` issued at the ticks, each acting
     ``t_a(t)`` s later (a number or a function of the issue time); the measured angle, yaw
-    rate and speed sampled at the ticks, as the low-level loop records them."""
+    rate and speed sampled at the ticks, as the low-level loop records them. ``pedal``: the
+    pedal issued with each steering command (delayed with it; None: a constant 0.05, not
+    logged); the log's ``pedal`` column is what was issued."""
     plant = Plant(replace(RACE_CAR, K_delta=K_delta))
     delay = t_a if callable(t_a) else (lambda _t: t_a)
     n = u.size
+    ped = np.full(n, 0.05) if pedal is None else np.asarray(pedal, float)
+    assert ped.shape == (n,), "one pedal per steering command"
     t = np.arange(n) * STEER_TICK
     arrive = np.array([t[k] + delay(t[k]) for k in range(n)])
     assert np.all(np.diff(arrive) >= 0), "the helper needs non-decreasing arrival times"
@@ -127,5 +132,7 @@ def simulate_steering_log(u: np.ndarray, t_a, K_delta: float, v: float = 20.0) -
         for a, b in itertools.pairwise(edges):
             j = int(np.searchsorted(arrive, a + 1e-12, side="right")) - 1
             if b - a > 1e-12:
-                x = plant.advance(x, (u[j] if j >= 0 else 0.0, 0.05), b - a)
-    return ActuationLog(t, u.copy(), meas[:, 0], meas[:, 1], meas[:, 2], "simulated")
+                x = plant.advance(x, (u[j] if j >= 0 else 0.0,
+                                      ped[j] if j >= 0 else ped[0]), b - a)
+    return ActuationLog(t, u.copy(), meas[:, 0], meas[:, 1], meas[:, 2], "simulated",
+                        None if pedal is None else ped.copy())

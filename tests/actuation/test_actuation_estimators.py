@@ -169,6 +169,61 @@ def test_yaw_path_leaves_the_prior_only_on_confirmed_windows():
     assert np.all(tr["status"][before] != "valid")
 
 
+def _braking_yaw_log(seed: int, pedal: float = -0.5) -> ActuationLog:
+    """Norisring's flying start: 6 s from 70 m/s at half brake (to 25 m/s), a small
+    steering (0.012 rad), no angle sensor; the pedal issued is logged."""
+    u = steering_command(6.0, seed=seed, amp=0.012)
+    log = simulate_log(u, 0.15, 11.0, v=70.0, pedal=np.full(u.size, pedal))
+    return replace(log, delta_meas=np.full(u.size, np.nan))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_yaw_path_under_hard_braking_recovers_delay_and_lag(seed):
+    """Half brake from 70 m/s moves load off the rear axle and takes a share of its friction
+    ellipse: the yaw model fed the issued pedal (its axles' stiffnesses scaled by the combined
+    slip and load transfer, spec sheet only) recovers t_a within 10 ms and K_delta within
+    10 % (the prior K_delta, 30 1/s, excluded by the data: the fit's own value), its bound
+    covering the truth on every valid window."""
+    log = _braking_yaw_log(seed)
+    assert log.vx[-1] < 30.0 and log.pedal is not None
+    tr = run_on_log(log, "lag-fit", vehicle=RACE_CAR, prior_K_delta=30.0)
+    valid = tr["status"] == "valid"
+    assert valid.mean() > 0.3
+    assert abs(tr["t_a"][-1] - 0.15) <= 0.010
+    assert abs(tr["K_delta"][-1] / 11.0 - 1.0) <= 0.10
+    assert np.all(tr["t_a_bound"][valid] >= 0.15 - 1e-9)
+
+
+def test_yaw_path_under_hard_braking_needs_the_pedal():
+    """The same braking log without its pedal column (the static stiffnesses): K_delta more
+    than 20 % off and t_a up to 45 ms off on a valid window -- what the pedal fixes (on
+    Norisring the static model fitted K_delta 3.5 1/s, truth 11)."""
+    log = _braking_yaw_log(0)
+    tr = run_on_log(replace(log, pedal=None), "lag-fit", vehicle=RACE_CAR, prior_K_delta=30.0)
+    valid = tr["status"] == "valid"
+    assert abs(tr["K_delta"][-1] / 11.0 - 1.0) > 0.2
+    assert np.max(np.abs(tr["t_a"][valid] - 0.15)) > 0.03
+
+
+def test_yaw_model_stiffnesses_follow_the_pedal():
+    """No pedal (NaN) or a coasting 0: the spec sheet's stiffnesses. Braking moves load to
+    the front and uses the front-biased brake's share of each ellipse (the rear loses more of
+    its stiffness than the front); driving the rear-driven car loads the rear and uses its
+    ellipse. The values stay positive and finite at a full pedal at any speed."""
+    from dartmpc.actuation.estimators import _YawModel
+
+    m = _YawModel(RACE_CAR, 0.01, 3.0)
+    assert m.stiffnesses(math.nan, 50.0) == m.stiffnesses(0.0, 50.0) == (RACE_CAR.Cf,
+                                                                          RACE_CAR.Cr)
+    cf, cr = m.stiffnesses(-0.5, 70.0)
+    assert cr / RACE_CAR.Cr < cf / RACE_CAR.Cf and cr < RACE_CAR.Cr
+    cf, cr = m.stiffnesses(1.0, 20.0)
+    assert cf < RACE_CAR.Cf and cr < RACE_CAR.Cr   # unloaded front; rear's ellipse used
+    for p in (-1.0, -5.0, 1.0, 5.0):
+        for v in (0.0, 3.0, 80.0):
+            assert all(0.0 < c < math.inf for c in m.stiffnesses(p, v))
+
+
 @pytest.mark.parametrize("prior_K, kept", [(12.0, True), (30.0, False)])
 def test_yaw_path_keeps_the_prior_lag_unless_the_data_exclude_it(prior_K, kept):
     """The yaw path's K_delta (8-13 % off on the plant) stays the prior while its widened set

@@ -48,6 +48,43 @@ def test_cli_json(cli, tmp_path, sim_log):
     assert (tmp_path / "est.png").stat().st_size > 0
 
 
+YAW = {"vehicle": "race-car"}
+
+
+def _write_pedal_log(path, log, pedal_cells) -> None:
+    rows = ["time,delta_cmd,r,vx,pedal"]
+    for i in range(log.time.size):
+        vals = ",".join(f"{v:.9g}" for v in (log.time[i], log.delta_cmd[i], log.r[i],
+                                               log.vx[i]))
+        rows.append(f"{vals},{pedal_cells[i]}")
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_pedal_column_is_optional_and_read(tmp_path, sim_log):
+    """A log without a ``pedal`` column (the logs before it) loads with no pedal and runs the
+    yaw path on the static stiffnesses, as before; a ``pedal`` column is read (empty cells:
+    not known, NaN) and fed to the yaw model; a constant coasting pedal 0 is the static
+    model, so the same estimates."""
+    old = tmp_path / "old.csv"
+    write_log(old, sim_log, angle=False)
+    log = load_actuation_log(old)
+    assert log.pedal is None and not log.has_angle
+    before = identify_log(log, "lag-fit", YAW)["lag-fit"]
+    assert before["status"] == "valid" and abs(before["t_a_s"] - 0.07) <= 0.015
+    coast = tmp_path / "coast.csv"
+    cells = ["0"] * sim_log.time.size
+    cells[3] = ""
+    _write_pedal_log(coast, sim_log, cells)
+    with_pedal = load_actuation_log(coast)
+    assert with_pedal.pedal is not None and np.isnan(with_pedal.pedal[3])
+    assert np.all(with_pedal.pedal[4:] == 0.0)
+    assert identify_log(with_pedal, "lag-fit", YAW)["lag-fit"] == before
+    # a braking pedal changes the model, so the fit (the column is used, not only parsed)
+    brake = tmp_path / "brake.csv"
+    _write_pedal_log(brake, sim_log, ["-0.8"] * sim_log.time.size)
+    assert identify_log(load_actuation_log(brake), "lag-fit", YAW)["lag-fit"] != before
+
+
 def test_yaw_only_log_uses_the_proxy(cli, tmp_path, sim_log):
     p = tmp_path / "yaw.csv"
     write_log(p, sim_log, angle=False)

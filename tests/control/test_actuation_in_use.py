@@ -190,3 +190,68 @@ def test_the_actuator_watch_estimates_t_a_once_the_actuator_is_later_than_told()
     dropout = armed()
     _feed(dropout, replace(told_log, delta_meas=frozen))
     assert dropout.alarms == 0 and dropout.estimator is None
+
+
+class _Yaw(_Fixed):
+    """A yaw-path estimator stand-in (``signal`` ``yaw``) whose estimate the test sets."""
+
+    signal = "yaw"
+
+
+def test_the_yaw_path_warm_up_holds_the_speed_on_the_prior_and_leaves_it_at_a_limited_rate():
+    """The yaw path's first confirmed fit comes seconds into a flying start. Until then the
+    car holds its speed (``warming_up``) and the limits take the prior's point, not the
+    prior range's end (main: the cautious brake from 43 m/s, then the first fit's jump; four
+    cells told-the-truth laps were lost); then the shift leaves the prior for the fit at
+    YAW_SHIFT_SLEW, not in one step, a larger bound is taken by the limits at once (caution
+    first) and a smaller one at YAW_LIMITS_SLEW. The angle path is as before: the prior
+    range's end until its first fit, then a jump."""
+    from dartmpc.actuation.estimators import T_A_RANGE_S, ActuationEstimate
+    from dartmpc.control.compensation import SHIFT_SPREAD_S, YAW_LIMITS_SLEW, YAW_SHIFT_SLEW
+
+    prior = ActuationEstimate("warming-up", 0.15, T_A_RANGE_S[1], 11.0, 11.0, prior=True)
+    fit = ActuationEstimate("valid", 0.2, 0.25, 11.0, 11.0, fresh=True)
+    est = _Yaw(prior)
+    ctrl = Minimal(0.15)
+    assert not ctrl.warming_up()                     # no estimator: told, nothing held
+    ctrl.use_estimator(est, t_a=True, K_delta=True)
+    dt, t = 0.05, 0.0
+    for _ in range(10):
+        ctrl.apply_estimate(t)
+        t += dt
+    assert ctrl.warming_up()
+    assert ctrl.compensation.t_a == 0.15 and ctrl.bound_t_a() == 0.15
+    est.estimate = fit
+    shifts = []
+    for _ in range(40):
+        ctrl.apply_estimate(t)
+        shifts.append(ctrl.compensation.t_a)
+        assert ctrl.bound_t_a() == 0.25              # the larger bound at once
+        t += dt
+    assert not ctrl.warming_up()
+    steps = np.diff([0.15, *shifts])
+    assert np.all(steps >= -1e-12) and np.max(steps) <= YAW_SHIFT_SLEW * dt + 1e-12
+    assert shifts[0] < 0.2 and abs(shifts[-1] - (0.2 + SHIFT_SPREAD_S)) < 1e-12
+    # a tighter bound later: the limits fall to it at a limited rate, never below the shift
+    est.estimate = replace(fit, t_a=0.19, t_a_bound=0.2)
+    limits = []
+    for _ in range(40):
+        ctrl.apply_estimate(t)
+        limits.append(ctrl.bound_t_a())
+        t += dt
+    falls = -np.diff([0.25, *limits])
+    assert np.all(falls >= -1e-12) and np.max(falls) <= YAW_LIMITS_SLEW * dt + 1e-12
+    assert abs(limits[-1] - 0.2) < 1e-12 and abs(ctrl.compensation.t_a - 0.195) < 1e-12
+    # the angle path: the prior range's end while warming up, no hold, then a jump
+    angle = Minimal(0.03)
+    angle.use_estimator(_Fixed(replace(prior, t_a=0.03)), t_a=True, K_delta=True)
+    angle.apply_estimate(0.0)
+    assert angle.bound_t_a() == T_A_RANGE_S[1] and not angle.warming_up()
+    angle.estimator.estimate = fit
+    angle.apply_estimate(0.05)
+    assert angle.compensation.t_a == 0.2 + SHIFT_SPREAD_S and angle.bound_t_a() == 0.25
+    # reset: back to the prior, no slew state carried into the next run
+    ctrl.reset()
+    est.estimate = fit
+    ctrl.apply_estimate(0.0)
+    assert ctrl.compensation.t_a == 0.2 + SHIFT_SPREAD_S

@@ -41,8 +41,9 @@ Methods (registry names of :func:`make_actuation_estimator`):
   clean data, ``invalid`` under noise) decides: it gives a valid estimate earlier on such a
   swing (same section).
   Without steering measurement (``signal: yaw``) the measured yaw rate is fitted instead: the
-  command drives the controller's linear single-track model of ``vehicle`` (cornering
-  stiffnesses, mass, inertia; at the measured speed) to a yaw rate w(t), and the same lag plus
+  command drives the controller's single-track model of ``vehicle`` (cornering
+  stiffnesses scaled by the issued pedal's combined slip and load transfer, mass, inertia;
+  at the measured speed; :class:`_YawModel`) to a yaw rate w(t), and the same lag plus
   dead time maps the delayed w to the measured yaw rate (the linear maps commute), with a
   free gain for the tyres' departure from the linear model. Ticks below ``min_speed`` and
   beyond ``linear_share`` of the grip are left out; a window is fitted when at least
@@ -79,7 +80,7 @@ from scipy.stats import f as f_dist
 
 from dartmpc.delay.estimators import build_registered
 from dartmpc.errors import ConfigError
-from dartmpc.vehicle.params import PRESETS, VehicleParams
+from dartmpc.vehicle.params import G, PRESETS, VehicleParams
 
 STATUSES: tuple[str, ...] = ("warming-up", "valid", "invalid")
 
@@ -88,10 +89,11 @@ PRIOR_T_A_S = 0.03
 T_A_RANGE_S = (0.0, 0.3)
 #: Without a steering-angle sensor (the yaw path) the default prior t_a (s): its first
 #: confirmed fit comes seconds into a flying start, and the shift by the prior must not lose
-#: the car meanwhile — 0.03 s lost the race car at a true 0.15-0.2 s, the range's middle
-#: (0.15 s) the sedan on commonroad-std at a true 0.03 s
-#: (``docs/tuning.md``, "Online actuation estimation").
-YAW_PRIOR_T_A_S = 0.1
+#: the car meanwhile — 0.03 s lost the race car at a true 0.15-0.2 s; 0.1 s at a true 0.2 s
+#: on Norisring. The range's middle, with the warm-up holding the speed and the limits on
+#: this prior (``ActuationTracker.warming_up``; the cautious braking had lost the sedan on
+#: commonroad-std over-shifted; ``docs/tuning.md``, "Online actuation estimation").
+YAW_PRIOR_T_A_S = 0.15
 #: Default prior steering bandwidth (1/s; the race car's identified value) and its range.
 PRIOR_K_DELTA = 11.0
 K_DELTA_RANGE = (2.0, 60.0)
@@ -150,9 +152,9 @@ class ActuationEstimator(Protocol):
     name: str
 
     def update(self, t: float, delta_cmd: float, delta_meas: float, yaw_rate: float,
-               vx: float) -> None:
+               vx: float, pedal: float = math.nan) -> None:
         """Feed one low-level tick at ``t`` (s): issued command, measured angle (NaN: none),
-        yaw rate (rad/s), speed (m/s)."""
+        yaw rate (rad/s), speed (m/s), issued pedal (-1 brake .. 1 drive; NaN: not known)."""
         ...
 
     @property
@@ -199,7 +201,7 @@ class PriorOnly:
                                       _positive("prior_K_delta", prior_K_delta), prior=True)
 
     def update(self, t: float, delta_cmd: float, delta_meas: float, yaw_rate: float,
-               vx: float) -> None:
+               vx: float, pedal: float = math.nan) -> None:
         """Ignored."""
 
     @property
@@ -220,25 +222,59 @@ def _vehicle(value: Any) -> VehicleParams | None:
 
 
 class _YawModel:
-    """The controller's linear single-track model of ``car`` (zero-slip cornering
-    stiffnesses): states (v_y, r), input the steering angle, at the measured speed; advanced
-    per tick (explicit substeps small enough for its fastest mode)."""
+    """The controller's single-track model of ``car`` (spec sheet): states (v_y, r), input
+    the steering angle, at the measured speed; advanced per tick (explicit substeps small
+    enough for its fastest mode). Its tyres are linear in the slip angle with the zero-slip
+    cornering stiffnesses scaled per axle by the issued pedal's combined slip, as the plant's
+    friction ellipse with load transfer does: the pedal's longitudinal force (brake:
+    ``p F_brake_max``; drive: ``p min(F_drive_max, P_max / v)``; split by the brake / drive
+    shares) moves load ``m h_cg a_x / L`` between the axles (a_x: that force less drag and
+    rolling resistance, over m) and takes ``q = F_x,axle / (mu F_z,axle)`` of each axle's
+    ellipse: stiffness x ``(F_z / F_z,static) sqrt(1 - q^2)``. The pedal issued at tau acts
+    with the steering issued at tau (both after t_a), so the scaling stays aligned with the
+    fit's delayed model output. Braking at half pedal from 70 m/s takes the race car's rear
+    stiffness to x 0.74 (the front's x 1.01): on the static stiffnesses the fit put K_delta at
+    3.5 1/s there (truth 11; ``docs/tuning.md``, "Online actuation estimation"). Without a
+    pedal (NaN) the static stiffnesses."""
 
     def __init__(self, car: VehicleParams, tick: float, min_speed: float) -> None:
+        self.car = car
         self.m, self.Iz, self.lf, self.lr = car.m, car.Iz, car.lf, car.lr
-        self.Cf, self.Cr = car.Cf, car.Cr
         self.tick, self.min_speed = tick, min_speed
         self.reset()
 
     def reset(self) -> None:
         self.vy = self.r = 0.0
 
-    def step(self, delta: float, vx: float) -> float:
-        """Advance one tick under steering ``delta`` (rad) at speed ``vx`` (m/s); the yaw
-        rate (rad/s) at the start of the tick."""
+    def stiffnesses(self, pedal: float, vx: float) -> tuple[float, float]:
+        """(Cf, Cr) (N/rad) under the car's pedal ``pedal`` at speed ``vx`` (m/s)."""
+        car = self.car
+        if not math.isfinite(pedal) or pedal == 0.0:
+            return car.Cf, car.Cr
+        p = min(max(pedal, -1.0), 1.0)
+        v = max(vx, 0.0)
+        if p > 0.0:
+            fx = p * (min(car.F_drive_max, car.P_max / v) if v > 0.0 else car.F_drive_max)
+            front = car.drive_front_share
+        else:
+            fx, front = p * car.F_brake_max, car.brake_front_share
+        g = car.mu * G
+        ax = min(max((fx - car.c_drag * v * v - car.c_roll) / car.m, -g), g)
+        shift = car.m * car.h_cg * ax / car.wheelbase if car.load_transfer else 0.0
+        scales = []
+        for fz0, dfz, share in ((car.Fz_f, -shift, front), (car.Fz_r, shift, 1.0 - front)):
+            fz = max(fz0 + dfz, 0.05 * fz0)
+            q = min(abs(share * fx) / (car.mu * fz), 0.99)
+            scales.append(fz / fz0 * math.sqrt(1.0 - q * q))
+        return car.Cf * scales[0], car.Cr * scales[1]
+
+    def step(self, delta: float, vx: float, pedal: float = math.nan) -> float:
+        """Advance one tick under steering ``delta`` (rad) at speed ``vx`` (m/s) and the
+        car's ``pedal``; the yaw rate (rad/s) at the start of the tick."""
         r0 = self.r
         v = max(float(vx), self.min_speed) if math.isfinite(vx) else self.min_speed
-        m, Iz, lf, lr, Cf, Cr = self.m, self.Iz, self.lf, self.lr, self.Cf, self.Cr
+        Cf, Cr = self.stiffnesses(pedal, v)
+        m, Iz, lf, lr = self.m, self.Iz, self.lf, self.lr
         a11, a12 = -(Cf + Cr) / (m * v), -v - (Cf * lf - Cr * lr) / (m * v)
         a21, a22 = -(Cf * lf - Cr * lr) / (Iz * v), -(Cf * lf * lf + Cr * lr * lr) / (Iz * v)
         b1, b2 = Cf / m, Cf * lf / Iz
@@ -359,13 +395,13 @@ class _WindowEstimator:
         return self._est
 
     def update(self, t: float, delta_cmd: float, delta_meas: float, yaw_rate: float,
-               vx: float) -> None:
+               vx: float, pedal: float = math.nan) -> None:
         u = float(delta_cmd)
         y = float(delta_meas)
         x = u
         if self._yaw is not None:
             v = float(vx)
-            x = self._yaw.step(u, v)
+            x = self._yaw.step(u, v, float(pedal))
             r = float(yaw_rate)
             # the linear tyres hold below ``linear_share`` of the grip: beyond it (at the
             # limit, most of a racing corner) the tick is left out of the fit

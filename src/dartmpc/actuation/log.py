@@ -12,6 +12,9 @@ column                     unit     meaning
                                     ``r`` is given; empty / NaN cells: not measured)
 ``r``                      rad/s    measured yaw rate (optional)
 ``vx``                     m/s      measured speed (required with ``r``)
+``pedal``                  -        pedal issued at that tick, -1 (full brake) .. 1 (full
+                                    drive) (optional; the yaw path's model scales its tyres
+                                    by the pedal's combined slip)
 ========================== ======== ====================================================
 
 ``delta_actual`` is accepted for ``delta_meas``: a run's ``trajectory.csv`` is such a log.
@@ -45,6 +48,7 @@ class ActuationLog:
     r: np.ndarray
     vx: np.ndarray
     name: str = "log"
+    pedal: np.ndarray | None = None   # None: not logged
 
     @property
     def tick(self) -> float:
@@ -83,9 +87,9 @@ def load_actuation_log(path: str | Path) -> ActuationLog:
     has_angle, has_yaw = "delta_meas" in header, "r" in header and "vx" in header
     if not (has_angle or has_yaw):
         raise TraceError(f"log {name}: needs a delta_meas column or both r and vx")
-    cols = {c: header.index(c) for c in ("time", "delta_cmd", "delta_meas", "r", "vx")
-            if c in header}
-    data: dict[str, list[float]] = {c: [] for c in ("time", "delta_cmd", "delta_meas", "r", "vx")}
+    names = ("time", "delta_cmd", "delta_meas", "r", "vx", "pedal")
+    cols = {c: header.index(c) for c in names if c in header}
+    data: dict[str, list[float]] = {c: [] for c in names}
     for i, fields in enumerate(reader, start=2):
         for c, values in data.items():
             j = cols.get(c)
@@ -102,7 +106,8 @@ def load_actuation_log(path: str | Path) -> ActuationLog:
     if not h > 0 or np.any(dt <= 0) or np.max(np.abs(dt - h)) > 0.01 * h + 1e-9:
         raise TraceError(f"log {name}: time must increase on a uniform grid (median step "
                          f"{h:.6g} s)")
-    return ActuationLog(t, arr["delta_cmd"], arr["delta_meas"], arr["r"], arr["vx"], name)
+    return ActuationLog(t, arr["delta_cmd"], arr["delta_meas"], arr["r"], arr["vx"], name,
+                        arr["pedal"] if "pedal" in cols else None)
 
 
 def run_on_log(log: ActuationLog, method: str, **params: Any) -> dict[str, np.ndarray]:
@@ -116,10 +121,12 @@ def run_on_log(log: ActuationLog, method: str, **params: Any) -> dict[str, np.nd
         params["signal"] = "yaw"
     est = make_actuation_estimator(method, **params)
     n = log.time.size
+    pedal = log.pedal if log.pedal is not None else np.full(n, np.nan)
     out = {k: np.empty(n) for k in ("t_a", "t_a_bound", "K_delta", "K_delta_low")}
     status = np.empty(n, dtype=object)
     for i in range(n):
-        est.update(log.time[i], log.delta_cmd[i], log.delta_meas[i], log.r[i], log.vx[i])
+        est.update(log.time[i], log.delta_cmd[i], log.delta_meas[i], log.r[i], log.vx[i],
+                   pedal[i])
         e = est.estimate
         status[i] = e.status
         out["t_a"][i], out["t_a_bound"][i] = e.t_a, e.t_a_bound

@@ -64,6 +64,18 @@ FAST_K_DELTA = 100.0
 #: bound.
 SHIFT_SPREAD_S = 0.005
 
+#: On the yaw-rate path (no steering-angle sensor) the shift moves to a new estimate at at
+#: most this rate (s of delay per s): its first confirmed fit arrives a second or more into
+#: a flying start, when the car may be swinging, and a jump of the shift there (0.1 -> 0.2 s
+#: at Norisring) came with a spin. The delay-dependent limits take a larger bound at once.
+#: See ``docs/tuning.md``, "Online actuation estimation".
+YAW_SHIFT_SLEW = 0.1
+#: On the yaw-rate path the t_a the delay-dependent limits assume falls to a new, smaller
+#: bound at at most this rate (s per s; a larger bound is taken at once): relaxed at once,
+#: the speed reference's step put full throttle on a car still swinging at 60 m/s
+#: (Norisring).
+YAW_LIMITS_SLEW = 0.05
+
 WATCH_RESIDUAL_RAD = 0.02
 """Actuator watch (:meth:`ActuationTracker.watch`): the filtered gap (rad) between the measured
 steering angle and the told actuator model's beyond which the actuator is not the one told."""
@@ -449,6 +461,9 @@ class ActuationTracker:
         self._wheelbase: float | None = None
         #: t_a (s) the delay-dependent limits assume while t_a is estimated (:meth:`bound_t_a`).
         self._bound_t_a: float | None = None
+        #: Time (s) of the last cycle whose shift was set by :meth:`apply_estimate` (the yaw
+        #: path's slew, :data:`YAW_SHIFT_SLEW`).
+        self._t_applied: float | None = None
         #: The actuator watch (:meth:`watch`): the estimator to start on an alarm, the told
         #: actuator's model, the filtered gap (rad) and its time (s); ``alarms`` counted.
         self._make_estimator: Callable[[], Any] | None = None
@@ -526,7 +541,7 @@ class ActuationTracker:
         if self.estimator is None:
             return
         self.estimator.reset()
-        self._bound_t_a = None
+        self._bound_t_a = self._t_applied = None
         t_a, K = self._prior
         self.compensation.t_a = t_a
         if K != self.steering_lag():
@@ -540,7 +555,7 @@ class ActuationTracker:
             self._check_actuator(t, float(u[0]), float(state[6]))
         if self.estimator is not None:
             self.estimator.update(t, float(u[0]), float(state[6]), float(state[5]),
-                                  float(state[3]))
+                                  float(state[3]), float(u[1]))
         if not math.isfinite(float(state[6])):
             if self.steering_model is None:
                 self.steering_model = SteeringModel(self._rate_max)
@@ -567,7 +582,7 @@ class ActuationTracker:
         st[6] = delta
         return replace(obs, state=st)
 
-    def apply_estimate(self) -> dict[str, Any] | None:
+    def apply_estimate(self, t: float | None = None) -> dict[str, Any] | None:
         """Put the estimator's values in use for this cycle: t_a = its upper bound, at most
         ``SHIFT_SPREAD_S`` beyond the point estimate (the shift and the issue-time states
         follow it; the whole bound while the estimate is ``changing``), K_delta (snapped to a 5 % grid with hysteresis,
@@ -577,19 +592,38 @@ class ActuationTracker:
         the delay-dependent limits take the bound — the prior range's upper end
         (:meth:`bound_t_a`): shifting by a delay the data have not shown is a wrong delay,
         driving slower is not (``docs/tuning.md``, "Online actuation estimation").
+        On the yaw-rate path (an estimator with ``signal`` ``yaw``) the shift moves to that
+        value at at most :data:`YAW_SHIFT_SLEW` from the one in use at the previous cycle
+        (``t``: this cycle's time, s; None: no slew).
         Returns the estimate for the plan's ``info`` (None without an estimator)."""
         est = self.estimator
         if est is None:
             return None
         e = est.estimate
         if self._auto_t_a:
-            self.compensation.t_a = float(
-                e.t_a if e.prior else e.t_a_bound if e.changing
-                else min(e.t_a_bound, e.t_a + SHIFT_SPREAD_S))
+            target = float(e.t_a if e.prior else e.t_a_bound if e.changing
+                           else min(e.t_a_bound, e.t_a + SHIFT_SPREAD_S))
             # an estimator the watch started keeps the limits on the told t_a until its
             # first valid window: the prior range's end would slow the car in mid-corner
-            self._bound_t_a = (None if e.prior and self._make_estimator is not None
-                               else float(e.t_a_bound))
+            limits = (None if e.prior and self._make_estimator is not None
+                      else float(e.t_a_bound))
+            if e.prior and getattr(est, "signal", None) == "yaw":
+                # the yaw path's warm-up: the limits on the prior's point, not the range's
+                # end (the cautious brake from a flying start took the rear's grip and spun
+                # the car over-shifted); the car holds its speed instead (:meth:`warming_up`)
+                limits = float(e.t_a)
+            if (t is not None and self._t_applied is not None
+                    and getattr(est, "signal", None) == "yaw"):
+                dt = max(float(t) - self._t_applied, 0.0)
+                step = YAW_SHIFT_SLEW * dt
+                now = float(self.compensation.t_a)
+                target = min(max(target, now - step), now + step)
+                if limits is not None and self._bound_t_a is not None:
+                    limits = max(limits, self._bound_t_a - YAW_LIMITS_SLEW * dt)
+            if t is not None:
+                self._t_applied = float(t)
+            self.compensation.t_a = target
+            self._bound_t_a = limits
         if self._auto_K:
             K = snap_steering_lag(float(e.K_delta), self.steering_lag())
             if K != self.steering_lag():
@@ -598,12 +632,24 @@ class ActuationTracker:
                               "t_a_limits_s": self.bound_t_a(),
                               "K_delta_used_1ps": self.steering_lag()}
 
+    def warming_up(self) -> bool:
+        """Whether the yaw-rate path (an estimator with ``signal`` ``yaw`` estimating t_a)
+        is still on its prior: no fit confirmed yet. A controller holds its speed then (Plan
+        A: the speed reference at most the measured speed): accelerating on a delay the data
+        have not shown builds the swing the first fit comes too late for, braking hard takes
+        the rear's grip (``docs/tuning.md``, "Online actuation estimation")."""
+        est = self.estimator
+        return (est is not None and self._auto_t_a and getattr(est, "signal", None) == "yaw"
+                and bool(est.estimate.prior))
+
     def bound_t_a(self) -> float:
         """Actuation delay (s) the delay-dependent limits assume this cycle (Plan A's caution
         blend, reaction-time speed scaling and tube gain share): the t_a in use, or with t_a
         estimated online the estimator's upper bound — before its first valid window the
         upper end of the prior's range, so the car drives as cautiously as the largest delay
-        it may have requires until the data say otherwise."""
+        it may have requires until the data say otherwise (on the yaw-rate path: the prior's
+        point, the car holding its speed, :meth:`warming_up`; a new bound's fall is
+        slewed, :data:`YAW_LIMITS_SLEW`)."""
         t_a = float(self.compensation.t_a)
         if self._auto_t_a and self._bound_t_a is not None:
             return max(t_a, self._bound_t_a)

@@ -247,6 +247,8 @@ class DelayAwareController:
         self.actuation = ActuationTracker(self.compensation, self.steering_lag,
                                           self.set_steering_lag)
         solver.compensation, solver.limits_t_a = self.compensation, self.actuation.bound_t_a
+        if hasattr(solver, "hold_speed"):
+            solver.hold_speed = self.actuation.warming_up
         self.reset(0)
 
     # --- Controller protocol --------------------------------------------------------------
@@ -368,7 +370,7 @@ class DelayAwareController:
             return self._finish(plan, t0, self._t_last, {})
         self._t_last = float(obs.t)
         obs = self.complete_observation(obs)
-        actuation = self.actuation.apply_estimate()
+        actuation = self.actuation.apply_estimate(float(obs.t))
         try:
             u_hold, shift, t_start = self._measure_and_shift(obs, clock)
             x_init = np.asarray(shift.x_init, dtype=float).copy()

@@ -255,6 +255,10 @@ class PlanAStrategy:
     #: The actuation delay (s) the delay-dependent limits assume this cycle (set by the
     #: controller: its ``actuation.bound_t_a``).
     limits_t_a: Callable[[], float]
+    #: Whether the cycle holds the car's speed (the speed reference at most the measured
+    #: speed; set by the controller: its ``actuation.warming_up``, the yaw-rate path's
+    #: warm-up on its prior).
+    hold_speed: Callable[[], bool] = staticmethod(lambda: False)
 
     def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray],
                  params: ControllerParams, *, compensation: str = "none",
@@ -495,6 +499,8 @@ class PlanAStrategy:
         w = self.caution(cycle.t_a + cycle.bound, opponents)
         late = self.held_reaction_scale(t_start, cycle.t_a + cycle.bound)
         x_ref = problem.references(lin.s, w, late)
+        if self.hold_speed():
+            x_ref[:, I.VX] = np.minimum(x_ref[:, I.VX], float(x_init[I.VX]))
         layer = None
         if self.obstacles is not None and opponents:
             tube = None if self.tube is None else self.tube.at(float(x_init[I.VX]),
