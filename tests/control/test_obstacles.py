@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -35,3 +40,59 @@ def test_halfplane_region_seeded_on_the_plan_contains_the_ego(road):
     assert reg.contains([x[5], x[0]])
     assert reg.contains(reg.seed)
     assert not reg.contains([250.0 - 2.25 - 2.75 + 0.05, -1.75])  # inside the inflated car
+
+
+_FIRST_PLAN_COMPILES = r"""
+import gc, sys
+from numba.core.registry import CPUDispatcher
+from dartmpc.sim.run import prepare
+from dartmpc.sim.scenario import load_scenario
+from dartmpc.sim.simulator import simulate
+
+def signatures():
+    return {f"{d.py_func.__module__}.{d.py_func.__qualname__}": len(d.signatures)
+            for d in gc.get_objects()
+            if isinstance(d, CPUDispatcher) and d.py_func.__module__.startswith("dartmpc")}
+
+env = prepare(load_scenario("overtake-turn").with_overrides(
+    {"controller": "plan-a", "compensation": "full", "compute_delay": "paper",
+     "actuation_delay": 0.03, "seed": 0}))
+before = signatures()
+
+class Stop(Exception):
+    pass
+
+class First:
+    def __getattr__(self, name):
+        return getattr(env.controller, name)
+    def plan(self, *args, **kwargs):
+        out = env.controller.plan(*args, **kwargs)
+        after = signatures()
+        new = sorted(k for k, n in after.items() if n != before.get(k, 0))
+        print("NEW:" + ",".join(new))
+        # the planner ran in this call (the opponent in range), so its kernel was used
+        print("USED:%d" % after.get("dartmpc.planning.kernels.best_candidate", 0))
+        raise Stop
+
+try:
+    simulate(env.plant, First(), env.delay, track=env.track, reference=env.reference,
+             x0=env.x0, config=env.config, rng=env.rng, opponents=env.opponents)
+except Stop:
+    pass
+"""
+
+
+@pytest.mark.skipif(not importlib.util.find_spec("numba"), reason="needs numba (extra fast)")
+def test_first_plan_after_construction_compiles_nothing_new():
+    """Issue 19: Plan A in overtake-turn (the paper's delays: no cycle budget, so the region
+    backend loads lazily) has the opponent in range from the first cycle; that cycle's
+    planner stage took 22-23 ms CPU (later ones 1-3 ms) loading the Frenet planner's
+    candidate kernel from numba's cache. Every compiled dartmpc kernel the first plan() call
+    uses is loaded at construction: no dispatcher gains a signature in that call. In a fresh
+    process (a pytest worker may have loaded the kernels in an earlier test)."""
+    env = {k: v for k, v in os.environ.items() if k != "DARTMPC_NO_NUMBA"}
+    run = subprocess.run([sys.executable, "-c", _FIRST_PLAN_COMPILES], capture_output=True,
+                         text=True, env=env, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    lines = [ln for ln in run.stdout.splitlines() if ln.startswith(("NEW:", "USED:"))]
+    assert lines == ["NEW:", "USED:1"], (lines, run.stderr[-2000:])

@@ -727,10 +727,11 @@ def make_plan_a(*, reference: Any, racing_line: Any, vehicle: Any, identified: M
     careful = cautious_config(cfg)
     cautious = speed if careful == cfg else _speed_reference(racing_line, car, careful,
                                                              steer_rate)
-    # the obstacle layer's kernels (numba import and cache load, the iris backend: most of a
-    # build from a cached calibration) load at construction only where a cycle's wall-clock
-    # time counts (a cycle budget, i.e. ``measured`` compute delays); otherwise at the first
-    # cycle with an opponent in range, and never on a car that meets none
+    # the obstacle layer's region backend (the iris import: most of a build from a cached
+    # calibration) loads at construction only where a cycle's wall-clock time counts (a cycle
+    # budget, i.e. ``measured`` compute delays); otherwise at the first cycle with an opponent
+    # in range, and never on a car that meets none. The planner's compiled kernels (numba's
+    # cache, tens of ms) load at construction always (issue 19)
     layer = None if obstacles_cfg is False else obstacle_layer_for(
         reference, lambda s: cfg.speed_scale * np.asarray(cautious(s), dtype=float), params,
         cfg.mpc, obstacles_cfg, d_ref=offset, warm_up=cfg.cycle_budget is not None)

@@ -215,8 +215,11 @@ class ObstacleLayer:
         N, dt: MPC horizon steps and step (s); max_rows: the QP's extra rows per step.
         config: :class:`ObstacleConfig`; d_ref: lateral offset the planner prefers (m), unless
             ``config.planner`` sets ``d_ref``.
-        warm_up: load the planner's compiled kernel and the region backend (``iris``) now,
-            not at the first cycle with an opponent (which may then take seconds longer).
+        warm_up: load the region backend (``iris``: pydrake's import, a fraction of a second
+            to seconds) now, not at the first cycle with an opponent. The planner's compiled
+            kernels (numba's cache, tens of ms) load at construction either way: otherwise
+            the first cycle with an opponent in range pays that load in its planner stage
+            (issue 19: overtake-turn's first cycle).
     """
 
     def __init__(self, reference: Any, speed: Callable[[NDArray], NDArray], *,
@@ -251,7 +254,7 @@ class ObstacleLayer:
                                         "ego_length": self.ego_length,
                                         "ego_width": self.ego_width})
         self.planner = FrenetPlanner(reference, speed, params, track_length=self.L,
-                                     warm_up=warm_up)
+                                     warm_up=True)
         self._planner_params = params
         self._t_mpc = dt * np.arange(self.N + 1)
         self._margins: dict[int, tuple[Any, float, float]] = {}   # id(tube) -> its margins
@@ -550,7 +553,8 @@ def obstacle_layer_for(reference: Any, speed: Callable[[NDArray], NDArray], para
                        d_ref: float = 0.0, warm_up: bool = True) -> ObstacleLayer:
     """The layer for a Plan A controller: footprint from ``params`` (ControllerParams),
     horizon and rows from ``mpc`` (MPCConfig), settings from a mapping (ConfigError on bad keys);
-    ``warm_up``: load the planner's kernel and the region backend now (:class:`ObstacleLayer`)."""
+    ``warm_up``: load the region backend now (:class:`ObstacleLayer`; the planner's kernels
+    load at construction either way)."""
     return ObstacleLayer(reference, speed, ego_length=float(params.length),
                          ego_width=float(params.width), N=mpc.N, dt=mpc.dt,
                          max_rows=mpc.max_extra_rows, config=ObstacleConfig.from_mapping(config),
