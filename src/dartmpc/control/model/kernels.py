@@ -220,6 +220,30 @@ NO_PLAN, UNDERRUN, OPEN, FLIGHT, PREDICTED = 0, 1, 2, 3, 4
  PLAN_U_ROW, PLAN_RANGE_ROW) = range(10)
 
 
+@njit(cache=True, inline="always")
+def _plan_in_force(plans: np.ndarray, tau: float, time_eps: float) -> tuple[int, int, float]:
+    """``runtime.buffer.PlanBuffer.lookup``'s selection and step arithmetic on a plan table
+    (columns ``PLAN_*``): the row ``j`` of the newest plan arrived and started by ``tau``, its
+    step ``k`` and the fraction into it (clipped to [0, 1] as Python's ``min(max(…))``), or
+    ``(-1, 0, 0.0)`` when no plan is in force."""
+    j = plans.shape[0] - 1
+    while j >= 0:
+        if plans[j, PLAN_T_START] <= tau + time_eps and plans[j, PLAN_ARRIVAL] <= tau + time_eps:
+            break
+        j -= 1
+    if j < 0:
+        return -1, 0, 0.0
+    dt = plans[j, PLAN_DT]
+    q = (tau - plans[j, PLAN_T_START]) / dt
+    k = math.floor(q + time_eps / dt)
+    if k < 0:
+        k = 0
+    frac = q - k
+    frac = 0.0 if 0.0 > frac else frac
+    frac = 1.0 if 1.0 < frac else frac
+    return j, k, frac
+
+
 @njit(cache=True)
 def replay_inputs(t: float, h: float, lag: float, flight: bool, time_eps: float,
                   plans: np.ndarray, U: np.ndarray, X: np.ndarray, Ks: np.ndarray,
@@ -235,7 +259,6 @@ def replay_inputs(t: float, h: float, lag: float, flight: bool, time_eps: float,
     ``X`` and its row count, its gain in ``Ks`` (−1: no tube feedback), first row of its
     commands in ``U`` and of its pedal bounds in ``R`` (−1: none)); ``flight``: the error of
     the commands in flight is known."""
-    m = plans.shape[0]
     nx = xbar.shape[1]
     for i in range(kind.shape[0]):
         kind[i] = NO_PLAN
@@ -249,21 +272,9 @@ def replay_inputs(t: float, h: float, lag: float, flight: bool, time_eps: float,
         prange[i, 0] = -math.inf
         prange[i, 1] = math.inf
         tau = t + i * h - lag
-        j = m - 1
-        while j >= 0:
-            if plans[j, PLAN_T_START] <= tau + time_eps and plans[j, PLAN_ARRIVAL] <= tau + time_eps:
-                break
-            j -= 1
+        j, k, frac = _plan_in_force(plans, tau, time_eps)
         if j < 0:
             continue
-        dt = plans[j, PLAN_DT]
-        q = (tau - plans[j, PLAN_T_START]) / dt
-        k = math.floor(q + time_eps / dt)
-        if k < 0:
-            k = 0
-        frac = q - k
-        frac = 0.0 if 0.0 > frac else frac    # min(max(q - k, 0.0), 1.0) as Python's
-        frac = 1.0 if 1.0 < frac else frac
         if k >= int(plans[j, PLAN_N]) or plans[j, PLAN_STALE] != 0.0:
             kind[i] = UNDERRUN
             continue
@@ -382,21 +393,9 @@ def _plan_error(tau: float, x: np.ndarray, plans: np.ndarray, X: np.ndarray, s_p
     (``PlanBuffer.lookup``'s selection and step arithmetic, ``nominal_state``; ``s`` wrapped
     to ±``s_period``/2 when ``s_period`` > 0) and True, or False (``e`` untouched) when no plan
     is in force or it has no tube feedback."""
-    j = plans.shape[0] - 1
-    while j >= 0:
-        if plans[j, PLAN_T_START] <= tau + time_eps and plans[j, PLAN_ARRIVAL] <= tau + time_eps:
-            break
-        j -= 1
+    j, k, frac = _plan_in_force(plans, tau, time_eps)
     if j < 0 or plans[j, PLAN_K_ROW] < 0:
         return False
-    dt = plans[j, PLAN_DT]
-    q = (tau - plans[j, PLAN_T_START]) / dt
-    k = math.floor(q + time_eps / dt)
-    if k < 0:
-        k = 0
-    frac = q - k
-    frac = 0.0 if 0.0 > frac else frac
-    frac = 1.0 if 1.0 < frac else frac
     x0, rows = int(plans[j, PLAN_X_ROW]), int(plans[j, PLAN_X_ROWS])
     for c in range(_NX):
         if k + 1 >= rows:
