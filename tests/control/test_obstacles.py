@@ -96,3 +96,68 @@ def test_first_plan_after_construction_compiles_nothing_new():
     assert run.returncode == 0, run.stderr[-2000:]
     lines = [ln for ln in run.stdout.splitlines() if ln.startswith(("NEW:", "USED:"))]
     assert lines == ["NEW:", "USED:1"], (lines, run.stderr[-2000:])
+
+
+@pytest.mark.skipif(not importlib.util.find_spec("numba"), reason="needs numba (extra fast)")
+@pytest.mark.parametrize("name", ["dart-gp", "dart-road"])
+def test_compiled_collision_rows_are_the_numpy_paths_to_the_bit(name):
+    """Issue 19 (pa3): the layer's collision rows in one compiled loop
+    (``kernels.layer_collision_rows``) equal ``collision_step_rows``' (the numpy path) bit
+    for bit — on a closed circuit across the lap's end and on an open road, one to five
+    opponents ahead, behind, beside and at the nominal's centre (the ray's fallback), with
+    and without the opponents' lateral drift — and a NaN prediction still takes the numpy
+    path (its result, not the kernel's)."""
+    from dartmpc.planning.prediction import Prediction
+
+    tr = load_track(name)
+    layer = ObstacleLayer(tr, lambda s: np.full(np.shape(s), 20.0), ego_length=4.6,
+                          ego_width=2.0, N=N, dt=DT, max_rows=M,
+                          config=ObstacleConfig(backend="halfplane"))
+    assert layer._rows_kernel is not None
+    L = tr.length if tr.closed else None
+    rng = np.random.default_rng(3)
+    t = DT * np.arange(N + 1)
+    starts = (tr.length - 20.0, 5.0, 900.0) if tr.closed else (5.0, 150.0, tr.length - 40.0)
+    checked = 0
+    for s0 in starts:
+        for trial in range(10):
+            v = rng.uniform(3.0, 50.0)
+            X = np.zeros((N + 1, 7))
+            X[:, 5] = s0 + v * t
+            X[:, 0] = rng.uniform(-2, 2) + np.cumsum(rng.normal(0.0, 0.05, N + 1))
+            n = 1 + trial % 5
+            gaps = rng.choice([-12.0, 0.0, 3.0, 8.0, 25.0, 55.0, 90.0], size=n)
+            vs = rng.uniform(0.0, 40.0, n)
+            s = (s0 + gaps)[:, None] + vs[:, None] * t[None, :]
+            if L is not None:
+                s = np.mod(s, L)
+            e = rng.uniform(-3, 3, n)[:, None] + rng.uniform(-1, 1, n)[:, None] * t[None, :]
+            if trial == 0:   # an opponent exactly at the nominal's centre
+                s[0], e[0] = (np.mod(X[:, 5], L) if L is not None else X[:, 5]), X[:, 0]
+            pred = Prediction(t=t, s=s, e=e, vs=np.repeat(vs[:, None], N + 1, 1),
+                              ve=np.zeros((n, N + 1)), length=np.full(n, 4.6),
+                              width=rng.uniform(1.8, 2.2, n), track_length=L)
+            got = layer._collision_rows(pred, X, None)
+            kernel, layer._rows_kernel = layer._rows_kernel, None
+            try:
+                want = layer._collision_rows(pred, X, None)
+            finally:
+                layer._rows_kernel = kernel
+            assert got.A.shape == want.A.shape == (N, n, 7)
+            assert got.A.tobytes() == want.A.tobytes(), (s0, trial)
+            assert got.b.tobytes() == want.b.tobytes(), (s0, trial)
+            checked += 1
+    assert checked == 30
+    bad = Prediction(t=t, s=np.full((1, N + 1), np.nan), e=np.zeros((1, N + 1)),
+                     vs=np.zeros((1, N + 1)), ve=np.zeros((1, N + 1)), length=np.ones(1),
+                     width=np.ones(1), track_length=L)
+    X = np.zeros((N + 1, 7))
+    X[:, 5] = 100.0 + 10.0 * t
+    assert layer._compiled_collision_rows(bad, X, np.ones(1), np.ones(1)) is None
+    got = layer._collision_rows(bad, X, None)
+    kernel, layer._rows_kernel = layer._rows_kernel, None
+    try:
+        want = layer._collision_rows(bad, X, None)
+    finally:
+        layer._rows_kernel = kernel
+    assert got.A.tobytes() == want.A.tobytes() and got.b.tobytes() == want.b.tobytes()

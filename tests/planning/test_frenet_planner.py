@@ -304,3 +304,56 @@ def test_compiled_road_lookups_are_the_tracks_to_the_bit(name):
         assert (got.cost, got.target_offset, got.target_speed, got.n_free) == (
             want.cost, want.target_offset, want.target_speed, want.n_free)
         assert np.array_equal(got.s, want.s) and np.array_equal(got.d, want.d)
+
+
+def test_unique_is_numpys_to_the_bit():
+    """The planner's ``_unique`` (issue 19, pa3: ``np.unique``'s sort path without its
+    wrapping) returns ``np.unique``'s array bit for bit: duplicates, signed zeros, NaNs,
+    one element, random values."""
+    from dartmpc.planning.frenet import _unique
+
+    rng = np.random.default_rng(5)
+    cases = [np.array([0.0, -0.0, 3.0, 0.0]), np.array([-0.0, 0.0]), np.array([2.0]),
+             np.array([1.0, np.nan, 1.0, np.nan, -2.0]), np.array([np.nan]),
+             np.array([5.0, 5.0, 5.0])]
+    cases += [np.round(rng.normal(0, 3, rng.integers(1, 12)), rng.integers(0, 3))
+              for _ in range(200)]
+    for a in cases:
+        want = np.unique(a)
+        got = _unique(a.copy())
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), a
+
+
+@pytest.mark.parametrize("name", ["dart-gp", "dart-road"])
+def test_lane_at_and_a_planned_sequence_are_the_fresh_ones(name):
+    """Issue 19 (pa3): the start's lane widths by the compiled width kernel are the Track's
+    (bit for bit), and a planner planning a sequence of states (the lane, ``d_ref`` and the
+    durations changing between them) plans each exactly as a new planner does (nothing of
+    one plan leaks into the next)."""
+    pytest.importorskip("numba")
+    from dartmpc.track import load_track
+
+    tr = load_track(name)
+    L = float(tr.length) if tr.closed else None
+    planner = FrenetPlanner(tr, 25.0, track_length=L)
+    rng = np.random.default_rng(2)
+    for s in rng.uniform(0.0, tr.length, 50):
+        wl, wr = planner._lane(np.array([s]))
+        assert planner._lane_at(float(s)) == (float(wl[0]), float(wr[0]))
+    opps = [Opp(s=60.0, e=0.5, vs=10.0)]
+    s0s = [5.0, 5.0, 5.3, 200.0, 200.0, 200.0, 400.0]
+    params = [PARAMS, PARAMS, PARAMS, PARAMS, replace(PARAMS, d_ref=0.7),
+              replace(PARAMS, lat_durations=(2.0, 3.0)), PARAMS]
+    for s0, p in zip(s0s, params):
+        planner.params = p
+        state = FrenetState(s=s0, s_d=20.0, d=0.3, d_d=0.05)
+        near = [replace(o, s=o.s + s0) for o in opps]
+        got = planner.plan(state, near)
+        want = FrenetPlanner(tr, 25.0, p, track_length=L).plan(state, near)
+        for f in ("s", "d", "s_d", "d_d", "s_dd", "d_dd"):
+            assert getattr(got, f).tobytes() == getattr(want, f).tobytes(), (s0, f)
+        assert (got.cost, got.target_offset, got.lat_duration) == (
+            want.cost, want.target_offset, want.lat_duration)
+        q = s0 + np.linspace(-5.0, 150.0, 31)   # FrenetPlan.refs: both references at once
+        e1, v = got.refs(q)
+        assert e1.tobytes() == got.e1_ref(q).tobytes() and v.tobytes() == got.v_ref(q).tobytes()

@@ -26,6 +26,7 @@ step. If nothing is left, a defined braking plan is returned with ``no_free_cand
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -63,6 +64,7 @@ def _compiled_candidates() -> Callable[..., tuple] | None:
     return best_candidate
 
 
+@lru_cache(maxsize=1)   # looked up several times a cycle (the import machinery: ~10 µs)
 def _compiled_road() -> tuple[Callable[..., None], Callable[..., None]] | None:
     """:func:`dartmpc.planning.kernels.road_curvature` and
     :func:`~dartmpc.planning.kernels.road_widths`, or None without numba (as
@@ -94,6 +96,19 @@ def _warm_up_candidates() -> None:
         curvature(z, 1.0, np.ones((1, 4, 2)), 1.0, 1.0, np.empty((1, 1)))
         widths(z, 1.0, True, 1.0, np.array([0.0, 1.0]), one, one, one, one, one,
                np.empty((1, 1)), np.empty((1, 1)))
+def _unique(a: FloatArray) -> FloatArray:
+    """``np.unique(a)`` of a 1-D float array: its ``_unique1d`` steps (sort, keep the first
+    of each run of equal values) without its generic wrapping; NaNs go to ``np.unique``
+    itself (it collapses them)."""
+    a = np.sort(a)
+    if a.size == 0 or np.isnan(a[-1]):
+        return np.unique(a)
+    keep = np.empty(a.shape, dtype=bool)
+    keep[0] = True
+    np.not_equal(a[1:], a[:-1], out=keep[1:])
+    return a[keep]
+
+
 _V_MIN = 1.0  # speed floor (m/s) below which path curvature is not checked (Werling low speed)
 
 
@@ -220,6 +235,11 @@ class FrenetPlan:
         """Planned longitudinal speed ds/dt (m/s) at arc length(s) ``s_query``."""
         sq, xp = self._s_key(s_query)
         return np.interp(sq, xp, self.s_d)
+
+    def refs(self, s_query: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """``(e1_ref(s_query), v_ref(s_query))`` from one unwrapping of the query."""
+        sq, xp = self._s_key(s_query)
+        return np.interp(sq, xp, self.d), np.interp(sq, xp, self.s_d)
 
     def at(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(s, e1, ds/dt) of the plan interpolated at time(s) t after its start (s), e.g. on the
@@ -360,6 +380,27 @@ class FrenetPlanner:
     def _lane(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         return lane_widths(self.road, wrap_s(s, self.track_length))
 
+    def _lane_at(self, s: float) -> tuple[float, float]:
+        """The lane widths (left, right; m) at one ``s`` (m): :meth:`_lane`'s numbers, by
+        the compiled width kernel where the road is a Track (the same bits: tested)."""
+        kernels = None if self._road_tables is None else _compiled_road()
+        if kernels is None:
+            wl, wr = self._lane(np.array([s]))
+            return float(wl[0]), float(wr[0])
+        wl, wr = np.empty((1, 1)), np.empty((1, 1))
+        L = -1.0 if self.track_length is None else float(self.track_length)
+        kernels[1](np.full((1, 1), s, dtype=float), L, *self._road_tables[1], wl, wr)
+        return float(wl[0, 0]), float(wr[0, 0])
+
+    def _lateral_targets(self, lo: float, hi: float) -> tuple[FloatArray, FloatArray]:
+        """The lateral candidates' end offsets ``dT`` and durations ``TT``: a meshgrid "ij"
+        of the offsets across ``[lo, hi]`` (plus ``d_ref``) and ``lat_durations``."""
+        p = self.params
+        offsets = np.linspace(lo, hi, p.n_offsets) if hi > lo else np.array([0.5 * (lo + hi)])
+        offsets = _unique(np.append(offsets, np.clip(p.d_ref, min(lo, hi), max(lo, hi))))
+        Tl = np.asarray(p.lat_durations, float)
+        return np.repeat(offsets, Tl.size), np.tile(Tl, offsets.size)
+
     def plan(
         self,
         state: FrenetState,
@@ -372,7 +413,8 @@ class FrenetPlanner:
         Pass ``prediction`` (on ``self.t``) to use an external forecast instead of predicting
         ``opponents`` here."""
         p = self.params
-        if not all(np.isfinite([state.s, state.s_d, state.s_dd, state.d, state.d_d, state.d_dd])):
+        if not all(map(math.isfinite, (state.s, state.s_d, state.s_dd, state.d, state.d_d,
+                                       state.d_dd))):
             raise ConfigError("planner start state contains a non-finite value")
         pred = self.predict(opponents) if prediction is None else prediction
         if pred.s.shape[1] != self.t.size:
@@ -381,16 +423,13 @@ class FrenetPlanner:
         half_w = 0.5 * p.ego_width + p.lane_margin
 
         # lateral candidates
-        wl0, wr0 = (float(x[0]) for x in self._lane(np.array([state.s])))
+        wl0, wr0 = self._lane_at(state.s)
         lo, hi = -wr0 + half_w, wl0 - half_w
-        offsets = np.linspace(lo, hi, p.n_offsets) if hi > lo else np.array([0.5 * (lo + hi)])
-        offsets = np.unique(np.append(offsets, np.clip(p.d_ref, min(lo, hi), max(lo, hi))))
-        Tl = np.asarray(p.lat_durations, float)
-        dT, TT = np.repeat(offsets, Tl.size), np.tile(Tl, offsets.size)  # meshgrid "ij"
+        dT, TT = self._lateral_targets(lo, hi)
         d, dd, ddd, dj = _eval_held(_quintic(state.d, state.d_d, state.d_dd, dT, TT), TT, t)
         # longitudinal candidates
         v_des = float(self.reference_speed(np.array([state.s]))[0])
-        speeds = np.unique(np.append(np.asarray(p.speed_factors) * v_des, max(state.s_d, 0.0)))
+        speeds = _unique(np.append(np.asarray(p.speed_factors) * v_des, max(state.s_d, 0.0)))
         To = np.asarray(p.lon_durations, float)
         vT, TS = np.repeat(speeds, To.size), np.tile(To, speeds.size)
         s, sd, sdd, sj = _eval_held(_quartic(state.s, state.s_d, state.s_dd, vT, TS), TS, t)

@@ -85,10 +85,11 @@ def _as_arrays(opponents: Sequence[OpponentLike]) -> tuple[FloatArray, ...]:
     fields = ("s", "e", "vs", "ve", "length", "width")
     if len(opponents) == 0:
         return tuple(np.zeros(0) for _ in fields)
-    out = tuple(np.array([float(getattr(o, f)) for o in opponents]) for f in fields)
-    if not all(np.all(np.isfinite(a)) for a in out):
+    # one (6, n) array (each row contiguous): the same float64 values as one array per field
+    out = np.array([[float(getattr(o, f)) for o in opponents] for f in fields])
+    if not np.isfinite(out).all():
         raise ConfigError("opponent observation contains a non-finite value")
-    return out
+    return tuple(out)
 
 
 def _time_grid(t_grid: ArrayLike) -> FloatArray:

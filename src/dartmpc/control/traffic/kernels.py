@@ -18,6 +18,8 @@ errors) on anything it would reject.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -45,7 +47,6 @@ def guard_collision_rows(s_nom: np.ndarray, e1_nom: np.ndarray, opp: np.ndarray,
     ``decay`` (N,): ``(1 − γ)^k``, k = 1..N; ``length`` (m): a closed track's length, < 0
     on an open road (no wrap); ``max_gap`` (m)."""
     n1 = s_nom.shape[0]
-    N = n1 - 1
     n = opp.shape[0]
     M = A.shape[1]
     ps = np.empty((n, n1))
@@ -68,6 +69,21 @@ def guard_collision_rows(s_nom: np.ndarray, e1_nom: np.ndarray, opp: np.ndarray,
             n_near += 1
     if n_near > M:
         return n_near
+    _write_rows(s_nom, e1_nom, ps, pe, d_s, d_e, decay, length, near, n_near, A, b)
+    return n_near
+
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _write_rows(s_nom: np.ndarray, e1_nom: np.ndarray, ps: np.ndarray, pe: np.ndarray,
+                d_s: np.ndarray, d_e: np.ndarray, decay: np.ndarray, length: float,
+                near: np.ndarray, n_near: int, A: np.ndarray, b: np.ndarray) -> None:
+    """The rows of the opponents ``near[:n_near]`` (predicted centres ``ps``, ``pe`` (n, N+1))
+    into ``A`` / ``b`` (zeroed / +inf first): ``linearise_collision_h`` at the nominal's steps
+    unrolled onto single steps (``collision_step_rows``), the numpy path's operations in its
+    order."""
+    n1 = s_nom.shape[0]
+    N = n1 - 1
     A[:] = 0.0
     b[:] = np.inf
     gs = np.empty(n1)
@@ -97,4 +113,43 @@ def guard_collision_rows(s_nom: np.ndarray, e1_nom: np.ndarray, opp: np.ndarray,
             A[k, j, _S] = -gs[k + 1]
             A[k, j, _E1] = -ge[k + 1]
             b[k, j] = c[k + 1] - decay[k] * h0
+
+
+@njit(cache=True, error_model="numpy")   # x / 0 -> inf / nan, as in numpy
+def layer_collision_rows(s_nom: np.ndarray, e1_nom: np.ndarray, ps: np.ndarray,
+                         pe: np.ndarray, d_s: np.ndarray, d_e: np.ndarray,
+                         decay: np.ndarray, length: float, A: np.ndarray,
+                         b: np.ndarray) -> int:
+    """Plan A's obstacle-layer collision rows (``ObstacleLayer._collision_rows`` before the
+    tube's tightening): the opponents' predicted centres ``ps``, ``pe`` (n, N+1; m) on the
+    nominal's steps, every opponent whose smallest |s gap| to the nominal ``s_nom`` over the
+    horizon is at most the largest one + 1 m (the layer's ``max_gap``: all of them), their
+    rows into the first columns of ``A`` (N, M, 7) and ``b`` (N, M) in opponent order (the
+    rest A = 0, b = +inf). Returns the count in range, nothing written when it exceeds M,
+    and -1 (nothing written) when a gap is NaN (the numpy path decides then). ``decay``
+    (N,): ``(1 − γ)^k``, k = 1..N; ``length``: a closed track's length (m), < 0 open."""
+    n1 = s_nom.shape[0]
+    n = ps.shape[0]
+    M = A.shape[1]
+    gmin = np.empty(n)
+    gmax = -np.inf
+    for o in range(n):
+        lo = np.inf
+        for k in range(n1):
+            g = abs(_signed_gap(s_nom[k], ps[o, k], length))
+            if math.isnan(g):
+                return -1
+            lo = min(lo, g)
+            gmax = max(gmax, g)
+        gmin[o] = lo
+    far = gmax + 1.0
+    near = np.empty(n, dtype=np.int64)
+    n_near = 0
+    for o in range(n):
+        if gmin[o] <= far:
+            near[n_near] = o
+            n_near += 1
+    if n_near > M:
+        return n_near
+    _write_rows(s_nom, e1_nom, ps, pe, d_s, d_e, decay, length, near, n_near, A, b)
     return n_near

@@ -59,7 +59,13 @@ from dartmpc.control.traffic.cbf import (
 )
 from dartmpc.errors import ConfigError, SolverError
 from dartmpc.planning.frenet import FrenetPlan, FrenetPlanner, FrenetPlannerParams, FrenetState
-from dartmpc.planning.prediction import Prediction, predict_constant_velocity, signed_gap
+from dartmpc.planning.prediction import (
+    Prediction,
+    _as_arrays,
+    _time_grid,
+    signed_gap,
+    wrap_s,
+)
 from dartmpc.planning.region import (
     Box,
     ConvexRegion,
@@ -258,6 +264,10 @@ class ObstacleLayer:
         self._planner_params = params
         self._t_mpc = dt * np.arange(self.N + 1)
         self._margins: dict[int, tuple[Any, float, float]] = {}   # id(tube) -> its margins
+        # the collision rows in one compiled loop (None: numpy path; collision_step_rows'
+        # decay (1 - gamma)^k, k = 1..N, the same array every cycle)
+        self._rows_kernel = _rows_kernel() if 0.0 < self.gamma <= 1.0 else None
+        self._decay = (1.0 - self.gamma) ** np.arange(1, self.N + 1)
         self.reset()
 
     def reset(self) -> None:
@@ -318,9 +328,7 @@ class ObstacleLayer:
         if plan.no_free_candidate and cfg.escape_duration > 0:
             plan = self._escape(plan, state, pred_plan)
         clock.lap("planner")
-        s_nom = x_nom[:, S]
-        e1_ref = np.asarray(plan.e1_ref(s_nom), dtype=float)
-        v_ref = np.asarray(plan.v_ref(s_nom), dtype=float)
+        e1_ref, v_ref = (np.asarray(r, dtype=float) for r in plan.refs(x_nom[:, S]))
 
         h_s, h_e = (0.0, 0.0) if tube is None else self._tube_margins(tube)
         parts = [self._collision_rows(pred, x_nom, tube)]
@@ -381,41 +389,55 @@ class ObstacleLayer:
     def _predict_on(self, near: Sequence[Any], decel: NDArray, *grids: NDArray
                     ) -> tuple[Prediction, ...]:
         """:meth:`_predict` on each time grid (s), from one prediction on all their times
-        (elementwise in time, so each the same as its own)."""
+        at once (elementwise in time, so each the same as its own; the grids are validated
+        as :meth:`_predict` does, each must be ascending)."""
+        for g in grids:
+            _time_grid(g)
         t = np.concatenate(grids)
-        order = np.argsort(t, kind="stable")
-        pred = self._predict(near, decel, t[order])
-        at = np.empty_like(order)
-        at[order] = np.arange(order.size)
+        s, e, vs, ve, length, width = self._predicted(near, decel, t)
         out, start = [], 0
         for g in grids:
-            cols = at[start:start + g.size]
+            cols = slice(start, start + g.size)
             start += g.size
-            out.append(replace(pred, t=g, s=pred.s[:, cols], e=pred.e[:, cols],
-                               vs=pred.vs[:, cols], ve=pred.ve[:, cols]))
+            out.append(Prediction(t=g, s=s[:, cols], e=e[:, cols], vs=vs[:, cols],
+                                  ve=ve[:, cols], length=length, width=width,
+                                  track_length=self.L))
         return tuple(out)
 
     def _predict(self, near: Sequence[Any], decel: NDArray, t: NDArray) -> Prediction:
         """Constant velocity, plus each opponent's deceleration ``decel`` (m/s²) held until
         it stands; the lateral velocity decays with ``lateral_tau`` (see ObstacleConfig)."""
-        pred = predict_constant_velocity(near, t, track_length=self.L)
+        t = _time_grid(t)
+        s, e, vs, ve, length, width = self._predicted(near, decel, t)
+        return Prediction(t=t, s=s, e=e, vs=vs, ve=ve, length=length, width=width,
+                          track_length=self.L)
+
+    def _predicted(self, near: Sequence[Any], decel: NDArray, t: NDArray
+                   ) -> tuple[NDArray, ...]:
+        """:meth:`_predict`'s arrays ``s, e, vs, ve`` (n, T), ``length, width`` (n,) on the
+        times ``t`` (T,; finite, >= 0, in any order: every operation is elementwise in
+        time). Constant velocity (``predict_constant_velocity``'s arithmetic), the lateral
+        decay, the held deceleration."""
+        s0, e0, vs0, ve0, length, width = _as_arrays(near)
+        s = wrap_s(s0[:, None] + vs0[:, None] * t[None, :], self.L)
+        e = e0[:, None] + ve0[:, None] * t[None, :]
+        ones = np.ones_like(t)[None, :]
+        vs, ve = vs0[:, None] * ones, ve0[:, None] * ones
         tau = self.cfg.lateral_tau
         if tau > 0:
-            e0 = np.array([float(o.e) for o in near])[:, None]
-            ve0 = np.array([float(o.ve) for o in near])[:, None]
             decay = np.exp(-t[None, :] / tau)
-            pred = replace(pred, e=e0 + ve0 * tau * (1.0 - decay), ve=ve0 * decay)
+            e, ve = e0[:, None] + ve0[:, None] * tau * (1.0 - decay), ve0[:, None] * decay
         if not np.any(decel > 0):
-            return pred
-        v0 = pred.vs[:, :1]
+            return s, e, vs, ve, length, width
+        v0 = vs0[:, None]   # = vs at any time (vs0 * 1.0)
         a = decel[:, None]
         t_stop = np.where(a > 0, v0 / np.maximum(a, 1e-9), np.inf)
         tc = np.minimum(t[None, :], t_stop)
         lost = 0.5 * a * tc**2 + v0 * (t[None, :] - tc)   # distance not driven vs. constant v
-        s = pred.s - lost
+        s = s - lost
         if self.L is not None:
             s = np.mod(s, self.L)
-        return replace(pred, s=s, vs=np.maximum(v0 - a * t[None, :], 0.0))
+        return s, e, np.maximum(v0 - a * t[None, :], 0.0), ve, length, width
 
     def _escape(self, plan: FrenetPlan, state: FrenetState, pred: Prediction) -> FrenetPlan:
         """The planner's braking plan, steered beside the nearest opponent ahead instead of
@@ -461,13 +483,41 @@ class ObstacleLayer:
         d = [safe_distances(self.ego_length, self.ego_width, float(pred.length[i]),
                             float(pred.width[i]), self.cfg.margin_e) for i in range(pred.n)]
         d_s, d_e = np.array([x[0] for x in d]), np.array([x[1] for x in d])
-        far = float(np.max(np.abs(signed_gap(x_nom[None, :, S], pred.s, self.L)))) + 1.0
-        rows = collision_step_rows(x_nom, pred.s, pred.e, d_s, d_e, gamma=self.gamma,
-                                   track_length=self.L, max_gap=far)
+        rows = self._compiled_collision_rows(pred, x_nom, d_s, d_e)
+        if rows is None:
+            far = float(np.max(np.abs(signed_gap(x_nom[None, :, S], pred.s, self.L)))) + 1.0
+            rows = collision_step_rows(x_nom, pred.s, pred.e, d_s, d_e, gamma=self.gamma,
+                                       track_length=self.L, max_gap=far)
         if tube is None or rows.A.shape[1] == 0:
             return rows
         h = np.asarray(tube.support(rows.A.reshape(-1, 7)), float).reshape(rows.b.shape)
         return replace(rows, b=rows.b - h)
+
+    def _compiled_collision_rows(self, pred: Prediction, x_nom: NDArray, d_s: NDArray,
+                                 d_e: NDArray) -> StepRows | None:
+        """:func:`~dartmpc.control.traffic.cbf.collision_step_rows` of every opponent
+        (``max_gap`` = the largest gap + 1 m) by
+        :func:`dartmpc.control.traffic.kernels.layer_collision_rows` (the same bits), or None
+        where the numpy path must run: no numba, data it would reject with a typed error
+        (shapes, non-finite or non-positive semi-axes) or a NaN gap."""
+        kernel = self._rows_kernel
+        n1 = self.N + 1
+        if (kernel is None or pred.n == 0 or self.N < 1 or x_nom.shape != (n1, 7)
+                or pred.s.shape != (pred.n, n1) or pred.e.shape != pred.s.shape
+                or not (np.isfinite(d_s).all() and np.isfinite(d_e).all()
+                        and (d_s > 0).all() and (d_e > 0).all())):
+            return None
+        A, b = np.empty((self.N, pred.n, 7)), np.empty((self.N, pred.n))
+        n_near = kernel(np.ascontiguousarray(x_nom[:, S], dtype=float),
+                        np.ascontiguousarray(x_nom[:, E1], dtype=float),
+                        np.ascontiguousarray(pred.s, dtype=float),
+                        np.ascontiguousarray(pred.e, dtype=float), d_s, d_e, self._decay,
+                        -1.0 if self.L is None else self.L, A, b)
+        if n_near < 0:
+            return None
+        if n_near < pred.n:
+            A, b = A[:, :n_near].copy(), b[:, :n_near].copy()
+        return StepRows(A, b)
 
     def _sweep_steps(self, pred: Prediction) -> int:
         """Last MPC step the region's swept boxes cover (0: moving opponents in range and
@@ -533,6 +583,24 @@ class ObstacleLayer:
         self.snapshot = RegionSnapshot(t=float(t), ego_se=np.array([s0, e0]),
                                        planned_se=planned, region=region, obstacles=shifted,
                                        lane=lane, inflate=inflate, window=window, gap=gap)
+
+
+def _rows_kernel() -> Callable[..., int] | None:
+    """:func:`dartmpc.control.traffic.kernels.layer_collision_rows`, compiled (or loaded from
+    numba's cache) now, not in the first cycle with an opponent; None without numba (extra
+    ``fast``; ``DARTMPC_NO_NUMBA=1`` forces the numpy path)."""
+    import os
+
+    if os.environ.get("DARTMPC_NO_NUMBA"):
+        return None
+    try:
+        from dartmpc.control.traffic.kernels import layer_collision_rows
+    except ImportError:
+        return None
+    z, one = np.zeros(2), np.ones(1)
+    layer_collision_rows(z, z, np.zeros((1, 2)), np.zeros((1, 2)), one, one, one, 10.0,
+                         np.empty((1, 1, 7)), np.empty((1, 1)))
+    return layer_collision_rows
 
 
 def _quintic_held(d0: float, v0: float, a0: float, d_T: float, T: float,
