@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -97,3 +98,19 @@ def test_registry_builds_and_rejects():
     np.testing.assert_allclose(p.s[0], [5.0, 5.0])
     with pytest.raises(ConfigError, match="unknown predictor"):
         make_predictor("nope")
+
+
+@pytest.mark.parametrize("grid", [[], [0.0, np.nan], [0.0, 1.0, 0.5], [-0.1, 0.0],
+                                  [0.0, np.inf], [[0.0, 1.0], [0.5, 2.0]]])
+def test_bad_time_grids_are_refused(grid):
+    """Empty, non-finite, descending (also across rows of a 2-D grid, ravelled) or negative
+    prediction times: ConfigError (issue 19, pa3: the check without numpy's wrappers)."""
+    opp = [SimpleNamespace(s=10.0, e=0.0, vs=5.0, ve=0.0, length=4.5, width=1.9)]
+    with pytest.raises(ConfigError, match="time grid"):
+        predict_constant_velocity(opp, grid)
+
+
+def test_repeated_times_are_accepted():
+    opp = [SimpleNamespace(s=10.0, e=0.0, vs=5.0, ve=0.0, length=4.5, width=1.9)]
+    pred = predict_constant_velocity(opp, [0.0, 0.0, 1.0])
+    assert pred.s.tolist() == [[10.0, 10.0, 15.0]]

@@ -94,7 +94,9 @@ def _as_arrays(opponents: Sequence[OpponentLike]) -> tuple[FloatArray, ...]:
 
 def _time_grid(t_grid: ArrayLike) -> FloatArray:
     t = np.asarray(t_grid, dtype=float).ravel()
-    if t.size == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0) or t[0] < 0:
+    # (finite values: t[k+1] - t[k] < 0 exactly when t[k+1] < t[k]; the array methods
+    # without numpy's function wrappers: twice a cycle of Plan A with opponents)
+    if t.size == 0 or not np.isfinite(t).all() or (t[1:] < t[:-1]).any() or t[0] < 0:
         raise ConfigError("prediction time grid must be finite, non-negative and ascending")
     return t
 
