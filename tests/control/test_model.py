@@ -261,3 +261,27 @@ def test_fast_batched_discretisation_is_the_taylor_zoh_including_the_floors(data
 def test_fast_batched_discretisation_rejects_bad_dt():
     with pytest.raises(ConfigError):
         discretize_batch(np.zeros((2, MODEL.nx)), np.zeros((2, MODEL.nu)), np.zeros(2), P, 0.0)
+
+
+@pytest.mark.parametrize("vx", [0.0, 0.3, 1.0, 1.5, 2.0, 3.0])
+def test_batched_discretisation_near_a_standstill_matches_expm_with_the_rates_squarings(vx):
+    """Below ~2.5 m/s (race car, 0.05 s) the lateral rates ~785/V 1/s outrun the Taylor
+    polynomial after 3 squarings (at V_MIN its lateral block's spectral radius was 46, the
+    exact one 1): :func:`zoh_squarings` raises the count there and leaves it at 3 above."""
+    from fakes import race_car_params
+
+    from dartmpc.control.model.dynamics import discretize_batch, zoh_squarings
+
+    p = race_car_params()
+    x = np.array([[0.4, 0.0, 0.04, 0.0, vx, 100.0, -0.17]])
+    u = np.array([[-0.17, 0.5]])
+    q = zoh_squarings(x[:, 4], p, 0.05)
+    A, B, _ = discretize_batch(x, u, np.zeros(1), p, 0.05, squarings=q)
+    Ae, Be, _ = discretize(x[0], u[0], 0.0, p, 0.05)
+    np.testing.assert_allclose(A[0], Ae, atol=1e-3)
+    np.testing.assert_allclose(B[0], Be, atol=1e-3)
+    lat = [0, 1, 2, 3]
+    assert max(abs(np.linalg.eigvals(A[0][np.ix_(lat, lat)]))) < 1.0 + 1e-6
+    assert zoh_squarings([vx, 30.0], p, 0.05) == q    # the slowest step sets it
+    assert zoh_squarings([30.0, 60.0], p, 0.05) == 3  # at speed: the default, same bits
+    assert zoh_squarings([np.nan], p, 0.05) == zoh_squarings([0.0], p, 0.05)

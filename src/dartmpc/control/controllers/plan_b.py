@@ -154,10 +154,20 @@ class PlanBConfig:
     recovery: bool = True   # the guard refines a line-returning proposal when the policy
                             # has none or its proposal failed with no refined plan left
                             # (guard.recovery_rollout), instead of braking
+    # m/s: a proposal that leaves the car below ``stall_speed`` over the whole horizon from
+    # below it, with no opponent observed, is a stall (the shipped policy brakes at rest:
+    # Montreal's stop, docs/tuning.md "Plan B at rest"): with ``recovery`` the guard refines
+    # the recovery proposal instead until the car is at ``drive_off_speed`` (0: off)
+    stall_speed: float = 1.0
+    drive_off_speed: float = 5.0
 
     def __post_init__(self) -> None:
         if self.cycle_budget is not None and not self.cycle_budget > 0:
             raise ConfigError("PlanBConfig: cycle_budget must be > 0 s (or null)")
+        if not (0.0 <= self.stall_speed <= self.drive_off_speed
+                and math.isfinite(self.drive_off_speed)):
+            raise ConfigError(f"PlanBConfig: need 0 <= stall_speed <= drive_off_speed < inf "
+                              f"(m/s), got {self.stall_speed!r}, {self.drive_off_speed!r}")
 
     @classmethod
     def from_mapping(cls, cfg: Mapping | None) -> PlanBConfig:
@@ -244,6 +254,7 @@ class PlanBStrategy:
         self._collision_brake = 0     # cycles whose plan brakes on softened collision rows
         self._relaxed = 0             # collision rows the guard relaxed to their reachable best
         self._brake_until = -math.inf   # s: plans brake until then (collision_brake_hold)
+        self._driving_off = False     # a stall seen: the recovery proposal to drive_off_speed
 
     def steering_lag(self) -> float:
         """K_delta (1/s) of the real actuator in the controller's parameters."""
@@ -298,6 +309,9 @@ class PlanBStrategy:
             ro = self._recovery_proposal(x_init)
         else:
             self._rollout = (t_start, ro[1])
+            if self.cfg.recovery and self._stalls(x_init, ro[0], cycle.obs.opponents):
+                recovering = True
+                ro = self._recovery_proposal(x_init)
         X_hat, U_hat = ro
         u_start = self.compensation.nominal_command(t_start, cycle.u_hold)
         clock.lap("rollout")
@@ -330,6 +344,24 @@ class PlanBStrategy:
                 "collision_brake": res.collision_brake,
                 "policy_delta0": float(U_hat[0, 0]), "policy_pedal0": float(U_hat[0, 1])}
         return Plan(t_start=t_start, dt=self.dt, u=res.u, x=res.x, K=self.K, info=info)
+
+    def _stalls(self, x_init: NDArray, X_hat: NDArray, opponents: Any) -> bool:
+        """Whether the policy's proposal ``X̂`` from ``x_init`` is a stall
+        (``PlanBConfig.stall_speed``): with no opponent observed, started below the stall
+        speed and below it over the whole horizon; once one is seen, every cycle until the
+        car is at ``drive_off_speed`` (or an opponent is observed). Braked to rest on a clear
+        road the shipped policy keeps braking (Montreal's stop: pedal −0.11 at v_x = 0) and
+        the guard, which tracks the proposal's speed, keeps the car where it stands."""
+        cfg = self.cfg
+        if opponents or not cfg.stall_speed > 0:
+            self._driving_off = False
+            return False
+        v0 = float(x_init[I.VX])
+        if self._driving_off and v0 < cfg.drive_off_speed:
+            return True
+        self._driving_off = bool(v0 < cfg.stall_speed
+                                 and float(np.max(X_hat[:, I.VX])) < cfg.stall_speed)
+        return self._driving_off
 
     def _recovery_proposal(self, x_init: NDArray) -> tuple[NDArray, NDArray]:
         """The guard's proposal when the policy has none or its proposal failed with no

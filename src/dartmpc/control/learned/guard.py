@@ -78,6 +78,7 @@ from dartmpc.control.model.dynamics import (
     compiled_policy_rollout,
     discretize_batch,
     rollout,
+    zoh_squarings,
 )
 from dartmpc.control.model.pedal import ONE_GAIN, PedalMap
 from dartmpc.control.qp.tube_mpc import MPCConfig, MPCSolution, QPData, QPRefusal, TubeMPC
@@ -485,8 +486,11 @@ class SafetyGuard:
             curvature(s2, -1.0, dseg, h, period, kap)
             widths(s2, -1.0, *w_tables, wl, wr)
             kap, wl, wr = kap[0], wl[0] - half, wr[0] - half
-        A, B, c = discretize_batch(self._linearisation_states(X_hat, wl, wr)[:N],
-                                   self.pedal.to_model(U_hat), kap[:N], self.model, dt)
+        X_lin = self._linearisation_states(X_hat, wl, wr)[:N]
+        # squarings from the slowest step's lateral rates: at rest 3 gave an exploding
+        # model and 10 000-iteration QPs (docs/tuning.md, "Plan B at rest")
+        A, B, c = discretize_batch(X_lin, self.pedal.to_model(U_hat), kap[:N], self.model, dt,
+                                   squarings=zoh_squarings(X_lin[:, I.VX], self.model, dt))
         x_ref = np.zeros((N + 1, MODEL.nx))
         x_ref[:, I.VX] = X_hat[:, I.VX]
         x_ref[0, I.DELTA] = X_hat[0, I.DELTA]
@@ -503,6 +507,12 @@ class SafetyGuard:
             # plan and the guard stays stopped (docs/tuning.md, "Plan B")
             x_init[I.VX] = 0.0
             u_start[1] = max(u_start[1], 0.0)
+        elif u_start[1] < 0.0 and self._stops_under_brake(float(x_init[I.VX]), u_start[1]):
+            # nearly at rest under the brake: even its fastest release leaves the model's
+            # speed below 0 (the car's brakes stop it there and hold it), so no plan meets
+            # v_x >= 0: as at rest, the brake in force is no pedal (docs/tuning.md, "Plan B
+            # at rest": 0.4 m/s under full braking was primal infeasible)
+            u_start[1] = 0.0
         if abs(u_start[0] - X_hat[0, I.DELTA]) > lag + du[0]:
             u_start = np.array([X_hat[0, I.DELTA], u_start[1]])   # keep step 0 feasible
         u_lb = np.tile(-lim, (N, 1))
@@ -529,6 +539,26 @@ class SafetyGuard:
             box_lb=np.tile([-cfg.e2_max, 0.0], (N, 1)),
             box_ub=np.column_stack([np.full(N, cfg.e2_max), v_ub]),
             extra_A=extra_A, extra_b=extra_b)
+
+    def _stops_under_brake(self, v0: float, pedal0: float) -> bool:
+        """Whether the model's speed from ``v0`` (m/s) falls below 0 within the horizon even
+        under the fastest release of the brake ``pedal0`` (the car's pedal, < 0) the QP
+        admits: the model pedal rising from it by ``pedal_rate · dt`` per step (from the
+        first step on, as the QP's rate rows), ``v̇ = K_p p − K_f v`` integrated exactly."""
+        cfg, m = self.cfg, self.model
+        p0 = float(self.pedal.model_pedal(pedal0))
+        top = float(self.pedal.model_pedal(1.0))
+        ped = np.minimum(top, p0 + cfg.pedal_rate * cfg.dt * np.arange(1, cfg.N + 1))
+        a = math.exp(-m.K_f * cfg.dt)
+        gain = cfg.dt if m.K_f == 0 else (1.0 - a) / m.K_f
+        v = v0
+        for pk in ped:
+            v = a * v + gain * m.K_p * pk
+            if v < 0.0:
+                return True
+            if pk >= 0.0:
+                return False
+        return False
 
     def _linearisation_states(self, X_hat: NDArray, wl: NDArray, wr: NDArray) -> NDArray:
         """The rollout with its lane and heading errors clipped to the feasible box: a wild

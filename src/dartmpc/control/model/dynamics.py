@@ -84,7 +84,9 @@ from dartmpc.control.model.declaration import (
     NUMPY_OPS,
     PACKED,
     PARAM_NAMES,
+    RK4_REACH,
     SCALAR_OPS,
+    V_MIN,
     ControllerParams,
     backend,
     instantiate,
@@ -481,6 +483,27 @@ def discretize_batch(X: ArrayLike, U: ArrayLike, kappa: ArrayLike, p: Controller
     for _ in range(squarings):
         E = E @ E
     return _zoh_blocks(E) + ((Ff, Fr) if forces else ())
+
+
+def zoh_squarings(vx: ArrayLike, p: ControllerParams, dt: float, squarings: int = 3) -> int:
+    """Squarings for :func:`discretize_batch` of steps of ``dt`` seconds linearised at the
+    speeds ``vx`` (m/s): ``squarings``, or more where the lateral dynamics are stiffer than
+    its Taylor polynomial can follow. The polynomial of degree 4 is RK4's stability function,
+    so the reach is :data:`~dartmpc.control.model.declaration.RK4_REACH` over the rates'
+    sum ``((C_f + C_r)/m + (l_f² C_f + l_r² C_r)/I_z) / V`` (1/s, the linear tyres' slope,
+    the largest the linearisation takes) at the slowest ``V = max(v_x, V_MIN)``, as in
+    :func:`~dartmpc.control.model.declaration.rk4_substeps`. Near a standstill (race car:
+    below ~2.5 m/s at 0.05 s) 3 squarings gave a discrete model whose lateral block has
+    spectral radius ~46 instead of 1 (entries off by 35), so every QP on it planned on a
+    model exploding over the horizon (Plan B's guard at rest: 10 000 OSQP iterations,
+    docs/tuning.md "Plan B at rest"). A non-finite or empty ``vx`` counts as ``V_MIN``."""
+    v = np.asarray(vx, dtype=float)
+    V = float(np.min(v)) if v.size else V_MIN
+    if not V > V_MIN:   # (NaN too)
+        V = V_MIN
+    lat = ((p.Cf + p.Cr) / p.m + (p.Cf * p.lf**2 + p.Cr * p.lr**2) / p.Iz) / V
+    need = math.ceil(math.log2(max(dt * lat / RK4_REACH, 1.0)) - 1e-9)
+    return max(int(squarings), need)
 
 
 class TrackCurvature:
