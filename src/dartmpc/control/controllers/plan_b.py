@@ -156,7 +156,7 @@ class PlanBConfig:
                             # (guard.recovery_rollout), instead of braking
     # m/s: a proposal that leaves the car below ``stall_speed`` over the whole horizon from
     # below it, with no opponent observed, is a stall (the shipped policy brakes at rest:
-    # Montreal's stop, docs/tuning.md "Plan B at rest"): with ``recovery`` the guard refines
+    # Montreal's stop, docs/tuning.md, "Plan B at rest"): with ``recovery`` the guard refines
     # the recovery proposal instead until the car is at ``drive_off_speed`` (0: off)
     stall_speed: float = 1.0
     drive_off_speed: float = 5.0

@@ -510,8 +510,8 @@ class SafetyGuard:
         elif u_start[1] < 0.0 and self._stops_under_brake(float(x_init[I.VX]), u_start[1]):
             # nearly at rest under the brake: even its fastest release leaves the model's
             # speed below 0 (the car's brakes stop it there and hold it), so no plan meets
-            # v_x >= 0: as at rest, the brake in force is no pedal (docs/tuning.md, "Plan B
-            # at rest": 0.4 m/s under full braking was primal infeasible)
+            # v_x >= 0: as at rest, the brake in force is no pedal (0.4 m/s under full
+            # braking was primal infeasible: docs/tuning.md, "Plan B at rest")
             u_start[1] = 0.0
         if abs(u_start[0] - X_hat[0, I.DELTA]) > lag + du[0]:
             u_start = np.array([X_hat[0, I.DELTA], u_start[1]])   # keep step 0 feasible

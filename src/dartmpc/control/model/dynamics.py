@@ -496,7 +496,7 @@ def zoh_squarings(vx: ArrayLike, p: ControllerParams, dt: float, squarings: int 
     below ~2.5 m/s at 0.05 s) 3 squarings gave a discrete model whose lateral block has
     spectral radius ~46 instead of 1 (entries off by 35), so every QP on it planned on a
     model exploding over the horizon (Plan B's guard at rest: 10 000 OSQP iterations,
-    docs/tuning.md "Plan B at rest"). A non-finite or empty ``vx`` counts as ``V_MIN``."""
+    docs/tuning.md, "Plan B at rest"). A non-finite or empty ``vx`` counts as ``V_MIN``."""
     v = np.asarray(vx, dtype=float)
     V = float(np.min(v)) if v.size else V_MIN
     if not V > V_MIN:   # (NaN too)
