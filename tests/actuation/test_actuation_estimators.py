@@ -323,3 +323,75 @@ def test_bad_parameters_are_config_errors(bad):
 def test_unknown_method():
     with pytest.raises(ConfigError, match="known"):
         make_actuation_estimator("magic")
+
+
+def _first_valid(tr) -> float | None:
+    valid = np.flatnonzero(tr["status"] == "valid")
+    return None if valid.size == 0 else float(tr["t"][valid[0]])
+
+
+@pytest.mark.parametrize("t_a", [0.03, 0.2])
+def test_rest_start_fits_before_the_largest_delays_history(t_a):
+    """A controller's run starts with the actuator at rest: taking the history before the
+    first tick as the first measured angle (``rest_start``), the first valid window comes
+    after ``min_window`` (0.52 s) instead of ``min_window`` + the largest candidate delay
+    (0.82 s), exact. On the angle path at a true 0.2 s (dart-gp, seed 0) the 0.82 s warm-up
+    on the 0.03 s prior built the swing that ended in a boundary violation."""
+    log = simulate_log(steering_command(3.0, seed=1), t_a, 11.0)
+    rest = run_on_log(log, "lag-fit", rate_max=RACE_CAR.delta_rate_max, rest_start=True)
+    plain = run_on_log(log, "lag-fit", rate_max=RACE_CAR.delta_rate_max)
+    first, later = _first_valid(rest), _first_valid(plain)
+    assert first is not None and first <= 0.55
+    assert later is not None and later >= 0.8
+    i = int(np.flatnonzero(rest["status"] == "valid")[0])
+    assert abs(rest["t_a"][i] - t_a) <= 0.010
+    valid = rest["status"] == "valid"
+    assert np.all(rest["t_a_bound"][valid] >= t_a - 1e-9)
+    # once the real history suffices the assumed one is not used: the same estimates
+    late = rest["t"] >= 0.82
+    assert np.array_equal(rest["t_a"][late], plain["t_a"][late])
+
+
+@pytest.mark.parametrize("t_a", [0.05, 0.2])
+def test_rest_start_on_a_log_cut_mid_motion_is_never_confidently_wrong(t_a):
+    """The assumption broken: a log cut 4 s into a run (the actuator moving, its pending
+    commands unknown). A fit on the assumed history whose delay the moving angle contradicts
+    is dropped: no valid window's bound misses the truth."""
+    log = simulate_log(steering_command(10.0, seed=2, amp=0.06), t_a, 11.0)
+    k = round(4.0 / H)
+    cut = ActuationLog(log.time[k:] - log.time[k], log.delta_cmd[k:], log.delta_meas[k:],
+                       log.r[k:], log.vx[k:], "cut")
+    tr = run_on_log(cut, "lag-fit", rate_max=RACE_CAR.delta_rate_max, rest_start=True)
+    valid = tr["status"] == "valid"
+    assert valid.any()
+    assert np.all(tr["t_a_bound"][valid] >= t_a - 1e-9)
+    assert np.all(np.abs(tr["t_a"][valid] - t_a) <= 0.010)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_rest_start_under_angle_noise_is_never_later(seed):
+    """1 mrad on the measured angle: the angle check may drop the fits on the assumed
+    history (the noise moves the angle by more than ``rest_tol``), never making the first
+    valid window later than without it; from the first tick whose real history suffices the
+    estimates are those without it (the same refit ticks)."""
+    base = simulate_log(steering_command(3.0, seed=1), 0.2, 11.0)
+    rng = np.random.default_rng(seed)
+    log = ActuationLog(base.time, base.delta_cmd,
+                       base.delta_meas + rng.normal(0.0, 0.001, base.time.size), base.r,
+                       base.vx, "noisy")
+    rest = run_on_log(log, "lag-fit", rate_max=RACE_CAR.delta_rate_max, rest_start=True)
+    plain = run_on_log(log, "lag-fit", rate_max=RACE_CAR.delta_rate_max)
+    first, later = _first_valid(rest), _first_valid(plain)
+    assert first is not None and later is not None and first <= later
+    late = rest["t"] >= 0.82
+    assert np.array_equal(rest["t_a"][late], plain["t_a"][late])
+    assert np.array_equal(rest["status"][late], plain["status"][late])
+
+
+def test_rest_start_only_on_the_angle_path_and_typed():
+    from dartmpc.actuation.estimators import LagFit
+
+    assert LagFit(rest_start=True).rest_start
+    assert not LagFit(rest_start=True, signal="yaw", vehicle="race-car").rest_start
+    with pytest.raises(ConfigError):
+        LagFit(rest_start="yes")

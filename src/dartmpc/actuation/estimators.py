@@ -114,6 +114,10 @@ YAW_CONFIRM = 3
 #: window (at a steady delay the set is the point + 5-15 ms): the estimate is ``changing``
 #: (``docs/tuning.md``, "Online actuation estimation").
 CHANGE_SPREAD_S = 0.02
+#: ``rest_start`` (the angle path at a controller's run start): the measured angle leaving the
+#: first one by more than this (rad) before the delay a fit claims says the actuator was not
+#: at rest (``docs/tuning.md``, "Online actuation estimation").
+REST_TOL_RAD = 0.002
 
 
 @dataclass(frozen=True)
@@ -310,7 +314,16 @@ class _WindowEstimator:
     consecutive agreeing valid windows before a fit is used (default ``YAW_CONFIRM`` on the
     yaw path, 1 on the angle); ``prior_*`` / ``*_range``: the prior and the range a valid
     estimate must lie in (``prior_t_a`` None: ``PRIOR_T_A_S`` on the angle path,
-    ``YAW_PRIOR_T_A_S`` on the yaw path).
+    ``YAW_PRIOR_T_A_S`` on the yaw path); ``rest_start``: the angle path's log starts with
+    the actuator at rest at its first measured angle (a controller's run from its first tick
+    on; not a log cut anywhere, nor an estimator started mid-run): the history before the
+    first tick is taken as that angle, so the first fits come from ``min_window`` s on
+    instead of ``min_window`` plus the largest candidate delay (0.52 instead of 0.82 s at
+    the defaults). A fit on that assumed history is valid only when the measured angle stayed
+    within ``rest_tol`` (rad) of the first one for the delay the fit claims (less one tick):
+    an angle moving earlier says the actuator was not at rest. Once the window no longer
+    needs it, the assumed history is not used (``docs/tuning.md``, "Online actuation
+    estimation").
     """
 
     name = "window"
@@ -323,7 +336,8 @@ class _WindowEstimator:
                  confirm: int | None = None,
                  prior_t_a: float | None = None, t_a_range: Any = T_A_RANGE_S,
                  prior_K_delta: float = PRIOR_K_DELTA, K_delta_range: Any = K_DELTA_RANGE,
-                 resolution: float = 0.005, min_window: float = 0.5) -> None:
+                 resolution: float = 0.005, min_window: float = 0.5,
+                 rest_start: bool = False, rest_tol: float = REST_TOL_RAD) -> None:
         self.tick = _positive("tick", tick)
         self.window = _positive("window", window)
         if int(refit_every) != refit_every or refit_every < 1:
@@ -368,6 +382,11 @@ class _WindowEstimator:
         self.prior_K = _positive("prior_K_delta", prior_K_delta)
         self.resolution = _positive("resolution", resolution)
         self.min_window = _positive("min_window", min_window)
+        if not isinstance(rest_start, bool):
+            raise ConfigError(f"actuation estimator: rest_start must be true or false, "
+                              f"got {rest_start!r}")
+        self.rest_start = rest_start and signal == "angle"
+        self.rest_tol = _positive("rest_tol", rest_tol)
         lo, hi = self.t_a_range
         self.candidates = lo + self.resolution * np.arange(round((hi - lo) / self.resolution) + 1)
         self._lag_max = math.ceil(self.candidates[-1] / self.tick) + 1
@@ -384,6 +403,11 @@ class _WindowEstimator:
         self._y: deque[float] = deque(maxlen=cap)     # the fit's output (angle or yaw rate)
         self._since = 0
         self._streak: list[tuple[float, ...]] = []   # consecutive agreeing valid fits
+        # ``rest_start``: ticks seen, the assumed history's length (ticks; 0: none), the
+        # first measured angle and the first tick (0-based) whose angle left it by rest_tol
+        self._ticks, self._pad = 0, 0
+        self._y0: float | None = None
+        self._moved_at: int | None = None
         if self._yaw is not None:
             self._yaw.reset()
         self._est = ActuationEstimate("warming-up", self.prior_t_a,
@@ -407,18 +431,44 @@ class _WindowEstimator:
             # limit, most of a racing corner) the tick is left out of the fit
             linear = math.isfinite(v * r) and abs(v * r) <= self._a_lin
             y = r if math.isfinite(v) and v > self.min_speed and linear else math.nan
+        if self.rest_start:
+            if self._ticks == 0 and math.isfinite(y):
+                # the actuator at rest at the first measured angle before the first tick
+                self._y0, self._pad = y, self._lag_max
+                for _ in range(self._pad):
+                    self._cmd.append(y)
+                    self._u.append(y)
+                    self._y.append(y)
+            if (self._y0 is not None and self._moved_at is None
+                    and not abs(y - self._y0) <= self.rest_tol):
+                self._moved_at = self._ticks
+            self._ticks += 1
         self._cmd.append(u)
         self._u.append(x)
         self._y.append(y)
         self._since += 1
-        if len(self._u) >= self._n_min + self._lag_max + 1 and self._since >= self.refit_every:
+        # with an assumed history, a fit also at the first tick whose real history suffices
+        # (where a fit without one comes first): refits from there as without it
+        first_real = bool(self._pad) and self._ticks == self._n_min + self._lag_max + 1
+        if (len(self._u) >= self._n_min + self._lag_max + 1
+                and (self._since >= self.refit_every or first_real)):
             self._since = 0
             self._refit()
 
     def _refit(self) -> None:
         u = np.fromiter(self._u, float)
         y = np.fromiter(self._y, float)
+        padded = 0
+        if self._pad:
+            padded = max(0, y.size - self._ticks)   # assumed-history entries still held
+            if padded and self._ticks >= self._n_min + self._lag_max + 1:
+                u, y, padded = u[padded:], y[padded:], 0   # the real history suffices
+            elif not padded:
+                self._pad = 0
         fit = self.fit(u, y)
+        if (fit is not None and padded and self._moved_at is not None
+                and self._moved_at < fit[0] / self.tick - 1.0 - 1e-9):
+            fit = None   # the angle moved before the delay the fit claims: not at rest
         n = min(self._n, y.size - self._lag_max - 1)
         prev = self._est
         if fit is None:

@@ -214,11 +214,14 @@ def make_controller(
     if steering_lag not in (None, "auto"):
         raise ConfigError(f"steering_lag must be 'auto' or None, got {steering_lag!r}")
 
-    def new_estimator(prior_t_a: float | None) -> Any:
+    def new_estimator(prior_t_a: float | None, at_start: bool = False) -> Any:
         from dartmpc.actuation import make_actuation_estimator
 
         spec = dict(actuation_estimator or {})
         method = spec.pop("method", "lag-fit")
+        if at_start and method == "lag-fit" and spec.get("signal", "angle") == "angle":
+            # estimating from the run's first tick on: the actuator at rest before it
+            spec.setdefault("rest_start", True)
         spec.setdefault("prior_K_delta", float(identified["K_delta"]))
         spec.setdefault("rate_max", float(vehicle.delta_rate_max))
         spec.setdefault("vehicle", vehicle)
@@ -229,7 +232,7 @@ def make_controller(
 
     est = None
     if auto_t_a or auto_K:
-        est = new_estimator(None if auto_t_a else float(actuation_delay))
+        est = new_estimator(None if auto_t_a else float(actuation_delay), at_start=True)
         actuation_delay = est.estimate.t_a
     ctrl = CONTROLLERS[name](
         reference=reference,
