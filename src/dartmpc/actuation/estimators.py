@@ -322,8 +322,8 @@ class _WindowEstimator:
     the defaults). A fit on that assumed history is valid only when the measured angle stayed
     within ``rest_tol`` (rad) of the first one for the delay the fit claims (less one tick):
     an angle moving earlier says the actuator was not at rest. Once the window no longer
-    needs it, the assumed history is not used (``docs/tuning.md``, "Online actuation
-    estimation").
+    needs it, the assumed history is not used
+    (``docs/tuning.md``, "Online actuation estimation").
     """
 
     name = "window"
