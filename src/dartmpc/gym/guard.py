@@ -53,6 +53,10 @@ class HeldCommand:
 #: weights follow the held command at the horizon's end as hard as now (docs/tuning.md,
 #: "Plan B").
 HELD_TRACK_TIME = 1.0
+#: The wrapper's steering-rate weight unless ``config`` sets one: the guard's weight before
+#: Plan B's went to 100 (docs/tuning.md, "Plan B at top speed"; the held-command agents were
+#: not checked at the new weight, so the wrapper keeps its behaviour).
+HELD_R_RATE = (10.0, 0.01)
 
 
 class DelaySafetyGuard(gymnasium.Wrapper):
@@ -75,7 +79,7 @@ class DelaySafetyGuard(gymnasium.Wrapper):
         base = env.unwrapped
         if not isinstance(base, DartEnv):
             raise ConfigError(f"DelaySafetyGuard wraps a dartmpc environment, got {base!r}")
-        cfg = {"track_time": HELD_TRACK_TIME, **(config or {})}
+        cfg = {"track_time": HELD_TRACK_TIME, "r_rate": HELD_R_RATE, **(config or {})}
         if "policy" in cfg:
             raise ConfigError("DelaySafetyGuard: the agent proposes the commands, no 'policy'")
         self.base = base

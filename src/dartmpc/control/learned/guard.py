@@ -133,7 +133,10 @@ class GuardConfig:
     q_delta: float = 1e3
     q_speed: float = 1.0
     r_delta: float = 1.0
-    r_rate: tuple[float, float] = (10.0, 0.01)
+    # 100 per rad² per step on the steering (Plan A's R_rate): at 10 the guard's plans let
+    # a ~2 Hz yaw weave of the policy grow at 60-75 m/s into a spin where the cycles are
+    # short (IMS, 11-23 ms measured delays; docs/tuning.md, "Plan B at top speed")
+    r_rate: tuple[float, float] = (100.0, 0.01)
     cbf_lambda: float = 3.0
     lane_margin: float = 0.3
     collision_margin: float = 0.5
