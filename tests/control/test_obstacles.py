@@ -98,6 +98,16 @@ def test_first_plan_after_construction_compiles_nothing_new():
     assert lines == ["NEW:", "USED:1"], (lines, run.stderr[-2000:])
 
 
+def _numpy_rows(layer, pred, X):
+    """The layer's collision rows of ``pred`` on the nominal ``X`` by the numpy path (the
+    compiled kernel switched off for the call)."""
+    kernel, layer._rows_kernel = layer._rows_kernel, None
+    try:
+        return layer._collision_rows(pred, X, None)
+    finally:
+        layer._rows_kernel = kernel
+
+
 @pytest.mark.skipif(not importlib.util.find_spec("numba"), reason="needs numba (extra fast)")
 @pytest.mark.parametrize("name", ["dart-gp", "dart-road"])
 def test_compiled_collision_rows_are_the_numpy_paths_to_the_bit(name):
@@ -138,11 +148,7 @@ def test_compiled_collision_rows_are_the_numpy_paths_to_the_bit(name):
                               ve=np.zeros((n, N + 1)), length=np.full(n, 4.6),
                               width=rng.uniform(1.8, 2.2, n), track_length=L)
             got = layer._collision_rows(pred, X, None)
-            kernel, layer._rows_kernel = layer._rows_kernel, None
-            try:
-                want = layer._collision_rows(pred, X, None)
-            finally:
-                layer._rows_kernel = kernel
+            want = _numpy_rows(layer, pred, X)
             assert got.A.shape == want.A.shape == (N, n, 7)
             assert got.A.tobytes() == want.A.tobytes(), (s0, trial)
             assert got.b.tobytes() == want.b.tobytes(), (s0, trial)
@@ -155,9 +161,5 @@ def test_compiled_collision_rows_are_the_numpy_paths_to_the_bit(name):
     X[:, 5] = 100.0 + 10.0 * t
     assert layer._compiled_collision_rows(bad, X, np.ones(1), np.ones(1)) is None
     got = layer._collision_rows(bad, X, None)
-    kernel, layer._rows_kernel = layer._rows_kernel, None
-    try:
-        want = layer._collision_rows(bad, X, None)
-    finally:
-        layer._rows_kernel = kernel
+    want = _numpy_rows(layer, bad, X)
     assert got.A.tobytes() == want.A.tobytes() and got.b.tobytes() == want.b.tobytes()
