@@ -35,6 +35,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dartmpc.compiled import kernel_module
 from dartmpc.errors import ConfigError
 from dartmpc.planning.prediction import (
     OpponentLike,
@@ -53,15 +54,8 @@ FloatArray = NDArray[np.float64]
 def _compiled_candidates() -> Callable[..., tuple] | None:
     """:func:`dartmpc.planning.kernels.best_candidate`, or None without numba (extra
     ``fast``; ``DARTMPC_NO_NUMBA=1`` forces the numpy path)."""
-    import os
-
-    if os.environ.get("DARTMPC_NO_NUMBA"):
-        return None
-    try:
-        from dartmpc.planning.kernels import best_candidate
-    except ImportError:
-        return None
-    return best_candidate
+    kernels = kernel_module("dartmpc.planning.kernels")
+    return None if kernels is None else kernels.best_candidate
 
 
 @lru_cache(maxsize=1)   # looked up several times a cycle (the import machinery: ~10 µs)
@@ -69,15 +63,8 @@ def _compiled_road() -> tuple[Callable[..., None], Callable[..., None]] | None:
     """:func:`dartmpc.planning.kernels.road_curvature` and
     :func:`~dartmpc.planning.kernels.road_widths`, or None without numba (as
     :func:`_compiled_candidates`)."""
-    import os
-
-    if os.environ.get("DARTMPC_NO_NUMBA"):
-        return None
-    try:
-        from dartmpc.planning.kernels import road_curvature, road_widths
-    except ImportError:
-        return None
-    return road_curvature, road_widths
+    kernels = kernel_module("dartmpc.planning.kernels")
+    return None if kernels is None else (kernels.road_curvature, kernels.road_widths)
 
 
 @lru_cache(maxsize=1)
@@ -96,6 +83,8 @@ def _warm_up_candidates() -> None:
         curvature(z, 1.0, np.ones((1, 4, 2)), 1.0, 1.0, np.empty((1, 1)))
         widths(z, 1.0, True, 1.0, np.array([0.0, 1.0]), one, one, one, one, one,
                np.empty((1, 1)), np.empty((1, 1)))
+
+
 def _unique(a: FloatArray) -> FloatArray:
     """``np.unique(a)`` of a 1-D float array: its ``_unique1d`` steps (sort, keep the first
     of each run of equal values) without its generic wrapping; NaNs go to ``np.unique``

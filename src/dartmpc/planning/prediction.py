@@ -113,13 +113,23 @@ def predict_constant_velocity(
     tracks."""
     t = _time_grid(t_grid)
     s, e, vs, ve, length, width = _as_arrays(opponents)
+    s_t, e_t, vs_t, ve_t = constant_velocity_arrays(s, e, vs, ve, t, track_length)
+    return Prediction(
+        t=t, s=s_t, e=e_t, vs=vs_t, ve=ve_t,
+        length=length, width=width, track_length=track_length,
+    )
+
+
+def constant_velocity_arrays(s: FloatArray, e: FloatArray, vs: FloatArray, ve: FloatArray,
+                             t: FloatArray, track_length: float | None
+                             ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`predict_constant_velocity`'s arithmetic on arrays: the observed ``s, e`` (m)
+    and ``vs, ve`` (m/s), each (n,), at the times ``t`` (T,; s, unchecked, elementwise in
+    time) → ``s(t)`` (wrapped by ``track_length``, m), ``e(t)``, ``vs(t)``, ``ve(t)`` (n, T)."""
     s_t = wrap_s(s[:, None] + vs[:, None] * t[None, :], track_length)
     e_t = e[:, None] + ve[:, None] * t[None, :]
     ones = np.ones_like(t)[None, :]
-    return Prediction(
-        t=t, s=s_t, e=e_t, vs=vs[:, None] * ones, ve=ve[:, None] * ones,
-        length=length, width=width, track_length=track_length,
-    )
+    return s_t, e_t, vs[:, None] * ones, ve[:, None] * ones
 
 
 @dataclass(frozen=True)

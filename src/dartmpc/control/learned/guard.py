@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dartmpc.compiled import kernel_module
 from dartmpc.control.base import OpponentObs, StageClock
 from dartmpc.control.learned.policy import (
     DEFAULT_FEATURES,
@@ -697,14 +698,10 @@ _MAX_GAP = 60.0
 def _collision_kernel() -> Callable[..., int] | None:
     """:func:`dartmpc.control.traffic.kernels.guard_collision_rows`, or None without numba
     (extra ``fast``; ``DARTMPC_NO_NUMBA=1`` forces the numpy path)."""
-    import os
-
-    if os.environ.get("DARTMPC_NO_NUMBA"):
+    kernels = kernel_module("dartmpc.control.traffic.kernels")
+    if kernels is None:
         return None
-    try:
-        from dartmpc.control.traffic.kernels import guard_collision_rows
-    except ImportError:
-        return None
+    guard_collision_rows = kernels.guard_collision_rows
     z, one = np.zeros(2), np.ones(1)   # compiled (or loaded from numba's cache) now
     guard_collision_rows(z, z, np.zeros((1, 4)), one, one, z, one, 10.0, 60.0,
                          np.empty((1, 1, MODEL.nx)), np.empty((1, 1)))

@@ -77,6 +77,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
 from dartmpc.angles import wrap_angle
+from dartmpc.compiled import kernel_module
 from dartmpc.control.model import _linearisation as _LIN
 from dartmpc.control.model.declaration import (
     MODEL,
@@ -286,15 +287,7 @@ def _compiled_rollout() -> Callable[..., None] | None:
 
 
 def _kernels() -> Any:
-    import os
-
-    if os.environ.get("DARTMPC_NO_NUMBA"):
-        return None
-    try:
-        from dartmpc.control.model import kernels
-    except ImportError:
-        return None
-    return kernels
+    return kernel_module("dartmpc.control.model.kernels")
 
 
 @lru_cache(maxsize=1)

@@ -73,7 +73,6 @@ def guard_collision_rows(s_nom: np.ndarray, e1_nom: np.ndarray, opp: np.ndarray,
     return n_near
 
 
-
 @njit(cache=True, inline="always", error_model="numpy")
 def _write_rows(s_nom: np.ndarray, e1_nom: np.ndarray, ps: np.ndarray, pe: np.ndarray,
                 d_s: np.ndarray, d_e: np.ndarray, decay: np.ndarray, length: float,

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dartmpc.compiled import kernel_module
 from dartmpc.control.base import StageClock
 from dartmpc.control.traffic.cbf import (
     StepRows,
@@ -63,8 +64,8 @@ from dartmpc.planning.prediction import (
     Prediction,
     _as_arrays,
     _time_grid,
+    constant_velocity_arrays,
     signed_gap,
-    wrap_s,
 )
 from dartmpc.planning.region import (
     Box,
@@ -419,10 +420,7 @@ class ObstacleLayer:
         time). Constant velocity (``predict_constant_velocity``'s arithmetic), the lateral
         decay, the held deceleration."""
         s0, e0, vs0, ve0, length, width = _as_arrays(near)
-        s = wrap_s(s0[:, None] + vs0[:, None] * t[None, :], self.L)
-        e = e0[:, None] + ve0[:, None] * t[None, :]
-        ones = np.ones_like(t)[None, :]
-        vs, ve = vs0[:, None] * ones, ve0[:, None] * ones
+        s, e, vs, ve = constant_velocity_arrays(s0, e0, vs0, ve0, t, self.L)
         tau = self.cfg.lateral_tau
         if tau > 0:
             decay = np.exp(-t[None, :] / tau)
@@ -589,14 +587,10 @@ def _rows_kernel() -> Callable[..., int] | None:
     """:func:`dartmpc.control.traffic.kernels.layer_collision_rows`, compiled (or loaded from
     numba's cache) now, not in the first cycle with an opponent; None without numba (extra
     ``fast``; ``DARTMPC_NO_NUMBA=1`` forces the numpy path)."""
-    import os
-
-    if os.environ.get("DARTMPC_NO_NUMBA"):
+    kernels = kernel_module("dartmpc.control.traffic.kernels")
+    if kernels is None:
         return None
-    try:
-        from dartmpc.control.traffic.kernels import layer_collision_rows
-    except ImportError:
-        return None
+    layer_collision_rows = kernels.layer_collision_rows
     z, one = np.zeros(2), np.ones(1)
     layer_collision_rows(z, z, np.zeros((1, 2)), np.zeros((1, 2)), one, one, one, 10.0,
                          np.empty((1, 1, 7)), np.empty((1, 1)))
