@@ -219,8 +219,9 @@ def make_controller(
 
         spec = dict(actuation_estimator or {})
         method = spec.pop("method", "lag-fit")
-        if at_start and method == "lag-fit" and spec.get("signal", "angle") == "angle":
-            # estimating from the run's first tick on: the actuator at rest before it
+        if at_start and method == "lag-fit":
+            # estimating from the run's first tick on: the actuator at rest before it (the
+            # estimator takes it on the angle path only)
             spec.setdefault("rest_start", True)
         spec.setdefault("prior_K_delta", float(identified["K_delta"]))
         spec.setdefault("rate_max", float(vehicle.delta_rate_max))
