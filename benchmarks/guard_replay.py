@@ -6,7 +6,8 @@ or a QP formulation on the same cycles in one process, without re-running the cl
 
 ``capture``: one closed-loop run (Plan B, full compensation, the paper's computation delay,
 t_a = 30 ms, as ``bench_cycle.py``), every ``TubeMPC.solve`` of a QP with extra rows recorded
-(its QPData, the primal warm start, whether the dual warm start was reset) to a pickle.
+(its QPData, the primal warm start, whether the dual warm start was reset, and its result:
+``ok``, ``iterations``, the steering/pedal plan ``u``) to a pickle.
 ``replay``: each capture's calls in order on fresh QPs, the warm-start chain as in the run,
 main's configuration and each ``--set`` variant (``MPCConfig`` fields); per variant OSQP
 iterations (sum / median / p99 / max), QP CPU ms, failed solves and the steering's largest
@@ -55,7 +56,8 @@ def capture(scenario: str, seed: int, vehicle: str, out: Path) -> dict[str, Any]
                    "warm_shift": int(warm_shift)}
         sol = solve(self, d, warm_x, warm_u, warm_shift, time_limit)
         if rec is not None:
-            rec.update(ok=sol.ok, iterations=sol.iterations)
+            rec.update(ok=sol.ok, iterations=sol.iterations,
+                       u=None if sol.u is None else np.array(sol.u, dtype=float))
             calls.append(rec)
         return sol
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import io
 import json
 import os
@@ -15,6 +16,17 @@ import pytest
 SHARED_DATA = Path(
     os.environ.get("DARTMPC_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data")
 )
+
+
+def load_repo_script(relpath: str):
+    """The repository's script ``relpath`` (``scripts/...``, ``benchmarks/...``: not part of
+    the package) imported as a module named after its file, registered in ``sys.modules``."""
+    path = Path(__file__).resolve().parents[1] / relpath
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = mod
+    spec.loader.exec_module(mod)
+    return mod
 
 
 @pytest.fixture(scope="session")

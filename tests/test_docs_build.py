@@ -3,12 +3,11 @@ pdoc) and the hand-written pages that point into it."""
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_repo_script
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -17,11 +16,7 @@ pytest.importorskip("pdoc", reason="the docs extra (pdoc) is not installed")
 
 
 def _build_docs():
-    spec = importlib.util.spec_from_file_location("build_docs", ROOT / "scripts" / "build_docs.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["build_docs"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_repo_script("scripts/build_docs.py")
 
 
 @pytest.fixture(scope="module")

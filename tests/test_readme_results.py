@@ -2,24 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_repo_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def rr():
-    spec = importlib.util.spec_from_file_location("readme_results",
-                                                  ROOT / "scripts" / "readme_results.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["readme_results"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_repo_script("scripts/readme_results.py")
 
 
 def test_readme_numbers_match_the_results_file(rr):

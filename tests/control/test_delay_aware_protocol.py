@@ -18,7 +18,7 @@ from dartmpc.control.base import Observation
 from dartmpc.control.compensation import ActuationTracker
 from dartmpc.control.controllers.plan_a import PlanAController
 from dartmpc.control.controllers.plan_b import PlanBController
-from dartmpc.control.delay_aware import DelayAwareController, SolveFailure
+from dartmpc.control.delay_aware import DelayAwareController, SolveFailure, SolveStrategy
 from dartmpc.control.model.dynamics import ControllerParams
 from dartmpc.track import Track
 
@@ -79,6 +79,10 @@ def test_every_plan_is_the_composed_controller(make):
     c.set_steering_lag(13.0)                     # the tracker reads the controller's lag
     assert c.actuation.steering_lag() == 13.0 == c.compensation.model.K_delta
     assert c.solver.limits_t_a() == c.actuation.bound_t_a() == c.compensation.t_a
+    # every member of the strategy protocol, the ones the controller sets included: the
+    # speed hold is the tracker's warm-up, wired for every plan (no capability probing)
+    assert isinstance(c.solver, SolveStrategy)
+    assert c.solver.hold_speed == c.actuation.warming_up
 
 
 def test_a_failed_solve_replays_the_solved_plan_then_brakes_and_is_counted(make, monkeypatch):

@@ -122,7 +122,7 @@ def test_report_numbers_are_the_runs_numbers(tmp_path):
     spec = CampaignConfig.from_dict(SMALL | {"compute_delays": ["paper"],
                                              "actuation_delays": [0.03]}).runs()[0]
     row = cp.execute_run(spec, str(tmp_path))
-    cp._store(tmp_path, row)
+    cp.store_row(tmp_path, row)
     result = json.loads((tmp_path / "runs" / spec.run_id / "result.json").read_text())
     line = table_markdown([(spec, row)]).splitlines()[-1]
     cells = [c.strip() for c in line.strip("|").split("|")][2:]

@@ -299,7 +299,7 @@ def test_compiled_road_lookups_are_the_tracks_to_the_bit(name):
         near = [replace(o, s=(o.s + s0) % tr.length if tr.closed else o.s + s0) for o in opps]
         got = planner.plan(state, near)
         with pytest.MonkeyPatch.context() as m:
-            m.setattr(frenet, "_compiled_road", lambda: None)
+            m.setattr(frenet, "compiled_road", lambda: None)
             want = planner.plan(state, near)
         assert (got.cost, got.target_offset, got.target_speed, got.n_free) == (
             want.cost, want.target_offset, want.target_speed, want.n_free)

@@ -64,7 +64,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -134,6 +134,7 @@ class SolveFailure:
     replay: bool = True
 
 
+@runtime_checkable
 class SolveStrategy(Protocol):
     """What a plan plugs into :class:`DelayAwareController`.
 
@@ -144,9 +145,11 @@ class SolveStrategy(Protocol):
     ``replays_fallbacks`` / ``max_replays``: the ladder's replay rules (module docstring);
     ``compensation``: set by the controller, read only (the mode, the step, the t_a in use);
     ``limits_t_a()``: set by the controller, the actuation delay (s) the delay-dependent
-    limits assume (its ``actuation.bound_t_a``); ``measured_grip``: set by the controller
-    every cycle, the grip monitor's measured grip (m/s², None: not found low), which a
-    braking plan must not ask more of.
+    limits assume (its ``actuation.bound_t_a``); ``hold_speed()``: set by the controller,
+    whether this cycle holds the car's speed (its ``actuation.warming_up``: the yaw-rate
+    path's actuation estimate still on its prior; a strategy may ignore it, Plan B does);
+    ``measured_grip``: set by the controller every cycle, the grip monitor's measured grip
+    (m/s², None: not found low), which a braking plan must not ask more of.
     """
 
     name: str
@@ -159,6 +162,7 @@ class SolveStrategy(Protocol):
     max_replays: int | None
     compensation: DelayCompensation
     limits_t_a: Callable[[], float]
+    hold_speed: Callable[[], bool]
     measured_grip: float | None
 
     def reset(self) -> None:
@@ -247,8 +251,7 @@ class DelayAwareController:
         self.actuation = ActuationTracker(self.compensation, self.steering_lag,
                                           self.set_steering_lag)
         solver.compensation, solver.limits_t_a = self.compensation, self.actuation.bound_t_a
-        if hasattr(solver, "hold_speed"):
-            solver.hold_speed = self.actuation.warming_up
+        solver.hold_speed = self.actuation.warming_up
         self.reset(0)
 
     # --- Controller protocol --------------------------------------------------------------

@@ -463,7 +463,9 @@ def _flatten(result: dict[str, Any]) -> dict[str, Any]:
     return flat
 
 
-def _store(out_root: Path, row: dict[str, Any]) -> None:
+def store_row(out_root: Path, row: dict[str, Any]) -> None:
+    """Write one finished run's record ``row`` to ``OUT/runs/<run_id>.json`` (atomically),
+    where :func:`load_rows` and :func:`fresh_rows` find it."""
     path = out_root / "runs" / f"{row['run_id']}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
@@ -573,7 +575,7 @@ def run_campaign(
     for row in results:
         if row.get("partial"):   # interrupted (SIGINT / SIGTERM): run again on resume
             continue
-        _store(out_root, row)
+        store_row(out_root, row)
         finished[row["run_id"]] = row
         done += 1
         if on_row is not None:

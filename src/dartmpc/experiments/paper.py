@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dartmpc.experiments.campaign import RunSpec, _store, execute_run, fresh_rows
+from dartmpc.experiments.campaign import RunSpec, execute_run, fresh_rows, store_row
 
 PAPER_COMPUTE_DELAY = "paper"
 PAPER_ACTUATION_DELAY = 0.03
@@ -119,7 +119,7 @@ def run_paper(out: str | Path, *, quick: bool = False, workers: int = 2,
         futures = [pool.submit(execute_run, s, str(out_root)) for s in todo]
         for fut in as_completed(futures):
             row = fut.result()
-            _store(out_root, row)
+            store_row(out_root, row)
             finished[row["run_id"]] = row
             done += 1
             if on_row is not None:

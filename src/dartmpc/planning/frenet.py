@@ -59,10 +59,12 @@ def _compiled_candidates() -> Callable[..., tuple] | None:
 
 
 @lru_cache(maxsize=1)   # looked up several times a cycle (the import machinery: ~10 µs)
-def _compiled_road() -> tuple[Callable[..., None], Callable[..., None]] | None:
-    """:func:`dartmpc.planning.kernels.road_curvature` and
-    :func:`~dartmpc.planning.kernels.road_widths`, or None without numba (as
-    :func:`_compiled_candidates`)."""
+def compiled_road() -> tuple[Callable[..., None], Callable[..., None]] | None:
+    """The compiled road look-ups ``(road_curvature, road_widths)`` of
+    :mod:`dartmpc.planning.kernels` (a Track's curvature, 1/m, and lane widths, m, at arc
+    lengths s, m: ``Track.curvature``'s / ``Track.widths``' arithmetic bit for bit), or None
+    without numba (extra ``fast``; ``DARTMPC_NO_NUMBA=1`` forces the numpy path). Used by the
+    planner, Plan A's QP and the guard's QP."""
     kernels = kernel_module("dartmpc.planning.kernels")
     return None if kernels is None else (kernels.road_curvature, kernels.road_widths)
 
@@ -76,7 +78,7 @@ def _warm_up_candidates() -> None:
         a, b = np.zeros((1, 2)), np.ones((1, 2))
         kernel(a, a, a, a, b, a, a, b, b, np.ones(1, dtype=bool), np.zeros(1), np.zeros(1),
                np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(9), -1.0)
-    road = _compiled_road()
+    road = compiled_road()
     if road is not None:
         curvature, widths = road
         z, one = np.zeros((1, 1)), np.ones(2)
@@ -354,7 +356,7 @@ class FrenetPlanner:
     def _road_at(self, s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The road's curvature (1/m) and lane widths (left, right; m) at the candidates'
         ``s`` (n, K; m, wrapped here)."""
-        kernels = None if self._road_tables is None else _compiled_road()
+        kernels = None if self._road_tables is None else compiled_road()
         if kernels is None:
             kap = np.asarray(self.road.curvature(wrap_s(s, self.track_length)), float)
             return (kap, *self._lane(s))
@@ -372,7 +374,7 @@ class FrenetPlanner:
     def _lane_at(self, s: float) -> tuple[float, float]:
         """The lane widths (left, right; m) at one ``s`` (m): :meth:`_lane`'s numbers, by
         the compiled width kernel where the road is a Track (the same bits: tested)."""
-        kernels = None if self._road_tables is None else _compiled_road()
+        kernels = None if self._road_tables is None else compiled_road()
         if kernels is None:
             wl, wr = self._lane(np.array([s]))
             return float(wl[0]), float(wr[0])

@@ -81,7 +81,11 @@ def signed_gap(s_a: ArrayLike, s_b: ArrayLike, track_length: float | None) -> Fl
     return np.mod(d + 0.5 * track_length, track_length) - 0.5 * track_length
 
 
-def _as_arrays(opponents: Sequence[OpponentLike]) -> tuple[FloatArray, ...]:
+def opponent_arrays(opponents: Sequence[OpponentLike]) -> tuple[FloatArray, ...]:
+    """The observations' fields as six (n,) float64 arrays ``s, e, vs, ve, length, width``:
+    Frenet frame of the reference line, ``s, e`` (m, ``e`` + left), ``vs, ve`` (m/s),
+    footprint ``length, width`` (m); empty arrays for no opponent. ConfigError on a
+    non-finite value."""
     fields = ("s", "e", "vs", "ve", "length", "width")
     if len(opponents) == 0:
         return tuple(np.zeros(0) for _ in fields)
@@ -92,7 +96,9 @@ def _as_arrays(opponents: Sequence[OpponentLike]) -> tuple[FloatArray, ...]:
     return tuple(out)
 
 
-def _time_grid(t_grid: ArrayLike) -> FloatArray:
+def time_grid(t_grid: ArrayLike) -> FloatArray:
+    """``t_grid`` as a flat float64 array of prediction times (s after the observation);
+    ConfigError unless it is non-empty, finite, non-negative and ascending (ties allowed)."""
     t = np.asarray(t_grid, dtype=float).ravel()
     # (finite values: t[k+1] - t[k] < 0 exactly when t[k+1] < t[k]; the array methods
     # without numpy's function wrappers: twice a cycle of Plan A with opponents)
@@ -111,8 +117,8 @@ def predict_constant_velocity(
 
     ``t_grid`` are times after the observation (s); ``track_length`` (m) wraps s on closed
     tracks."""
-    t = _time_grid(t_grid)
-    s, e, vs, ve, length, width = _as_arrays(opponents)
+    t = time_grid(t_grid)
+    s, e, vs, ve, length, width = opponent_arrays(opponents)
     s_t, e_t, vs_t, ve_t = constant_velocity_arrays(s, e, vs, ve, t, track_length)
     return Prediction(
         t=t, s=s_t, e=e_t, vs=vs_t, ve=ve_t,

@@ -60,7 +60,9 @@ _COUNT_KINDS = ("dropped_cycles", "measurement_dropout", "solver_failure")
 _LEFT_KINDS = ("dropped_cycles", "solver_failure")
 #: Kinds that change the plant's physics (need a plant with ``set_conditions``).
 PLANT_KINDS = ("friction_drop", "steer_rate_limit", "process_noise")
-_CONDITION = {"friction_drop": "mu", "steer_rate_limit": "rate", "process_noise": "noise"}
+PLANT_CONDITION = {"friction_drop": "mu", "steer_rate_limit": "rate", "process_noise": "noise"}
+"""Per kind in :data:`PLANT_KINDS` the plant condition it changes: the name a plant must list
+in its ``fault_conditions`` to take that fault."""
 YAW_PER_AY = 0.5
 """process_noise: yaw-acceleration noise per unit of lateral-acceleration noise (rad/m)."""
 
@@ -243,9 +245,9 @@ class FaultInjector:
         self._plant_faults = bool(live)
         can = getattr(plant, "fault_conditions", ())
         for f in live:
-            if _CONDITION[f.kind] not in can:
+            if PLANT_CONDITION[f.kind] not in can:
                 raise ConfigError(f"fault {f.kind} needs a plant that can change its "
-                                  f"{_CONDITION[f.kind]} (the dartmpc plant), not "
+                                  f"{PLANT_CONDITION[f.kind]} (the dartmpc plant), not "
                                   f"{getattr(plant, 'name', plant)}")
 
     # --- activation ---------------------------------------------------------------------

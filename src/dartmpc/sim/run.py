@@ -204,7 +204,7 @@ def prepare_world(sc: Scenario, check: Callable[[], None] | None = None) -> Worl
 def check_fault_plant(faults, plant_spec: PlantSpec) -> None:
     """ConfigError when a fault needs a plant condition (friction, steering rate, process
     noise) that ``plant_spec``'s plant cannot change (:mod:`dartmpc.sim.faults`)."""
-    from dartmpc.sim.faults import _CONDITION
+    from dartmpc.sim.faults import PLANT_CONDITION
     from dartmpc.vehicle.plant import Plant
 
     if plant_spec.kind == "dartmpc":
@@ -214,9 +214,9 @@ def check_fault_plant(faults, plant_spec: PlantSpec) -> None:
 
         can = CommonRoadPlant.fault_conditions
     for f in faults:
-        if f.active_level and f.kind in _CONDITION and _CONDITION[f.kind] not in can:
+        if f.active_level and f.kind in PLANT_CONDITION and PLANT_CONDITION[f.kind] not in can:
             raise ConfigError(f"fault {f.kind} needs a plant that can change its "
-                              f"{_CONDITION[f.kind]} (the dartmpc plant), not {plant_spec.text}")
+                              f"{PLANT_CONDITION[f.kind]} (the dartmpc plant), not {plant_spec.text}")
 
 
 def prepare(sc: Scenario) -> RunSetup:

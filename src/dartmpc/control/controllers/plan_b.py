@@ -219,6 +219,7 @@ class PlanBStrategy:
     max_replays = None
     compensation: DelayCompensation   # set by the controller (read: nominal_command)
     limits_t_a: Callable[[], float]   # set by the controller (not used by Plan B)
+    hold_speed: Callable[[], bool]    # set by the controller (not used by Plan B)
     measured_grip: float | None = None   # set by the controller (Plan B has no grip monitor)
 
     def __init__(self, reference: Any, speed_at: Callable[[NDArray], NDArray],

@@ -714,9 +714,9 @@ def _road_kernels(reference: Any) -> tuple | None:
     or None (no numba, or a reference without the tables)."""
     if not all(hasattr(reference, a) for a in ("curvature_tables", "width_tables", "closed")):
         return None
-    from dartmpc.planning.frenet import _compiled_road
+    from dartmpc.planning.frenet import compiled_road
 
-    kernels = _compiled_road()
+    kernels = compiled_road()
     if kernels is None:
         return None
     dseg, h = reference.curvature_tables()

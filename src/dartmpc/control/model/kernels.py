@@ -72,7 +72,7 @@ _drop_stale_cache()
 _wrap = njit(cache=True)(wrap_scalar)
 # the declaration's primitives and right-hand side compiled from their one source
 _NB = declaration.backend({**declaration.SCALAR_OPS,
-                           "where": njit(cache=True)(declaration._where_scalar)},
+                           "where": njit(cache=True)(declaration.SCALAR_OPS["where"])},
                           "numba", wrap=njit(cache=True))
 _rhs = _NB["rhs"]
 _substeps = njit(cache=True)(declaration.rk4_substeps)

@@ -38,7 +38,7 @@ from dartmpc.control.model.dynamics import (
 )
 from dartmpc.control.model.pedal import PedalMap
 from dartmpc.control.qp.tube_mpc import QPData
-from dartmpc.planning.frenet import _compiled_road
+from dartmpc.planning.frenet import compiled_road
 from dartmpc.track.track import lane_widths
 from dartmpc.vehicle.params import G
 from dartmpc.vehicle.traction import axle_quadratic, axle_room, axle_room_scalar
@@ -122,7 +122,7 @@ class PlanAProblem:
         # horizon in the planner's compiled loops (planning.kernels: Track.curvature's /
         # Track.widths' arithmetic, bit for bit; None: the reference's own methods)
         self._road = None
-        road = _compiled_road()
+        road = compiled_road()
         if road is not None and all(hasattr(reference, a) for a in
                                     ("curvature_tables", "width_tables", "closed")):
             dseg, h = reference.curvature_tables()

@@ -62,10 +62,10 @@ from dartmpc.errors import ConfigError, SolverError
 from dartmpc.planning.frenet import FrenetPlan, FrenetPlanner, FrenetPlannerParams, FrenetState
 from dartmpc.planning.prediction import (
     Prediction,
-    _as_arrays,
-    _time_grid,
     constant_velocity_arrays,
+    opponent_arrays,
     signed_gap,
+    time_grid,
 )
 from dartmpc.planning.region import (
     Box,
@@ -393,7 +393,7 @@ class ObstacleLayer:
         at once (elementwise in time, so each the same as its own; the grids are validated
         as :meth:`_predict` does, each must be ascending)."""
         for g in grids:
-            _time_grid(g)
+            time_grid(g)
         t = np.concatenate(grids)
         s, e, vs, ve, length, width = self._predicted(near, decel, t)
         out, start = [], 0
@@ -408,7 +408,7 @@ class ObstacleLayer:
     def _predict(self, near: Sequence[Any], decel: NDArray, t: NDArray) -> Prediction:
         """Constant velocity, plus each opponent's deceleration ``decel`` (m/s²) held until
         it stands; the lateral velocity decays with ``lateral_tau`` (see ObstacleConfig)."""
-        t = _time_grid(t)
+        t = time_grid(t)
         s, e, vs, ve, length, width = self._predicted(near, decel, t)
         return Prediction(t=t, s=s, e=e, vs=vs, ve=ve, length=length, width=width,
                           track_length=self.L)
@@ -419,7 +419,7 @@ class ObstacleLayer:
         times ``t`` (T,; finite, >= 0, in any order: every operation is elementwise in
         time). Constant velocity (``predict_constant_velocity``'s arithmetic), the lateral
         decay, the held deceleration."""
-        s0, e0, vs0, ve0, length, width = _as_arrays(near)
+        s0, e0, vs0, ve0, length, width = opponent_arrays(near)
         s, e, vs, ve = constant_velocity_arrays(s0, e0, vs0, ve0, t, self.L)
         tau = self.cfg.lateral_tau
         if tau > 0:
