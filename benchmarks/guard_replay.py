@@ -51,6 +51,7 @@ def capture(scenario: str, seed: int, vehicle: str, out: Path) -> dict[str, Any]
         rec = None
         if self.cfg.max_extra_rows > 0 and d.extra_A is not None:
             rec = {"qp": id(self), "cfg": self.cfg, "d": d, "cold": self._y_prev is None,
+                   "rate": self.rate_weight,   # the guard's speed-dependent R_rate
                    "warm_x": None if warm_x is None else np.array(warm_x, dtype=float),
                    "warm_u": None if warm_u is None else np.array(warm_u, dtype=float),
                    "warm_shift": int(warm_shift)}
@@ -95,6 +96,8 @@ def replay(calls: list[dict[str, Any]], over: dict[str, Any]) -> list[tuple[Any,
             qp = qps[c["qp"]] = TubeMPC(dataclasses.replace(c["cfg"], **over))
         if c["cold"]:
             qp.reset_warm_start()
+        if "R_rate" not in over and c.get("rate") is not None:
+            qp.set_rate_weight(c["rate"])   # the weight of the run (a variant's R_rate: fixed)
         t0 = time.thread_time()
         sol = qp.solve(c["d"], c["warm_x"], c["warm_u"], c["warm_shift"])
         out.append((sol, (time.thread_time() - t0) * 1e3))

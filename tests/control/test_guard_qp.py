@@ -565,3 +565,29 @@ def test_compiled_qp_data_is_the_numpy_paths_to_the_bit(name):
         g.qp_data(X, np.zeros((N, 2)), np.zeros(2), bad, 0.0)
     with pytest.raises(ConfigError, match="time grid"):
         g.qp_data(X, np.zeros((N, 2)), np.zeros(2), bad[:0] + [replace(bad[0], s=10.0)], -0.5)
+
+
+def test_rate_weight_rises_with_speed_and_is_checked():
+    """The steering-rate weight: r_rate_low up to r_rate_speeds[0], r_rate from [1] (the IMS
+    weave, 60-75 m/s), linear between; docs/tuning.md, "Plan B at top speed"."""
+    cfg = GuardConfig()
+    assert cfg.rate_weight(0.0) == cfg.rate_weight(45.0) == cfg.r_rate_low == (10.0, 0.01)
+    assert cfg.rate_weight(60.0) == cfg.rate_weight(75.0) == cfg.r_rate == (100.0, 0.01)
+    assert cfg.rate_weight(55.0) == pytest.approx((55.0, 0.01))
+    assert cfg.rate_weight(float("nan")) == cfg.r_rate   # unknown speed: the damped weight
+    held = GuardConfig(r_rate=(10.0, 0.01))          # dartmpc.gym's HELD_R_RATE: constant
+    assert held.rate_weight(30.0) == held.rate_weight(80.0) == (10.0, 0.01)
+    for bad in ({"r_rate_speeds": (60.0, 50.0)}, {"r_rate_speeds": (-1.0, 5.0)},
+                {"r_rate_low": (-1.0, 0.01)}, {"r_rate_low": (10.0,)},
+                {"r_rate": (100.0, 0.0), "r_rate_low": (10.0, 0.01)}):
+        with pytest.raises(ConfigError):
+            GuardConfig(**bad)
+
+
+def test_guard_solves_at_the_weight_of_its_initial_speed():
+    g = _fresh("full")
+    for v, want in ((20.0, (10.0, 0.01)), (70.0, (100.0, 0.01)), (55.0, (55.0, 0.01))):
+        X, U = policy_rollout(_const_policy(0.02, 0.1), _x0(0.5, 0.0, 0.0, v, 0.0), 20, 0.05,
+                              g.model, g.reference, _speed)
+        res = g.solve(X, U, np.array([0.0, 0.1]))
+        assert res.ok and g.mpc_free.rate_weight == pytest.approx(want)

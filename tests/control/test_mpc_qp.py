@@ -497,3 +497,41 @@ def test_compiled_qp_data_are_the_numpy_ones(s0):
                     np.testing.assert_array_equal(a, b)
                 else:
                     assert a == b
+
+
+def test_set_rate_weight_solves_as_a_qp_built_with_that_weight():
+    """Plan B's guard changes the steering-rate weight with speed (docs/tuning.md, "Plan B at
+    top speed") on one set-up QP: its cost, solution and iterations are those of a QP built
+    with the new weight, back and forth."""
+    d = make_data(CFG, x0(e1=1.0, e2=0.05))
+    d = replace(d, u_prev=np.array([0.05, 0.2]))
+    chain = TubeMPC(CFG)   # one QP re-weighted back and forth
+    for Rd in ((10.0, 0.01), (100.0, 1.0), (0.0, 0.5), CFG.R_rate):
+        built, moved = TubeMPC(replace(CFG, R_rate=Rd)), TubeMPC(CFG)
+        moved.set_rate_weight(Rd)
+        chain.set_rate_weight(Rd)
+        chain.reset_warm_start()
+        chain._prob.update_settings(rho=CFG.rho)   # OSQP's adapted rho is the last solve's
+        assert moved.rate_weight == chain.rate_weight == Rd
+        assert abs(moved._P - built._P).max() < 1e-12 and abs(chain._P - built._P).max() < 1e-12
+        zx, zu = np.zeros((CFG.N + 1, 7)), np.zeros((CFG.N, 2))   # the same start
+        a, b, c = (q.solve(d, zx, zu) for q in (built, moved, chain))
+        assert a.ok and b.ok and c.ok
+        for other in (b, c):
+            assert other.iterations == a.iterations
+            assert np.abs(a.u - other.u).max() < 1e-9
+            assert abs(a.objective - other.objective) < 1e-9 * abs(a.objective)
+    # a different weight moves the plan: the steering's squared changes shrink under a stiffer one
+    soft, stiff = TubeMPC(CFG), TubeMPC(CFG)
+    soft.set_rate_weight((1.0, 1.0))
+    stiff.set_rate_weight((1000.0, 1.0))
+    du2 = [float((np.diff(np.r_[0.05, q.solve(d).u[:, 0]]) ** 2).sum()) for q in (soft, stiff)]
+    assert du2[1] < 0.5 * du2[0]
+
+
+def test_set_rate_weight_rejects_bad_weights():
+    mpc = TubeMPC(replace(CFG, R_rate=(100.0, 0.0)))
+    for bad in ((-1.0, 0.0), (float("nan"), 0.0), (1.0,), (10.0, 1.0)):
+        with pytest.raises(ConfigError):
+            mpc.set_rate_weight(bad)
+    assert mpc.rate_weight == (100.0, 0.0)

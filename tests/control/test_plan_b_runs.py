@@ -25,6 +25,10 @@ def test_guarded_policy_brakes_before_the_turn_and_keeps_clear_of_the_opponent()
     assert r["collisions"] == 0 and r["boundary_violations"] == 0
     assert r["min_gap_m"] > 0.5
     assert r["fallback_cycles"] == 0
+    # the guard's QPs where passing is barely feasible (a collision row of step 1 active):
+    # 640 OSQP iterations at most, 6700 with the top-speed steering-rate weight at 25 m/s
+    # (docs/tuning.md, "Plan B at top speed"); iteration counts are deterministic
+    assert r["solver_iterations"]["max"] <= 1500
 
 
 @pytest.mark.slow

@@ -99,7 +99,9 @@ class GuardConfig:
     """Horizon, weights and margins of the guard QP.
 
     ``q_delta`` (1/rad²) weighs δ_a − δ̂, ``q_speed`` (s²/m²) v_x − v̂_x, ``r_delta`` (1/rad²)
-    the steering effort R‖δ‖², ``r_rate`` (per step) the command changes; ``cbf_lambda`` (1/s)
+    the steering effort R‖δ‖², ``r_rate`` (per step) the command changes from the speed
+    ``r_rate_speeds[1]`` (m/s) of the QP's initial state on, ``r_rate_low`` up to
+    ``r_rate_speeds[0]``, linear between (:meth:`rate_weight`); ``cbf_lambda`` (1/s)
     the lane-CBF rate; ``lane_margin`` (m) kept between footprint side and boundary;
     ``collision_margin`` (m) added to the collision ellipse's semi-axes, ``collision_gamma``
     the discrete collision-CBF rate; ``pedal_rate`` (1/s); ``e2_max`` (rad); ``v_max`` (m/s);
@@ -134,10 +136,15 @@ class GuardConfig:
     q_delta: float = 1e3
     q_speed: float = 1.0
     r_delta: float = 1.0
-    # 100 per rad² per step on the steering (Plan A's R_rate): at 10 the guard's plans let
-    # a ~2 Hz yaw weave of the policy grow at 60-75 m/s into a spin where the cycles are
-    # short (IMS, 11-23 ms measured delays; docs/tuning.md, "Plan B at top speed")
+    # 100 per rad² per step on the steering (Plan A's R_rate) at top speed: at 10 the
+    # guard's plans let a ~2 Hz yaw weave of the policy grow at 60-75 m/s into a spin where
+    # the cycles are short (IMS, 11-23 ms measured delays); below r_rate_speeds[0] the
+    # weight r_rate_low, linear between: at 100 a collision row of step 1 needs a multiplier
+    # 24x larger, which costs overtake-turn's QPs ten times the OSQP iterations
+    # (docs/tuning.md, "Plan B at top speed")
     r_rate: tuple[float, float] = (100.0, 0.01)
+    r_rate_low: tuple[float, float] = (10.0, 0.01)
+    r_rate_speeds: tuple[float, float] = (50.0, 60.0)
     cbf_lambda: float = 3.0
     lane_margin: float = 0.3
     collision_margin: float = 0.5
@@ -166,8 +173,16 @@ class GuardConfig:
     collision_brake_hold: float = 0.5
 
     def __post_init__(self) -> None:
-        if min(self.q_delta, self.q_speed, self.r_delta, *self.r_rate) < 0:
+        if min(self.q_delta, self.q_speed, self.r_delta, *self.r_rate, *self.r_rate_low) < 0:
             raise ConfigError("guard weights must be >= 0")
+        if len(self.r_rate) != 2 or len(self.r_rate_low) != 2:
+            raise ConfigError("guard r_rate and r_rate_low must be (steering, pedal) pairs")
+        if any(lo > 0 and hi == 0 for lo, hi in zip(self.r_rate_low, self.r_rate)):
+            raise ConfigError("guard r_rate_low may not weigh an input r_rate leaves free")
+        v_lo, v_hi = (tuple(self.r_rate_speeds) + (math.nan,) * 2)[:2]
+        if not (len(self.r_rate_speeds) == 2 and 0.0 <= v_lo < v_hi < math.inf):
+            raise ConfigError(f"guard r_rate_speeds must be 0 <= v_lo < v_hi (m/s), got "
+                              f"{self.r_rate_speeds!r}")
         pen = (self.slack_l1, self.slack_l2, self.collision_slack_l1, self.collision_slack_l2)
         if not all(w > 0 and math.isfinite(w) for w in pen):
             raise ConfigError(f"guard slack penalties must be finite and > 0, got {pen}")
@@ -189,6 +204,14 @@ class GuardConfig:
         if not (self.track_time >= 0 and math.isfinite(self.track_time)):
             raise ConfigError(f"guard track_time must be finite and >= 0 s, got "
                               f"{self.track_time!r}")
+
+    def rate_weight(self, v: float) -> tuple[float, float]:
+        """The command-change weights of a QP starting at speed ``v`` (m/s): ``r_rate_low``
+        up to ``r_rate_speeds[0]``, ``r_rate`` from ``r_rate_speeds[1]``, linear between."""
+        v_lo, v_hi = self.r_rate_speeds
+        f = min(1.0, max(0.0, (float(v) - v_lo) / (v_hi - v_lo))) if math.isfinite(v) else 1.0
+        return (self.r_rate_low[0] + f * (self.r_rate[0] - self.r_rate_low[0]),
+                self.r_rate_low[1] + f * (self.r_rate[1] - self.r_rate_low[1]))
 
     def mpc_config(self, traffic: bool = True) -> MPCConfig:
         """The :class:`MPCConfig` realising the guard's objective: with ``traffic`` the QP
@@ -640,6 +663,8 @@ class SafetyGuard:
         qp = self.mpc if traffic else self.mpc_free
         if qp is not self._qp_last:   # its multipliers are from another stretch of road
             qp.reset_warm_start()
+        rate = self.cfg.rate_weight(float(d.x_init[I.VX]))
+        qp.set_rate_weight(rate)
         sol = self._solve_within(qp, d, X_hat, U_hat, clock, budget)
         left = clock.remaining(budget)
         if not sol.ok and (left is None or left > 0.0):
@@ -649,6 +674,7 @@ class SafetyGuard:
                 self.mpc = qp
             else:
                 self.mpc_free = qp
+            qp.set_rate_weight(rate)
             sol = self._solve_within(qp, d, X_hat, U_hat, clock, budget)
         self._qp_last = qp
         clock.lap("qp")

@@ -57,6 +57,7 @@ import enum
 import math
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from importlib.metadata import version as _dist_version
 
@@ -357,6 +358,13 @@ class _OSQPSession:
         raw.update_data_vec(q=q, l=np.maximum(lo, -big, out=lo), u=np.minimum(hi, big, out=hi))
         raw.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
 
+    def update_cost(self, Px: np.ndarray) -> None:
+        """New values of the cost matrix P (its upper triangle's CSC data, same pattern)."""
+        if self._raw is None:
+            self.prob.update(Px=Px)
+        else:
+            self._raw.update_data_mat(P_x=Px, P_i=None, A_x=None, A_i=None)
+
     def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
         (self._raw or self.prob).warm_start(x, y)
 
@@ -428,6 +436,8 @@ class TubeMPC:
         if kernel is not None:   # compiled (or loaded from numba's cache) now, not in a cycle
             self._compiled_data(kernel, self._placeholder())
         self._time_limit = cfg.time_limit
+        self._rate_weight = tuple(float(r) for r in cfg.R_rate)
+        self._rate_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._y_prev: np.ndarray | None = None
         self._shift_maps: dict[int, np.ndarray] = {}
 
@@ -545,7 +555,7 @@ class TubeMPC:
         self._coo_vals[: self._const_vals.size] = self._const_vals
         self._nconst = self._const_vals.size
 
-    def _build_cost_matrix(self) -> sp.csc_matrix:
+    def _build_cost_matrix(self, R_rate: Sequence[float] | None = None) -> sp.csc_matrix:
         cfg = self.cfg
         N = cfg.N
         P = sp.lil_matrix((self.n, self.n))
@@ -556,7 +566,7 @@ class TubeMPC:
             P[s:s + NX, s:s + NX] = 2.0 * w[k] * Q
         s = self._xi(N, 0)
         P[s:s + NX, s:s + NX] = 2.0 * w[N] * cfg.terminal_weight()
-        R, Rd = np.asarray(cfg.R), np.asarray(cfg.R_rate)
+        R, Rd = np.asarray(cfg.R), np.asarray(cfg.R_rate if R_rate is None else R_rate)
         for k in range(N):
             for j in range(NU):
                 a = self._ui(k, j)
@@ -809,6 +819,56 @@ class TubeMPC:
     def reset_warm_start(self) -> None:
         """Forget the previous solve's multipliers: the next warm start's dual is zero."""
         self._y_prev = None
+
+    @property
+    def rate_weight(self) -> tuple[float, float]:
+        """The weights of the command changes in force (``MPCConfig.R_rate`` until
+        :meth:`set_rate_weight`)."""
+        return self._rate_weight
+
+    def set_rate_weight(self, R_rate: Sequence[float]) -> None:
+        """Weigh the command changes by ``R_rate`` (per input, >= 0) from the next solve on:
+        the cost matrix's values and the ``u_-1`` term of ``q`` change, its pattern not (a
+        weight 0 where ``MPCConfig.R_rate`` has none > 0 keeps explicit zeros); the warm
+        start is kept. OSQP refactorises the KKT system every solve anyway (new ``Ax``), so
+        a changed weight costs no extra factorisation. :class:`ConfigError` on a weight that
+        is negative or not finite, or > 0 where ``MPCConfig.R_rate``'s is 0 (not in the
+        pattern)."""
+        Rd = tuple(float(r) for r in R_rate)
+        if Rd == self._rate_weight:
+            return
+        if len(Rd) != NU or not all(math.isfinite(r) and r >= 0.0 for r in Rd):
+            raise ConfigError(f"R_rate must be {NU} finite weights >= 0, got {R_rate!r}")
+        if any(r > 0.0 and r0 == 0.0 for r, r0 in zip(Rd, self.cfg.R_rate)):
+            raise ConfigError(f"R_rate {Rd} weighs an input whose MPCConfig.R_rate is 0 "
+                              f"(outside the cost matrix's pattern)")
+        # P is affine in R_rate on the pattern of cfg.R_rate: P(Rd) = P(0) + Σ_j Rd_j P_j
+        base, unit = self._rate_basis()
+        Px = base + unit @ np.asarray(Rd)
+        self._osqp.update_cost(Px)
+        self._P = sp.csc_matrix((Px, self._P.indices, self._P.indptr), shape=self._P.shape)
+        self._Rd2 = -2.0 * np.asarray(Rd, dtype=float)
+        self._rate_weight = Rd
+
+    def _rate_basis(self) -> tuple[np.ndarray, np.ndarray]:
+        """(P's CSC values at R_rate 0 (nnz,), their change per unit of R_rate (nnz, NU)) on
+        the pattern of the matrix built with ``MPCConfig.R_rate``."""
+        if self._rate_cache is None:
+            P0 = self._P   # OSQP's order of the values (the set-up matrix's pattern)
+            rows = P0.indices
+            cols = np.repeat(np.arange(P0.shape[1]), np.diff(P0.indptr))
+
+            def on_pattern(Rd: tuple[float, float]) -> np.ndarray:
+                M = self._build_cost_matrix(Rd).tocsr()
+                if M.nnz > P0.nnz:
+                    raise ConfigError("internal: rate weights outside the cost pattern")
+                return np.asarray(M[rows, cols]).ravel()
+
+            base = on_pattern((0.0, 0.0))
+            unit = np.column_stack([on_pattern(tuple(float(i == j) for i in range(NU))) - base
+                                    for j in range(NU)])
+            self._rate_cache = (base, unit)
+        return self._rate_cache
 
     def solve(self, d: QPData, warm_x: np.ndarray | None = None,
               warm_u: np.ndarray | None = None, warm_shift: int = 0,
