@@ -24,7 +24,7 @@ RUNS = (("plan-a", "full"), ("plan-b", "full"), ("pure-pursuit", "full"))
 
 def _arrays(controller: str, compensation: str, track: str, seed: int,
             extra: dict[str, object]) -> dict[str, np.ndarray]:
-    from dartmpc.sim.run import _simulate, prepare
+    from dartmpc.sim.run import prepare, simulate_prepared
     from dartmpc.sim.scenario import load_scenario
 
     sc = load_scenario("lap").with_overrides({"track": track, "controller": controller,
@@ -33,7 +33,7 @@ def _arrays(controller: str, compensation: str, track: str, seed: int,
     env = prepare(sc)
     kwargs = {"track": env.track, "reference": env.reference, "x0": env.x0,
               "config": env.config, "rng": env.rng, "opponents": env.opponents}
-    slog = _simulate(sc, env, kwargs, progress=False)
+    slog = simulate_prepared(sc, env, kwargs, progress=False)
     plans = [p[2] for p in slog.plans]
     n = max((p.shape[0] for p in plans if p is not None), default=0)
     plan = np.full((len(plans), n, 7), np.nan)

@@ -358,9 +358,11 @@ def fault_report_fields(sc: Scenario, env: RunSetup, slog: SimLog, derived) -> l
     return out
 
 
-def _simulate(sc: Scenario, env: RunSetup, kwargs: dict[str, Any],
-              progress: bool | Callable[[float, float], None]) -> SimLog:
-    """The closed loop of a prepared run, with a rich progress bar when ``progress`` is True."""
+def simulate_prepared(sc: Scenario, env: RunSetup, kwargs: dict[str, Any],
+                      progress: bool | Callable[[float, float], None]) -> SimLog:
+    """The closed loop of a prepared run (``env`` from :func:`prepare`, ``kwargs`` the keyword
+    arguments of :func:`dartmpc.sim.simulator.simulate`), with a rich progress bar when
+    ``progress`` is True (a callable: called with the sim time, s, and the laps' fraction)."""
     from dartmpc.sim.simulator import simulate
 
     if progress is True:
@@ -416,7 +418,7 @@ def run_scenario(
     kwargs = {"track": env.track, "reference": env.reference, "x0": env.x0,
               "config": cfg, "rng": env.rng, "opponents": env.opponents}
     with stop_on_signals() as stop:
-        slog = _simulate(sc, env, kwargs | {"stop": stop}, progress)
+        slog = simulate_prepared(sc, env, kwargs | {"stop": stop}, progress)
     vehicle = env.vehicle
     derived = derive(slog, env.track, env.reference, vehicle.length, vehicle.width,
                      env.opponents)
