@@ -202,3 +202,24 @@ def test_identify_disturbance_quick_and_reproducible():
     assert a.n_samples == (60,)
     np.testing.assert_allclose(a.W, np.maximum(a.margin * a.quantile_abs[0], 1e-4))
     assert np.all(a.max_abs[0] >= a.quantile_abs[0])
+
+
+def test_support_hull_is_the_stacked_maximum_to_the_bit():
+    """Issue 19 (pa3med): the hull's support as a running elementwise maximum over the sets
+    is ``np.max`` of the stacked supports bit for bit (one to four sets, row blocks of any
+    shape, zero directions); an empty hull is refused as before."""
+    from dartmpc.control.tube.robust import support_hull
+    from dartmpc.control.tube.zonotope import support
+
+    rng = np.random.default_rng(4)
+    for n_sets in (1, 2, 3, 4):
+        G = tuple(rng.normal(size=(7, int(rng.integers(1, 12)))) for _ in range(n_sets))
+        for shape in ((7,), (5, 7), (30, 3, 7)):
+            dirs = rng.normal(size=shape)
+            dirs.reshape(-1, 7)[0] = 0.0
+            want = np.max([support(g, dirs) for g in G], axis=0)
+            got = support_hull(G, dirs)
+            assert got.shape == want.shape and got.tobytes() == want.tobytes()
+            assert support_hull(list(G), dirs).tobytes() == want.tobytes()
+    with pytest.raises(ValueError):
+        support_hull((), np.ones(7))

@@ -357,3 +357,138 @@ def test_lane_at_and_a_planned_sequence_are_the_fresh_ones(name):
         q = s0 + np.linspace(-5.0, 150.0, 31)   # FrenetPlan.refs: both references at once
         e1, v = got.refs(q)
         assert e1.tobytes() == got.e1_ref(q).tobytes() and v.tobytes() == got.v_ref(q).tobytes()
+
+
+def test_candidate_grids_are_numpys_to_the_bit():
+    """Issue 19 (pa3med): the planner's ``_linspace``, ``_clip``, ``_grid`` and the derivative
+    factors of ``_eval_held`` give ``np.linspace``'s, ``np.clip``'s, ``np.repeat`` /
+    ``np.tile``'s and the integer aranges' products bit for bit: random and tiny intervals
+    (the step underflowing to 0), signed zeros, values on and outside the ends."""
+    from dartmpc.planning.frenet import _clip, _derivative_factors, _grid, _linspace
+
+    rng = np.random.default_rng(11)
+    pairs = [(0.0, 1.0), (-0.0, 0.0), (-3.2, 5e-324), (1.0, 1.0 + 2e-16), (-1e-310, 1e-310)]
+    pairs += [tuple(sorted(rng.normal(0, 4, 2))) for _ in range(300)]
+    for lo, hi in pairs:
+        for n in (1, 2, 3, 9, 10):
+            want = np.linspace(lo, hi, n)
+            assert _linspace(lo, hi, n).tobytes() == want.tobytes(), (lo, hi, n)
+        for x in (lo, hi, 0.0, -0.0, 0.5 * (lo + hi), lo - 1.0, hi + 1.0, np.nan):
+            want = np.clip(x, lo, hi)
+            got = _clip(x, lo, hi)
+            assert np.array([got]).tobytes() == np.array([want]).tobytes(), (x, lo, hi)
+    for _ in range(50):
+        a, b = rng.normal(size=rng.integers(1, 12)), rng.normal(size=rng.integers(1, 5))
+        ra, tb = _grid(a, b)
+        assert ra.tobytes() == np.repeat(a, b.size).tobytes()
+        assert tb.tobytes() == np.tile(b, a.size).tobytes()
+    for n_pow in (5, 6):
+        c = rng.normal(size=(40, n_pow))
+        (k,), (k2, k2m1), (k3, k3m1, k3m2) = _derivative_factors(n_pow)
+        i1, i2, i3 = np.arange(1, n_pow), np.arange(2, n_pow), np.arange(3, n_pow)
+        assert (c[:, 1:] * k).tobytes() == (c[:, 1:] * i1).tobytes()
+        assert (c[:, 2:] * k2 * k2m1).tobytes() == (c[:, 2:] * i2 * (i2 - 1)).tobytes()
+        assert ((c[:, 3:] * k3 * k3m1 * k3m2).tobytes()
+                == (c[:, 3:] * i3 * (i3 - 1) * (i3 - 2)).tobytes())
+
+
+def test_polynomial_coefficients_are_the_formulas_to_the_bit():
+    """Issue 19 (pa3med): ``_quintic`` / ``_quartic`` with their duration terms cached give
+    the closed-form coefficients computed in full bit for bit (float and integer durations,
+    the same durations again from the cache)."""
+    from dartmpc.planning.frenet import _quartic, _quintic
+
+    rng = np.random.default_rng(12)
+    for _ in range(100):
+        n = int(rng.integers(1, 40))
+        T = [np.array([1.5, 2.5, 3.5]), np.array([2.0, 4.0]), rng.uniform(0.3, 5.0, 3),
+             np.array([2, 3])][int(rng.integers(0, 4))]
+        T = np.tile(T, n)
+        d0, v0, a0 = rng.normal(0, 3, 3)
+        dT = rng.normal(0, 3, T.size)
+        h = dT - d0
+        want = np.zeros((T.size, 6))
+        want[:, 0], want[:, 1], want[:, 2] = d0, v0, 0.5 * a0
+        want[:, 3] = (20 * h - 12 * v0 * T - 3 * a0 * T**2) / (2 * T**3)
+        want[:, 4] = (-30 * h + 16 * v0 * T + 3 * a0 * T**2) / (2 * T**4)
+        want[:, 5] = (12 * h - 6 * v0 * T - a0 * T**2) / (2 * T**5)
+        for _ in range(2):
+            assert _quintic(d0, v0, a0, dT, T).tobytes() == want.tobytes()
+        A, B = dT - v0 - a0 * T, -a0
+        want = np.zeros((T.size, 5))
+        want[:, 0], want[:, 1], want[:, 2] = d0, v0, 0.5 * a0
+        want[:, 3] = (3 * A - B * T) / (3 * T**2)
+        want[:, 4] = (B * T - 2 * A) / (4 * T**3)
+        for _ in range(2):
+            assert _quartic(d0, v0, a0, dT, T).tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("K", [3, 8, 41, 51, 127, 128])
+def test_compiled_separable_costs_are_numpys_to_the_bit(K):
+    """Issue 19 (pa3med): ``kernels.separable_costs`` gives the numpy path's ``c_lat``,
+    ``c_lon`` and ``lon_ok`` bit for bit (numpy's pairwise summation order; horizons below
+    8 and up to numpy's block of 128; magnitudes over many decades, zeros, a NaN, speeds below the
+    floor and accelerations over the limit)."""
+    pytest.importorskip("numba")
+    from dartmpc.planning import frenet
+    from dartmpc.planning.kernels import PAIRWISE_MAX, pairwise_sum, separable_costs
+
+    assert frenet._PAIRWISE_MAX == PAIRWISE_MAX
+
+    rng = np.random.default_rng(K)
+    for trial in range(30):
+        n_lat, n_lon = int(rng.integers(1, 40)), int(rng.integers(1, 25))
+        scale = 10.0 ** rng.uniform(-6, 4, (1, K))
+        d, dd, ddd, dj = (rng.normal(size=(n_lat, K)) * scale for _ in range(4))
+        sd, sdd, sj, v_road = (rng.normal(size=(n_lon, K)) * scale for _ in range(4))
+        sd = np.abs(sd) * 20.0 - (trial % 3 == 0) * 1e-5
+        if trial == 1:
+            dd[0, K // 2], sdd[0, 0] = np.nan, np.nan
+        if trial == 2:
+            d[:] = -0.0
+        p = dict(k_j=float(rng.uniform(0, 1)), k_a=0.1, k_v=0.2, k_d=1.0, dt=0.1, k_lat=1.0,
+                 k_lon=float(rng.uniform(0.5, 2)), a_lon_max=float(rng.uniform(0.1, 10)),
+                 d_ref=float(rng.normal()))
+        c_lat = p["k_j"] * (dj**2).sum(1) + p["k_a"] * (ddd**2).sum(1) + p["k_v"] * (dd**2).sum(1)
+        c_lat = (c_lat + p["k_d"] * ((d - p["d_ref"]) ** 2).sum(1)) * p["dt"]
+        c_lon = p["k_j"] * (sj**2).sum(1) + p["k_a"] * (sdd**2).sum(1)
+        c_lon = (c_lon + p["k_v"] * ((sd - v_road) ** 2).sum(1)) * p["dt"]
+        lon_ok = (np.abs(sdd) <= p["a_lon_max"]).all(1) & (sd >= -1e-6).all(1)
+        c_lat, c_lon = p["k_lat"] * c_lat, p["k_lon"] * c_lon
+        got = np.empty(n_lat), np.empty(n_lon), np.empty(n_lon, dtype=bool)
+        w = np.array([p[k] for k in ("k_j", "k_a", "k_v", "k_d", "dt", "k_lat", "k_lon",
+                                     "a_lon_max", "d_ref")])
+        separable_costs(d, dd, ddd, dj, sd, sdd, sj, v_road, w, *got)
+        assert got[0].tobytes() == c_lat.tobytes()
+        assert got[1].tobytes() == c_lon.tobytes()
+        assert np.array_equal(got[2], lon_ok)
+        row = (dj[0] ** 2)
+        assert np.array([0.0 + pairwise_sum(row, 0, K)]).tobytes() == np.array([row.sum()]).tobytes()
+
+
+def test_plans_with_and_without_the_cost_kernel_are_the_same():
+    """Issue 19 (pa3med): the planner with ``separable_costs`` plans what its numpy path
+    plans, bit for bit, on a circuit with opponents (free, blocked, braking)."""
+    pytest.importorskip("numba")
+    from dartmpc.planning import frenet
+    from dartmpc.track import load_track
+
+    tr = load_track("dart-gp")
+    planner = FrenetPlanner(tr, lambda s: 20.0 + 5.0 * np.sin(np.asarray(s) / 50.0), PARAMS,
+                            track_length=float(tr.length))
+    rng = np.random.default_rng(8)
+    for _ in range(40):
+        s0 = float(rng.uniform(0, tr.length))
+        state = FrenetState(s=s0, s_d=float(rng.uniform(0, 40)), d=float(rng.normal(0, 1)),
+                            d_d=float(rng.normal(0, 0.5)))
+        near = [Opp(s=s0 + float(rng.uniform(5, 60)), e=float(rng.normal(0, 1)),
+                    vs=float(rng.uniform(0, 30))) for _ in range(int(rng.integers(0, 4)))]
+        got = planner.plan(state, near)
+        with pytest.MonkeyPatch.context() as m:
+            m.setattr(frenet, "_compiled_costs", lambda: None)
+            want = planner.plan(state, near)
+        assert (got.cost, got.target_offset, got.target_speed, got.n_feasible, got.n_free,
+                got.reason) == (want.cost, want.target_offset, want.target_speed,
+                                want.n_feasible, want.n_free, want.reason)
+        for f in ("s", "d", "s_d", "d_d", "s_dd", "d_dd"):
+            assert getattr(got, f).tobytes() == getattr(want, f).tobytes()

@@ -148,3 +148,28 @@ def test_both_interval_searches_agree_with_searchsorted(name):
     nan = np.full(100, np.nan)
     with np.errstate(invalid="ignore"):          # NaN -> int cast of the bin index
         assert np.isnan(track.width_left(nan)).all() and np.isnan(track.width_left(nan[:3])).all()
+
+
+@pytest.mark.parametrize("name", ["dart-gp", "dart-short", "dart-road"])
+def test_scalar_curvature_is_the_array_paths_to_the_bit(name):
+    """Issue 19 (pa3med): ``Track.curvature`` of one float (the obstacle layer's Frenet start
+    state) is the array path's number bit for bit, at random points, the knots and the ends;
+    and on a circuit ``s % length`` (0 where it rounds to the length) is ``Track.wrap``'s."""
+    tr = builtin_track(name)
+    rng = np.random.default_rng(3)
+    h = float(tr._curve.h)
+    pts = np.concatenate([rng.uniform(0.0, tr.length, 400), np.arange(0, tr.length, h)[:200],
+                          [0.0, tr.length, np.nextafter(tr.length, 0.0)]])
+    if tr.closed:
+        pts = np.concatenate([pts, rng.uniform(-tr.length, 3 * tr.length, 200), [-1e-17]])
+    for s in pts:
+        s = float(s)
+        if tr.closed:
+            w = s % tr.length
+            w = 0.0 if w >= tr.length else w
+            assert np.array([w]).tobytes() == np.atleast_1d(tr.wrap(s)).tobytes(), s
+        else:
+            w = float(tr.wrap(s))
+        got = tr.curvature(w)
+        want = tr.curvature(np.array([w]))[0]
+        assert np.array([got]).tobytes() == np.array([want]).tobytes(), (name, s)

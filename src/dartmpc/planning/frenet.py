@@ -70,6 +70,14 @@ def compiled_road() -> tuple[Callable[..., None], Callable[..., None]] | None:
 
 
 @lru_cache(maxsize=1)
+def _compiled_costs() -> Callable[..., None] | None:
+    """:func:`dartmpc.planning.kernels.separable_costs`, or None without numba (as
+    :func:`_compiled_candidates`)."""
+    kernels = kernel_module("dartmpc.planning.kernels")
+    return None if kernels is None else kernels.separable_costs
+
+
+@lru_cache(maxsize=1)
 def _warm_up_candidates() -> None:
     """Compile (or load from numba's cache) the candidate kernel when a planner is built, not
     in the first planning cycle (whose wall-clock time may be its computation delay)."""
@@ -78,6 +86,11 @@ def _warm_up_candidates() -> None:
         a, b = np.zeros((1, 2)), np.ones((1, 2))
         kernel(a, a, a, a, b, a, a, b, b, np.ones(1, dtype=bool), np.zeros(1), np.zeros(1),
                np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(9), -1.0)
+    costs = _compiled_costs()
+    if costs is not None:
+        z, one = np.zeros((1, 2)), np.ones(1)
+        costs(z, z, z, z, z, z, z, z, np.zeros(9), one.copy(), one.copy(),
+              np.ones(1, dtype=bool))
     road = compiled_road()
     if road is not None:
         curvature, widths = road
@@ -100,6 +113,51 @@ def _unique(a: FloatArray) -> FloatArray:
     return a[keep]
 
 
+@lru_cache(maxsize=64)
+def _floats(values: tuple[float, ...]) -> FloatArray:
+    """``np.asarray(values, float)`` of a parameter tuple, built once (read-only)."""
+    a = np.asarray(values, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@lru_cache(maxsize=8)
+def _steps(n: int) -> FloatArray:
+    """``np.arange(n, dtype=float)`` (read-only), :func:`_linspace`'s sample numbers."""
+    a = np.arange(n, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _linspace(lo: float, hi: float, n: int) -> FloatArray:
+    """``np.linspace(lo, hi, n)`` of two floats: its operations (``arange(n) * step + lo``,
+    the end set to ``hi``; ``/ (n - 1) * delta`` where the step underflows to 0) without its
+    generic wrapping; ``n < 2`` goes to ``np.linspace`` itself."""
+    if n < 2:
+        return np.linspace(lo, hi, n)
+    delta = float(hi) - float(lo)
+    step = delta / (n - 1)
+    y = _steps(n) / (n - 1) * delta if step == 0 else _steps(n) * step
+    y += lo
+    y[-1] = hi
+    return y
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip(x, lo, hi)`` of floats (``lo <= hi``): ``x`` itself strictly inside, else
+    ``np.clip`` (its own handling of the ends, signed zeros and NaN)."""
+    if lo < x < hi:
+        return x
+    return float(np.clip(x, lo, hi))
+
+
+def _grid(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(np.repeat(a, b.size), np.tile(b, a.size))``: every ``(a_i, b_j)`` pair, ``i``
+    major (the candidates' order)."""
+    return np.repeat(a, b.size), np.broadcast_to(b, (a.size, b.size)).reshape(-1)
+
+
+_PAIRWISE_MAX = 128   # dartmpc.planning.kernels.PAIRWISE_MAX (numpy's PW_BLOCKSIZE)
 _V_MIN = 1.0  # speed floor (m/s) below which path curvature is not checked (Werling low speed)
 
 
@@ -249,10 +307,25 @@ def _quintic(d0: float, v0: float, a0: float, dT: FloatArray, T: FloatArray) -> 
     h = dT - d0
     c = np.zeros((h.size, 6))
     c[:, 0], c[:, 1], c[:, 2] = d0, v0, 0.5 * a0
-    c[:, 3] = (20 * h - 12 * v0 * T - 3 * a0 * T**2) / (2 * T**3)
-    c[:, 4] = (-30 * h + 16 * v0 * T + 3 * a0 * T**2) / (2 * T**4)
-    c[:, 5] = (12 * h - 6 * v0 * T - a0 * T**2) / (2 * T**5)
+    T2, T3x2, T4x2, T5x2 = _duration_terms(T.dtype.str, T.tobytes(), "quintic")
+    c[:, 3] = (20 * h - 12 * v0 * T - 3 * a0 * T2) / T3x2
+    c[:, 4] = (-30 * h + 16 * v0 * T + 3 * a0 * T2) / T4x2
+    c[:, 5] = (12 * h - 6 * v0 * T - a0 * T2) / T5x2
     return c
+
+
+@lru_cache(maxsize=32)
+def _duration_terms(dtype: str, T: bytes, kind: str) -> tuple[FloatArray, ...]:
+    """The terms of :func:`_quintic` (``T**2, 2 T**3, 2 T**4, 2 T**5``) or :func:`_quartic`
+    (``3 T**2, 4 T**3``) that depend on the durations ``T`` (1-D, its ``dtype`` and bytes)
+    alone, computed as there (the planner's durations are its parameters: the same every
+    cycle; read-only)."""
+    Ta = np.frombuffer(T, dtype=np.dtype(dtype))
+    out = ((Ta**2, 2 * Ta**3, 2 * Ta**4, 2 * Ta**5) if kind == "quintic"
+           else (3 * Ta**2, 4 * Ta**3))
+    for arr in out:
+        arr.setflags(write=False)
+    return out
 
 
 def _quartic(s0: float, v0: float, a0: float, vT: FloatArray, T: FloatArray) -> FloatArray:
@@ -261,8 +334,9 @@ def _quartic(s0: float, v0: float, a0: float, vT: FloatArray, T: FloatArray) -> 
     B = -a0
     c = np.zeros((vT.size, 5))
     c[:, 0], c[:, 1], c[:, 2] = s0, v0, 0.5 * a0
-    c[:, 3] = (3 * A - B * T) / (3 * T**2)
-    c[:, 4] = (B * T - 2 * A) / (4 * T**3)
+    T2x3, T3x4 = _duration_terms(T.dtype.str, T.tobytes(), "quartic")
+    c[:, 3] = (3 * A - B * T) / T2x3
+    c[:, 4] = (B * T - 2 * A) / T3x4
     return c
 
 
@@ -271,16 +345,31 @@ def _eval_held(c: FloatArray, T: FloatArray, t: FloatArray) -> tuple[FloatArray,
     at the end velocity (zero acceleration and jerk)."""
     n_pow = c.shape[1]
     powers, live, after = _time_powers(T.tobytes(), t.tobytes(), n_pow)
+    # the derivatives' factors k, k (k - 1), ... applied to c left to right as before
+    (k,), (k2, k2m1), (k3, k3m1, k3m2) = _derivative_factors(n_pow)
     p = np.einsum("nkp,np->nk", powers, c)
-    k = np.arange(1, n_pow)
     v = np.einsum("nkp,np->nk", powers[:, :, : n_pow - 1], c[:, 1:] * k)
-    k2 = np.arange(2, n_pow)
-    a = np.einsum("nkp,np->nk", powers[:, :, : n_pow - 2], c[:, 2:] * k2 * (k2 - 1))
-    k3 = np.arange(3, n_pow)
-    j = np.einsum("nkp,np->nk", powers[:, :, : n_pow - 3], c[:, 3:] * k3 * (k3 - 1) * (k3 - 2))
+    a = np.einsum("nkp,np->nk", powers[:, :, : n_pow - 2], c[:, 2:] * k2 * k2m1)
+    j = np.einsum("nkp,np->nk", powers[:, :, : n_pow - 3], c[:, 3:] * k3 * k3m1 * k3m2)
     # after T: position continues at the end velocity, derivatives beyond velocity vanish
     p = p + v * after
     return p, v, a * live, j * live
+
+
+@lru_cache(maxsize=8)
+def _derivative_factors(n_pow: int) -> tuple[tuple[FloatArray, ...], ...]:
+    """The integer factors of :func:`_eval_held`'s derivatives as float arrays (read-only):
+    ``(k,)``, ``(k2, k2 - 1)``, ``(k3, k3 - 1, k3 - 2)`` with ``k = 1..n_pow-1``, ``k2 =
+    2..``, ``k3 = 3..`` (the same numbers as the integer aranges: a float times an int64
+    array converts the integers exactly)."""
+    out = []
+    for first in (1, 2, 3):
+        k = np.arange(first, n_pow)
+        out.append(tuple(np.asarray(k - m, dtype=float) for m in range(first)))
+    for group in out:
+        for arr in group:
+            arr.setflags(write=False)
+    return tuple(out)
 
 
 @lru_cache(maxsize=32)
@@ -387,10 +476,14 @@ class FrenetPlanner:
         """The lateral candidates' end offsets ``dT`` and durations ``TT``: a meshgrid "ij"
         of the offsets across ``[lo, hi]`` (plus ``d_ref``) and ``lat_durations``."""
         p = self.params
-        offsets = np.linspace(lo, hi, p.n_offsets) if hi > lo else np.array([0.5 * (lo + hi)])
-        offsets = _unique(np.append(offsets, np.clip(p.d_ref, min(lo, hi), max(lo, hi))))
-        Tl = np.asarray(p.lat_durations, float)
-        return np.repeat(offsets, Tl.size), np.tile(Tl, offsets.size)
+        n = p.n_offsets if hi > lo else 1
+        offsets = np.empty(n + 1)
+        if hi > lo:
+            offsets[:n] = _linspace(lo, hi, n)
+        else:
+            offsets[0] = 0.5 * (lo + hi)
+        offsets[n] = _clip(p.d_ref, min(lo, hi), max(lo, hi))
+        return _grid(_unique(offsets), _floats(p.lat_durations))
 
     def plan(
         self,
@@ -420,23 +513,35 @@ class FrenetPlanner:
         d, dd, ddd, dj = _eval_held(_quintic(state.d, state.d_d, state.d_dd, dT, TT), TT, t)
         # longitudinal candidates
         v_des = float(self.reference_speed(np.array([state.s]))[0])
-        speeds = _unique(np.append(np.asarray(p.speed_factors) * v_des, max(state.s_d, 0.0)))
-        To = np.asarray(p.lon_durations, float)
-        vT, TS = np.repeat(speeds, To.size), np.tile(To, speeds.size)
+        factors = _floats(p.speed_factors)
+        speeds = np.empty(factors.size + 1)
+        np.multiply(factors, v_des, out=speeds[:-1])
+        speeds[-1] = max(state.s_d, 0.0)
+        vT, TS = _grid(_unique(speeds), _floats(p.lon_durations))
         s, sd, sdd, sj = _eval_held(_quartic(state.s, state.s_d, state.s_dd, vT, TS), TS, t)
 
         # separable costs
-        c_lat = p.k_j * (dj**2).sum(1) + p.k_a * (ddd**2).sum(1) + p.k_v * (dd**2).sum(1)
-        c_lat = (c_lat + p.k_d * ((d - p.d_ref) ** 2).sum(1)) * dt
         v_road = self.reference_speed(s)
-        c_lon = p.k_j * (sj**2).sum(1) + p.k_a * (sdd**2).sum(1)
-        c_lon = (c_lon + p.k_v * ((sd - v_road) ** 2).sum(1)) * dt
-        lon_ok = (np.abs(sdd) <= p.a_lon_max).all(1) & (sd >= -1e-6).all(1)
+        n_lat, n_lon = d.shape[0], s.shape[0]
+        costs = _compiled_costs()
+        if costs is not None and v_road.shape == s.shape and t.size <= _PAIRWISE_MAX:
+            c_lat, c_lon = np.empty(n_lat), np.empty(n_lon)
+            lon_ok = np.empty(n_lon, dtype=bool)
+            w = np.array([p.k_j, p.k_a, p.k_v, p.k_d, dt, p.k_lat, p.k_lon, p.a_lon_max,
+                          p.d_ref], dtype=float)
+            f = np.ascontiguousarray
+            costs(f(d), f(dd), f(ddd), f(dj), f(sd), f(sdd), f(sj),
+                  f(v_road, dtype=float), w, c_lat, c_lon, lon_ok)
+        else:
+            c_lat = p.k_j * (dj**2).sum(1) + p.k_a * (ddd**2).sum(1) + p.k_v * (dd**2).sum(1)
+            c_lat = (c_lat + p.k_d * ((d - p.d_ref) ** 2).sum(1)) * dt
+            c_lon = p.k_j * (sj**2).sum(1) + p.k_a * (sdd**2).sum(1)
+            c_lon = (c_lon + p.k_v * ((sd - v_road) ** 2).sum(1)) * dt
+            lon_ok = (np.abs(sdd) <= p.a_lon_max).all(1) & (sd >= -1e-6).all(1)
+            c_lat, c_lon = p.k_lat * c_lat, p.k_lon * c_lon
 
         # combined candidates: index (lat i, lon j)
         kap_r, wl, wr = self._road_at(s)
-        c_lat, c_lon = p.k_lat * c_lat, p.k_lon * c_lon
-        n_lat, n_lon = d.shape[0], s.shape[0]
         kernel = _compiled_candidates()
         best = None
         if kernel is not None:

@@ -168,3 +168,89 @@ def road_widths(s: np.ndarray, wrap_length: float, closed: bool, length: float,
             f = (x - s_w[i]) / ds_w[i]
             out_l[a, k] = w_l[i] + f * dw_l[i]
             out_r[a, k] = w_r[i] + f * dw_r[i]
+
+
+#: the longest row :func:`pairwise_sum` adds (numpy's ``PW_BLOCKSIZE``: above it numpy splits
+#: the row in halves, recursively; a recursive numba function cannot be cached)
+PAIRWISE_MAX = 128
+
+
+@njit(cache=True)
+def pairwise_sum(a: np.ndarray, lo: int, n: int) -> float:
+    """``np.add.reduce`` of the contiguous ``a[lo:lo + n]`` (``n <= PAIRWISE_MAX``) in
+    numpy's own order (its ``pairwise_sum``: a plain loop below 8 elements, else eight
+    running sums over blocks of 8 with the rest added after them), so the same bits as
+    ``a[lo:lo + n].sum()`` once added to numpy's starting value, its identity ``0.0``
+    (``0.0 + pairwise_sum(...)``: only a ``-0.0`` sum differs without it; tested)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    m = n - n % 8
+    while i < m:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def separable_costs(d: np.ndarray, dd: np.ndarray, ddd: np.ndarray, dj: np.ndarray,
+                    sd: np.ndarray, sdd: np.ndarray, sj: np.ndarray, v_road: np.ndarray,
+                    w: np.ndarray, c_lat: np.ndarray, c_lon: np.ndarray,
+                    lon_ok: np.ndarray) -> None:
+    """The planner's separable costs and longitudinal check in one loop, with
+    :meth:`~dartmpc.planning.frenet.FrenetPlanner.plan`'s numpy operations in their order
+    (each ``(x**2).sum(1)`` as the squares' :func:`pairwise_sum`, the weighted terms added
+    left to right): ``c_lat`` (n_lat,) ``= k_lat ((k_j Σdj² + k_a Σddd² + k_v Σdd²
+    + k_d Σ(d - d_ref)²) dt)``, ``c_lon`` (n_lon,) ``= k_lon ((k_j Σsj² + k_a Σsdd²
+    + k_v Σ(sd - v_road)²) dt)``, ``lon_ok`` (n_lon,) ``= all |sdd| <= a_lon_max and all
+    sd >= -1e-6``. ``w`` = ``(k_j, k_a, k_v, k_d, dt, k_lat, k_lon, a_lon_max, d_ref)``;
+    rows (.., K) contiguous, ``K <= PAIRWISE_MAX``. The same bits as the numpy path
+    (tested)."""
+    k_j, k_a, k_v, k_d, dt, k_lat, k_lon, a_max, d_ref = (
+        w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7], w[8])
+    K = d.shape[1]
+    sq = np.empty(K)
+    for i in range(d.shape[0]):
+        for k in range(K):
+            sq[k] = dj[i, k] * dj[i, k]
+        c = k_j * (0.0 + pairwise_sum(sq, 0, K))
+        for k in range(K):
+            sq[k] = ddd[i, k] * ddd[i, k]
+        c = c + k_a * (0.0 + pairwise_sum(sq, 0, K))
+        for k in range(K):
+            sq[k] = dd[i, k] * dd[i, k]
+        c = c + k_v * (0.0 + pairwise_sum(sq, 0, K))
+        for k in range(K):
+            x = d[i, k] - d_ref
+            sq[k] = x * x
+        c_lat[i] = k_lat * ((c + k_d * (0.0 + pairwise_sum(sq, 0, K))) * dt)
+    for j in range(sd.shape[0]):
+        for k in range(K):
+            sq[k] = sj[j, k] * sj[j, k]
+        c = k_j * (0.0 + pairwise_sum(sq, 0, K))
+        for k in range(K):
+            sq[k] = sdd[j, k] * sdd[j, k]
+        c = c + k_a * (0.0 + pairwise_sum(sq, 0, K))
+        ok = True
+        for k in range(K):
+            x = sd[j, k] - v_road[j, k]
+            sq[k] = x * x
+            ok = ok & (abs(sdd[j, k]) <= a_max) & (sd[j, k] >= -1e-6)
+        c_lon[j] = k_lon * ((c + k_v * (0.0 + pairwise_sum(sq, 0, K))) * dt)
+        lon_ok[j] = ok

@@ -59,6 +59,7 @@ from dartmpc.control.traffic.cbf import (
     safe_distances,
 )
 from dartmpc.errors import ConfigError, SolverError
+from dartmpc.track.track import Track
 from dartmpc.planning.frenet import FrenetPlan, FrenetPlanner, FrenetPlannerParams, FrenetState
 from dartmpc.planning.prediction import (
     Prediction,
@@ -471,7 +472,14 @@ class ObstacleLayer:
 
     def _frenet_state(self, x: NDArray) -> FrenetState:
         s = float(x[S])
-        kap = float(np.asarray(self.reference.curvature(self.reference.wrap(s))).reshape(-1)[0])
+        ref = self.reference
+        if isinstance(ref, Track) and ref.closed:
+            # Track.wrap's closed-track arithmetic in floats (np.mod is Python's float %),
+            # then the Track's one-point curvature (its array path's arithmetic, tested)
+            w = s % ref.length
+            kap = float(ref.curvature(0.0 if w >= ref.length else w))
+        else:
+            kap = float(np.asarray(ref.curvature(ref.wrap(s))).reshape(-1)[0])
         q = max(1.0 - kap * float(x[E1]), 0.1)
         s_d = max(float(x[VX]) * float(np.cos(x[E2])) / q, 0.0)
         s_w = s % self.L if self.L is not None else s
@@ -489,7 +497,7 @@ class ObstacleLayer:
         if tube is None or rows.A.shape[1] == 0:
             return rows
         h = np.asarray(tube.support(rows.A.reshape(-1, 7)), float).reshape(rows.b.shape)
-        return replace(rows, b=rows.b - h)
+        return StepRows(rows.A, rows.b - h)
 
     def _compiled_collision_rows(self, pred: Prediction, x_nom: NDArray, d_s: NDArray,
                                  d_e: NDArray) -> StepRows | None:

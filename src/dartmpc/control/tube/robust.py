@@ -50,7 +50,14 @@ def support_hull(G: GeneratorSets, dirs: ArrayLike) -> NDArray:
     """Support function of ``conv(∪_j G_j [-1,1]^m)``: ``max_j Σ |aᵀ G_j|``; a single
     generator matrix is the plain zonotope support function."""
     if isinstance(G, (tuple, list)):
-        return np.max([support(g, dirs) for g in G], axis=0)
+        if len(G) == 0:
+            return np.max([], axis=0)   # numpy's own refusal of an empty hull
+        # the elementwise maximum over the sets (np.max over the stacked supports, without
+        # the stack; supports are >= +0, NaN propagates either way)
+        h = support(G[0], dirs)
+        for g in G[1:]:
+            h = np.maximum(h, support(g, dirs))
+        return h
     return support(G, dirs)
 
 
