@@ -60,6 +60,37 @@ def test_batched_discretisation_matches_expm():
     np.testing.assert_allclose(Fr, P.Cr * ar, rtol=1e-12)
 
 
+@pytest.mark.parametrize("v", [0.0, 0.5, 1.0, 1.8])
+def test_the_qp_model_near_rest_is_the_exact_one_not_an_exploding_one(v):
+    """The race car's QP model near a standstill (docs/tuning.md, "Plan A at rest"): with
+    the fixed 3 squarings of 0.05 s the lateral rates at ``V_MIN`` put the Taylor polynomial
+    out of its reach, the discrete model's spectral radius was ~46 per step (entries off by
+    35 against expm) and the race car braked to rest beside static-obstacle's parked car
+    planned on a model exploding over the horizon. The squarings now follow the slowest
+    step (``zoh_squarings``): stable and within 1e-4 of expm; at speed the same bits as the
+    fixed count."""
+    from fakes import race_car_params
+
+    c = PlanAController(StraightReference(), lambda s: np.full(np.shape(s), 20.0),
+                        race_car_params())
+    prob, N, dt = c.solver.problem, c.solver.N, c.solver.dt
+    X = np.zeros((N + 1, MODEL.nx))
+    X[:, I.VX] = v
+    X[:, I.S] = 100.0 + v * dt * np.arange(N + 1)
+    X[:, I.E1], X[:, I.DELTA] = 0.4, -0.17       # off the line, steering held
+    U = np.zeros((N, MODEL.nu))
+    lin = prob.linearise(X, U)
+    Ad, _, _ = discretize(X[:N], U, np.zeros(N), prob.model, dt)
+    assert np.max(np.abs(np.linalg.eigvals(lin.A))) < 1.0 + 1e-6
+    assert np.abs(lin.A - Ad).max() < 1e-4
+    # at speed (every step above ~2.5 m/s): the configured count, bit for bit
+    X[:, I.VX] = 3.0 + v + 0.5 * np.arange(N + 1)
+    lin = prob.linearise(X, U)
+    A3 = discretize_batch(X[:N], U, lin.kappa[:N], prob.model, dt,
+                          PlanAConfig().lin_squarings, PlanAConfig().lin_order)[0]
+    np.testing.assert_array_equal(lin.A, A3)
+
+
 def test_plan_has_protocol_shapes_and_steers_back_to_the_line():
     c = ctrl()
     plan = c.plan(obs(0.0, y=1.0))

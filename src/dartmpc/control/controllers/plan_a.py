@@ -89,7 +89,9 @@ class PlanAConfig:
     lane_margin: m kept free between the footprint's side and the boundary (nominal);
     speed_scale: factor on the racing line's velocity profile; e2_max: rad, bound on the
     heading error; v_max: m/s, bound on v_x; pedal_rate: 1/s, pedal change rate limit;
-    lin_squarings / lin_order: scaling-and-squaring Taylor discretisation of the LTV model;
+    lin_squarings / lin_order: scaling-and-squaring Taylor discretisation of the LTV model
+    (``lin_squarings`` the fewest squarings: more where the slowest step's lateral rates need
+    them, ``dynamics.zoh_squarings``, i.e. near rest);
     tighten_longitudinal: also tighten pedal and v_x bounds by the tube (off by default: they
     are performance limits, not safety limits, and the (v_x, s) part of Z would cap the pedal
     near ±0.5 — the plant clips the pedal anyway); max_tightening: cap on the share of a

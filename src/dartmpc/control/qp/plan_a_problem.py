@@ -35,6 +35,7 @@ from dartmpc.control.model.dynamics import (
     ControllerParams,
     compiled_traction_bounds,
     discretize_batch,
+    zoh_squarings,
 )
 from dartmpc.control.model.pedal import PedalMap
 from dartmpc.control.qp.tube_mpc import QPData
@@ -163,8 +164,12 @@ class PlanAProblem:
             kap = np.empty(s.shape)
             curvature(s.reshape(1, -1), -1.0, *tables, kap.reshape(1, -1))
         traction = cfg.traction_share is not None and self.model.saturating
+        # the squarings from the slowest step's lateral rates: cfg.lin_squarings at speed
+        # (the same bits), more near rest, where 3 gave the race car's lateral block a
+        # spectral radius of ~46 per step (docs/tuning.md, "Plan A at rest")
+        squarings = zoh_squarings(X[:N, I.VX], self.model, self.dt, cfg.lin_squarings)
         A, B, c, *forces = discretize_batch(X[:N], U, kap[:N], self.model, self.dt,
-                                            cfg.lin_squarings, cfg.lin_order, forces=traction)
+                                            squarings, cfg.lin_order, forces=traction)
         return Linearisation(s, kap, A, B, c, tuple(forces))
 
     def references(self, s: NDArray, caution: float, reaction: float) -> NDArray:
