@@ -49,6 +49,8 @@ from dartmpc.control.delay_aware import Cycle, DelayAwareController, SolveFailur
 from dartmpc.control.learned.guard import (
     GuardConfig,
     SafetyGuard,
+    _compiled_rollout_args,
+    _policy_rollout_compiled,
     policy_rollout,
     recovery_rollout,
 )
@@ -244,6 +246,9 @@ class PlanBStrategy:
         x_probe[I.VX] = 10.0   # compiles the policy rollout now, not in the first cycle
         policy_rollout(self.policy, x_probe, self.N, self.dt, self.model, reference, speed_at,
                        cfg.feature, pedal=self.pedal)
+        # the compiled rollout's tables of the strategy's own policy (None: policy_rollout's
+        # other paths), looked up once instead of every cycle
+        self._compiled = _compiled_rollout_args(self.policy, reference, speed_at)
         self.K = (lqr_terminal(self.model, MPCConfig(N=g.N, dt=g.dt), cfg.nominal_speed)[1]
                   if cfg.feedback else None)
         self.reset()
@@ -299,9 +304,14 @@ class PlanBStrategy:
         strategy's own for the rollout (None: its own)."""
         policy = self.policy if policy is None else policy
         t_start, x_init, clock = cycle.t_start, cycle.x_init, cycle.clock
-        ro = policy_rollout(policy, x_init, self.N, self.dt, self.model, self.reference,
-                            self.speed_at, self.cfg.feature, guess=self._rollout_guess(t_start),
-                            pedal=self.pedal)
+        compiled = self._compiled if policy is self.policy else None
+        if compiled is not None:   # policy_rollout's compiled path (no guess), tables kept
+            ro = _policy_rollout_compiled(compiled, x_init, self.N, self.dt, self.model,
+                                          self.cfg.feature, self.pedal)
+        else:
+            ro = policy_rollout(policy, x_init, self.N, self.dt, self.model, self.reference,
+                                self.speed_at, self.cfg.feature,
+                                guess=self._rollout_guess(t_start), pedal=self.pedal)
         recovering = ro is None
         if recovering:
             self._rollout = None

@@ -395,14 +395,14 @@ def braking_speeds(v0: float, pedal0: float, N: int, dt: float, K_p: float, K_f:
     from ``pedal0`` at ``pedal_rate`` (1/s) to ``floor`` (−1: full braking; a pedal already
     below it stays), ``v̇ = K_p p − K_f v`` integrated exactly."""
     pedal = np.maximum(min(floor, pedal0), pedal0 - pedal_rate * dt * np.arange(1, N + 1))
-    a = np.exp(-K_f * dt)
+    a = float(np.exp(-K_f * dt))
     gain = dt if K_f == 0 else (1.0 - a) / K_f
-    v = np.empty(N)
+    v = []
     vk = float(v0)
-    for k in range(N):
-        vk = a * vk + gain * K_p * pedal[k]
-        v[k] = vk
-    return v
+    for pk in pedal.tolist():   # plain floats: the same IEEE operations as numpy's scalars
+        vk = a * vk + gain * K_p * pk
+        v.append(vk)
+    return np.array(v, dtype=float).reshape(N)
 
 
 def speed_cap(v_lim: NDArray, v_brake: NDArray, v0: float, fraction: float,
@@ -475,6 +475,16 @@ class SafetyGuard:
         self._rows_kernel = _collision_kernel() if cfg.max_opponents else None
         self._t_steps = cfg.dt * np.arange(cfg.N + 1)
         self._decay = (1.0 - cfg.collision_gamma) ** np.arange(1, cfg.N + 1)
+        self._steps1 = np.arange(1, cfg.N + 1)
+        self._box_lb = np.empty((cfg.N, 2))
+        self._box_lb[:, 0], self._box_lb[:, 1] = -cfg.e2_max, 0.0
+
+    def _floor_at(self, v: float) -> float:
+        """:meth:`pedal_floor` of one speed ``v`` (m/s) as a float (NaN: −1, as there)."""
+        if self.brake_stable is None:
+            return -1.0
+        v_bs, p_bs = self.brake_stable
+        return -p_bs if v > v_bs else -1.0
 
     def pedal_floor(self, vx: ArrayLike) -> NDArray:
         """Lowest pedal (−1 .. 0) the guard may command at speed ``vx`` (m/s): −1, or
@@ -525,7 +535,7 @@ class SafetyGuard:
         lim = np.array([p.delta_max, 1.0])
         lag = p.delta_rate_max / p.K_delta
         du = np.array([p.delta_rate_max * dt, cfg.pedal_rate * dt])
-        u_start = np.clip(np.asarray(u_start, dtype=float).reshape(MODEL.nu), -lim, lim)
+        u_start = _clip(np.asarray(u_start, dtype=float).reshape(MODEL.nu), -lim, lim)
         x_init = X_hat[0].copy()
         if x_init[I.VX] <= 0.0:
             # braked to rest: the model's pedal would drive it backwards (the delay shift
@@ -542,12 +552,14 @@ class SafetyGuard:
             u_start[1] = 0.0
         if abs(u_start[0] - X_hat[0, I.DELTA]) > lag + du[0]:
             u_start = np.array([X_hat[0, I.DELTA], u_start[1]])   # keep step 0 feasible
-        u_lb = np.tile(-lim, (N, 1))
-        u_lb[:, 1] = self.pedal_floor(X_hat[:N, I.VX])
-        u_start[1] = max(u_start[1], u_lb[0, 1])   # a harder brake in force: step 0 feasible
-        u_ub = np.tile(lim, (N, 1))
-        for u in (u_lb, u_ub, u_start[None]):   # the QP's pedal is the model's
-            u[:, 1] = self.pedal.model_pedal(u[:, 1])
+        floor = self.pedal_floor(X_hat[:N, I.VX])
+        u_start[1] = max(u_start[1], floor[0])   # a harder brake in force: step 0 feasible
+        # the QP's pedal is the model's (PedalMap.model_pedal)
+        u_lb, u_ub = np.empty((N, MODEL.nu)), np.empty((N, MODEL.nu))
+        u_lb[:, 0], u_ub[:, 0] = -lim[0], lim[0]
+        u_lb[:, 1] = self.pedal.model_pedal(floor)
+        u_ub[:, 1] = _model_pedal(self.pedal, 1.0)
+        u_start[1] = _model_pedal(self.pedal, float(u_start[1]))
         extra_A = extra_b = None
         if opponents and cfg.max_opponents:
             extra_A, extra_b = self._collision_rows(X_hat, opponents, t_offset)
@@ -556,15 +568,14 @@ class SafetyGuard:
             v_lim = cfg.speed_cap * np.asarray(self.speed_limit(s[1:]), dtype=float)
             v0, m = float(x_init[I.VX]), self.model
             v_brake = braking_speeds(v0, float(u_start[1]), N, dt, m.K_p, m.K_f, cfg.pedal_rate,
-                                     floor=float(self.pedal.model_pedal(self.pedal_floor(v0))))
+                                     floor=_model_pedal(self.pedal, self._floor_at(v0)))
             v_ub = speed_cap(v_lim, v_brake, v0, cfg.cap_decel, cfg.v_max)
         return QPData(
             x_init=x_init, A=A, B=B, c=c, x_ref=x_ref,
             u_lb=u_lb, u_ub=u_ub, u_prev=u_start,
             du_max=du, steer_lag_max=np.full(N, lag), e1_left=wl[1:], e1_right=wr[1:],
             cbf_left=wl[:N], cbf_right=wr[:N],
-            box_lb=np.tile([-cfg.e2_max, 0.0], (N, 1)),
-            box_ub=np.column_stack([np.full(N, cfg.e2_max), v_ub]),
+            box_lb=self._box_lb.copy(), box_ub=_box_ub(cfg.e2_max, v_ub),
             extra_A=extra_A, extra_b=extra_b)
 
     def _stops_under_brake(self, v0: float, pedal0: float) -> bool:
@@ -573,13 +584,13 @@ class SafetyGuard:
         admits: the model pedal rising from it by ``pedal_rate · dt`` per step (from the
         first step on, as the QP's rate rows), ``v̇ = K_p p − K_f v`` integrated exactly."""
         cfg, m = self.cfg, self.model
-        p0 = float(self.pedal.model_pedal(pedal0))
-        top = float(self.pedal.model_pedal(1.0))
-        ped = np.minimum(top, p0 + cfg.pedal_rate * cfg.dt * np.arange(1, cfg.N + 1))
+        p0 = _model_pedal(self.pedal, float(pedal0))
+        top = _model_pedal(self.pedal, 1.0)
+        ped = np.minimum(top, p0 + cfg.pedal_rate * cfg.dt * self._steps1).tolist()
         a = math.exp(-m.K_f * cfg.dt)
         gain = cfg.dt if m.K_f == 0 else (1.0 - a) / m.K_f
         v = v0
-        for pk in ped:
+        for pk in ped:   # plain floats: the same IEEE operations as on numpy's scalars
             v = a * v + gain * m.K_p * pk
             if v < 0.0:
                 return True
@@ -591,12 +602,16 @@ class SafetyGuard:
         """The rollout with its lane and heading errors clipped to the feasible box: a wild
         policy's rollout (e.g. |e2| → π/2, where ṡ ∝ 1/cos e2 explodes) would otherwise give
         a useless, ill-conditioned linearisation far from any admissible solution."""
+        # np.clip's own ufunc call on each column, with the same bound types (a scalar and
+        # an array bound take different loops: clip(-0.0, 0.0, .) keeps -0.0 with a scalar
+        # bound and gives 0.0 with an array one)
+        cfg = self.cfg
         X = X_hat.copy()
-        X[1:, I.E1] = np.clip(X[1:, I.E1], -np.maximum(wr[1:], 0.0), np.maximum(wl[1:], 0.0))
-        X[1:, I.E2] = np.clip(X[1:, I.E2], -self.cfg.e2_max, self.cfg.e2_max)
-        X[:, I.VX] = np.clip(X[:, I.VX], 0.0, self.cfg.v_max)
-        X[:, I.DE1] = np.clip(X[:, I.DE1], -LIN_RATE_MAX[0], LIN_RATE_MAX[0])
-        X[:, I.DE2] = np.clip(X[:, I.DE2], -LIN_RATE_MAX[1], LIN_RATE_MAX[1])
+        X[1:, I.E1] = _clip(X[1:, I.E1], -np.maximum(wr[1:], 0.0), np.maximum(wl[1:], 0.0))
+        X[1:, I.E2] = _clip(X[1:, I.E2], -cfg.e2_max, cfg.e2_max)
+        X[:, I.VX] = _clip(X[:, I.VX], 0.0, cfg.v_max)
+        X[:, I.DE1] = _clip(X[:, I.DE1], -LIN_RATE_MAX[0], LIN_RATE_MAX[0])
+        X[:, I.DE2] = _clip(X[:, I.DE2], -LIN_RATE_MAX[1], LIN_RATE_MAX[1])
         return X
 
     def _collision_rows(self, X_hat: NDArray, opponents: Sequence[OpponentObs],
@@ -716,6 +731,24 @@ class SafetyGuard:
         return qp.solve(d, X_hat, U_hat, time_limit=left)
 
 
+#: numpy's clip ufunc (what ``np.clip`` calls for float arrays with both bounds, without its
+#: Python wrappers)
+_clip = getattr(getattr(np, "_core", None), "umath", None)
+_clip = getattr(_clip, "clip", None) or np.clip
+
+
+def _model_pedal(pedal: PedalMap, p: float) -> float:
+    """:meth:`PedalMap.model_pedal` of one float (the same product; NaN takes ``brake``)."""
+    return p * (pedal.drive if p >= 0 else pedal.brake)
+
+
+def _box_ub(e2_max: float, v_ub: NDArray) -> NDArray:
+    """The box rows' upper bounds (N, 2): ``[e2_max, v_ub_k]``."""
+    ub = np.empty((v_ub.shape[0], 2))
+    ub[:, 0], ub[:, 1] = e2_max, v_ub
+    return ub
+
+
 #: ``collision_step_rows``' default range (m): opponents farther along s from the nominal at
 #: every step get no rows (the compiled rows take the same)
 _MAX_GAP = 60.0
@@ -775,12 +808,14 @@ def _rows_excess(d: QPData, x: NDArray, b: NDArray) -> float:
 
 def _valid(d: QPData) -> bool:
     """Finite, moderate QP data (no NaN / −inf bound of an extra row). The largest magnitude
-    of the model data is NaN (fails ``<=``) or inf when an entry is: one reduction each."""
+    of the model data is NaN (fails ``<=``) or inf when an entry is: one reduction."""
     small = np.concatenate((d.x_init, d.u_prev, d.e1_left, d.e1_right, d.cbf_left, d.cbf_right))
     if not np.isfinite(small).all():
         return False
     model = (d.A, d.B, d.c, d.x_ref) if d.extra_A is None else (d.A, d.B, d.c, d.x_ref, d.extra_A)
-    if not all(float(np.abs(a).max()) <= _DATA_MAX for a in model):
+    # one reduction over all of them (the largest of the arrays' largest magnitudes)
+    if not float(np.abs(np.concatenate([np.asarray(a).reshape(-1) for a in model])).max()
+                 ) <= _DATA_MAX:
         return False
     return d.extra_b is None or not bool(np.any(np.isnan(d.extra_b) | (d.extra_b == -np.inf)))
 
