@@ -35,8 +35,9 @@ def _track() -> Track:
                                  4.0, closed=False)
 
 
-def _guard(brake_stable=(40.0, 0.2), pedal=PedalMap(1.1, 0.9)) -> SafetyGuard:
+def _guard(brake_stable=(40.0, 0.2), pedal=None) -> SafetyGuard:
     p = race_car_params()
+    pedal = PedalMap(1.1, 0.9) if pedal is None else pedal
     return SafetyGuard(_track(), p, model_params_for("full", p), GuardConfig(),
                        speed_limit=lambda s: np.full(np.shape(s), 30.0),
                        brake_stable=brake_stable, pedal=pedal)

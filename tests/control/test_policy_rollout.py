@@ -122,7 +122,7 @@ def test_shipped_policy_rollout_with_a_knot_profile_is_the_stepwise_one(compiled
         monkeypatch.setattr(guard, "compiled_policy_rollout", lambda: None)
     track, p = _setup()
     pol, prof = load_policy(None), _profile(track)
-    assert (guard._compiled_rollout_args(pol, track, prof) is not None) == compiled
+    assert (guard.compiled_rollout_args(pol, track, prof) is not None) == compiled
     for s0, v, e1 in ((50.0, 35.0, -0.3), (track.length - 15.0, 28.0, 0.5), (700.0, 25.0, 0.0)):
         x0 = _x0(s0, v, e1=e1)
         want = policy_rollout_stepwise(pol, x0, 20, 0.05, p, track, prof)

@@ -49,9 +49,9 @@ from dartmpc.control.delay_aware import Cycle, DelayAwareController, SolveFailur
 from dartmpc.control.learned.guard import (
     GuardConfig,
     SafetyGuard,
-    _compiled_rollout_args,
-    _policy_rollout_compiled,
+    compiled_rollout_args,
     policy_rollout,
+    policy_rollout_compiled,
     recovery_rollout,
 )
 from dartmpc.control.learned.policy import (
@@ -248,7 +248,7 @@ class PlanBStrategy:
                        cfg.feature, pedal=self.pedal)
         # the compiled rollout's tables of the strategy's own policy (None: policy_rollout's
         # other paths), looked up once instead of every cycle
-        self._compiled = _compiled_rollout_args(self.policy, reference, speed_at)
+        self._compiled = compiled_rollout_args(self.policy, reference, speed_at)
         self.K = (lqr_terminal(self.model, MPCConfig(N=g.N, dt=g.dt), cfg.nominal_speed)[1]
                   if cfg.feedback else None)
         self.reset()
@@ -306,7 +306,7 @@ class PlanBStrategy:
         t_start, x_init, clock = cycle.t_start, cycle.x_init, cycle.clock
         compiled = self._compiled if policy is self.policy else None
         if compiled is not None:   # policy_rollout's compiled path (no guess), tables kept
-            ro = _policy_rollout_compiled(compiled, x_init, self.N, self.dt, self.model,
+            ro = policy_rollout_compiled(compiled, x_init, self.N, self.dt, self.model,
                                           self.cfg.feature, self.pedal)
         else:
             ro = policy_rollout(policy, x_init, self.N, self.dt, self.model, self.reference,

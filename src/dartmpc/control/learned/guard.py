@@ -276,9 +276,9 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
     RK4 step in one call; ``guess`` unused; its cost against the sweeps': ``docs/tuning.md``,
     "Plan B"). It equals the step-by-step ONNX Runtime rollout to float32 roundoff.
     """
-    compiled = _compiled_rollout_args(policy, reference, speed_at)
+    compiled = compiled_rollout_args(policy, reference, speed_at)
     if compiled is not None:
-        return _policy_rollout_compiled(compiled, x0, N, dt, model, feature_cfg, pedal)
+        return policy_rollout_compiled(compiled, x0, N, dt, model, feature_cfg, pedal)
     kappa = TrackCurvature(reference)
     lim = np.array([model.delta_max, 1.0])
     U = None if guess is None else np.clip(np.asarray(guess, dtype=float).reshape(N, MODEL.nu),
@@ -303,7 +303,7 @@ def policy_rollout(policy: Policy, x0: NDArray, N: int, dt: float, model: Contro
                                    pedal)
 
 
-def _compiled_rollout_args(policy: Policy, reference: Any, speed_at: Any) -> tuple | None:
+def compiled_rollout_args(policy: Policy, reference: Any, speed_at: Any) -> tuple | None:
     """The tables :func:`kernels.policy_rollout_mlp` takes for this policy, reference and
     speed profile, or None when one of them has none (or without the ``fast`` extra)."""
     mlp = getattr(policy, "mlp", None)
@@ -315,9 +315,11 @@ def _compiled_rollout_args(policy: Policy, reference: Any, speed_at: Any) -> tup
             speed_at.v_knots, mlp)
 
 
-def _policy_rollout_compiled(args: tuple, x0: NDArray, N: int, dt: float,
-                             model: ControllerParams, feature_cfg: FeatureConfig,
-                             pedal: PedalMap) -> tuple[NDArray, NDArray] | None:
+def policy_rollout_compiled(args: tuple, x0: NDArray, N: int, dt: float,
+                            model: ControllerParams, feature_cfg: FeatureConfig,
+                            pedal: PedalMap) -> tuple[NDArray, NDArray] | None:
+    """:func:`policy_rollout`'s compiled path on the tables ``args`` of
+    :func:`compiled_rollout_args` (not None): ``(X̂, Û)`` or None as there."""
     seg, dseg, h, length, closed, s_knots, v_knots, mlp = args
     X = np.empty((N + 1, MODEL.nx))
     U = np.empty((N, MODEL.nu))
